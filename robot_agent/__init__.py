@@ -1,0 +1,1 @@
+"""Robot agent: one process per robot (SLAM, mapping, navigation, radio, behaviour)."""

@@ -1,0 +1,65 @@
+"""``python -m robot_agent --world W --robot NAME --connect ENDPOINT``: run one robot's agent.
+
+The agent needs nothing but the world's name and a Zenoh endpoint to reach it: it asks the
+world for the run's config, so it can run on another host than the world server.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+from pathlib import Path
+
+
+def _interrupt(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="python -m robot_agent",
+        description="One robot's agent: sensors in over Zenoh, velocity commands out.",
+        epilog="example: python -m robot_agent --world w0 --robot r1 "
+        "--connect tcp/127.0.0.1:7447",
+    )
+    parser.add_argument("--world", required=True, help="world name (key prefix usar/<world>)")
+    parser.add_argument("--robot", required=True, help="this robot's name, e.g. r1")
+    parser.add_argument("--mode", default="peer", choices=["peer", "client"])
+    parser.add_argument("--connect", action="append", default=[], required=True,
+                        help="Zenoh endpoint of the world's router (repeatable)")
+    parser.add_argument("--listen", action="append", default=[],
+                        help="own endpoint for direct peer links (default tcp/127.0.0.1:0)")
+    parser.add_argument("--zenoh-config", default=None, help="a Zenoh JSON5 config file")
+    parser.add_argument("--config", type=Path, default=None,
+                        help="run config YAML (default: ask the world for it)")
+    parser.add_argument("--behaviour", default=None, help="override agent.behaviour")
+    parser.add_argument("--run-dir", type=Path, default=None)
+    parser.add_argument("--startup-timeout", type=float, default=60.0)
+    args = parser.parse_args(argv)
+    signal.signal(signal.SIGTERM, _interrupt)
+
+    from robot_agent.agent import main as run_agent
+    from usar_swarm.config import ConfigError, load_config
+    from usar_swarm.transport import ZenohOptions, open_session
+
+    try:
+        config = load_config(args.config) if args.config else None
+    except ConfigError as exc:
+        print(f"config error\n{exc}", file=sys.stderr)
+        return 2
+    session = open_session(ZenohOptions(mode=args.mode, connect=args.connect,
+                                        listen=args.listen, config_file=args.zenoh_config))
+    try:
+        return run_agent(world=args.world, name=args.robot, session=session, config=config,
+                         behaviour=args.behaviour, run_dir=args.run_dir,
+                         startup_timeout_s=args.startup_timeout)
+    except TimeoutError as exc:
+        print(exc, file=sys.stderr)
+        return 3
+    finally:
+        session.close()
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,174 @@
+"""Per-point classification of a scan: ground, obstacle in the robot's height band, or neither.
+
+The ground is found by a ray-chain filter in the spirit of Autoware's ``ray_ground_filter``:
+points are binned by azimuth around their sensor origin, sorted by horizontal range, and walked
+outward from the ground under the robot. Ground may rise by at most ``tan(s)`` per metre from
+*every* earlier ground point of the chain (s = ``ground_max_slope_deg``), plus a noise
+tolerance. With ``u = z - tan(s) r`` that is ``u <= min(u of the chain) + tol``, one running
+minimum. Because the allowance is against all earlier points, a vertical face cannot "creep"
+up as ground from one close ring to the next (the 16 rings are only 5 cm apart at 1.4 m): the
+whole face may rise by the tolerance, no more. Hills up to ``s`` stay ground; the traversability
+layer then judges their slope.
+
+A point that is not ground is measured against the chain's last ground height:
+    h <= max_step           LOW       (a climbable lip: clears space, no evidence of obstacle)
+    h <= band top           OBSTACLE  (in the robot's height band)
+    above                   HIGH      (passes over the robot)
+Each point also gets the fraction ``t`` of its beam (sensor -> point) that proves free space
+in the robot's band; see ``free_fraction`` rules in ``classify_points``.
+
+Known limit: the top of a low obstacle (rubble 0.2 m) seen from a distance can pass as ground,
+since it lies within ``s`` of the ground in front of it. Its front face is still an obstacle and
+its elevation a step, so the traversability layer still rejects it.
+"""
+
+from __future__ import annotations
+
+from enum import IntEnum
+
+import numpy as np
+from numba import njit
+
+
+class PointClass(IntEnum):
+    IGNORED = 0  # closer than min_range, not finite, or a no-return that proves nothing
+    GROUND = 1
+    LOW = 2  # rises steeper than ground, by at most max_step
+    OBSTACLE = 3  # in the height band: a hit
+    HIGH = 4  # above the band
+    FAR = 5  # beyond max_range: only clears space up to max_range
+    NO_RETURN = 6  # a virtual endpoint along a beam that returned nothing
+
+
+_IGNORED = np.uint8(PointClass.IGNORED)
+_GROUND = np.uint8(PointClass.GROUND)
+_LOW = np.uint8(PointClass.LOW)
+_OBSTACLE = np.uint8(PointClass.OBSTACLE)
+_HIGH = np.uint8(PointClass.HIGH)
+_FAR = np.uint8(PointClass.FAR)
+_NO_RETURN = np.uint8(PointClass.NO_RETURN)
+
+
+@njit(cache=True)
+def _band_exit(oz: float, pz: float, z_top: float) -> float:
+    """Fraction of the beam oz -> pz spent below z_top (the beam starts below it)."""
+    dz = pz - oz
+    if oz >= z_top:
+        return 0.0
+    if dz <= 0.0:
+        return 1.0
+    t = (z_top - oz) / dz
+    return 1.0 if t > 1.0 else t
+
+
+@njit(cache=True)
+def classify_points(
+    pts: np.ndarray,
+    origins: np.ndarray,
+    no_return: np.ndarray,
+    sensor_height: float,
+    tan_ground: float,
+    tol: float,
+    max_step: float,
+    band_top: float,
+    min_range: float,
+    max_range: float,
+    no_return_range: float,
+    sectors: int,
+    cls_out: np.ndarray,
+    t_out: np.ndarray,
+) -> None:
+    """Fill ``cls_out`` (PointClass) and ``t_out`` (free fraction of each beam) in place.
+
+    ``pts`` (N, 3) and ``origins`` (1 or N, 3) are in the map frame; ``no_return`` (N,) marks
+    virtual endpoints of beams without a return. Free fractions:
+    GROUND / LOW 1 (the hit cell included), OBSTACLE 1 (the hit cell excluded), HIGH up to where
+    the beam leaves the band, FAR up to max_range, NO_RETURN up to the band exit and
+    ``no_return_range`` when the beam points level or up (a downward beam without a return is a
+    dropout or a hole, and proves nothing).
+    """
+    n = pts.shape[0]
+    per_point = origins.shape[0] > 1
+    r = np.empty(n)
+    sec = np.empty(n, np.int64)
+    counts = np.zeros(sectors + 1, np.int64)
+    two_pi = 2.0 * np.pi
+
+    # Range and azimuth sector of every point
+    for i in range(n):
+        o = i if per_point else 0
+        dx = pts[i, 0] - origins[o, 0]
+        dy = pts[i, 1] - origins[o, 1]
+        ri = np.sqrt(dx * dx + dy * dy)
+        r[i] = ri
+        t_out[i] = 0.0
+        cls_out[i] = _IGNORED
+        if not (np.isfinite(ri) and np.isfinite(pts[i, 2])) or ri <= min_range or ri == 0.0:
+            sec[i] = sectors
+        else:
+            s = int((np.arctan2(dy, dx) + np.pi) / two_pi * sectors)
+            sec[i] = s if s < sectors else sectors - 1
+        counts[sec[i]] += 1
+
+    # Counting sort by sector, then insertion sort by range inside each (a few dozen points)
+    start = np.zeros(sectors + 2, np.int64)
+    for s in range(sectors + 1):
+        start[s + 1] = start[s] + counts[s]
+    fill = start[:-1].copy()
+    order = np.empty(n, np.int64)
+    for i in range(n):
+        order[fill[sec[i]]] = i
+        fill[sec[i]] += 1
+    for s in range(sectors):
+        a, b = start[s], start[s + 1]
+        for k in range(a + 1, b):
+            key = order[k]
+            rk = r[key]
+            j = k - 1
+            while j >= a and r[order[j]] > rk:
+                order[j + 1] = order[j]
+                j -= 1
+            order[j + 1] = key
+
+    # Walk each sector outward from the ground under the sensor
+    for s in range(sectors):
+        a, b = start[s], start[s + 1]
+        if a == b:
+            continue
+        o0 = order[a] if per_point else 0
+        last_gz = origins[o0, 2] - sensor_height
+        u_min = last_gz
+        for k in range(a, b):
+            i = order[k]
+            o = i if per_point else 0
+            oz = origins[o, 2]
+            pz = pts[i, 2]
+            ri = r[i]
+            if no_return[i]:
+                # A beam through the band that met nothing clears it, up to a limited range
+                cls_out[i] = _NO_RETURN
+                if pz >= oz:
+                    t = _band_exit(oz, pz, oz - sensor_height + band_top)
+                    t_out[i] = min(t, no_return_range / ri)
+                continue
+            u = pz - tan_ground * ri
+            if u <= u_min + tol:
+                cls_out[i] = _GROUND
+                t_out[i] = 1.0
+                last_gz = pz
+                if u < u_min:
+                    u_min = u
+            else:
+                h = pz - last_gz
+                if h <= max_step:
+                    cls_out[i] = _LOW
+                    t_out[i] = 1.0
+                elif h <= band_top:
+                    cls_out[i] = _OBSTACLE
+                    t_out[i] = 1.0
+                else:
+                    cls_out[i] = _HIGH
+                    t_out[i] = _band_exit(oz, pz, last_gz + band_top)
+            if ri > max_range:
+                cls_out[i] = _FAR
+                t_out[i] = min(t_out[i], max_range / ri)

@@ -1,0 +1,101 @@
+"""Inflated costmap from the tri-state occupancy grid, with costmap_2d's cost conventions.
+
+Values (uint8), as in ROS costmap_2d so that pictures and tuning carry over:
+
+* ``254`` LETHAL: an occupied cell, or a known cell the mapper marked not traversable (steep,
+  rough); the robot's centre there means a collision.
+* ``253`` INSCRIBED: the cell centre is within ``robot_radius`` of a lethal cell centre; for the
+  circular footprint used here that is also certain collision.
+* ``1..252``: ``252 * exp(-cost_scaling * (d - robot_radius))`` for
+  ``robot_radius < d <= inflation_radius`` (truncated, as costmap_2d's ``computeCost``): a soft
+  push away from obstacles that the global planner weighs against path length.
+* ``0`` FREE.
+* ``255`` NO_INFORMATION: unknown, when unknown cells may not be planned through. With
+  ``unknown_cost`` set (move_base's ``allow_unknown``), an unknown cell instead costs
+  ``max(unknown_cost, inflation cost)``. Unknown cells inside the inscribed radius become 253
+  either way, as costmap_2d's inflation layer does.
+
+Distances are between cell centres (``d`` in metres = cells * resolution), computed for the whole
+grid at once with an exact Euclidean distance transform (OpenCV's ``DIST_MASK_PRECISE``), so a
+600 x 600 grid costs a few milliseconds rather than a per-obstacle stamping loop.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+FREE = 0
+MAX_NON_OBSTACLE = 252
+INSCRIBED = 253
+LETHAL = 254
+NO_INFORMATION = 255
+
+UNKNOWN, FREE_STATE, OCCUPIED = -1, 0, 1
+
+
+def lethal_mask(state: np.ndarray, traversable: np.ndarray) -> np.ndarray:
+    """Cells that are obstacles: occupied, or known free-of-objects but not traversable.
+
+    Unknown cells are never lethal, whatever their traversable flag: the mapper has no
+    evidence about them, and treating them as walls would make exploration impossible.
+    """
+    return (state == OCCUPIED) | ((state == FREE_STATE) & ~traversable.astype(bool))
+
+
+def obstacle_distance(lethal: np.ndarray, *, resolution: float) -> np.ndarray:
+    """Distance (m, float32) from each cell centre to the nearest lethal cell centre.
+
+    ``inf`` everywhere when there is no lethal cell.
+    """
+    if not lethal.any():
+        return np.full(lethal.shape, np.inf, dtype=np.float32)
+    src = np.ascontiguousarray(~lethal, dtype=np.uint8)
+    dist = cv2.distanceTransform(src, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    return dist * np.float32(resolution)
+
+
+def build_costmap(
+    state: np.ndarray,
+    traversable: np.ndarray,
+    *,
+    resolution: float,
+    robot_radius: float,
+    inflation_radius: float,
+    cost_scaling: float,
+    unknown_cost: int | None,
+) -> np.ndarray:
+    """uint8 cost grid (same shape as ``state``) with the conventions in the module docstring.
+
+    ``state`` is int8 (-1 unknown, 0 free, 1 occupied), ``traversable`` bool; row is the y
+    index and column the x index. ``unknown_cost=None`` leaves unknown cells at 255.
+    """
+    if state.shape != traversable.shape:
+        raise ValueError(f"state {state.shape} and traversable {traversable.shape} differ")
+    if unknown_cost is not None and not 0 <= unknown_cost <= MAX_NON_OBSTACLE:
+        raise ValueError(f"unknown_cost {unknown_cost} outside 0..{MAX_NON_OBSTACLE}")
+
+    # Distance of every cell to the nearest obstacle, in cells (radii compared in cells with a
+    # small tolerance, so that a radius of exactly 9 cells includes the cells 9 cells away)
+    lethal = lethal_mask(state, traversable)
+    dist = obstacle_distance(lethal, resolution=1.0)
+    r_in = robot_radius / resolution + 1e-6
+    r_out = inflation_radius / resolution + 1e-6
+
+    # Exponential decay between the inscribed and the inflation radius
+    cost = np.zeros(state.shape, dtype=np.uint8)
+    band = (dist > r_in) & (dist <= r_out)
+    excess = dist[band].astype(np.float64) * resolution - robot_radius
+    cost[band] = (MAX_NON_OBSTACLE * np.exp(-cost_scaling * excess)).astype(np.uint8)
+
+    # Unknown cells: no information, or a flat cost that inflation may raise
+    unknown = state == UNKNOWN
+    if unknown_cost is None:
+        cost[unknown] = NO_INFORMATION
+    else:
+        cost[unknown] = np.maximum(cost[unknown], np.uint8(unknown_cost))
+
+    # Inscribed and lethal cells override everything
+    cost[dist <= r_in] = INSCRIBED
+    cost[lethal] = LETHAL
+    return cost

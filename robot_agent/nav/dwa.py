@@ -1,0 +1,304 @@
+"""Dynamic Window Approach local planner (Fox, Burgard, Thrun 1997; the seed's DWA choice).
+
+Each control tick: sample (v, w) pairs in the window the robot can reach within one control
+period under its acceleration limits, roll each out as a constant-velocity arc over ``sim_time_s``,
+drop every arc that comes within the robot radius of an obstacle, and pick the cheapest of the
+rest by path alignment, progress to a lookahead point, heading, clearance and speed.
+
+Obstacles are the lidar points, the lethal cells of the global costmap and the teammates. The first
+two are rasterised into one local grid around the robot and turned into a distance field (exact
+Euclidean transform), so every pose of every sample costs one array lookup and the whole step is
+vectorised. The field answer is made conservative (see ``LocalField.clearance``), so a trajectory
+that passes the check has at least the robot radius of true clearance along the whole arc, not just
+at the sampled poses.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from robot_agent.nav.config import NavConfig, RobotLimits
+from usar_swarm.geometry import wrap_angle
+
+# Poses along an arc are at most this far apart (m): bounds the swept-circle check error.
+_ROLLOUT_STEP_M = 0.05
+
+
+@dataclass(frozen=True)
+class LocalField:
+    """Distance (m) to the nearest obstacle pixel, over a window around the robot."""
+
+    origin: np.ndarray  # (x, y) of pixel (0, 0)'s corner
+    resolution: float
+    dist: np.ndarray  # [H + 2, W + 2] float32 with a ring of inf; inf everywhere if no obstacle
+    teammates: np.ndarray  # [K, 2]
+    teammate_radius: float
+
+    def clearance(self, xy: np.ndarray) -> np.ndarray:
+        """Lower bound on the distance from each point ``xy[..., 2]`` to any obstacle.
+
+        A point and an obstacle each lie somewhere in their pixel, so the true distance is at
+        least the pixel-centre distance minus one pixel diagonal. Points outside the window get
+        ``inf`` (the border ring of ``dist``): the window is sized so that nothing outside it can
+        be within the scoring cap.
+        """
+        h, w = self.dist.shape
+        col = np.clip(np.floor((xy[..., 0] - self.origin[0]) / self.resolution), -1, w - 2)
+        row = np.clip(np.floor((xy[..., 1] - self.origin[1]) / self.resolution), -1, h - 2)
+        out = self.dist[row.astype(np.intp) + 1, col.astype(np.intp) + 1]
+        out = out - np.float32(math.sqrt(2.0) * self.resolution)
+        for mx, my in self.teammates:
+            d = np.hypot(xy[..., 0] - mx, xy[..., 1] - my) - self.teammate_radius
+            out = np.minimum(out, d)
+        return out.astype(np.float64)
+
+
+@dataclass(frozen=True)
+class DWAResult:
+    v: float
+    w: float
+    mode: str  # "dwa" (sampled), "rotate" (in place towards the path), "stop" (nothing safe)
+    trajectory: np.ndarray | None  # [T, 3] poses of the chosen arc
+    clearance: float  # conservative minimum clearance along the chosen arc (m)
+    n_samples: int
+    n_feasible: int
+
+    @property
+    def feasible(self) -> bool:
+        return self.mode != "stop"
+
+
+def rollout(pose: np.ndarray, v: np.ndarray, w: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Poses [S, T, 3] of unicycle arcs at constant (v[S], w[S]) at times t[T] (exact).
+
+    The chord of an arc is ``v t sinc(w t / 2)`` long and points along the mean heading, which
+    holds for straight lines too, so no special case for ``w == 0``.
+    """
+    x0, y0, th0 = pose
+    wt = w[:, None] * t[None, :]
+    chord = v[:, None] * t[None, :] * np.sinc(wt / (2.0 * np.pi))
+    mid = th0 + 0.5 * wt
+    out = np.empty(wt.shape + (3,))
+    out[..., 0] = x0 + chord * np.cos(mid)
+    out[..., 1] = y0 + chord * np.sin(mid)
+    out[..., 2] = th0 + wt
+    return out
+
+
+def lookahead_point(path_xy: np.ndarray, position: np.ndarray, distance: float) -> np.ndarray:
+    """The first path point at least ``distance`` of arc length beyond the point nearest to the
+    robot, or the path's end."""
+    if len(path_xy) == 1:
+        return path_xy[0]
+    nearest = int(np.argmin(np.linalg.norm(path_xy - position, axis=1)))
+    seg = np.linalg.norm(np.diff(path_xy[nearest:], axis=0), axis=1)
+    beyond = np.nonzero(np.cumsum(seg) >= distance)[0]
+    return path_xy[nearest + 1 + beyond[0]] if len(beyond) else path_xy[-1]
+
+
+class DWAPlanner:
+    """Sampling local planner; ``plan`` is called once per control tick."""
+
+    def __init__(self, cfg: NavConfig, limits: RobotLimits) -> None:
+        self.cfg = cfg
+        self.limits = limits
+        self.radius = limits.radius_m + cfg.footprint_padding_m
+        self.v_max = min(cfg.max_speed_mps or limits.max_speed_mps, limits.max_speed_mps)
+        self.v_min = max(cfg.min_speed_mps, -self.v_max)
+        self.w_max = limits.max_yaw_rate_rps
+        reach = max(self.v_max, abs(self.v_min), cfg.back_off_speed_mps) * cfg.sim_time_s
+        n = max(
+            int(math.ceil(cfg.sim_time_s / cfg.sim_dt_s)), int(math.ceil(reach / _ROLLOUT_STEP_M))
+        )
+        self.times = np.linspace(cfg.sim_time_s / n, cfg.sim_time_s, n)
+        self.half_step = 0.5 * reach / n  # max distance of an arc point to its nearest pose
+        self.window_radius = reach + self.radius + cfg.clearance_cap_m + 0.2
+        self._rotating = False
+
+    def reset(self) -> None:
+        """Forget the in-place rotation latch (new goal or new path)."""
+        self._rotating = False
+
+    # ------------------------------------------------------------------ building blocks
+
+    def dynamic_window(self, v: float, w: float) -> tuple[float, float, float, float]:
+        """(v_lo, v_hi, w_lo, w_hi) reachable within one control period, inside the limits."""
+        dt = self.cfg.control_dt_s
+        dv, dw = self.limits.max_accel_mps2 * dt, self.limits.max_yaw_accel_rps2 * dt
+        v_lo, v_hi = max(self.v_min, v - dv), min(self.v_max, v + dv)
+        w_lo, w_hi = max(-self.w_max, w - dw), min(self.w_max, w + dw)
+        # A robot moving faster than the limits (pushed, or limits lowered) may only slow down
+        if v_lo > v_hi:
+            v_lo = v_hi = v - dv if v > self.v_max else v + dv
+        if w_lo > w_hi:
+            w_lo = w_hi = w - dw if w > self.w_max else w + dw
+        return v_lo, v_hi, w_lo, w_hi
+
+    def local_field(
+        self,
+        position: np.ndarray,
+        *,
+        scan_xy: np.ndarray | None,
+        teammates_xy: np.ndarray | None,
+        lethal: np.ndarray | None,
+        origin: tuple[float, float],
+        resolution: float,
+    ) -> LocalField:
+        """Distance field of scan points and lethal cells in a window around ``position``.
+
+        The fine grid subdivides the global cells exactly (k x k pixels per cell, aligned to the
+        global origin), so a lethal cell is covered by whole pixels and the conservative bound of
+        ``LocalField.clearance`` holds for it as for a scan point.
+        """
+        k = max(1, round(resolution / self.cfg.local_resolution_m))
+        res = resolution / k
+        ox, oy = origin
+        r = self.window_radius
+        c0 = int(math.floor((position[0] - r - ox) / resolution))
+        r0 = int(math.floor((position[1] - r - oy) / resolution))
+        ncell = int(math.ceil(2 * r / resolution)) + 1
+        obst = np.zeros((ncell * k, ncell * k), dtype=bool)
+
+        # Lethal cells of the global grid, each as a k x k block
+        if lethal is not None:
+            rows, cols = lethal.shape
+            gr0, gr1 = max(r0, 0), min(r0 + ncell, rows)
+            gc0, gc1 = max(c0, 0), min(c0 + ncell, cols)
+            if gr0 < gr1 and gc0 < gc1:
+                sub = lethal[gr0:gr1, gc0:gc1]
+                block = np.repeat(np.repeat(sub, k, axis=0), k, axis=1)
+                obst[(gr0 - r0) * k : (gr1 - r0) * k, (gc0 - c0) * k : (gc1 - c0) * k] = block
+
+        # Lidar points
+        local_origin = np.array([ox + c0 * resolution, oy + r0 * resolution])
+        if scan_xy is not None and len(scan_xy):
+            ij = np.floor((np.asarray(scan_xy)[:, :2] - local_origin) / res).astype(np.int64)
+            n = obst.shape[0]
+            ok = (ij[:, 0] >= 0) & (ij[:, 0] < n) & (ij[:, 1] >= 0) & (ij[:, 1] < n)
+            obst[ij[ok, 1], ij[ok, 0]] = True
+
+        # Exact Euclidean distance to the nearest obstacle pixel, framed by a ring of inf
+        dist = np.full((obst.shape[0] + 2, obst.shape[1] + 2), np.inf, dtype=np.float32)
+        if obst.any():
+            src = np.ascontiguousarray(~obst, dtype=np.uint8)
+            dt = cv2.distanceTransform(src, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+            dist[1:-1, 1:-1] = dt * np.float32(res)
+        mates = np.zeros((0, 2)) if teammates_xy is None else np.asarray(teammates_xy, float)
+        return LocalField(
+            origin=local_origin,
+            resolution=res,
+            dist=dist,
+            teammates=mates.reshape(-1, 2)[:, :2],
+            teammate_radius=self.cfg.teammate_radius_m,
+        )
+
+    def arc_clearance(self, field: LocalField, trajectories: np.ndarray) -> np.ndarray:
+        """Conservative minimum clearance of each arc [S, T, 3] -> [S], continuous in time."""
+        return field.clearance(trajectories[..., :2]).min(axis=-1) - self.half_step
+
+    def safe_threshold(self, field: LocalField, pose: np.ndarray) -> float:
+        """Clearance an arc must keep: the robot radius, or, if the robot is already closer than
+        that (pushed, or a teammate drove up), no closer than it is now, so it can back out."""
+        now = float(field.clearance(pose[None, :2])[0])
+        return min(self.radius, now)
+
+    def is_safe(self, field: LocalField, pose: np.ndarray, v: float, w: float) -> bool:
+        """Whether holding (v, w) for the horizon keeps the clearance; used for recoveries."""
+        traj = rollout(np.asarray(pose, float), np.array([v]), np.array([w]), self.times)
+        return bool(self.arc_clearance(field, traj)[0] >= self.safe_threshold(field, pose))
+
+    # ------------------------------------------------------------------ the planner
+
+    def plan(
+        self,
+        *,
+        pose: np.ndarray,
+        velocity: tuple[float, float],
+        path_xy: np.ndarray,
+        field: LocalField,
+        final_goal: bool = True,
+    ) -> DWAResult:
+        """Best (v, w) for this tick. ``path_xy`` is the remaining global path; ``final_goal``
+        says its last point is the goal (the robot must be able to stop there)."""
+        cfg = self.cfg
+        pose = np.asarray(pose, dtype=float)
+        v0, w0 = velocity
+        v_lo, v_hi, w_lo, w_hi = self.dynamic_window(v0, w0)
+        path_xy = np.asarray(path_xy, dtype=float).reshape(-1, 2)
+        reach = self.v_max * cfg.sim_time_s
+        look = lookahead_point(path_xy, pose[:2], max(cfg.lookahead_m, reach))
+        threshold = self.safe_threshold(field, pose)
+
+        # Far off the path's direction: turn on the spot (slowly), with hysteresis
+        err = float(wrap_angle(math.atan2(look[1] - pose[1], look[0] - pose[0]) - pose[2]))
+        dist_to_look = float(np.hypot(*(look - pose[:2])))
+        if dist_to_look > cfg.goal_tolerance_m:
+            if abs(err) > cfg.rotate_in_place_rad:
+                self._rotating = True
+            elif abs(err) < 0.5 * cfg.rotate_in_place_rad:
+                self._rotating = False
+        else:
+            self._rotating = False
+        if self._rotating:
+            v = float(np.clip(0.0, v_lo, v_hi))
+            w = float(np.clip(math.copysign(cfg.rotate_speed_rps, err), w_lo, w_hi))
+            traj = rollout(pose, np.array([v]), np.array([w]), self.times)
+            clear = float(self.arc_clearance(field, traj)[0])
+            if clear >= threshold:
+                return DWAResult(v, w, "rotate", traj[0], clear, 1, 1)
+
+        # Sample the dynamic window (always including standing still and the current command)
+        if final_goal:
+            d_goal = float(np.hypot(*(path_xy[-1] - pose[:2])))
+            v_stop = 0.8 * math.sqrt(2.0 * self.limits.max_accel_mps2 * d_goal)
+            v_hi = max(v_lo, min(v_hi, v_stop))
+        vs = np.unique(
+            np.r_[np.linspace(v_lo, v_hi, cfg.v_samples), np.clip([0.0, v0], v_lo, v_hi)]
+        )
+        ws = np.unique(
+            np.r_[np.linspace(w_lo, w_hi, cfg.w_samples), np.clip([0.0, w0], w_lo, w_hi)]
+        )
+        vv, ww = (a.ravel() for a in np.meshgrid(vs, ws, indexing="ij"))
+
+        # Forward-simulate and reject arcs that come too close
+        traj = rollout(pose, vv, ww, self.times)
+        clear = self.arc_clearance(field, traj)
+        ok = clear >= threshold
+        n_ok = int(ok.sum())
+        if n_ok == 0:
+            v = float(np.clip(0.0, v_lo, v_hi))
+            w = float(np.clip(0.0, w_lo, w_hi))
+            return DWAResult(v, w, "stop", None, float(clear.max()), len(vv), 0)
+
+        # Score the survivors
+        end = traj[ok, -1]
+        near = path_xy[: max(2, _index_of(path_xy, look) + 1)]
+        path_d = np.linalg.norm(end[:, None, :2] - near[None], axis=-1).min(axis=1)
+        goal_d = np.linalg.norm(end[:, :2] - look, axis=1)
+        heading = np.abs(
+            wrap_angle(np.arctan2(look[1] - end[:, 1], look[0] - end[:, 0]) - end[:, 2])
+        )
+        heading = np.where(goal_d < cfg.goal_tolerance_m, 0.0, heading)
+        score = (
+            cfg.path_weight * path_d
+            + cfg.goal_weight * goal_d
+            + cfg.heading_weight * heading
+            - cfg.clearance_weight * np.minimum(clear[ok], cfg.clearance_cap_m)
+            - cfg.speed_weight * vv[ok]
+        )
+        best = int(np.argmin(score))
+        idx = np.nonzero(ok)[0][best]
+        return DWAResult(
+            float(vv[idx]), float(ww[idx]), "dwa", traj[idx], float(clear[idx]), len(vv), n_ok
+        )
+
+
+def _index_of(path_xy: np.ndarray, point: np.ndarray) -> int:
+    return int(np.argmin(np.linalg.norm(path_xy - point, axis=1)))
+
+
+LOCAL_PLANNERS: dict[str, type[DWAPlanner]] = {"dwa": DWAPlanner}

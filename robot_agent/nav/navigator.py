@@ -1,0 +1,422 @@
+"""The goal state machine: move_base's job, as a pure object stepped once per control tick.
+
+::
+
+    set_goal ─► PLANNING ──path──► DRIVING ──at goal──► (align yaw) ─► HOLDING ──hold_s──► DONE
+                  ▲   │ no path for      │ stuck / path blocked
+                  │   ▼ planner_patience ▼
+                  └── RECOVERING ◄───────┘   (max_recoveries failed in a row ─► DONE, unreachable)
+
+A goal ends exactly once, with an outcome: ``reached``, ``unreachable``, ``aborted`` (``cancel``)
+or ``preempted`` (a new ``set_goal`` while one is running). The result is handed back by the next
+``step`` (and ``cancel`` returns it at once) with the time taken and the distance driven, which
+is what the exploration metrics and an external policy need.
+
+The navigator owns no clock and no I/O: ``step(now, ...)`` gets sim time, the pose and velocity
+from SLAM/odometry, the occupancy grid, lidar obstacle points and teammates' positions, and
+returns the velocity command.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from enum import Enum
+from typing import NamedTuple
+
+import numpy as np
+
+from robot_agent.nav.astar import GLOBAL_PLANNERS, PlanResult
+from robot_agent.nav.config import NavConfig, RobotLimits
+from robot_agent.nav.costmap import LETHAL, build_costmap
+from robot_agent.nav.dwa import LOCAL_PLANNERS, LocalField
+from robot_agent.nav.recovery import RecoveryBehaviour, RecoveryManager, StuckDetector
+from usar_swarm.geometry import wrap_angle
+
+
+class NavState(str, Enum):
+    IDLE = "idle"
+    PLANNING = "planning"
+    DRIVING = "driving"
+    RECOVERING = "recovering"
+    HOLDING = "holding"
+    DONE = "done"
+
+
+class Outcome(str, Enum):
+    REACHED = "reached"
+    UNREACHABLE = "unreachable"
+    ABORTED = "aborted"
+    PREEMPTED = "preempted"
+
+
+class NavGrid(NamedTuple):
+    """The occupancy grid as the navigator needs it (row = y index, col = x index).
+
+    ``version``: bump it when the grid changes; with the same version the costmap of the last
+    tick is reused (None rebuilds every tick).
+    """
+
+    state: np.ndarray  # int8: -1 unknown, 0 free, 1 occupied
+    traversable: np.ndarray  # bool
+    origin: tuple[float, float]  # (x, y) of cell (0, 0)'s corner
+    resolution: float
+    version: int | None = None
+
+
+@dataclass(frozen=True)
+class GoalResult:
+    goal_id: int
+    goal: tuple[float, float, float | None]
+    outcome: Outcome
+    time_s: float  # from set_goal to the outcome, hold included
+    distance_m: float  # driven while the goal was active
+    recoveries: int
+    message: str = ""
+
+
+@dataclass(frozen=True)
+class NavStatus:
+    state: NavState
+    goal_id: int | None
+    results: tuple[GoalResult, ...] = ()  # goals that ended since the last step, oldest first
+    mode: str = ""  # what produced the command: dwa, rotate, stop, align, hold, <recovery>
+    path_xy: np.ndarray | None = None
+
+    @property
+    def result(self) -> GoalResult | None:
+        return self.results[-1] if self.results else None
+
+    @property
+    def outcome(self) -> Outcome | None:
+        return self.results[-1].outcome if self.results else None
+
+
+@dataclass
+class _Goal:
+    goal_id: int
+    x: float
+    y: float
+    yaw: float | None
+    hold_s: float
+    t_start: float | None
+    distance: float = 0.0
+    plan: PlanResult | None = None
+    path_index: int = 0
+    last_plan_t: float = -math.inf
+    no_plan_since: float | None = None
+    arrived: bool = False
+    hold_start: float | None = None
+    recovery: RecoveryBehaviour | None = None
+    recoveries: int = 0
+
+
+class Navigator:
+    """move_base-style navigation: costmap, A* global path, DWA control, recovery, outcomes."""
+
+    def __init__(self, cfg: NavConfig, limits: RobotLimits) -> None:
+        self.cfg = cfg
+        self.limits = limits
+        self.planner = GLOBAL_PLANNERS[cfg.global_planner](
+            lethal_threshold=cfg.lethal_threshold,
+            cost_weight=cfg.cost_weight,
+            heuristic_weight=cfg.heuristic_weight,
+            snap_radius_m=cfg.snap_radius_m,
+        )
+        self.local = LOCAL_PLANNERS[cfg.local_planner](cfg, limits)
+        self.stuck = StuckDetector(window_s=cfg.stuck_time_s, progress_m=cfg.stuck_progress_m)
+        self.recovery = RecoveryManager(cfg)
+        self.robot_radius = limits.radius_m + cfg.footprint_padding_m
+        self._goal: _Goal | None = None
+        self._pending: list[GoalResult] = []
+        self._next_id = 1
+        self._now: float | None = None
+        self._last_xy: np.ndarray | None = None
+        self._cost: np.ndarray | None = None
+        self._cost_key: tuple[int, int | None] | None = None
+        self._state = NavState.IDLE
+
+    # ------------------------------------------------------------------ goal API
+
+    @property
+    def active(self) -> bool:
+        return self._goal is not None
+
+    @property
+    def costmap(self) -> np.ndarray | None:
+        """The costmap of the last tick (for pictures and debugging)."""
+        return self._cost
+
+    def set_goal(
+        self,
+        x: float,
+        y: float,
+        yaw: float | None = None,
+        *,
+        hold_s: float | None = None,
+        now: float | None = None,
+    ) -> int:
+        """Start a new goal (a running one ends ``preempted``); returns the new goal's id."""
+        if self._goal is not None:
+            self._finish(Outcome.PREEMPTED, now, "replaced by a new goal")
+        t0 = now if now is not None else self._now
+        hold = self.cfg.hold_s_default if hold_s is None else hold_s
+        self._goal = _Goal(self._next_id, float(x), float(y), yaw, float(hold), t0)
+        self._next_id += 1
+        self._state = NavState.PLANNING
+        self.recovery.reset()
+        self.local.reset()
+        if self._last_xy is not None and t0 is not None:
+            self.stuck.reset(t0, self._last_xy)
+        return self._goal.goal_id
+
+    def cancel(self, *, now: float | None = None) -> GoalResult | None:
+        """Stop pursuing the current goal (outcome ``aborted``); None when there was none."""
+        if self._goal is None:
+            return None
+        return self._finish(Outcome.ABORTED, now, "cancelled")
+
+    # ------------------------------------------------------------------ the tick
+
+    def step(
+        self,
+        now: float,
+        pose: tuple[float, float, float] | np.ndarray,
+        velocity: tuple[float, float],
+        grid: NavGrid | tuple,
+        scan_xy: np.ndarray | None = None,
+        teammates_xy: np.ndarray | list | None = None,
+    ) -> tuple[float, float, NavStatus]:
+        """One control tick: returns (v, w) to command and the navigation status."""
+        pose = np.asarray(pose, dtype=float)
+        grid = grid if isinstance(grid, NavGrid) else NavGrid(*grid)
+        xy = pose[:2]
+
+        # Odometry bookkeeping
+        goal = self._goal
+        if goal is not None:
+            if goal.t_start is None:
+                goal.t_start = now
+                self.stuck.reset(now, xy)
+            if self._last_xy is not None:
+                goal.distance += float(np.hypot(*(xy - self._last_xy)))
+        self._now, self._last_xy = now, xy.copy()
+        if goal is None:
+            return self._emit(*self._brake(velocity), mode="stop")
+
+        # Costmap (reused while the grid version is unchanged) and local obstacle field
+        cost = self._costmap(grid)
+        field = self.local.local_field(
+            xy,
+            scan_xy=scan_xy,
+            teammates_xy=teammates_xy,
+            lethal=cost == LETHAL,
+            origin=grid.origin,
+            resolution=grid.resolution,
+        )
+
+        # At the goal: align the heading if asked, hold, then report reached
+        if goal.arrived or self._at_goal(goal, xy):
+            return self._arrive(goal, now, pose, velocity)
+
+        # A recovery behaviour owns the wheels until it ends
+        if goal.recovery is not None:
+            return self._recover(goal, now, pose, velocity, field)
+
+        # Stuck while driving: next recovery, or give up
+        self.recovery.note_position(xy)
+        if self._state == NavState.DRIVING and self.stuck.update(now, xy):
+            return self._start_recovery(goal, now, pose, velocity, "stuck")
+
+        # Global plan: periodically, when missing, or when the path ahead became lethal
+        if (
+            goal.plan is None
+            or now - goal.last_plan_t >= self.cfg.replan_period_s
+            or self._path_blocked(goal, cost, xy)
+        ):
+            self._replan(goal, now, cost, grid, xy)
+        if goal.plan is None:
+            if goal.no_plan_since is not None and (
+                now - goal.no_plan_since >= self.cfg.planner_patience_s
+            ):
+                return self._start_recovery(goal, now, pose, velocity, "no path")
+            self._state = NavState.PLANNING
+            return self._emit(*self._brake(velocity), mode="stop")
+
+        # Local control along the remaining path
+        if self._state != NavState.DRIVING:
+            self.stuck.reset(now, xy)
+            self._state = NavState.DRIVING
+        path = goal.plan.xy
+        goal.path_index = self._advance(path, goal.path_index, xy, grid.resolution)
+        res = self.local.plan(
+            pose=pose, velocity=velocity, path_xy=path[goal.path_index :], field=field
+        )
+        return self._emit(res.v, res.w, mode=res.mode, path=path)
+
+    # ------------------------------------------------------------------ pieces of the tick
+
+    def _costmap(self, grid: NavGrid) -> np.ndarray:
+        key = (id(grid.state), grid.version)
+        if self._cost is None or grid.version is None or key != self._cost_key:
+            self._cost = build_costmap(
+                grid.state,
+                grid.traversable,
+                resolution=grid.resolution,
+                robot_radius=self.robot_radius,
+                inflation_radius=self.cfg.inflation_radius_m,
+                cost_scaling=self.cfg.cost_scaling_factor,
+                unknown_cost=self.cfg.unknown_cost if self.cfg.allow_unknown else None,
+            )
+            self._cost_key = key
+        return self._cost
+
+    def _target_xy(self, goal: _Goal) -> np.ndarray:
+        """Where the robot must get to: the goal, or its snapped stand-in when the goal itself
+        lies in an obstacle's inflation."""
+        if goal.plan is not None and goal.plan.goal_snapped:
+            return goal.plan.goal_xy
+        return np.array([goal.x, goal.y])
+
+    def _at_goal(self, goal: _Goal, xy: np.ndarray) -> bool:
+        return float(np.hypot(*(xy - self._target_xy(goal)))) <= self.cfg.goal_tolerance_m
+
+    def _arrive(
+        self, goal: _Goal, now: float, pose: np.ndarray, velocity: tuple[float, float]
+    ) -> tuple[float, float, NavStatus]:
+        goal.arrived = True
+        if goal.yaw is not None and goal.hold_start is None:
+            err = float(wrap_angle(goal.yaw - pose[2]))
+            if abs(err) > self.cfg.yaw_tolerance_rad:
+                self._state = NavState.DRIVING
+                w = float(np.clip(2.0 * err, -self.cfg.rotate_speed_rps, self.cfg.rotate_speed_rps))
+                return self._emit(*self._limit(0.0, w, velocity), mode="align")
+        if goal.hold_start is None:
+            goal.hold_start = now
+        self._state = NavState.HOLDING
+        if now - goal.hold_start >= goal.hold_s:
+            self._finish(Outcome.REACHED, now, "")
+            return self._emit(*self._brake(velocity), mode="stop")
+        return self._emit(*self._brake(velocity), mode="hold")
+
+    def _start_recovery(
+        self, goal: _Goal, now: float, pose: np.ndarray, velocity: tuple[float, float], why: str
+    ) -> tuple[float, float, NavStatus]:
+        behaviour = self.recovery.next(now, pose)
+        if behaviour is None:
+            self._finish(
+                Outcome.UNREACHABLE, now, f"{why}; {self.cfg.max_recoveries} recoveries failed"
+            )
+            return self._emit(*self._brake(velocity), mode="stop")
+        goal.recovery = behaviour
+        goal.recoveries += 1
+        self._state = NavState.RECOVERING
+        return self._emit(*self._brake(velocity), mode=behaviour.name)
+
+    def _recover(
+        self,
+        goal: _Goal,
+        now: float,
+        pose: np.ndarray,
+        velocity: tuple[float, float],
+        field: LocalField,
+    ) -> tuple[float, float, NavStatus]:
+        behaviour = goal.recovery
+        assert behaviour is not None
+        cmd = behaviour.step(now, pose)
+        # A behaviour ends when done, or as soon as its motion would hit something
+        if cmd is not None and not self.local.is_safe(field, pose, *cmd):
+            cmd = None
+        if cmd is None:
+            goal.recovery = None
+            if behaviour.clears_path:
+                goal.plan = None
+            goal.no_plan_since = now
+            self.stuck.reset(now, pose[:2])
+            self.local.reset()
+            self._state = NavState.PLANNING
+            return self._emit(*self._brake(velocity), mode=behaviour.name)
+        return self._emit(*self._limit(*cmd, velocity), mode=behaviour.name)
+
+    def _replan(
+        self, goal: _Goal, now: float, cost: np.ndarray, grid: NavGrid, xy: np.ndarray
+    ) -> None:
+        plan = self.planner.plan(
+            cost,
+            origin=grid.origin,
+            resolution=grid.resolution,
+            start_xy=(float(xy[0]), float(xy[1])),
+            goal_xy=(goal.x, goal.y),
+        )
+        goal.last_plan_t = now
+        if plan is not None:
+            goal.plan, goal.path_index, goal.no_plan_since = plan, 0, None
+            return
+        # Keep a still-valid old path; otherwise start the patience clock
+        if goal.plan is not None and not self._path_blocked(goal, cost, xy):
+            return
+        goal.plan = None
+        if goal.no_plan_since is None:
+            goal.no_plan_since = now
+
+    def _path_blocked(self, goal: _Goal, cost: np.ndarray, xy: np.ndarray) -> bool:
+        """A cell of the path ahead (past the robot's own footprint) became lethal."""
+        if goal.plan is None:
+            return False
+        cells = goal.plan.cells[goal.path_index :]
+        ahead = np.linalg.norm(goal.plan.xy[goal.path_index :] - xy, axis=1)
+        check = (ahead > self.robot_radius) & (ahead <= self.cfg.blocked_check_m)
+        return bool((cost[cells[check, 0], cells[check, 1]] >= self.cfg.lethal_threshold).any())
+
+    def _advance(self, path: np.ndarray, index: int, xy: np.ndarray, resolution: float) -> int:
+        """Index of the path point nearest the robot, searching only a little ahead so that a
+        path that doubles back does not make the robot skip its middle."""
+        window = int(math.ceil(3.0 / resolution)) + 2
+        seg = path[index : index + window]
+        return index + int(np.argmin(np.linalg.norm(seg - xy, axis=1)))
+
+    # ------------------------------------------------------------------ outputs
+
+    def _limit(self, v: float, w: float, velocity: tuple[float, float]) -> tuple[float, float]:
+        """Clip a command to what the robot can reach within one control period."""
+        dt = self.cfg.control_dt_s
+        dv, dw = self.limits.max_accel_mps2 * dt, self.limits.max_yaw_accel_rps2 * dt
+        v = float(np.clip(v, velocity[0] - dv, velocity[0] + dv))
+        w = float(np.clip(w, velocity[1] - dw, velocity[1] + dw))
+        vmax, wmax = self.local.v_max, self.limits.max_yaw_rate_rps
+        return float(np.clip(v, -vmax, vmax)), float(np.clip(w, -wmax, wmax))
+
+    def _brake(self, velocity: tuple[float, float]) -> tuple[float, float]:
+        return self._limit(0.0, 0.0, velocity)
+
+    def _finish(self, outcome: Outcome, now: float | None, message: str) -> GoalResult:
+        goal = self._goal
+        assert goal is not None
+        t_end = now if now is not None else self._now
+        t0 = goal.t_start if goal.t_start is not None else t_end
+        elapsed = 0.0 if t_end is None or t0 is None else max(0.0, t_end - t0)
+        result = GoalResult(
+            goal_id=goal.goal_id,
+            goal=(goal.x, goal.y, goal.yaw),
+            outcome=outcome,
+            time_s=elapsed,
+            distance_m=goal.distance,
+            recoveries=goal.recoveries,
+            message=message,
+        )
+        self._pending.append(result)
+        self._goal = None
+        self._state = NavState.DONE if outcome != Outcome.PREEMPTED else self._state
+        return result
+
+    def _emit(
+        self, v: float, w: float, *, mode: str, path: np.ndarray | None = None
+    ) -> tuple[float, float, NavStatus]:
+        results, self._pending = tuple(self._pending), []
+        state = (
+            self._state
+            if self._goal is not None
+            else (NavState.DONE if results or self._state == NavState.DONE else NavState.IDLE)
+        )
+        goal_id = self._goal.goal_id if self._goal is not None else None
+        return v, w, NavStatus(state, goal_id, results, mode, path)

@@ -1,0 +1,72 @@
+"""Can this scan constrain a planar pose? Point-to-plane information of the ICP points.
+
+Point-to-point ICP (KISS-ICP) cannot tell: its translation Hessian is ``N * I`` whatever the
+scene, so a robot in a corridor slides along it without any warning. The point-to-plane
+Hessian can (Zhang, Kaess and Singh, "On degeneracy of optimization-based state estimation
+problems", ICRA 2016): a point on a surface with normal ``n`` constrains motion only along
+``n``. We sum ``J^T J`` with ``J = [n_x, n_y, (p x n)_z]`` over the ICP points in the base
+frame, i.e. the information about (x, y, yaw) of a ground robot; its smallest eigenvalue is
+about 0 in a straight corridor (x free) or on an empty plane (x, y and yaw free).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+
+@dataclass(frozen=True)
+class PlanarInformation:
+    """Mean point-to-plane information about (x, y, yaw), rotation lever in metres."""
+
+    matrix: np.ndarray
+    min_eigenvalue: float
+    weakest_direction: np.ndarray
+    n_planar: int
+
+
+def estimate_normals(
+    queries: np.ndarray, cloud: np.ndarray, *, k: int, max_planarity: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Unit normals at ``queries`` from their ``k`` nearest ``cloud`` points.
+
+    Returns (normals [M, 3], planar mask [M]); a point is planar when the smallest covariance
+    eigenvalue of its neighbourhood is below ``max_planarity`` of their sum.
+    """
+    m = queries.shape[0]
+    if m == 0 or cloud.shape[0] < k:
+        return np.zeros((m, 3)), np.zeros(m, dtype=bool)
+    _, idx = cKDTree(cloud).query(queries, k=k)
+    nb = cloud[idx]  # [M, k, 3]
+    centred = nb - nb.mean(axis=1, keepdims=True)
+    cov = np.einsum("mki,mkj->mij", centred, centred) / k
+    evals, evecs = np.linalg.eigh(cov)  # ascending
+    total = evals.sum(axis=1)
+    planar = evals[:, 0] < max_planarity * np.maximum(total, 1e-12)
+    return evecs[:, :, 0], planar & (total > 0.0)
+
+
+def planar_information(
+    points_base: np.ndarray, normals_base: np.ndarray, planar: np.ndarray
+) -> PlanarInformation:
+    """Mean (over all ICP points, so sparse structure counts for little) 3x3 information."""
+    n = max(points_base.shape[0], 1)
+    p, nrm = points_base[planar], normals_base[planar]
+    jac = np.stack([nrm[:, 0], nrm[:, 1], p[:, 0] * nrm[:, 1] - p[:, 1] * nrm[:, 0]], axis=1)
+    info = jac.T @ jac / n
+    evals, evecs = np.linalg.eigh(info)
+    return PlanarInformation(
+        matrix=info,
+        min_eigenvalue=float(evals[0]),
+        weakest_direction=evecs[:, 0],
+        n_planar=int(planar.sum()),
+    )
+
+
+def describe_direction(direction: np.ndarray) -> str:
+    """'x', 'y', 'yaw' or a mix, for a readable fallback reason."""
+    names = np.array(["x", "y", "yaw"])
+    share = np.abs(direction) ** 2
+    return "+".join(names[share > 0.2][np.argsort(-share[share > 0.2])])

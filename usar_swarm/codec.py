@@ -1,0 +1,143 @@
+"""One codec for every message: msgpack maps with a type tag and a schema version.
+
+A message is a dataclass registered with :func:`message`. On the wire it is the msgpack map
+``{"_t": <type>, "_v": <schema version>, <field>: <value>, ...}``; numpy arrays travel as
+``{"nd": [dtype, shape, raw bytes]}`` so that decoding is a zero-copy ``np.frombuffer``.
+
+:func:`decode` never raises on bad input: it returns ``None`` and counts the reason in a
+:class:`DropCounter`, because a malformed network message must be dropped, never crash a process.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections import Counter
+from typing import Any, TypeVar
+
+import msgpack
+import numpy as np
+
+SCHEMA_VERSION = 1
+
+_REGISTRY: dict[str, type] = {}
+T = TypeVar("T")
+
+
+def message(name: str):
+    """Register a dataclass as a wire message under ``name``."""
+
+    def wrap(cls: type[T]) -> type[T]:
+        if name in _REGISTRY:
+            raise ValueError(f"message type {name!r} registered twice")
+        cls = dataclasses.dataclass(cls)
+        cls._wire_name = name  # type: ignore[attr-defined]
+        cls._wire_fields = tuple(f.name for f in dataclasses.fields(cls))  # type: ignore[attr-defined]
+        _REGISTRY[name] = cls
+        return cls
+
+    return wrap
+
+
+def _default(obj: Any) -> Any:
+    if isinstance(obj, np.ndarray):
+        arr = np.ascontiguousarray(obj)
+        return {"nd": [arr.dtype.str, list(arr.shape), memoryview(arr).cast("B")]}
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if dataclasses.is_dataclass(obj) and hasattr(obj, "_wire_name"):
+        return _to_map(obj)
+    raise TypeError(f"cannot encode {type(obj).__name__}")
+
+
+def _object_hook(obj: dict[str, Any]) -> Any:
+    nd = obj.get("nd") if len(obj) == 1 else None
+    if nd is not None:
+        dtype, shape, raw = nd
+        return np.frombuffer(raw, dtype=np.dtype(dtype)).reshape(shape)
+    return obj
+
+
+def _to_map(msg: Any) -> dict[str, Any]:
+    out: dict[str, Any] = {"_t": msg._wire_name, "_v": SCHEMA_VERSION}
+    for name in msg._wire_fields:
+        out[name] = getattr(msg, name)
+    return out
+
+
+def encode(msg: Any) -> bytes:
+    """Serialize a registered message."""
+    return msgpack.packb(_to_map(msg), default=_default, use_bin_type=True)
+
+
+class DecodeError(ValueError):
+    pass
+
+
+class DropCounter:
+    """Counts dropped messages by reason (``malformed``, ``version``, ``type``)."""
+
+    def __init__(self) -> None:
+        self.counts: Counter[str] = Counter()
+
+    def add(self, reason: str) -> None:
+        self.counts[reason] += 1
+
+    @property
+    def total(self) -> int:
+        return sum(self.counts.values())
+
+    def as_dict(self) -> dict[str, int]:
+        return dict(self.counts)
+
+
+def decode_strict(data: bytes | memoryview, expected: type[T] | None = None) -> T:
+    """Decode or raise :class:`DecodeError` with a reason as its first argument."""
+    try:
+        obj = msgpack.unpackb(data, object_hook=_object_hook, raw=False, strict_map_key=False)
+    except Exception as exc:  # msgpack raises several unrelated types on garbage
+        raise DecodeError("malformed", str(exc)) from exc
+    if not isinstance(obj, dict) or "_t" not in obj or "_v" not in obj:
+        raise DecodeError("malformed", "not a tagged message")
+    if obj["_v"] != SCHEMA_VERSION:
+        raise DecodeError("version", f"schema {obj['_v']!r}, expected {SCHEMA_VERSION}")
+    cls = _REGISTRY.get(obj["_t"]) if isinstance(obj["_t"], str) else None
+    if cls is None or (expected is not None and cls is not expected):
+        raise DecodeError("type", f"unexpected type {obj['_t']!r}")
+    try:
+        fields = {name: obj[name] for name in cls._wire_fields if name in obj}  # type: ignore[attr-defined]
+        msg = cls(**fields)
+    except TypeError as exc:
+        raise DecodeError("malformed", str(exc)) from exc
+    _check_types(cls, msg)
+    return msg
+
+
+_BASIC = {"float": (float, int), "int": (int,), "str": (str,), "bool": (bool,),
+          "bytes": (bytes,), "np.ndarray": (np.ndarray,), "list": (list,), "dict": (dict,)}
+
+
+def _check_types(cls: type, msg: Any) -> None:
+    """Reject fields whose wire value has the wrong basic type (a float sent as a string)."""
+    for f in dataclasses.fields(cls):
+        ann = f.type if isinstance(f.type, str) else getattr(f.type, "__name__", "")
+        base = ann.split("[", 1)[0].split(" | ")[0]
+        allowed = _BASIC.get(base)
+        value = getattr(msg, f.name)
+        if allowed is None or (value is None and "None" in ann):
+            continue
+        if isinstance(value, bool) and base in ("float", "int"):
+            raise DecodeError("malformed", f"{f.name}: bool where {base} expected")
+        if not isinstance(value, allowed):
+            raise DecodeError("malformed", f"{f.name}: {type(value).__name__} where {base} expected")
+
+
+def decode(
+    data: bytes | memoryview, expected: type[T] | None = None, drops: DropCounter | None = None
+) -> T | None:
+    """Decode a message, or count the reason in ``drops`` and return ``None``."""
+    try:
+        return decode_strict(data, expected)
+    except DecodeError as exc:
+        if drops is not None:
+            drops.add(exc.args[0])
+        return None

@@ -1,0 +1,125 @@
+"""Wire messages. Each is a dataclass with a stable type tag; see docs/protocol.md."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from usar_swarm.codec import message
+
+
+@message("clock")
+class Clock:
+    """Published by the world once per control tick, after that tick's sensor data."""
+
+    stamp: float
+    tick: int
+    control_dt: float
+    mode: str
+    running: bool
+    scan_seq: dict
+
+
+@message("scan")
+class Scan:
+    """One VLP-16 sweep as an organized cloud: ranges[ring, column] in metres, 0 = no return.
+
+    Column ``c`` was fired at ``stamp + col_time[c]`` along azimuth ``azimuth[c]``; ring ``r``
+    points at ``elevation[r]``. ``mount`` is the sensor pose in the base frame
+    (x, y, z, roll, pitch, yaw), the robot's static transform.
+    """
+
+    robot: str
+    stamp: float
+    seq: int
+    ranges: np.ndarray
+    elevation: np.ndarray
+    azimuth: np.ndarray
+    col_time: np.ndarray
+    mount: list
+    max_range: float
+
+
+@message("odom")
+class Odom:
+    """Wheel odometry in the robot's odom frame (starts at 0, 0, 0)."""
+
+    robot: str
+    stamp: float
+    seq: int
+    x: float
+    y: float
+    yaw: float
+    v: float
+    w: float
+
+
+@message("imu")
+class Imu:
+    robot: str
+    stamp: float
+    seq: int
+    gyro: np.ndarray
+    accel: np.ndarray
+
+
+@message("image")
+class Image:
+    """ZED2 stereo pair, RGB uint8 [H, W, 3]; depth float32 [H, W] metres when enabled."""
+
+    robot: str
+    stamp: float
+    seq: int
+    left: np.ndarray
+    right: np.ndarray
+    depth: np.ndarray | None
+    hfov_deg: float
+    baseline_m: float
+
+
+@message("cmd_vel")
+class CmdVel:
+    """Velocity command. In lockstep mode ``tick`` answers that control tick."""
+
+    robot: str
+    stamp: float
+    tick: int
+    v: float
+    w: float
+
+
+@message("status")
+class Status:
+    robot: str
+    stamp: float
+    state: str
+    detail: dict
+
+
+@message("truth_poses")
+class TruthPoses:
+    """Ground truth for metrics and viewers only; agents never subscribe to it."""
+
+    stamp: float
+    names: list
+    poses: np.ndarray
+
+
+@message("ctl")
+class Control:
+    """A control request to the world: ``stop`` (end the run) or ``pause``/``resume``."""
+
+    command: str
+    args: dict
+
+
+@message("world_stats")
+class WorldStats:
+    """1 Hz progress of a world: for the launcher's progress bar and for tests."""
+
+    stamp: float
+    wall_s: float
+    rtf: float
+    state: str
+    alive: list
+    expected: list
+    duration_s: float

@@ -1,0 +1,1 @@
+"""Metrics computed against ground truth: coverage, and later ATE and map accuracy."""

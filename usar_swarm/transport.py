@@ -1,0 +1,65 @@
+"""Opening Zenoh sessions the same way in every process.
+
+Multicast scouting is always off (these machines have no multicast, and a stray peer on the
+LAN must not join a run): peers find each other through the router they connect to, which
+gossips their addresses so that agents then talk directly.
+"""
+
+from __future__ import annotations
+
+import json
+import socket
+from dataclasses import dataclass, field
+
+import zenoh
+
+
+@dataclass
+class ZenohOptions:
+    mode: str = "peer"
+    connect: list[str] = field(default_factory=list)
+    listen: list[str] = field(default_factory=list)
+    config_file: str | None = None
+
+
+def free_port(host: str = "127.0.0.1") -> int:
+    """A TCP port free right now (the OS picks it)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind((host, 0))
+        return int(s.getsockname()[1])
+
+
+def resolve_endpoints(endpoints: list[str]) -> list[str]:
+    """Replace port 0 in ``tcp/host:0`` endpoints with a free port."""
+    out = []
+    for ep in endpoints:
+        proto, _, addr = ep.partition("/")
+        host, _, port = addr.rpartition(":")
+        if port == "0" and proto in ("tcp", "udp"):
+            ep = f"{proto}/{host}:{free_port(host)}"
+        out.append(ep)
+    return out
+
+
+def open_session(opts: ZenohOptions) -> zenoh.Session:
+    conf = zenoh.Config.from_file(opts.config_file) if opts.config_file else zenoh.Config()
+    conf.insert_json5("mode", json.dumps(opts.mode))
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    if opts.connect:
+        conf.insert_json5("connect/endpoints", json.dumps(opts.connect))
+    listen = opts.listen or (["tcp/127.0.0.1:0"] if opts.mode == "peer" else [])
+    if listen:
+        conf.insert_json5("listen/endpoints", json.dumps(listen))
+    return zenoh.open(conf)
+
+
+def lossy(session: zenoh.Session, key: str) -> zenoh.Publisher:
+    """A publisher for sensor-like streams: drop rather than block when congested."""
+    return session.declare_publisher(key, congestion_control=zenoh.CongestionControl.DROP)
+
+
+def reliable(session: zenoh.Session, key: str) -> zenoh.Publisher:
+    """A publisher that blocks when congested (lockstep data, control, commands)."""
+    return session.declare_publisher(
+        key, congestion_control=zenoh.CongestionControl.BLOCK, reliability=zenoh.Reliability.RELIABLE
+    )

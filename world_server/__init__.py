@@ -1,0 +1,1 @@
+"""World server: PyBullet physics, sensors, ground truth and the comm link model."""

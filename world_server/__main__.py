@@ -1,0 +1,45 @@
+"""``python -m world_server --config CONFIG --run-dir DIR``: run one world."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from usar_swarm.config import ConfigError, load_config
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="python -m world_server",
+        description="Run one world: PyBullet physics, sensors, clock; a Zenoh router.",
+        epilog="example: python -m world_server --config configs/demo.yaml --run-dir runs/x "
+        "--listen tcp/127.0.0.1:7447",
+    )
+    parser.add_argument("--config", type=Path, required=True)
+    parser.add_argument("--run-dir", type=Path, required=True)
+    parser.add_argument("--listen", action="append", default=None,
+                        help="router endpoint (repeatable); overrides zenoh.listen")
+    parser.add_argument("--connect", action="append", default=None,
+                        help="another router to join (repeatable)")
+    args = parser.parse_args(argv)
+    overrides = {}
+    if args.listen:
+        overrides["zenoh.listen"] = args.listen
+    if args.connect:
+        overrides["zenoh.connect"] = args.connect
+    try:
+        config = load_config(args.config, overrides=overrides)
+    except ConfigError as exc:
+        print(f"config error\n{exc}", file=sys.stderr)
+        return 2
+    from usar_swarm.transport import resolve_endpoints
+    from world_server.server import main as run_world
+
+    config.zenoh.listen = resolve_endpoints(config.zenoh.listen)
+    print(f"world {config.run.world_name}: router on {', '.join(config.zenoh.listen)}", flush=True)
+    return run_world(config, run_dir=args.run_dir)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

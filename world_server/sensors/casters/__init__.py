@@ -1,0 +1,21 @@
+"""Ray-casting backends, by the name ``LidarConfig.backend`` gives them.
+
+``bullet`` is PyBullet's ``rayTestBatch`` (the reference); ``embree`` mirrors the scene into
+Embree 4 and is about 20 times faster. ``make_caster(name, client_id, robots=...)`` builds one.
+"""
+
+from .base import CASTERS, RayCaster, make_caster, register_caster
+from .bullet import BulletCaster
+from .bullet_scene import Heightfield, LinkTriangles
+from .embree import EmbreeCaster
+
+__all__ = [
+    "CASTERS",
+    "BulletCaster",
+    "EmbreeCaster",
+    "Heightfield",
+    "LinkTriangles",
+    "RayCaster",
+    "make_caster",
+    "register_caster",
+]

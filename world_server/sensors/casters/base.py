@@ -1,0 +1,73 @@
+"""The ray-caster interface the lidar (and the comm model's line-of-sight test) cast through.
+
+A caster answers "how far along each ray is the first surface" for one PyBullet client. Backends
+differ in speed, not in meaning: ``rayTestBatch`` is the reference, any faster backend is checked
+against it (tests/unit/test_lidar.py). A robot's own body never returns to its own sensor.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable
+from typing import ClassVar, Protocol, runtime_checkable
+
+import numpy as np
+
+from .bullet_scene import HasBodyId
+
+
+@runtime_checkable
+class RayCaster(Protocol):
+    name: ClassVar[str]
+
+    def sync(self, client_id: int, *, robots: Iterable[int | HasBodyId] | None = None) -> None:
+        """(Re)read the client's bodies. ``robots`` are the bodies a cast may exclude (default:
+        every body that can move); call again after adding or removing bodies."""
+        ...
+
+    def update_dynamic(self) -> None:
+        """Refresh the poses of moving bodies; call once per physics step before casting."""
+        ...
+
+    def cast(
+        self,
+        origins: np.ndarray,
+        directions: np.ndarray,
+        max_range: float,
+        *,
+        exclude_robot: int | None = None,
+    ) -> np.ndarray:
+        """Distances (N,) float64 to the first hit along unit ``directions``; ``inf`` for none
+        within ``max_range``. ``exclude_robot`` (a body id given as a robot to ``sync``) is
+        invisible to these rays."""
+        ...
+
+
+CASTERS: dict[str, type[RayCaster]] = {}
+
+
+def register_caster(name: str) -> Callable[[type], type]:
+    """Class decorator adding a backend under the name ``LidarConfig.backend`` uses."""
+
+    def add(cls: type) -> type:
+        cls.name = name
+        CASTERS[name] = cls
+        return cls
+
+    return add
+
+
+def make_caster(
+    name: str,
+    client_id: int,
+    *,
+    robots: Iterable[int | HasBodyId] | None = None,
+    **options: object,
+) -> RayCaster:
+    """Build the backend ``name`` with its ``options`` and sync it to ``client_id``."""
+    try:
+        cls = CASTERS[name]
+    except KeyError:
+        raise ValueError(f"unknown ray caster {name!r}; known: {sorted(CASTERS)}") from None
+    caster = cls(**options)
+    caster.sync(client_id, robots=robots)
+    return caster

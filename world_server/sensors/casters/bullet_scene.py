@@ -1,0 +1,191 @@
+"""Read a PyBullet client's collision geometry as triangles, for mirroring it into other casters.
+
+Frames, as PyBullet reports them (checked in the tests): ``getCollisionShapeData`` gives each
+shape's frame relative to its link's centre-of-mass (inertial) frame; ``getMeshData`` gives a
+convex mesh's vertices already in that inertial frame, scaled; ``getBasePositionAndOrientation``
+and ``getLinkState(...)[0:2]`` give the inertial frames in the world. So a link's triangles are
+stored once in its inertial frame and posed by that frame.
+
+PyBullet cannot report heightfields or concave triangle meshes built from vertex lists; the world
+that built them passes their data in (``Heightfield``, ``LinkTriangles``).
+"""
+
+from __future__ import annotations
+
+import os
+import warnings
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+import pybullet as p
+
+from . import tessellate
+
+
+class HasBodyId(Protocol):
+    body_id: int
+
+
+@dataclass(frozen=True)
+class Heightfield:
+    """The arguments a ``GEOM_HEIGHTFIELD`` was created with (``heightfieldData`` etc.).
+
+    ``frame_pos``/``frame_orn`` is the shape's frame relative to the link's inertial frame: the
+    identity for a heightfield made the usual way (a mass-0 body with default frames).
+    """
+
+    body: int
+    data: np.ndarray
+    num_rows: int
+    num_cols: int
+    mesh_scale: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    link: int = -1
+    frame_pos: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    frame_orn: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 1.0)
+
+
+@dataclass(frozen=True)
+class LinkTriangles:
+    """Triangles ``(T, 3, 3)`` of one link in its inertial frame, supplied by the caller."""
+
+    body: int
+    link: int
+    triangles: np.ndarray
+
+
+def body_ids(robots: Iterable[int | HasBodyId] | None) -> list[int] | None:
+    """Accept body ids or objects with a ``body_id`` (e.g. the world's ``Robot``)."""
+    if robots is None:
+        return None
+    return [r if isinstance(r, int) else int(r.body_id) for r in robots]
+
+
+def all_bodies(client_id: int) -> list[int]:
+    n = p.getNumBodies(physicsClientId=client_id)
+    return [p.getBodyUniqueId(i, physicsClientId=client_id) for i in range(n)]
+
+
+def link_indices(client_id: int, body: int) -> list[int]:
+    """-1 (the base) followed by every link of the body."""
+    return [-1, *range(p.getNumJoints(body, physicsClientId=client_id))]
+
+
+def is_static(client_id: int, body: int) -> bool:
+    """A body no physics can move: mass 0 for its base and every link."""
+    return all(
+        p.getDynamicsInfo(body, link, physicsClientId=client_id)[0] == 0.0
+        for link in link_indices(client_id, body)
+    )
+
+
+def _rotation(quat: tuple[float, ...]) -> np.ndarray:
+    return np.array(p.getMatrixFromQuaternion(quat)).reshape(3, 3)
+
+
+def _posed(triangles: np.ndarray, pos: tuple[float, ...], orn: tuple[float, ...]) -> np.ndarray:
+    return triangles @ _rotation(orn).T + np.asarray(pos, float)
+
+
+def _mesh_triangles(client_id: int, body: int, link: int, shape_index: int, shape: tuple,
+                    n_shapes: int) -> np.ndarray | None:
+    """Convex mesh hull from ``getMeshData``, else the mesh file through trimesh (concave)."""
+    idx = shape_index if n_shapes > 1 else -1
+    n, verts = p.getMeshData(body, link, collisionShapeIndex=idx, physicsClientId=client_id)
+    if n >= 4:
+        return tessellate.convex_hull_triangles(np.asarray(verts, float))
+    filename = shape[4].decode() if isinstance(shape[4], bytes) else str(shape[4])
+    if not os.path.isfile(filename):
+        return None
+    import trimesh
+
+    mesh = trimesh.load(filename, force="mesh")
+    tris = np.asarray(mesh.triangles, float) * np.asarray(shape[3], float)
+    return _posed(tris, shape[5], shape[6])
+
+
+def link_triangles(
+    client_id: int,
+    body: int,
+    link: int,
+    *,
+    tolerance: float,
+    plane_half_size: float,
+    supplied: Mapping[tuple[int, int], np.ndarray],
+    cylinder_inflation: float = 0.0,
+) -> np.ndarray | None:
+    """All collision triangles of one link in its inertial frame, or None if it has none.
+
+    ``cylinder_inflation`` grows cylinders by that much all round (see ``EmbreeCaster``).
+    """
+    if (body, link) in supplied:
+        return supplied[(body, link)]
+    shapes = p.getCollisionShapeData(body, link, physicsClientId=client_id)
+    parts: list[np.ndarray] = []
+    for k, shape in enumerate(shapes):
+        geom, dims = shape[2], shape[3]
+        # Primitive in its shape frame, then into the link's inertial frame
+        if geom == p.GEOM_BOX:
+            tris = tessellate.box_triangles(np.asarray(dims, float) / 2)
+        elif geom == p.GEOM_CYLINDER:
+            grow = cylinder_inflation
+            tris = tessellate.cylinder_triangles(dims[1] + grow, dims[0] + 2 * grow,
+                                                 tolerance=tolerance)
+        elif geom == p.GEOM_SPHERE:
+            tris = tessellate.sphere_triangles(dims[0], tolerance=tolerance)
+        elif geom == p.GEOM_CAPSULE:
+            tris = tessellate.capsule_triangles(dims[1], dims[0], tolerance=tolerance)
+        elif geom == p.GEOM_PLANE:
+            tris = tessellate.plane_triangles(dims, half_size=plane_half_size)
+        elif geom == p.GEOM_MESH:
+            mesh = _mesh_triangles(client_id, body, link, k, shape, len(shapes))
+            if mesh is None:
+                warnings.warn(f"body {body} link {link}: mesh without readable vertices is "
+                              "not mirrored; pass it as LinkTriangles", stacklevel=3)
+            else:
+                parts.append(mesh)  # already in the inertial frame
+            continue
+        else:
+            warnings.warn(f"body {body} link {link}: collision shape type {geom} is not "
+                          "mirrored", stacklevel=3)
+            continue
+        parts.append(_posed(tris, shape[5], shape[6]))
+    return np.concatenate(parts) if parts else None
+
+
+def heightfield_link_triangles(hf: Heightfield) -> np.ndarray:
+    tris = tessellate.heightfield_triangles(hf.data, hf.num_rows, hf.num_cols, hf.mesh_scale)
+    return _posed(tris, hf.frame_pos, hf.frame_orn)
+
+
+def inertial_poses(client_id: int, body: int, links: list[int]) -> tuple[np.ndarray, np.ndarray]:
+    """World poses of the given links' inertial frames: rotations (L, 3, 3), positions (L, 3)."""
+    rots = np.empty((len(links), 3, 3))
+    pos = np.empty((len(links), 3))
+    moving = [lk for lk in links if lk >= 0]
+    states = (
+        p.getLinkStates(body, moving, computeForwardKinematics=1, physicsClientId=client_id)
+        if moving else []
+    )
+    by_link = dict(zip(moving, states, strict=True))
+    for i, lk in enumerate(links):
+        if lk < 0:
+            xyz, quat = p.getBasePositionAndOrientation(body, physicsClientId=client_id)
+        else:
+            xyz, quat = by_link[lk][0], by_link[lk][1]
+        pos[i] = xyz
+        rots[i] = _rotation(quat)
+    return rots, pos
+
+
+def world_triangles(client_id: int, body: int, link: int, local: np.ndarray) -> np.ndarray:
+    """Pose a link's inertial-frame triangles into the world."""
+    rots, pos = inertial_poses(client_id, body, [link])
+    return local @ rots[0].T + pos[0]
+
+
+def has_extent(client_id: int, body: int, link: int) -> bool:
+    """Whether PyBullet gives the link a non-empty bounding box (so it has some collider)."""
+    lo, hi = p.getAABB(body, link, physicsClientId=client_id)
+    return bool(np.all(np.asarray(hi) - np.asarray(lo) > 1e-6))

@@ -1,0 +1,476 @@
+"""The world server: PyBullet physics, sensors, the sim clock and ground truth for one world.
+
+It runs a Zenoh session in router mode; agents connect to it as peers. Per physics step it
+applies the robots' commands, steps physics, fires the lidar columns due in that step (a
+rolling shutter, as a spinning VLP-16 does) and the other sensors at their own rates. Per
+control tick it publishes the clock; in ``lockstep`` mode the tick completes only when every
+live agent has answered it, so a run is reproducible from its seed.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import signal
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pybullet as p
+import zenoh
+
+from usar_swarm import keys
+from usar_swarm.codec import DropCounter, decode, encode
+from usar_swarm.config import Config, dump_config, robot_model
+from usar_swarm.eventlog import EventLog
+from usar_swarm.messages import (
+    Clock,
+    CmdVel,
+    Control,
+    Image,
+    Imu,
+    Odom,
+    Scan,
+    TruthPoses,
+    WorldStats,
+)
+from usar_swarm.reports import draw_world
+from usar_swarm.transport import ZenohOptions, open_session, reliable
+from world_server.robot import ImuModel, Robot, WheelOdometry
+from world_server.sensors.camera import StereoCamera
+from world_server.sensors.casters import make_caster
+from world_server.sensors.lidar import LidarSweep
+from world_server.world import WorldSpec, build_scene, generate_world, start_poses, truth_grid
+
+
+class Rate:
+    """Fires every ``period`` of sim time, without drift."""
+
+    def __init__(self, hz: float, start: float = 0.0) -> None:
+        self.period = 1.0 / hz
+        self.next = start
+
+    def due(self, t: float) -> bool:
+        if t + 1e-9 >= self.next:
+            self.next += self.period
+            if self.next <= t:  # fell behind (period shorter than the step)
+                self.next = t + self.period
+            return True
+        return False
+
+
+@dataclass
+class RobotSlot:
+    """Everything the world keeps for one robot."""
+
+    name: str
+    robot: Robot
+    lidar: LidarSweep | None
+    odom: WheelOdometry
+    imu: ImuModel
+    camera: StereoCamera | None
+    odom_rate: Rate
+    imu_rate: Rate
+    camera_rate: Rate | None
+    pubs: dict[str, zenoh.Publisher]
+    scan_seq: int = 0
+    odom_seq: int = 0
+    imu_seq: int = 0
+    cam_seq: int = 0
+    distance_m: float = 0.0
+    last_xy: tuple[float, float] | None = None
+    trajectory: list[tuple[float, float, float, float]] = field(default_factory=list)
+    touching: set[int] = field(default_factory=set)
+    collisions: dict[str, int] = field(default_factory=lambda: {"obstacle": 0, "robot": 0})
+    collision_xy: list[tuple[float, float]] = field(default_factory=list)
+    answered_tick: int = -1
+
+
+class WorldServer:
+    def __init__(self, config: Config, *, run_dir: Path, zenoh_opts: ZenohOptions | None = None):
+        self.cfg = config
+        self.run_dir = run_dir
+        self.world = config.run.world_name
+        self.model = robot_model(config)
+        self.events = EventLog(run_dir / "events.jsonl")
+        self.drops = DropCounter()
+        self.stop_reason: str | None = None
+        self._lock = threading.Lock()
+        self._tick_answered = threading.Condition(self._lock)
+        self._pending_cmds: dict[str, CmdVel] = {}
+        self.alive: set[str] = set()
+        self.t = 0.0
+        self.tick = 0
+
+        # Physics
+        self.client = p.connect(p.DIRECT)
+        p.setGravity(0, 0, -9.81, physicsClientId=self.client)
+        p.setPhysicsEngineParameter(
+            fixedTimeStep=config.run.physics_dt_s, physicsClientId=self.client
+        )
+        self.spec = self._world_spec()
+        self.spec.save(run_dir / "world.json")
+        self.scene = build_scene(self.client, self.spec)
+
+        # Robots and sensors
+        self.rng = np.random.default_rng(config.run.seed + 1000)
+        names = config.robots.robot_names()
+        poses = start_poses(config.robots, self.spec, robot_radius_m=self.model.radius_m)
+        self.session = open_session(
+            zenoh_opts or ZenohOptions(mode="router", listen=config.zenoh.listen,
+                                       connect=config.zenoh.connect)
+        )
+        self.slots: dict[str, RobotSlot] = {}
+        for i, (name, (x, y, yaw)) in enumerate(zip(names, poses, strict=True)):
+            self.slots[name] = self._make_slot(i, name, x, y, yaw)
+        self.robot_body = {s.robot.body_id: n for n, s in self.slots.items()}
+        lidar_cfg = config.sensors.lidar
+        self.caster = (
+            make_caster(lidar_cfg.backend, self.client, robots=[s.robot for s in self.slots.values()])
+            if lidar_cfg.enabled else None
+        )
+        for name, slot in self.slots.items():
+            x, y, _, _, _, yaw = slot.robot.pose()
+            self.events.add(0.0, "spawn", robot=name, x=round(x, 3), y=round(y, 3),
+                            yaw=round(yaw, 3))
+
+        # Zenoh entities of the world itself
+        self.pub_clock = reliable(self.session, keys.clock(self.world))
+        self.pub_truth = reliable(self.session, keys.truth(self.world, "poses"))
+        self.pub_stats = self.session.declare_publisher(keys.metrics(self.world))
+        self._config_yaml = dump_config(config).encode()
+        self._subs = [
+            self.session.declare_subscriber(keys.robot_any(self.world, "cmd_vel"), self._on_cmd),
+            self.session.declare_subscriber(keys.ctl(self.world, "*"), self._on_ctl),
+            self.session.liveliness().declare_subscriber(
+                keys.alive_any(self.world), self._on_alive, history=True
+            ),
+        ]
+        self._queryable = self.session.declare_queryable(keys.config(self.world), self._on_query)
+
+    # ------------------------------------------------------------------ setup helpers
+
+    def _world_spec(self) -> WorldSpec:
+        if self.cfg.world.file is not None:
+            return WorldSpec.load(self.cfg.world.file)
+        return generate_world(
+            self.cfg.world, seed=self.cfg.world_seed, robot_radius_m=self.model.radius_m
+        )
+
+    def _make_slot(self, index: int, name: str, x: float, y: float, yaw: float) -> RobotSlot:
+        sensors = self.cfg.sensors
+        from world_server.world import height_at
+
+        robot = Robot.spawn(self.client, self.model, name=name, x=x, y=y, yaw=yaw,
+                            ground_z=height_at(self.spec, x, y))
+        seed = self.cfg.run.seed * 1009 + index
+        lidar = (
+            LidarSweep(sensors.lidar, rng=np.random.default_rng(seed + 1))
+            if sensors.lidar.enabled else None
+        )
+        camera = StereoCamera(sensors.camera, client_id=self.client) if (
+            sensors.camera.enabled and self.model.camera_link) else None
+        pubs = {
+            topic: reliable(self.session, keys.robot(self.world, name, topic))
+            for topic in ("scan", "odom", "imu", "camera/stereo")
+        }
+        return RobotSlot(
+            name=name,
+            robot=robot,
+            lidar=lidar,
+            odom=WheelOdometry(sensors.odom, self.model, rng=np.random.default_rng(seed + 2)),
+            imu=ImuModel(sensors.imu, rng=np.random.default_rng(seed + 3)),
+            camera=camera,
+            odom_rate=Rate(sensors.odom.rate_hz),
+            imu_rate=Rate(sensors.imu.rate_hz),
+            camera_rate=Rate(sensors.camera.rate_hz) if camera else None,
+            pubs=pubs,
+        )
+
+    # ------------------------------------------------------------------ zenoh callbacks
+
+    def _on_cmd(self, sample: zenoh.Sample) -> None:
+        msg = decode(sample.payload.to_bytes(), CmdVel, self.drops)
+        if msg is None:
+            return
+        if msg.robot not in self.slots or keys.robot_name_of(str(sample.key_expr)) != msg.robot:
+            self.drops.add("unknown_robot")
+            return
+        if not (math.isfinite(msg.v) and math.isfinite(msg.w)):
+            self.drops.add("malformed")
+            return
+        with self._lock:
+            self._pending_cmds[msg.robot] = msg
+            self._tick_answered.notify_all()
+
+    def _on_ctl(self, sample: zenoh.Sample) -> None:
+        msg = decode(sample.payload.to_bytes(), Control, self.drops)
+        if msg is None:
+            return
+        if msg.command == "stop":
+            with self._lock:
+                self.stop_reason = str(msg.args.get("reason", "stop requested"))
+                self._tick_answered.notify_all()
+        else:
+            self.drops.add("unknown_command")
+
+    def _on_alive(self, sample: zenoh.Sample) -> None:
+        name = str(sample.key_expr).rsplit("/", 1)[-1]
+        if name not in self.slots:
+            return
+        with self._lock:
+            if sample.kind == zenoh.SampleKind.PUT:
+                self.alive.add(name)
+                self.events.add(self.t, "agent_joined", robot=name)
+            else:
+                self.alive.discard(name)
+                self.events.add(self.t, "agent_left", robot=name)
+            self._tick_answered.notify_all()
+
+    def _on_query(self, query: zenoh.Query) -> None:
+        query.reply(keys.config(self.world), self._config_yaml)
+
+    # ------------------------------------------------------------------ the loop
+
+    def wait_for_agents(self) -> bool:
+        if not self.cfg.run.wait_for_agents:
+            return True
+        deadline = time.monotonic() + self.cfg.run.startup_timeout_s
+        expected = set(self.slots)
+        with self._lock:
+            while not expected <= self.alive:
+                left = deadline - time.monotonic()
+                if left <= 0 or self.stop_reason:
+                    missing = sorted(expected - self.alive)
+                    self.events.add(0.0, "startup_timeout", missing=missing)
+                    return False
+                self._tick_answered.wait(timeout=min(left, 0.5))
+        return True
+
+    def run(self) -> dict:
+        cfg = self.cfg.run
+        steps_per_tick = round(cfg.control_dt_s / cfg.physics_dt_s)
+        total_ticks = math.ceil(cfg.duration_s / cfg.control_dt_s - 1e-9)
+        traj_rate = Rate(cfg.trajectory_rate_hz)
+        self._publish_stats("waiting", 0.0)
+        joined = self.wait_for_agents()
+        wall0 = time.monotonic()
+        last_stats = wall0
+        self.events.add(0.0, "start", mode=cfg.mode, robots=sorted(self.slots), joined=joined)
+        if not joined:
+            self.stop_reason = "agents did not join"
+        self._record(traj_rate)
+        try:
+            while self.stop_reason is None and self.tick < total_ticks:
+                self._apply_commands()
+                for _ in range(steps_per_tick):
+                    self._physics_step()
+                    self._record(traj_rate)
+                self.tick += 1
+                self._publish_tick()
+                if cfg.mode == "lockstep":
+                    self._await_answers()
+                elif cfg.mode == "realtime":
+                    ahead = self.t - (time.monotonic() - wall0)
+                    if ahead > 0:
+                        time.sleep(ahead)
+                now = time.monotonic()
+                if now - last_stats >= 1.0:
+                    self._publish_stats("running", now - wall0)
+                    last_stats = now
+        except KeyboardInterrupt:
+            self.stop_reason = "interrupted"
+        wall = time.monotonic() - wall0
+        reason = self.stop_reason or "duration reached"
+        self.events.add(self.t, "stop", reason=reason)
+        self.pub_clock.put(encode(Clock(self.t, self.tick, cfg.control_dt_s, cfg.mode, False, {})))
+        self._publish_stats("done", wall)
+        return self._finish(wall, reason, joined)
+
+    def _apply_commands(self) -> None:
+        """Apply the newest command of each robot, stamped with the world's sim time."""
+        with self._lock:
+            cmds, self._pending_cmds = self._pending_cmds, {}
+        for name, cmd in cmds.items():
+            self.slots[name].robot.set_command(cmd.v, cmd.w, self.t)
+            self.slots[name].answered_tick = cmd.tick
+
+    def _physics_step(self) -> None:
+        dt = self.cfg.run.physics_dt_s
+        watchdog = self.cfg.run.watchdog_s
+        for slot in self.slots.values():
+            slot.robot.step(dt, now=self.t, watchdog_s=watchdog)
+        p.stepSimulation(physicsClientId=self.client)
+        t0, self.t = self.t, self.t + dt
+        if self.caster is not None:
+            self.caster.update_dynamic()
+        for slot in self.slots.values():
+            self._sense(slot, t0, dt)
+            self._count_contacts(slot)
+
+    def _sense(self, slot: RobotSlot, t0: float, dt: float) -> None:
+        robot, model = slot.robot, self.model
+        if slot.lidar is not None and self.caster is not None:
+            cols = slot.lidar.due_columns(t0, dt)
+            if cols.size:
+                pos, rot = robot.link_pose(model.lidar_link)
+                dirs = slot.lidar.directions(cols) @ rot.T
+                origins = np.broadcast_to(pos, dirs.shape)
+                dist = self.caster.cast(origins, dirs, slot.lidar.cfg.max_range_m,
+                                        exclude_robot=robot.body_id)
+                done = slot.lidar.record(cols, dist)
+                if done is not None:
+                    self._publish_scan(slot, done)
+        if slot.odom_rate.due(self.t):
+            x, y, yaw, v, w = slot.odom.update(robot, self.t)
+            slot.odom_seq += 1
+            slot.pubs["odom"].put(encode(Odom(slot.name, self.t, slot.odom_seq, x, y, yaw, v, w)))
+        if self.cfg.sensors.imu.enabled and slot.imu_rate.due(self.t):
+            gyro, accel = slot.imu.measure(robot, self.t)
+            slot.imu_seq += 1
+            slot.pubs["imu"].put(encode(Imu(slot.name, self.t, slot.imu_seq, gyro, accel)))
+        if slot.camera is not None and slot.camera_rate is not None and slot.camera_rate.due(self.t):
+            pos, rot = robot.link_pose(model.camera_link)
+            left, right, depth = slot.camera.capture(pos, rot)
+            slot.cam_seq += 1
+            cam = self.cfg.sensors.camera
+            slot.pubs["camera/stereo"].put(encode(Image(
+                slot.name, self.t, slot.cam_seq, left, right, depth, cam.hfov_deg, cam.baseline_m)))
+
+    def _publish_scan(self, slot: RobotSlot, scan) -> None:
+        slot.scan_seq += 1
+        msg = Scan(
+            robot=slot.name,
+            stamp=scan.stamp,
+            seq=slot.scan_seq,
+            ranges=scan.ranges,
+            elevation=scan.elevation,
+            azimuth=scan.azimuth,
+            col_time=scan.col_time,
+            mount=list(slot.robot.mount(self.model.lidar_link)),
+            max_range=slot.lidar.cfg.max_range_m,
+        )
+        slot.pubs["scan"].put(encode(msg))
+
+    def _count_contacts(self, slot: RobotSlot) -> None:
+        others = slot.robot.contacts(exclude_body_ids=self.scene.ground_ids)
+        new = set(others) - slot.touching
+        slot.touching = set(others)
+        for body in new:
+            kind = "robot" if body in self.robot_body else "obstacle"
+            slot.collisions[kind] += 1
+            x, y, *_ = slot.robot.pose()
+            slot.collision_xy.append((x, y))
+            self.events.add(self.t, "collision", robot=slot.name, kind=kind,
+                            other=self.robot_body.get(body, self.scene.describe(body)))
+
+    def _record(self, rate: Rate) -> None:
+        if not rate.due(self.t):
+            return
+        names, poses = [], []
+        for name, slot in self.slots.items():
+            x, y, z, _, _, yaw = slot.robot.pose()
+            if slot.last_xy is not None:
+                slot.distance_m += math.hypot(x - slot.last_xy[0], y - slot.last_xy[1])
+            slot.last_xy = (x, y)
+            slot.trajectory.append((self.t, x, y, yaw))
+            names.append(name)
+            poses.append((x, y, z, yaw))
+        self.pub_truth.put(encode(TruthPoses(self.t, names, np.asarray(poses))))
+
+    def _publish_tick(self) -> None:
+        seqs = {n: s.scan_seq for n, s in self.slots.items()}
+        self.pub_clock.put(encode(
+            Clock(self.t, self.tick, self.cfg.run.control_dt_s, self.cfg.run.mode, True, seqs)))
+
+    def _await_answers(self) -> None:
+        """Lockstep: wait until every live agent has answered this tick (or times out)."""
+        deadline = time.monotonic() + self.cfg.run.lockstep_timeout_s
+        with self._lock:
+            while self.stop_reason is None:
+                waiting = [n for n in self.alive
+                           if (c := self._pending_cmds.get(n)) is None or c.tick < self.tick]
+                if not waiting:
+                    return
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    self.events.add(self.t, "lockstep_timeout", robots=sorted(waiting))
+                    return
+                self._tick_answered.wait(timeout=min(left, 0.5))
+
+    def _publish_stats(self, state: str, wall: float) -> None:
+        with self._lock:
+            alive = sorted(self.alive)
+        rtf = self.t / wall if wall > 0 else 0.0
+        self.pub_stats.put(encode(WorldStats(self.t, wall, rtf, state, alive, sorted(self.slots),
+                                             self.cfg.run.duration_s)))
+
+    # ------------------------------------------------------------------ results
+
+    def _finish(self, wall: float, reason: str, joined: bool) -> dict:
+        trajectories = {n: np.asarray(s.trajectory) for n, s in self.slots.items()}
+        np.savez_compressed(self.run_dir / "trajectories.npz", **trajectories)
+        summary = {
+            "world": self.world,
+            "seed": self.cfg.run.seed,
+            "mode": self.cfg.run.mode,
+            "stop_reason": reason,
+            "agents_joined": joined,
+            "sim_time_s": round(self.t, 6),
+            "wall_time_s": round(wall, 3),
+            "rtf": round(self.t / wall, 3) if wall > 0 else None,
+            "ticks": self.tick,
+            "robots": {
+                n: {
+                    "distance_m": round(s.distance_m, 3),
+                    "collisions": sum(s.collisions.values()),
+                    "collisions_by_kind": s.collisions,
+                    "scans": s.scan_seq,
+                    "start": [round(v, 3) for v in s.trajectory[0][1:]] if s.trajectory else None,
+                }
+                for n, s in self.slots.items()
+            },
+            "dropped_messages": self.drops.as_dict(),
+        }
+        (self.run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
+        grid = truth_grid(self.spec, resolution=0.05, robot=self.model)
+        draw_world(
+            self.run_dir / "world.png",
+            occupied=grid.occupied,
+            origin=grid.origin,
+            resolution=grid.resolution,
+            steep=~grid.traversable & ~grid.occupied,
+            trajectories={n: t[:, 1:3] for n, t in trajectories.items() if t.size},
+            collisions={n: s.collision_xy for n, s in self.slots.items()},
+            title=f"{self.world}: {len(self.slots)} robots, {self.t:.0f} s sim "
+                  f"({self.cfg.run.mode}, seed {self.cfg.run.seed})",
+        )
+        return summary
+
+    def close(self) -> None:
+        for sub in self._subs:
+            sub.undeclare()
+        self._queryable.undeclare()
+        self.session.close()
+        p.disconnect(physicsClientId=self.client)
+        self.events.close()
+
+
+def _raise_interrupt(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt
+
+
+def main(config: Config, *, run_dir: Path) -> int:
+    """Run one world to its end; the exit code is 0 when every agent joined."""
+    run_dir.mkdir(parents=True, exist_ok=True)
+    if not (run_dir / "config.yaml").exists():
+        (run_dir / "config.yaml").write_text(dump_config(config))
+    signal.signal(signal.SIGTERM, _raise_interrupt)
+    server = WorldServer(config, run_dir=run_dir)
+    try:
+        summary = server.run()
+    finally:
+        server.close()
+    return 0 if summary["agents_joined"] else 3
