@@ -45,27 +45,33 @@ def main(*, columns: list[int], voxels: list[float], loops: int, speed: float) -
     traj = Trajectory.from_polyline(path, speed=speed)
     n = int(traj.duration / PERIOD) - 1
     print(f"loop {traj.s[-1]:.1f} m x1 at {speed} m/s, {n} sweeps, 3 cm noise, one thread")
-    print(f"{'rings x cols':>12} {'voxel':>5} {'ms/sweep':>8} {'p95':>6} {'deg ms':>6} "
-          f"{'ATE m':>6} {'ATE %':>6} {'drift %':>7} {'RPE20 m':>7} {'fallback':>8}")
+    print(
+        f"{'rings x cols':>12} {'voxel':>5} {'ms/sweep':>8} {'p95':>6} {'deg ms':>6} "
+        f"{'ATE m':>6} {'ATE %':>6} {'drift %':>7} {'RPE20 m':>7} {'fallback':>8}"
+    )
     with bullet() as cid:
         cluttered_world(cid, keep_clear=path)
         for cols in columns:
             rng = np.random.default_rng(1)
             t_last = (cols - 1) / cols * PERIOD
             truth = traj.poses(np.arange(n) * PERIOD + t_last)
-            sweeps = [cast_sweep(cid, traj.poses, k * PERIOD, columns=cols, rng=rng)
-                      for k in range(n)]
-            wheels = [np.eye(4)] + [noisy_wheel(se2_delta(truth[k - 1], truth[k]), PERIOD, rng)
-                                    for k in range(1, n)]
+            sweeps = [
+                cast_sweep(cid, traj.poses, k * PERIOD, columns=cols, rng=rng) for k in range(n)
+            ]
+            wheels = [np.eye(4)] + [
+                noisy_wheel(se2_delta(truth[k - 1], truth[k]), PERIOD, rng) for k in range(1, n)
+            ]
             wheel_path = [truth[0]]
             for w in wheels[1:]:
                 wheel_path.append(wheel_path[-1] @ w)
             for vs in voxels:
                 _row(cols, vs, truth, sweeps, wheels)
             w_ate = ate(truth, wheel_path)
-            print(f"{'16 x ' + str(cols):>12} {'wheel':>5} {'':>8} {'':>6} {'':>6} "
-                  f"{w_ate.rmse_m:6.3f} {w_ate.percent:6.2f} {drift(truth, wheel_path)[0]:7.2f} "
-                  f"{rpe(truth, wheel_path, step=20).trans_rmse_m:7.3f}")
+            print(
+                f"{'16 x ' + str(cols):>12} {'wheel':>5} {'':>8} {'':>6} {'':>6} "
+                f"{w_ate.rmse_m:6.3f} {w_ate.percent:6.2f} {drift(truth, wheel_path)[0]:7.2f} "
+                f"{rpe(truth, wheel_path, step=20).trans_rmse_m:7.3f}"
+            )
 
 
 def _row(cols, vs, truth, sweeps, wheels) -> None:
@@ -83,16 +89,19 @@ def _row(cols, vs, truth, sweeps, wheels) -> None:
         down = voxel_down_sample(sweep.points, vs * 0.5)
         src = voxel_down_sample(down, vs * 1.5)
         tic = time.perf_counter()
-        nrm, planar = estimate_normals(src, down, k=cfg.normal_neighbors,
-                                       max_planarity=cfg.max_planarity)
+        nrm, planar = estimate_normals(
+            src, down, k=cfg.normal_neighbors, max_planarity=cfg.max_planarity
+        )
         planar_information(src, nrm, planar)
         deg.append(time.perf_counter() - tic)
     a = ate(truth, est)
     ms = 1000 * np.asarray(secs[1:])
-    print(f"{'16 x ' + str(cols):>12} {vs:5.2f} {np.mean(ms):8.1f} {np.percentile(ms, 95):6.1f} "
-          f"{1000 * np.mean(deg):6.1f} {a.rmse_m:6.3f} {a.percent:6.2f} "
-          f"{drift(truth, est)[0]:7.2f} {rpe(truth, est, step=20).trans_rmse_m:7.3f} "
-          f"{fallbacks:8d}")
+    print(
+        f"{'16 x ' + str(cols):>12} {vs:5.2f} {np.mean(ms):8.1f} {np.percentile(ms, 95):6.1f} "
+        f"{1000 * np.mean(deg):6.1f} {a.rmse_m:6.3f} {a.percent:6.2f} "
+        f"{drift(truth, est)[0]:7.2f} {rpe(truth, est, step=20).trans_rmse_m:7.3f} "
+        f"{fallbacks:8d}"
+    )
 
 
 if __name__ == "__main__":

@@ -42,7 +42,14 @@ from world_server.robot import ImuModel, Robot, WheelOdometry
 from world_server.sensors.camera import StereoCamera
 from world_server.sensors.casters import make_caster
 from world_server.sensors.lidar import LidarSweep
-from world_server.world import WorldSpec, build_scene, generate_world, start_poses, truth_grid
+from world_server.world import (
+    WorldSpec,
+    height_at,
+    start_poses,
+    truth_grid,
+    world_from_config,
+)
+from world_server.world.scene import build_scene
 
 
 class Rate:
@@ -153,16 +160,12 @@ class WorldServer:
     # ------------------------------------------------------------------ setup helpers
 
     def _world_spec(self) -> WorldSpec:
-        if self.cfg.world.file is not None:
-            return WorldSpec.load(self.cfg.world.file)
-        return generate_world(
-            self.cfg.world, seed=self.cfg.world_seed, robot_radius_m=self.model.radius_m
+        return world_from_config(
+            self.cfg.world, seed=self.cfg.run.seed, robot_radius_m=self.model.radius_m
         )
 
     def _make_slot(self, index: int, name: str, x: float, y: float, yaw: float) -> RobotSlot:
         sensors = self.cfg.sensors
-        from world_server.world import height_at
-
         robot = Robot.spawn(self.client, self.model, name=name, x=x, y=y, yaw=yaw,
                             ground_z=height_at(self.spec, x, y))
         seed = self.cfg.run.seed * 1009 + index
@@ -324,11 +327,15 @@ class WorldServer:
                 if done is not None:
                     self._publish_scan(slot, done)
         if slot.odom_rate.due(self.t):
-            x, y, yaw, v, w = slot.odom.update(robot, self.t)
+            x, y, yaw, v, w = slot.odom.update(*robot.wheel_speeds(), slot.odom_rate.period)
             slot.odom_seq += 1
             slot.pubs["odom"].put(encode(Odom(slot.name, self.t, slot.odom_seq, x, y, yaw, v, w)))
         if self.cfg.sensors.imu.enabled and slot.imu_rate.due(self.t):
-            gyro, accel = slot.imu.measure(robot, self.t)
+            gyro, accel = slot.imu.measure(
+                rotation=robot.rotation(),
+                angular_velocity_world=robot.body_twist()[1],
+                linear_acceleration_world=robot.linear_acceleration(),
+            )
             slot.imu_seq += 1
             slot.pubs["imu"].put(encode(Imu(slot.name, self.t, slot.imu_seq, gyro, accel)))
         if slot.camera is not None and slot.camera_rate is not None and slot.camera_rate.due(self.t):
@@ -355,7 +362,7 @@ class WorldServer:
         slot.pubs["scan"].put(encode(msg))
 
     def _count_contacts(self, slot: RobotSlot) -> None:
-        others = slot.robot.contacts(exclude_body_ids=self.scene.ground_ids)
+        others = slot.robot.contacts(exclude_body_ids=(self.scene.ground_id,))
         new = set(others) - slot.touching
         slot.touching = set(others)
         for body in new:
@@ -364,7 +371,7 @@ class WorldServer:
             x, y, *_ = slot.robot.pose()
             slot.collision_xy.append((x, y))
             self.events.add(self.t, "collision", robot=slot.name, kind=kind,
-                            other=self.robot_body.get(body, self.scene.describe(body)))
+                            other=self.robot_body.get(body) or str(self.scene.classify(body)))
 
     def _record(self, rate: Rate) -> None:
         if not rate.due(self.t):

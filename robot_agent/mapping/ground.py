@@ -2,13 +2,25 @@
 
 The ground is found by a ray-chain filter in the spirit of Autoware's ``ray_ground_filter``:
 points are binned by azimuth around their sensor origin, sorted by horizontal range, and walked
-outward from the ground under the robot. Ground may rise by at most ``tan(s)`` per metre from
-*every* earlier ground point of the chain (s = ``ground_max_slope_deg``), plus a noise
-tolerance. With ``u = z - tan(s) r`` that is ``u <= min(u of the chain) + tol``, one running
-minimum. Because the allowance is against all earlier points, a vertical face cannot "creep"
-up as ground from one close ring to the next (the 16 rings are only 5 cm apart at 1.4 m): the
-whole face may rise by the tolerance, no more. Hills up to ``s`` stay ground; the traversability
-layer then judges their slope.
+outward from the ground under the robot. A point is ground when both hold (s =
+``ground_max_slope_deg``, tol = ``ground_tolerance_m``):
+
+1. chain: it rises by at most ``tan(s)`` per metre, plus ``tol``, from *every* earlier ground point
+   of the sector. With ``u = z - tan(s) r`` that is ``u <= min(u of the chain) + tol``, one
+   running minimum. Being against all earlier points, not the last one, a vertical face cannot
+   "creep" up as ground from one close ring to the next (the rings are 5 cm apart at 1.4 m).
+2. not stacked: no point of the sector within ``ground_window_m`` in range lies lower by more
+   than ``stack_tol + tan(s) |dr|``. Range noise (3 cm) can put a face point *before* the
+   ground hits in front of it, where the chain alone would take it for a hillside.
+
+The tolerances trade phantom obstacles on steep hills (noise read as a rise) against face points
+taken for ground; the defaults (chain 0.08 m, stack 0.06 m) give about one phantom cell on a
+30-degree ramp at 3 cm noise. A face point taken for ground costs little: the face's higher
+points still hit its cell, and a hit beats a miss in the same scan. Inside the lowest ring's
+blind radius (about 1.1 m) the face has no ground in front, and about a third of its points
+between 0.12 m and the robot's height pass as ground; the rest still mark it.
+
+Hills up to ``s`` stay ground; the traversability layer then judges their slope.
 
 A point that is not ground is measured against the chain's last ground height:
     h <= max_step           LOW       (a climbable lip: clears space, no evidence of obstacle)
@@ -69,6 +81,8 @@ def classify_points(
     sensor_height: float,
     tan_ground: float,
     tol: float,
+    stack_tol: float,
+    window: float,
     max_step: float,
     band_top: float,
     min_range: float,
@@ -90,6 +104,7 @@ def classify_points(
     n = pts.shape[0]
     per_point = origins.shape[0] > 1
     r = np.empty(n)
+    stacked = np.zeros(n, np.bool_)
     sec = np.empty(n, np.int64)
     counts = np.zeros(sectors + 1, np.int64)
     two_pi = 2.0 * np.pi
@@ -135,6 +150,23 @@ def classify_points(
         a, b = start[s], start[s + 1]
         if a == b:
             continue
+        # Points with a clearly lower point at about the same range sit on a vertical structure
+        for k in range(a, b):
+            i = order[k]
+            stacked[i] = False
+            if no_return[i]:
+                continue
+            lo, hi = k, k
+            while lo > a and r[order[lo - 1]] >= r[i] - window:
+                lo -= 1
+            while hi < b - 1 and r[order[hi + 1]] <= r[i] + window:
+                hi += 1
+            for q in range(lo, hi + 1):
+                j = order[q]
+                if j != i and not no_return[j]:
+                    if pts[i, 2] - pts[j, 2] > stack_tol + tan_ground * abs(r[i] - r[j]):
+                        stacked[i] = True
+                        break
         o0 = order[a] if per_point else 0
         last_gz = origins[o0, 2] - sensor_height
         u_min = last_gz
@@ -152,7 +184,7 @@ def classify_points(
                     t_out[i] = min(t, no_return_range / ri)
                 continue
             u = pz - tan_ground * ri
-            if u <= u_min + tol:
+            if u <= u_min + tol and not stacked[i]:
                 cls_out[i] = _GROUND
                 t_out[i] = 1.0
                 last_gz = pz

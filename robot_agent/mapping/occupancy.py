@@ -218,6 +218,8 @@ class OccupancyGrid:
             cfg.sensor_height_m,
             math.tan(math.radians(cfg.ground_max_slope_deg)),
             cfg.ground_tolerance_m,
+            cfg.ground_stack_tolerance_m,
+            cfg.ground_window_m,
             cfg.max_step_m,
             cfg.band_top_m,
             cfg.min_range_m,

@@ -1,11 +1,12 @@
 """Traversability from the elevation layer: slope from a local plane fit, steps from neighbours.
 
 Slope: a least-squares plane z = a x + b y + c through the known elevation samples (at their
-measured centroids, see ``elevation``) in a square window around each cell (box sums of x, y, z and their products, so the whole grid costs nine box
-filters). The fit is rejected when it has too few cells or when they lie nearly on a line (the
-smallest eigenvalue of their xy covariance is the test): a single lidar ring crossing the window
-says nothing about the slope across it. A plane fit, rather than a finite difference, averages
-the noise of the elevation cells, which a 2-cell difference would turn into several degrees.
+measured centroids, see ``elevation``) in a square window around each cell (box sums of x, y,
+z and their products, so the whole grid costs nine box filters). The fit is rejected when it
+has too few cells or when they lie nearly on a line (the smallest eigenvalue of their xy
+covariance is the test): a single lidar ring crossing the window says nothing about the slope
+across it. A plane fit, rather than a finite difference, averages the noise of the elevation
+cells, which a 2-cell difference would turn into several degrees.
 
 Step: the largest height difference to a 4-neighbour, both known, after moving each sample from
 its centroid to its cell centre along the local plane. On a 20-degree slope that is 0.036 m at
@@ -86,7 +87,10 @@ def slope_deg(gx: np.ndarray, gy: np.ndarray) -> np.ndarray:
 
 
 def centre_heights(
-    elevation: np.ndarray, offset_x: np.ndarray, offset_y: np.ndarray, gx: np.ndarray,
+    elevation: np.ndarray,
+    offset_x: np.ndarray,
+    offset_y: np.ndarray,
+    gx: np.ndarray,
     gy: np.ndarray,
 ) -> np.ndarray:
     """Heights moved from the measured centroids to the cell centres along the local plane.

@@ -1,10 +1,4 @@
-"""Settings of the lidar odometry: KISS-ICP's own knobs plus our degeneracy fallback.
-
-Defaults are tuned for an indoor VLP-16 (16 rings, 10 Hz) on a ground robot in 20-60 m worlds:
-a 50 m range covers the walls of a 60 m world from its middle, and 0.5 m voxels keep a scan at
-about 13 ms on one core with an ATE near 0.2 % of distance (0.3 m voxels cost three times as
-much for no measurable gain, see ``bench/bench_slam.py``).
-"""
+"""KISS-ICP's nested config from our flat ``SlamConfig`` (which lives in the shared package)."""
 
 from __future__ import annotations
 
@@ -15,81 +9,30 @@ from kiss_icp.config.config import (
     MappingConfig,
     RegistrationConfig,
 )
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from usar_swarm.config.slam import SlamConfig
+
+__all__ = ["SlamConfig", "to_kiss_config"]
 
 
-class SlamConfig(BaseModel):
-    """One flat section; ``to_kiss_config`` maps it onto KISS-ICP's nested config."""
-
-    model_config = ConfigDict(extra="forbid", validate_assignment=True)
-
-    # --- KISS-ICP: data
-    max_range_m: float = Field(50.0, gt=0, description="points beyond are dropped, map radius")
-    min_range_m: float = Field(0.5, ge=0, description="drops hits on the robot's own body")
-    deskew: bool = Field(True, description="motion-compensate each sweep (rolling shutter)")
-    scan_period_s: float = Field(
-        0.1, gt=0, description="time between scans when update() is not told dt (1 / rate)"
+def to_kiss_config(cfg: SlamConfig) -> KISSConfig:
+    """KISS-ICP's config with every field set, so no ``KISS_ICP_*`` variable leaks in."""
+    return KISSConfig(
+        out_dir="results",
+        data=DataConfig(
+            max_range=cfg.max_range_m, min_range=cfg.min_range_m, deskew=cfg.deskew
+        ),
+        registration=RegistrationConfig(
+            max_num_iterations=cfg.max_iterations,
+            convergence_criterion=cfg.convergence_criterion,
+            max_num_threads=cfg.threads,
+        ),
+        mapping=MappingConfig(
+            voxel_size=cfg.voxel_size_m, max_points_per_voxel=cfg.max_points_per_voxel
+        ),
+        adaptive_threshold=AdaptiveThresholdConfig(
+            fixed_threshold=None,
+            initial_threshold=cfg.initial_threshold_m,
+            min_motion_th=cfg.min_motion_m,
+        ),
     )
-    # --- KISS-ICP: mapping
-    voxel_size_m: float = Field(0.5, gt=0, description="local map voxel; ICP uses 1.5x this")
-    max_points_per_voxel: int = Field(20, ge=1)
-    # --- KISS-ICP: adaptive threshold
-    initial_threshold_m: float = Field(
-        1.0, gt=0, description="ICP sigma before any deviation sample; wheel seeding is good"
-    )
-    min_motion_m: float = Field(
-        0.1, ge=0, description="prediction deviations below this do not tune the threshold"
-    )
-    # --- KISS-ICP: registration
-    convergence_criterion: float = Field(1e-4, gt=0)
-    max_iterations: int = Field(500, ge=1)
-    threads: int = Field(1, ge=0, description="0 = all cores; one core per agent by default")
-
-    # --- degeneracy and fallback on wheel odometry
-    min_points: int = Field(
-        100, ge=3, description="fewer ICP points than this after voxelization: fall back"
-    )
-    normal_neighbors: int = Field(10, ge=4, description="k nearest points for a surface normal")
-    max_planarity: float = Field(
-        0.05, gt=0, lt=1 / 3, description="smallest/total covariance eigenvalue of a plane"
-    )
-    min_planar_information: float = Field(
-        0.05,
-        ge=0,
-        description="smallest eigenvalue of the mean (x, y, yaw) point-to-plane information",
-    )
-    max_wheel_disagreement_m: float = Field(
-        0.5, gt=0, description="ICP and wheel deltas further apart than this: ICP failed"
-    )
-    max_wheel_disagreement_rad: float = Field(0.3, gt=0)
-    map_on_fallback: bool = Field(
-        True, description="insert fallback scans at the wheel pose so the map keeps up"
-    )
-
-    @model_validator(mode="after")
-    def _range_order(self) -> SlamConfig:
-        if self.min_range_m >= self.max_range_m:
-            raise ValueError("min_range_m must be below max_range_m")
-        return self
-
-    def to_kiss_config(self) -> KISSConfig:
-        """KISS-ICP's config with every field set, so no ``KISS_ICP_*`` variable leaks in."""
-        return KISSConfig(
-            out_dir="results",
-            data=DataConfig(
-                max_range=self.max_range_m, min_range=self.min_range_m, deskew=self.deskew
-            ),
-            registration=RegistrationConfig(
-                max_num_iterations=self.max_iterations,
-                convergence_criterion=self.convergence_criterion,
-                max_num_threads=self.threads,
-            ),
-            mapping=MappingConfig(
-                voxel_size=self.voxel_size_m, max_points_per_voxel=self.max_points_per_voxel
-            ),
-            adaptive_threshold=AdaptiveThresholdConfig(
-                fixed_threshold=None,
-                initial_threshold=self.initial_threshold_m,
-                min_motion_th=self.min_motion_m,
-            ),
-        )

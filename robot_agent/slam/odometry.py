@@ -22,7 +22,7 @@ from typing import Literal
 import numpy as np
 from kiss_icp.kiss_icp import KissICP
 
-from robot_agent.slam.config import SlamConfig
+from robot_agent.slam.config import SlamConfig, to_kiss_config
 from robot_agent.slam.degeneracy import (
     describe_direction,
     estimate_normals,
@@ -66,7 +66,7 @@ class LidarOdometry:
         self.cfg = cfg
         self._mount = np.asarray(mount, dtype=np.float64).copy()
         self._mount_inv = se3_inv(self._mount)
-        self._kiss = KissICP(cfg.to_kiss_config())
+        self._kiss = KissICP(to_kiss_config(cfg))
         self._kiss.last_pose = np.asarray(start_pose, dtype=np.float64) @ self._mount
         self._kiss.last_delta = np.eye(4)
         self._first = True
@@ -138,15 +138,11 @@ class LidarOdometry:
         # Degeneracy before ICP: too few points, or geometry that leaves a direction free
         if n_points < self.cfg.min_points:
             self._fallback(prediction, frame_down)
-            return result(
-                "wheel_fallback", f"too few points: {n_points} < {self.cfg.min_points}"
-            )
+            return result("wheel_fallback", f"too few points: {n_points} < {self.cfg.min_points}")
         normals, planar = estimate_normals(
             source, frame_down, k=self.cfg.normal_neighbors, max_planarity=self.cfg.max_planarity
         )
-        info = planar_information(
-            self._to_base(source), normals @ self._mount[:3, :3].T, planar
-        )
+        info = planar_information(self._to_base(source), normals @ self._mount[:3, :3].T, planar)
         if info.min_eigenvalue < self.cfg.min_planar_information:
             self._fallback(prediction, frame_down)
             return result(
@@ -178,9 +174,7 @@ class LidarOdometry:
 
         # Update step: threshold, local map, delta, and the last pose
         self._commit(new_pose, frame_down, deviation=deviation, insert=True)
-        return result(
-            "icp", "registered", planar_information=info.min_eigenvalue, sigma_m=sigma
-        )
+        return result("icp", "registered", planar_information=info.min_eigenvalue, sigma_m=sigma)
 
     # ------------------------------------------------------------------ steps
 

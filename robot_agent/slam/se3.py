@@ -23,9 +23,7 @@ def so3_exp(phi: np.ndarray) -> np.ndarray:
     k = _hat(phi)
     if theta < _SMALL:
         return np.eye(3) + k + 0.5 * k @ k
-    return (
-        np.eye(3) + np.sin(theta) / theta * k + (1.0 - np.cos(theta)) / theta**2 * (k @ k)
-    )
+    return np.eye(3) + np.sin(theta) / theta * k + (1.0 - np.cos(theta)) / theta**2 * (k @ k)
 
 
 def so3_log(r: np.ndarray) -> np.ndarray:

@@ -18,8 +18,9 @@ import pybullet as p
 import pytest
 
 from robot_agent.slam import LidarOdometry, SlamConfig
+from robot_agent.slam.config import to_kiss_config
 from robot_agent.slam.metrics import ate, drift, kiss_ate, path_length, rpe
-from robot_agent.slam.se3 import se3_inv, se3_scale
+from robot_agent.slam.se3 import se3_exp, se3_inv, se3_log, se3_scale
 from usar_swarm.geometry import planar_pose_matrix, pose_matrix
 
 MOUNT = pose_matrix(0.12, 0.0, 0.3, 0.0, 0.0, 0.3)  # yawed on purpose: exercises the mount
@@ -52,12 +53,20 @@ def _cylinder(cid: int, centre, radius: float, height: float) -> None:
 
 
 def add_floor(cid: int) -> None:
-    p.createMultiBody(0, p.createCollisionShape(p.GEOM_PLANE, physicsClientId=cid),
-                      physicsClientId=cid)
+    p.createMultiBody(
+        0, p.createCollisionShape(p.GEOM_PLANE, physicsClientId=cid), physicsClientId=cid
+    )
 
 
-def cluttered_world(cid: int, *, keep_clear: np.ndarray, size: float = 30.0,
-                    n_obstacles: int = 60, clearance: float = 1.0, seed: int = 0) -> None:
+def cluttered_world(
+    cid: int,
+    *,
+    keep_clear: np.ndarray,
+    size: float = 30.0,
+    n_obstacles: int = 60,
+    clearance: float = 1.0,
+    seed: int = 0,
+) -> None:
     """Walled ``size`` square with random boxes and cylinders at least ``clearance`` from
     every point of ``keep_clear`` (the robot's path)."""
     rng = np.random.default_rng(seed)
@@ -73,8 +82,12 @@ def cluttered_world(cid: int, *, keep_clear: np.ndarray, size: float = 30.0,
             continue
         height = rng.uniform(0.4, 2.0)
         if rng.random() < 0.6:
-            _box(cid, (x, y, height / 2), (r, rng.uniform(0.2, 0.8), height / 2),
-                 yaw=rng.uniform(0, np.pi))
+            _box(
+                cid,
+                (x, y, height / 2),
+                (r, rng.uniform(0.2, 0.8), height / 2),
+                yaw=rng.uniform(0, np.pi),
+            )
         else:
             _cylinder(cid, (x, y, height / 2), r, height)
         placed += 1
@@ -127,13 +140,18 @@ class Trajectory:
         return out
 
 
-def rounded_rectangle(width: float, height: float, radius: float, *, step: float = 0.01,
-                      centre=(0.0, 0.0)) -> np.ndarray:
+def rounded_rectangle(
+    width: float, height: float, radius: float, *, step: float = 0.01, centre=(0.0, 0.0)
+) -> np.ndarray:
     """A closed counter-clockwise loop starting mid bottom edge, sampled every ``step`` m."""
     ax, ay = width / 2 - radius, height / 2 - radius
     pts = []
-    for (cx, cy), a0 in (((ax, -ay), -np.pi / 2), ((ax, ay), 0.0), ((-ax, ay), np.pi / 2),
-                         ((-ax, -ay), np.pi)):
+    for (cx, cy), a0 in (
+        ((ax, -ay), -np.pi / 2),
+        ((ax, ay), 0.0),
+        ((-ax, ay), np.pi / 2),
+        ((-ax, -ay), np.pi),
+    ):
         a = np.linspace(a0, a0 + np.pi / 2, max(int(radius * np.pi / 2 / step), 2))
         pts.append(np.stack([cx + radius * np.cos(a), cy + radius * np.sin(a)], axis=1))
     loop = np.concatenate([[[0.0, -height / 2]], *pts, [[0.0, -height / 2]]])
@@ -152,26 +170,43 @@ class Sweep:
     times: np.ndarray
 
 
-def cast_sweep(cid: int, poses_at: Callable[[np.ndarray], np.ndarray], t0: float, *,
-               rings: int = 16, columns: int = 900, period: float = 0.1,
-               max_range: float = 50.0, noise: float = 0.03, mount: np.ndarray = MOUNT,
-               rng: np.random.Generator) -> Sweep:
+def cast_sweep(
+    cid: int,
+    poses_at: Callable[[np.ndarray], np.ndarray],
+    t0: float,
+    *,
+    rings: int = 16,
+    columns: int = 900,
+    period: float = 0.1,
+    max_range: float = 50.0,
+    noise: float = 0.03,
+    mount: np.ndarray = MOUNT,
+    rng: np.random.Generator,
+) -> Sweep:
     """One VLP-16 sweep: column ``c`` fires at ``t0 + c / columns * period`` from the sensor
     pose at that instant; points come back in the sensor frame of their own firing time."""
     elev = np.deg2rad(np.linspace(-15.0, 15.0, rings))
     az = 2.0 * np.pi * np.arange(columns) / columns
     col_t = np.arange(columns) / columns * period
-    d = np.stack([np.cos(elev)[:, None] * np.cos(az), np.cos(elev)[:, None] * np.sin(az),
-                  np.broadcast_to(np.sin(elev)[:, None], (rings, columns))], axis=-1)
+    d = np.stack(
+        [
+            np.cos(elev)[:, None] * np.cos(az),
+            np.cos(elev)[:, None] * np.sin(az),
+            np.broadcast_to(np.sin(elev)[:, None], (rings, columns)),
+        ],
+        axis=-1,
+    )
     poses = poses_at(t0 + col_t) @ mount  # sensor poses [C, 4, 4], one per column
     origin = np.ascontiguousarray(
-        np.broadcast_to(poses[:, :3, 3], (rings, columns, 3)).reshape(-1, 3))
+        np.broadcast_to(poses[:, :3, 3], (rings, columns, 3)).reshape(-1, 3)
+    )
     d_world = np.einsum("cij,rcj->rci", poses[:, :3, :3], d).reshape(-1, 3)
     frac = np.ones(origin.shape[0])
     for a in range(0, origin.shape[0], MAX_RAY_BATCH):
         b = min(a + MAX_RAY_BATCH, origin.shape[0])
-        hits = p.rayTestBatch(origin[a:b], origin[a:b] + max_range * d_world[a:b],
-                              numThreads=1, physicsClientId=cid)
+        hits = p.rayTestBatch(
+            origin[a:b], origin[a:b] + max_range * d_world[a:b], numThreads=1, physicsClientId=cid
+        )
         frac[a:b] = [h[2] if h[0] >= 0 else 1.0 for h in hits]
     hit = frac < 1.0
     r = frac[hit] * max_range + rng.normal(0.0, noise, size=int(hit.sum()))
@@ -184,8 +219,14 @@ def se2_delta(a: np.ndarray, b: np.ndarray) -> tuple[float, float, float]:
     return float(d[0, 3]), float(d[1, 3]), float(np.arctan2(d[1, 0], d[0, 0]))
 
 
-def noisy_wheel(delta: tuple[float, float, float], dt: float, rng: np.random.Generator, *,
-                slip: float = 0.03, yaw_bias: float = 0.02) -> np.ndarray:
+def noisy_wheel(
+    delta: tuple[float, float, float],
+    dt: float,
+    rng: np.random.Generator,
+    *,
+    slip: float = 0.03,
+    yaw_bias: float = 0.02,
+) -> np.ndarray:
     """Wheel odometry: 3 % multiplicative noise on each component and a yaw-rate bias."""
     dx, dy, dth = delta
     n = rng.normal(0.0, slip, size=3)
@@ -202,8 +243,16 @@ class Run:
     seconds: list[float]
 
 
-def drive(cid: int, traj: Trajectory, cfg: SlamConfig, *, n_scans: int, columns: int = 900,
-          seed: int = 1, period: float = 0.1) -> Run:
+def drive(
+    cid: int,
+    traj: Trajectory,
+    cfg: SlamConfig,
+    *,
+    n_scans: int,
+    columns: int = 900,
+    seed: int = 1,
+    period: float = 0.1,
+) -> Run:
     """Drive ``traj`` for ``n_scans`` sweeps, feeding LidarOdometry with noisy wheel deltas.
 
     The pose of scan ``k`` refers to the time of its last column, ``k * period + t_last``;
@@ -219,8 +268,7 @@ def drive(cid: int, traj: Trajectory, cfg: SlamConfig, *, n_scans: int, columns:
     run = Run(truth, [], [truth[0]], [], [], [])
     for k in range(n_scans):
         sweep = cast_sweep(cid, traj.poses, k * period, columns=columns, period=period, rng=rng)
-        wheel = (np.eye(4) if k == 0
-                 else noisy_wheel(se2_delta(truth[k - 1], truth[k]), period, rng))
+        wheel = np.eye(4) if k == 0 else noisy_wheel(se2_delta(truth[k - 1], truth[k]), period, rng)
         if k > 0:
             run.wheel.append(run.wheel[-1] @ wheel)
         tic = time.perf_counter()
@@ -253,8 +301,10 @@ def test_cluttered_loop_beats_wheel_odometry() -> None:
     assert lidar.rmse_m < 0.5 * wheel.rmse_m, (lidar, wheel)
     # Per sweep the wheels are steadier (mm vs ICP's cm jitter); over metres the lidar wins.
     assert drift(run.truth, run.estimate)[0] < 0.5 * drift(run.truth, run.wheel)[0]
-    assert rpe(run.truth, run.estimate, step=20).trans_rmse_m < rpe(run.truth, run.wheel,
-                                                                     step=20).trans_rmse_m
+    assert (
+        rpe(run.truth, run.estimate, step=20).trans_rmse_m
+        < rpe(run.truth, run.wheel, step=20).trans_rmse_m
+    )
     # Back where it started: the loop closes without any loop closure.
     end_err = np.linalg.norm(run.estimate[-1][:2, 3] - run.truth[-1][:2, 3])
     assert end_err < 0.01 * lidar.distance_m
@@ -303,9 +353,15 @@ def test_wheel_disagreement_falls_back() -> None:
     # A square room seen from its centre: ICP snaps a 0.3 rad wheel rotation back towards 0.
     g = np.linspace(-5.0, 5.0, 101)
     z = np.linspace(-0.5, 1.0, 7)
-    walls = [np.stack(np.broadcast_arrays(*c), -1).reshape(-1, 3) for c in (
-        (g[:, None], 5.0, z[None]), (g[:, None], -5.0, z[None]),
-        (5.0, g[:, None], z[None]), (-5.0, g[:, None], z[None]))]
+    walls = [
+        np.stack(np.broadcast_arrays(*c), -1).reshape(-1, 3)
+        for c in (
+            (g[:, None], 5.0, z[None]),
+            (g[:, None], -5.0, z[None]),
+            (5.0, g[:, None], z[None]),
+            (-5.0, g[:, None], z[None]),
+        )
+    ]
     room = np.concatenate(walls)
     odo.update(room, np.zeros(len(room)), np.eye(4))
     res = odo.update(room, np.zeros(len(room)), planar_pose_matrix(0.0, 0.0, 0.3))
@@ -323,10 +379,12 @@ def test_deskew_moves_points_to_the_last_stamp_through_the_mount() -> None:
     delta = planar_pose_matrix(0.15, 0.02, 0.2)  # over dt = 0.1 s: 1.5 m/s and 2 rad/s
     start = planar_pose_matrix(3.0, -1.0, 1.0)
     base_at = [start @ se3_scale(delta, t / 0.1) for t in times]
-    seen = np.stack([se3_inv(b @ MOUNT) @ np.append(w, 1.0) for b, w in zip(base_at, world,
-                                                                           strict=True)])[:, :3]
-    odo = LidarOdometry(SlamConfig(min_range_m=0.0, max_range_m=100.0), start_pose=start,
-                        mount=MOUNT)
+    seen = np.stack(
+        [se3_inv(b @ MOUNT) @ np.append(w, 1.0) for b, w in zip(base_at, world, strict=True)]
+    )[:, :3]
+    odo = LidarOdometry(
+        SlamConfig(min_range_m=0.0, max_range_m=100.0), start_pose=start, mount=MOUNT
+    )
     res = odo.update(seen, times, delta)
     base_last = start @ se3_scale(delta, times[-1] / 0.1)
     expected = (se3_inv(base_last) @ np.c_[world, np.ones(len(world))].T).T[:, :3]
@@ -339,7 +397,7 @@ def test_config_rejects_unknown_keys_and_maps_onto_kiss() -> None:
         SlamConfig(voxel_sz=0.3)
     with pytest.raises(ValueError, match="min_range_m must be below max_range_m"):
         SlamConfig(min_range_m=60.0)
-    kiss = SlamConfig(voxel_size_m=0.3, threads=2).to_kiss_config()
+    kiss = to_kiss_config(SlamConfig(voxel_size_m=0.3, threads=2))
     assert kiss.mapping.voxel_size == 0.3 and kiss.registration.max_num_threads == 2
     assert kiss.data.max_range == 50.0 and kiss.data.deskew
 
@@ -364,3 +422,14 @@ def test_metrics_match_kiss_icp_and_definitions() -> None:
     stretched = [planar_pose_matrix(0.102 * i, 0.0, 0.0) for i in range(100)]
     assert drift(line, stretched, lengths=(5.0,)) == pytest.approx((2.0, 0.0), abs=1e-9)
     assert np.isnan(drift(line, stretched, lengths=(50.0,))[0])
+
+
+def test_se3_exp_log_round_trip_including_near_pi() -> None:
+    rng = np.random.default_rng(11)
+    special = [[0.1, 0.2, 0.3, 0.0, 0.0, np.pi - 1e-6], [1.0, 0.0, 0.0, 1e-12, 0.0, 0.0]]
+    for xi in [*rng.normal(0.0, 1.0, size=(50, 6)), *np.array(special)]:
+        t = se3_exp(xi)
+        np.testing.assert_allclose(t[:3, :3].T @ t[:3, :3], np.eye(3), atol=1e-12)
+        np.testing.assert_allclose(se3_exp(se3_log(t)), t, atol=1e-8)
+        np.testing.assert_allclose(se3_scale(t, 0.5) @ se3_scale(t, 0.5), t, atol=1e-8)
+        np.testing.assert_allclose(se3_inv(t) @ t, np.eye(4), atol=1e-12)

@@ -12,6 +12,11 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from usar_swarm.config.explore import ExploreConfig
+from usar_swarm.config.mapping import MappingConfig
+from usar_swarm.config.nav import NavConfig
+from usar_swarm.config.slam import SlamConfig
+
 
 class Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", validate_assignment=True)
@@ -57,7 +62,13 @@ ObstacleKind = Literal["crate", "garbage_bin", "traffic_cone", "bookshelf", "dum
 
 
 class ObstaclesConfig(Strict):
-    density: float = Field(0.06, ge=0.0, le=0.35, description="share of the floor covered")
+    density: float = Field(
+        0.06,
+        ge=0.0,
+        le=0.35,
+        description="share of the floor covered; with real object sizes and robot-wide gaps "
+        "random placement saturates near 0.075 (world.json's info says what was placed)",
+    )
     kinds: dict[ObstacleKind, float] = Field(
         default_factory=lambda: {
             "crate": 1.0,
@@ -293,9 +304,15 @@ class WanderConfig(Strict):
 
 
 class AgentConfig(Strict):
-    behaviour: Literal["wander"] = "wander"
+    behaviour: Literal["wander", "teleop"] = "wander"
     wander: WanderConfig = Field(default_factory=WanderConfig)
     status_rate_hz: float = Field(1.0, gt=0)
+    pose_rate_hz: float = Field(10.0, gt=0, description="pose estimate publishing rate")
+    map_rate_hz: float = Field(1.0, gt=0, description="local map publishing rate")
+    slam: SlamConfig = Field(default_factory=SlamConfig)
+    mapping: MappingConfig = Field(default_factory=MappingConfig)
+    nav: NavConfig = Field(default_factory=NavConfig)
+    explore: ExploreConfig = Field(default_factory=ExploreConfig)
 
 
 class ZenohConfig(Strict):

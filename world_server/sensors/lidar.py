@@ -161,17 +161,20 @@ class LidarSweep:
         rings, ncols = self.pattern.rings, self.pattern.cols
         dist = np.asarray(distances, np.float32).reshape(len(cols), rings).T
         done: SweepScan | None = None
-        i = 0
-        for g in range(g0, g1):  # columns are few per step; split where a sweep ends
-            c = g % ncols
-            self._buffer[:, c] = dist[:, i]
-            self._filled += 1
-            i += 1
-            if c == ncols - 1:
+        g, i = g0, 0
+        while g < g1:  # at most two pieces: the end of one sweep and the start of the next
+            sweep_end = (g // ncols + 1) * ncols
+            stop = min(g1, sweep_end)
+            c0 = g % ncols
+            self._buffer[:, c0:c0 + stop - g] = dist[:, i:i + stop - g]
+            self._filled += stop - g
+            i += stop - g
+            if stop == sweep_end:
                 if self._filled == ncols:
                     done = self._finish(g // ncols)
                 self._buffer.fill(np.inf)
                 self._filled = 0
+            g = stop
         return done
 
     def step(

@@ -4,10 +4,11 @@ Static bodies (mass 0 everywhere, not a robot) are triangulated once, in world c
 one Embree scene. Moving bodies are not rebuilt per step: building an ``embreex`` mesh costs about
 2 us per triangle in its Python-level copy, so every moving link instead gets its own small scene
 in its inertial frame, built once, and rays are carried into that frame (instancing by hand).
-Each cast first goes through the static scene, then a bounding-sphere test (compiled with numba)
-picks, per moving link, the rays that can still reach it before their current hit; only those are
-cast against that link, shortening the hit distance as they go. Excluding a robot is skipping its
-links, so a robot's own body can never return to its own sensor.
+Each cast first goes through the static scene, then a bounding-sphere test picks, per moving
+body and then per link, the rays that can still reach it before their current hit (a cone test
+on the directions when all rays share one origin, as a lidar batch does; a numba loop otherwise);
+only those are cast against that link, shortening the hit distance as they go. Excluding a robot
+is skipping its links, so a robot's own body can never return to its own sensor.
 
 Curved primitives are faceted to ``facet_tolerance_m`` (0.2 mm by default), well below the 1 cm
 at which the tests hold this backend to ``rayTestBatch``. Bullet's ray test against a cylinder is
@@ -18,6 +19,7 @@ halves the disagreement on grazing rays at no cost elsewhere. Set it to 0 for th
 
 from __future__ import annotations
 
+import math
 import warnings
 from collections.abc import Iterable, Sequence
 
@@ -47,13 +49,11 @@ _F32 = np.float32
 
 
 @numba.njit(cache=True, inline="always")
-def _reaches(o: np.ndarray, d: np.ndarray, tmax: float, c: np.ndarray, r: float) -> bool:
+def _reaches(ox, oy, oz, dx, dy, dz, tmax, cx, cy, cz, r) -> bool:
     """Does the segment o + t d, t in [0, tmax], pass within r of c?"""
-    t = (c[0] - o[0]) * d[0] + (c[1] - o[1]) * d[1] + (c[2] - o[2]) * d[2]
+    t = (cx - ox) * dx + (cy - oy) * dy + (cz - oz) * dz
     t = min(max(t, 0.0), tmax)
-    x = o[0] + t * d[0] - c[0]
-    y = o[1] + t * d[1] - c[1]
-    z = o[2] + t * d[2] - c[2]
+    x, y, z = ox + t * dx - cx, oy + t * dy - cy, oz + t * dz - cz
     return x * x + y * y + z * z <= r * r
 
 
@@ -62,28 +62,149 @@ def _cull(o, d, tmax, body_c, body_r, body_start, link_c, link_r, excluded):
     """Rays that may hit each moving link, grouped by link: (offsets (L+1,), ray indices)."""
     n, nb, nl = o.shape[0], body_c.shape[0], link_c.shape[0]
     offsets = np.zeros(nl + 1, np.int64)
-    # Count the (ray, link) candidates: body sphere first, then its links' spheres
-    for i in range(n):
-        for b in range(nb):
-            if b == excluded or not _reaches(o[i], d[i], tmax[i], body_c[b], body_r[b]):
-                continue
-            for j in range(body_start[b], body_start[b + 1]):
-                if _reaches(o[i], d[i], tmax[i], link_c[j], link_r[j]):
-                    offsets[j + 1] += 1
-    for j in range(nl):
-        offsets[j + 1] += offsets[j]
-    # Fill the ray indices in the same order
-    rays = np.empty(offsets[nl], np.int64)
-    fill = offsets[:-1].copy()
-    for i in range(n):
-        for b in range(nb):
-            if b == excluded or not _reaches(o[i], d[i], tmax[i], body_c[b], body_r[b]):
-                continue
-            for j in range(body_start[b], body_start[b + 1]):
-                if _reaches(o[i], d[i], tmax[i], link_c[j], link_r[j]):
-                    rays[fill[j]] = i
-                    fill[j] += 1
+    for rep in range(2):  # count the (ray, link) candidates, then fill them in the same order
+        if rep == 1:
+            for j in range(nl):
+                offsets[j + 1] += offsets[j]
+            rays = np.empty(offsets[nl], np.int64)
+            fill = offsets[:-1].copy()
+        for i in range(n):
+            ox, oy, oz = np.float64(o[i, 0]), np.float64(o[i, 1]), np.float64(o[i, 2])
+            dx, dy, dz = np.float64(d[i, 0]), np.float64(d[i, 1]), np.float64(d[i, 2])
+            tm = np.float64(tmax[i])
+            for b in range(nb):
+                # Body sphere first, then the spheres of its links
+                if b == excluded or not _reaches(ox, oy, oz, dx, dy, dz, tm, body_c[b, 0],
+                                                 body_c[b, 1], body_c[b, 2], body_r[b]):
+                    continue
+                for j in range(body_start[b], body_start[b + 1]):
+                    if _reaches(ox, oy, oz, dx, dy, dz, tm, link_c[j, 0], link_c[j, 1],
+                                link_c[j, 2], link_r[j]):
+                        if rep == 0:
+                            offsets[j + 1] += 1
+                        else:
+                            rays[fill[j]] = i
+                            fill[j] += 1
     return offsets, rays
+
+
+@numba.njit(cache=True)
+def _shared_origin(o) -> bool:
+    for i in range(1, o.shape[0]):
+        if o[i, 0] != o[0, 0] or o[i, 1] != o[0, 1] or o[i, 2] != o[0, 2]:
+            return False
+    return True
+
+
+@numba.njit(cache=True)
+def _cones(origin, centres, radii):
+    """Unit directions to spheres, cosines of their half-angles (-2 if the origin is inside)
+    and the distance to their near side, as seen from ``origin``."""
+    k = centres.shape[0]
+    u = np.empty((k, 3))
+    cos = np.empty(k)
+    near = np.empty(k)
+    for j in range(k):
+        vx, vy, vz = centres[j, 0] - origin[0], centres[j, 1] - origin[1], centres[j, 2] - origin[2]
+        dist = math.sqrt(vx * vx + vy * vy + vz * vz)
+        near[j] = dist - radii[j]
+        if dist <= radii[j]:
+            u[j, 0], u[j, 1], u[j, 2], cos[j] = 1.0, 0.0, 0.0, -2.0
+        else:
+            u[j, 0], u[j, 1], u[j, 2] = vx / dist, vy / dist, vz / dist
+            cos[j] = math.sqrt(1.0 - (radii[j] / dist) ** 2)
+    return u, cos, near
+
+
+@numba.njit(cache=True)
+def _cull_shared(o, d, tmax, body_c, body_r, body_start, link_c, link_r, excluded):
+    """``_cull`` for rays sharing one origin (a lidar batch): sphere tests become cone tests.
+
+    Bodies outside the batch's own cone of directions (a few columns span a narrow one) are
+    dropped before any per-ray work.
+    """
+    n, nb, nl = d.shape[0], body_c.shape[0], link_c.shape[0]
+    origin = o[0].astype(np.float64)
+    bu, bcos, bnear = _cones(origin, body_c, body_r)
+    lu, lcos, lnear = _cones(origin, link_c, link_r)
+    # The batch's cone: mean direction and the widest angle from it
+    ax, ay, az, tfar = 0.0, 0.0, 0.0, 0.0
+    for i in range(n):
+        ax += d[i, 0]
+        ay += d[i, 1]
+        az += d[i, 2]
+        tfar = max(tfar, tmax[i])
+    norm = math.sqrt(ax * ax + ay * ay + az * az)
+    half = math.pi
+    if norm > 1e-3 * n:
+        ax, ay, az = ax / norm, ay / norm, az / norm
+        lo = 1.0
+        for i in range(n):
+            lo = min(lo, d[i, 0] * ax + d[i, 1] * ay + d[i, 2] * az)
+        half = math.acos(max(-1.0, lo))
+    active = np.zeros(nb, np.bool_)
+    for b in range(nb):
+        if b == excluded or bnear[b] > tfar:
+            continue
+        if bcos[b] < -1.0 or half >= math.pi:
+            active[b] = True
+            continue
+        c = min(1.0, max(-1.0, bu[b, 0] * ax + bu[b, 1] * ay + bu[b, 2] * az))
+        active[b] = math.acos(c) - math.acos(bcos[b]) <= half + 1e-6
+    # Per ray: body cone, then its links' cones; count, then fill in the same order
+    offsets = np.zeros(nl + 1, np.int64)
+    rays = np.empty(0, np.int64)
+    fill = np.zeros(nl, np.int64)
+    for rep in range(2):
+        if rep == 1:
+            for j in range(nl):
+                offsets[j + 1] += offsets[j]
+            rays = np.empty(offsets[nl], np.int64)
+            fill[:] = offsets[:-1]
+        for b in range(nb):
+            if not active[b]:
+                continue
+            for i in range(n):
+                dx, dy, dz, tm = d[i, 0], d[i, 1], d[i, 2], tmax[i]
+                if tm < bnear[b] or dx * bu[b, 0] + dy * bu[b, 1] + dz * bu[b, 2] < bcos[b]:
+                    continue
+                for j in range(body_start[b], body_start[b + 1]):
+                    if tm >= lnear[j] and dx * lu[j, 0] + dy * lu[j, 1] + dz * lu[j, 2] >= lcos[j]:
+                        if rep == 0:
+                            offsets[j + 1] += 1
+                        else:
+                            rays[fill[j]] = i
+                            fill[j] += 1
+    return offsets, rays
+
+
+@numba.njit(cache=True)
+def _to_local(o, d, rays, offsets, rot, pos):
+    """Candidate rays carried into their link's inertial frame, grouped as ``rays`` is."""
+    lo = np.empty((rays.size, 3), np.float32)
+    ld = np.empty((rays.size, 3), np.float32)
+    for j in range(offsets.size - 1):
+        for k in range(offsets[j], offsets[j + 1]):
+            i = rays[k]
+            x, y, z = o[i, 0] - pos[j, 0], o[i, 1] - pos[j, 1], o[i, 2] - pos[j, 2]
+            for a in range(3):  # R^T v: column a of R
+                lo[k, a] = x * rot[j, 0, a] + y * rot[j, 1, a] + z * rot[j, 2, a]
+                ld[k, a] = d[i, 0] * rot[j, 0, a] + d[i, 1] * rot[j, 1, a] + d[i, 2] * rot[j, 2, a]
+    return lo, ld
+
+
+@numba.njit(cache=True)
+def _dynamic_candidates(o, d, tmax, body_c, body_r, body_start, link_c, link_r, rot, pos,
+                        excluded):
+    """One compiled call per cast: cull (shared-origin or general), then carry the candidates
+    into their links' frames. Returns (offsets, rays, local origins, local directions)."""
+    if _shared_origin(o):
+        offsets, rays = _cull_shared(o, d, tmax, body_c, body_r, body_start, link_c, link_r,
+                                     excluded)
+    else:
+        offsets, rays = _cull(o, d, tmax, body_c, body_r, body_start, link_c, link_r, excluded)
+    lo, ld = _to_local(o, d, rays, offsets, rot, pos)
+    return offsets, rays, lo, ld
 
 
 def _scene(device: EmbreeDevice, triangles: np.ndarray) -> EmbreeScene:
@@ -230,16 +351,19 @@ class EmbreeCaster:
         if self._static is not None and len(o):
             best = self._static.run(o, d, dists=best, query="DISTANCE")
 
-        # Moving links: only the rays whose segment reaches the link's bounding sphere
+        # Moving links: only the rays whose segment reaches the link's bounding sphere, carried
+        # into the link's frame and cast against its scene
         if self._scenes and len(o):
-            offsets, rays = _cull(o, d, best, self._body_c, self._body_r, self._body_start,
-                                  self._link_c, self._link_r, excluded)
-            for j in np.flatnonzero(np.diff(offsets)):
-                idx = rays[offsets[j]:offsets[j + 1]]
-                rot, pos = self._rot[j], self._pos[j]
-                lo = np.ascontiguousarray((o[idx] - pos) @ rot, dtype=_F32)
-                ld = np.ascontiguousarray(d[idx] @ rot, dtype=_F32)
-                best[idx] = self._scenes[j].run(lo, ld, dists=best[idx], query="DISTANCE")
+            offsets, rays, lo, ld = _dynamic_candidates(
+                o, d, best, self._body_c, self._body_r, self._body_start, self._link_c,
+                self._link_r, self._rot, self._pos, excluded,
+            )
+            if rays.size:
+                for j in np.flatnonzero(offsets[1:] > offsets[:-1]):
+                    s, e = offsets[j], offsets[j + 1]
+                    idx = rays[s:e]
+                    best[idx] = self._scenes[j].run(lo[s:e], ld[s:e], dists=best[idx],
+                                                    query="DISTANCE")
 
         out = best.astype(np.float64)
         out[best >= _F32(max_range)] = np.inf

@@ -1,0 +1,142 @@
+"""Navigation settings (one pydantic model) and the robot limits the planners obey.
+
+Names follow move_base / costmap_2d / dwa_local_planner where a counterpart exists, so that a
+reader who knows the ROS stack the seed thesis used (§2.2.1, §4.2.3) can map one onto the other.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+if TYPE_CHECKING:
+    from usar_swarm.config.models import RobotModelConfig
+
+RecoveryName = Literal["rotate", "back_off", "clear_and_replan"]
+
+
+class NavConfig(BaseModel):
+    """Costmap, A*, DWA, recovery and goal-handling parameters (all SI units)."""
+
+    model_config = ConfigDict(extra="forbid", validate_assignment=True)
+
+    # --- costmap (costmap_2d inflation layer)
+    footprint_padding_m: float = Field(
+        0.0, ge=0, description="added to the robot's circumscribed radius for collision checks"
+    )
+    inflation_radius_m: float = Field(
+        0.9, gt=0, description="cost decays to zero at this distance from an obstacle"
+    )
+    cost_scaling_factor: float = Field(
+        4.0, gt=0, description="exponential decay rate of cost beyond the inscribed radius (1/m)"
+    )
+    allow_unknown: bool = Field(True, description="plan through unknown cells (move_base)")
+    unknown_cost: int = Field(
+        60, ge=0, le=252, description="cost of an unknown cell when allow_unknown is set"
+    )
+    lethal_threshold: int = Field(
+        253, ge=1, le=255, description="cells with cost >= this block the global planner"
+    )
+
+    # --- global planner
+    global_planner: Literal["astar"] = "astar"
+    cost_weight: float = Field(
+        3.0, ge=0, description="step cost = length * (1 + cost_weight * cost / 252)"
+    )
+    heuristic_weight: float = Field(
+        1.0, ge=1.0, description="> 1 gives weighted A* (faster, up to this factor suboptimal)"
+    )
+    snap_radius_m: float = Field(
+        0.6, ge=0, description="a blocked start/goal snaps to the nearest free cell this close"
+    )
+
+    # --- local planner (dwa_local_planner)
+    local_planner: Literal["dwa"] = "dwa"
+    max_speed_mps: float | None = Field(
+        1.2, gt=0, description="cap below the robot's own top speed; None uses the robot's"
+    )
+    min_speed_mps: float = Field(0.0, le=0, description="slowest (reverse) speed DWA may pick")
+    control_dt_s: float = Field(0.1, gt=0, description="period between two commands")
+    sim_time_s: float = Field(1.5, gt=0, description="forward-simulation horizon")
+    sim_dt_s: float = Field(0.1, gt=0, description="forward-simulation step")
+    v_samples: int = Field(9, ge=2)
+    w_samples: int = Field(21, ge=3)
+    path_weight: float = Field(1.0, ge=0, description="distance of trajectory end to global path")
+    goal_weight: float = Field(1.2, ge=0, description="distance of trajectory end to lookahead")
+    heading_weight: float = Field(0.4, ge=0, description="heading error to the lookahead (rad)")
+    clearance_weight: float = Field(0.6, ge=0, description="reward for clearance (m, capped)")
+    speed_weight: float = Field(0.3, ge=0, description="reward for forward speed (m/s)")
+    clearance_cap_m: float = Field(0.6, gt=0, description="clearance above this earns nothing")
+    local_resolution_m: float = Field(
+        0.025, gt=0, description="cell size of the local obstacle distance field"
+    )
+    lookahead_m: float = Field(1.2, gt=0, description="arc length along the path to aim at")
+    rotate_in_place_rad: float = Field(
+        1.3, gt=0, description="turn on the spot when the lookahead is further off than this"
+    )
+    rotate_speed_rps: float = Field(1.2, gt=0, description="yaw rate of in-place rotations")
+    teammate_radius_m: float = Field(0.35, ge=0, description="radius of a teammate obstacle")
+
+    # --- goal
+    goal_tolerance_m: float = Field(0.25, gt=0)
+    yaw_tolerance_rad: float = Field(0.2, gt=0)
+    hold_s_default: float = Field(0.0, ge=0, description="seconds to hold at a reached goal")
+    replan_period_s: float = Field(2.0, gt=0, description="replan at least this often")
+    planner_patience_s: float = Field(
+        3.0, gt=0, description="time without a valid plan before a recovery is tried"
+    )
+    blocked_check_m: float = Field(
+        6.0, gt=0, description="path length ahead checked for newly lethal cells each tick"
+    )
+
+    # --- stuck detection and recovery (move_base recovery_behaviors)
+    stuck_time_s: float = Field(5.0, gt=0, description="window in which progress is required")
+    stuck_progress_m: float = Field(0.15, gt=0, description="progress needed within the window")
+    recovery_sequence: list[RecoveryName] = Field(
+        default_factory=lambda: ["clear_and_replan", "rotate", "back_off", "rotate"],
+        min_length=1,
+    )
+    max_recoveries: int = Field(
+        4, ge=0, description="failed recoveries in a row after which a goal is unreachable"
+    )
+    recovery_reset_m: float = Field(
+        1.0, gt=0, description="moving this far after a recovery clears the failure count"
+    )
+    rotate_recovery_rad: float = Field(6.283, gt=0, description="angle of a rotate recovery")
+    back_off_m: float = Field(0.4, gt=0, description="distance of a back-off recovery")
+    back_off_speed_mps: float = Field(0.25, gt=0)
+    recovery_timeout_s: float = Field(10.0, gt=0, description="a behaviour ends after this")
+
+    @model_validator(mode="after")
+    def _consistent(self) -> NavConfig:
+        if self.sim_dt_s > self.sim_time_s:
+            raise ValueError(f"sim_dt_s ({self.sim_dt_s}) exceeds sim_time_s ({self.sim_time_s})")
+        return self
+
+
+@dataclass(frozen=True)
+class RobotLimits:
+    """What the planners need to know about the robot: a circle plus velocity limits.
+
+    The footprint is approximated by its circumscribed circle: conservative for a 0.51 x 0.43 m
+    Jackal (radius 0.33 m), and it makes collision checks independent of the heading, which is
+    what lets DWA score every sample with one distance-field lookup per pose.
+    """
+
+    radius_m: float
+    max_speed_mps: float
+    max_yaw_rate_rps: float
+    max_accel_mps2: float
+    max_yaw_accel_rps2: float
+
+    @classmethod
+    def from_model(cls, model: RobotModelConfig) -> RobotLimits:
+        return cls(
+            radius_m=model.radius_m,
+            max_speed_mps=model.max_speed_mps,
+            max_yaw_rate_rps=model.max_yaw_rate_rps,
+            max_accel_mps2=model.max_accel_mps2,
+            max_yaw_accel_rps2=model.max_yaw_accel_rps2,
+        )
