@@ -38,18 +38,29 @@ def build_world(cid: int, *, terrain: bool, seed: int = 0) -> tuple[list[Heightf
             cx, cy, s = rng.uniform(-15, 15), rng.uniform(-15, 15), rng.uniform(1.5, 3.0)
             h += rng.uniform(0.1, 0.6) * np.exp(-((gx - cx) ** 2 + (gy - cy) ** 2) / (2 * s * s))
         data = h.ravel()
-        shape = p.createCollisionShape(p.GEOM_HEIGHTFIELD, meshScale=(res, res, 1.0),
-                                       heightfieldData=data.tolist(), numHeightfieldRows=n,
-                                       numHeightfieldColumns=n, physicsClientId=cid)
-        body = p.createMultiBody(0, shape, basePosition=(0, 0, (data.max() + data.min()) / 2),
-                                 physicsClientId=cid)
+        shape = p.createCollisionShape(
+            p.GEOM_HEIGHTFIELD,
+            meshScale=(res, res, 1.0),
+            heightfieldData=data.tolist(),
+            numHeightfieldRows=n,
+            numHeightfieldColumns=n,
+            physicsClientId=cid,
+        )
+        body = p.createMultiBody(
+            0, shape, basePosition=(0, 0, (data.max() + data.min()) / 2), physicsClientId=cid
+        )
         heightfields.append(Heightfield(body, data, n, n, (res, res, 1.0)))
     else:
-        p.createMultiBody(0, p.createCollisionShape(p.GEOM_PLANE, physicsClientId=cid),
-                          physicsClientId=cid)
+        p.createMultiBody(
+            0, p.createCollisionShape(p.GEOM_PLANE, physicsClientId=cid), physicsClientId=cid
+        )
     # Boundary walls
-    for x, y, hx, hy in ((SIZE / 2, 0, 0.1, SIZE / 2), (-SIZE / 2, 0, 0.1, SIZE / 2),
-                         (0, SIZE / 2, SIZE / 2, 0.1), (0, -SIZE / 2, SIZE / 2, 0.1)):
+    for x, y, hx, hy in (
+        (SIZE / 2, 0, 0.1, SIZE / 2),
+        (-SIZE / 2, 0, 0.1, SIZE / 2),
+        (0, SIZE / 2, SIZE / 2, 0.1),
+        (0, -SIZE / 2, SIZE / 2, 0.1),
+    ):
         shape = p.createCollisionShape(p.GEOM_BOX, halfExtents=(hx, hy, 0.75), physicsClientId=cid)
         p.createMultiBody(0, shape, basePosition=(x, y, 0.75), physicsClientId=cid)
     # About 100 obstacles: boxes, cylinders, two-part compounds
@@ -61,18 +72,24 @@ def build_world(cid: int, *, terrain: bool, seed: int = 0) -> tuple[list[Heightf
             z = he[2]
         elif k % 3 == 1:
             r, hgt = rng.uniform(0.2, 0.6), rng.uniform(0.5, 1.5)
-            shape = p.createCollisionShape(p.GEOM_CYLINDER, radius=r, height=hgt,
-                                           physicsClientId=cid)
+            shape = p.createCollisionShape(
+                p.GEOM_CYLINDER, radius=r, height=hgt, physicsClientId=cid
+            )
             z = hgt / 2
         else:
             shape = p.createCollisionShapeArray(
-                shapeTypes=[p.GEOM_BOX, p.GEOM_CYLINDER], halfExtents=[[0.8, 0.3, 0.6], [0, 0, 0]],
-                radii=[0, 0.3], lengths=[0, 1.0], collisionFramePositions=[[0, 0, 0.6],
-                                                                             [1.1, 0, 0.5]],
-                collisionFrameOrientations=[[0, 0, 0, 1], [0, 0, 0, 1]], physicsClientId=cid)
+                shapeTypes=[p.GEOM_BOX, p.GEOM_CYLINDER],
+                halfExtents=[[0.8, 0.3, 0.6], [0, 0, 0]],
+                radii=[0, 0.3],
+                lengths=[0, 1.0],
+                collisionFramePositions=[[0, 0, 0.6], [1.1, 0, 0.5]],
+                collisionFrameOrientations=[[0, 0, 0, 1], [0, 0, 0, 1]],
+                physicsClientId=cid,
+            )
             z = 0.0
-        p.createMultiBody(0, shape, basePosition=(x, y, z), baseOrientation=quat((0, 0, yaw)),
-                          physicsClientId=cid)
+        p.createMultiBody(
+            0, shape, basePosition=(x, y, z), baseOrientation=quat((0, 0, yaw)), physicsClientId=cid
+        )
     # Six robots: base box, four wheels, a mast
     base = p.createCollisionShape(p.GEOM_BOX, halfExtents=(0.25, 0.21, 0.09), physicsClientId=cid)
     wheel = p.createCollisionShape(p.GEOM_CYLINDER, radius=0.1, height=0.05, physicsClientId=cid)
@@ -80,23 +97,38 @@ def build_world(cid: int, *, terrain: bool, seed: int = 0) -> tuple[list[Heightf
     side = quat((math.pi / 2, 0, 0))
     robots = []
     for k in range(6):
-        robots.append(p.createMultiBody(
-            17.0, base, basePosition=(-10 + 4 * k, rng.uniform(-10, 10), 1.0),
-            linkMasses=[0.5] * 4 + [0.2], linkCollisionShapeIndices=[wheel] * 4 + [mast],
-            linkVisualShapeIndices=[-1] * 5,
-            linkPositions=[(0.13, 0.24, -0.06), (0.13, -0.24, -0.06), (-0.13, 0.24, -0.06),
-                           (-0.13, -0.24, -0.06), (0.12, 0.0, 0.19)],
-            linkOrientations=[side] * 4 + [(0, 0, 0, 1)],
-            linkInertialFramePositions=[(0, 0, 0)] * 5,
-            linkInertialFrameOrientations=[(0, 0, 0, 1)] * 5, linkParentIndices=[0] * 5,
-            linkJointTypes=[p.JOINT_REVOLUTE] * 4 + [p.JOINT_FIXED],
-            linkJointAxis=[(0, 0, 1)] * 5, physicsClientId=cid))
+        robots.append(
+            p.createMultiBody(
+                17.0,
+                base,
+                basePosition=(-10 + 4 * k, rng.uniform(-10, 10), 1.0),
+                linkMasses=[0.5] * 4 + [0.2],
+                linkCollisionShapeIndices=[wheel] * 4 + [mast],
+                linkVisualShapeIndices=[-1] * 5,
+                linkPositions=[
+                    (0.13, 0.24, -0.06),
+                    (0.13, -0.24, -0.06),
+                    (-0.13, 0.24, -0.06),
+                    (-0.13, -0.24, -0.06),
+                    (0.12, 0.0, 0.19),
+                ],
+                linkOrientations=[side] * 4 + [(0, 0, 0, 1)],
+                linkInertialFramePositions=[(0, 0, 0)] * 5,
+                linkInertialFrameOrientations=[(0, 0, 0, 1)] * 5,
+                linkParentIndices=[0] * 5,
+                linkJointTypes=[p.JOINT_REVOLUTE] * 4 + [p.JOINT_FIXED],
+                linkJointAxis=[(0, 0, 1)] * 5,
+                physicsClientId=cid,
+            )
+        )
     return heightfields, robots
 
 
 def sensor_origins(cid: int, robots: list[int]) -> list[np.ndarray]:
-    return [np.asarray(p.getBasePositionAndOrientation(r, physicsClientId=cid)[0]) + (0, 0, 0.3)
-            for r in robots]
+    return [
+        np.asarray(p.getBasePositionAndOrientation(r, physicsClientId=cid)[0]) + (0, 0, 0.3)
+        for r in robots
+    ]
 
 
 def bench(caster, cid: int, robots: list[int], *, batch_cols: int, repeats: int) -> float:
@@ -110,7 +142,7 @@ def bench(caster, cid: int, robots: list[int], *, batch_cols: int, repeats: int)
         rays, t0 = 0, time.perf_counter()
         for body, o in zip(robots, origins, strict=True):
             for s in range(0, cols, batch_cols):
-                d = dirs[:, s:s + batch_cols].reshape(-1, 3)
+                d = dirs[:, s : s + batch_cols].reshape(-1, 3)
                 caster.cast(np.broadcast_to(o, d.shape), d, 100.0, exclude_robot=body)
                 rays += len(d)
         best = max(best, rays / (time.perf_counter() - t0))
@@ -127,12 +159,15 @@ def main() -> None:
     for _ in range(50):  # let the robots settle on the ground
         p.stepSimulation(physicsClientId=cid)
     step_cols = 90  # 1800 columns over 20 physics steps of 5 ms at 10 Hz
-    print(f"scene: {p.getNumBodies(physicsClientId=cid)} bodies, "
-          f"{'flat' if args.flat else 'heightfield'} ground, 6 robots")
+    print(
+        f"scene: {p.getNumBodies(physicsClientId=cid)} bodies, "
+        f"{'flat' if args.flat else 'heightfield'} ground, 6 robots"
+    )
     for name in sorted(CASTERS):
         t = time.perf_counter()
-        caster = make_caster(name, cid, robots=robots, **(
-            {"heightfields": heightfields} if name == "embree" else {}))
+        caster = make_caster(
+            name, cid, robots=robots, **({"heightfields": heightfields} if name == "embree" else {})
+        )
         sync = time.perf_counter() - t
         caster.cast(np.zeros((1, 3)), np.array([[1.0, 0, 0]]), 10.0)  # warm-up (numba compile)
         reps = args.repeats if name == "embree" else 1

@@ -20,19 +20,28 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog="python -m robot_agent",
         description="One robot's agent: sensors in over Zenoh, velocity commands out.",
-        epilog="example: python -m robot_agent --world w0 --robot r1 "
-        "--connect tcp/127.0.0.1:7447",
+        epilog="example: python -m robot_agent --world w0 --robot r1 --connect tcp/127.0.0.1:7447",
     )
     parser.add_argument("--world", required=True, help="world name (key prefix usar/<world>)")
     parser.add_argument("--robot", required=True, help="this robot's name, e.g. r1")
     parser.add_argument("--mode", default="peer", choices=["peer", "client"])
-    parser.add_argument("--connect", action="append", default=[], required=True,
-                        help="Zenoh endpoint of the world's router (repeatable)")
-    parser.add_argument("--listen", action="append", default=[],
-                        help="own endpoint for direct peer links (default tcp/127.0.0.1:0)")
+    parser.add_argument(
+        "--connect",
+        action="append",
+        default=[],
+        required=True,
+        help="Zenoh endpoint of the world's router (repeatable)",
+    )
+    parser.add_argument(
+        "--listen",
+        action="append",
+        default=[],
+        help="own endpoint for direct peer links (default tcp/127.0.0.1:0)",
+    )
     parser.add_argument("--zenoh-config", default=None, help="a Zenoh JSON5 config file")
-    parser.add_argument("--config", type=Path, default=None,
-                        help="run config YAML (default: ask the world for it)")
+    parser.add_argument(
+        "--config", type=Path, default=None, help="run config YAML (default: ask the world for it)"
+    )
     parser.add_argument("--behaviour", default=None, help="override agent.behaviour")
     parser.add_argument("--run-dir", type=Path, default=None)
     parser.add_argument("--startup-timeout", type=float, default=60.0)
@@ -48,12 +57,21 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as exc:
         print(f"config error\n{exc}", file=sys.stderr)
         return 2
-    session = open_session(ZenohOptions(mode=args.mode, connect=args.connect,
-                                        listen=args.listen, config_file=args.zenoh_config))
+    session = open_session(
+        ZenohOptions(
+            mode=args.mode, connect=args.connect, listen=args.listen, config_file=args.zenoh_config
+        )
+    )
     try:
-        return run_agent(world=args.world, name=args.robot, session=session, config=config,
-                         behaviour=args.behaviour, run_dir=args.run_dir,
-                         startup_timeout_s=args.startup_timeout)
+        return run_agent(
+            world=args.world,
+            name=args.robot,
+            session=session,
+            config=config,
+            behaviour=args.behaviour,
+            run_dir=args.run_dir,
+            startup_timeout_s=args.startup_timeout,
+        )
     except TimeoutError as exc:
         print(exc, file=sys.stderr)
         return 3

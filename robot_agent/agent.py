@@ -13,13 +13,26 @@ import zlib
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
 import zenoh
 
 from robot_agent.behaviours import Observation, make_behaviour
+from robot_agent.perception import Perception
 from usar_swarm import keys
-from usar_swarm.codec import DropCounter, decode, encode
+from usar_swarm.codec import DropCounter, decode, decode_strict, encode
 from usar_swarm.config import Config, robot_model
-from usar_swarm.messages import Clock, CmdVel, Odom, Scan, Status
+from usar_swarm.geometry import pose_matrix
+from usar_swarm.messages import (
+    Clock,
+    CmdVel,
+    LocalMap,
+    Odom,
+    PoseEstimate,
+    Scan,
+    StartPose,
+    Status,
+    pack_layer,
+)
 from usar_swarm.transport import reliable
 
 
@@ -28,6 +41,7 @@ class AgentStats:
     ticks: int = 0
     scans: int = 0
     late_scans: int = 0
+    skipped_scans: int = 0
 
 
 class Agent:
@@ -38,8 +52,10 @@ class Agent:
         world: str,
         name: str,
         session: zenoh.Session,
+        start: StartPose,
         behaviour: str | None = None,
         silence_timeout_s: float = 30.0,
+        run_dir: Path | None = None,
     ) -> None:
         self.cfg = config
         self.world = world
@@ -47,7 +63,13 @@ class Agent:
         self.session = session
         self.model = robot_model(config)
         self.silence_timeout_s = silence_timeout_s
+        self.run_dir = run_dir
         self.drops = DropCounter()
+        start_pose = pose_matrix(start.x, start.y, start.z, start.roll, start.pitch, start.yaw)
+        self.perception = Perception(config, self.model, start_pose)
+        self._pending_scan: Scan | None = None
+        self._map_seq = 0
+        self._next_map = 0.0
         self.stats = AgentStats()
         self.scan: Scan | None = None
         self.odom: Odom | None = None
@@ -60,7 +82,9 @@ class Agent:
         )
         self.inbox: queue.SimpleQueue[tuple[str, bytes]] = queue.SimpleQueue()
         self.pub_cmd = reliable(session, keys.robot(world, name, "cmd_vel"))
-        self.pub_status = session.declare_publisher(keys.robot(world, name, "status"))
+        self.pub_status = reliable(session, keys.robot(world, name, "status"))
+        self.pub_pose = session.declare_publisher(keys.robot(world, name, "pose"))
+        self.pub_map = reliable(session, keys.robot(world, name, "map"))
         self._subs = [
             session.declare_subscriber(keys.robot(world, name, topic), self._enqueue)
             for topic in ("scan", "odom", "teleop")
@@ -75,40 +99,117 @@ class Agent:
         """Serve ticks until the world says the run is over; 0 on a clean end."""
         while True:
             try:
-                key, payload = self.inbox.get(timeout=self.silence_timeout_s)
+                batch = [self.inbox.get(timeout=self.silence_timeout_s)]
             except queue.Empty:
                 print(f"{self.name}: world silent for {self.silence_timeout_s} s, exiting")
                 return 4
-            topic = key.rsplit("/", 1)[-1]
-            if topic == "scan":
-                msg = decode(payload, Scan, self.drops)
-                if msg is not None and msg.robot == self.name:
-                    self.scan = msg
-                    self.stats.scans += 1
-            elif topic == "odom":
-                self.odom = decode(payload, Odom, self.drops) or self.odom
-            elif topic == "teleop":
-                self.teleop = decode(payload, CmdVel, self.drops) or self.teleop
-            elif topic == "clock":
-                clock = decode(payload, Clock, self.drops)
-                if clock is None:
-                    continue
-                if not clock.running:
-                    self._publish_status("done")
-                    return 0
-                self._on_tick(clock)
+            while not self.inbox.empty():  # take what is queued: a lagging agent skips ahead
+                batch.append(self.inbox.get_nowait())
+            clocks = []
+            for key, payload in batch:
+                clock = self._dispatch(key, payload)
+                if clock is not None:
+                    clocks.append(clock)
+            if not clocks:
+                continue
+            clock = clocks[-1]  # answer only the newest tick
+            if not clock.running:
+                self._finish(clock.stamp)
+                return 0
+            self._on_tick(clock)
+
+    def _dispatch(self, key: str, payload: bytes) -> Clock | None:
+        topic = key.rsplit("/", 1)[-1]
+        if topic == "scan":
+            msg = decode(payload, Scan, self.drops)
+            if msg is not None and msg.robot == self.name:
+                if self._pending_scan is not None:
+                    self.stats.skipped_scans += 1
+                self._pending_scan = msg
+                self.stats.scans += 1
+        elif topic == "odom":
+            odom = decode(payload, Odom, self.drops)
+            if odom is not None:
+                self.odom = odom
+                self.perception.add_odom(odom)
+        elif topic == "teleop":
+            self.teleop = decode(payload, CmdVel, self.drops) or self.teleop
+        elif topic == "clock":
+            return decode(payload, Clock, self.drops)
+        return None
 
     def _on_tick(self, clock: Clock) -> None:
         self.now = clock.stamp
         expected = clock.scan_seq.get(self.name, 0) if isinstance(clock.scan_seq, dict) else 0
+        if self._pending_scan is not None:
+            self._perceive(self._pending_scan)
+            self._pending_scan = None
         if self.scan is not None and self.scan.seq < expected:
             self.stats.late_scans += 1
         v, w = self.behaviour.step(Observation(clock.stamp, self.scan, self.odom, self.teleop))
         self.pub_cmd.put(encode(CmdVel(self.name, clock.stamp, clock.tick, v, w)))
         self.stats.ticks += 1
+        if clock.stamp >= self._next_map:
+            self._next_map = clock.stamp + 1.0 / self.cfg.agent.map_rate_hz
+            self._publish_map()
         if clock.stamp >= self._next_status:
             self._next_status = clock.stamp + 1.0 / self.cfg.agent.status_rate_hz
             self._publish_status("running")
+
+    def _perceive(self, scan: Scan) -> None:
+        """SLAM and mapping on the newest scan, then publish the pose estimate."""
+        self.scan = scan
+        result = self.perception.add_scan(scan)
+        if result is None:
+            return
+        pose = result.pose_base_map
+        yaw = float(np.arctan2(pose[1, 0], pose[0, 0]))
+        self.pub_pose.put(
+            encode(
+                PoseEstimate(
+                    self.name,
+                    result.time,
+                    float(pose[0, 3]),
+                    float(pose[1, 3]),
+                    float(pose[2, 3]),
+                    yaw,
+                    pose,
+                    result.status,
+                )
+            )
+        )
+
+    def _publish_map(self) -> None:
+        grid = self.perception.grid
+        if grid is None:
+            return
+        self._map_seq += 1
+        msg = LocalMap(
+            self.name,
+            self.now,
+            self._map_seq,
+            list(grid.origin),
+            grid.resolution,
+            list(grid.shape),
+            pack_layer(grid.state()),
+            pack_layer(grid.traversability()),
+        )
+        self.pub_map.put(encode(msg))
+
+    def _finish(self, stamp: float) -> None:
+        """The run is over: last map out, map files saved, final status with the counters."""
+        self.now = stamp
+        if self._pending_scan is not None:
+            self._perceive(self._pending_scan)
+            self._pending_scan = None
+        self._publish_map()
+        grid = self.perception.grid
+        if self.run_dir is not None and grid is not None:
+            from robot_agent.mapping.export import save_map_server
+
+            (self.run_dir / "maps").mkdir(parents=True, exist_ok=True)
+            save_map_server(grid, self.run_dir / "maps" / self.name)
+        self._publish_status("done")
 
     def _publish_status(self, state: str) -> None:
         detail = {
@@ -116,7 +217,12 @@ class Agent:
             "ticks": self.stats.ticks,
             "scans": self.stats.scans,
             "late_scans": self.stats.late_scans,
+            "skipped_scans": self.stats.skipped_scans,
             "dropped": self.drops.as_dict(),
+            "slam": self.perception.times.as_dict(),
+            "slam_status": self.perception.last_result.status
+            if self.perception.last_result is not None
+            else "init",
         }
         self.pub_status.put(encode(Status(self.name, self.now, state, detail)))
 
@@ -134,22 +240,53 @@ def fetch_config(session: zenoh.Session, world: str, *, timeout_s: float) -> Con
     while time.monotonic() < deadline:
         for reply in session.get(keys.config(world), timeout=2.0):
             if reply.ok is not None:
-                return config_from_yaml_text(reply.ok.payload.to_bytes().decode(),
-                                             label=f"world {world} config")
+                return config_from_yaml_text(
+                    reply.ok.payload.to_bytes().decode(), label=f"world {world} config"
+                )
         time.sleep(0.2)
     raise TimeoutError(f"world {world!r} did not answer its config query in {timeout_s} s")
 
 
+def fetch_start_pose(
+    session: zenoh.Session, world: str, name: str, *, timeout_s: float
+) -> StartPose:
+    """The robot's known start pose, from the world (``usar/<w>/robot/<r>/start``)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        for reply in session.get(keys.robot(world, name, "start"), timeout=2.0):
+            if reply.ok is not None:
+                return decode_strict(reply.ok.payload.to_bytes(), StartPose)
+        time.sleep(0.2)
+    raise TimeoutError(f"world {world!r} did not tell robot {name!r} its start pose")
+
+
 def main(
-    *, world: str, name: str, session: zenoh.Session, config: Config | None,
-    behaviour: str | None, run_dir: Path | None, startup_timeout_s: float = 60.0,
+    *,
+    world: str,
+    name: str,
+    session: zenoh.Session,
+    config: Config | None,
+    behaviour: str | None,
+    run_dir: Path | None,
+    startup_timeout_s: float = 60.0,
 ) -> int:
     config = config or fetch_config(session, world, timeout_s=startup_timeout_s)
     if name not in config.robots.robot_names():
-        print(f"robot {name!r} is not in world {world!r} (robots: "
-              f"{', '.join(config.robots.robot_names())})")
+        print(
+            f"robot {name!r} is not in world {world!r} (robots: "
+            f"{', '.join(config.robots.robot_names())})"
+        )
         return 2
-    agent = Agent(config, world=world, name=name, session=session, behaviour=behaviour)
+    start = fetch_start_pose(session, world, name, timeout_s=startup_timeout_s)
+    agent = Agent(
+        config,
+        world=world,
+        name=name,
+        session=session,
+        start=start,
+        behaviour=behaviour,
+        run_dir=run_dir,
+    )
     try:
         return agent.run()
     except KeyboardInterrupt:

@@ -65,8 +65,13 @@ def run(
     from usar_swarm.launcher import StatsWatcher, launch, teardown
 
     overrides = _parse_sets(sets)
-    for key, value in (("robots.count", robots), ("run.seed", seed), ("run.mode", mode),
-                       ("run.duration_s", duration), ("run.out_dir", out)):
+    for key, value in (
+        ("robots.count", robots),
+        ("run.seed", seed),
+        ("run.mode", mode),
+        ("run.duration_s", duration),
+        ("run.out_dir", out),
+    ):
         if value is not None:
             overrides[key] = str(value) if isinstance(value, Path) else value
     cfg = load_or_exit(config, overrides)
@@ -89,12 +94,13 @@ def run(
                 dead = [c.name for c in handle.children[1:] if c.proc.poll() not in (None, 0)]
                 stats = watcher.latest
                 if stats is not None:
-                    info = (f"sim {stats.stamp:6.1f}s  rtf {stats.rtf:5.2f}  "
-                            f"alive {len(stats.alive)}/{len(stats.expected)}")
+                    info = (
+                        f"sim {stats.stamp:6.1f}s  rtf {stats.rtf:5.2f}  "
+                        f"alive {len(stats.alive)}/{len(stats.expected)}"
+                    )
                     if dead:
                         info += f"  [red]exited: {', '.join(dead)}[/red]"
-                    progress.update(task, completed=stats.stamp, description=stats.state,
-                                    info=info)
+                    progress.update(task, completed=stats.stamp, description=stats.state, info=info)
                 time.sleep(0.25)
     except KeyboardInterrupt:
         reason = "interrupted"
@@ -120,6 +126,10 @@ def run(
         console.print(f"  {name}: {r['distance_m']:.1f} m, collisions {r['collisions']}")
     console.print(f"picture: {handle.run_dir / 'world.png'}")
     print(handle.run_dir)
+    failed = {n: c for n, c in codes.items() if c not in (0, None)}
+    if failed:
+        console.print(f"[red]processes failed[/red]: {failed}; see {handle.run_dir}/logs")
+        raise typer.Exit(1)
 
 
 @world_app.command("save")
@@ -142,8 +152,14 @@ def world_save(
         from world_server.world import truth_grid
 
         grid = truth_grid(spec, resolution=0.1)
-        draw_world(png, occupied=grid.occupied, origin=grid.origin, resolution=grid.resolution,
-                   trajectories={}, title=str(out))
+        draw_world(
+            png,
+            occupied=grid.occupied,
+            origin=grid.origin,
+            resolution=grid.resolution,
+            trajectories={},
+            title=str(out),
+        )
 
 
 def main() -> None:

@@ -112,8 +112,16 @@ def decode_strict(data: bytes | memoryview, expected: type[T] | None = None) -> 
     return msg
 
 
-_BASIC = {"float": (float, int), "int": (int,), "str": (str,), "bool": (bool,),
-          "bytes": (bytes,), "np.ndarray": (np.ndarray,), "list": (list,), "dict": (dict,)}
+_BASIC = {
+    "float": (float, int),
+    "int": (int,),
+    "str": (str,),
+    "bool": (bool,),
+    "bytes": (bytes,),
+    "np.ndarray": (np.ndarray,),
+    "list": (list,),
+    "dict": (dict,),
+}
 
 
 def _check_types(cls: type, msg: Any) -> None:
@@ -128,7 +136,9 @@ def _check_types(cls: type, msg: Any) -> None:
         if isinstance(value, bool) and base in ("float", "int"):
             raise DecodeError("malformed", f"{f.name}: bool where {base} expected")
         if not isinstance(value, allowed):
-            raise DecodeError("malformed", f"{f.name}: {type(value).__name__} where {base} expected")
+            raise DecodeError(
+                "malformed", f"{f.name}: {type(value).__name__} where {base} expected"
+            )
 
 
 def decode(

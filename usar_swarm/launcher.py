@@ -83,15 +83,33 @@ def launch(
     handle.children.append(
         _spawn(
             "world",
-            [py, "-m", "world_server", "--config", str(run_dir / "config.yaml"),
-             "--run-dir", str(run_dir)],
+            [
+                py,
+                "-m",
+                "world_server",
+                "--config",
+                str(run_dir / "config.yaml"),
+                "--run-dir",
+                str(run_dir),
+            ],
             run_dir / "logs" / "world.log",
         )
     )
     if agents:
         for name in config.robots.robot_names():
-            argv = [py, "-m", "robot_agent", "--world", handle.world, "--robot", name,
-                    "--connect", endpoint, "--run-dir", str(run_dir)]
+            argv = [
+                py,
+                "-m",
+                "robot_agent",
+                "--world",
+                handle.world,
+                "--robot",
+                name,
+                "--connect",
+                endpoint,
+                "--run-dir",
+                str(run_dir),
+            ]
             handle.children.append(_spawn(name, argv, run_dir / "logs" / f"{name}.log"))
     return handle
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import zlib
+
 import numpy as np
 
 from usar_swarm.codec import message
@@ -123,3 +125,60 @@ class WorldStats:
     alive: list
     expected: list
     duration_s: float
+
+
+@message("start_pose")
+class StartPose:
+    """A robot's known start pose (the seed's known initial positions), served by the world."""
+
+    robot: str
+    x: float
+    y: float
+    z: float
+    roll: float
+    pitch: float
+    yaw: float
+
+
+@message("pose")
+class PoseEstimate:
+    """The agent's SLAM pose estimate of its base in the map (= world) frame."""
+
+    robot: str
+    stamp: float
+    x: float
+    y: float
+    z: float
+    yaw: float
+    matrix: np.ndarray
+    status: str
+
+
+@message("local_map")
+class LocalMap:
+    """An agent's occupancy grid: zlib-compressed int8 layers on the world-aligned lattice.
+
+    ``state``: -1 unknown, 0 free, 1 occupied; ``traversable``: -1 unknown, 0 no, 1 yes.
+    Cell (row, col) covers x = origin[0] + col * resolution, y = origin[1] + row * resolution.
+    """
+
+    robot: str
+    stamp: float
+    seq: int
+    origin: list
+    resolution: float
+    shape: list
+    state: bytes
+    traversable: bytes
+
+
+def pack_layer(layer: np.ndarray) -> bytes:
+    return zlib.compress(np.ascontiguousarray(layer, dtype=np.int8).tobytes(), 1)
+
+
+def unpack_layer(data: bytes, shape: list | tuple) -> np.ndarray:
+    rows, cols = (int(v) for v in shape)
+    raw = zlib.decompress(data, bufsize=rows * cols)
+    if len(raw) != rows * cols:
+        raise ValueError(f"layer holds {len(raw)} cells, shape says {rows}x{cols}")
+    return np.frombuffer(raw, dtype=np.int8).reshape(rows, cols)

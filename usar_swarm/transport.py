@@ -61,5 +61,7 @@ def lossy(session: zenoh.Session, key: str) -> zenoh.Publisher:
 def reliable(session: zenoh.Session, key: str) -> zenoh.Publisher:
     """A publisher that blocks when congested (lockstep data, control, commands)."""
     return session.declare_publisher(
-        key, congestion_control=zenoh.CongestionControl.BLOCK, reliability=zenoh.Reliability.RELIABLE
+        key,
+        congestion_control=zenoh.CongestionControl.BLOCK,
+        reliability=zenoh.Reliability.RELIABLE,
     )

@@ -18,10 +18,15 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--config", type=Path, required=True)
     parser.add_argument("--run-dir", type=Path, required=True)
-    parser.add_argument("--listen", action="append", default=None,
-                        help="router endpoint (repeatable); overrides zenoh.listen")
-    parser.add_argument("--connect", action="append", default=None,
-                        help="another router to join (repeatable)")
+    parser.add_argument(
+        "--listen",
+        action="append",
+        default=None,
+        help="router endpoint (repeatable); overrides zenoh.listen",
+    )
+    parser.add_argument(
+        "--connect", action="append", default=None, help="another router to join (repeatable)"
+    )
     args = parser.parse_args(argv)
     overrides = {}
     if args.listen:

@@ -14,6 +14,7 @@ import math
 import signal
 import threading
 import time
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -31,11 +32,18 @@ from usar_swarm.messages import (
     Control,
     Image,
     Imu,
+    LocalMap,
     Odom,
+    PoseEstimate,
     Scan,
+    StartPose,
+    Status,
     TruthPoses,
     WorldStats,
+    unpack_layer,
 )
+from usar_swarm.metrics.maps import score_map
+from usar_swarm.metrics.slam_eval import slam_metrics
 from usar_swarm.reports import draw_world
 from usar_swarm.transport import ZenohOptions, open_session, reliable
 from world_server.robot import ImuModel, Robot, WheelOdometry
@@ -93,6 +101,7 @@ class RobotSlot:
     collisions: dict[str, int] = field(default_factory=lambda: {"obstacle": 0, "robot": 0})
     collision_xy: list[tuple[float, float]] = field(default_factory=list)
     answered_tick: int = -1
+    start: tuple[float, ...] = ()
 
 
 class WorldServer:
@@ -126,8 +135,8 @@ class WorldServer:
         names = config.robots.robot_names()
         poses = start_poses(config.robots, self.spec, robot_radius_m=self.model.radius_m)
         self.session = open_session(
-            zenoh_opts or ZenohOptions(mode="router", listen=config.zenoh.listen,
-                                       connect=config.zenoh.connect)
+            zenoh_opts
+            or ZenohOptions(mode="router", listen=config.zenoh.listen, connect=config.zenoh.connect)
         )
         self.slots: dict[str, RobotSlot] = {}
         for i, (name, (x, y, yaw)) in enumerate(zip(names, poses, strict=True)):
@@ -135,13 +144,18 @@ class WorldServer:
         self.robot_body = {s.robot.body_id: n for n, s in self.slots.items()}
         lidar_cfg = config.sensors.lidar
         self.caster = (
-            make_caster(lidar_cfg.backend, self.client, robots=[s.robot for s in self.slots.values()])
-            if lidar_cfg.enabled else None
+            make_caster(
+                lidar_cfg.backend, self.client, robots=[s.robot for s in self.slots.values()]
+            )
+            if lidar_cfg.enabled
+            else None
         )
         for name, slot in self.slots.items():
-            x, y, _, _, _, yaw = slot.robot.pose()
-            self.events.add(0.0, "spawn", robot=name, x=round(x, 3), y=round(y, 3),
-                            yaw=round(yaw, 3))
+            slot.start = tuple(slot.robot.pose())
+            x, y, _, _, _, yaw = slot.start
+            self.events.add(
+                0.0, "spawn", robot=name, x=round(x, 3), y=round(y, 3), yaw=round(yaw, 3)
+            )
 
         # Zenoh entities of the world itself
         self.pub_clock = reliable(self.session, keys.clock(self.world))
@@ -155,7 +169,18 @@ class WorldServer:
                 keys.alive_any(self.world), self._on_alive, history=True
             ),
         ]
-        self._queryable = self.session.declare_queryable(keys.config(self.world), self._on_query)
+        self._queryables = [
+            self.session.declare_queryable(keys.config(self.world), self._on_query),
+            self.session.declare_queryable(keys.robot_any(self.world, "start"), self._on_start),
+        ]
+        self.estimates: dict[str, list[tuple[float, np.ndarray, str]]] = {n: [] for n in names}
+        self.maps: dict[str, LocalMap] = {}
+        self.final_status: dict[str, Status] = {}
+        self._subs += [
+            self.session.declare_subscriber(keys.robot_any(self.world, "pose"), self._on_pose),
+            self.session.declare_subscriber(keys.robot_any(self.world, "map"), self._on_map),
+            self.session.declare_subscriber(keys.robot_any(self.world, "status"), self._on_status),
+        ]
 
     # ------------------------------------------------------------------ setup helpers
 
@@ -166,15 +191,26 @@ class WorldServer:
 
     def _make_slot(self, index: int, name: str, x: float, y: float, yaw: float) -> RobotSlot:
         sensors = self.cfg.sensors
-        robot = Robot.spawn(self.client, self.model, name=name, x=x, y=y, yaw=yaw,
-                            ground_z=height_at(self.spec, x, y))
+        robot = Robot.spawn(
+            self.client,
+            self.model,
+            name=name,
+            x=x,
+            y=y,
+            yaw=yaw,
+            ground_z=height_at(self.spec, x, y),
+        )
         seed = self.cfg.run.seed * 1009 + index
         lidar = (
             LidarSweep(sensors.lidar, rng=np.random.default_rng(seed + 1))
-            if sensors.lidar.enabled else None
+            if sensors.lidar.enabled
+            else None
         )
-        camera = StereoCamera(sensors.camera, client_id=self.client) if (
-            sensors.camera.enabled and self.model.camera_link) else None
+        camera = (
+            StereoCamera(sensors.camera, client_id=self.client)
+            if (sensors.camera.enabled and self.model.camera_link)
+            else None
+        )
         pubs = {
             topic: reliable(self.session, keys.robot(self.world, name, topic))
             for topic in ("scan", "odom", "imu", "camera/stereo")
@@ -235,6 +271,40 @@ class WorldServer:
     def _on_query(self, query: zenoh.Query) -> None:
         query.reply(keys.config(self.world), self._config_yaml)
 
+    def _on_start(self, query: zenoh.Query) -> None:
+        name = keys.robot_name_of(str(query.key_expr))
+        slot = self.slots.get(name)
+        if slot is None or not slot.start:
+            return
+        x, y, z, roll, pitch, yaw = slot.start
+        query.reply(
+            keys.robot(self.world, name, "start"),
+            encode(StartPose(name, x, y, z, roll, pitch, yaw)),
+        )
+
+    def _on_pose(self, sample: zenoh.Sample) -> None:
+        msg = decode(sample.payload.to_bytes(), PoseEstimate, self.drops)
+        if msg is None or msg.robot not in self.estimates:
+            return
+        if msg.matrix.shape != (4, 4) or not np.all(np.isfinite(msg.matrix)):
+            self.drops.add("malformed")
+            return
+        with self._lock:
+            self.estimates[msg.robot].append((msg.stamp, msg.matrix.copy(), msg.status))
+
+    def _on_map(self, sample: zenoh.Sample) -> None:
+        msg = decode(sample.payload.to_bytes(), LocalMap, self.drops)
+        if msg is not None and msg.robot in self.slots:
+            with self._lock:
+                self.maps[msg.robot] = msg
+
+    def _on_status(self, sample: zenoh.Sample) -> None:
+        msg = decode(sample.payload.to_bytes(), Status, self.drops)
+        if msg is not None and msg.robot in self.slots:
+            with self._lock:
+                self.final_status[msg.robot] = msg
+                self._tick_answered.notify_all()
+
     # ------------------------------------------------------------------ the loop
 
     def wait_for_agents(self) -> bool:
@@ -289,8 +359,24 @@ class WorldServer:
         reason = self.stop_reason or "duration reached"
         self.events.add(self.t, "stop", reason=reason)
         self.pub_clock.put(encode(Clock(self.t, self.tick, cfg.control_dt_s, cfg.mode, False, {})))
+        self._await_final_status()
         self._publish_stats("done", wall)
         return self._finish(wall, reason, joined)
+
+    def _await_final_status(self, timeout_s: float = 20.0) -> None:
+        """Give live agents a moment to send their last map and a 'done' status."""
+        deadline = time.monotonic() + timeout_s
+        with self._lock:
+            while True:
+                waiting = [
+                    n
+                    for n in self.alive
+                    if (st := self.final_status.get(n)) is None or st.state != "done"
+                ]
+                left = deadline - time.monotonic()
+                if not waiting or left <= 0:
+                    return
+                self._tick_answered.wait(timeout=min(left, 0.5))
 
     def _apply_commands(self) -> None:
         """Apply the newest command of each robot, stamped with the world's sim time."""
@@ -321,8 +407,9 @@ class WorldServer:
                 pos, rot = robot.link_pose(model.lidar_link)
                 dirs = slot.lidar.directions(cols) @ rot.T
                 origins = np.broadcast_to(pos, dirs.shape)
-                dist = self.caster.cast(origins, dirs, slot.lidar.cfg.max_range_m,
-                                        exclude_robot=robot.body_id)
+                dist = self.caster.cast(
+                    origins, dirs, slot.lidar.cfg.max_range_m, exclude_robot=robot.body_id
+                )
                 done = slot.lidar.record(cols, dist)
                 if done is not None:
                     self._publish_scan(slot, done)
@@ -338,13 +425,29 @@ class WorldServer:
             )
             slot.imu_seq += 1
             slot.pubs["imu"].put(encode(Imu(slot.name, self.t, slot.imu_seq, gyro, accel)))
-        if slot.camera is not None and slot.camera_rate is not None and slot.camera_rate.due(self.t):
+        if (
+            slot.camera is not None
+            and slot.camera_rate is not None
+            and slot.camera_rate.due(self.t)
+        ):
             pos, rot = robot.link_pose(model.camera_link)
             left, right, depth = slot.camera.capture(pos, rot)
             slot.cam_seq += 1
             cam = self.cfg.sensors.camera
-            slot.pubs["camera/stereo"].put(encode(Image(
-                slot.name, self.t, slot.cam_seq, left, right, depth, cam.hfov_deg, cam.baseline_m)))
+            slot.pubs["camera/stereo"].put(
+                encode(
+                    Image(
+                        slot.name,
+                        self.t,
+                        slot.cam_seq,
+                        left,
+                        right,
+                        depth,
+                        cam.hfov_deg,
+                        cam.baseline_m,
+                    )
+                )
+            )
 
     def _publish_scan(self, slot: RobotSlot, scan) -> None:
         slot.scan_seq += 1
@@ -370,35 +473,46 @@ class WorldServer:
             slot.collisions[kind] += 1
             x, y, *_ = slot.robot.pose()
             slot.collision_xy.append((x, y))
-            self.events.add(self.t, "collision", robot=slot.name, kind=kind,
-                            other=self.robot_body.get(body) or str(self.scene.classify(body)))
+            self.events.add(
+                self.t,
+                "collision",
+                robot=slot.name,
+                kind=kind,
+                other=self.robot_body.get(body) or str(self.scene.classify(body)),
+            )
 
     def _record(self, rate: Rate) -> None:
         if not rate.due(self.t):
             return
         names, poses = [], []
         for name, slot in self.slots.items():
-            x, y, z, _, _, yaw = slot.robot.pose()
+            x, y, z, roll, pitch, yaw = slot.robot.pose()
             if slot.last_xy is not None:
                 slot.distance_m += math.hypot(x - slot.last_xy[0], y - slot.last_xy[1])
             slot.last_xy = (x, y)
-            slot.trajectory.append((self.t, x, y, yaw))
+            slot.trajectory.append((self.t, x, y, yaw, z, roll, pitch))
             names.append(name)
             poses.append((x, y, z, yaw))
         self.pub_truth.put(encode(TruthPoses(self.t, names, np.asarray(poses))))
 
     def _publish_tick(self) -> None:
         seqs = {n: s.scan_seq for n, s in self.slots.items()}
-        self.pub_clock.put(encode(
-            Clock(self.t, self.tick, self.cfg.run.control_dt_s, self.cfg.run.mode, True, seqs)))
+        self.pub_clock.put(
+            encode(
+                Clock(self.t, self.tick, self.cfg.run.control_dt_s, self.cfg.run.mode, True, seqs)
+            )
+        )
 
     def _await_answers(self) -> None:
         """Lockstep: wait until every live agent has answered this tick (or times out)."""
         deadline = time.monotonic() + self.cfg.run.lockstep_timeout_s
         with self._lock:
             while self.stop_reason is None:
-                waiting = [n for n in self.alive
-                           if (c := self._pending_cmds.get(n)) is None or c.tick < self.tick]
+                waiting = [
+                    n
+                    for n in self.alive
+                    if (c := self._pending_cmds.get(n)) is None or c.tick < self.tick
+                ]
                 if not waiting:
                     return
                 left = deadline - time.monotonic()
@@ -411,8 +525,13 @@ class WorldServer:
         with self._lock:
             alive = sorted(self.alive)
         rtf = self.t / wall if wall > 0 else 0.0
-        self.pub_stats.put(encode(WorldStats(self.t, wall, rtf, state, alive, sorted(self.slots),
-                                             self.cfg.run.duration_s)))
+        self.pub_stats.put(
+            encode(
+                WorldStats(
+                    self.t, wall, rtf, state, alive, sorted(self.slots), self.cfg.run.duration_s
+                )
+            )
+        )
 
     # ------------------------------------------------------------------ results
 
@@ -441,8 +560,9 @@ class WorldServer:
             },
             "dropped_messages": self.drops.as_dict(),
         }
-        (self.run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
         grid = truth_grid(self.spec, resolution=0.05, robot=self.model)
+        self._add_slam_metrics(summary, trajectories)
+        (self.run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
         draw_world(
             self.run_dir / "world.png",
             occupied=grid.occupied,
@@ -452,14 +572,53 @@ class WorldServer:
             trajectories={n: t[:, 1:3] for n, t in trajectories.items() if t.size},
             collisions={n: s.collision_xy for n, s in self.slots.items()},
             title=f"{self.world}: {len(self.slots)} robots, {self.t:.0f} s sim "
-                  f"({self.cfg.run.mode}, seed {self.cfg.run.seed})",
+            f"({self.cfg.run.mode}, seed {self.cfg.run.seed})",
         )
         return summary
+
+    def _add_slam_metrics(self, summary: dict, trajectories: dict[str, np.ndarray]) -> None:
+        """ATE/RPE of each agent's pose estimates and the accuracy of its last map."""
+        with self._lock:
+            estimates = {n: list(v) for n, v in self.estimates.items()}
+            maps = dict(self.maps)
+            statuses = dict(self.final_status)
+        for name, entry in summary["robots"].items():
+            est = estimates.get(name, [])
+            truth = trajectories[name]
+            if len(est) >= 2 and truth.shape[0] >= 2:
+                entry["slam"] = slam_metrics(truth, est)
+            if name in maps:
+                entry["map"] = self._map_metrics(maps[name])
+            if name in statuses:
+                entry["agent"] = statuses[name].detail
+
+    def _map_metrics(self, msg: LocalMap) -> dict:
+        try:
+            state = unpack_layer(msg.state, msg.shape)
+            trav = unpack_layer(msg.traversable, msg.shape)
+        except (ValueError, zlib.error):
+            self.drops.add("malformed")
+            return {}
+        truth = truth_grid(self.spec, resolution=msg.resolution, robot=self.model)
+        rows, cols = truth.occupied.shape
+        off = np.round((np.asarray(msg.origin) - np.asarray(truth.origin)) / msg.resolution)
+        r0, c0 = int(off[1]), int(off[0])
+        if r0 < 0 or c0 < 0 or r0 + state.shape[0] > rows or c0 + state.shape[1] > cols:
+            return {"error": "map lattice does not lie inside the world"}
+        occ = truth.occupied[r0 : r0 + state.shape[0], c0 : c0 + state.shape[1]]
+        score = score_map(state, occ, resolution=msg.resolution).as_dict()
+        steep = ~truth.traversable[r0 : r0 + state.shape[0], c0 : c0 + state.shape[1]] & ~occ
+        marked = trav == 0
+        score["steep_cells_truth_seen"] = int((steep & (state != -1)).sum())
+        score["steep_cells_marked"] = int((steep & marked).sum())
+        score["stamp"] = msg.stamp
+        return score
 
     def close(self) -> None:
         for sub in self._subs:
             sub.undeclare()
-        self._queryable.undeclare()
+        for q in self._queryables:
+            q.undeclare()
         self.session.close()
         p.disconnect(physicsClientId=self.client)
         self.events.close()

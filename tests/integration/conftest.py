@@ -26,8 +26,12 @@ class Procs:
     def start(self, name: str, argv: list[str]) -> subprocess.Popen:
         log = (self.tmp / f"{name}.log").open("wb")
         proc = subprocess.Popen(
-            [sys.executable, *argv], stdout=log, stderr=subprocess.STDOUT, cwd=REPO,
-            start_new_session=True, env=dict(os.environ, PYTHONUNBUFFERED="1"),
+            [sys.executable, *argv],
+            stdout=log,
+            stderr=subprocess.STDOUT,
+            cwd=REPO,
+            start_new_session=True,
+            env=dict(os.environ, PYTHONUNBUFFERED="1"),
         )
         log.close()
         self.procs.append((name, proc))

@@ -25,8 +25,14 @@ WORLD = "itest"
 
 def write_config(tmp: Path, *, mode: str, duration: float, port: int) -> Path:
     cfg = {
-        "run": {"name": "itest", "seed": 5, "mode": mode, "duration_s": duration,
-                "world_name": WORLD, "out_dir": str(tmp / "runs")},
+        "run": {
+            "name": "itest",
+            "seed": 5,
+            "mode": mode,
+            "duration_s": duration,
+            "world_name": WORLD,
+            "out_dir": str(tmp / "runs"),
+        },
         "world": {"size_m": [14, 12], "obstacles": {"density": 0.05}},
         "robots": {"count": 3, "start": "middle", "spacing_m": 1.5},
         "sensors": {"lidar": {"horizontal_resolution": 900}},
@@ -42,11 +48,15 @@ def test_world_and_three_agents(procs: Procs, tmp_path: Path) -> None:
     endpoint = f"tcp/127.0.0.1:{port}"
     config = write_config(tmp_path, mode="lockstep", duration=12.0, port=port)
     run_dir = tmp_path / "run"
-    world = procs.start("world", ["-m", "world_server", "--config", str(config),
-                                  "--run-dir", str(run_dir)])
+    world = procs.start(
+        "world", ["-m", "world_server", "--config", str(config), "--run-dir", str(run_dir)]
+    )
     agents = [
-        procs.start(name, ["-m", "robot_agent", "--world", WORLD, "--robot", name,
-                           "--connect", endpoint] + (["--behaviour", "teleop"] if name == "r1" else []))
+        procs.start(
+            name,
+            ["-m", "robot_agent", "--world", WORLD, "--robot", name, "--connect", endpoint]
+            + (["--behaviour", "teleop"] if name == "r1" else []),
+        )
         for name in ("r1", "r2", "r3")
     ]
 
@@ -140,7 +150,11 @@ def test_lockstep_runs_are_identical(tmp_path: Path) -> None:
         cfg.write_text(text)
         res = subprocess.run(
             [sys.executable, "-m", "usar_swarm.cli", "run", str(cfg), "--seed", "11"],
-            cwd=REPO, capture_output=True, text=True, timeout=300, start_new_session=True,
+            cwd=REPO,
+            capture_output=True,
+            text=True,
+            timeout=300,
+            start_new_session=True,
         )
         assert res.returncode == 0, res.stderr[-3000:]
         runs.append(Path(res.stdout.strip().splitlines()[-1]))

@@ -13,8 +13,17 @@ from usar_swarm.messages import CmdVel, Imu, Scan
 
 def test_round_trip_with_arrays() -> None:
     ranges = np.arange(16 * 8, dtype=np.float32).reshape(16, 8)
-    scan = Scan("r1", 1.5, 3, ranges, np.zeros(16, np.float32), np.zeros(8, np.float32),
-                np.zeros(8, np.float32), [0.12, 0, 0.05, 0, 0, 0], 100.0)
+    scan = Scan(
+        "r1",
+        1.5,
+        3,
+        ranges,
+        np.zeros(16, np.float32),
+        np.zeros(8, np.float32),
+        np.zeros(8, np.float32),
+        [0.12, 0, 0.05, 0, 0, 0],
+        100.0,
+    )
     out = decode(encode(scan), Scan)
     assert out is not None
     np.testing.assert_array_equal(out.ranges, ranges)
@@ -24,8 +33,17 @@ def test_round_trip_with_arrays() -> None:
 
 def test_wrong_version_is_counted() -> None:
     drops = DropCounter()
-    raw = msgpack.packb({"_t": "cmd_vel", "_v": SCHEMA_VERSION + 1, "robot": "r1", "stamp": 0.0,
-                         "tick": 1, "v": 0.0, "w": 0.0})
+    raw = msgpack.packb(
+        {
+            "_t": "cmd_vel",
+            "_v": SCHEMA_VERSION + 1,
+            "robot": "r1",
+            "stamp": 0.0,
+            "tick": 1,
+            "v": 0.0,
+            "w": 0.0,
+        }
+    )
     assert decode(raw, CmdVel, drops) is None
     assert drops.as_dict() == {"version": 1}
 

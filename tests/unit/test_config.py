@@ -24,13 +24,17 @@ def test_every_shipped_config_loads(name: str) -> None:
 
 
 def test_seed_world_sizes_ship() -> None:
-    sizes = {tuple(load_config(CONFIGS / f"world_{s}x{s}.yaml").world.size_m) for s in (20, 30, 40, 60)}
+    sizes = {
+        tuple(load_config(CONFIGS / f"world_{s}x{s}.yaml").world.size_m) for s in (20, 30, 40, 60)
+    }
     assert sizes == {(20, 20), (30, 30), (40, 40), (60, 60)}
 
 
 def test_unknown_key_names_file_path_and_suggestion(tmp_path: Path) -> None:
     path = write(tmp_path, "robots:\n  cuont: 3\n")
-    with pytest.raises(ConfigError, match=r"run\.yaml: robots\.cuont: unknown key \(did you mean 'count'\?\)"):
+    with pytest.raises(
+        ConfigError, match=r"run\.yaml: robots\.cuont: unknown key \(did you mean 'count'\?\)"
+    ):
         load_config(path)
 
 
@@ -58,13 +62,17 @@ def test_invalid_value_names_key(tmp_path: Path) -> None:
 
 def test_negative_count(tmp_path: Path) -> None:
     path = write(tmp_path, "robots:\n  count: 0\n")
-    with pytest.raises(ConfigError, match=r"robots\.count: Input should be greater than or equal to 1"):
+    with pytest.raises(
+        ConfigError, match=r"robots\.count: Input should be greater than or equal to 1"
+    ):
         load_config(path)
 
 
 def test_unknown_robot_model_suggests(tmp_path: Path) -> None:
     path = write(tmp_path, "robots:\n  model: jackl\n")
-    with pytest.raises(ConfigError, match=r"robots\.model: unknown robot model 'jackl' \(did you mean 'jackal'\?\)"):
+    with pytest.raises(
+        ConfigError, match=r"robots\.model: unknown robot model 'jackl' \(did you mean 'jackal'\?\)"
+    ):
         load_config(path)
 
 
@@ -76,7 +84,9 @@ def test_bad_yaml_names_file(tmp_path: Path) -> None:
 
 def test_control_tick_must_be_whole_steps(tmp_path: Path) -> None:
     path = write(tmp_path, "run:\n  physics_dt_s: 0.003\n  control_dt_s: 0.1\n")
-    with pytest.raises(ConfigError, match=r"run: Value error, control_dt_s \(0.1\) must be a whole multiple"):
+    with pytest.raises(
+        ConfigError, match=r"run: Value error, control_dt_s \(0.1\) must be a whole multiple"
+    ):
         load_config(path)
 
 

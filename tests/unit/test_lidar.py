@@ -35,17 +35,28 @@ def client() -> Iterator[int]:
 # --------------------------------------------------------------------------- scene helpers
 
 
-def add_box(cid: int, half: tuple[float, float, float], pos: tuple[float, float, float], *,
-            yaw: float = 0.0, mass: float = 0.0) -> int:
+def add_box(
+    cid: int,
+    half: tuple[float, float, float],
+    pos: tuple[float, float, float],
+    *,
+    yaw: float = 0.0,
+    mass: float = 0.0,
+) -> int:
     shape = p.createCollisionShape(p.GEOM_BOX, halfExtents=half, physicsClientId=cid)
-    return p.createMultiBody(mass, shape, basePosition=pos,
-                             baseOrientation=p.getQuaternionFromEuler((0, 0, yaw)),
-                             physicsClientId=cid)
+    return p.createMultiBody(
+        mass,
+        shape,
+        basePosition=pos,
+        baseOrientation=p.getQuaternionFromEuler((0, 0, yaw)),
+        physicsClientId=cid,
+    )
 
 
 def add_cylinder(cid: int, radius: float, height: float, pos: tuple[float, float, float]) -> int:
-    shape = p.createCollisionShape(p.GEOM_CYLINDER, radius=radius, height=height,
-                                   physicsClientId=cid)
+    shape = p.createCollisionShape(
+        p.GEOM_CYLINDER, radius=radius, height=height, physicsClientId=cid
+    )
     return p.createMultiBody(0, shape, basePosition=pos, physicsClientId=cid)
 
 
@@ -53,21 +64,30 @@ def add_robot(cid: int, x: float, y: float) -> int:
     """A robot-like multi-link body: a base box, two wheel cylinders and a mast box on joints,
     with inertial frames offset from the link frames (so frame handling is exercised)."""
     base = p.createCollisionShape(p.GEOM_BOX, halfExtents=(0.3, 0.2, 0.1), physicsClientId=cid)
-    wheel = p.createCollisionShape(p.GEOM_CYLINDER, radius=0.12, height=0.06,
-                                   physicsClientId=cid)
-    mast = p.createCollisionShape(p.GEOM_BOX, halfExtents=(0.06, 0.06, 0.2),
-                                  collisionFramePosition=(0.0, 0.0, 0.1), physicsClientId=cid)
+    wheel = p.createCollisionShape(p.GEOM_CYLINDER, radius=0.12, height=0.06, physicsClientId=cid)
+    mast = p.createCollisionShape(
+        p.GEOM_BOX,
+        halfExtents=(0.06, 0.06, 0.2),
+        collisionFramePosition=(0.0, 0.0, 0.1),
+        physicsClientId=cid,
+    )
     side = p.getQuaternionFromEuler((math.pi / 2, 0, 0))
     return p.createMultiBody(
-        10.0, base, basePosition=(x, y, 0.4), baseInertialFramePosition=(0.03, -0.01, 0.0),
+        10.0,
+        base,
+        basePosition=(x, y, 0.4),
+        baseInertialFramePosition=(0.03, -0.01, 0.0),
         linkMasses=[1.0, 1.0, 0.5],
         linkCollisionShapeIndices=[wheel, wheel, mast],
         linkVisualShapeIndices=[-1, -1, -1],
         linkPositions=[(0.15, 0.25, -0.05), (0.15, -0.25, -0.05), (-0.1, 0.0, 0.1)],
         linkOrientations=[side, side, (0, 0, 0, 1)],
         linkInertialFramePositions=[(0, 0, 0.01), (0, 0, -0.01), (0.02, 0.01, 0.05)],
-        linkInertialFrameOrientations=[(0, 0, 0, 1), (0, 0, 0, 1),
-                                       p.getQuaternionFromEuler((0.1, 0, 0))],
+        linkInertialFrameOrientations=[
+            (0, 0, 0, 1),
+            (0, 0, 0, 1),
+            p.getQuaternionFromEuler((0.1, 0, 0)),
+        ],
         linkParentIndices=[0, 0, 0],
         linkJointTypes=[p.JOINT_REVOLUTE] * 3,
         linkJointAxis=[(0, 0, 1), (0, 0, 1), (0, 1, 0)],
@@ -76,8 +96,9 @@ def add_robot(cid: int, x: float, y: float) -> int:
 
 
 def place_robot(cid: int, body: int, x: float, y: float, yaw: float, joints: float) -> None:
-    p.resetBasePositionAndOrientation(body, (x, y, 0.45), p.getQuaternionFromEuler((0, 0, yaw)),
-                                      physicsClientId=cid)
+    p.resetBasePositionAndOrientation(
+        body, (x, y, 0.45), p.getQuaternionFromEuler((0, 0, yaw)), physicsClientId=cid
+    )
     for j, q in enumerate((joints, -joints, 0.5 * joints)):
         p.resetJointState(body, j, q, physicsClientId=cid)
 
@@ -105,8 +126,9 @@ SENSOR = (0.3, -0.2, 0.8, 0.0, 0.0, 0.4)  # x, y, z, roll, pitch, yaw
 
 
 def build_room(cid: int) -> None:
-    p.createMultiBody(0, p.createCollisionShape(p.GEOM_PLANE, physicsClientId=cid),
-                      physicsClientId=cid)
+    p.createMultiBody(
+        0, p.createCollisionShape(p.GEOM_PLANE, physicsClientId=cid), physicsClientId=cid
+    )
     for lo, hi in ROOM_BOXES:
         lo_, hi_ = np.array(lo), np.array(hi)
         add_box(cid, tuple((hi_ - lo_) / 2), tuple((hi_ + lo_) / 2))
@@ -175,8 +197,12 @@ def test_ranges_match_the_analytic_room(client: int, backend: str) -> None:
 
 def build_clutter(cid: int) -> tuple[Heightfield, int, int]:
     rng = np.random.default_rng(7)
-    p.createMultiBody(0, p.createCollisionShape(p.GEOM_PLANE, physicsClientId=cid),
-                      basePosition=(0, 0, -0.3), physicsClientId=cid)
+    p.createMultiBody(
+        0,
+        p.createCollisionShape(p.GEOM_PLANE, physicsClientId=cid),
+        basePosition=(0, 0, -0.3),
+        physicsClientId=cid,
+    )
     # Smooth hills on a heightfield (40 x 32 samples at 0.5 m)
     nx, ny, res = 40, 32, 0.5
     gx, gy = np.meshgrid((np.arange(nx) - (nx - 1) / 2) * res, (np.arange(ny) - (ny - 1) / 2) * res)
@@ -186,9 +212,14 @@ def build_clutter(cid: int) -> tuple[Heightfield, int, int]:
         heights += rng.uniform(0.1, 0.5) * np.exp(-((gx - cx) ** 2 + (gy - cy) ** 2) / (2 * s * s))
     data = heights.ravel()
     scale = (res, res, 1.0)
-    shape = p.createCollisionShape(p.GEOM_HEIGHTFIELD, meshScale=scale,
-                                   heightfieldData=data.tolist(), numHeightfieldRows=nx,
-                                   numHeightfieldColumns=ny, physicsClientId=cid)
+    shape = p.createCollisionShape(
+        p.GEOM_HEIGHTFIELD,
+        meshScale=scale,
+        heightfieldData=data.tolist(),
+        numHeightfieldRows=nx,
+        numHeightfieldColumns=ny,
+        physicsClientId=cid,
+    )
     mid = (data.max() + data.min()) / 2
     terrain = p.createMultiBody(0, shape, basePosition=(0, 0, mid), physicsClientId=cid)
     # Boxes and cylinders standing on it
@@ -207,15 +238,21 @@ def build_clutter(cid: int) -> tuple[Heightfield, int, int]:
         col = p.createCollisionShapeArray(
             shapeTypes=[p.GEOM_BOX, p.GEOM_CYLINDER, p.GEOM_BOX],
             halfExtents=[[0.6, 0.2, 0.5], [0, 0, 0], [0.1, 0.4, 0.3]],
-            radii=[0, 0.25, 0], lengths=[0, 1.4, 0],
+            radii=[0, 0.25, 0],
+            lengths=[0, 1.4, 0],
             collisionFramePositions=[[0, 0, 0.5], [0.8, 0.3, 0.7], [-0.5, 0.5, 0.3]],
             collisionFrameOrientations=[
                 p.getQuaternionFromEuler((0, 0, a)) for a in (0.3, 0, -0.7)
             ],
             physicsClientId=cid,
         )
-        p.createMultiBody(0, col, basePosition=(x, y, 0.0),
-                          baseOrientation=p.getQuaternionFromEuler((0, 0, x)), physicsClientId=cid)
+        p.createMultiBody(
+            0,
+            col,
+            basePosition=(x, y, 0.0),
+            baseOrientation=p.getQuaternionFromEuler((0, 0, x)),
+            physicsClientId=cid,
+        )
     r1, r2 = add_robot(cid, 0.0, 0.0), add_robot(cid, 1.5, 0.5)
     return Heightfield(terrain, data, nx, ny, scale), r1, r2
 
@@ -225,8 +262,12 @@ def test_embree_agrees_with_bullet(client: int) -> None:
     bullet = make_caster("bullet", client, robots=[r1, r2])
     embree = make_caster("embree", client, robots=[r1, r2], heightfields=[hf])
     dirs_s = BeamPattern.from_config(LidarConfig()).directions.reshape(-1, 3)
-    poses = [((0.0, 0.0, 0.3), (1.4, 0.9, 0.6)), ((-4.0, 2.0, 2.0), (-2.6, 1.2, -0.4)),
-             ((5.0, -3.0, -1.0), (4.0, -4.5, 1.1)), ((-6.0, -5.0, 0.8), (-4.8, -4.4, 2.0))]
+    poses = [
+        ((0.0, 0.0, 0.3), (1.4, 0.9, 0.6)),
+        ((-4.0, 2.0, 2.0), (-2.6, 1.2, -0.4)),
+        ((5.0, -3.0, -1.0), (4.0, -4.5, 1.1)),
+        ((-6.0, -5.0, 0.8), (-4.8, -4.4, 2.0)),
+    ]
     agree, total, r2_seen = 0, 0, 0
     for (x, y, yaw), (x2, y2, yaw2) in poses:
         # Both robots move between casts; the sensor rides on r1, 0.25 m above its base
@@ -252,13 +293,14 @@ def test_embree_agrees_with_bullet(client: int) -> None:
     # Rays from scattered origins (the general path, as line-of-sight tests cast), above every
     # obstacle: from inside a convex shape Bullet does not see that shape, Embree does
     rng = np.random.default_rng(3)
-    origins = np.column_stack([rng.uniform(-8, 8, 6000), rng.uniform(-6, 6, 6000),
-                               rng.uniform(1.65, 3.0, 6000)])
+    origins = np.column_stack(
+        [rng.uniform(-8, 8, 6000), rng.uniform(-6, 6, 6000), rng.uniform(1.65, 3.0, 6000)]
+    )
     dirs = rng.normal(size=(6000, 3))
     # a third aimed near each robot (r2 seen, r1 excluded), the rest anywhere
     for k, (x, y, _) in enumerate(poses[-1]):
         aim = np.array([x, y, 0.45]) + rng.normal(0.0, 0.3, (2000, 3))
-        dirs[2000 * k:2000 * (k + 1)] = aim - origins[2000 * k:2000 * (k + 1)]
+        dirs[2000 * k : 2000 * (k + 1)] = aim - origins[2000 * k : 2000 * (k + 1)]
     dirs /= np.linalg.norm(dirs, axis=1)[:, None]
     db = bullet.cast(origins, dirs, 30.0, exclude_robot=r1)
     de = embree.cast(origins, dirs, 30.0, exclude_robot=r1)
@@ -278,8 +320,9 @@ def test_embree_agrees_with_bullet(client: int) -> None:
 
 @pytest.mark.parametrize("backend", BACKENDS)
 def test_own_body_is_invisible_other_robot_is_not(client: int, backend: str) -> None:
-    p.createMultiBody(0, p.createCollisionShape(p.GEOM_PLANE, physicsClientId=client),
-                      physicsClientId=client)
+    p.createMultiBody(
+        0, p.createCollisionShape(p.GEOM_PLANE, physicsClientId=client), physicsClientId=client
+    )
     r1, r2 = add_robot(client, 0.0, 0.0), add_robot(client, 3.0, 0.0)
     place_robot(client, r1, 0.0, 0.0, 0.0, 0.0)
     place_robot(client, r2, 3.0, 0.0, 0.0, 0.0)
@@ -353,8 +396,7 @@ def test_dropout_removes_the_configured_share(client: int) -> None:
     caster = make_caster("bullet", client)
     cfg = LidarConfig(range_noise_std_m=0.0, dropout_prob=0.2)
     scan = full_sweep(LidarSweep(cfg, seed=3), caster, pose_matrix(*SENSOR))
-    clean = full_sweep(LidarSweep(LidarConfig(range_noise_std_m=0.0)), caster,
-                       pose_matrix(*SENSOR))
+    clean = full_sweep(LidarSweep(LidarConfig(range_noise_std_m=0.0)), caster, pose_matrix(*SENSOR))
     kept = (scan.ranges > 0).sum() / (clean.ranges > 0).sum()
     assert 0.78 < kept < 0.82
     assert np.all((scan.ranges == clean.ranges) | (scan.ranges == 0))
@@ -370,8 +412,9 @@ def test_scan_to_points_lands_on_the_walls(client: int) -> None:
     sweep = full_sweep(LidarSweep(LidarConfig(range_noise_std_m=0.0), seed=4), caster, pose)
     msg = decode(encode(sweep.to_message(robot="r1", mount=[0.12, 0, 0.05, 0, 0, 0])), Scan)
     assert msg is not None
-    pts, ring, t = scan_to_points(msg.ranges, msg.elevation, msg.azimuth, msg.col_time,
-                                  min_range=0.4)
+    pts, ring, t = scan_to_points(
+        msg.ranges, msg.elevation, msg.azimuth, msg.col_time, min_range=0.4
+    )
     assert len(pts) == (sweep.ranges > 0).sum()
     world = pts @ pose[:3, :3].T + pose[:3, 3]
     # Distance of each point to the nearest box surface or the floor

@@ -47,8 +47,12 @@ class BeamPattern:
         col_time = np.arange(cols) * (period / cols)
         ce, se = np.cos(elevation)[:, None], np.sin(elevation)[:, None]
         directions = np.stack(
-            [ce * np.cos(azimuth)[None], ce * np.sin(azimuth)[None],
-             np.broadcast_to(se, (rings, cols))], axis=-1
+            [
+                ce * np.cos(azimuth)[None],
+                ce * np.sin(azimuth)[None],
+                np.broadcast_to(se, (rings, cols)),
+            ],
+            axis=-1,
         )
         return cls(elevation, azimuth, col_time, period, directions)
 
@@ -75,9 +79,15 @@ class SweepScan:
 
     def to_message(self, *, robot: str, mount: list[float], seq: int | None = None) -> Scan:
         return Scan(
-            robot=robot, stamp=self.stamp, seq=self.seq if seq is None else seq,
-            ranges=self.ranges, elevation=self.elevation, azimuth=self.azimuth,
-            col_time=self.col_time, mount=list(mount), max_range=self.max_range,
+            robot=robot,
+            stamp=self.stamp,
+            seq=self.seq if seq is None else seq,
+            ranges=self.ranges,
+            elevation=self.elevation,
+            azimuth=self.azimuth,
+            col_time=self.col_time,
+            mount=list(mount),
+            max_range=self.max_range,
         )
 
 
@@ -123,8 +133,9 @@ class LidarSweep:
         """
         cols = self.pattern.cols
         if dt >= self.pattern.period:
-            raise ValueError(f"physics step {dt} s is not shorter than the lidar sweep "
-                             f"{self.pattern.period} s")
+            raise ValueError(
+                f"physics step {dt} s is not shorter than the lidar sweep {self.pattern.period} s"
+            )
         if self._t0 is None:
             self._t0 = t_start
         if (t_start - self._t0) / self._tau - self._next > cols:
@@ -166,7 +177,7 @@ class LidarSweep:
             sweep_end = (g // ncols + 1) * ncols
             stop = min(g1, sweep_end)
             c0 = g % ncols
-            self._buffer[:, c0:c0 + stop - g] = dist[:, i:i + stop - g]
+            self._buffer[:, c0 : c0 + stop - g] = dist[:, i : i + stop - g]
             self._filled += stop - g
             i += stop - g
             if stop == sweep_end:

@@ -1,7 +1,8 @@
 """Ray-casting backends, by the name ``LidarConfig.backend`` gives them.
 
 ``bullet`` is PyBullet's ``rayTestBatch`` (the reference); ``embree`` mirrors the scene into
-Embree 4 and is about 20 times faster. ``make_caster(name, client_id, robots=...)`` builds one.
+Embree 4 and is 15 to 70 times faster (bench/bench_lidar.py).
+``make_caster(name, client_id, robots=...)`` builds one.
 """
 
 from .base import CASTERS, RayCaster, make_caster, register_caster

@@ -88,13 +88,20 @@ def _posed(triangles: np.ndarray, pos: tuple[float, ...], orn: tuple[float, ...]
     return triangles @ _rotation(orn).T + np.asarray(pos, float)
 
 
-def _mesh_triangles(client_id: int, body: int, link: int, shape_index: int, shape: tuple,
-                    n_shapes: int) -> np.ndarray | None:
+def _mesh_triangles(
+    client_id: int,
+    body: int,
+    link: int,
+    shape_index: int,
+    shape: tuple,
+    n_shapes: int,
+    hull_offset: float,
+) -> np.ndarray | None:
     """Convex mesh hull from ``getMeshData``, else the mesh file through trimesh (concave)."""
     idx = shape_index if n_shapes > 1 else -1
     n, verts = p.getMeshData(body, link, collisionShapeIndex=idx, physicsClientId=client_id)
     if n >= 4:
-        return tessellate.convex_hull_triangles(np.asarray(verts, float))
+        return tessellate.convex_hull_triangles(np.asarray(verts, float), offset=hull_offset)
     filename = shape[4].decode() if isinstance(shape[4], bytes) else str(shape[4])
     if not os.path.isfile(filename):
         return None
@@ -114,10 +121,12 @@ def link_triangles(
     plane_half_size: float,
     supplied: Mapping[tuple[int, int], np.ndarray],
     cylinder_inflation: float = 0.0,
+    hull_inflation: float = 0.0,
 ) -> np.ndarray | None:
     """All collision triangles of one link in its inertial frame, or None if it has none.
 
-    ``cylinder_inflation`` grows cylinders by that much all round (see ``EmbreeCaster``).
+    ``cylinder_inflation`` and ``hull_inflation`` grow cylinders and convex meshes by that much
+    all round (see ``EmbreeCaster``).
     """
     if (body, link) in supplied:
         return supplied[(body, link)]
@@ -130,8 +139,9 @@ def link_triangles(
             tris = tessellate.box_triangles(np.asarray(dims, float) / 2)
         elif geom == p.GEOM_CYLINDER:
             grow = cylinder_inflation
-            tris = tessellate.cylinder_triangles(dims[1] + grow, dims[0] + 2 * grow,
-                                                 tolerance=tolerance)
+            tris = tessellate.cylinder_triangles(
+                dims[1] + grow, dims[0] + 2 * grow, tolerance=tolerance
+            )
         elif geom == p.GEOM_SPHERE:
             tris = tessellate.sphere_triangles(dims[0], tolerance=tolerance)
         elif geom == p.GEOM_CAPSULE:
@@ -139,16 +149,21 @@ def link_triangles(
         elif geom == p.GEOM_PLANE:
             tris = tessellate.plane_triangles(dims, half_size=plane_half_size)
         elif geom == p.GEOM_MESH:
-            mesh = _mesh_triangles(client_id, body, link, k, shape, len(shapes))
+            mesh = _mesh_triangles(client_id, body, link, k, shape, len(shapes), hull_inflation)
             if mesh is None:
-                warnings.warn(f"body {body} link {link}: mesh without readable vertices is "
-                              "not mirrored; pass it as LinkTriangles", stacklevel=3)
+                warnings.warn(
+                    f"body {body} link {link}: mesh without readable vertices is "
+                    "not mirrored; pass it as LinkTriangles",
+                    stacklevel=3,
+                )
             else:
                 parts.append(mesh)  # already in the inertial frame
             continue
         else:
-            warnings.warn(f"body {body} link {link}: collision shape type {geom} is not "
-                          "mirrored", stacklevel=3)
+            warnings.warn(
+                f"body {body} link {link}: collision shape type {geom} is not mirrored",
+                stacklevel=3,
+            )
             continue
         parts.append(_posed(tris, shape[5], shape[6]))
     return np.concatenate(parts) if parts else None
@@ -166,7 +181,8 @@ def inertial_poses(client_id: int, body: int, links: list[int]) -> tuple[np.ndar
     moving = [lk for lk in links if lk >= 0]
     states = (
         p.getLinkStates(body, moving, computeForwardKinematics=1, physicsClientId=client_id)
-        if moving else []
+        if moving
+        else []
     )
     by_link = dict(zip(moving, states, strict=True))
     for i, lk in enumerate(links):

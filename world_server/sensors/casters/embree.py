@@ -11,10 +11,14 @@ only those are cast against that link, shortening the hit distance as they go. E
 is skipping its links, so a robot's own body can never return to its own sensor.
 
 Curved primitives are faceted to ``facet_tolerance_m`` (0.2 mm by default), well below the 1 cm
-at which the tests hold this backend to ``rayTestBatch``. Bullet's ray test against a cylinder is
-iterative (GJK) and stops within about a millimetre of the surface, so grazing rays hit it early
-or hit where the exact cylinder is missed; growing cylinders by ``cylinder_inflation_m`` (0.5 mm)
-halves the disagreement on grazing rays at no cost elsewhere. Set it to 0 for the exact shape.
+at which the tests hold this backend to ``rayTestBatch``. Bullet's ray test against cylinders and
+convex meshes is iterative (GJK) and stops within about a millimetre of the surface, so a grazing
+ray hits early, or hits where the exact shape is missed; and a convex mesh is its hull grown by
+Bullet's 1 mm collision margin. So cylinders are grown by ``gjk_slack_m`` (0.5 mm) and hulls by
+``hull_margin_m + gjk_slack_m``, which roughly halves the disagreement on grazing rays (set both
+to 0 for the exact shapes). URDF cylinders are such hulls in PyBullet (32-gons), unless loaded
+with ``URDF_USE_IMPLICIT_CYLINDER``. What is left is Bullet reporting hits for rays that pass
+within about a millimetre of an edge (checked analytically): ~0.1 % of a lidar sweep.
 """
 
 from __future__ import annotations
@@ -74,12 +78,24 @@ def _cull(o, d, tmax, body_c, body_r, body_start, link_c, link_r, excluded):
             tm = np.float64(tmax[i])
             for b in range(nb):
                 # Body sphere first, then the spheres of its links
-                if b == excluded or not _reaches(ox, oy, oz, dx, dy, dz, tm, body_c[b, 0],
-                                                 body_c[b, 1], body_c[b, 2], body_r[b]):
+                if b == excluded or not _reaches(
+                    ox, oy, oz, dx, dy, dz, tm, body_c[b, 0], body_c[b, 1], body_c[b, 2], body_r[b]
+                ):
                     continue
                 for j in range(body_start[b], body_start[b + 1]):
-                    if _reaches(ox, oy, oz, dx, dy, dz, tm, link_c[j, 0], link_c[j, 1],
-                                link_c[j, 2], link_r[j]):
+                    if _reaches(
+                        ox,
+                        oy,
+                        oz,
+                        dx,
+                        dy,
+                        dz,
+                        tm,
+                        link_c[j, 0],
+                        link_c[j, 1],
+                        link_c[j, 2],
+                        link_r[j],
+                    ):
                         if rep == 0:
                             offsets[j + 1] += 1
                         else:
@@ -194,13 +210,13 @@ def _to_local(o, d, rays, offsets, rot, pos):
 
 
 @numba.njit(cache=True)
-def _dynamic_candidates(o, d, tmax, body_c, body_r, body_start, link_c, link_r, rot, pos,
-                        excluded):
+def _dynamic_candidates(o, d, tmax, body_c, body_r, body_start, link_c, link_r, rot, pos, excluded):
     """One compiled call per cast: cull (shared-origin or general), then carry the candidates
     into their links' frames. Returns (offsets, rays, local origins, local directions)."""
     if _shared_origin(o):
-        offsets, rays = _cull_shared(o, d, tmax, body_c, body_r, body_start, link_c, link_r,
-                                     excluded)
+        offsets, rays = _cull_shared(
+            o, d, tmax, body_c, body_r, body_start, link_c, link_r, excluded
+        )
     else:
         offsets, rays = _cull(o, d, tmax, body_c, body_r, body_start, link_c, link_r, excluded)
     lo, ld = _to_local(o, d, rays, offsets, rot, pos)
@@ -222,7 +238,8 @@ class EmbreeCaster:
         *,
         num_threads: int = 1,
         facet_tolerance_m: float = 2e-4,
-        cylinder_inflation_m: float = 5e-4,
+        gjk_slack_m: float = 5e-4,
+        hull_margin_m: float = 1e-3,
         plane_half_size_m: float = 500.0,
         heightfields: Sequence[Heightfield] = (),
         triangles: Sequence[LinkTriangles] = (),
@@ -233,7 +250,8 @@ class EmbreeCaster:
         if num_threads != 1:
             raise ValueError("the embree caster casts on the calling thread; num_threads=1")
         self.tolerance = facet_tolerance_m
-        self.cylinder_inflation = cylinder_inflation_m
+        self.cylinder_inflation = gjk_slack_m
+        self.hull_inflation = hull_margin_m + gjk_slack_m
         self.plane_half_size = plane_half_size_m
         self._supplied: dict[tuple[int, int], np.ndarray] = {}
         for hf in heightfields:
@@ -270,15 +288,22 @@ class EmbreeCaster:
             links_with_geometry = []
             for link in link_indices(client_id, body):
                 tris = link_triangles(
-                    client_id, body, link, tolerance=self.tolerance,
-                    plane_half_size=self.plane_half_size, supplied=self._supplied,
+                    client_id,
+                    body,
+                    link,
+                    tolerance=self.tolerance,
+                    plane_half_size=self.plane_half_size,
+                    supplied=self._supplied,
                     cylinder_inflation=self.cylinder_inflation,
+                    hull_inflation=self.hull_inflation,
                 )
                 if tris is None:
                     if has_extent(client_id, body, link):
-                        warnings.warn(f"body {body} link {link} has a collider the embree "
-                                      "caster cannot read (a heightfield?); supply it",
-                                      stacklevel=2)
+                        warnings.warn(
+                            f"body {body} link {link} has a collider the embree "
+                            "caster cannot read (a heightfield?); supply it",
+                            stacklevel=2,
+                        )
                     continue
                 if not dynamic:
                     static_parts.append(world_triangles(client_id, body, link, tris))
@@ -325,8 +350,9 @@ class EmbreeCaster:
             s, e = self._body_start[b], self._body_start[b + 1]
             c = self._link_c[s:e].mean(0)
             self._body_c[b] = c
-            self._body_r[b] = (np.linalg.norm(self._link_c[s:e] - c, axis=1)
-                               + self._link_r[s:e]).max()
+            self._body_r[b] = (
+                np.linalg.norm(self._link_c[s:e] - c, axis=1) + self._link_r[s:e]
+            ).max()
 
     def cast(
         self,
@@ -355,15 +381,25 @@ class EmbreeCaster:
         # into the link's frame and cast against its scene
         if self._scenes and len(o):
             offsets, rays, lo, ld = _dynamic_candidates(
-                o, d, best, self._body_c, self._body_r, self._body_start, self._link_c,
-                self._link_r, self._rot, self._pos, excluded,
+                o,
+                d,
+                best,
+                self._body_c,
+                self._body_r,
+                self._body_start,
+                self._link_c,
+                self._link_r,
+                self._rot,
+                self._pos,
+                excluded,
             )
             if rays.size:
                 for j in np.flatnonzero(offsets[1:] > offsets[:-1]):
                     s, e = offsets[j], offsets[j + 1]
                     idx = rays[s:e]
-                    best[idx] = self._scenes[j].run(lo[s:e], ld[s:e], dists=best[idx],
-                                                    query="DISTANCE")
+                    best[idx] = self._scenes[j].run(
+                        lo[s:e], ld[s:e], dists=best[idx], query="DISTANCE"
+                    )
 
         out = best.astype(np.float64)
         out[best >= _F32(max_range)] = np.inf

@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.spatial import ConvexHull
+from scipy.spatial import ConvexHull, HalfspaceIntersection
 
 _MIN_SEGMENTS = 8
 
@@ -42,12 +42,18 @@ def box_triangles(half_extents: np.ndarray | tuple[float, float, float]) -> np.n
     # Corner index = 4*ix + 2*iy + iz; two triangles per face
     faces = np.array(
         [
-            [0, 1, 3], [0, 3, 2],  # x-
-            [4, 6, 7], [4, 7, 5],  # x+
-            [0, 4, 5], [0, 5, 1],  # y-
-            [2, 3, 7], [2, 7, 6],  # y+
-            [0, 2, 6], [0, 6, 4],  # z-
-            [1, 5, 7], [1, 7, 3],  # z+
+            [0, 1, 3],
+            [0, 3, 2],  # x-
+            [4, 6, 7],
+            [4, 7, 5],  # x+
+            [0, 4, 5],
+            [0, 5, 1],  # y-
+            [2, 3, 7],
+            [2, 7, 6],  # y+
+            [0, 2, 6],
+            [0, 6, 4],  # z-
+            [1, 5, 7],
+            [1, 7, 3],  # z+
         ]
     )
     return corners[faces]
@@ -108,8 +114,9 @@ def capsule_triangles(radius: float, length: float, *, tolerance: float) -> np.n
     return lathe_triangles(np.concatenate([lower, upper]), n)
 
 
-def plane_triangles(normal: np.ndarray | tuple[float, float, float], *,
-                    half_size: float) -> np.ndarray:
+def plane_triangles(
+    normal: np.ndarray | tuple[float, float, float], *, half_size: float
+) -> np.ndarray:
     """A square of ``2 * half_size`` through the origin standing in for an infinite plane."""
     nrm = np.asarray(normal, float)
     nrm = nrm / np.linalg.norm(nrm)
@@ -147,8 +154,16 @@ def heightfield_triangles(
     return np.concatenate([first, second])
 
 
-def convex_hull_triangles(vertices: np.ndarray) -> np.ndarray:
-    """Hull of a point set: what Bullet collides with for a convex ``GEOM_MESH``."""
+def convex_hull_triangles(vertices: np.ndarray, *, offset: float = 0.0) -> np.ndarray:
+    """Hull of a point set, its faces moved ``offset`` outwards: what Bullet collides with for a
+    convex ``GEOM_MESH`` (the hull grown by its collision margin)."""
     pts = np.asarray(vertices, float)
     hull = ConvexHull(pts)
+    if offset > 0.0:
+        # Shift every face plane out, then take the hull of the planes' intersection
+        planes = hull.equations.copy()
+        planes[:, 3] -= offset
+        inner = pts[hull.vertices].mean(axis=0)
+        pts = HalfspaceIntersection(planes, inner).intersections
+        hull = ConvexHull(pts)
     return pts[hull.simplices]

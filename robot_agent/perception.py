@@ -1,0 +1,167 @@
+"""Perception of one robot: wheel odometry buffer, KISS-ICP lidar odometry, occupancy mapping.
+
+Pure computation over decoded messages (no Zenoh): the agent feeds it odometry and scans and
+reads back the pose estimate and the grid, so it can be tested and benchmarked alone.
+"""
+
+from __future__ import annotations
+
+import bisect
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from robot_agent.mapping import OccupancyGrid
+from robot_agent.slam import LidarOdometry
+from robot_agent.slam.odometry import OdometryResult
+from usar_swarm.config import Config
+from usar_swarm.config.mapping import MappingConfig
+from usar_swarm.config.models import RobotModelConfig
+from usar_swarm.geometry import planar_pose_matrix, pose_matrix, scan_to_points
+from usar_swarm.messages import Odom, Scan
+
+
+class OdomBuffer:
+    """Wheel-odometry poses by time, interpolated, for the motion between two scans."""
+
+    def __init__(self, horizon_s: float = 5.0) -> None:
+        self.horizon_s = horizon_s
+        self.t: list[float] = []
+        self.xyyaw: list[tuple[float, float, float]] = []
+
+    def add(self, msg: Odom) -> None:
+        if self.t and msg.stamp <= self.t[-1]:
+            return  # duplicate or out of order: odometry is monotonic in time
+        if self.xyyaw:  # unwrap yaw so interpolation never crosses the +-pi seam
+            prev = self.xyyaw[-1][2]
+            yaw = prev + math.remainder(msg.yaw - prev, 2 * math.pi)
+        else:
+            yaw = msg.yaw
+        self.t.append(msg.stamp)
+        self.xyyaw.append((msg.x, msg.y, yaw))
+        cut = bisect.bisect_left(self.t, msg.stamp - self.horizon_s)
+        if cut > 0:
+            del self.t[:cut]
+            del self.xyyaw[:cut]
+
+    def pose_at(self, t: float) -> np.ndarray | None:
+        """4x4 odom-frame base pose at ``t`` (clamped to the buffer's ends)."""
+        if not self.t:
+            return None
+        i = bisect.bisect_left(self.t, t)
+        if i <= 0:
+            x, y, yaw = self.xyyaw[0]
+        elif i >= len(self.t):
+            x, y, yaw = self.xyyaw[-1]
+        else:
+            t0, t1 = self.t[i - 1], self.t[i]
+            a = (t - t0) / (t1 - t0)
+            p0, p1 = self.xyyaw[i - 1], self.xyyaw[i]
+            x, y, yaw = (p0[k] + a * (p1[k] - p0[k]) for k in range(3))
+        return planar_pose_matrix(x, y, yaw)
+
+
+@dataclass
+class StageTimes:
+    """Wall milliseconds spent per stage, summed, with a count (for the eval and status)."""
+
+    icp_ms: float = 0.0
+    mapping_ms: float = 0.0
+    scans: int = 0
+    fallbacks: int = 0
+
+    def as_dict(self) -> dict[str, float]:
+        n = max(self.scans, 1)
+        return {
+            "scans": self.scans,
+            "fallbacks": self.fallbacks,
+            "icp_ms_per_scan": round(self.icp_ms / n, 3),
+            "mapping_ms_per_scan": round(self.mapping_ms / n, 3),
+        }
+
+
+def mapping_config(config: Config, model: RobotModelConfig, mount_z: float) -> MappingConfig:
+    """The robot's mapper config: the world's bounds, its limits, the user's overrides.
+
+    The agent receives the effective config with every field written out, so "set by the
+    user" means "differs from the default" here.
+    """
+    defaults = MappingConfig().model_dump()
+    overrides = {k: v for k, v in config.agent.mapping.model_dump().items() if v != defaults[k]}
+    return MappingConfig.for_robot(
+        model, world=config.world, sensor_height_m=model.spawn_z_m + mount_z, **overrides
+    )
+
+
+class Perception:
+    """SLAM and mapping for one robot, anchored at its known start pose."""
+
+    def __init__(self, config: Config, model: RobotModelConfig, start_pose: np.ndarray) -> None:
+        self.config = config
+        self.model = model
+        self.start_pose = np.asarray(start_pose, dtype=np.float64)
+        self.odom = OdomBuffer()
+        self.slam: LidarOdometry | None = None
+        self.grid: OccupancyGrid | None = None
+        self.mount = np.eye(4)
+        self.last_ref_time: float | None = None
+        self.last_result: OdometryResult | None = None
+        self.times = StageTimes()
+        self.map_version = 0
+
+    @property
+    def pose(self) -> np.ndarray:
+        """Latest base pose estimate in the map frame (the start pose before any scan)."""
+        return self.last_result.pose_base_map if self.last_result is not None else self.start_pose
+
+    def add_odom(self, msg: Odom) -> None:
+        self.odom.add(msg)
+
+    def add_scan(self, scan: Scan) -> OdometryResult | None:
+        """Register the scan (KISS-ICP seeded by wheel odometry), then map it."""
+        # Points and their absolute firing times
+        pts, _, t_rel = scan_to_points(scan.ranges, scan.elevation, scan.azimuth, scan.col_time)
+        if len(pts) < 3:
+            return None
+        times = scan.stamp + t_rel
+        ref_time = float(times.max())
+        if self.slam is None:
+            self.mount = pose_matrix(*scan.mount)
+            self.slam = LidarOdometry(
+                self.config.agent.slam, start_pose=self.start_pose, mount=self.mount
+            )
+            self.grid = OccupancyGrid(mapping_config(self.config, self.model, scan.mount[2]))
+            self.last_ref_time = 0.0  # the start pose is the pose at sim time 0
+
+        # Wheel motion since the previous scan's reference time
+        prev = self.odom.pose_at(self.last_ref_time)
+        now = self.odom.pose_at(ref_time)
+        wheel_delta = (
+            np.linalg.inv(prev) @ now if prev is not None and now is not None else np.eye(4)
+        )
+        dt = ref_time - self.last_ref_time if self.last_ref_time else None
+
+        # Lidar odometry
+        t0 = time.perf_counter()
+        result = self.slam.update(pts, times, wheel_delta, dt=dt or None)
+        t1 = time.perf_counter()
+
+        # Mapping at the new pose (deskewed points, sensor origin)
+        pose = result.pose_base_map
+        if len(result.points_base):
+            pts_map = result.points_base @ pose[:3, :3].T + pose[:3, 3]
+            origin = (pose @ self.mount)[:3, 3]
+            assert self.grid is not None
+            self.grid.integrate(pts_map, origin)
+            self.map_version += 1
+        t2 = time.perf_counter()
+
+        self.times.icp_ms += (t1 - t0) * 1e3
+        self.times.mapping_ms += (t2 - t1) * 1e3
+        self.times.scans += 1
+        self.times.fallbacks += result.status == "wheel_fallback"
+        self.last_ref_time = ref_time
+        self.last_result = result
+        return result
