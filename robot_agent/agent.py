@@ -17,6 +17,7 @@ import numpy as np
 import zenoh
 
 from robot_agent.behaviours import Observation, make_behaviour
+from robot_agent.exchange_node import CommNode
 from robot_agent.perception import Perception
 from usar_swarm import keys
 from usar_swarm.codec import DropCounter, decode, decode_strict, encode
@@ -67,6 +68,10 @@ class Agent:
         self.drops = DropCounter()
         start_pose = pose_matrix(start.x, start.y, start.z, start.roll, start.pitch, start.yaw)
         self.perception = Perception(config, self.model, start_pose)
+        # Peer radio and map exchange (issue 5)
+        self.comm = CommNode(config, session=session, world=world, name=name, run_dir=run_dir,
+                             local_map=lambda: self.perception.grid,
+                             pose=lambda: self.perception.pose)
         self._pending_scan: Scan | None = None
         self._map_seq = 0
         self._next_map = 0.0
@@ -78,7 +83,12 @@ class Agent:
         seed = (config.run.seed * 7919 + zlib.crc32(name.encode())) & 0xFFFFFFFF
         self.behaviour_name = behaviour or config.agent.behaviour
         self.behaviour = make_behaviour(
-            self.behaviour_name, cfg=config.agent.wander, model=self.model, seed=seed
+            self.behaviour_name,
+            cfg=config.agent.wander,
+            model=self.model,
+            seed=seed,
+            nav_cfg=config.agent.nav,
+            waypoints=config.agent.waypoints.get(name, []),
         )
         self.inbox: queue.SimpleQueue[tuple[str, bytes]] = queue.SimpleQueue()
         self.pub_cmd = reliable(session, keys.robot(world, name, "cmd_vel"))
@@ -146,7 +156,10 @@ class Agent:
             self._pending_scan = None
         if self.scan is not None and self.scan.seq < expected:
             self.stats.late_scans += 1
-        v, w = self.behaviour.step(Observation(clock.stamp, self.scan, self.odom, self.teleop))
+        self.comm.step(clock.stamp)  # peer radio and map exchange (issue 5)
+        v, w = self.behaviour.step(
+            Observation(clock.stamp, self.scan, self.odom, self.teleop, self.perception)
+        )
         self.pub_cmd.put(encode(CmdVel(self.name, clock.stamp, clock.tick, v, w)))
         self.stats.ticks += 1
         if clock.stamp >= self._next_map:
@@ -209,6 +222,11 @@ class Agent:
 
             (self.run_dir / "maps").mkdir(parents=True, exist_ok=True)
             save_map_server(grid, self.run_dir / "maps" / self.name)
+            np.savez_compressed(self.run_dir / "maps" / f"{self.name}_layers.npz",
+                                log_odds=grid.log_odds, state=grid.state(),
+                                traversability=grid.traversability(),
+                                origin=np.asarray(grid.origin), resolution=grid.resolution)
+        self.comm.finish(stamp)  # final radio counters (issue 5)
         self._publish_status("done")
 
     def _publish_status(self, state: str) -> None:
@@ -220,6 +238,7 @@ class Agent:
             "skipped_scans": self.stats.skipped_scans,
             "dropped": self.drops.as_dict(),
             "slam": self.perception.times.as_dict(),
+            **({"route": self.behaviour.report()} if hasattr(self.behaviour, "report") else {}),
             "slam_status": self.perception.last_result.status
             if self.perception.last_result is not None
             else "init",
@@ -230,6 +249,7 @@ class Agent:
         self._token.undeclare()
         for sub in self._subs:
             sub.undeclare()
+        self.comm.close()  # issue 5
 
 
 def fetch_config(session: zenoh.Session, world: str, *, timeout_s: float) -> Config:

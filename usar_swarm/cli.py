@@ -29,6 +29,8 @@ app = typer.Typer(
 )
 world_app = typer.Typer(help="Generate, save and inspect worlds.", no_args_is_help=True)
 app.add_typer(world_app, name="world")
+eval_app = typer.Typer(help="Evaluations that print their figures.", no_args_is_help=True)
+app.add_typer(eval_app, name="eval")
 console = Console(stderr=True)
 
 
@@ -59,6 +61,9 @@ def run(
     mode: Annotated[str | None, typer.Option("--mode", help="realtime | fast | lockstep")] = None,
     duration: Annotated[float | None, typer.Option("--duration", help="sim seconds")] = None,
     out: Annotated[Path | None, typer.Option("--out", help="parent folder of run folders")] = None,
+    waypoints: Annotated[
+        Path | None, typer.Option("--waypoints", help="waypoint file in the seed's format")
+    ] = None,
     sets: Annotated[list[str], typer.Option("--set", help="override KEY.PATH=VALUE")] = [],  # noqa: B006
 ) -> None:
     """Launch a world server plus one robot-agent process per robot and run to the end."""
@@ -73,7 +78,9 @@ def run(
         ("run.out_dir", out),
     ):
         if value is not None:
-            overrides[key] = str(value) if isinstance(value, Path) else value
+            overrides[key] = str(value.resolve()) if isinstance(value, Path) else value
+    if waypoints is not None:
+        overrides["agent.behaviour"] = "waypoints"
     cfg = load_or_exit(config, overrides)
 
     handle = launch(cfg)
@@ -160,6 +167,135 @@ def world_save(
             trajectories={},
             title=str(out),
         )
+
+
+@eval_app.command("slam")
+def eval_slam(
+    config: Annotated[Path, typer.Argument(help="eval config")] = Path("configs/eval_slam.yaml"),
+    seed: Annotated[int | None, typer.Option("--seed")] = None,
+) -> None:
+    """One robot drives a 100+ m route with noise on; prints ATE (% of distance) and map
+    accuracy. Last line: ate_pct=<x> map_accuracy=<y>."""
+    from usar_swarm.evals.slam import run_slam_eval
+
+    cfg = load_or_exit(config, {"run.seed": seed} if seed is not None else {})
+    res = run_slam_eval(cfg, console=console)
+    for key, value in res.items():
+        print(f"{key:>22}: {value}")
+    print(f"ate_pct={res['ate_pct']} map_accuracy={res['map_accuracy']}")
+
+
+# --------------------------------------------------------------------------- inject (issue 5)
+
+INJECT_KINDS = ("blackout", "radio_down", "partition", "jam", "loss_ramp")
+
+
+def _floats(text: str, n: int, option: str) -> list[float]:
+    try:
+        values = [float(v) for v in text.split(",")]
+    except ValueError:
+        values = []
+    if len(values) != n:
+        raise typer.BadParameter(f"expected {n} comma-separated numbers, got {text!r}",
+                                 param_hint=option)
+    return values
+
+
+def inject_args(
+    kind: str,
+    *,
+    robots: str | None = None,
+    groups: str | None = None,
+    circle: str | None = None,
+    rect: str | None = None,
+    loss_from: float | None = None,
+    loss_to: float | None = None,
+    duration: float | None = None,
+    until: float | None = None,
+    at: float | None = None,
+) -> dict[str, Any]:
+    """The ``args`` of an inject request (the world checks the event itself)."""
+    if kind not in INJECT_KINDS:
+        raise typer.BadParameter(f"{kind!r} is not one of {', '.join(INJECT_KINDS)}",
+                                 param_hint="EVENT")
+    if duration is not None and until is not None:
+        raise typer.BadParameter("give --duration or --until, not both", param_hint="--until")
+    args: dict[str, Any] = {"kind": kind}
+    if robots:
+        args["robots"] = [r.strip() for r in robots.split(",") if r.strip()]
+    if groups:
+        args["groups"] = [[r.strip() for r in g.split(",") if r.strip()] for g in groups.split("|")]
+    if circle and rect:
+        raise typer.BadParameter("give --circle or --rect, not both", param_hint="--rect")
+    if circle:
+        x, y, r = _floats(circle, 3, "--circle")
+        args["zone"] = {"shape": "circle", "center": [x, y], "radius_m": r}
+    if rect:
+        x0, y0, x1, y1 = _floats(rect, 4, "--rect")
+        args["zone"] = {"shape": "rect", "min_xy": [x0, y0], "max_xy": [x1, y1]}
+    for key, value in (("loss_from", loss_from), ("loss_to", loss_to), ("duration_s", duration),
+                       ("until_s", until), ("t_start_s", at)):
+        if value is not None:
+            args[key] = value
+    return args
+
+
+@app.command()
+def inject(
+    event: Annotated[str, typer.Argument(help="blackout | radio_down | partition | jam | "
+                                              "loss_ramp")],
+    world: Annotated[str, typer.Option("--world", help="world name")] = "w0",
+    connect: Annotated[str, typer.Option("--connect", help="Zenoh endpoint of the world")] = (
+        "tcp/127.0.0.1:7447"),
+    robots: Annotated[str | None, typer.Option("--robots", help="radio_down: r1,r2")] = None,
+    groups: Annotated[str | None, typer.Option("--groups", help='partition: "r1,r2|r3"')] = None,
+    circle: Annotated[str | None, typer.Option("--circle", help="jam zone x,y,r")] = None,
+    rect: Annotated[str | None, typer.Option("--rect", help="jam zone x0,y0,x1,y1")] = None,
+    loss_from: Annotated[float | None, typer.Option("--from", help="loss_ramp start")] = None,
+    loss_to: Annotated[float | None, typer.Option("--to", help="loss_ramp end")] = None,
+    duration: Annotated[float | None, typer.Option("--duration", help="sim seconds")] = None,
+    until: Annotated[float | None, typer.Option("--until", help="end at this sim time")] = None,
+    at: Annotated[float | None, typer.Option("--at", help="start at this sim time")] = None,
+    timeout: Annotated[float, typer.Option("--timeout", help="wall seconds to wait")] = 10.0,
+) -> None:
+    """Inject a comm-loss event into a running world; it starts at the next link table.
+
+    Examples: `usar-swarm inject --world w0 blackout --duration 5`,
+    `usar-swarm inject partition --groups "r1,r2|r3" --until 60`,
+    `usar-swarm inject jam --circle 2,3,4 --duration 10`,
+    `usar-swarm inject loss_ramp --from 0 --to 0.8 --duration 20`.
+    """
+    from usar_swarm import keys
+    from usar_swarm.codec import decode, encode
+    from usar_swarm.messages import Control
+    from usar_swarm.transport import ZenohOptions, open_session
+
+    args = inject_args(event, robots=robots, groups=groups, circle=circle, rect=rect,
+                       loss_from=loss_from, loss_to=loss_to, duration=duration, until=until,
+                       at=at)
+    session = open_session(ZenohOptions(mode="peer", connect=[connect]))
+    reply: Control | None = None
+    try:
+        # Ask until the world's queryable answers (routes take a moment on a fresh session)
+        deadline = time.monotonic() + timeout
+        while reply is None and time.monotonic() < deadline:
+            for r in session.get(keys.ctl(world, "inject"), payload=encode(Control("inject", args)),
+                                 timeout=min(2.0, max(0.1, deadline - time.monotonic()))):
+                if r.ok is not None:
+                    reply = decode(r.ok.payload.to_bytes(), Control)
+            if reply is None:
+                time.sleep(0.2)
+    finally:
+        session.close()
+    if reply is None:
+        console.print(f"[red]world {world!r} did not answer at {connect}[/red]")
+        raise typer.Exit(3)
+    if reply.command != "inject_accepted":
+        console.print(f"[red]rejected[/red]: {reply.args.get('error')}", highlight=False)
+        raise typer.Exit(1)
+    console.print(f"injected {event} (received at sim {reply.args.get('received_t')} s; "
+                  f"starts within {reply.args.get('period_s')} s)")
+    print(json.dumps(reply.args))
 
 
 def main() -> None:

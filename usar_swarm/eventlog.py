@@ -16,9 +16,13 @@ class EventLog:
         self._lock = threading.Lock()
         self._wall0 = time.monotonic()
 
-    def add(self, sim_t: float, kind: str, **fields: Any) -> None:
-        rec = {"t": round(sim_t, 4), "wall": round(time.monotonic() - self._wall0, 3),
-               "event": kind, **fields}
+    def add(self, sim_t: float, event: str, **fields: Any) -> None:
+        rec = {
+            "t": round(sim_t, 4),
+            "wall": round(time.monotonic() - self._wall0, 3),
+            "event": event,
+            **fields,
+        }
         with self._lock:
             if not self._fh.closed:
                 self._fh.write(json.dumps(rec) + "\n")

@@ -49,7 +49,7 @@ class RunHandle:
 
 def new_run_dir(config: Config) -> Path:
     stamp = dt.datetime.now().strftime("%Y%m%d-%H%M%S")
-    base = config.run.out_dir / f"{config.run.name}-{stamp}"
+    base = config.run.out_dir.resolve() / f"{config.run.name}-{stamp}"
     run_dir, n = base, 1
     while run_dir.exists():
         n += 1

@@ -182,3 +182,54 @@ def unpack_layer(data: bytes, shape: list | tuple) -> np.ndarray:
     if len(raw) != rows * cols:
         raise ValueError(f"layer holds {len(raw)} cells, shape says {rows}x{cols}")
     return np.frombuffer(raw, dtype=np.int8).reshape(rows, cols)
+
+
+# --------------------------------------------------------------------------- communication
+
+
+@message("link_table")
+class LinkTableMsg:
+    """The world's link table (``usar/<w>/comm/links``): which radio links i→j are up.
+
+    ``cause[i, j]`` indexes ``causes`` (``ok``, ``range``, ``occlusion``, ``loss``,
+    ``injected``); ``up[i, j]`` is ``cause == ok`` off the diagonal. A table holds from its
+    ``stamp`` until the next one.
+    """
+
+    stamp: float
+    seq: int
+    names: list
+    up: np.ndarray
+    cause: np.ndarray
+    causes: list
+
+
+@message("radio_packet")
+class RadioPacket:
+    """One peer packet on ``usar/<w>/radio/<src>/<kind>/<dst>``; ``body`` is a codec message.
+
+    ``size`` is what the packet costs on the simulated link (body plus a fixed header);
+    ``deliver_at`` is the sim time the sender's radio computed (send + latency +
+    serialization); ``table_seq`` the link table the sender checked.
+    """
+
+    src: str
+    dst: str
+    kind: str
+    seq: int
+    sent: float
+    deliver_at: float
+    table_seq: int
+    size: int
+    body: bytes
+
+
+@message("comm_stats")
+class CommStats:
+    """An agent's radio counters and team-map summary (``usar/<w>/robot/<r>/comm_stats``)."""
+
+    robot: str
+    stamp: float
+    final: bool
+    radio: dict
+    exchange: dict

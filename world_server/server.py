@@ -46,6 +46,7 @@ from usar_swarm.metrics.maps import score_map
 from usar_swarm.metrics.slam_eval import slam_metrics
 from usar_swarm.reports import draw_world
 from usar_swarm.transport import ZenohOptions, open_session, reliable
+from world_server.comm_service import CommService, antenna_positions
 from world_server.robot import ImuModel, Robot, WheelOdometry
 from world_server.sensors.camera import StereoCamera
 from world_server.sensors.casters import make_caster
@@ -143,12 +144,12 @@ class WorldServer:
             self.slots[name] = self._make_slot(i, name, x, y, yaw)
         self.robot_body = {s.robot.body_id: n for n, s in self.slots.items()}
         lidar_cfg = config.sensors.lidar
-        self.caster = (
-            make_caster(
-                lidar_cfg.backend, self.client, robots=[s.robot for s in self.slots.values()]
-            )
-            if lidar_cfg.enabled
-            else None
+        # One caster for the lidars and any line-of-sight test, built even without lidar.
+        self.caster = make_caster(
+            lidar_cfg.backend,
+            self.client,
+            robots=[s.robot for s in self.slots.values()],
+            **self._caster_options(lidar_cfg.backend),
         )
         for name, slot in self.slots.items():
             slot.start = tuple(slot.robot.pose())
@@ -181,6 +182,10 @@ class WorldServer:
             self.session.declare_subscriber(keys.robot_any(self.world, "map"), self._on_map),
             self.session.declare_subscriber(keys.robot_any(self.world, "status"), self._on_status),
         ]
+        # Communication model: link tables, scenario and run-time injection (issue 5)
+        self.comm = CommService(config, session=self.session, client=self.client,
+                                classify=self.scene.classify,
+                                positions=antenna_positions(self.slots), events=self.events)
 
     # ------------------------------------------------------------------ setup helpers
 
@@ -188,6 +193,20 @@ class WorldServer:
         return world_from_config(
             self.cfg.world, seed=self.cfg.run.seed, robot_radius_m=self.model.radius_m
         )
+
+    def _caster_options(self, backend: str) -> dict:
+        """Embree cannot read heightfields back from PyBullet: hand it the terrain."""
+        terrain = self.spec.terrain
+        if backend != "embree" or terrain is None:
+            return {}
+        from world_server.sensors.casters.bullet_scene import Heightfield
+
+        ny, nx = terrain.heights.shape
+        dx, dy = terrain.spacing
+        hf = Heightfield(
+            self.scene.ground_id, terrain.heights.astype(np.float64).ravel(), nx, ny, (dx, dy, 1.0)
+        )
+        return {"heightfields": [hf]}
 
     def _make_slot(self, index: int, name: str, x: float, y: float, yaw: float) -> RobotSlot:
         sensors = self.cfg.sensors
@@ -342,6 +361,7 @@ class WorldServer:
                     self._physics_step()
                     self._record(traj_rate)
                 self.tick += 1
+                self.comm.step(self.t)  # link table before the tick's clock (issue 5)
                 self._publish_tick()
                 if cfg.mode == "lockstep":
                     self._await_answers()
@@ -393,15 +413,14 @@ class WorldServer:
             slot.robot.step(dt, now=self.t, watchdog_s=watchdog)
         p.stepSimulation(physicsClientId=self.client)
         t0, self.t = self.t, self.t + dt
-        if self.caster is not None:
-            self.caster.update_dynamic()
+        self.caster.update_dynamic()
         for slot in self.slots.values():
             self._sense(slot, t0, dt)
             self._count_contacts(slot)
 
     def _sense(self, slot: RobotSlot, t0: float, dt: float) -> None:
         robot, model = slot.robot, self.model
-        if slot.lidar is not None and self.caster is not None:
+        if slot.lidar is not None:
             cols = slot.lidar.due_columns(t0, dt)
             if cols.size:
                 pos, rot = robot.link_pose(model.lidar_link)
@@ -559,6 +578,7 @@ class WorldServer:
                 for n, s in self.slots.items()
             },
             "dropped_messages": self.drops.as_dict(),
+            "comm": self.comm.summary(self.t),  # issue 5
         }
         grid = truth_grid(self.spec, resolution=0.05, robot=self.model)
         self._add_slam_metrics(summary, trajectories)
@@ -619,6 +639,7 @@ class WorldServer:
             sub.undeclare()
         for q in self._queryables:
             q.undeclare()
+        self.comm.close()  # issue 5
         self.session.close()
         p.disconnect(physicsClientId=self.client)
         self.events.close()

@@ -1,10 +1,14 @@
-"""What a behaviour sees at a control tick: only the robot's own sensors."""
+"""What a behaviour sees at a control tick: only the robot's own sensors and estimates."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from usar_swarm.messages import CmdVel, Odom, Scan
+
+if TYPE_CHECKING:
+    from robot_agent.perception import Perception
 
 
 @dataclass
@@ -13,3 +17,4 @@ class Observation:
     scan: Scan | None
     odom: Odom | None
     teleop: CmdVel | None = None
+    perception: Perception | None = None

@@ -172,7 +172,32 @@ def load_config(
         config.world.file = (base / config.world.file).resolve()
     if config.scenario.file is not None and not config.scenario.file.is_absolute():
         config.scenario.file = (base / config.scenario.file).resolve()
+    if config.agent.waypoints_file is not None:
+        _load_waypoints_into(config, base, label)
     return config
+
+
+def _load_waypoints_into(config: Config, base: Path, label: Path | str) -> None:
+    """Read the waypoint file into ``agent.waypoints`` so agents on any host receive them."""
+    from usar_swarm.waypoints import WaypointError, load_waypoints
+
+    path = config.agent.waypoints_file
+    assert path is not None
+    path = path if path.is_absolute() else (base / path).resolve()
+    config.agent.waypoints_file = path
+    try:
+        routes = load_waypoints(path)
+    except WaypointError as exc:
+        raise ConfigError(f"{label}: agent.waypoints_file: {exc}") from exc
+    names = config.robots.robot_names()
+    unknown = sorted(set(routes) - set(names))
+    if unknown:
+        close = difflib.get_close_matches(unknown[0], names, n=1)
+        hint = f" (did you mean '{close[0]}'?)" if close else f" (robots: {', '.join(names)})"
+        raise ConfigError(f"{path}: robot '{unknown[0]}' is not in the team{hint}")
+    config.agent.waypoints = {
+        r: [(w.x, w.y, w.yaw, w.hold_s) for w in wps] for r, wps in routes.items()
+    }
 
 
 def robot_model(config: Config) -> RobotModelConfig:

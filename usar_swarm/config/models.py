@@ -81,7 +81,10 @@ class ObstaclesConfig(Strict):
         description="relative frequency of each obstacle kind",
     )
     min_gap_m: float = Field(
-        1.0, gt=0, description="clearance between any two obstacles and to the walls"
+        1.2,
+        gt=0,
+        description="clearance between any two obstacles and to the walls (the Jackal's "
+        "footprint circle is 0.67 m across; mapping noise eats about 0.1 m a side)",
     )
     start_clearance_m: float = Field(
         2.5, ge=0, description="obstacle-free radius around each start layout's centre"
@@ -169,9 +172,7 @@ class TeamConfig(Strict):
     @model_validator(mode="after")
     def _explicit_needs_poses(self) -> TeamConfig:
         if self.start == "explicit" and len(self.poses) < self.count:
-            raise ValueError(
-                f"start 'explicit' needs {self.count} poses, got {len(self.poses)}"
-            )
+            raise ValueError(f"start 'explicit' needs {self.count} poses, got {len(self.poses)}")
         if self.names is not None and len(self.names) < self.count:
             raise ValueError(f"names lists {len(self.names)} robots, count is {self.count}")
         return self
@@ -196,7 +197,11 @@ class LidarConfig(Strict):
     max_range_m: float = Field(100.0, gt=0)
     range_noise_std_m: float = Field(0.03, ge=0)
     dropout_prob: float = Field(0.0, ge=0, lt=1, description="share of returns randomly lost")
-    backend: Literal["bullet", "embree"] = "bullet"
+    backend: Literal["bullet", "embree"] = Field(
+        "embree",
+        description="ray caster: embree (fast, ~5 M rays/s a core) or bullet (rayTestBatch, "
+        "the reference it is tested against)",
+    )
 
     @model_validator(mode="after")
     def _fov_order(self) -> LidarConfig:
@@ -265,6 +270,9 @@ class CommConfig(Strict):
     latency_s: float = Field(0.01, ge=0)
     antenna_height_m: float = Field(0.3, ge=0)
     relay: bool = Field(False, description="pass on what was learned from other robots")
+    exchange_rate_hz: float = Field(
+        1.0, gt=0, description="beacon and map-delta rate (MADE-Net's exchange)"
+    )
     made_net: MadeNetCommConfig = Field(default_factory=MadeNetCommConfig)
     path_loss: PathLossCommConfig = Field(default_factory=PathLossCommConfig)
 
@@ -304,7 +312,7 @@ class WanderConfig(Strict):
 
 
 class AgentConfig(Strict):
-    behaviour: Literal["wander", "teleop"] = "wander"
+    behaviour: Literal["wander", "teleop", "waypoints"] = "wander"
     wander: WanderConfig = Field(default_factory=WanderConfig)
     status_rate_hz: float = Field(1.0, gt=0)
     pose_rate_hz: float = Field(10.0, gt=0, description="pose estimate publishing rate")
@@ -313,6 +321,13 @@ class AgentConfig(Strict):
     mapping: MappingConfig = Field(default_factory=MappingConfig)
     nav: NavConfig = Field(default_factory=NavConfig)
     explore: ExploreConfig = Field(default_factory=ExploreConfig)
+    waypoints_file: Path | None = Field(
+        None, description="waypoint file in the seed's format (behaviour 'waypoints')"
+    )
+    waypoints: dict[str, list[tuple[float, float, float, float]]] = Field(
+        default_factory=dict,
+        description="per robot (x, y, yaw, hold_s); filled from waypoints_file at load time",
+    )
 
 
 class ZenohConfig(Strict):

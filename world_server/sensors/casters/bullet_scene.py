@@ -202,6 +202,12 @@ def world_triangles(client_id: int, body: int, link: int, local: np.ndarray) -> 
 
 
 def has_extent(client_id: int, body: int, link: int) -> bool:
-    """Whether PyBullet gives the link a non-empty bounding box (so it has some collider)."""
+    """Whether the link has a collider with a non-empty bounding box.
+
+    A link without collision shapes (a sensor frame) still gets a small AABB from PyBullet, so
+    the shape list is checked first.
+    """
+    if not p.getCollisionShapeData(body, link, physicsClientId=client_id):
+        return False
     lo, hi = p.getAABB(body, link, physicsClientId=client_id)
     return bool(np.all(np.asarray(hi) - np.asarray(lo) > 1e-6))

@@ -1,0 +1,128 @@
+"""Goal-driven behaviours on the navigation stack (costmap, A*, DWA, recovery).
+
+``NavDriver`` turns the agent's perception into what the ``Navigator`` needs (its SLAM pose,
+its own map, the latest scan's obstacle points) and keeps the goal outcomes; behaviours on top
+of it decide the goals: ``Waypoints`` follows the seed's waypoint lists.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from robot_agent.behaviours.base import Observation
+from robot_agent.nav import Navigator
+from robot_agent.nav.navigator import GoalResult, NavGrid, NavStatus
+from usar_swarm.config.models import RobotModelConfig
+from usar_swarm.config.nav import NavConfig, RobotLimits
+from usar_swarm.geometry import scan_to_points
+
+
+class NavDriver:
+    """Feeds a Navigator from an Observation; rebuilds its grid at most every ``grid_period_s``."""
+
+    def __init__(self, cfg: NavConfig, model: RobotModelConfig, *, grid_period_s: float = 0.5):
+        self.model = model
+        self.navigator = Navigator(cfg, RobotLimits.from_model(model))
+        self.grid_period_s = grid_period_s
+        self._grid: NavGrid | None = None
+        self._grid_time = -np.inf
+        self._grid_version = -1
+        self.results: list[GoalResult] = []
+        self.status: NavStatus | None = None
+
+    def _nav_grid(self, obs: Observation) -> NavGrid | None:
+        per = obs.perception
+        if per is None or per.grid is None:
+            return None
+        stale = obs.now - self._grid_time >= self.grid_period_s
+        if self._grid is None or (stale and per.map_version != self._grid_version):
+            g = per.grid
+            self._grid_version = per.map_version
+            self._grid_time = obs.now
+            self._grid = NavGrid(
+                g.state(), g.traversable(), g.origin, g.resolution, version=self._grid_version
+            )
+        return self._grid
+
+    def scan_xy(self, obs: Observation, pose: np.ndarray) -> np.ndarray:
+        """Obstacle points of the latest scan in the map frame (the robot's height band)."""
+        scan = obs.scan
+        per = obs.perception
+        if scan is None or per is None:
+            return np.empty((0, 2))
+        pts, _, _ = scan_to_points(scan.ranges, scan.elevation, scan.azimuth, scan.col_time)
+        base = pts @ per.mount[:3, :3].T + per.mount[:3, 3]
+        ground_z = -self.model.spawn_z_m
+        keep = (
+            (base[:, 2] > ground_z + self.model.max_step_m + 0.05)
+            & (base[:, 2] < ground_z + self.model.height_m + 0.2)
+            & (np.hypot(base[:, 0], base[:, 1]) < 6.0)
+        )
+        world = base[keep] @ pose[:3, :3].T + pose[:3, 3]
+        return world[:, :2]
+
+    def step(self, obs: Observation) -> tuple[float, float]:
+        per = obs.perception
+        grid = self._nav_grid(obs)
+        if per is None or grid is None:
+            return 0.0, 0.0
+        pose = per.pose
+        xyyaw = (pose[0, 3], pose[1, 3], float(np.arctan2(pose[1, 0], pose[0, 0])))
+        vel = (obs.odom.v, obs.odom.w) if obs.odom is not None else (0.0, 0.0)
+        v, w, status = self.navigator.step(obs.now, xyyaw, vel, grid, self.scan_xy(obs, pose), [])
+        if self.status is None or (status.state, status.mode) != (self.status.state,
+                                                                    self.status.mode):
+            print(f"t={obs.now:.1f} nav {status.state} {status.mode} at "
+                  f"({xyyaw[0]:.2f}, {xyyaw[1]:.2f})", flush=True)
+        self.status = status
+        self.results.extend(status.results)
+        return v, w
+
+
+class Waypoints:
+    """Visit a list of (x, y, yaw, hold_s) in order; an unreachable one is reported and skipped."""
+
+    def __init__(
+        self,
+        *,
+        nav_cfg: NavConfig,
+        model: RobotModelConfig,
+        waypoints: list[tuple[float, float, float, float]],
+        **_: object,
+    ) -> None:
+        self.driver = NavDriver(nav_cfg, model)
+        self.queue = list(waypoints)
+        self.index = -1
+        self.outcomes: list[str] = []
+        self.messages: list[str] = []
+
+    @property
+    def done(self) -> bool:
+        return self.index >= len(self.queue)
+
+    def step(self, obs: Observation) -> tuple[float, float]:
+        nav = self.driver.navigator
+        for result in self.driver.results:
+            self.outcomes.append(result.outcome)
+            self.messages.append(f"{result.goal[:2]}: {result.outcome} {result.message}")
+            print(f"t={obs.now:.1f} goal {result.goal[:2]} {result.outcome} in "
+                  f"{result.time_s:.1f} s, {result.distance_m:.1f} m {result.message}", flush=True)
+        self.driver.results.clear()
+        if not nav.active and not self.done:
+            self.index += 1
+            if not self.done:
+                x, y, yaw, hold = self.queue[self.index]
+                heading = None if math.isnan(yaw) else yaw  # nan: arrive with any heading
+                nav.set_goal(x, y, heading, hold_s=hold, now=obs.now)
+        if self.done:
+            return 0.0, 0.0
+        return self.driver.step(obs)
+
+    def report(self) -> dict:
+        return {
+            "waypoints": len(self.queue),
+            "visited": max(0, min(self.index, len(self.queue))),
+            "outcomes": self.outcomes,
+        }

@@ -1,0 +1,1 @@
+"""Evaluations run the way a user runs the simulator: real processes, printed figures."""
