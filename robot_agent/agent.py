@@ -149,6 +149,9 @@ class Agent:
         return None
 
     def _on_tick(self, clock: Clock) -> None:
+        if clock.tick == 0:  # the world's start-up handshake: answer, do nothing else
+            self.pub_cmd.put(encode(CmdVel(self.name, 0.0, 0, 0.0, 0.0)))
+            return
         self.now = clock.stamp
         expected = clock.scan_seq.get(self.name, 0) if isinstance(clock.scan_seq, dict) else 0
         if self._pending_scan is not None:

@@ -185,6 +185,17 @@ class ExchangeNode:
         """sha256 of the tri-state team map: equal on robots holding the same evidence."""
         return self.exchange.team.digest()
 
+    def full_delta_bytes(self) -> int:
+        """Encoded size of a delta of all own tiles: what a peer meeting us first must get."""
+        team = self.exchange.team
+        tiles = np.flatnonzero(team.versions(self.robot))
+        updates = [u for t in tiles if (u := team.update(self.robot, int(t))) is not None]
+        if not updates:
+            return 0
+        delta = MapDelta.from_updates(sender=self.robot, stamp=0.0, grid_id=self.grid.grid_id,
+                                      updates=updates)
+        return len(encode(delta)) + HEADER_BYTES
+
     def stats(self) -> dict[str, Any]:
         team = self.exchange.team
         tri = team.tristate()
@@ -195,6 +206,7 @@ class ExchangeNode:
             "known_cells": int(np.count_nonzero(tri >= 0)),
             "peers": {n: [round(v, 3) for v in info.pose]
                       for n, info in sorted(self.exchange.peers.items())},
+            "full_delta_bytes": self.full_delta_bytes(),
             "last_delta_bytes": self.last_delta_bytes,
             "max_delta_bytes": self.max_delta_bytes,
             "delta_budget_bytes": self.delta_budget,

@@ -49,7 +49,7 @@ def load_or_exit(config: Path | None, overrides: dict[str, Any]) -> Config:
     try:
         return load_config(config, overrides=overrides)
     except ConfigError as exc:
-        console.print(f"[red]config error[/red]\n{exc}", highlight=False)
+        typer.echo(f"config error\n{exc}", err=True)
         raise typer.Exit(2) from exc
 
 
@@ -76,6 +76,7 @@ def run(
         ("run.mode", mode),
         ("run.duration_s", duration),
         ("run.out_dir", out),
+        ("agent.waypoints_file", waypoints),
     ):
         if value is not None:
             overrides[key] = str(value.resolve()) if isinstance(value, Path) else value

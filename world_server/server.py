@@ -331,14 +331,24 @@ class WorldServer:
             return True
         deadline = time.monotonic() + self.cfg.run.startup_timeout_s
         expected = set(self.slots)
+        # Joined (liveliness), then a handshake: tick 0 is sent until every agent answers it,
+        # which proves both directions of the data path are routed before sim time starts.
+        answered: set[str] = set()
+        next_hello = 0.0
         with self._lock:
-            while not expected <= self.alive:
+            while not (expected <= self.alive and expected <= answered):
                 left = deadline - time.monotonic()
                 if left <= 0 or self.stop_reason:
-                    missing = sorted(expected - self.alive)
+                    missing = sorted(expected - (self.alive & answered))
                     self.events.add(0.0, "startup_timeout", missing=missing)
                     return False
-                self._tick_answered.wait(timeout=min(left, 0.5))
+                if expected <= self.alive and time.monotonic() >= next_hello:
+                    next_hello = time.monotonic() + 0.2
+                    self.pub_clock.put(encode(Clock(0.0, 0, self.cfg.run.control_dt_s,
+                                                    self.cfg.run.mode, True, {})))
+                self._tick_answered.wait(timeout=min(left, 0.1))
+                answered = {n for n, c in self._pending_cmds.items() if c.tick == 0}
+            self._pending_cmds.clear()
         return True
 
     def run(self) -> dict:

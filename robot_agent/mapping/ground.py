@@ -22,6 +22,13 @@ between 0.12 m and the robot's height pass as ground; the rest still mark it.
 
 Hills up to ``s`` stay ground; the traversability layer then judges their slope.
 
+The lower point of such a stacked pair is the *foot* of a vertical structure: the lowest ring on
+a face (the -1 degree ring meets a face 3 m away 0.1 m above the floor, with no ground hit in
+between) passes the chain as ground. It still clears space like ground, but it is class FOOT and
+kept out of the elevation layer, where it would read as a step in front of every obstacle and
+make the obstacle one cell thicker. Real ground is never under another ground point at the same
+range, so nothing is lost.
+
 A point that is not ground is measured against the chain's last ground height:
     h <= max_step           LOW       (a climbable lip: clears space, no evidence of obstacle)
     h <= band top           OBSTACLE  (in the robot's height band)
@@ -50,6 +57,7 @@ class PointClass(IntEnum):
     HIGH = 4  # above the band
     FAR = 5  # beyond max_range: only clears space up to max_range
     NO_RETURN = 6  # a virtual endpoint along a beam that returned nothing
+    FOOT = 7  # passes as ground, but a stacked point stands on it: the base of a face
 
 
 _IGNORED = np.uint8(PointClass.IGNORED)
@@ -59,6 +67,7 @@ _OBSTACLE = np.uint8(PointClass.OBSTACLE)
 _HIGH = np.uint8(PointClass.HIGH)
 _FAR = np.uint8(PointClass.FAR)
 _NO_RETURN = np.uint8(PointClass.NO_RETURN)
+_FOOT = np.uint8(PointClass.FOOT)
 
 
 @njit(cache=True)
@@ -96,8 +105,8 @@ def classify_points(
 
     ``pts`` (N, 3) and ``origins`` (1 or N, 3) are in the map frame; ``no_return`` (N,) marks
     virtual endpoints of beams without a return. Free fractions:
-    GROUND / LOW 1 (the hit cell included), OBSTACLE 1 (the hit cell excluded), HIGH up to where
-    the beam leaves the band, FAR up to max_range, NO_RETURN up to the band exit and
+    GROUND / FOOT / LOW 1 (the hit cell included), OBSTACLE 1 (the hit cell excluded), HIGH up to
+    where the beam leaves the band, FAR up to max_range, NO_RETURN up to the band exit and
     ``no_return_range`` when the beam points level or up (a downward beam without a return is a
     dropout or a hole, and proves nothing).
     """
@@ -105,6 +114,7 @@ def classify_points(
     per_point = origins.shape[0] > 1
     r = np.empty(n)
     stacked = np.zeros(n, np.bool_)
+    foot = np.zeros(n, np.bool_)
     sec = np.empty(n, np.int64)
     counts = np.zeros(sectors + 1, np.int64)
     two_pi = 2.0 * np.pi
@@ -150,10 +160,10 @@ def classify_points(
         a, b = start[s], start[s + 1]
         if a == b:
             continue
-        # Points with a clearly lower point at about the same range sit on a vertical structure
+        # Points with a clearly lower point at about the same range sit on a vertical structure;
+        # that lower point is its foot
         for k in range(a, b):
             i = order[k]
-            stacked[i] = False
             if no_return[i]:
                 continue
             lo, hi = k, k
@@ -166,7 +176,7 @@ def classify_points(
                 if j != i and not no_return[j]:
                     if pts[i, 2] - pts[j, 2] > stack_tol + tan_ground * abs(r[i] - r[j]):
                         stacked[i] = True
-                        break
+                        foot[j] = True
         o0 = order[a] if per_point else 0
         last_gz = origins[o0, 2] - sensor_height
         u_min = last_gz
@@ -185,7 +195,7 @@ def classify_points(
                 continue
             u = pz - tan_ground * ri
             if u <= u_min + tol and not stacked[i]:
-                cls_out[i] = _GROUND
+                cls_out[i] = _FOOT if foot[i] else _GROUND
                 t_out[i] = 1.0
                 last_gz = pz
                 if u < u_min:

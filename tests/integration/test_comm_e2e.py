@@ -25,7 +25,7 @@ from usar_swarm import keys
 from usar_swarm.codec import decode, encode
 from usar_swarm.config.models import CommConfig
 from usar_swarm.eventlog import read_events
-from usar_swarm.messages import Clock, CmdVel, CommStats, LinkTableMsg
+from usar_swarm.messages import Clock, CmdVel, CommStats, LinkTableMsg, TruthPoses
 from usar_swarm.transport import ZenohOptions, free_port, open_session
 from world_server.world.spec import Obstacle, Part, WorldSpec
 
@@ -76,10 +76,12 @@ class Run:
         self.lock = threading.Lock()
         self.sim_t = 0.0
         self.tables: list[LinkTableMsg] = []
+        self.truth: TruthPoses | None = None
         self.stats: list[CommStats] = []
         self._subs = [
             self.session.declare_subscriber(keys.clock(self.world), self._on_clock),
             self.session.declare_subscriber(keys.comm_links(self.world), self._on_table),
+            self.session.declare_subscriber(keys.truth(self.world, "poses"), self._on_truth),
             self.session.declare_subscriber(keys.robot_any(self.world, "comm_stats"),
                                             self._on_stats),
         ]
@@ -90,6 +92,17 @@ class Run:
         msg = decode(sample.payload.to_bytes(), Clock)
         if msg is not None:
             self.sim_t = msg.stamp
+
+    def _on_truth(self, sample) -> None:
+        self.truth = decode(sample.payload.to_bytes(), TruthPoses) or self.truth
+
+    def gap(self, a: str, b: str) -> float:
+        """Ground-truth distance between two robots now (inf before the first truth)."""
+        truth = self.truth
+        if truth is None:
+            return math.inf
+        pa, pb = (truth.poses[truth.names.index(n)] for n in (a, b))
+        return float(math.hypot(pa[0] - pb[0], pa[1] - pb[1]))
 
     def _on_table(self, sample) -> None:
         msg = decode(sample.payload.to_bytes(), LinkTableMsg)
@@ -155,15 +168,18 @@ def cross(rec: dict, group_a: set[str], group_b: set[str]) -> bool:
 
 
 def test_out_of_range_then_converge(procs: Procs, tmp_path: Path) -> None:
-    """12 m apart nothing is delivered; driven to 4 m apart, the team maps become identical."""
+    """12 m apart nothing is delivered; driven to 3.5 m apart, the team maps become identical."""
     port = free_port()
     cfg = base_config(tmp_path, name="comm_a", port=port, duration=22.0, size=(18.0, 8.0),
                       poses=[[-6.0, 0.0, 0.0], [6.0, 0.0, math.pi]])
     run = Run(procs, tmp_path, cfg)
-    drive_from, drive_to = 4.0, 9.0
+    drive_from = 4.0
+    arrived: list[float] = []
 
     def commands(t: float) -> dict:
-        v = 0.8 if drive_from <= t < drive_to else 0.0
+        if not arrived and t >= drive_from and run.gap("r1", "r2") <= 3.5:
+            arrived.append(t)
+        v = 0.8 if drive_from <= t and not arrived else 0.0
         return {"r1": (v, 0.0), "r2": (v, 0.0)}
 
     run.drive(commands)
@@ -175,7 +191,7 @@ def test_out_of_range_then_converge(procs: Procs, tmp_path: Path) -> None:
     ups = [e for e in run.events() if e["event"] == "link_up"]
     assert len(ups) == 1 and ups[0]["robots"] == ["r1", "r2"], ups
     t_up = ups[0]["t"]
-    assert drive_from < t_up < drive_to + 2.0
+    assert arrived and drive_from < t_up < arrived[0] + 1.0
     assert distance(t_up) <= range_m + 0.05 and distance(t_up - 0.5) > range_m
 
     # Nothing crossed while out of range; everything delivered was sent within range

@@ -23,7 +23,9 @@ pytestmark = pytest.mark.integration
 WORLD = "itest"
 
 
-def write_config(tmp: Path, *, mode: str, duration: float, port: int) -> Path:
+def write_config(
+    tmp: Path, *, mode: str, duration: float, port: int, density: float = 0.05
+) -> Path:
     cfg = {
         "run": {
             "name": "itest",
@@ -33,7 +35,7 @@ def write_config(tmp: Path, *, mode: str, duration: float, port: int) -> Path:
             "world_name": WORLD,
             "out_dir": str(tmp / "runs"),
         },
-        "world": {"size_m": [14, 12], "obstacles": {"density": 0.05}},
+        "world": {"size_m": [14, 12], "obstacles": {"density": density}},
         "robots": {"count": 3, "start": "middle", "spacing_m": 1.5},
         "sensors": {"lidar": {"horizontal_resolution": 900}},
         "zenoh": {"listen": [f"tcp/127.0.0.1:{port}"]},
@@ -46,20 +48,12 @@ def write_config(tmp: Path, *, mode: str, duration: float, port: int) -> Path:
 def test_world_and_three_agents(procs: Procs, tmp_path: Path) -> None:
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
-    config = write_config(tmp_path, mode="lockstep", duration=12.0, port=port)
+    # No obstacles: r1 drives straight ahead for the whole run.
+    config = write_config(tmp_path, mode="lockstep", duration=12.0, port=port, density=0.0)
     run_dir = tmp_path / "run"
     world = procs.start(
         "world", ["-m", "world_server", "--config", str(config), "--run-dir", str(run_dir)]
     )
-    agents = [
-        procs.start(
-            name,
-            ["-m", "robot_agent", "--world", WORLD, "--robot", name, "--connect", endpoint]
-            + (["--behaviour", "teleop"] if name == "r1" else []),
-        )
-        for name in ("r1", "r2", "r3")
-    ]
-
     session = open_session(ZenohOptions(mode="peer", connect=[endpoint]))
     lock = threading.Lock()
     scans: dict[str, list[tuple[float, int, tuple[int, int]]]] = {"r1": [], "r2": [], "r3": []}
@@ -90,6 +84,16 @@ def test_world_and_three_agents(procs: Procs, tmp_path: Path) -> None:
         session.declare_subscriber(keys.metrics(WORLD), on_stats),
     ]
     teleop = session.declare_publisher(keys.robot(WORLD, "r1", "teleop"))
+    # The world starts its clock once every agent has joined: listen before they start.
+    agents = [
+        procs.start(
+            name,
+            ["-m", "robot_agent", "--world", WORLD, "--robot", name, "--connect", endpoint]
+            + (["--behaviour", "teleop"] if name == "r1" else []),
+        )
+        for name in ("r1", "r2", "r3")
+    ]
+
     try:
         # Drive r1 straight at 0.5 m/s through its teleop behaviour while the world runs.
         deadline = time.monotonic() + 240
@@ -108,7 +112,7 @@ def test_world_and_three_agents(procs: Procs, tmp_path: Path) -> None:
     # Every robot's scans arrive at 10 Hz of sim time, complete and in order.
     for name, got in scans.items():
         stamps = np.array([s[0] for s in got])
-        assert len(got) >= 110, (name, len(got))
+        assert got[0][1] == 1 and len(got) == 120, (name, got[0], len(got))
         assert np.allclose(np.diff(stamps), 0.1, atol=1e-6), name
         assert [s[1] for s in got] == list(range(got[0][1], got[0][1] + len(got)))
         assert {s[2] for s in got} == {(16, 900)}

@@ -1,0 +1,145 @@
+"""The radio node's receive-side checks over a real Zenoh session, and the world's ray tests
+for line of sight with real PyBullet."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pybullet as p
+import pytest
+
+from robot_agent.radio_node import RadioNode, TableHistory
+from usar_swarm import keys
+from usar_swarm.codec import encode
+from usar_swarm.comm import CAUSES, LinkTable
+from usar_swarm.comm.links import OCCLUSION, OK, RANGE
+from usar_swarm.config.models import CommConfig
+from usar_swarm.messages import LinkTableMsg, RadioPacket
+from usar_swarm.transport import ZenohOptions, open_session
+from world_server.comm_service import count_obstacles, event_from_args
+
+WORLD = "unit_radio"
+
+
+def table(stamp: float, cause_12: int, names=("r1", "r2")) -> LinkTable:
+    cause = np.full((2, 2), OK, dtype=np.int8)
+    cause[0, 1] = cause[1, 0] = cause_12
+    return LinkTable(names=names, cause=cause, stamp=stamp)
+
+
+def table_msg(tab: LinkTable, seq: int) -> bytes:
+    return encode(LinkTableMsg(tab.stamp, seq, list(tab.names), tab.up, tab.cause, list(CAUSES)))
+
+
+# --------------------------------------------------------------------------- table history
+
+
+def test_table_history_answers_the_table_that_held():
+    hist = TableHistory()
+    assert hist.at(1.0) is None
+    for seq, t in enumerate((0.1, 0.2, 0.3), start=1):
+        assert hist.add(table(t, OK if seq != 2 else RANGE), seq)
+    assert not hist.add(table(0.4, OK), 2)  # a repeated sequence number is refused
+    assert hist.at(0.05) is None
+    assert hist.at(0.2).cause_of("r1", "r2") == "range"
+    assert hist.at(0.2999999).stamp == 0.3  # sums of physics steps land a hair short
+    assert hist.at(0.25).stamp == 0.2 and hist.at(9.0).stamp == 0.3
+
+
+# --------------------------------------------------------------------------- receiving
+
+
+@pytest.fixture
+def session():
+    s = open_session(ZenohOptions(mode="peer", listen=["tcp/127.0.0.1:0"]))
+    try:
+        yield s
+    finally:
+        s.close()
+
+
+def wait_for(cond, timeout_s: float = 5.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not cond() and time.monotonic() < deadline:
+        time.sleep(0.02)
+
+
+def test_receiver_drops_packets_over_down_links(session, tmp_path):
+    comm = CommConfig()
+    r1 = RadioNode(session=session, world=WORLD, name="r1", comm=comm,
+                   log_path=tmp_path / "r1.jsonl")
+    r2 = RadioNode(session=session, world=WORLD, name="r2", comm=comm)
+    links = session.declare_publisher(keys.comm_links(WORLD))
+    try:
+        # The link is up at 0.0 and goes down (occlusion) at 0.005, while r2's packet flies
+        links.put(table_msg(table(0.0, OK), 1))
+        wait_for(lambda: (r1.poll(0.0), r2.poll(0.0)) and r2.table is not None)
+        assert r2.send("r1", "map", b"x" * 1000, now=0.0)
+        links.put(table_msg(table(0.005, OCCLUSION), 2))
+        # A forged packet, sent after the link went down, claims the older table
+        forged = RadioPacket("r2", "r1", "map", 99, 0.006, 0.0061, 1, 100, b"y")
+        session.put(keys.radio(WORLD, "r2", "map/r1"), encode(forged))
+        # And one whose key names another sender than its payload
+        session.put(keys.radio(WORLD, "r3", "map/r1"), encode(forged))
+        wait_for(lambda: r1._inbox.qsize() >= 4)
+        assert r1.poll(0.1) == []
+        rx = r1.stats()["rx"]
+        assert rx["received_packets"] == 2 and rx["delivered_packets"] == 0
+        assert rx["dropped_packets"]["occlusion"] == 2
+        assert r1.stats()["dropped_messages"] == {"misaddressed": 1}
+        # The sender's side counted its packet as sent; r1's log says why it never arrived
+        assert r2.stats()["tx"]["delivered_packets"] == 1
+        log = (tmp_path / "r1.jsonl").read_text()
+        assert log.count('"ev": "drop"') == 2 and '"side": "rx"' in log
+        # Back up: a packet sent now goes through, after its latency
+        links.put(table_msg(table(0.2, OK), 3))
+        wait_for(lambda: r2.poll(0.2) or r2.table.stamp == 0.2)
+        assert r2.send("r1", "beacon", b"hello", now=0.2)
+        wait_for(lambda: r1._inbox.qsize() >= 2)
+        assert r1.poll(0.2) == []  # not yet: latency
+        got = r1.poll(0.3)
+        assert [(g.src, g.kind, g.body) for g in got] == [("r2", "beacon", b"hello")]
+    finally:
+        r1.close()
+        r2.close()
+
+
+# --------------------------------------------------------------------------- ray tests
+
+
+def test_count_obstacles_counts_distinct_blocking_bodies():
+    cid = p.connect(p.DIRECT)
+    try:
+        box = p.createCollisionShape(p.GEOM_BOX, halfExtents=[0.1, 1, 1], physicsClientId=cid)
+        wall_a = p.createMultiBody(0, box, basePosition=[0, 0, 1], physicsClientId=cid)
+        wall_b = p.createMultiBody(0, box, basePosition=[2, 0, 1], physicsClientId=cid)
+        # One body of two parts: crossing both parts is still one obstacle
+        twin = p.createCollisionShapeArray(
+            [p.GEOM_BOX, p.GEOM_BOX], halfExtents=[[0.1, 1, 1], [0.1, 1, 1]],
+            collisionFramePositions=[[0, 0, 0], [0.5, 0, 0]], physicsClientId=cid)
+        twin_body = p.createMultiBody(0, twin, basePosition=[0, 5, 1], physicsClientId=cid)
+        robot = p.createMultiBody(0, box, basePosition=[0, 10, 1], physicsClientId=cid)
+        world = {wall_a, wall_b, twin_body}
+        starts = np.array([[-1, 0, 0.5], [-1, 0, 0.5], [-1, 5, 0.5], [-1, 10, 0.5], [-1, 3, 0.5]])
+        ends = np.array([[3, 0, 0.5], [1, 0, 0.5], [1, 5, 0.5], [1, 10, 0.5], [3, 3, 0.5]])
+        counts = count_obstacles(cid, starts, ends, blocking=lambda b: b in world)
+        assert counts.tolist() == [2, 1, 1, 0, 0]
+        assert robot not in world
+    finally:
+        p.disconnect(cid)
+
+
+# --------------------------------------------------------------------------- inject requests
+
+
+def test_inject_requests_become_events():
+    ev = event_from_args({"kind": "blackout", "duration_s": 3.0}, now=4.5)
+    assert (ev.t_start_s, ev.t_end_s) == (4.5, 7.5)
+    ev = event_from_args({"kind": "partition", "groups": [["r1"], ["r2"]], "until_s": 9.0},
+                         now=2.0)
+    assert (ev.t_start_s, ev.t_end_s, ev.groups) == (2.0, 9.0, [["r1"], ["r2"]])
+    ev = event_from_args({"kind": "radio_down", "robots": ["r2"], "t_start_s": 0.0}, now=5.0)
+    assert (ev.t_start_s, ev.t_end_s) == (0.0, None)
+    with pytest.raises(ValueError, match="give duration_s or until_s, not both"):
+        event_from_args({"kind": "blackout", "duration_s": 1.0, "until_s": 2.0}, now=0.0)
