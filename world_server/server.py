@@ -102,6 +102,7 @@ class RobotSlot:
     collisions: dict[str, int] = field(default_factory=lambda: {"obstacle": 0, "robot": 0})
     collision_xy: list[tuple[float, float]] = field(default_factory=list)
     answered_tick: int = -1
+    commands: list[tuple[float, int, float, float]] = field(default_factory=list)
     start: tuple[float, ...] = ()
 
 
@@ -415,6 +416,7 @@ class WorldServer:
         for name, cmd in cmds.items():
             self.slots[name].robot.set_command(cmd.v, cmd.w, self.t)
             self.slots[name].answered_tick = cmd.tick
+            self.slots[name].commands.append((self.t, cmd.tick, cmd.v, cmd.w))
 
     def _physics_step(self) -> None:
         dt = self.cfg.run.physics_dt_s
@@ -567,6 +569,8 @@ class WorldServer:
     def _finish(self, wall: float, reason: str, joined: bool) -> dict:
         trajectories = {n: np.asarray(s.trajectory) for n, s in self.slots.items()}
         np.savez_compressed(self.run_dir / "trajectories.npz", **trajectories)
+        np.savez_compressed(self.run_dir / "commands.npz",
+                            **{n: np.asarray(s.commands) for n, s in self.slots.items()})
         summary = {
             "world": self.world,
             "seed": self.cfg.run.seed,
