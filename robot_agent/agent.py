@@ -17,6 +17,7 @@ import numpy as np
 import zenoh
 
 from robot_agent.behaviours import Observation, make_behaviour
+from robot_agent.behaviours.explore import CommTeamView
 from robot_agent.exchange_node import CommNode
 from robot_agent.perception import Perception
 from usar_swarm import keys
@@ -69,10 +70,19 @@ class Agent:
         start_pose = pose_matrix(start.x, start.y, start.z, start.roll, start.pitch, start.yaw)
         self.perception = Perception(config, self.model, start_pose)
         # Peer radio and map exchange (issue 5)
-        self.comm = CommNode(config, session=session, world=world, name=name, run_dir=run_dir,
-                             local_map=lambda: self.perception.grid,
-                             pose=lambda: self.perception.pose)
+        self.comm = CommNode(
+            config,
+            session=session,
+            world=world,
+            name=name,
+            run_dir=run_dir,
+            local_map=lambda: self.perception.grid,
+            pose=lambda: self.perception.pose,
+            goals=self._announced_goals,
+        )  # issue 6: goals in the beacons
         self._pending_scan: Scan | None = None
+        self._scan_seq = 0
+        self._odom_seq = 0
         self._map_seq = 0
         self._next_map = 0.0
         self.stats = AgentStats()
@@ -89,6 +99,8 @@ class Agent:
             seed=seed,
             nav_cfg=config.agent.nav,
             waypoints=config.agent.waypoints.get(name, []),
+            explore_cfg=config.agent.explore,  # issue 6: frontier exploration
+            team=CommTeamView(self.comm),
         )
         self.inbox: queue.SimpleQueue[tuple[str, bytes]] = queue.SimpleQueue()
         self.pub_cmd = reliable(session, keys.robot(world, name, "cmd_vel"))
@@ -101,6 +113,11 @@ class Agent:
         ] + [session.declare_subscriber(keys.clock(world), self._enqueue)]
         self._token = session.liveliness().declare_token(keys.alive(world, name))
         self._next_status = 0.0
+
+    def _announced_goals(self) -> tuple[tuple[float, float] | None, tuple[float, float] | None]:
+        """(current, previous) goal of the behaviour, for the beacons (issue 6)."""
+        goals = getattr(getattr(self, "behaviour", None), "announced_goals", None)
+        return goals() if goals is not None else (None, None)
 
     def _enqueue(self, sample: zenoh.Sample) -> None:
         self.inbox.put((str(sample.key_expr), sample.payload.to_bytes()))
@@ -123,10 +140,34 @@ class Agent:
             if not clocks:
                 continue
             clock = clocks[-1]  # answer only the newest tick
+            if clock.mode == "lockstep" and clock.running:
+                self._await_tick_data(clock)
             if not clock.running:
                 self._finish(clock.stamp)
                 return 0
             self._on_tick(clock)
+
+    def _await_tick_data(self, clock: Clock, timeout_s: float = 5.0) -> None:
+        """Lockstep: wait for the scan and odometry the clock says were sent before it.
+
+        zenoh-python runs each subscriber's callback on its own thread, so messages on
+        different keys can reach the inbox out of publishing order; the clock carries the
+        sequence numbers that make the tick's data complete.
+        """
+        want_scan = clock.scan_seq.get(self.name, 0) if isinstance(clock.scan_seq, dict) else 0
+        want_odom = clock.odom_seq.get(self.name, 0) if isinstance(clock.odom_seq, dict) else 0
+        deadline = time.monotonic() + timeout_s
+        while self._scan_seq < want_scan or self._odom_seq < want_odom:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                self.stats.late_scans += 1
+                return
+            try:
+                key, payload = self.inbox.get(timeout=left)
+            except queue.Empty:
+                continue
+            if self._dispatch(key, payload) is not None:
+                self.drops.add("clock_while_waiting")
 
     def _dispatch(self, key: str, payload: bytes) -> Clock | None:
         topic = key.rsplit("/", 1)[-1]
@@ -136,11 +177,13 @@ class Agent:
                 if self._pending_scan is not None:
                     self.stats.skipped_scans += 1
                 self._pending_scan = msg
+                self._scan_seq = max(self._scan_seq, msg.seq)
                 self.stats.scans += 1
         elif topic == "odom":
             odom = decode(payload, Odom, self.drops)
             if odom is not None:
                 self.odom = odom
+                self._odom_seq = max(self._odom_seq, odom.seq)
                 self.perception.add_odom(odom)
         elif topic == "teleop":
             self.teleop = decode(payload, CmdVel, self.drops) or self.teleop
@@ -153,12 +196,9 @@ class Agent:
             self.pub_cmd.put(encode(CmdVel(self.name, 0.0, 0, 0.0, 0.0)))
             return
         self.now = clock.stamp
-        expected = clock.scan_seq.get(self.name, 0) if isinstance(clock.scan_seq, dict) else 0
         if self._pending_scan is not None:
             self._perceive(self._pending_scan)
             self._pending_scan = None
-        if self.scan is not None and self.scan.seq < expected:
-            self.stats.late_scans += 1
         self.comm.step(clock.stamp)  # peer radio and map exchange (issue 5)
         v, w = self.behaviour.step(
             Observation(clock.stamp, self.scan, self.odom, self.teleop, self.perception)
@@ -225,10 +265,14 @@ class Agent:
 
             (self.run_dir / "maps").mkdir(parents=True, exist_ok=True)
             save_map_server(grid, self.run_dir / "maps" / self.name)
-            np.savez_compressed(self.run_dir / "maps" / f"{self.name}_layers.npz",
-                                log_odds=grid.log_odds, state=grid.state(),
-                                traversability=grid.traversability(),
-                                origin=np.asarray(grid.origin), resolution=grid.resolution)
+            np.savez_compressed(
+                self.run_dir / "maps" / f"{self.name}_layers.npz",
+                log_odds=grid.log_odds,
+                state=grid.state(),
+                traversability=grid.traversability(),
+                origin=np.asarray(grid.origin),
+                resolution=grid.resolution,
+            )
         self.comm.finish(stamp)  # final radio counters (issue 5)
         self._publish_status("done")
 
@@ -242,6 +286,7 @@ class Agent:
             "dropped": self.drops.as_dict(),
             "slam": self.perception.times.as_dict(),
             **({"route": self.behaviour.report()} if hasattr(self.behaviour, "report") else {}),
+            **(self.behaviour.status_detail() if hasattr(self.behaviour, "status_detail") else {}),
             "slam_status": self.perception.last_result.status
             if self.perception.last_result is not None
             else "init",

@@ -5,6 +5,7 @@ Examples::
     usar-swarm run configs/demo.yaml
     usar-swarm run configs/world_30x30.yaml --robots 4 --seed 3 --mode lockstep --duration 120
     usar-swarm run configs/demo.yaml --set sensors.lidar.backend=embree
+    usar-swarm run configs/world_20x20.yaml --mode lockstep --until-coverage 0.95 --time-limit 600
     usar-swarm world save configs/world_20x20.yaml world20.json
 """
 
@@ -65,6 +66,13 @@ def run(
         Path | None, typer.Option("--waypoints", help="waypoint file in the seed's format")
     ] = None,
     sets: Annotated[list[str], typer.Option("--set", help="override KEY.PATH=VALUE")] = [],  # noqa: B006
+    until_coverage: Annotated[
+        float | None,
+        typer.Option("--until-coverage", help="stop when the team's coverage reaches this share"),
+    ] = None,
+    time_limit: Annotated[
+        float | None, typer.Option("--time-limit", help="sim seconds at most (= --duration)")
+    ] = None,
 ) -> None:
     """Launch a world server plus one robot-agent process per robot and run to the end."""
     from usar_swarm.launcher import StatsWatcher, launch, teardown
@@ -77,6 +85,8 @@ def run(
         ("run.duration_s", duration),
         ("run.out_dir", out),
         ("agent.waypoints_file", waypoints),
+        ("run.until_coverage", until_coverage),
+        ("run.duration_s", time_limit),
     ):
         if value is not None:
             overrides[key] = str(value.resolve()) if isinstance(value, Path) else value
@@ -130,8 +140,16 @@ def run(
         f"sim {summary['sim_time_s']:.1f} s in {summary['wall_time_s']:.1f} s wall "
         f"(rtf {summary['rtf']:.2f}); exit codes {codes}"
     )
+    if "coverage" in summary:
+        reached = summary.get("exploration_time_s")
+        console.print(
+            f"coverage {summary['coverage']:.1%} (target {summary['coverage_target']:.0%} "
+            + (f"reached at {reached:.1f} s" if reached is not None else "not reached")
+            + f"); stop: {summary['stop_reason']}"
+        )
     for name, r in summary["robots"].items():
-        console.print(f"  {name}: {r['distance_m']:.1f} m, collisions {r['collisions']}")
+        share = f", explored {r['explored_share']:.1%}" if "explored_share" in r else ""
+        console.print(f"  {name}: {r['distance_m']:.1f} m, collisions {r['collisions']}{share}")
     console.print(f"picture: {handle.run_dir / 'world.png'}")
     print(handle.run_dir)
     failed = {n: c for n, c in codes.items() if c not in (0, None)}
@@ -297,6 +315,39 @@ def inject(
     console.print(f"injected {event} (received at sim {reply.args.get('received_t')} s; "
                   f"starts within {reply.args.get('period_s')} s)")
     print(json.dumps(reply.args))
+
+
+# --------------------------------------------------------------------------- bench (issue 8)
+
+
+@app.command()
+def bench(
+    quick: Annotated[bool, typer.Option("--quick", help="short runs, fast mode only")] = False,
+    skip_team: Annotated[bool, typer.Option("--skip-team", help="no real runs")] = False,
+    profile: Annotated[str, typer.Option("--profile", help="profile of the stage timings")] = (
+        "full"),
+    seed: Annotated[int, typer.Option("--seed")] = 1,
+    out: Annotated[Path | None, typer.Option("--out", help="keep the runs' folders here")] = None,
+) -> None:
+    """Rays/s per core of each lidar backend, ms per stage, and the team's real-time factor for
+    (a) 6 robots, 40x40 m, profile full and (b) 4 robots, 30x30 m, profile training.
+
+    Examples: `usar-swarm bench`, `usar-swarm bench --quick`, `usar-swarm bench --skip-team
+    --profile training`. Last line: rays_per_core=<x> rtf_full6=<a> rtf_training4=<b>
+    (fast-mode RTF; nan with --skip-team).
+    """
+    from rich.console import Console as RichConsole
+
+    from usar_swarm.bench import render, run_bench
+
+    try:
+        report = run_bench(quick=quick, skip_team=skip_team, profile=profile, seed=seed,
+                           out_dir=out, console=console)
+    except ConfigError as exc:
+        typer.echo(f"config error\n{exc}", err=True)
+        raise typer.Exit(2) from exc
+    render(report, RichConsole(width=160))
+    print(report.last_line(), flush=True)
 
 
 def main() -> None:

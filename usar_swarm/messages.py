@@ -19,6 +19,7 @@ class Clock:
     mode: str
     running: bool
     scan_seq: dict
+    odom_seq: dict
 
 
 @message("scan")

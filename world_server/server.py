@@ -25,7 +25,7 @@ import zenoh
 from usar_swarm import keys
 from usar_swarm.codec import DropCounter, decode, encode
 from usar_swarm.config import Config, dump_config, robot_model
-from usar_swarm.eventlog import EventLog
+from usar_swarm.eventlog import EventLog, read_events
 from usar_swarm.messages import (
     Clock,
     CmdVel,
@@ -47,6 +47,7 @@ from usar_swarm.metrics.slam_eval import slam_metrics
 from usar_swarm.reports import draw_world
 from usar_swarm.transport import ZenohOptions, open_session, reliable
 from world_server.comm_service import CommService, antenna_positions
+from world_server.coverage import CoverageMonitor, draw_coverage, draw_team_map, link_event_points
 from world_server.robot import ImuModel, Robot, WheelOdometry
 from world_server.sensors.camera import StereoCamera
 from world_server.sensors.casters import make_caster
@@ -184,9 +185,28 @@ class WorldServer:
             self.session.declare_subscriber(keys.robot_any(self.world, "status"), self._on_status),
         ]
         # Communication model: link tables, scenario and run-time injection (issue 5)
-        self.comm = CommService(config, session=self.session, client=self.client,
-                                classify=self.scene.classify,
-                                positions=antenna_positions(self.slots), events=self.events)
+        self.comm = CommService(
+            config,
+            session=self.session,
+            client=self.client,
+            classify=self.scene.classify,
+            positions=antenna_positions(self.slots),
+            events=self.events,
+        )
+        # Coverage of the reachable free floor, on the agents' map lattice (issue 6)
+        cover = truth_grid(
+            self.spec, resolution=config.agent.mapping.resolution_m, robot=self.model
+        )
+        self.coverage = CoverageMonitor(
+            occupied=cover.occupied,
+            traversable=cover.traversable,
+            origin=cover.origin,
+            resolution=cover.resolution,
+            starts_xy=[s.start[:2] for s in self.slots.values()],
+            robot_radius_m=self.model.radius_m,
+            robots=names,
+            target=config.run.until_coverage,
+        )
 
     # ------------------------------------------------------------------ setup helpers
 
@@ -345,8 +365,13 @@ class WorldServer:
                     return False
                 if expected <= self.alive and time.monotonic() >= next_hello:
                     next_hello = time.monotonic() + 0.2
-                    self.pub_clock.put(encode(Clock(0.0, 0, self.cfg.run.control_dt_s,
-                                                    self.cfg.run.mode, True, {})))
+                    self.pub_clock.put(
+                        encode(
+                            Clock(
+                                0.0, 0, self.cfg.run.control_dt_s, self.cfg.run.mode, True, {}, {}
+                            )
+                        )
+                    )
                 self._tick_answered.wait(timeout=min(left, 0.1))
                 answered = {n for n, c in self._pending_cmds.items() if c.tick == 0}
             self._pending_cmds.clear()
@@ -357,6 +382,7 @@ class WorldServer:
         steps_per_tick = round(cfg.control_dt_s / cfg.physics_dt_s)
         total_ticks = math.ceil(cfg.duration_s / cfg.control_dt_s - 1e-9)
         traj_rate = Rate(cfg.trajectory_rate_hz)
+        coverage_rate = Rate(1.0)  # issue 6: one coverage sample per sim second
         self._publish_stats("waiting", 0.0)
         joined = self.wait_for_agents()
         wall0 = time.monotonic()
@@ -380,6 +406,7 @@ class WorldServer:
                     ahead = self.t - (time.monotonic() - wall0)
                     if ahead > 0:
                         time.sleep(ahead)
+                self._sample_coverage(coverage_rate)  # issue 6
                 now = time.monotonic()
                 if now - last_stats >= 1.0:
                     self._publish_stats("running", now - wall0)
@@ -389,7 +416,9 @@ class WorldServer:
         wall = time.monotonic() - wall0
         reason = self.stop_reason or "duration reached"
         self.events.add(self.t, "stop", reason=reason)
-        self.pub_clock.put(encode(Clock(self.t, self.tick, cfg.control_dt_s, cfg.mode, False, {})))
+        self.pub_clock.put(
+            encode(Clock(self.t, self.tick, cfg.control_dt_s, cfg.mode, False, {}, {}))
+        )
         self._await_final_status()
         self._publish_stats("done", wall)
         return self._finish(wall, reason, joined)
@@ -527,10 +556,19 @@ class WorldServer:
         self.pub_truth.put(encode(TruthPoses(self.t, names, np.asarray(poses))))
 
     def _publish_tick(self) -> None:
-        seqs = {n: s.scan_seq for n, s in self.slots.items()}
+        scans = {n: s.scan_seq for n, s in self.slots.items()}
+        odoms = {n: s.odom_seq for n, s in self.slots.items()}
         self.pub_clock.put(
             encode(
-                Clock(self.t, self.tick, self.cfg.run.control_dt_s, self.cfg.run.mode, True, seqs)
+                Clock(
+                    self.t,
+                    self.tick,
+                    self.cfg.run.control_dt_s,
+                    self.cfg.run.mode,
+                    True,
+                    scans,
+                    odoms,
+                )
             )
         )
 
@@ -552,6 +590,58 @@ class WorldServer:
                     return
                 self._tick_answered.wait(timeout=min(left, 0.5))
 
+    def _sample_coverage(self, rate: Rate) -> None:
+        """Issue 6: coverage each sim second; stop at the target, or when all robots are done."""
+        if not rate.due(self.t):
+            return
+        with self._lock:
+            maps, statuses = dict(self.maps), dict(self.final_status)
+        value = self.coverage.sample(self.t, maps)
+        target = self.cfg.run.until_coverage
+        done = set(self.slots) <= {
+            n for n, st in statuses.items() if (st.detail.get("explore") or {}).get("done")
+        }
+        with self._lock:
+            if self.stop_reason is not None:
+                return
+            if target is not None and value >= target:
+                self.stop_reason = f"coverage {value:.3f} reached the target {target}"
+            elif self.cfg.run.stop_when_done and done:
+                self.stop_reason = f"every robot reports exploration done (coverage {value:.3f})"
+
+    def _write_coverage(self, summary: dict, trajectories: dict[str, np.ndarray]) -> None:
+        """Issue 6: last sample from the final maps, summary fields, coverage.png, team_map.png."""
+        with self._lock:
+            maps = dict(self.maps)
+        self.coverage.sample(self.t, maps)
+        cov = self.coverage.summary()
+        per_robot = cov.pop("per_robot")
+        summary.update(cov)
+        for name, entry in summary["robots"].items():
+            entry.update(per_robot.get(name, {}))
+        title = (
+            f"{self.world}: {len(self.slots)} robots, coverage {cov['coverage']:.1%} "
+            f"at {self.t:.0f} s"
+        )
+        draw_coverage(
+            self.run_dir / "coverage.png",
+            self.coverage.tracker.curve,
+            target=self.coverage.target,
+            reached_at=cov["exploration_time_s"],
+            title=title,
+        )
+        events = read_events(self.events.path) if self.events.path.exists() else []
+        draw_team_map(
+            self.run_dir / "team_map.png",
+            state=self.coverage.team_state(),
+            reachable=self.coverage.reachable,
+            origin=self.coverage.origin,
+            resolution=self.coverage.resolution,
+            trajectories=trajectories,
+            link_events=link_event_points(events, trajectories),
+            title=title,
+        )
+
     def _publish_stats(self, state: str, wall: float) -> None:
         with self._lock:
             alive = sorted(self.alive)
@@ -569,8 +659,10 @@ class WorldServer:
     def _finish(self, wall: float, reason: str, joined: bool) -> dict:
         trajectories = {n: np.asarray(s.trajectory) for n, s in self.slots.items()}
         np.savez_compressed(self.run_dir / "trajectories.npz", **trajectories)
-        np.savez_compressed(self.run_dir / "commands.npz",
-                            **{n: np.asarray(s.commands) for n, s in self.slots.items()})
+        np.savez_compressed(
+            self.run_dir / "commands.npz",
+            **{n: np.asarray(s.commands) for n, s in self.slots.items()},
+        )
         summary = {
             "world": self.world,
             "seed": self.cfg.run.seed,
@@ -596,6 +688,7 @@ class WorldServer:
         }
         grid = truth_grid(self.spec, resolution=0.05, robot=self.model)
         self._add_slam_metrics(summary, trajectories)
+        self._write_coverage(summary, trajectories)  # issue 6
         (self.run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
         draw_world(
             self.run_dir / "world.png",

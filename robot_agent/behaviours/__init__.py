@@ -10,6 +10,7 @@ from collections.abc import Callable
 from typing import Protocol
 
 from robot_agent.behaviours.base import Observation
+from robot_agent.behaviours.explore import Explore
 from robot_agent.behaviours.navigate import Waypoints
 from robot_agent.behaviours.teleop import Teleop
 from robot_agent.behaviours.wander import Wander
@@ -20,6 +21,7 @@ class Behaviour(Protocol):
 
 
 REGISTRY: dict[str, Callable[..., Behaviour]] = {
+    "explore": Explore,
     "wander": Wander,
     "teleop": Teleop,
     "waypoints": Waypoints,

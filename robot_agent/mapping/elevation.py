@@ -1,17 +1,29 @@
-"""Per-cell ground elevation from ground-classified points, fused scan by scan.
+"""Per-cell ground elevation and per-edge height steps from ground points, fused scan by scan.
 
-Each scan contributes the centroid of its ground points in a cell (one vote per scan, like
-the occupancy update): the mean height and where in the cell it was measured. The lidar rings
-cross a cell at a few places only, so on a slope the mean height alone is biased by up to half a
-cell times the gradient (1.8 cm per cell at 20 degrees, doubling in neighbour differences); the
-centroid offset lets the traversability layer fit planes and compare heights at the true
-positions. Votes are fused by a running mean whose memory is capped at
-``max_count`` scans, so the estimate averages out range noise and small pose errors yet keeps
-adapting. Two outlier rules make it robust to the classifier's known mistakes:
+Each scan contributes, per cell, the centroid of its ground points (one vote per scan, like the
+occupancy update): the mean height and where in the cell it was measured. The lidar rings cross a
+cell at a few places only, so on a slope the mean height alone is biased by up to half a cell
+times the gradient; the centroid lets the traversability layer compare heights at the true
+positions.
 
-- a vote lower than the estimate by more than ``max_step`` replaces it: the old value was
-  probably an obstacle top or a teammate taken for ground (ground cannot be seen below itself);
-- a vote higher by more than ``max_step`` is dropped: probably the bottom of an obstacle face.
+Two layers are fused from the votes:
+
+**Edges** (what traversability uses). For every pair of 4-neighbour cells that both got a vote in
+the same scan, the height difference and the offset between their centroids. Differences within
+one scan come from one sensor pose, so the slow drift of the SLAM estimate in z, roll and pitch
+(lidar odometry has little to hold them: 15 cm and 1 degree over 40 s were measured in clutter)
+cancels out, whereas heights fused from different scans disagree by that drift: cells seen
+from 8 m at one moment and from 1 m a little later form phantom steps wherever they meet. Edges
+are fused by a running mean capped at ``max_count`` scans, with the vote count kept so that the
+traversability layer can demand several scans before an edge counts as a step.
+
+**Elevation** (absolute heights, for ``ground_height`` and export). A running mean with the same
+cap, robust to the classifier's mistakes and to drift by a second hypothesis: a vote that
+disagrees with the estimate by more than ``max_step`` goes to a candidate, and the candidate
+replaces the estimate once ``switch_votes`` consistent votes back it; a consistent vote for the
+estimate takes one back from the candidate. A single noisy or misclassified vote (an obstacle's
+top, the bottom of a face) thus never decides a cell, and a cell whose estimate is wrong still
+recovers, whichever side the truth is on.
 """
 
 from __future__ import annotations
@@ -22,6 +34,30 @@ from numba import njit
 from robot_agent.mapping.ground import PointClass
 
 _GROUND = np.uint8(PointClass.GROUND)
+
+EDGE_X = 0  # edge from cell (r, c) to (r, c + 1)
+EDGE_Y = 1  # edge from cell (r, c) to (r + 1, c)
+
+
+@njit(cache=True)
+def _fuse_edge(
+    k: int,
+    c: int,
+    dz: float,
+    sx: float,
+    sy: float,
+    edge_n: np.ndarray,
+    edge_dz: np.ndarray,
+    edge_sx: np.ndarray,
+    edge_sy: np.ndarray,
+    max_count: int,
+) -> None:
+    """Running mean (memory ``max_count``) of one edge's height difference and centroid offset."""
+    m = min(int(edge_n[k, c]) + 1, max_count)
+    edge_dz[k, c] += (dz - edge_dz[k, c]) / m
+    edge_sx[k, c] += (sx - edge_sx[k, c]) / m
+    edge_sy[k, c] += (sy - edge_sy[k, c]) / m
+    edge_n[k, c] = m
 
 
 @njit(cache=True)
@@ -44,18 +80,29 @@ def update_elevation(
     offset_x: np.ndarray,
     offset_y: np.ndarray,
     count: np.ndarray,
+    cand_elevation: np.ndarray,
+    cand_count: np.ndarray,
+    edge_n: np.ndarray,
+    edge_dz: np.ndarray,
+    edge_sx: np.ndarray,
+    edge_sy: np.ndarray,
     max_count: int,
     max_step: float,
+    switch_votes: int,
 ) -> int:
     """Fuse this scan's ground points into the flat layers; returns the cells updated.
 
     ``elevation`` is the fused mean height, ``offset_x/y`` the fused centroid offset from the
-    cell centre (metres), ``count`` the scans fused; ``scratch_sum`` is (rows * cols, 3).
+    cell centre (metres), ``count`` the scans fused, ``cand_*`` the competing hypothesis;
+    ``edge_*`` are (2, rows * cols): [EDGE_X] to the cell at +x, [EDGE_Y] to the cell at +y,
+    with the mean height difference (neighbour minus cell) and centroid offset (metres).
+    ``scratch_sum`` is (rows * cols, 3).
     """
     per_point = origins.shape[0] > 1
     n_touched = 0
     r2max = max_range * max_range
-    # Sum the ground heights per cell for this scan
+    res = 1.0 / inv_res
+    # Sum the ground points per cell for this scan
     for i in range(pts.shape[0]):
         if cls[i] != _GROUND:
             continue
@@ -77,28 +124,74 @@ def update_elevation(
             scratch_n[c] = 0
             touched[n_touched] = c
             n_touched += 1
-        scratch_sum[c, 0] += pts[i, 0] - (origin_x + (ix + 0.5) / inv_res)
-        scratch_sum[c, 1] += pts[i, 1] - (origin_y + (iy + 0.5) / inv_res)
+        scratch_sum[c, 0] += pts[i, 0] - (origin_x + (ix + 0.5) * res)
+        scratch_sum[c, 1] += pts[i, 1] - (origin_y + (iy + 0.5) * res)
         scratch_sum[c, 2] += pts[i, 2]
         scratch_n[c] += 1
-    # Fuse one vote per touched cell
+    # Turn the sums into this scan's votes (centroid offset, mean height)
     for k in range(n_touched):
         c = touched[k]
         npts = scratch_n[c]
-        vx = scratch_sum[c, 0] / npts
-        vy = scratch_sum[c, 1] / npts
-        vote = scratch_sum[c, 2] / npts
+        scratch_sum[c, 0] /= npts
+        scratch_sum[c, 1] /= npts
+        scratch_sum[c, 2] /= npts
+    # Edges between cells voted in this same scan (one pose: drift cancels)
+    for k in range(n_touched):
+        c = touched[k]
+        ix = c % cols
+        iy = c // cols
+        if ix + 1 < cols and stamp[c + 1] == scan_id:
+            nb = c + 1
+            _fuse_edge(
+                EDGE_X, c, scratch_sum[nb, 2] - scratch_sum[c, 2],
+                res + scratch_sum[nb, 0] - scratch_sum[c, 0],
+                scratch_sum[nb, 1] - scratch_sum[c, 1],
+                edge_n, edge_dz, edge_sx, edge_sy, max_count,
+            )  # fmt: skip
+        if iy + 1 < rows and stamp[c + cols] == scan_id:
+            nb = c + cols
+            _fuse_edge(
+                EDGE_Y, c, scratch_sum[nb, 2] - scratch_sum[c, 2],
+                scratch_sum[nb, 0] - scratch_sum[c, 0],
+                res + scratch_sum[nb, 1] - scratch_sum[c, 1],
+                edge_n, edge_dz, edge_sx, edge_sy, max_count,
+            )  # fmt: skip
+    # Fuse one vote per touched cell into the elevation, or into its candidate
+    for k in range(n_touched):
+        c = touched[k]
+        vx = scratch_sum[c, 0]
+        vy = scratch_sum[c, 1]
+        vote = scratch_sum[c, 2]
         m = count[c]
         e = elevation[c]
-        if m == 0 or vote < e - max_step:
+        if m == 0:
             elevation[c] = vote
             offset_x[c] = vx
             offset_y[c] = vy
             count[c] = 1
-        elif vote <= e + max_step:
+            cand_count[c] = 0
+        elif abs(vote - e) <= max_step:
             m = min(m + 1, max_count)
             elevation[c] = e + (vote - e) / m
             offset_x[c] += (vx - offset_x[c]) / m
             offset_y[c] += (vy - offset_y[c]) / m
             count[c] = m
+            if cand_count[c] > 0:
+                cand_count[c] -= 1
+        else:
+            mc = cand_count[c]
+            if mc == 0 or abs(vote - cand_elevation[c]) > max_step:
+                cand_elevation[c] = vote
+                mc = 1
+            else:
+                mc += 1
+                cand_elevation[c] += (vote - cand_elevation[c]) / mc
+            if mc >= switch_votes:
+                # The candidate has the evidence now: it becomes the estimate
+                elevation[c] = cand_elevation[c]
+                offset_x[c] = vx
+                offset_y[c] = vy
+                count[c] = mc
+                mc = 0
+            cand_count[c] = mc
     return n_touched

@@ -9,9 +9,10 @@ one per point for a deskewed sweep. Per scan it
 3. traces every beam's free part in 2-D and marks obstacle hits, each cell at most once per scan
    for a miss and once for a hit, the hit winning (``raytrace.trace_free``),
 4. adds the log-odds and clamps them,
-5. fuses the ground points into the elevation layer (``elevation.update_elevation``).
+5. fuses the ground points into the elevation and edge layers (``elevation.update_elevation``).
 
-Slope, step and traversability are derived lazily from the elevation layer when asked for.
+Slope, step and traversability are derived lazily from these layers when asked for
+(``traversability``).
 
 Evidence from other robots: ``log_odds`` is the live float32 array (row = y, col = x, origin =
 outer corner of cell (0, 0)); ``add_log_odds`` adds another grid's evidence on the same lattice
@@ -25,6 +26,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 from numba import njit
 
@@ -36,9 +38,10 @@ from robot_agent.mapping.raytrace import trace_free
 from robot_agent.mapping.ros import RosOccupancyGrid, occupancy_values
 from robot_agent.mapping.traversability import (
     centre_heights,
-    max_step_m,
+    edge_mask,
     plane_gradient,
     slope_deg,
+    step_onto,
     traversability,
 )
 
@@ -149,6 +152,13 @@ class OccupancyGrid:
         self._offset_x = np.zeros((rows, cols), dtype=np.float32)
         self._offset_y = np.zeros((rows, cols), dtype=np.float32)
         self._elevation_count = np.zeros((rows, cols), dtype=np.uint16)
+        self._cand_elevation = np.zeros((rows, cols), dtype=np.float32)
+        self._cand_count = np.zeros((rows, cols), dtype=np.uint16)
+        # Edges to the +x / +y neighbour: scans, mean height difference, mean centroid offset
+        self._edge_n = np.zeros((2, rows, cols), dtype=np.uint16)
+        self._edge_dz = np.zeros((2, rows, cols), dtype=np.float32)
+        self._edge_sx = np.zeros((2, rows, cols), dtype=np.float32)
+        self._edge_sy = np.zeros((2, rows, cols), dtype=np.float32)
         # Per-scan bookkeeping (flat): stamps dedupe cells, buffers list them
         self._miss_stamp = np.full(n, -1, dtype=np.int32)
         self._hit_stamp = np.full(n, -1, dtype=np.int32)
@@ -167,11 +177,14 @@ class OccupancyGrid:
         if geometry is self.geometry:
             return False
         old_rows, old_cols = self.geometry.shape
-        layers = ("_log_odds", "_elevation", "_offset_x", "_offset_y", "_elevation_count")
+        layers = (
+            "_log_odds", "_elevation", "_offset_x", "_offset_y", "_elevation_count",
+            "_cand_elevation", "_cand_count", "_edge_n", "_edge_dz", "_edge_sx", "_edge_sy",
+        )  # fmt: skip
         old = [getattr(self, name) for name in layers]
         self._allocate(geometry)
         for name, values in zip(layers, old, strict=True):
-            getattr(self, name)[dr : dr + old_rows, dc : dc + old_cols] = values
+            getattr(self, name)[..., dr : dr + old_rows, dc : dc + old_cols] = values
         return True
 
     def ensure_covers(self, bounds: tuple[float, float, float, float]) -> bool:
@@ -261,13 +274,16 @@ class OccupancyGrid:
             self._hit_stamp, sid, cfg.l_hit, cfg.l_miss, cfg.l_min, cfg.l_max,
         )  # fmt: skip
 
-        # Fuse the ground heights into the elevation layer
+        # Fuse the ground heights into the elevation and edge layers
         n_elev = update_elevation(
             pts, origins, cls, cfg.elevation_max_range_m, ox, oy, inv_res, rows, cols,
             self._elev_stamp, sid, self._scratch_sum, self._scratch_n, self._elev_buf,
             self._elevation.reshape(-1), self._offset_x.reshape(-1), self._offset_y.reshape(-1),
             self._elevation_count.reshape(-1),
-            cfg.elevation_max_count, cfg.max_step_m,
+            self._cand_elevation.reshape(-1), self._cand_count.reshape(-1),
+            self._edge_n.reshape(2, -1), self._edge_dz.reshape(2, -1),
+            self._edge_sx.reshape(2, -1), self._edge_sy.reshape(2, -1),
+            cfg.elevation_max_count, cfg.max_step_m, cfg.elevation_switch_votes,
         )  # fmt: skip
         self._derived.clear()
 
@@ -379,9 +395,29 @@ class OccupancyGrid:
             return self._derived[key]
         cfg = self.config
         if key == "ground":
-            # Obstacle cells hold obstacle bottoms taken for ground: leave them out
+            # Leave out of the plane fits: obstacle cells and the ground right beside them
+            # (face bottoms and noise-displaced face points taken for ground; the robot's centre
+            # cannot get this close anyway), and cells a step above their neighbours (an
+            # obstacle top or face taken for ground is not part of the same surface)
+            near = self._log_odds > cfg.occupied_log_odds
+            margin = int(round(cfg.slope_obstacle_margin_m / cfg.resolution_m))
+            if margin > 0 and near.any():
+                near = cv2.dilate(near.view(np.uint8), np.ones((2 * margin + 1,) * 2, np.uint8))
+                near = near.view(bool)
+            raised = self._cached("raw_step") > cfg.max_step_m
+            self._derived[key] = np.where(near | raised, np.float32(np.nan), self._elevation)
+        elif key == "raw_step":
+            # Rise onto each cell before the slope correction (at most 0.04 m on 20 degrees)
+            use = self._cached("edges") & (self._edge_n >= cfg.step_min_votes)
+            flat = np.zeros(self.shape, dtype=np.float32)
+            self._derived[key] = step_onto(
+                use, self._edge_dz, self._edge_sx, self._edge_sy, flat, flat,
+                resolution=cfg.resolution_m,
+            )  # fmt: skip
+        elif key == "edges":
+            # Edges the step test may use: not touching an occupied cell
             occupied = self._log_odds > cfg.occupied_log_odds
-            self._derived[key] = np.where(occupied, np.float32(np.nan), self._elevation)
+            self._derived[key] = edge_mask(self._edge_n, occupied, min_votes=1)
         elif key in ("gx", "gy"):
             half = max(1, int(round(cfg.slope_window_m / cfg.resolution_m)))
             self._derived["gx"], self._derived["gy"] = plane_gradient(
@@ -404,7 +440,16 @@ class OccupancyGrid:
                 self._cached("gy"),
             )
         elif key == "step":
-            self._derived[key] = max_step_m(self._cached("height"))
+            use = self._cached("edges") & (self._edge_n >= cfg.step_min_votes)
+            self._derived[key] = step_onto(
+                use,
+                self._edge_dz,
+                self._edge_sx,
+                self._edge_sy,
+                self._cached("gx"),
+                self._cached("gy"),
+                resolution=cfg.resolution_m,
+            )
         elif key == "traversability":
             self._derived[key] = traversability(
                 self.state(),
@@ -420,11 +465,12 @@ class OccupancyGrid:
         return self._cached("height")
 
     def slope_deg(self) -> np.ndarray:
-        """(rows, cols) float32 terrain slope from a local plane fit; NaN where unknown."""
+        """(rows, cols) float32 terrain slope from a local gradient fit; NaN where unknown."""
         return self._cached("slope")
 
     def step_m(self) -> np.ndarray:
-        """(rows, cols) float32 largest height step to a 4-neighbour; NaN where unknown."""
+        """(rows, cols) float32 largest rise onto the cell from a 4-neighbour, over edges seen
+        in ``step_min_votes`` scans; NaN where there is no such edge."""
         return self._cached("step")
 
     def traversability(self) -> np.ndarray:

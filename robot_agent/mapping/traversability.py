@@ -1,16 +1,23 @@
-"""Traversability from the elevation layer: slope from a local plane fit, steps from neighbours.
+"""Traversability: slope from a local plane fit on the elevation, steps from the fused edges.
 
 Slope: a least-squares plane z = a x + b y + c through the known elevation samples (at their
 measured centroids, see ``elevation``) in a square window around each cell (box sums of x, y,
 z and their products, so the whole grid costs nine box filters). The fit is rejected when it
 has too few cells or when they lie nearly on a line (the smallest eigenvalue of their xy
 covariance is the test): a single lidar ring crossing the window says nothing about the slope
-across it. A plane fit, rather than a finite difference, averages the noise of the elevation
-cells, which a 2-cell difference would turn into several degrees.
+across it. A plane fit over the window, rather than neighbour differences, averages the noise of
+the cells and has the baseline of several rings; neighbour differences within one ring are
+dominated by range noise moving points along the beam, which reads as the beam's own slope.
 
-Step: the largest height difference to a 4-neighbour, both known, after moving each sample from
-its centroid to its cell centre along the local plane. On a 20-degree slope that is 0.036 m at
-0.1 m cells, so steps and slopes do not mix up below the robot's limits.
+Step: per edge (``elevation``: height differences measured within one scan, so the drift of
+the pose estimate between scans cancels), moved from its centroids to the cell centres along
+the local plane (``dz - g . (s - nominal)``); on a 20-degree slope that is 0.036 m at 0.1 m
+cells, so steps and slopes do not mix up below the robot's limits. An edge counts once
+``step_min_votes`` scans measured it; its rise is charged to the higher cell only, the one the
+robot cannot climb onto, so a single bad cell flags one cell, and a real step edge becomes a
+one-cell line, not a two-cell wall. Edges touching an occupied cell are left out: that boundary
+is already an obstacle, and ground next to a face (noise-displaced face points) would otherwise
+make it one cell thicker.
 """
 
 from __future__ import annotations
@@ -18,9 +25,21 @@ from __future__ import annotations
 import numpy as np
 from scipy.ndimage import uniform_filter
 
+from robot_agent.mapping.elevation import EDGE_X, EDGE_Y
+
 UNKNOWN = -1
 NOT_TRAVERSABLE = 0
 TRAVERSABLE = 1
+
+
+def edge_mask(edge_n: np.ndarray, blocked: np.ndarray, *, min_votes: int) -> np.ndarray:
+    """(2, rows, cols) bool: edges with ``min_votes`` scans and neither cell ``blocked``."""
+    ok = edge_n >= max(min_votes, 1)
+    ok[EDGE_X, :, :-1] &= ~blocked[:, :-1] & ~blocked[:, 1:]
+    ok[EDGE_X, :, -1] = False
+    ok[EDGE_Y, :-1, :] &= ~blocked[:-1, :] & ~blocked[1:, :]
+    ok[EDGE_Y, -1, :] = False
+    return ok
 
 
 def plane_gradient(
@@ -95,23 +114,48 @@ def centre_heights(
 ) -> np.ndarray:
     """Heights moved from the measured centroids to the cell centres along the local plane.
 
-    Without a gradient estimate the centroid height is used as is; the correction is at most
-    half a cell times the gradient, so a bad gradient next to a real step cannot hide it.
+    Without a gradient estimate the centroid height is used as is (the correction is at most
+    half a cell times the gradient).
     """
     corr = np.nan_to_num(gx) * offset_x + np.nan_to_num(gy) * offset_y
     return (elevation - corr).astype(np.float32)
 
 
-def max_step_m(heights: np.ndarray) -> np.ndarray:
-    """Largest |height difference| to a known 4-neighbour; NaN without one."""
-    step = np.full(heights.shape, np.nan, dtype=np.float32)
-    dx = np.abs(heights[:, 1:] - heights[:, :-1])
-    dy = np.abs(heights[1:, :] - heights[:-1, :])
-    # fmax ignores NaN, so unknown neighbours do not count
-    step[:, 1:] = np.fmax(step[:, 1:], dx)
-    step[:, :-1] = np.fmax(step[:, :-1], dx)
-    step[1:, :] = np.fmax(step[1:, :], dy)
-    step[:-1, :] = np.fmax(step[:-1, :], dy)
+def step_onto(
+    use: np.ndarray,
+    edge_dz: np.ndarray,
+    edge_sx: np.ndarray,
+    edge_sy: np.ndarray,
+    gx: np.ndarray,
+    gy: np.ndarray,
+    *,
+    resolution: float,
+) -> np.ndarray:
+    """(rows, cols) float32: the largest rise onto each cell over its ``use``d edges, NaN
+    without one (0 when every such edge falls towards the cell)."""
+    step = np.full(gx.shape, np.nan, dtype=np.float32)
+    g_x, g_y = np.nan_to_num(gx), np.nan_to_num(gy)
+    for k, (nominal_x, nominal_y) in ((EDGE_X, (resolution, 0.0)), (EDGE_Y, (0.0, resolution))):
+        # The edge's gradient: the mean of its two cells'
+        if k == EDGE_X:
+            ex = 0.5 * (g_x[:, :-1] + g_x[:, 1:])
+            ey = 0.5 * (g_y[:, :-1] + g_y[:, 1:])
+            sl_a, sl_b = (slice(None), slice(None, -1)), (slice(None), slice(1, None))
+        else:
+            ex = 0.5 * (g_x[:-1, :] + g_x[1:, :])
+            ey = 0.5 * (g_y[:-1, :] + g_y[1:, :])
+            sl_a, sl_b = (slice(None, -1), slice(None)), (slice(1, None), slice(None))
+        u = use[k][sl_a]
+        d = (
+            edge_dz[k][sl_a]
+            - ex * (edge_sx[k][sl_a] - nominal_x)
+            - ey * (edge_sy[k][sl_a] - nominal_y)
+        )
+        # A rise (d > 0) is onto the second cell, a fall onto the first
+        onto_b = np.where(u, np.maximum(d, 0.0), np.nan).astype(np.float32)
+        onto_a = np.where(u, np.maximum(-d, 0.0), np.nan).astype(np.float32)
+        step[sl_b] = np.fmax(step[sl_b], onto_b)
+        step[sl_a] = np.fmax(step[sl_a], onto_a)
     return step
 
 

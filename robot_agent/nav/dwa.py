@@ -115,6 +115,7 @@ class DWAPlanner:
             int(math.ceil(cfg.sim_time_s / cfg.sim_dt_s)), int(math.ceil(reach / _ROLLOUT_STEP_M))
         )
         self.times = np.linspace(cfg.sim_time_s / n, cfg.sim_time_s, n)
+        self.dt = cfg.sim_time_s / n  # between two sampled poses (the first is dt after now)
         self.half_step = 0.5 * reach / n  # max distance of an arc point to its nearest pose
         self.window_radius = reach + self.radius + cfg.clearance_cap_m + 0.2
         self._rotating = False
@@ -196,9 +197,20 @@ class DWAPlanner:
             teammate_radius=self.cfg.teammate_radius_m,
         )
 
-    def arc_clearance(self, field: LocalField, trajectories: np.ndarray) -> np.ndarray:
-        """Conservative minimum clearance of each arc [S, T, 3] -> [S], continuous in time."""
-        return field.clearance(trajectories[..., :2]).min(axis=-1) - self.half_step
+    def arc_clearance(
+        self, field: LocalField, trajectories: np.ndarray, v: np.ndarray | float
+    ) -> np.ndarray:
+        """Conservative minimum clearance of each arc [S, T, 3] at speeds v [S] -> [S],
+        continuous in time.
+
+        Between two sampled poses the centre moves at most ``|v| dt``, so no point of the arc is
+        further than half that from a sampled pose. The margin is the arc's own, not the fastest
+        arc's: a turn on the spot keeps the circle where it is, and must stay allowed next to a
+        wall (with a fixed margin the robot could neither turn nor creep once it stood within
+        radius + margin of an obstacle, and ended every such approach in a recovery).
+        """
+        margin = 0.5 * np.abs(np.asarray(v, dtype=float)) * self.dt
+        return field.clearance(trajectories[..., :2]).min(axis=-1) - margin
 
     def safe_threshold(self, field: LocalField, pose: np.ndarray) -> float:
         """Clearance an arc must keep: the robot radius, or, if the robot is already closer than
@@ -209,7 +221,7 @@ class DWAPlanner:
     def is_safe(self, field: LocalField, pose: np.ndarray, v: float, w: float) -> bool:
         """Whether holding (v, w) for the horizon keeps the clearance; used for recoveries."""
         traj = rollout(np.asarray(pose, float), np.array([v]), np.array([w]), self.times)
-        return bool(self.arc_clearance(field, traj)[0] >= self.safe_threshold(field, pose))
+        return bool(self.arc_clearance(field, traj, v)[0] >= self.safe_threshold(field, pose))
 
     # ------------------------------------------------------------------ the planner
 
@@ -247,7 +259,7 @@ class DWAPlanner:
             v = float(np.clip(0.0, v_lo, v_hi))
             w = float(np.clip(math.copysign(cfg.rotate_speed_rps, err), w_lo, w_hi))
             traj = rollout(pose, np.array([v]), np.array([w]), self.times)
-            clear = float(self.arc_clearance(field, traj)[0])
+            clear = float(self.arc_clearance(field, traj, v)[0])
             if clear >= threshold:
                 return DWAResult(v, w, "rotate", traj[0], clear, 1, 1)
 
@@ -266,7 +278,7 @@ class DWAPlanner:
 
         # Forward-simulate and reject arcs that come too close
         traj = rollout(pose, vv, ww, self.times)
-        clear = self.arc_clearance(field, traj)
+        clear = self.arc_clearance(field, traj, vv)
         ok = clear >= threshold
         n_ok = int(ok.sum())
         if n_ok == 0:

@@ -13,6 +13,7 @@ from pydantic import ValidationError
 from robot_agent.mapping import FREE, OCCUPIED, UNKNOWN, MappingConfig, OccupancyGrid
 from robot_agent.mapping.export import load_map_server, save_map_server
 from robot_agent.mapping.grid import GridGeometry
+from robot_agent.mapping.ground import PointClass
 from robot_agent.mapping.synthetic import (
     Box,
     GroundProfile,
@@ -22,6 +23,7 @@ from robot_agent.mapping.synthetic import (
     room,
     scan,
 )
+from usar_swarm.geometry import rpy_matrix
 
 SENSOR = (-1.0, 0.5, 0.3)
 HALF = (4.95, 3.95)  # inner faces mid-cell, so a noise-free hit has one right cell
@@ -283,6 +285,97 @@ def test_step_is_not_traversable() -> None:
     x, y = centres(grid)
     edge = (np.abs(x - 2.0) < 0.1) & (np.abs(y) < 0.8)
     assert (grid.traversability()[edge] == 0).all()
+
+
+JACKAL_LIDAR_Z = 0.15  # the Jackal's VLP-16 above the ground
+
+
+def drive_flat_floor(*, scans: int, drift: bool, boxes: tuple[Box, ...] = ()) -> OccupancyGrid:
+    """A Jackal-height lidar driving 8 m over a flat floor with 3 cm noise, turning as it goes.
+
+    With ``drift`` the pose estimate creeps up 0.15 m and pitches 1.2 degrees over the run, as
+    the agent's lidar odometry was measured to in clutter (x, y stay right).
+    """
+    scene = Scene(boxes=boxes)
+    grid = OccupancyGrid(MappingConfig(bounds=(-8.0, -8.0, 8.0, 8.0), sensor_height_m=0.15))
+    rng = np.random.default_rng(3)
+    for k in range(scans):
+        true_o = np.array([-4.0 + 8.0 * k / scans, 0.0, JACKAL_LIDAR_Z])
+        pts, no_ret = scan(scene, tuple(true_o), yaw=0.3 * k, noise_std=0.03, rng=rng)
+        a = k / (scans - 1) if drift else 0.0
+        rot = rpy_matrix(0.0, math.radians(-1.2 * a), 0.0)
+        est_o = true_o + np.array([0.0, 0.0, 0.15 * a])
+        grid.integrate((pts - true_o) @ rot.T + est_o, est_o, no_return=no_ret)
+    return grid
+
+
+@pytest.mark.parametrize("drift", [False, True])
+def test_noisy_flat_floor_is_traversable_everywhere(drift: bool) -> None:
+    # 100 scans, 3 cm range noise: no single noisy cell, and no drift between scans, may flag a
+    # step or a slope anywhere on the floor (the old per-cell heights did, with drift)
+    grid = drive_flat_floor(scans=100, drift=drift)
+    free = grid.state() == FREE
+    assert free.sum() > 20000
+    assert (grid.traversability()[free] == 1).all()
+    known = np.isfinite(grid.slope_deg())
+    assert known.sum() > 2000 and np.nanmax(grid.slope_deg()) < 10.0
+
+
+def test_a_stray_low_vote_does_not_freeze_a_cell() -> None:
+    # One scan reads one floor cell 0.12 m low (more than a step); the later, right ones
+    # must win it back instead of being dropped as "too high"
+    grid = OccupancyGrid(MappingConfig(bounds=(-6.0, -6.0, 6.0, 6.0)))
+    origin = np.array([0.0, 0.0, 0.3])
+    rng = np.random.default_rng(5)
+    cell = grid.world_to_cell((1.25, 0.05))
+    for k in range(12):
+        pts, no_ret = scan(Scene(), tuple(origin), noise_std=0.01, rng=rng)
+        if k == 1:
+            inside = np.all(grid.world_to_cell(pts[:, :2]) == cell, axis=1)
+            pts[inside, 2] -= 0.12
+        grid.integrate(pts, origin, no_return=no_ret)
+    assert abs(grid.elevation[tuple(cell)]) < 0.02
+    assert grid.traversability()[tuple(cell)] == 1
+    assert (grid.step_m()[np.isfinite(grid.step_m())] < 0.03).all()
+
+
+def test_ground_beside_an_obstacle_does_not_thicken_it() -> None:
+    # Crates seen by a Jackal-height lidar: the lowest ring meets their faces about 0.1 m above
+    # the floor and passes the ground chain; as a face's foot it must stay out of the heights
+    crates = tuple(
+        Box((x, y, 0.0), (x + 0.6, y + 0.6, 0.6)) for x, y in ((-2.0, 1.5), (1.0, -2.3), (3.0, 1.0))
+    )
+    grid = drive_flat_floor(scans=40, drift=False, boxes=crates)
+    state = grid.state()
+    occupied = state == OCCUPIED
+    assert occupied.sum() > 30
+    x, y = centres(grid)
+    beside = np.zeros_like(occupied)
+    for b in crates:
+        beside |= (
+            (x > b.lo[0] - 0.3) & (x < b.hi[0] + 0.3) & (y > b.lo[1] - 0.3) & (y < b.hi[1] + 0.3)
+        )
+    assert (grid.traversability()[(state == FREE) & beside] == 1).all()
+    pts, _ = scan(Scene(boxes=crates), (0.0, 0.0, JACKAL_LIDAR_Z), noise_std=0.0)
+    stats = grid.integrate(pts, np.array([0.0, 0.0, JACKAL_LIDAR_Z]))
+    assert stats.classes[PointClass.FOOT.name.lower()] > 0
+
+
+def test_step_blocks_a_jackal_height_lidar() -> None:
+    # A 0.15 m platform seen from 0.15 m: no row can be crossed at its edge
+    scene = Scene(ground=GroundProfile(xs=(2.0, 2.001), zs=(0.0, 0.15)))
+    grid = OccupancyGrid(MappingConfig(bounds=(-6.0, -6.0, 6.0, 6.0), sensor_height_m=0.15))
+    rng = np.random.default_rng(2)
+    for x in (0.0, 0.3, 0.6, 0.9, 1.2):
+        o = (x, 0.0, JACKAL_LIDAR_Z)
+        pts, no_ret = scan(scene, o, noise_std=0.03, rng=rng)
+        grid.integrate(pts, np.array(o), no_return=no_ret)
+    x, y = centres(grid)
+    blocked = grid.traversability() == 0
+    rows = np.abs(y[:, 0]) < 0.8
+    near_edge = np.abs(x[0] - 2.0) < 0.15
+    assert blocked[np.ix_(rows, near_edge)].any(axis=1).all()
+    assert grid.traversable()[np.ix_(rows, (x[0] > 0.8) & (x[0] < 1.7))].all()
 
 
 # --------------------------------------------------------------------------- geometry

@@ -268,6 +268,32 @@ def test_dwa_turns_in_place_when_path_is_behind(limits: RobotLimits) -> None:
     assert abs(res.w) <= cfg.rotate_speed_rps + 1e-9
 
 
+def test_dwa_turns_on_the_spot_right_beside_a_wall(limits: RobotLimits) -> None:
+    # The robot stands just outside its radius from a wall ahead and the path lies behind it:
+    # turning on the spot keeps the circular footprint where it is, so it must stay allowed
+    # (a fixed swept-arc margin for every arc made this a dead end that recoveries could not
+    # leave either)
+    cfg = NavConfig()
+    dwa = DWAPlanner(cfg, limits)
+    pose = np.array([0.0, 0.0, 0.0])
+    wall = np.column_stack([np.full(80, dwa.radius + 0.05), np.linspace(-1.0, 1.0, 80)])
+    field = dwa.local_field(
+        pose[:2],
+        scan_xy=wall,
+        teammates_xy=None,
+        lethal=None,
+        origin=(-10.0, -10.0),
+        resolution=RES,
+    )
+    assert dwa.radius < field.clearance(pose[None, :2])[0] < dwa.radius + dwa.half_step
+    path = np.linspace([0.0, 0.0], [-4.0, 0.3], 30)
+    res = dwa.plan(pose=pose, velocity=(0.0, 0.0), path_xy=path, field=field)
+    assert res.mode == "rotate" and res.v == 0.0 and res.w != 0.0
+    assert dwa.is_safe(field, pose, 0.0, cfg.rotate_speed_rps)
+    # ... while driving on into the wall is not
+    assert not dwa.is_safe(field, pose, 0.3, 0.0)
+
+
 # --------------------------------------------------------------------------- navigator
 
 

@@ -70,3 +70,16 @@ class ExploreConfig(BaseModel):
         description="visits after which a frontier that stays (an unknown pocket the sensors "
         "cannot see into from there) is abandoned; None: never",
     )
+
+    # Behaviour (the agent side: how often to plan, what to trust of the peers)
+    plan_period_s: float = Field(
+        1.0, gt=0, description="sim seconds between frontier searches (also on a goal's end)"
+    )
+    peer_timeout_s: float = Field(
+        20.0, gt=0, description="a teammate's beacon older than this no longer steers goals"
+    )
+    goal_timeout_s: float = Field(
+        30.0, gt=0, description="a goal still running after this, plus goal_timeout_per_m "
+        "per metre of its path, is aborted (and so blacklisted)"
+    )
+    goal_timeout_per_m: float = Field(3.0, ge=0)

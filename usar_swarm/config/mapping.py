@@ -94,14 +94,34 @@ class MappingConfig(BaseModel):
     )
 
     # --- elevation and traversability
-    elevation_max_range_m: float = Field(10.0, gt=0, description="ground used for elevation")
+    elevation_max_range_m: float = Field(
+        4.0,
+        gt=0,
+        description="ground used for elevation and steps. A VLP-16 0.15 m above the floor hits "
+        "it densely out to its -3 degree ring (2.9 m), then only with the -1 degree ring at "
+        "8.6 m, where a 1-degree pose tilt is 15 cm and half the 'ground' points are faces "
+        "and tops that no lower ring contradicts",
+    )
     elevation_max_count: int = Field(
         20, ge=1, description="running-mean memory in scans, so the estimate keeps adapting"
+    )
+    elevation_switch_votes: int = Field(
+        3, ge=1, description="consistent votes that replace a cell's height estimate"
+    )
+    step_min_votes: int = Field(
+        3, ge=1, description="scans that must measure an edge before it counts as a step"
     )
     slope_window_m: float = Field(0.2, gt=0, description="half-width of the plane-fit window")
     slope_min_cells: int = Field(6, ge=3, description="known cells a plane fit needs")
     slope_min_spread_cells: float = Field(
         0.5, gt=0, description="smallest xy variance (cells^2) of a fit: rejects single lines"
+    )
+    slope_obstacle_margin_m: float = Field(
+        0.2,
+        ge=0,
+        description="ground this close to an occupied cell stays out of the slope fits: the "
+        "classifier's mistakes (face bottoms taken for ground) gather there, and it lies inside "
+        "the robot's radius anyway",
     )
 
     @model_validator(mode="after")

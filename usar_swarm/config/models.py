@@ -43,6 +43,13 @@ class RunConfig(Strict):
         True, description="start the clock only once every robot's agent has joined"
     )
     trajectory_rate_hz: float = Field(10.0, gt=0, description="ground-truth recording rate")
+    until_coverage: float | None = Field(
+        None, gt=0, le=1, description="stop once the team's coverage reaches this share "
+        "(duration_s is then the time limit); None: run for duration_s"
+    )
+    stop_when_done: bool = Field(
+        True, description="stop once every robot's explorer reports no reachable frontier left"
+    )
 
     @model_validator(mode="after")
     def _tick_is_multiple_of_step(self) -> RunConfig:
@@ -312,7 +319,9 @@ class WanderConfig(Strict):
 
 
 class AgentConfig(Strict):
-    behaviour: Literal["wander", "teleop", "waypoints"] = "wander"
+    behaviour: Literal["explore", "wander", "teleop", "waypoints"] = Field(
+        "explore", description="explore: the built-in decentralized frontier explorer"
+    )
     wander: WanderConfig = Field(default_factory=WanderConfig)
     status_rate_hz: float = Field(1.0, gt=0)
     pose_rate_hz: float = Field(10.0, gt=0, description="pose estimate publishing rate")

@@ -1,0 +1,268 @@
+"""The default behaviour: decentralized frontier exploration on the robot's team map.
+
+Each robot runs its own :class:`~robot_agent.explore.FrontierExplorer` on what it knows: its
+own grid, filled in with what teammates sent over the radio (the exchange's team map), so a
+robot does not drive to frontiers a teammate has already closed. Goals teammates announced in
+their beacons, and teammates' positions, are penalized so that robots that hear each other
+spread out; when the radio is down each robot simply explores alone. Driving is the
+navigation stack's job (:class:`NavDriver`); outcomes go back to the explorer, which
+blacklists failures with an expiry and keeps its goal with hysteresis.
+
+The frontier search runs every ``explore.plan_period_s`` of sim time (and right after a goal
+ends), not every control tick: a 30x30 m map takes a few tens of milliseconds to search, the
+control tick has 100 ms for SLAM, mapping and the local planner too.
+
+When no reachable frontier remains the robot reports ``done`` in its status detail and holds
+still, while still looking at the map at the plan rate: should new frontiers appear (a
+teammate's map opens a region) it resumes.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import Counter
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import numpy as np
+
+from robot_agent.behaviours.base import Observation
+from robot_agent.behaviours.navigate import NavDriver
+from robot_agent.explore import FrontierExplorer, Goal
+from robot_agent.explore.grid import FREE, UNKNOWN
+from usar_swarm.config.explore import ExploreConfig
+from usar_swarm.config.models import RobotModelConfig
+from usar_swarm.config.nav import NavConfig
+from usar_swarm.metrics.coverage import resample_nearest
+
+XY = tuple[float, float]
+
+
+@dataclass(frozen=True)
+class Teammate:
+    """What the last beacon of a teammate said (world frame)."""
+
+    stamp: float
+    pose: tuple[float, float, float]
+    goal: XY | None
+    prev_goal: XY | None
+
+
+@dataclass(frozen=True)
+class TeamSnapshot:
+    """The team map as the radio side holds it: tri-state on a world-aligned lattice."""
+
+    state: np.ndarray  # int8: -1 unknown, 0 free, 1 occupied
+    origin: XY
+    resolution: float
+
+
+class TeamView(Protocol):
+    """What exploration reads from the radio side; ``CommTeamView`` adapts the CommNode."""
+
+    def team_map(self) -> TeamSnapshot | None: ...
+
+    def teammates(self) -> Mapping[str, Teammate]: ...
+
+
+class CommTeamView:
+    """A :class:`TeamView` over the agent's ``CommNode`` (its exchange's team map and beacons)."""
+
+    def __init__(self, comm: Any) -> None:
+        self.exchange = comm.exchange  # robot_agent.exchange_node.ExchangeNode
+
+    def team_map(self) -> TeamSnapshot | None:
+        spec = self.exchange.grid
+        return TeamSnapshot(self.exchange.team_map(), tuple(spec.origin_xy), spec.resolution_m)
+
+    def teammates(self) -> Mapping[str, Teammate]:
+        return {
+            name: Teammate(info.stamp, info.pose, info.goal, info.prev_goal)
+            for name, info in self.exchange.exchange.peers.items()
+        }
+
+
+def merge_maps(
+    own_state: np.ndarray,
+    own_traversability: np.ndarray,
+    team: np.ndarray | None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """(state, traversable) for the explorer: the robot's own grid where it knows a cell (its
+    freshest evidence), the team map elsewhere. Cells only teammates saw count as traversable
+    when free: the exchange carries occupancy, not terrain."""
+    own_known = own_state != UNKNOWN
+    if team is None:
+        return own_state, own_traversability == 1
+    state = np.where(own_known, own_state, team).astype(np.int8)
+    trav = np.where(own_known, own_traversability == 1, team == FREE)
+    return state, trav
+
+
+class Explore:
+    """Frontier exploration over the navigation stack; ``done`` when nothing is left."""
+
+    def __init__(
+        self,
+        *,
+        nav_cfg: NavConfig,
+        model: RobotModelConfig,
+        explore_cfg: ExploreConfig | None = None,
+        team: TeamView | None = None,
+        **_: object,
+    ) -> None:
+        self.cfg = explore_cfg or ExploreConfig()
+        self.driver = NavDriver(nav_cfg, model)
+        self.explorer = FrontierExplorer(self.cfg)
+        self.team = team
+        self.goal: Goal | None = None  # the explorer goal the navigator is driving to
+        self.prev_goal: Goal | None = None
+        self._nav_goal: dict[int, Goal] = {}  # navigator goal id -> explorer goal
+        self._nav_id: int | None = None
+        self._goal_since = 0.0
+        self._next_plan = 0.0
+        self.outcomes: Counter[str] = Counter()
+        self.goals_issued = 0
+        self.plans = 0
+        self.plan_ms = 0.0
+        self.done_at: float | None = None
+
+    # ------------------------------------------------------------------ what others read
+
+    @property
+    def done(self) -> bool:
+        return self.explorer.done
+
+    def announced_goals(self) -> tuple[XY | None, XY | None]:
+        """(current, previous) goal for the beacon (MADE-Net's β)."""
+        return (
+            None if self.goal is None else self.goal.xy,
+            None if self.prev_goal is None else self.prev_goal.xy,
+        )
+
+    def status_detail(self) -> dict[str, Any]:
+        return {
+            "explore": {
+                "done": self.done,
+                "done_at": self.done_at,
+                "reason": self.explorer.reason,
+                "goal": None if self.goal is None else [round(v, 3) for v in self.goal.xy],
+                "goals_issued": self.goals_issued,
+                "outcomes": dict(self.outcomes),
+                "frontiers": 0 if self.explorer.frontiers is None else len(self.explorer.frontiers),
+                "plans": self.plans,
+                "plan_ms": round(self.plan_ms / max(self.plans, 1), 2),
+            }
+        }
+
+    # ------------------------------------------------------------------ the tick
+
+    def step(self, obs: Observation) -> tuple[float, float]:
+        nav = self.driver.navigator
+        # Goal outcomes back to the explorer (our own preemptions are not failures)
+        for result in self.driver.results:
+            goal = self._nav_goal.pop(result.goal_id, None)
+            outcome = str(getattr(result.outcome, "value", result.outcome))
+            self.outcomes[outcome] += 1
+            if goal is None or outcome == "preempted":
+                continue
+            self.explorer.report_outcome(goal, outcome, now=obs.now)
+            print(f"t={obs.now:.1f} explore goal {goal.id} ({goal.xy[0]:.2f}, {goal.xy[1]:.2f}) "
+                  f"{outcome} after {result.time_s:.1f} s, {result.distance_m:.1f} m "
+                  f"{result.message}", flush=True)
+            if result.goal_id == self._nav_id:
+                self._drop_goal()
+            self._next_plan = obs.now  # choose the next goal at once
+        self.driver.results.clear()
+
+        # A goal that takes far longer than its path should is given up (and blacklisted)
+        if self.goal is not None and nav.active:
+            limit = self.cfg.goal_timeout_s + self.cfg.goal_timeout_per_m * self.goal.cost_m
+            if obs.now - self._goal_since > limit:
+                nav.cancel(now=obs.now)  # its "aborted" result arrives with the next step
+
+        if obs.now + 1e-9 >= self._next_plan:
+            self._next_plan = obs.now + self.cfg.plan_period_s
+            self._plan(obs)
+        return self.driver.step(obs)
+
+    def _drop_goal(self) -> None:
+        if self.goal is not None:
+            self.prev_goal = self.goal
+        self.goal, self._nav_id = None, None
+
+    def _plan(self, obs: Observation) -> None:
+        per = obs.perception
+        if per is None or per.grid is None:
+            return
+        t0 = time.perf_counter()
+        grid = per.grid
+        state, trav = self._merged(grid)
+        pose = per.pose
+        xy = (float(pose[0, 3]), float(pose[1, 3]))
+        mates = self._fresh_teammates(obs.now)
+        mate_goals = [m.goal if m.goal is not None else m.prev_goal for m in mates]
+        goal = self.explorer.select(
+            obs.now,
+            xy,
+            state,
+            trav,
+            teammate_goals=[g for g in mate_goals if g is not None],
+            teammate_poses=[m.pose[:2] for m in mates],
+            origin=grid.origin,
+            resolution=grid.resolution,
+        )
+        self.plans += 1
+        self.plan_ms += (time.perf_counter() - t0) * 1e3
+        nav = self.driver.navigator
+        if goal is None:
+            # Nothing to drive to (done, or no map yet): stop pursuing the old goal
+            if nav.active:
+                nav.cancel(now=obs.now)
+            self._drop_goal()
+            if self.explorer.done and self.done_at is None:
+                self.done_at = obs.now
+                print(f"t={obs.now:.1f} explore done: {self.explorer.reason}", flush=True)
+            return
+        self.done_at = None
+        same = self.goal is not None and goal.id == self.goal.id
+        if same and goal.xy == self.goal.xy and nav.active:
+            self.goal = goal  # re-scored, same point: let the navigator carry on
+            return
+        # A new goal, or the kept goal's point moved with its cluster
+        if not same:
+            if self.goal is not None:
+                self.prev_goal = self.goal
+            self._goal_since = obs.now
+            self.goals_issued += 1
+        self.goal = goal
+        self._nav_id = nav.set_goal(goal.xy[0], goal.xy[1], None, hold_s=0.0, now=obs.now)
+        self._nav_goal[self._nav_id] = goal
+
+    def _merged(self, grid: Any) -> tuple[np.ndarray, np.ndarray]:
+        """Own grid and team map on the own grid's lattice (the team map resampled if needed)."""
+        own = grid.state()
+        team = self.team.team_map() if self.team is not None else None
+        team_state = None
+        if team is not None:
+            same = (
+                team.state.shape == own.shape
+                and abs(team.resolution - grid.resolution) < 1e-9
+                and np.allclose(team.origin, grid.origin)
+            )
+            team_state = team.state if same else resample_nearest(
+                team.state,
+                src_origin=team.origin,
+                src_resolution=team.resolution,
+                dst_shape=own.shape,
+                dst_origin=grid.origin,
+                dst_resolution=grid.resolution,
+                fill=UNKNOWN,
+            )
+        return merge_maps(own, grid.traversability(), team_state)
+
+    def _fresh_teammates(self, now: float) -> Sequence[Teammate]:
+        if self.team is None:
+            return []
+        mates = self.team.teammates()
+        return [m for _, m in sorted(mates.items()) if now - m.stamp <= self.cfg.peer_timeout_s]

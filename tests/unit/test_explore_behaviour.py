@@ -1,0 +1,143 @@
+"""The ``explore`` behaviour on hand-made maps: team-map merge, teammates, plan rate, done."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from robot_agent.behaviours import REGISTRY, Observation
+from robot_agent.behaviours.explore import Explore, TeamSnapshot, Teammate, merge_maps
+from usar_swarm.config import Config, robot_model
+from usar_swarm.geometry import planar_pose_matrix
+
+U, F, X = -1, 0, 1
+RES = 0.1
+ORIGIN = (-5.0, -5.0)
+
+
+@dataclass
+class FakeGrid:
+    """What the behaviour and NavDriver read of an OccupancyGrid."""
+
+    grid: np.ndarray
+    origin: tuple[float, float] = ORIGIN
+    resolution: float = RES
+
+    def state(self) -> np.ndarray:
+        return self.grid
+
+    def traversability(self) -> np.ndarray:
+        return np.where(self.grid == U, -1, (self.grid == F).astype(np.int8)).astype(np.int8)
+
+    def traversable(self) -> np.ndarray:
+        return self.traversability() == 1
+
+
+@dataclass
+class FakePerception:
+    grid: FakeGrid
+    pose: np.ndarray
+    map_version: int = 1
+    mount: np.ndarray = field(default_factory=lambda: np.eye(4))
+
+
+@dataclass
+class FakeTeam:
+    snapshot: TeamSnapshot | None = None
+    mates: dict[str, Teammate] = field(default_factory=dict)
+
+    def team_map(self) -> TeamSnapshot | None:
+        return self.snapshot
+
+    def teammates(self) -> dict[str, Teammate]:
+        return self.mates
+
+
+def _room(known_cols: int) -> np.ndarray:
+    """A 10x10 m walled room whose columns beyond ``known_cols`` are unknown."""
+    m = np.full((100, 100), F, np.int8)
+    m[:2, :] = m[-2:, :] = X
+    m[:, :2] = m[:, -2:] = X
+    m[:, known_cols:] = U
+    return m
+
+
+def _behaviour(team: FakeTeam | None = None) -> Explore:
+    cfg = Config()
+    return Explore(nav_cfg=cfg.agent.nav, model=robot_model(cfg), explore_cfg=cfg.agent.explore,
+                   team=team)
+
+
+def _obs(t: float, per: FakePerception) -> Observation:
+    return Observation(t, None, None, None, per)
+
+
+def test_explore_is_registered_and_the_default():
+    assert REGISTRY["explore"] is Explore
+    assert Config().agent.behaviour == "explore"
+
+
+def test_merge_prefers_own_knowledge_and_fills_in_from_the_team():
+    own = np.array([[U, F, X], [U, U, F]], np.int8)
+    trav = np.array([[-1, 1, 0], [-1, -1, 0]], np.int8)  # (1, 2): free but too steep
+    team = np.array([[F, X, F], [X, U, F]], np.int8)
+    state, ok = merge_maps(own, trav, team)
+    np.testing.assert_array_equal(state, [[F, F, X], [X, U, F]])
+    np.testing.assert_array_equal(ok, [[True, True, False], [False, False, False]])
+    state, ok = merge_maps(own, trav, None)
+    np.testing.assert_array_equal(state, own)
+
+
+def test_team_map_closes_frontiers_the_robot_has_not_seen():
+    """Own map knows the left third; the team map knows all but the far right strip: the goal
+    lies at the team's frontier, not the robot's own."""
+    per = FakePerception(FakeGrid(_room(30)), planar_pose_matrix(-4.0, 0.0, 0.0))
+    alone = _behaviour()
+    alone.step(_obs(0.1, per))
+    team = FakeTeam(TeamSnapshot(_room(85), ORIGIN, RES))
+    shared = _behaviour(team)
+    shared.step(_obs(0.1, per))
+    assert alone.goal is not None and shared.goal is not None
+    assert alone.goal.xy[0] < -1.5  # own frontier at x = -2
+    assert shared.goal.xy[0] > 2.5  # team frontier at x = 3.5
+    assert shared.announced_goals() == (shared.goal.xy, None)
+
+
+def test_a_teammates_announced_goal_pushes_the_goal_away():
+    # Unknown strips at both ends of the room, robot in the middle: two equal frontiers
+    grid = _room(100)
+    grid[2:-2, 2:12] = U
+    grid[2:-2, 88:98] = U
+    per = FakePerception(FakeGrid(grid), planar_pose_matrix(0.3, 0.0, 0.0))
+    free = _behaviour()
+    free.step(_obs(0.1, per))
+    assert free.goal is not None
+    side = np.sign(free.goal.xy[0])
+    mate = Teammate(0.0, (free.goal.xy[0], free.goal.xy[1], 0.0), free.goal.xy, None)
+    polite = _behaviour(FakeTeam(mates={"r2": mate}))
+    polite.step(_obs(0.1, per))
+    assert polite.goal is not None and np.sign(polite.goal.xy[0]) == -side
+    # A beacon older than peer_timeout_s no longer steers
+    stale = _behaviour(FakeTeam(mates={"r2": mate}))
+    stale.step(_obs(0.1 + stale.cfg.peer_timeout_s + 1.0, per))
+    assert stale.goal is not None and np.sign(stale.goal.xy[0]) == side
+
+
+def test_frontier_search_runs_at_the_plan_rate_not_every_tick():
+    per = FakePerception(FakeGrid(_room(50)), planar_pose_matrix(-3.0, 0.0, 0.0))
+    b = _behaviour()
+    for k in range(1, 31):  # 3 s of 0.1 s ticks
+        b.step(_obs(0.1 * k, per))
+    assert 3 <= b.plans <= 4, b.plans
+
+
+def test_fully_known_room_is_done_and_the_robot_holds_still():
+    per = FakePerception(FakeGrid(_room(100)), planar_pose_matrix(0.0, 0.0, 0.0))
+    b = _behaviour()
+    v, w = b.step(_obs(0.1, per))
+    assert b.done and (v, w) == (0.0, 0.0)
+    detail = b.status_detail()["explore"]
+    assert detail["done"] is True and detail["done_at"] == 0.1
+    assert "no frontier" in detail["reason"]
+    assert b.announced_goals() == (None, None)
