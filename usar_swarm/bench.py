@@ -31,7 +31,7 @@ import time
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from rich.console import Console
@@ -41,6 +41,12 @@ from usar_swarm.config import Config, robot_model
 from usar_swarm.config.models import LidarConfig
 from usar_swarm.config.profiles import load_config_with_profile
 from usar_swarm.messages import Odom, Scan
+
+if TYPE_CHECKING:
+    from robot_agent.perception import Perception
+    from world_server.sensors.casters import RayCaster
+
+Batch = tuple[np.ndarray, np.ndarray, int]  # origins, unit directions, the casting robot
 
 AGREE_TOLERANCE_M = 0.01
 LIDAR_WORLD_M = 30.0
@@ -213,7 +219,9 @@ class LidarFigures:
     update_dynamic_ms: float
 
 
-def _rays_per_s(caster, batches, repeats: int) -> tuple[float, float, list[np.ndarray]]:
+def _rays_per_s(
+    caster: RayCaster, batches: list[Batch], repeats: int
+) -> tuple[float, float, list[np.ndarray]]:
     """Best of ``repeats`` passes over ``batches`` (origin, dirs, body): per CPU s, per wall s."""
     best_cpu = best_wall = 0.0
     out: list[np.ndarray] = []
@@ -241,7 +249,8 @@ def lidar_throughput(
     sweep = LidarSweep(lidar)
     cols = sweep.pattern.cols
     per_step = max(1, round(cols * world.cfg.run.physics_dt_s * lidar.rate_hz))
-    step_batches, sweep_batches = [], []
+    step_batches: list[Batch] = []
+    sweep_batches: list[Batch] = []
     casting = list(zip(world.robots, world.sensor_poses(), strict=True))[:robots]
     for robot, (pos, rot) in casting:
         for s in range(0, cols, per_step):
@@ -395,7 +404,9 @@ def simulate(world: BenchWorld, *, sim_s: float, backend: str, record: int = 0) 
     return trace
 
 
-def replay_perception(world: BenchWorld, trace: SimTrace, *, record: int = 0):
+def replay_perception(
+    world: BenchWorld, trace: SimTrace, *, record: int = 0
+) -> tuple[Perception, Timing, Timing]:
     """Feed robot ``record``'s messages to the agent's ``Perception`` as the agent does: odometry
     as it arrives, the newest scan at the next control tick. Per-scan ICP and mapping ms."""
     from robot_agent.perception import Perception
@@ -618,6 +629,7 @@ def team_run(
     cfg.run.duration_s = duration_s
     cfg.run.name = f"bench-{label}-{mode}"
     cfg.run.out_dir = out_dir
+    cfg.run.stop_when_done = False  # a team that explored everything must not cut the window
     res = TeamRun(label, profile, mode, robots, size_m)
     handle = launch(cfg)
     watcher = StatsWatcher(handle.endpoint, handle.world)

@@ -114,11 +114,16 @@ class CoverageMonitor:
         """The summary.json fields: ``coverage``, ``exploration_time_s``, the curve, per robot."""
         curve = self.tracker.curve
         per = per_robot_coverage(self.explored, self.reachable)
+
+        def when(target: float) -> float | None:
+            t = self.tracker.time_to(target)
+            return None if t is None else round(t, 3)
+
         return {
             "coverage": round(self.latest, 4),
             "coverage_target": self.target,
-            "exploration_time_s": self.tracker.time_to(self.target),
-            "time_to_95_s": self.tracker.time_to(DEFAULT_TARGET),
+            "exploration_time_s": when(self.target),
+            "time_to_95_s": when(DEFAULT_TARGET),
             "reachable_area_m2": round(float(self.reachable.sum()) * self.resolution**2, 2),
             "coverage_curve": [[round(float(t), 2), round(float(c), 4)] for t, c in curve],
             "per_robot": {

@@ -144,7 +144,7 @@ class Explore:
         return {
             "explore": {
                 "done": self.done,
-                "done_at": self.done_at,
+                "done_at": None if self.done_at is None else round(self.done_at, 3),
                 "reason": self.explorer.reason,
                 "goal": None if self.goal is None else [round(v, 3) for v in self.goal.xy],
                 "goals_issued": self.goals_issued,
@@ -216,8 +216,11 @@ class Explore:
         self.plan_ms += (time.perf_counter() - t0) * 1e3
         nav = self.driver.navigator
         if goal is None:
-            # Nothing to drive to (done, or no map yet): stop pursuing the old goal
+            # Nothing to drive to (done, or no map yet): stop pursuing the old goal; the
+            # explorer dropped it itself, so its "aborted" is no failure to blacklist
             if nav.active:
+                if self._nav_id is not None:
+                    self._nav_goal.pop(self._nav_id, None)
                 nav.cancel(now=obs.now)
             self._drop_goal()
             if self.explorer.done and self.done_at is None:

@@ -12,6 +12,7 @@ import math
 import numpy as np
 
 from robot_agent.behaviours.base import Observation
+from robot_agent.mapping import PointClass
 from robot_agent.nav import Navigator
 from robot_agent.nav.navigator import GoalResult, NavGrid, NavStatus
 from usar_swarm.config.models import RobotModelConfig
@@ -21,6 +22,8 @@ from usar_swarm.geometry import scan_to_points
 
 class NavDriver:
     """Feeds a Navigator from an Observation; rebuilds its grid at most every ``grid_period_s``."""
+
+    near_band_m = 1.2  # the lowest ring's blind radius, plus a margin
 
     def __init__(self, cfg: NavConfig, model: RobotModelConfig, *, grid_period_s: float = 0.5):
         self.model = model
@@ -47,21 +50,34 @@ class NavDriver:
         return self._grid
 
     def scan_xy(self, obs: Observation, pose: np.ndarray) -> np.ndarray:
-        """Obstacle points of the latest scan in the map frame (the robot's height band)."""
+        """Obstacle points of the latest scan in the local planner's window, in the map frame.
+
+        The mapper's own classification against the local ground (``OccupancyGrid.classify``):
+        on hills a fixed height band of the robot's frame takes the ground rising ahead for a
+        wall (a slope bending from 0 to 20 degrees over 2.5 m is 0.17 m above the robot's plane
+        1.5 m ahead), and a pitching robot reads its far floor as obstacles. Inside
+        ``near_band_m`` the band is kept as well: there the lowest ring has not reached the
+        floor yet, so a face has no ground in front of it and some of its points pass the
+        classifier as ground; on the ground that close the robot's plane is the floor's.
+        """
         scan = obs.scan
         per = obs.perception
-        if scan is None or per is None:
+        if scan is None or per is None or per.grid is None:
             return np.empty((0, 2))
         pts, _, _ = scan_to_points(scan.ranges, scan.elevation, scan.azimuth, scan.col_time)
         base = pts @ per.mount[:3, :3].T + per.mount[:3, 3]
+        r = np.hypot(base[:, 0], base[:, 1])
+        near = r < self.navigator.local.window_radius
+        base, r = base[near], r[near]
+        world = base @ pose[:3, :3].T + pose[:3, 3]
+        sensor = (pose @ per.mount)[:3, 3]
+        obstacle = per.grid.classify(world, sensor) == PointClass.OBSTACLE
         ground_z = -self.model.spawn_z_m
-        keep = (
-            (base[:, 2] > ground_z + self.model.max_step_m + 0.05)
-            & (base[:, 2] < ground_z + self.model.height_m + 0.2)
-            & (np.hypot(base[:, 0], base[:, 1]) < 6.0)
+        in_band = (base[:, 2] > ground_z + self.model.max_step_m + 0.05) & (
+            base[:, 2] < ground_z + self.model.height_m + 0.2
         )
-        world = base[keep] @ pose[:3, :3].T + pose[:3, 3]
-        return world[:, :2]
+        keep = obstacle | (in_band & (r < self.near_band_m))
+        return world[keep, :2]
 
     def step(self, obs: Observation) -> tuple[float, float]:
         per = obs.perception
@@ -72,10 +88,15 @@ class NavDriver:
         xyyaw = (pose[0, 3], pose[1, 3], float(np.arctan2(pose[1, 0], pose[0, 0])))
         vel = (obs.odom.v, obs.odom.w) if obs.odom is not None else (0.0, 0.0)
         v, w, status = self.navigator.step(obs.now, xyyaw, vel, grid, self.scan_xy(obs, pose), [])
-        if self.status is None or (status.state, status.mode) != (self.status.state,
-                                                                    self.status.mode):
-            print(f"t={obs.now:.1f} nav {status.state} {status.mode} at "
-                  f"({xyyaw[0]:.2f}, {xyyaw[1]:.2f})", flush=True)
+        if self.status is None or (status.state, status.mode) != (
+            self.status.state,
+            self.status.mode,
+        ):
+            print(
+                f"t={obs.now:.1f} nav {status.state} {status.mode} at "
+                f"({xyyaw[0]:.2f}, {xyyaw[1]:.2f})",
+                flush=True,
+            )
         self.status = status
         self.results.extend(status.results)
         return v, w
@@ -107,8 +128,11 @@ class Waypoints:
         for result in self.driver.results:
             self.outcomes.append(result.outcome)
             self.messages.append(f"{result.goal[:2]}: {result.outcome} {result.message}")
-            print(f"t={obs.now:.1f} goal {result.goal[:2]} {result.outcome} in "
-                  f"{result.time_s:.1f} s, {result.distance_m:.1f} m {result.message}", flush=True)
+            print(
+                f"t={obs.now:.1f} goal {result.goal[:2]} {result.outcome} in "
+                f"{result.time_s:.1f} s, {result.distance_m:.1f} m {result.message}",
+                flush=True,
+            )
         self.driver.results.clear()
         if not nav.active and not self.done:
             self.index += 1

@@ -222,26 +222,7 @@ class OccupancyGrid:
                 raise ValueError(f"no_return must have {n} entries, got {nr.shape[0]}")
 
         # Classify points against the local ground
-        cls = np.empty(n, dtype=np.uint8)
-        t_free = np.empty(n, dtype=np.float64)
-        classify_points(
-            pts,
-            origins,
-            nr,
-            cfg.sensor_height_m,
-            math.tan(math.radians(cfg.ground_max_slope_deg)),
-            cfg.ground_tolerance_m,
-            cfg.ground_stack_tolerance_m,
-            cfg.ground_window_m,
-            cfg.max_step_m,
-            cfg.band_top_m,
-            cfg.min_range_m,
-            cfg.max_range_m,
-            cfg.no_return_range_m,
-            cfg.sectors,
-            cls,
-            t_free,
-        )
+        cls, t_free = self._classify(pts, origins, nr)
 
         # Grow a growing grid to cover the origins and the traced part of every beam
         grew = False
@@ -295,6 +276,43 @@ class OccupancyGrid:
             elevation_cells=int(n_elev),
             grew=grew,
         )
+
+    def _classify(
+        self, pts: np.ndarray, origins: np.ndarray, no_return: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        cfg = self.config
+        n = pts.shape[0]
+        cls = np.empty(n, dtype=np.uint8)
+        t_free = np.empty(n, dtype=np.float64)
+        classify_points(
+            pts,
+            origins,
+            no_return,
+            cfg.sensor_height_m,
+            math.tan(math.radians(cfg.ground_max_slope_deg)),
+            cfg.ground_tolerance_m,
+            cfg.ground_stack_tolerance_m,
+            cfg.ground_window_m,
+            cfg.max_step_m,
+            cfg.band_top_m,
+            cfg.min_range_m,
+            cfg.max_range_m,
+            cfg.no_return_range_m,
+            cfg.sectors,
+            cls,
+            t_free,
+        )
+        return cls, t_free
+
+    def classify(self, points_map: np.ndarray, origin_map: np.ndarray) -> np.ndarray:
+        """(N,) uint8 ``PointClass`` of a map-frame scan, as ``integrate`` would classify it
+        (without changing the map): lets the local planner see the same obstacles as the map,
+        judged against the local ground rather than a fixed height band of the robot's frame."""
+        pts = np.ascontiguousarray(points_map, dtype=np.float64).reshape(-1, 3)
+        origins = np.ascontiguousarray(origin_map, dtype=np.float64).reshape(-1, 3)
+        if origins.shape[0] not in (1, pts.shape[0]):
+            raise ValueError(f"origin_map must be (3,) or ({pts.shape[0]}, 3)")
+        return self._classify(pts, origins, np.zeros(pts.shape[0], dtype=np.bool_))[0]
 
     def add_log_odds(self, delta: np.ndarray, geometry: GridGeometry) -> None:
         """Add evidence ``delta`` laid out on ``geometry`` (same lattice), then clamp.

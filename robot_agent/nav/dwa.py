@@ -107,6 +107,7 @@ class DWAPlanner:
         self.cfg = cfg
         self.limits = limits
         self.radius = limits.radius_m + cfg.footprint_padding_m
+        self.turn_radius = limits.radius_m  # what a turn on the spot sweeps
         self.v_max = min(cfg.max_speed_mps or limits.max_speed_mps, limits.max_speed_mps)
         self.v_min = max(cfg.min_speed_mps, -self.v_max)
         self.w_max = limits.max_yaw_rate_rps
@@ -125,6 +126,17 @@ class DWAPlanner:
         self._rotating = False
 
     # ------------------------------------------------------------------ building blocks
+
+    def lethal_margin(self, resolution: float) -> float:
+        """How much closer than its centre a lethal cell of a ``resolution`` grid counts.
+
+        The local field covers the whole cell (half a diagonal beyond its centre) and the
+        clearance bound gives away one fine pixel diagonal more. The global planner adds this
+        to its inscribed radius, so that its paths keep the clearance DWA demands; without it
+        a path through a gap lies inside DWA's forbidden band, and the robot crawls along it.
+        """
+        k = max(1, round(resolution / self.cfg.local_resolution_m))
+        return math.sqrt(2.0) * (0.5 * resolution + resolution / k)
 
     def dynamic_window(self, v: float, w: float) -> tuple[float, float, float, float]:
         """(v_lo, v_hi, w_lo, w_hi) reachable within one control period, inside the limits."""
@@ -205,23 +217,30 @@ class DWAPlanner:
 
         Between two sampled poses the centre moves at most ``|v| dt``, so no point of the arc is
         further than half that from a sampled pose. The margin is the arc's own, not the fastest
-        arc's: a turn on the spot keeps the circle where it is, and must stay allowed next to a
-        wall (with a fixed margin the robot could neither turn nor creep once it stood within
-        radius + margin of an obstacle, and ended every such approach in a recovery).
+        arc's: a turn on the spot keeps the circle where it is.
         """
         margin = 0.5 * np.abs(np.asarray(v, dtype=float)) * self.dt
         return field.clearance(trajectories[..., :2]).min(axis=-1) - margin
 
-    def safe_threshold(self, field: LocalField, pose: np.ndarray) -> float:
-        """Clearance an arc must keep: the robot radius, or, if the robot is already closer than
-        that (pushed, or a teammate drove up), no closer than it is now, so it can back out."""
+    def safe_threshold(self, field: LocalField, pose: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """Clearance each arc at speed v [S] must keep -> [S].
+
+        Driving: the padded radius, or, if the robot is already closer than that (pushed, or a
+        teammate drove up), no closer than it is now, so it can back out. Turning on the spot:
+        the bare circumscribed radius, which is all the footprint sweeps, and never less: a
+        corner would hit. The padding is thus the room a robot that drove up to an obstacle
+        keeps for turning away from it; without it DWA converges onto the one clearance where
+        it can neither turn nor go on, and every such approach ended in recoveries.
+        """
         now = float(field.clearance(pose[None, :2])[0])
-        return min(self.radius, now)
+        v = np.asarray(v, dtype=float)
+        return np.where(np.abs(v) < 1e-9, self.turn_radius, min(self.radius, now))
 
     def is_safe(self, field: LocalField, pose: np.ndarray, v: float, w: float) -> bool:
         """Whether holding (v, w) for the horizon keeps the clearance; used for recoveries."""
         traj = rollout(np.asarray(pose, float), np.array([v]), np.array([w]), self.times)
-        return bool(self.arc_clearance(field, traj, v)[0] >= self.safe_threshold(field, pose))
+        need = self.safe_threshold(field, pose, np.array([v]))[0]
+        return bool(self.arc_clearance(field, traj, v)[0] >= need)
 
     # ------------------------------------------------------------------ the planner
 
@@ -241,9 +260,11 @@ class DWAPlanner:
         v0, w0 = velocity
         v_lo, v_hi, w_lo, w_hi = self.dynamic_window(v0, w0)
         path_xy = np.asarray(path_xy, dtype=float).reshape(-1, 2)
-        reach = self.v_max * cfg.sim_time_s
+        # Aim as far along the path as the fastest arc in the window reaches, no closer than
+        # lookahead_m: a fixed far point cuts the corners of a path bending round an obstacle,
+        # and a slow robot aiming past the bend finds every arc towards it blocked
+        reach = v_hi * cfg.sim_time_s
         look = lookahead_point(path_xy, pose[:2], max(cfg.lookahead_m, reach))
-        threshold = self.safe_threshold(field, pose)
 
         # Far off the path's direction: turn on the spot (slowly), with hysteresis
         err = float(wrap_angle(math.atan2(look[1] - pose[1], look[0] - pose[0]) - pose[2]))
@@ -260,7 +281,7 @@ class DWAPlanner:
             w = float(np.clip(math.copysign(cfg.rotate_speed_rps, err), w_lo, w_hi))
             traj = rollout(pose, np.array([v]), np.array([w]), self.times)
             clear = float(self.arc_clearance(field, traj, v)[0])
-            if clear >= threshold:
+            if clear >= self.safe_threshold(field, pose, np.array([v]))[0]:
                 return DWAResult(v, w, "rotate", traj[0], clear, 1, 1)
 
         # Sample the dynamic window (always including standing still and the current command)
@@ -279,9 +300,12 @@ class DWAPlanner:
         # Forward-simulate and reject arcs that come too close
         traj = rollout(pose, vv, ww, self.times)
         clear = self.arc_clearance(field, traj, vv)
-        ok = clear >= threshold
+        ok = clear >= self.safe_threshold(field, pose, vv)
         n_ok = int(ok.sum())
         if n_ok == 0:
+            turn = self._turn_to_path(pose, path_xy, field, (v_lo, v_hi, w_lo, w_hi))
+            if turn is not None:
+                return turn
             v = float(np.clip(0.0, v_lo, v_hi))
             w = float(np.clip(0.0, w_lo, w_hi))
             return DWAResult(v, w, "stop", None, float(clear.max()), len(vv), 0)
@@ -304,9 +328,47 @@ class DWAPlanner:
         )
         best = int(np.argmin(score))
         idx = np.nonzero(ok)[0][best]
+        if vv[idx] < cfg.creep_speed_mps and _distance_to_end(path_xy, pose) > cfg.goal_tolerance_m:
+            turn = self._turn_to_path(pose, path_xy, field, (v_lo, v_hi, w_lo, w_hi))
+            if turn is not None:
+                return turn
         return DWAResult(
             float(vv[idx]), float(ww[idx]), "dwa", traj[idx], float(clear[idx]), len(vv), n_ok
         )
+
+    def _turn_to_path(
+        self,
+        pose: np.ndarray,
+        path_xy: np.ndarray,
+        field: LocalField,
+        window: tuple[float, float, float, float],
+    ) -> DWAResult | None:
+        """Turn on the spot towards where the path goes next, when no arc makes headway.
+
+        Constant-velocity arcs cannot express "turn, then go": a robot beside an obstacle
+        whose path bends away from it finds every arc towards the lookahead grazing the
+        obstacle first, and creeps or stands still for good. The path's next stretch (the
+        point ``creep_lookahead_m`` along it) is the way out; None when the robot already
+        faces it or turning is not safe.
+        """
+        cfg = self.cfg
+        v_lo, v_hi, w_lo, w_hi = window
+        near = lookahead_point(path_xy, pose[:2], cfg.creep_lookahead_m)
+        err = float(wrap_angle(math.atan2(near[1] - pose[1], near[0] - pose[0]) - pose[2]))
+        if abs(err) < cfg.creep_heading_rad:
+            return None
+        v = float(np.clip(0.0, v_lo, v_hi))
+        w = float(np.clip(math.copysign(cfg.rotate_speed_rps, err), w_lo, w_hi))
+        traj = rollout(pose, np.array([v]), np.array([w]), self.times)
+        clear = float(self.arc_clearance(field, traj, v)[0])
+        if clear < self.safe_threshold(field, pose, np.array([v]))[0]:
+            return None
+        return DWAResult(v, w, "rotate", traj[0], clear, 1, 1)
+
+
+def _distance_to_end(path_xy: np.ndarray, pose: np.ndarray) -> float:
+    """Distance from the robot to the path's end."""
+    return float(np.hypot(*(path_xy[-1] - pose[:2])))
 
 
 def _index_of(path_xy: np.ndarray, point: np.ndarray) -> int:

@@ -263,7 +263,7 @@ class Navigator:
                 grid.state,
                 grid.traversable,
                 resolution=grid.resolution,
-                robot_radius=self.robot_radius,
+                robot_radius=self.robot_radius + self.local.lethal_margin(grid.resolution),
                 inflation_radius=self.cfg.inflation_radius_m,
                 cost_scaling=self.cfg.cost_scaling_factor,
                 unknown_cost=self.cfg.unknown_cost if self.cfg.allow_unknown else None,

@@ -12,6 +12,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from tests.integration.conftest import REPO
 
 LAST_LINE = re.compile(
@@ -40,3 +42,35 @@ def test_bench_quick_prints_its_figures(tmp_path: Path) -> None:
     # Both real runs left a run folder with a summary (the team part really ran)
     summaries = sorted(tmp_path.glob("bench-*/summary.json"))
     assert [p.parent.name.split("-")[1] for p in summaries] == ["full6", "training4"]
+
+
+def test_profiles_lay_over_the_file_and_under_overrides(tmp_path: Path) -> None:
+    from usar_swarm.config.profiles import load_config_with_profile
+
+    cfg = tmp_path / "run.yaml"
+    cfg.write_text("sensors:\n  lidar:\n    rate_hz: 20\n    range_noise_std_m: 0.05\n")
+    plain = load_config_with_profile(cfg)
+    assert plain.sensors.lidar.rate_hz == 20
+    training = load_config_with_profile(cfg, profile="training",
+                                        overrides={"agent.map_rate_hz": 2.0})
+    assert training.sensors.lidar.rate_hz == 5.0  # the profile wins over the file
+    assert training.sensors.lidar.range_noise_std_m == 0.05  # what it does not set stays
+    assert training.agent.map_rate_hz == 2.0  # explicit overrides win over the profile
+    assert training.run.control_dt_s == training.agent.nav.control_dt_s == 0.2
+    full = load_config_with_profile(cfg, profile="full")
+    assert (full.sensors.lidar.rings, full.sensors.lidar.horizontal_resolution) == (16, 1800)
+    assert full.sensors.lidar.rate_hz == 10.0
+
+
+def test_profile_errors_name_the_profile(tmp_path: Path) -> None:
+    from usar_swarm.config import ConfigError
+    from usar_swarm.config.profiles import load_config_with_profile
+
+    typo = r"unknown profile 'trainig' \(did you mean 'training'\?\)"
+    with pytest.raises(ConfigError, match=typo):
+        load_config_with_profile(None, profile="trainig")
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("sensors:\n  lidar:\n    ringz: 8\n")
+    with pytest.raises(ConfigError, match=r"bad.yaml: sensors.lidar.ringz: unknown key "
+                                          r"\(did you mean 'rings'\?\)"):
+        load_config_with_profile(None, profile=bad)

@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from robot_agent.behaviours import REGISTRY, Observation
-from robot_agent.behaviours.explore import Explore, TeamSnapshot, Teammate, merge_maps
+from robot_agent.behaviours.explore import Explore, Teammate, TeamSnapshot, merge_maps
 from usar_swarm.config import Config, robot_model
 from usar_swarm.geometry import planar_pose_matrix
 

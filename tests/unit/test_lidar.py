@@ -315,6 +315,54 @@ def test_embree_agrees_with_bullet(client: int) -> None:
     assert r2_seen > 100
 
 
+def test_embree_agrees_with_bullet_on_jackal_teams(client: int) -> None:
+    """Real Jackal URDFs (box chassis, URDF cylinders that PyBullet turns into 32-gon hulls,
+    camera box), scanned from sensors 1-2 m from teammates, as a swarm sees itself."""
+    from usar_swarm.config import load_config, robot_model
+    from world_server.robot import Robot
+
+    model = robot_model(load_config())
+    add_box(client, (15.0, 15.0, 0.05), (0.0, 0.0, -0.05))
+    for k, (x, y) in enumerate([(3.0, 1.0), (-2.0, 3.5), (1.0, -3.0), (-4.0, -2.0)]):
+        add_box(client, (0.4 + 0.1 * k, 0.3, 0.5), (x, y, 0.5), yaw=0.3 * k)
+    add_cylinder(client, 0.3, 1.2, (2.5, -1.5, 0.6))
+    layout = [(0.0, 0.0, 0.2), (1.3, 0.6, 2.0), (-0.9, 1.4, -1.1), (0.4, -1.6, 0.7),
+              (-1.5, -0.8, 3.0)]
+    robots = [
+        Robot.spawn(client, model, name=f"r{i}", x=x, y=y, yaw=yaw)
+        for i, (x, y, yaw) in enumerate(layout)
+    ]
+    p.setGravity(0, 0, -9.81, physicsClientId=client)
+    for _ in range(60):  # settle on the ground, wheels and all
+        p.stepSimulation(physicsClientId=client)
+    bullet = make_caster("bullet", client, robots=robots)
+    embree = make_caster("embree", client, robots=robots)
+    bullet.update_dynamic()
+    embree.update_dynamic()
+    dirs_s = BeamPattern.from_config(LidarConfig()).directions.reshape(-1, 3)
+    agree, total, teammate_hits = 0, 0, 0
+    for robot in robots:
+        origin, rot = robot.link_pose(model.lidar_link)
+        dirs = np.ascontiguousarray(dirs_s @ rot.T)
+        origins = np.broadcast_to(origin, dirs.shape)
+        db = bullet.cast(origins, dirs, 100.0, exclude_robot=robot.body_id)
+        de = embree.cast(origins, dirs, 100.0, exclude_robot=robot.body_id)
+        hit_b, hit_e = np.isfinite(db), np.isfinite(de)
+        same, both = hit_b == hit_e, hit_b & hit_e
+        same[both] &= np.abs(db[both] - de[both]) <= 0.01
+        agree += int(same.sum())
+        total += same.size
+        # teammates really are in these scans: with one of them hidden, some rays go further
+        hidden = min(r.body_id for r in robots if r is not robot)
+        far = embree.cast(origins, dirs, 100.0, exclude_robot=hidden)
+        teammate_hits += int((np.minimum(far, 99) - np.minimum(de, 99) > 0.01).sum())
+    share = agree / total
+    print(f"embree/bullet agreement on jackals: {share:.5f} of {total} rays")
+    assert total == len(robots) * 16 * 1800
+    assert share >= 0.999
+    assert teammate_hits > 200
+
+
 # --------------------------------------------------------------------------- (c) self-exclusion
 
 
@@ -333,7 +381,9 @@ def test_own_body_is_invisible_other_robot_is_not(client: int, backend: str) -> 
     inside = np.array([[0.0, 0.0, 0.45]])
     east = np.array([[1.0, 0.0, 0.0]])
     d = caster.cast(inside, east, 20.0, exclude_robot=r1)
-    assert d[0] == pytest.approx(3.0 - 0.03 - 0.3, abs=1e-4)
+    # (embree grows moving boxes by a GJK shell of its own, see its docstring)
+    shell = getattr(caster, "convex_shell", 0.0)
+    assert d[0] == pytest.approx(3.0 - 0.03 - 0.3 - shell, abs=1e-4)
     # From above r1's mast looking straight down: through its own mast and base to the floor
     above, down = np.array([[-0.13, 0.01, 1.2]]), np.array([[0.0, 0.0, -1.0]])
     assert caster.cast(above, down, 20.0, exclude_robot=r1)[0] == pytest.approx(1.2, abs=1e-4)

@@ -269,29 +269,77 @@ def test_dwa_turns_in_place_when_path_is_behind(limits: RobotLimits) -> None:
 
 
 def test_dwa_turns_on_the_spot_right_beside_a_wall(limits: RobotLimits) -> None:
-    # The robot stands just outside its radius from a wall ahead and the path lies behind it:
-    # turning on the spot keeps the circular footprint where it is, so it must stay allowed
-    # (a fixed swept-arc margin for every arc made this a dead end that recoveries could not
-    # leave either)
+    # The robot stands inside its padding from a wall ahead and the path lies behind it: a turn
+    # on the spot sweeps only the bare circumscribed circle, so it must stay allowed (a fixed
+    # swept-arc margin on every arc made this a dead end that recoveries could not leave)
     cfg = NavConfig()
     dwa = DWAPlanner(cfg, limits)
+    assert dwa.radius > dwa.turn_radius == limits.radius_m
     pose = np.array([0.0, 0.0, 0.0])
-    wall = np.column_stack([np.full(80, dwa.radius + 0.05), np.linspace(-1.0, 1.0, 80)])
-    field = dwa.local_field(
-        pose[:2],
-        scan_xy=wall,
-        teammates_xy=None,
-        lethal=None,
-        origin=(-10.0, -10.0),
-        resolution=RES,
-    )
-    assert dwa.radius < field.clearance(pose[None, :2])[0] < dwa.radius + dwa.half_step
+
+    def wall_at(d: float):
+        wall = np.column_stack([np.full(80, d), np.linspace(-1.0, 1.0, 80)])
+        return dwa.local_field(
+            pose[:2],
+            scan_xy=wall,
+            teammates_xy=None,
+            lethal=None,
+            origin=(-10, -10),
+            resolution=RES,
+        )
+
+    field = wall_at(0.5 * (dwa.radius + dwa.turn_radius) + math.sqrt(2) * cfg.local_resolution_m)
+    assert dwa.turn_radius < field.clearance(pose[None, :2])[0] < dwa.radius
     path = np.linspace([0.0, 0.0], [-4.0, 0.3], 30)
     res = dwa.plan(pose=pose, velocity=(0.0, 0.0), path_xy=path, field=field)
     assert res.mode == "rotate" and res.v == 0.0 and res.w != 0.0
     assert dwa.is_safe(field, pose, 0.0, cfg.rotate_speed_rps)
-    # ... while driving on into the wall is not
-    assert not dwa.is_safe(field, pose, 0.3, 0.0)
+    assert not dwa.is_safe(field, pose, 0.3, 0.0)  # ... while driving on into the wall is not
+    # Pushed closer than the circumscribed radius, a corner would hit: no turning any more
+    field = wall_at(dwa.turn_radius)
+    assert not dwa.is_safe(field, pose, 0.0, cfg.rotate_speed_rps)
+    assert dwa.plan(pose=pose, velocity=(0.0, 0.0), path_xy=path, field=field).mode != "rotate"
+
+
+def test_dwa_turns_away_beside_an_obstacle_when_no_arc_makes_headway(limits: RobotLimits) -> None:
+    # Taken from the eval: the robot stands just outside its radius from an obstacle ahead-left
+    # (lethal map cells) and faces the lookahead, while its path first drops away to the right.
+    # Every arc towards the lookahead grazes the obstacle first, so plain DWA stood still for
+    # good; turning towards the path's next stretch frees it
+    cells = [(6, 6), (6, 7), (7, 5), (7, 6), (7, 7), (7, 8), (8, 4), (8, 5), (8, 6), (9, 3), (9, 4)]
+    lethal = np.zeros((40, 60), bool)
+    lethal[tuple(np.array(cells).T)] = True  # (row, col); centres at ((col, row) + 0.5) * RES
+    path = np.array(
+        [[0.35, 0.25], [0.35, 0.15], [0.45, 0.05]] + [[0.55 + 0.1 * k, 0.05] for k in range(20)]
+    )
+    origin = (0.0, 0.0)
+
+    def drive(cfg: NavConfig) -> tuple[np.ndarray, float]:
+        dwa = DWAPlanner(cfg, limits)
+        pose, vel = np.array([0.34, 0.28, -0.38]), (0.0, 0.0)
+        first = None
+        for _ in range(100):
+            field = dwa.local_field(
+                pose[:2],
+                scan_xy=None,
+                teammates_xy=None,
+                lethal=lethal,
+                origin=origin,
+                resolution=RES,
+            )
+            clear = float(field.clearance(pose[None, :2])[0])
+            first = clear if first is None else first
+            assert clear >= min(dwa.turn_radius, first) - 1e-9
+            res = dwa.plan(pose=pose, velocity=vel, path_xy=path, field=field)
+            step = rollout(pose, np.array([res.v]), np.array([res.w]), np.array([cfg.control_dt_s]))
+            pose, vel = step[0, 0], (res.v, res.w)
+        return pose, first
+
+    pose, first = drive(NavConfig())
+    assert DWAPlanner(NavConfig(), limits).radius < first < 0.45  # the situation described
+    assert pose[0] > 1.5 and abs(pose[1] - 0.05) < 0.3
+    stuck, _ = drive(NavConfig(creep_speed_mps=0.0))  # without the turn it never gets going
+    assert stuck[0] < 0.5
 
 
 # --------------------------------------------------------------------------- navigator

@@ -24,7 +24,10 @@ class NavConfig(BaseModel):
 
     # --- costmap (costmap_2d inflation layer)
     footprint_padding_m: float = Field(
-        0.0, ge=0, description="added to the robot's circumscribed radius for collision checks"
+        0.05,
+        ge=0,
+        description="added to the robot's circumscribed radius for driving (costmap and DWA); "
+        "turning on the spot needs the bare radius, so this is the room kept for turning away",
     )
     inflation_radius_m: float = Field(
         0.9, gt=0, description="cost decays to zero at this distance from an obstacle"
@@ -72,11 +75,25 @@ class NavConfig(BaseModel):
     local_resolution_m: float = Field(
         0.025, gt=0, description="cell size of the local obstacle distance field"
     )
-    lookahead_m: float = Field(1.2, gt=0, description="arc length along the path to aim at")
+    lookahead_m: float = Field(
+        0.6,
+        gt=0,
+        description="least arc length along the path to aim at (more when the fastest arc in "
+        "the dynamic window reaches further within sim_time_s)",
+    )
     rotate_in_place_rad: float = Field(
         1.3, gt=0, description="turn on the spot when the lookahead is further off than this"
     )
     rotate_speed_rps: float = Field(1.2, gt=0, description="yaw rate of in-place rotations")
+    creep_speed_mps: float = Field(
+        0.05, ge=0, description="below this the best arc makes no headway: turn to the path"
+    )
+    creep_lookahead_m: float = Field(
+        0.3, gt=0, description="point along the path a robot making no headway turns to"
+    )
+    creep_heading_rad: float = Field(
+        0.3, gt=0, description="heading error to that point below which it does not turn"
+    )
     teammate_radius_m: float = Field(0.35, ge=0, description="radius of a teammate obstacle")
 
     # --- goal

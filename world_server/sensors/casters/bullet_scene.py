@@ -88,20 +88,34 @@ def _posed(triangles: np.ndarray, pos: tuple[float, ...], orn: tuple[float, ...]
     return triangles @ _rotation(orn).T + np.asarray(pos, float)
 
 
-def _mesh_triangles(
+def collision_margin(client_id: int, body: int, link: int) -> float:
+    """The link's collision margin (``getDynamicsInfo``); URDF shapes get 1 mm."""
+    return float(p.getDynamicsInfo(body, link, physicsClientId=client_id)[-1])
+
+
+def _box_corners(half_extents: np.ndarray) -> np.ndarray:
+    return np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], float) * (
+        half_extents
+    )
+
+
+def _mesh_part(
     client_id: int,
     body: int,
     link: int,
     shape_index: int,
     shape: tuple,
     n_shapes: int,
-    hull_offset: float,
+    *,
+    grow: float,
 ) -> np.ndarray | None:
-    """Convex mesh hull from ``getMeshData``, else the mesh file through trimesh (concave)."""
+    """Convex mesh from ``getMeshData`` (the vertices Bullet really uses, e.g. the 32-gon hull
+    of a URDF cylinder) grown by a ball of ``grow``; else the mesh file through trimesh
+    (concave, not grown)."""
     idx = shape_index if n_shapes > 1 else -1
     n, verts = p.getMeshData(body, link, collisionShapeIndex=idx, physicsClientId=client_id)
     if n >= 4:
-        return tessellate.convex_hull_triangles(np.asarray(verts, float), offset=hull_offset)
+        return tessellate.rounded_hull_triangles(np.asarray(verts, float), radius=grow)
     filename = shape[4].decode() if isinstance(shape[4], bytes) else str(shape[4])
     if not os.path.isfile(filename):
         return None
@@ -121,21 +135,29 @@ def link_triangles(
     plane_half_size: float,
     supplied: Mapping[tuple[int, int], np.ndarray],
     cylinder_inflation: float = 0.0,
-    hull_inflation: float = 0.0,
+    convex_shell: float = 0.0,
 ) -> np.ndarray | None:
     """All collision triangles of one link in its inertial frame, or None if it has none.
 
-    ``cylinder_inflation`` and ``hull_inflation`` grow cylinders and convex meshes by that much
-    all round (see ``EmbreeCaster``).
+    Convex meshes are mirrored as Bullet's GJK sees them: the hull ``getMeshData`` reports,
+    grown by a ball of the link's collision margin (rounded, see
+    ``tessellate.rounded_hull_triangles``). ``convex_shell`` grows boxes and convex meshes by a
+    further rounded shell (a box keeps its extents, its core being them less the margin; with
+    no shell it is its plain 12 triangles). ``cylinder_inflation`` grows implicit cylinders.
     """
     if (body, link) in supplied:
         return supplied[(body, link)]
     shapes = p.getCollisionShapeData(body, link, physicsClientId=client_id)
+    margin = collision_margin(client_id, body, link) if shapes else 0.0
     parts: list[np.ndarray] = []
     for k, shape in enumerate(shapes):
         geom, dims = shape[2], shape[3]
         # Primitive in its shape frame, then into the link's inertial frame
-        if geom == p.GEOM_BOX:
+        if geom == p.GEOM_BOX and convex_shell > 0.0:
+            half = np.asarray(dims, float) / 2
+            core = _box_corners(np.maximum(half - margin, 0.0))
+            tris = tessellate.rounded_hull_triangles(core, radius=margin + convex_shell)
+        elif geom == p.GEOM_BOX:
             tris = tessellate.box_triangles(np.asarray(dims, float) / 2)
         elif geom == p.GEOM_CYLINDER:
             grow = cylinder_inflation
@@ -149,7 +171,9 @@ def link_triangles(
         elif geom == p.GEOM_PLANE:
             tris = tessellate.plane_triangles(dims, half_size=plane_half_size)
         elif geom == p.GEOM_MESH:
-            mesh = _mesh_triangles(client_id, body, link, k, shape, len(shapes), hull_inflation)
+            mesh = _mesh_part(
+                client_id, body, link, k, shape, len(shapes), grow=margin + convex_shell
+            )
             if mesh is None:
                 warnings.warn(
                     f"body {body} link {link}: mesh without readable vertices is "

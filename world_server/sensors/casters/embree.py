@@ -11,14 +11,20 @@ only those are cast against that link, shortening the hit distance as they go. E
 is skipping its links, so a robot's own body can never return to its own sensor.
 
 Curved primitives are faceted to ``facet_tolerance_m`` (0.2 mm by default), well below the 1 cm
-at which the tests hold this backend to ``rayTestBatch``. Bullet's ray test against cylinders and
-convex meshes is iterative (GJK) and stops within about a millimetre of the surface, so a grazing
-ray hits early, or hits where the exact shape is missed; and a convex mesh is its hull grown by
-Bullet's 1 mm collision margin. So cylinders are grown by ``gjk_slack_m`` (0.5 mm) and hulls by
-``hull_margin_m + gjk_slack_m``, which roughly halves the disagreement on grazing rays (set both
-to 0 for the exact shapes). URDF cylinders are such hulls in PyBullet (32-gons), unless loaded
-with ``URDF_USE_IMPLICIT_CYLINDER``. What is left is Bullet reporting hits for rays that pass
-within about a millimetre of an edge (checked analytically): ~0.1 % of a lidar sweep.
+at which the tests hold this backend to ``rayTestBatch``. Convex shapes are mirrored as Bullet's
+GJK sees them: a convex mesh (a URDF cylinder is one in PyBullet: the 32-gon hull that
+``getMeshData`` reports, unless loaded with ``URDF_USE_IMPLICIT_CYLINDER``) is its hull plus a
+ball of the link's collision margin (1 mm from URDFs) with rounded edges, not face planes pushed
+out, whose sharp corners caught rays Bullet lets pass. Bullet's ray test against a convex shape
+is a conservative-advancement GJK cast (``btGjkConvexCast``) that stops once within 1 mm of the
+surface: it hits rays passing up to 1 mm outside a shape, and reports hits up to 1 mm (times
+1/sin of the grazing angle) early. Checked against the analytic shapes on the bench world, both
+happen on robots' boxes and hulls. So on moving bodies, boxes and convex meshes get a further
+rounded shell of ``gjk_radius_m`` (0.5 mm, the middle of that band: 96 disagreements in
+172,800 rays on the bench world against 193 with none and 350 with the full 1 mm). Static
+bodies are left exact: Bullet converges onto a large face (the ground) exactly, and a shell
+there would put grazing floor returns centimetres early. Implicit cylinders are grown by
+``gjk_slack_m``.
 """
 
 from __future__ import annotations
@@ -239,7 +245,7 @@ class EmbreeCaster:
         num_threads: int = 1,
         facet_tolerance_m: float = 2e-4,
         gjk_slack_m: float = 5e-4,
-        hull_margin_m: float = 1e-3,
+        gjk_radius_m: float = 5e-4,
         plane_half_size_m: float = 500.0,
         heightfields: Sequence[Heightfield] = (),
         triangles: Sequence[LinkTriangles] = (),
@@ -251,7 +257,7 @@ class EmbreeCaster:
             raise ValueError("the embree caster casts on the calling thread; num_threads=1")
         self.tolerance = facet_tolerance_m
         self.cylinder_inflation = gjk_slack_m
-        self.hull_inflation = hull_margin_m + gjk_slack_m
+        self.convex_shell = gjk_radius_m
         self.plane_half_size = plane_half_size_m
         self._supplied: dict[tuple[int, int], np.ndarray] = {}
         for hf in heightfields:
@@ -295,7 +301,7 @@ class EmbreeCaster:
                     plane_half_size=self.plane_half_size,
                     supplied=self._supplied,
                     cylinder_inflation=self.cylinder_inflation,
-                    hull_inflation=self.hull_inflation,
+                    convex_shell=self.convex_shell if dynamic else 0.0,
                 )
                 if tris is None:
                     if has_extent(client_id, body, link):

@@ -167,3 +167,39 @@ def convex_hull_triangles(vertices: np.ndarray, *, offset: float = 0.0) -> np.nd
         pts = HalfspaceIntersection(planes, inner).intersections
         hull = ConvexHull(pts)
     return pts[hull.simplices]
+
+
+def _icosphere_directions(subdivisions: int = 1) -> np.ndarray:
+    """Unit vertices of an icosahedron subdivided ``subdivisions`` times (42 for one)."""
+    g = (1 + math.sqrt(5)) / 2
+    v = [[-1, g, 0], [1, g, 0], [-1, -g, 0], [1, -g, 0], [0, -1, g], [0, 1, g]]
+    v += [[0, -1, -g], [0, 1, -g], [g, 0, -1], [g, 0, 1], [-g, 0, -1], [-g, 0, 1]]
+    pts = np.asarray(v, float)
+    pts /= np.linalg.norm(pts, axis=1, keepdims=True)
+    for _ in range(subdivisions):
+        hull = ConvexHull(pts)
+        edges = np.concatenate([hull.simplices[:, [0, 1]], hull.simplices[:, [1, 2]],
+                                hull.simplices[:, [2, 0]]])
+        edges = np.unique(np.sort(edges, axis=1), axis=0)
+        mid = pts[edges[:, 0]] + pts[edges[:, 1]]
+        pts = np.concatenate([pts, mid / np.linalg.norm(mid, axis=1, keepdims=True)])
+    return pts
+
+
+def rounded_hull_triangles(core: np.ndarray, *, radius: float) -> np.ndarray:
+    """``hull(core)`` grown by a ball of ``radius``: how Bullet's GJK sees a convex shape.
+
+    Bullet collides with a convex shape as its core hull plus a ball of its collision margin:
+    rounded edges, not face planes pushed out, whose sharp corners would reach ~1.4 margins
+    further and catch rays that Bullet lets pass. The ball is a once-subdivided icosahedron
+    (42 directions) plus the core's face normals, so flat faces sit exactly ``radius`` out and
+    the rounding stays within 1.6 % of ``radius`` of the sphere.
+    """
+    pts = np.asarray(core, float)
+    hull = ConvexHull(pts)
+    if radius <= 0.0:
+        return pts[hull.simplices]
+    normals = np.unique(np.round(hull.equations[:, :3], 12), axis=0)
+    dirs = np.concatenate([_icosphere_directions(1), normals])
+    grown = (pts[hull.vertices][:, None, :] + radius * dirs[None]).reshape(-1, 3)
+    return grown[ConvexHull(grown).simplices]
