@@ -355,9 +355,12 @@ class WorldServer:
         # Joined (liveliness), then a handshake: tick 0 is sent until every agent answers it,
         # which proves both directions of the data path are routed before sim time starts.
         answered: set[str] = set()
-        next_hello = 0.0
+        next_hello = next_stats = 0.0
         with self._lock:
             while not (expected <= self.alive and expected <= answered):
+                if time.monotonic() >= next_stats:  # observers see the world waiting
+                    next_stats = time.monotonic() + 0.5
+                    self._publish_stats("waiting", 0.0, locked=True)
                 left = deadline - time.monotonic()
                 if left <= 0 or self.stop_reason:
                     missing = sorted(expected - (self.alive & answered))
@@ -642,9 +645,13 @@ class WorldServer:
             title=title,
         )
 
-    def _publish_stats(self, state: str, wall: float) -> None:
-        with self._lock:
+    def _publish_stats(self, state: str, wall: float, *, locked: bool = False) -> None:
+        """``locked``: the caller holds ``self._lock`` already."""
+        if locked:
             alive = sorted(self.alive)
+        else:
+            with self._lock:
+                alive = sorted(self.alive)
         rtf = self.t / wall if wall > 0 else 0.0
         self.pub_stats.put(
             encode(

@@ -17,6 +17,11 @@ from 8 m at one moment and from 1 m a little later form phantom steps wherever t
 are fused by a running mean capped at ``max_count`` scans, with the vote count kept so that the
 traversability layer can demand several scans before an edge counts as a step.
 
+**Long edges** (what slopes use): the same for cells ``slope_k`` apart. Neighbour differences
+cannot give a slope: where range noise splits the points of one ring across a cell boundary, the
+two centroids differ along the beam and their difference reads as the beam's own slope (a
+10-degree ramp read as 2 degrees). Over three cells the split is small against the baseline.
+
 **Elevation** (absolute heights, for ``ground_height`` and export). A running mean with the same
 cap, robust to the classifier's mistakes and to drift by a second hypothesis: a vote that
 disagrees with the estimate by more than ``max_step`` goes to a candidate, and the candidate
@@ -61,6 +66,44 @@ def _fuse_edge(
 
 
 @njit(cache=True)
+def _fuse_pairs(
+    touched: np.ndarray,
+    n_touched: int,
+    votes: np.ndarray,
+    stamp: np.ndarray,
+    scan_id: int,
+    rows: int,
+    cols: int,
+    res: float,
+    k: int,
+    edge_n: np.ndarray,
+    edge_dz: np.ndarray,
+    edge_sx: np.ndarray,
+    edge_sy: np.ndarray,
+    max_count: int,
+) -> None:
+    """Fuse the pairs (cell, cell k away at +x / +y) that both voted in this scan."""
+    for t in range(n_touched):
+        c = touched[t]
+        ix = c % cols
+        iy = c // cols
+        if ix + k < cols and stamp[c + k] == scan_id:
+            nb = c + k
+            _fuse_edge(
+                EDGE_X, c, votes[nb, 2] - votes[c, 2],
+                k * res + votes[nb, 0] - votes[c, 0], votes[nb, 1] - votes[c, 1],
+                edge_n, edge_dz, edge_sx, edge_sy, max_count,
+            )  # fmt: skip
+        if iy + k < rows and stamp[c + k * cols] == scan_id:
+            nb = c + k * cols
+            _fuse_edge(
+                EDGE_Y, c, votes[nb, 2] - votes[c, 2],
+                votes[nb, 0] - votes[c, 0], k * res + votes[nb, 1] - votes[c, 1],
+                edge_n, edge_dz, edge_sx, edge_sy, max_count,
+            )  # fmt: skip
+
+
+@njit(cache=True)
 def update_elevation(
     pts: np.ndarray,
     origins: np.ndarray,
@@ -86,6 +129,11 @@ def update_elevation(
     edge_dz: np.ndarray,
     edge_sx: np.ndarray,
     edge_sy: np.ndarray,
+    long_n: np.ndarray,
+    long_dz: np.ndarray,
+    long_sx: np.ndarray,
+    long_sy: np.ndarray,
+    slope_k: int,
     max_count: int,
     max_step: float,
     switch_votes: int,
@@ -95,8 +143,8 @@ def update_elevation(
     ``elevation`` is the fused mean height, ``offset_x/y`` the fused centroid offset from the
     cell centre (metres), ``count`` the scans fused, ``cand_*`` the competing hypothesis;
     ``edge_*`` are (2, rows * cols): [EDGE_X] to the cell at +x, [EDGE_Y] to the cell at +y,
-    with the mean height difference (neighbour minus cell) and centroid offset (metres).
-    ``scratch_sum`` is (rows * cols, 3).
+    with the mean height difference (neighbour minus cell) and centroid offset (metres);
+    ``long_*`` the same to the cells ``slope_k`` away. ``scratch_sum`` is (rows * cols, 3).
     """
     per_point = origins.shape[0] > 1
     n_touched = 0
@@ -135,27 +183,16 @@ def update_elevation(
         scratch_sum[c, 0] /= npts
         scratch_sum[c, 1] /= npts
         scratch_sum[c, 2] /= npts
-    # Edges between cells voted in this same scan (one pose: drift cancels)
-    for k in range(n_touched):
-        c = touched[k]
-        ix = c % cols
-        iy = c // cols
-        if ix + 1 < cols and stamp[c + 1] == scan_id:
-            nb = c + 1
-            _fuse_edge(
-                EDGE_X, c, scratch_sum[nb, 2] - scratch_sum[c, 2],
-                res + scratch_sum[nb, 0] - scratch_sum[c, 0],
-                scratch_sum[nb, 1] - scratch_sum[c, 1],
-                edge_n, edge_dz, edge_sx, edge_sy, max_count,
-            )  # fmt: skip
-        if iy + 1 < rows and stamp[c + cols] == scan_id:
-            nb = c + cols
-            _fuse_edge(
-                EDGE_Y, c, scratch_sum[nb, 2] - scratch_sum[c, 2],
-                scratch_sum[nb, 0] - scratch_sum[c, 0],
-                res + scratch_sum[nb, 1] - scratch_sum[c, 1],
-                edge_n, edge_dz, edge_sx, edge_sy, max_count,
-            )  # fmt: skip
+    # Pairs of cells voted in this same scan (one pose: drift cancels): neighbours for the
+    # steps, cells ``slope_k`` apart for the slopes
+    _fuse_pairs(
+        touched, n_touched, scratch_sum, stamp, scan_id, rows, cols, res, 1,
+        edge_n, edge_dz, edge_sx, edge_sy, max_count,
+    )  # fmt: skip
+    _fuse_pairs(
+        touched, n_touched, scratch_sum, stamp, scan_id, rows, cols, res, slope_k,
+        long_n, long_dz, long_sx, long_sy, max_count,
+    )  # fmt: skip
     # Fuse one vote per touched cell into the elevation, or into its candidate
     for k in range(n_touched):
         c = touched[k]

@@ -38,8 +38,8 @@ from robot_agent.mapping.raytrace import trace_free
 from robot_agent.mapping.ros import RosOccupancyGrid, occupancy_values
 from robot_agent.mapping.traversability import (
     centre_heights,
+    edge_gradient,
     edge_mask,
-    plane_gradient,
     slope_deg,
     step_onto,
     traversability,
@@ -159,6 +159,11 @@ class OccupancyGrid:
         self._edge_dz = np.zeros((2, rows, cols), dtype=np.float32)
         self._edge_sx = np.zeros((2, rows, cols), dtype=np.float32)
         self._edge_sy = np.zeros((2, rows, cols), dtype=np.float32)
+        # Long edges to the cell slope_k away at +x / +y, the same fields
+        self._long_n = np.zeros((2, rows, cols), dtype=np.uint16)
+        self._long_dz = np.zeros((2, rows, cols), dtype=np.float32)
+        self._long_sx = np.zeros((2, rows, cols), dtype=np.float32)
+        self._long_sy = np.zeros((2, rows, cols), dtype=np.float32)
         # Per-scan bookkeeping (flat): stamps dedupe cells, buffers list them
         self._miss_stamp = np.full(n, -1, dtype=np.int32)
         self._hit_stamp = np.full(n, -1, dtype=np.int32)
@@ -180,6 +185,7 @@ class OccupancyGrid:
         layers = (
             "_log_odds", "_elevation", "_offset_x", "_offset_y", "_elevation_count",
             "_cand_elevation", "_cand_count", "_edge_n", "_edge_dz", "_edge_sx", "_edge_sy",
+            "_long_n", "_long_dz", "_long_sx", "_long_sy",
         )  # fmt: skip
         old = [getattr(self, name) for name in layers]
         self._allocate(geometry)
@@ -264,6 +270,8 @@ class OccupancyGrid:
             self._cand_elevation.reshape(-1), self._cand_count.reshape(-1),
             self._edge_n.reshape(2, -1), self._edge_dz.reshape(2, -1),
             self._edge_sx.reshape(2, -1), self._edge_sy.reshape(2, -1),
+            self._long_n.reshape(2, -1), self._long_dz.reshape(2, -1),
+            self._long_sx.reshape(2, -1), self._long_sy.reshape(2, -1), cfg.slope_k,
             cfg.elevation_max_count, cfg.max_step_m, cfg.elevation_switch_votes,
         )  # fmt: skip
         self._derived.clear()
@@ -413,17 +421,13 @@ class OccupancyGrid:
             return self._derived[key]
         cfg = self.config
         if key == "ground":
-            # Leave out of the plane fits: obstacle cells and the ground right beside them
-            # (face bottoms and noise-displaced face points taken for ground; the robot's centre
-            # cannot get this close anyway), and cells a step above their neighbours (an
-            # obstacle top or face taken for ground is not part of the same surface)
-            near = self._log_odds > cfg.occupied_log_odds
-            margin = int(round(cfg.slope_obstacle_margin_m / cfg.resolution_m))
-            if margin > 0 and near.any():
-                near = cv2.dilate(near.view(np.uint8), np.ones((2 * margin + 1,) * 2, np.uint8))
-                near = near.view(bool)
-            raised = self._cached("raw_step") > cfg.max_step_m
-            self._derived[key] = np.where(near | raised, np.float32(np.nan), self._elevation)
+            # Obstacle cells hold obstacle bottoms taken for ground: leave them out
+            occupied = self._log_odds > cfg.occupied_log_odds
+            self._derived[key] = np.where(occupied, np.float32(np.nan), self._elevation)
+        elif key == "edges":
+            # Edges the step test may use: not touching an occupied cell
+            occupied = self._log_odds > cfg.occupied_log_odds
+            self._derived[key] = edge_mask(self._edge_n, occupied, min_votes=1)
         elif key == "raw_step":
             # Rise onto each cell before the slope correction (at most 0.04 m on 20 degrees)
             use = self._cached("edges") & (self._edge_n >= cfg.step_min_votes)
@@ -432,19 +436,30 @@ class OccupancyGrid:
                 use, self._edge_dz, self._edge_sx, self._edge_sy, flat, flat,
                 resolution=cfg.resolution_m,
             )  # fmt: skip
-        elif key == "edges":
-            # Edges the step test may use: not touching an occupied cell
-            occupied = self._log_odds > cfg.occupied_log_odds
-            self._derived[key] = edge_mask(self._edge_n, occupied, min_votes=1)
         elif key in ("gx", "gy"):
+            # Leave out of the fits: edges ending at or right beside an obstacle (face bottoms
+            # and noise-displaced face points taken for ground gather there; the robot's centre
+            # cannot get this close anyway), at a cell a step above its neighbours (an obstacle
+            # top or face taken for ground), and edges steeper than any ground
+            near = self._log_odds > cfg.occupied_log_odds
+            margin = int(round(cfg.slope_obstacle_margin_m / cfg.resolution_m))
+            if margin > 0 and near.any():
+                near = cv2.dilate(near.view(np.uint8), np.ones((2 * margin + 1,) * 2, np.uint8))
+                near = near.view(bool)
+            near = near | (self._cached("raw_step") > cfg.max_step_m)
+            k = cfg.slope_k
+            use = edge_mask(self._long_n, near, min_votes=1, k=k)
+            tan_ground = math.tan(math.radians(cfg.ground_max_slope_deg))
+            use &= np.abs(self._long_dz) <= tan_ground * k * cfg.resolution_m
             half = max(1, int(round(cfg.slope_window_m / cfg.resolution_m)))
-            self._derived["gx"], self._derived["gy"] = plane_gradient(
-                self._cached("ground"),
-                self._offset_x,
-                self._offset_y,
+            self._derived["gx"], self._derived["gy"] = edge_gradient(
+                use,
+                self._long_dz,
+                self._long_sx,
+                self._long_sy,
                 resolution=cfg.resolution_m,
                 half_window=half,
-                min_cells=cfg.slope_min_cells,
+                min_edges=cfg.slope_min_edges,
                 min_spread=cfg.slope_min_spread_cells,
             )
         elif key == "slope":

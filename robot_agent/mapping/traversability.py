@@ -1,23 +1,25 @@
-"""Traversability: slope from a local plane fit on the elevation, steps from the fused edges.
+"""Traversability from the fused edges: slope from a gradient fit, steps per edge.
 
-Slope: a least-squares plane z = a x + b y + c through the known elevation samples (at their
-measured centroids, see ``elevation``) in a square window around each cell (box sums of x, y,
-z and their products, so the whole grid costs nine box filters). The fit is rejected when it
-has too few cells or when they lie nearly on a line (the smallest eigenvalue of their xy
-covariance is the test): a single lidar ring crossing the window says nothing about the slope
-across it. A plane fit over the window, rather than neighbour differences, averages the noise of
-the cells and has the baseline of several rings; neighbour differences within one ring are
-dominated by range noise moving points along the beam, which reads as the beam's own slope.
+Both work on height differences measured within one scan (``elevation``), so the drift of the
+pose estimate between scans (in z, roll and pitch) cancels; absolute heights fused at different
+times disagree by that drift, and a fit or a difference across them invents slopes and steps
+wherever cells seen at different times meet (on hills, every revisit).
 
-Step: per edge (``elevation``: height differences measured within one scan, so the drift of
-the pose estimate between scans cancels), moved from its centroids to the cell centres along
-the local plane (``dz - g . (s - nominal)``); on a 20-degree slope that is 0.036 m at 0.1 m
-cells, so steps and slopes do not mix up below the robot's limits. An edge counts once
-``step_min_votes`` scans measured it; its rise is charged to the higher cell only, the one the
-robot cannot climb onto, so a single bad cell flags one cell, and a real step edge becomes a
-one-cell line, not a two-cell wall. Edges touching an occupied cell are left out: that boundary
-is already an obstacle, and ground next to a face (noise-displaced face points) would otherwise
-make it one cell thicker.
+Slope: a least-squares gradient g with ``dz = g . s`` over the long edges (cells ``slope_k``
+apart: height difference dz, centroid offset s) in a square window around each cell: box sums
+of the offsets' second moments and of ``s dz``, so the whole grid costs five box filters. The
+fit is rejected when it has too few edges or when their offsets all point one way (the smallest
+eigenvalue of the mean ``s s^T``): edges along one lidar ring say nothing about the slope across
+it.
+
+Step: per neighbour edge, moved from its centroids to the cell centres along the local gradient
+(``dz - g . (s - nominal)``); on a 20-degree slope that is 0.036 m at 0.1 m cells, so steps and
+slopes do not mix up below the robot's limits. An edge counts once ``step_min_votes`` scans
+measured it; its rise is charged to the higher cell only, the one the robot cannot climb onto,
+so a single bad cell flags one cell, and a real step edge becomes a one-cell line, not a
+two-cell wall. Edges touching an occupied cell are left out: that boundary is already an
+obstacle, and ground next to a face (noise-displaced face points) would otherwise make it one
+cell thicker.
 """
 
 from __future__ import annotations
@@ -32,70 +34,62 @@ NOT_TRAVERSABLE = 0
 TRAVERSABLE = 1
 
 
-def edge_mask(edge_n: np.ndarray, blocked: np.ndarray, *, min_votes: int) -> np.ndarray:
-    """(2, rows, cols) bool: edges with ``min_votes`` scans and neither cell ``blocked``."""
+def edge_mask(edge_n: np.ndarray, blocked: np.ndarray, *, min_votes: int, k: int = 1) -> np.ndarray:
+    """(2, rows, cols) bool: edges (to the cell ``k`` away) with ``min_votes`` scans and
+    neither end ``blocked``."""
     ok = edge_n >= max(min_votes, 1)
-    ok[EDGE_X, :, :-1] &= ~blocked[:, :-1] & ~blocked[:, 1:]
-    ok[EDGE_X, :, -1] = False
-    ok[EDGE_Y, :-1, :] &= ~blocked[:-1, :] & ~blocked[1:, :]
-    ok[EDGE_Y, -1, :] = False
+    ok[EDGE_X, :, :-k] &= ~blocked[:, :-k] & ~blocked[:, k:]
+    ok[EDGE_X, :, -k:] = False
+    ok[EDGE_Y, :-k, :] &= ~blocked[:-k, :] & ~blocked[k:, :]
+    ok[EDGE_Y, -k:, :] = False
     return ok
 
 
-def plane_gradient(
-    elevation: np.ndarray,
-    offset_x: np.ndarray,
-    offset_y: np.ndarray,
+def edge_gradient(
+    use: np.ndarray,
+    edge_dz: np.ndarray,
+    edge_sx: np.ndarray,
+    edge_sy: np.ndarray,
     *,
     resolution: float,
     half_window: int,
-    min_cells: int,
+    min_edges: int,
     min_spread: float,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Ground gradient (dz/dx, dz/dy) per cell from a window plane fit; NaN where not estimable.
-
-    ``elevation`` is NaN where unknown; each known cell's sample sits at its centre plus
-    ``offset_x/y`` (metres, the measured centroid).
-    """
-    gx = np.full(elevation.shape, np.nan, dtype=np.float32)
-    gy = np.full(elevation.shape, np.nan, dtype=np.float32)
-    known = np.isfinite(elevation)
-    if not known.any():
+    """Ground gradient (dz/dx, dz/dy) per cell from a window fit on edges; NaN where not
+    estimable. ``use`` (2, rows, cols) selects the edges (indexed by their first cell);
+    offsets in metres, ``min_spread`` in cells^2."""
+    shape = use.shape[1:]
+    gx = np.full(shape, np.nan, dtype=np.float32)
+    gy = np.full(shape, np.nan, dtype=np.float32)
+    any_edge = use.any(axis=0)
+    if not any_edge.any():
         return gx, gy
-    # Work on the bounding box of known cells plus the window
-    rr, cc = np.nonzero(known)
-    r0, r1 = max(rr.min() - half_window, 0), min(rr.max() + half_window + 1, elevation.shape[0])
-    c0, c1 = max(cc.min() - half_window, 0), min(cc.max() + half_window + 1, elevation.shape[1])
-    k = known[r0:r1, c0:c1]
-    w = k.astype(np.float64)
-    z = np.where(k, elevation[r0:r1, c0:c1], 0.0).astype(np.float64)
-    # Sample positions in cells, relative to the box corner
-    y, x = np.mgrid[0 : r1 - r0, 0 : c1 - c0].astype(np.float64)
-    x = np.where(k, x + offset_x[r0:r1, c0:c1] / resolution, 0.0)
-    y = np.where(k, y + offset_y[r0:r1, c0:c1] / resolution, 0.0)
-
-    # Window sums (as means; the common factor cancels) of the fit's moments
-    size = 2 * half_window + 1
+    # Work on the bounding box of the edges plus the window
+    rr, cc = np.nonzero(any_edge)
+    h = half_window
+    r0, r1 = max(rr.min() - h, 0), min(rr.max() + h + 1, shape[0])
+    c0, c1 = max(cc.min() - h, 0), min(cc.max() + h + 1, shape[1])
+    w = use[:, r0:r1, c0:c1]
+    # Offsets in cells; both edge directions summed into one set of moment images
+    sx = np.where(w, edge_sx[:, r0:r1, c0:c1] / resolution, 0.0)
+    sy = np.where(w, edge_sy[:, r0:r1, c0:c1] / resolution, 0.0)
+    dz = np.where(w, edge_dz[:, r0:r1, c0:c1], 0.0)
+    size = 2 * h + 1
 
     def box(a: np.ndarray) -> np.ndarray:
-        return uniform_filter(a, size=size, mode="constant", cval=0.0)
+        return uniform_filter(a.sum(axis=0), size=size, mode="constant", cval=0.0)
 
-    n = box(w)
-    sx, sy, sz = box(x), box(y), box(z)
-    sxx, sxy, syy = box(x * x), box(x * y), box(y * y)
-    sxz, syz = box(x * z), box(y * z)
+    n = box(w.astype(np.float64)) * size * size
+    axx, axy, ayy = box(sx * sx), box(sx * sy), box(sy * sy)
+    bx, by = box(sx * dz), box(sy * dz)
     with np.errstate(invalid="ignore", divide="ignore"):
-        cxx = sxx - sx * sx / n
-        cxy = sxy - sx * sy / n
-        cyy = syy - sy * sy / n
-        cxz = sxz - sx * sz / n
-        cyz = syz - sy * sz / n
-        # Reject fits on too few cells or on (nearly) one line
-        tr, det = cxx + cyy, cxx * cyy - cxy * cxy
-        lam_min = 0.5 * (tr - np.sqrt(np.maximum(tr * tr - 4 * det, 0.0))) / n
-        ok = (n * size * size >= min_cells - 0.5) & (lam_min >= min_spread)
-        a = (cyy * cxz - cxy * cyz) / det / resolution
-        b = (cxx * cyz - cxy * cxz) / det / resolution
+        # Reject fits on too few edges, or on edges that all run one way
+        tr, det = axx + ayy, axx * ayy - axy * axy
+        lam_min = 0.5 * (tr - np.sqrt(np.maximum(tr * tr - 4 * det, 0.0))) * size * size / n
+        ok = (n >= min_edges - 0.5) & (lam_min >= min_spread)
+        a = (ayy * bx - axy * by) / det / resolution
+        b = (axx * by - axy * bx) / det / resolution
     gx[r0:r1, c0:c1] = np.where(ok, a, np.nan)
     gy[r0:r1, c0:c1] = np.where(ok, b, np.nan)
     return gx, gy

@@ -24,7 +24,13 @@ WORLD = "itest"
 
 
 def write_config(
-    tmp: Path, *, mode: str, duration: float, port: int, density: float = 0.05
+    tmp: Path,
+    *,
+    mode: str,
+    duration: float,
+    port: int,
+    density: float = 0.05,
+    poses: list | None = None,
 ) -> Path:
     cfg = {
         "run": {
@@ -36,7 +42,9 @@ def write_config(
             "out_dir": str(tmp / "runs"),
         },
         "world": {"size_m": [14, 12], "obstacles": {"density": density}},
-        "robots": {"count": 3, "start": "middle", "spacing_m": 1.5},
+        "robots": {"count": 3, "start": "middle", "spacing_m": 1.5}
+        if poses is None
+        else {"count": 3, "start": "explicit", "poses": poses},
         "sensors": {"lidar": {"horizontal_resolution": 900}},
         "zenoh": {"listen": [f"tcp/127.0.0.1:{port}"]},
     }
@@ -49,7 +57,10 @@ def test_world_and_three_agents(procs: Procs, tmp_path: Path) -> None:
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     # No obstacles: r1 drives straight ahead for the whole run.
-    config = write_config(tmp_path, mode="lockstep", duration=12.0, port=port, density=0.0)
+    lane = [[-5.5, -3.0, 0.0], [-5.5, 3.0, 0.0], [3.0, 3.0, 0.0]]  # r1 has y = -3 to itself
+    config = write_config(
+        tmp_path, mode="lockstep", duration=12.0, port=port, density=0.0, poses=lane
+    )
     run_dir = tmp_path / "run"
     world = procs.start(
         "world", ["-m", "world_server", "--config", str(config), "--run-dir", str(run_dir)]
@@ -84,12 +95,17 @@ def test_world_and_three_agents(procs: Procs, tmp_path: Path) -> None:
         session.declare_subscriber(keys.metrics(WORLD), on_stats),
     ]
     teleop = session.declare_publisher(keys.robot(WORLD, "r1", "teleop"))
-    # The world starts its clock once every agent has joined: listen before they start.
+    # The world starts its clock once every agent has joined: listen before they start, and
+    # start them only once the world's "waiting" stats reach us (the route is in place).
+    deadline = time.monotonic() + 60
+    while not stats and time.monotonic() < deadline and world.poll() is None:
+        time.sleep(0.05)
+    assert stats and stats[0].state == "waiting", procs.log("world")
     agents = [
         procs.start(
             name,
             ["-m", "robot_agent", "--world", WORLD, "--robot", name, "--connect", endpoint]
-            + (["--behaviour", "teleop"] if name == "r1" else []),
+            + ["--behaviour", "teleop"],  # only r1 is driven; r2 and r3 stand aside
         )
         for name in ("r1", "r2", "r3")
     ]
@@ -132,6 +148,7 @@ def test_world_and_three_agents(procs: Procs, tmp_path: Path) -> None:
     summary = json.loads((run_dir / "summary.json").read_text())
     assert summary["sim_time_s"] == pytest.approx(12.0)
     assert summary["robots"]["r1"]["distance_m"] > 4.0
+    assert summary["robots"]["r1"]["collisions"] == 0
     assert set(summary["robots"]) == {"r1", "r2", "r3"}
     assert (run_dir / "world.png").stat().st_size > 10_000
     assert any(s.state == "running" for s in stats)

@@ -290,14 +290,18 @@ def test_step_is_not_traversable() -> None:
 JACKAL_LIDAR_Z = 0.15  # the Jackal's VLP-16 above the ground
 
 
-def drive_flat_floor(*, scans: int, drift: bool, boxes: tuple[Box, ...] = ()) -> OccupancyGrid:
+def drive_flat_floor(
+    *, scans: int, drift: bool, boxes: tuple[Box, ...] = (), **cfg: object
+) -> OccupancyGrid:
     """A Jackal-height lidar driving 8 m over a flat floor with 3 cm noise, turning as it goes.
 
     With ``drift`` the pose estimate creeps up 0.15 m and pitches 1.2 degrees over the run, as
     the agent's lidar odometry was measured to in clutter (x, y stay right).
     """
     scene = Scene(boxes=boxes)
-    grid = OccupancyGrid(MappingConfig(bounds=(-8.0, -8.0, 8.0, 8.0), sensor_height_m=0.15))
+    grid = OccupancyGrid(
+        MappingConfig(bounds=(-8.0, -8.0, 8.0, 8.0), sensor_height_m=0.15, **cfg)  # type: ignore[arg-type]
+    )
     rng = np.random.default_rng(3)
     for k in range(scans):
         true_o = np.array([-4.0 + 8.0 * k / scans, 0.0, JACKAL_LIDAR_Z])
@@ -312,8 +316,9 @@ def drive_flat_floor(*, scans: int, drift: bool, boxes: tuple[Box, ...] = ()) ->
 @pytest.mark.parametrize("drift", [False, True])
 def test_noisy_flat_floor_is_traversable_everywhere(drift: bool) -> None:
     # 100 scans, 3 cm range noise: no single noisy cell, and no drift between scans, may flag a
-    # step or a slope anywhere on the floor (the old per-cell heights did, with drift)
-    grid = drive_flat_floor(scans=100, drift=drift)
+    # step or a slope anywhere on the floor. The far ground is used too (the -1 degree ring at
+    # 8.6 m, where the drifting tilt is 18 cm): heights fused across scans had 141 phantoms here
+    grid = drive_flat_floor(scans=100, drift=drift, elevation_max_range_m=10.0)
     free = grid.state() == FREE
     assert free.sum() > 20000
     assert (grid.traversability()[free] == 1).all()

@@ -111,10 +111,16 @@ class MappingConfig(BaseModel):
     step_min_votes: int = Field(
         3, ge=1, description="scans that must measure an edge before it counts as a step"
     )
-    slope_window_m: float = Field(0.2, gt=0, description="half-width of the plane-fit window")
-    slope_min_cells: int = Field(6, ge=3, description="known cells a plane fit needs")
+    slope_k: int = Field(
+        4, ge=2, description="slopes come from height differences of cells this far apart"
+    )
+    slope_window_m: float = Field(0.2, gt=0, description="half-width of the slope-fit window")
+    slope_min_edges: int = Field(6, ge=2, description="long edges a slope fit needs")
     slope_min_spread_cells: float = Field(
-        0.5, gt=0, description="smallest xy variance (cells^2) of a fit: rejects single lines"
+        1.5,
+        gt=0,
+        description="smallest eigenvalue of the mean s s^T (s: long-edge offsets, cells^2) of a "
+        "fit: rejects edges that all run one way (slope_k^2 / 2 when half run along x)",
     )
     slope_obstacle_margin_m: float = Field(
         0.2,
