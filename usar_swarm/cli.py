@@ -19,7 +19,6 @@ from typing import Annotated, Any
 import typer
 import yaml
 from rich.console import Console
-from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
 from usar_swarm.config import Config, ConfigError, load_config
 
@@ -75,7 +74,7 @@ def run(
     ] = None,
 ) -> None:
     """Launch a world server plus one robot-agent process per robot and run to the end."""
-    from usar_swarm.launcher import StatsWatcher, launch, teardown
+    from usar_swarm.launcher import StatsWatcher, launch, progress_bar, teardown
 
     overrides = _parse_sets(sets)
     for key, value in (
@@ -99,14 +98,7 @@ def run(
     watcher = StatsWatcher(handle.endpoint, handle.world)
     reason = "end"
     try:
-        with Progress(
-            TextColumn("[bold]{task.description}"),
-            BarColumn(),
-            TextColumn("{task.fields[info]}"),
-            TimeElapsedColumn(),
-            console=console,
-            transient=False,
-        ) as progress:
+        with progress_bar(console) as progress:
             task = progress.add_task("starting", total=cfg.run.duration_s, info="")
             while handle.server.proc.poll() is None:
                 dead = [c.name for c in handle.children[1:] if c.proc.poll() not in (None, 0)]

@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import zenoh
+from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
 from usar_swarm import keys
 from usar_swarm.codec import decode, encode
@@ -135,6 +136,17 @@ def teardown(handle: RunHandle, *, grace_s: float = 10.0) -> dict[str, int | Non
     for c in handle.children:
         _signal_group(c.proc, signal.SIGKILL)
     return {c.name: c.proc.returncode for c in handle.children}
+
+
+def progress_bar(console) -> Progress:
+    """The run progress bar shared by ``usar-swarm run`` and the evaluations."""
+    return Progress(
+        TextColumn("[bold]{task.description}"),
+        BarColumn(),
+        TextColumn("{task.fields[info]}"),
+        TimeElapsedColumn(),
+        console=console,
+    )
 
 
 class StatsWatcher:

@@ -10,12 +10,11 @@ from pathlib import Path
 
 import zenoh
 from rich.console import Console
-from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
 from usar_swarm import keys
 from usar_swarm.codec import decode
 from usar_swarm.config import Config
-from usar_swarm.launcher import StatsWatcher, launch, teardown
+from usar_swarm.launcher import StatsWatcher, launch, progress_bar, teardown
 from usar_swarm.messages import Status
 
 
@@ -57,13 +56,7 @@ def run_watched(
     stop_sent = False
     deadline = time.monotonic() + wall_limit_s
     try:
-        with Progress(
-            TextColumn("[bold]{task.description}"),
-            BarColumn(),
-            TextColumn("{task.fields[info]}"),
-            TimeElapsedColumn(),
-            console=console,
-        ) as progress:
+        with progress_bar(console) as progress:
             task = progress.add_task("starting", total=config.run.duration_s, info="")
             while handle.server.proc.poll() is None:
                 snap = statuses.snapshot()
