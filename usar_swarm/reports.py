@@ -13,6 +13,27 @@ import numpy as np  # noqa: E402
 COLORS = plt.get_cmap("tab10").colors
 
 
+def plot_trajectories(
+    ax,
+    trajectories: dict[str, np.ndarray],
+    *,
+    collisions: dict[str, list[tuple[float, float]]] | None = None,
+    lw: float = 1.6,
+) -> None:
+    """Each robot's path [T, 2+] (x, y first) with a circle at the start, a square at the end
+    and a red cross at each collision."""
+    for i, (name, traj) in enumerate(sorted(trajectories.items())):
+        traj = np.asarray(traj)
+        if traj.size == 0:
+            continue
+        c = COLORS[i % len(COLORS)]
+        ax.plot(traj[:, 0], traj[:, 1], "-", color=c, lw=lw, label=name)
+        ax.plot(traj[0, 0], traj[0, 1], "o", color=c, ms=6)
+        ax.plot(traj[-1, 0], traj[-1, 1], "s", color=c, ms=6, mec="k")
+        for x, y in (collisions or {}).get(name, []):
+            ax.plot(x, y, "x", color="red", ms=8, mew=2)
+
+
 def draw_world(
     path: Path,
     *,
@@ -33,16 +54,7 @@ def draw_world(
     img[occupied] = (0.1, 0.1, 0.1)
     fig, ax = plt.subplots(figsize=(7, 7 * rows / max(cols, 1) + 0.4), dpi=110)
     ax.imshow(img, origin="lower", extent=extent, interpolation="nearest")
-    for i, (name, traj) in enumerate(sorted(trajectories.items())):
-        traj = np.asarray(traj)
-        if traj.size == 0:
-            continue
-        c = COLORS[i % len(COLORS)]
-        ax.plot(traj[:, 0], traj[:, 1], "-", color=c, lw=1.6, label=name)
-        ax.plot(traj[0, 0], traj[0, 1], "o", color=c, ms=6)
-        ax.plot(traj[-1, 0], traj[-1, 1], "s", color=c, ms=6, mec="k")
-        for x, y in (collisions or {}).get(name, []):
-            ax.plot(x, y, "x", color="red", ms=8, mew=2)
+    plot_trajectories(ax, trajectories, collisions=collisions)
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.set_title(title)

@@ -29,6 +29,7 @@ from usar_swarm.metrics.coverage import (
     reachable_free,
     resample_nearest,
 )
+from usar_swarm.reports import plot_trajectories
 
 DEFAULT_TARGET = 0.95  # the seed's end of a trial (§5.1.4)
 
@@ -226,15 +227,9 @@ def draw_team_map(
     img[state == 1] = (0.1, 0.1, 0.1)
     fig, ax = plt.subplots(figsize=(7, 7 * rows / max(cols, 1) + 0.4), dpi=110)
     ax.imshow(img, origin="lower", extent=extent, interpolation="nearest")
-    colors = plt.get_cmap("tab10").colors
-    for i, (name, traj) in enumerate(sorted(trajectories.items())):
-        traj = np.asarray(traj)
-        if traj.size == 0:
-            continue
-        c = colors[i % len(colors)]
-        ax.plot(traj[:, 1], traj[:, 2], "-", color=c, lw=1.4, label=name)
-        ax.plot(traj[0, 1], traj[0, 2], "o", color=c, ms=6)
-        ax.plot(traj[-1, 1], traj[-1, 2], "s", color=c, ms=6, mec="k")
+    plot_trajectories(
+        ax, {n: np.asarray(t)[:, 1:3] for n, t in trajectories.items() if np.size(t)}, lw=1.4
+    )
     for kind, label, marker, color in (("link_up", "link up", "^", "tab:green"),
                                        ("link_down", "link down", "v", "tab:red")):
         pts = np.array([(x, y) for k, _, x, y in link_events if k == kind]).reshape(-1, 2)
