@@ -342,6 +342,76 @@ def bench(
     print(report.last_line(), flush=True)
 
 
+# --------------------------------------------------------------------------- experiment (issue 9)
+
+
+@app.command()
+def experiment(
+    config: Annotated[Path, typer.Argument(help="experiment YAML (configs/experiments/)")],
+    only: Annotated[
+        str | None, typer.Option("--only", help="trials matching world=20,robots=3 (keys: world, "
+                                 "robots, start, profile, seed; a repeated key widens)")
+    ] = None,
+    jobs: Annotated[int | None, typer.Option("--jobs", help="trials at once")] = None,
+    dry_run: Annotated[bool, typer.Option("--dry-run", help="list the trials, run none")] = False,
+    report_only: Annotated[
+        bool, typer.Option("--report-only", help="write the report from the results so far")
+    ] = False,
+) -> None:
+    """Run a matrix of trials in parallel (resumable: a rerun continues), then write
+    results.csv, report.md, figure21.png and coverage_curves.png in its folder.
+
+    Examples: `usar-swarm experiment configs/experiments/seed_table4.yaml --dry-run`,
+    `usar-swarm experiment configs/experiments/seed_table4.yaml --only world=20,robots=3`,
+    `usar-swarm experiment configs/experiments/seed_table4.yaml --report-only`.
+    Last line: trials=<run>/<all> reached=<n> matrix_wall_s=<s>.
+    """
+    from usar_swarm.experiment import expand, load_experiment, parse_filter, select
+    from usar_swarm.experiment.report import matrix_wall_s, write_report
+    from usar_swarm.experiment.results import load_curves, plan, read_results
+    from usar_swarm.experiment.runner import check_configs, read_sessions, run_experiment
+
+    try:
+        exp = load_experiment(config)
+        trials = expand(exp)
+        chosen = select(trials, parse_filter(only))
+        if not report_only and not dry_run:
+            check_configs(exp, chosen)
+    except ConfigError as exc:
+        typer.echo(f"config error\n{exc}", err=True)
+        raise typer.Exit(2) from exc
+    if dry_run:
+        state = plan(chosen, exp.out_dir)
+        done = {t.id for t in state.done} | {t.id for t, _ in state.recovered}
+        for t in chosen:
+            print(f"{t.id}  {'done' if t.id in done else 'to run'}  limit {t.time_limit_s:g} s  "
+                  f"{t.base_config.name}")
+        print(f"{len(chosen)} of {len(trials)} trials, {len(state.todo)} to run -> {exp.out_dir}")
+        return
+    result = None
+    if not report_only:
+        result = run_experiment(exp, chosen, jobs=jobs or exp.default_jobs(), console=console)
+    rows = read_results(exp.out_dir)
+    sessions = read_sessions(exp.out_dir)
+    text = write_report(
+        exp.out_dir, title=f"Experiment {exp.name}", trials=trials, rows=rows,
+        curves=load_curves(exp.out_dir, trials), sessions=sessions,
+        reference=exp.reference.times_s, source=exp.reference.source,
+        coverage_target=exp.coverage_target,
+    )
+    print(text)
+    console.print(f"report: {exp.out_dir / 'report.md'}")
+    ids = {t.id for t in trials}
+    mine = [r for r in rows if r["trial_id"] in ids]
+    wall = matrix_wall_s(sessions)
+    print(f"trials={len(mine)}/{len(trials)} reached={sum(r['reached'] for r in mine)} "
+          f"matrix_wall_s={wall if wall is None else round(wall, 1)}")
+    if result is not None and result.interrupted:
+        raise typer.Exit(130)
+    if result is not None and result.failed:
+        raise typer.Exit(1)
+
+
 def main() -> None:
     app()
 

@@ -6,6 +6,9 @@ run:
   # One decision every 0.2 s: MADE-Net's policy acts far slower than that, the DWA copes
   # (0.16 m of travel per tick at the wander speed, against a 1 m clearance).
   control_dt_s: 0.2
+  # Physics at 100 Hz: the skid-steer tracks commands as at 200 Hz (tests/unit/test_robot.py)
+  # and the world's per-step work (drive, step, lidar slice, odometry) halves.
+  physics_dt_s: 0.01
 sensors:
   lidar:
     # 16 rings kept (ground and step classification needs the vertical spacing); 450 columns

@@ -428,3 +428,30 @@ def test_imu_gyro_follows_a_constant_turn(world, jackal):
     drive(robot, (0.0, 1.0), 3.0, on_step=sample)
     assert np.mean(gyro_z) - imu.gyro_bias[2] == pytest.approx(np.mean(truth), abs=0.005)
     assert np.mean(gyro_z) == pytest.approx(1.0, rel=0.1)
+
+
+@pytest.mark.parametrize("dt", [0.01, 0.02])
+@pytest.mark.parametrize("command", [(1.0, 0.0), (0.0, 1.0), (1.0, 0.5)])
+def test_commands_track_at_coarser_physics_steps(jackal, dt, command):
+    """The training profile steps physics at 0.01 s: the skid-steer must track as at 0.005 s."""
+    client = p.connect(p.DIRECT)
+    try:
+        p.setAdditionalSearchPath(pybullet_data.getDataPath(), physicsClientId=client)
+        p.setGravity(0, 0, -9.81, physicsClientId=client)
+        p.setTimeStep(dt, physicsClientId=client)
+        p.loadURDF("plane.urdf", physicsClientId=client)
+        robot = Robot.spawn(client, jackal, name="r1", x=0.0, y=0.0, yaw=0.3)
+        samples = []
+        for k in range(int(round(5.3 / dt))):
+            now = k * dt - 0.3  # 0.3 s to settle with no command
+            if now >= 0:
+                robot.set_command(*command, now)
+            robot.step(dt, now)
+            p.stepSimulation(physicsClientId=client)
+            if now > 2.0:
+                samples.append(robot.planar_velocity())
+        v, w = np.mean(samples, axis=0)
+        assert v == pytest.approx(command[0], abs=0.03)
+        assert w == pytest.approx(command[1], abs=0.05)
+    finally:
+        p.disconnect(client)
