@@ -6,6 +6,11 @@
 * A* corner to corner on it: first call (numba compile, or load from its on-disk cache) and warm,
 * DWA step with a realistic obstacle load (a 2D lidar ring of points plus lethal cells and two
   teammates), and a full ``Navigator.step`` (costmap reused, as with an unchanged grid version).
+
+Every figure is the median (and max) wall time and, beside it, the median CPU time of the
+process (``time.process_time``: the machine is shared, and wall time there measures the load
+as much as the code). The issue's targets (A* under 50 ms, DWA step under 5 ms) are checked
+against the CPU figure.
 """
 
 from __future__ import annotations
@@ -18,13 +23,15 @@ from collections.abc import Callable
 import numpy as np
 
 
-def _timed(fn: Callable[[], object], repeat: int) -> tuple[float, float]:
-    times = []
+def _timed(fn: Callable[[], object], repeat: int) -> tuple[float, float, float]:
+    """(median wall ms, max wall ms, median CPU ms) of ``repeat`` calls."""
+    wall, cpu = [], []
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        w0, c0 = time.perf_counter(), time.process_time()
         fn()
-        times.append((time.perf_counter() - t0) * 1e3)
-    return statistics.median(times), max(times)
+        cpu.append((time.process_time() - c0) * 1e3)
+        wall.append((time.perf_counter() - w0) * 1e3)
+    return statistics.median(wall), max(wall), statistics.median(cpu)
 
 
 def _world(size: int, rng: np.random.Generator) -> np.ndarray:
@@ -75,10 +82,10 @@ def main(size: int, repeat: int) -> None:
             unknown_cost=cfg.unknown_cost,
         )
 
-    med, worst = _timed(costmap, repeat)
+    med, worst, cpu = _timed(costmap, repeat)
     cost = costmap()
     print(
-        f"costmap {size}x{size}: {med:.2f} ms median, {worst:.2f} ms max "
+        f"costmap {size}x{size}: {med:.2f} ms median, {worst:.2f} ms max, cpu {cpu:.2f} ms "
         f"({(cost >= 253).mean():.0%} blocked)"
     )
 
@@ -87,20 +94,23 @@ def main(size: int, repeat: int) -> None:
     found = astar_cells(cost, start, goal, cost_weight=cfg.cost_weight)
     first = (time.perf_counter() - t0) * 1e3
     assert found is not None, "no corner-to-corner path in this random world"
-    med, worst = _timed(lambda: astar_cells(cost, start, goal, cost_weight=cfg.cost_weight), repeat)
+    med, worst, cpu = _timed(
+        lambda: astar_cells(cost, start, goal, cost_weight=cfg.cost_weight), repeat
+    )
     print(
         f"A* corner to corner: first call {first:.0f} ms (compile or cache load), "
-        f"warm {med:.1f} ms median / {worst:.1f} ms max, {found[2]} cells expanded, "
+        f"warm {med:.1f} ms median / {worst:.1f} ms max, cpu {cpu:.1f} ms "
+        f"[target 50 ms: {'ok' if cpu < 50 else 'OVER'}], {found[2]} cells expanded, "
         f"path {len(found[0])} cells"
     )
     for hw in (1.5, 3.0):
-        med, _ = _timed(
+        med, _, cpu = _timed(
             lambda hw=hw: astar_cells(
                 cost, start, goal, cost_weight=cfg.cost_weight, heuristic_weight=hw
             ),
             repeat,
         )
-        print(f"  weighted A* (heuristic x{hw}): {med:.1f} ms median")
+        print(f"  weighted A* (heuristic x{hw}): {med:.1f} ms median, cpu {cpu:.1f} ms")
 
     # DWA: a robot in the middle of the world, moving, with a lidar ring around it
     free = np.argwhere(cost == 0)
@@ -124,11 +134,12 @@ def main(size: int, repeat: int) -> None:
         return dwa.plan(pose=pose, velocity=(0.4, 0.0), path_xy=path, field=field)
 
     dwa_step()
-    med, worst = _timed(dwa_step, repeat)
+    med, worst, cpu = _timed(dwa_step, repeat)
     out = dwa_step()
     print(
         f"DWA step ({len(scan)} scan points, 2 teammates, {out.n_samples} samples x "
-        f"{len(dwa.times)} poses): {med:.2f} ms median / {worst:.2f} ms max, mode {out.mode}"
+        f"{len(dwa.times)} poses): {med:.2f} ms median / {worst:.2f} ms max, cpu {cpu:.2f} ms "
+        f"[target 5 ms: {'ok' if cpu < 5 else 'OVER'}], mode {out.mode}"
     )
 
     nav = Navigator(cfg, limits)
@@ -136,12 +147,12 @@ def main(size: int, repeat: int) -> None:
     nav.set_goal(*(pose[:2] + [3.0, 1.0]))
     nav.step(0.0, pose, (0.4, 0.0), grid, scan, mates)
     ticks = iter(range(1, 10_000))
-    med, worst = _timed(
+    med, worst, cpu = _timed(
         lambda: nav.step(0.1 * next(ticks), pose, (0.4, 0.0), grid, scan, mates), repeat
     )
     print(
         f"Navigator.step (costmap reused, replans every {cfg.replan_period_s} s): "
-        f"{med:.2f} ms median / {worst:.2f} ms max"
+        f"{med:.2f} ms median / {worst:.2f} ms max, cpu {cpu:.2f} ms"
     )
 
 

@@ -20,6 +20,7 @@ from robot_agent.behaviours import Observation, make_behaviour
 from robot_agent.behaviours.explore import CommTeamView
 from robot_agent.exchange_node import CommNode
 from robot_agent.perception import Perception
+from robot_agent.radio_node import radio_log_path
 from usar_swarm import keys
 from usar_swarm.codec import DropCounter, decode, decode_strict, encode
 from usar_swarm.config import Config, robot_model
@@ -27,8 +28,11 @@ from usar_swarm.geometry import pose_matrix
 from usar_swarm.messages import (
     Clock,
     CmdVel,
+    Imu,
     LocalMap,
     Odom,
+    PolicyGoal,
+    PolicyObs,
     PoseEstimate,
     Scan,
     StartPose,
@@ -44,6 +48,7 @@ class AgentStats:
     scans: int = 0
     late_scans: int = 0
     skipped_scans: int = 0
+    late_radio: int = 0  # lockstep ticks served before every peer packet had arrived
 
 
 class Agent:
@@ -67,11 +72,12 @@ class Agent:
         self.silence_timeout_s = silence_timeout_s
         self.run_dir = run_dir
         self.drops = DropCounter()
-        start_pose = pose_matrix(start.x, start.y, start.z, start.roll, start.pitch, start.yaw)
-        self.perception = Perception(config, self.model, start_pose)
+        self.episode = 0  # issue 7: the world's reset count; a new one rebuilds the state below
+        self.perception = self._make_perception(start)
         # Peer radio and map exchange (issue 5)
-        self.comm = CommNode(
+        self._make_comm = lambda episode: CommNode(
             config,
+            episode=episode,
             session=session,
             world=world,
             name=name,
@@ -80,9 +86,11 @@ class Agent:
             pose=lambda: self.perception.pose,
             goals=self._announced_goals,
         )  # issue 6: goals in the beacons
+        self.comm = self._make_comm(0)
         self._pending_scan: Scan | None = None
         self._scan_seq = 0
         self._odom_seq = 0
+        self._imu_seq = 0
         self._map_seq = 0
         self._next_map = 0.0
         self.stats = AgentStats()
@@ -90,9 +98,8 @@ class Agent:
         self.odom: Odom | None = None
         self.teleop: CmdVel | None = None
         self.now = 0.0
-        seed = (config.run.seed * 7919 + zlib.crc32(name.encode())) & 0xFFFFFFFF
         self.behaviour_name = behaviour or config.agent.behaviour
-        self.behaviour = make_behaviour(
+        self._make_behaviour = lambda seed: make_behaviour(  # rebuilt at each episode (issue 7)
             self.behaviour_name,
             cfg=config.agent.wander,
             model=self.model,
@@ -101,18 +108,80 @@ class Agent:
             waypoints=config.agent.waypoints.get(name, []),
             explore_cfg=config.agent.explore,  # issue 6: frontier exploration
             team=CommTeamView(self.comm),
+            policy_cfg=config.agent.policy,  # issue 7: external policy
+            robot=name,
+            team_names=config.robots.robot_names(),
+            world_size=config.world.size_m,
+            publish=self._publish_policy_obs,
         )
+        self.behaviour = self._make_behaviour(self._behaviour_seed())
         self.inbox: queue.SimpleQueue[tuple[str, bytes]] = queue.SimpleQueue()
         self.pub_cmd = reliable(session, keys.robot(world, name, "cmd_vel"))
         self.pub_status = reliable(session, keys.robot(world, name, "status"))
         self.pub_pose = session.declare_publisher(keys.robot(world, name, "pose"))
         self.pub_map = reliable(session, keys.robot(world, name, "map"))
+        self.pub_obs = reliable(session, keys.policy_obs(world, name))  # issue 7
         self._subs = [
             session.declare_subscriber(keys.robot(world, name, topic), self._enqueue)
-            for topic in ("scan", "odom", "teleop")
+            for topic in ("scan", "odom", "teleop", "goal")
         ] + [session.declare_subscriber(keys.clock(world), self._enqueue)]
+        self._imu_subscribed = config.sensors.imu.enabled and config.agent.slam.gravity_gain > 0
+        if self._imu_subscribed:  # issue 3
+            imu_key = keys.robot(world, name, "imu")  # gravity levels SLAM on slopes
+            self._subs.append(session.declare_subscriber(imu_key, self._enqueue))
         self._token = session.liveliness().declare_token(keys.alive(world, name))
         self._next_status = 0.0
+
+    def _make_perception(self, start: StartPose) -> Perception:
+        pose = pose_matrix(start.x, start.y, start.z, start.roll, start.pitch, start.yaw)
+        return Perception(self.cfg, self.model, pose)
+
+    def _behaviour_seed(self) -> int:
+        base = self.cfg.run.seed * 7919 + zlib.crc32(self.name.encode())
+        return (base + 104729 * self.episode) & 0xFFFFFFFF
+
+    def _begin_episode(self, episode: int) -> None:
+        """Issue 7: the world was reset. Everything the last episode built goes (perception,
+        behaviour, radio and team map, pending data, counters); the robot starts again from
+        its new start pose. The caller then answers the new episode's tick 0."""
+        self.episode = episode
+        start = fetch_start_pose(self.session, self.world, self.name, timeout_s=20.0)
+        self.perception = self._make_perception(start)
+        self.comm.close()
+        log = radio_log_path(self.run_dir, self.name)
+        if log is not None:  # the run folder keeps the last episode's delivery log
+            log.unlink(missing_ok=True)
+        self.comm = self._make_comm(episode)
+        self.behaviour = self._make_behaviour(self._behaviour_seed())
+        self._pending_scan = None
+        self._scan_seq = self._odom_seq = self._imu_seq = self._map_seq = 0  # world's restart too
+        self._next_map = self._next_status = 0.0
+        self.stats = AgentStats()
+        self.scan, self.odom, self.now = None, None, 0.0
+
+    def _reset_while_waiting(self, key: str, payload: bytes) -> bool:
+        """Take one message inside a wait. True for a newer episode's clock: the world was
+        reset, so stop waiting (the old tick's answer is stale anyway); the clock goes back to
+        the head of the inbox for the main loop."""
+        clock = self._dispatch(key, payload)
+        if clock is None:
+            return False
+        if clock.episode <= self.episode:
+            self.drops.add("clock_while_waiting")
+            return False
+        rest = [(key, payload)]
+        while not self.inbox.empty():
+            rest.append(self.inbox.get_nowait())
+        for item in rest:
+            self.inbox.put(item)
+        return True
+
+    def _stale(self, episode: int) -> bool:
+        """A message of an episode other than this one (in flight across a reset): dropped."""
+        if episode == self.episode:
+            return False
+        self.drops.add("stale_episode")
+        return True
 
     def _announced_goals(self) -> tuple[tuple[float, float] | None, tuple[float, float] | None]:
         """(current, previous) goal of the behaviour, for the beacons (issue 6)."""
@@ -136,6 +205,9 @@ class Agent:
             for key, payload in batch:
                 clock = self._dispatch(key, payload)
                 if clock is not None:
+                    if clock.episode > self.episode:  # issue 7: the world was reset
+                        self._begin_episode(clock.episode)
+                        clocks.clear()
                     clocks.append(clock)
             if not clocks:
                 continue
@@ -156,8 +228,15 @@ class Agent:
         """
         want_scan = clock.scan_seq.get(self.name, 0) if isinstance(clock.scan_seq, dict) else 0
         want_odom = clock.odom_seq.get(self.name, 0) if isinstance(clock.odom_seq, dict) else 0
+        want_imu = (
+            clock.imu_seq.get(self.name, 0)
+            if self._imu_subscribed and isinstance(clock.imu_seq, dict)
+            else 0
+        )
         deadline = time.monotonic() + timeout_s
-        while self._scan_seq < want_scan or self._odom_seq < want_odom:
+        while (
+            self._scan_seq < want_scan or self._odom_seq < want_odom or self._imu_seq < want_imu
+        ):
             left = deadline - time.monotonic()
             if left <= 0:
                 self.stats.late_scans += 1
@@ -166,14 +245,51 @@ class Agent:
                 key, payload = self.inbox.get(timeout=left)
             except queue.Empty:
                 continue
+            if self._reset_while_waiting(key, payload):
+                return
+        # The peers' packets sent before this tick, and the link table it runs on
+        sent = clock.radio_seq.get(self.name) if isinstance(clock.radio_seq, dict) else None
+        links = int(clock.links_seq or 0)
+        if (sent or links) and not self.comm.radio.await_sent(
+            sent or {}, links, now=clock.stamp, timeout_s=max(0.0, deadline - time.monotonic())
+        ):
+            self.stats.late_radio += 1
+
+    def _await_decision(self) -> None:
+        """Lockstep with an external policy (issue 7): hold this tick's answer while the
+        behaviour waits for a goal, so the world cannot run ahead of the policy; after the
+        behaviour's decision timeout it asks again and the tick is answered."""
+        waiting = getattr(self.behaviour, "awaiting_decision", None)
+        if waiting is None or not waiting():
+            return
+        deadline = time.monotonic() + self.behaviour.decision_timeout_s
+        while waiting():
+            left = deadline - time.monotonic()
+            if left <= 0:
+                self.behaviour.decision_timed_out()
+                return
+            try:
+                key, payload = self.inbox.get(timeout=left)
+            except queue.Empty:
+                continue
             if self._dispatch(key, payload) is not None:
-                self.drops.add("clock_while_waiting")
+                # The world went on without us (a reset, its lockstep timeout, the end):
+                # stop waiting and let the main loop take this clock first
+                rest = [(key, payload)]
+                while not self.inbox.empty():
+                    rest.append(self.inbox.get_nowait())
+                for item in rest:
+                    self.inbox.put(item)
+                return
+
+    def _publish_policy_obs(self, msg: PolicyObs) -> None:
+        self.pub_obs.put(encode(msg))
 
     def _dispatch(self, key: str, payload: bytes) -> Clock | None:
         topic = key.rsplit("/", 1)[-1]
         if topic == "scan":
             msg = decode(payload, Scan, self.drops)
-            if msg is not None and msg.robot == self.name:
+            if msg is not None and msg.robot == self.name and not self._stale(msg.episode):
                 if self._pending_scan is not None:
                     self.stats.skipped_scans += 1
                 self._pending_scan = msg
@@ -181,29 +297,49 @@ class Agent:
                 self.stats.scans += 1
         elif topic == "odom":
             odom = decode(payload, Odom, self.drops)
-            if odom is not None:
+            if odom is not None and not self._stale(odom.episode):
                 self.odom = odom
                 self._odom_seq = max(self._odom_seq, odom.seq)
                 self.perception.add_odom(odom)
+        elif topic == "imu":  # issue 3: gravity levels SLAM on slopes
+            imu = decode(payload, Imu, self.drops)
+            if imu is not None and not self._stale(imu.episode):
+                self.perception.add_imu(imu)
+                self._imu_seq = max(self._imu_seq, imu.seq)
         elif topic == "teleop":
             self.teleop = decode(payload, CmdVel, self.drops) or self.teleop
+        elif topic == "goal":  # issue 7: an external policy's answer
+            goal = decode(payload, PolicyGoal, self.drops)
+            on_goal = getattr(self.behaviour, "on_goal", None)
+            if goal is not None and on_goal is not None:
+                on_goal(goal)
         elif topic == "clock":
-            return decode(payload, Clock, self.drops)
+            clock = decode(payload, Clock, self.drops)
+            if clock is not None and clock.episode < self.episode:
+                self.drops.add("stale_episode")
+                return None
+            return clock
         return None
 
     def _on_tick(self, clock: Clock) -> None:
         if clock.tick == 0:  # the world's start-up handshake: answer, do nothing else
-            self.pub_cmd.put(encode(CmdVel(self.name, 0.0, 0, 0.0, 0.0)))
+            self.pub_cmd.put(encode(CmdVel(self.name, 0.0, 0, 0.0, 0.0, self.episode,
+                                           dict(self.comm.radio.sent_to))))
             return
         self.now = clock.stamp
         if self._pending_scan is not None:
             self._perceive(self._pending_scan)
             self._pending_scan = None
         self.comm.step(clock.stamp)  # peer radio and map exchange (issue 5)
+        if hasattr(self.behaviour, "episode"):  # issue 7: requests name their episode
+            self.behaviour.episode = getattr(clock, "episode", 0)
         v, w = self.behaviour.step(
             Observation(clock.stamp, self.scan, self.odom, self.teleop, self.perception)
         )
-        self.pub_cmd.put(encode(CmdVel(self.name, clock.stamp, clock.tick, v, w)))
+        if clock.mode == "lockstep":
+            self._await_decision()  # issue 7: the world waits for the policy
+        self.pub_cmd.put(encode(CmdVel(self.name, clock.stamp, clock.tick, v, w, self.episode,
+                                       dict(self.comm.radio.sent_to))))
         self.stats.ticks += 1
         if clock.stamp >= self._next_map:
             self._next_map = clock.stamp + 1.0 / self.cfg.agent.map_rate_hz
@@ -231,6 +367,7 @@ class Agent:
                     yaw,
                     pose,
                     result.status,
+                    self.episode,
                 )
             )
         )
@@ -249,6 +386,7 @@ class Agent:
             list(grid.shape),
             pack_layer(grid.state()),
             pack_layer(grid.traversability()),
+            self.episode,
         )
         self.pub_map.put(encode(msg))
 
@@ -283,6 +421,7 @@ class Agent:
             "scans": self.stats.scans,
             "late_scans": self.stats.late_scans,
             "skipped_scans": self.stats.skipped_scans,
+            "late_radio": self.stats.late_radio,
             "dropped": self.drops.as_dict(),
             "slam": self.perception.times.as_dict(),
             **({"route": self.behaviour.report()} if hasattr(self.behaviour, "report") else {}),
@@ -291,7 +430,7 @@ class Agent:
             if self.perception.last_result is not None
             else "init",
         }
-        self.pub_status.put(encode(Status(self.name, self.now, state, detail)))
+        self.pub_status.put(encode(Status(self.name, self.now, state, detail, self.episode)))
 
     def close(self) -> None:
         self._token.undeclare()

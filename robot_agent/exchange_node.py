@@ -238,11 +238,12 @@ class CommNode:
         pose: Callable[[], np.ndarray | Sequence[float]],
         goals: Callable[[], tuple[Goal, Goal]] | None = None,
         run_dir: Path | None = None,
+        episode: int = 0,
     ) -> None:
         comm = config.comm
         self.name = name
         self.radio = RadioNode(session=session, world=world, name=name, comm=comm,
-                               log_path=radio_log_path(run_dir, name))
+                               log_path=radio_log_path(run_dir, name), episode=episode)
         spec = GridSpec.for_world(config.world.size_m,
                                   resolution_m=config.agent.mapping.resolution_m)
         self.exchange = ExchangeNode(

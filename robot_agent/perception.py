@@ -10,17 +10,19 @@ import bisect
 import math
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
 from robot_agent.mapping import OccupancyGrid
 from robot_agent.slam import LidarOdometry
+from robot_agent.slam.gravity import GravityEstimator
 from robot_agent.slam.odometry import OdometryResult
 from usar_swarm.config import Config
 from usar_swarm.config.mapping import MappingConfig
 from usar_swarm.config.models import RobotModelConfig
 from usar_swarm.geometry import planar_pose_matrix, pose_matrix, scan_to_points
-from usar_swarm.messages import Odom, Scan
+from usar_swarm.messages import Imu, Odom, Scan
 
 
 class OdomBuffer:
@@ -65,10 +67,17 @@ class OdomBuffer:
 
 @dataclass
 class StageTimes:
-    """Wall milliseconds spent per stage, summed, with a count (for the eval and status)."""
+    """Milliseconds spent per stage, summed, with a count (for the eval and status).
+
+    Wall time and the calling thread's CPU time: both stages run on the agent's main thread
+    (KISS-ICP with one thread), so on a shared machine the CPU time is the stage's own cost
+    while the wall time also holds the time other processes had the core.
+    """
 
     icp_ms: float = 0.0
     mapping_ms: float = 0.0
+    icp_cpu_ms: float = 0.0
+    mapping_cpu_ms: float = 0.0
     scans: int = 0
     fallbacks: int = 0
 
@@ -79,6 +88,8 @@ class StageTimes:
             "fallbacks": self.fallbacks,
             "icp_ms_per_scan": round(self.icp_ms / n, 3),
             "mapping_ms_per_scan": round(self.mapping_ms / n, 3),
+            "icp_cpu_ms_per_scan": round(self.icp_cpu_ms / n, 3),
+            "mapping_cpu_ms_per_scan": round(self.mapping_cpu_ms / n, 3),
         }
 
 
@@ -95,6 +106,36 @@ def mapping_config(config: Config, model: RobotModelConfig, mount_z: float) -> M
     )
 
 
+def apply_prior_map(grid: OccupancyGrid, yaml_path: Path | str) -> int:
+    """Load a map_server map into ``grid`` as evidence: free cells at ``l_min``, occupied at
+    ``l_max``; returns the number of known cells taken.
+
+    Known-map navigation (nav2's static map): the robot plans on the map from the start while
+    its scans keep updating it, so what the map lacks (a teammate, a moved obstacle) still
+    appears. The map is resampled onto the grid's lattice (nearest cell).
+    """
+    from robot_agent.mapping.export import load_map_server
+    from robot_agent.mapping.grid import GridGeometry
+    from usar_swarm.metrics.coverage import resample_nearest
+
+    ros = load_map_server(Path(yaml_path))
+    src = GridGeometry(ros.origin[:2], ros.resolution, (ros.height, ros.width))
+    grid.ensure_covers(src.bounds)
+    state = resample_nearest(
+        ros.state(),
+        src_origin=src.origin,
+        src_resolution=src.resolution,
+        dst_shape=grid.shape,
+        dst_origin=grid.origin,
+        dst_resolution=grid.resolution,
+        fill=-1,
+    )
+    cfg = grid.config
+    delta = np.where(state == 1, cfg.l_max, np.where(state == 0, cfg.l_min, 0.0))
+    grid.add_log_odds(delta.astype(np.float32), grid.geometry)
+    return int((state != -1).sum())
+
+
 class Perception:
     """SLAM and mapping for one robot, anchored at its known start pose."""
 
@@ -103,6 +144,7 @@ class Perception:
         self.model = model
         self.start_pose = np.asarray(start_pose, dtype=np.float64)
         self.odom = OdomBuffer()
+        self.gravity = GravityEstimator()  # IMU up direction for levelling SLAM on slopes
         self.slam: LidarOdometry | None = None
         self.grid: OccupancyGrid | None = None
         self.mount = np.eye(4)
@@ -118,6 +160,11 @@ class Perception:
 
     def add_odom(self, msg: Odom) -> None:
         self.odom.add(msg)
+        self.gravity.add_wheel(msg.stamp, msg.v, msg.w)
+
+    def add_imu(self, msg: Imu) -> None:
+        """Accelerometer samples level the SLAM pose with gravity (none: no levelling)."""
+        self.gravity.add_imu(msg.stamp, msg.accel, msg.gyro)
 
     def add_scan(self, scan: Scan) -> OdometryResult | None:
         """Register the scan (KISS-ICP seeded by wheel odometry), then map it."""
@@ -133,6 +180,8 @@ class Perception:
                 self.config.agent.slam, start_pose=self.start_pose, mount=self.mount
             )
             self.grid = OccupancyGrid(mapping_config(self.config, self.model, scan.mount[2]))
+            if self.grid.config.prior_map is not None:  # known-map mode (issue 4)
+                apply_prior_map(self.grid, self.grid.config.prior_map)
             self.last_ref_time = 0.0  # the start pose is the pose at sim time 0
 
         # Wheel motion since the previous scan's reference time
@@ -144,9 +193,10 @@ class Perception:
         dt = ref_time - self.last_ref_time if self.last_ref_time else None
 
         # Lidar odometry
-        t0 = time.perf_counter()
-        result = self.slam.update(pts, times, wheel_delta, dt=dt or None)
-        t1 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
+        gravity = self.gravity.up_between(self.last_ref_time, ref_time)
+        result = self.slam.update(pts, times, wheel_delta, dt=dt or None, gravity=gravity)
+        t1, c1 = time.perf_counter(), time.thread_time()
 
         # Mapping at the new pose (deskewed points, sensor origin)
         pose = result.pose_base_map
@@ -156,10 +206,12 @@ class Perception:
             assert self.grid is not None
             self.grid.integrate(pts_map, origin)
             self.map_version += 1
-        t2 = time.perf_counter()
+        t2, c2 = time.perf_counter(), time.thread_time()
 
         self.times.icp_ms += (t1 - t0) * 1e3
         self.times.mapping_ms += (t2 - t1) * 1e3
+        self.times.icp_cpu_ms += (c1 - c0) * 1e3
+        self.times.mapping_cpu_ms += (c2 - c1) * 1e3
         self.times.scans += 1
         self.times.fallbacks += result.status == "wheel_fallback"
         self.last_ref_time = ref_time

@@ -22,6 +22,7 @@ import bisect
 import heapq
 import json
 import queue
+import time
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -133,8 +134,10 @@ class RadioNode:
         name: str,
         comm: CommConfig,
         log_path: Path | None = None,
+        episode: int = 0,
     ) -> None:
         self.session = session
+        self.episode = episode  # packets of another episode (a world reset) are stale
         self.world = world
         self.name = name
         self.radio = Radio(capacity_bytes_per_s=comm.capacity_bytes_per_s,
@@ -145,7 +148,10 @@ class RadioNode:
         self.late_packets = 0  # arrived after a poll that should have delivered them
         self._last_poll = -1.0
         self._inbox: queue.SimpleQueue[tuple[str, str, bytes]] = queue.SimpleQueue()
-        self._pending: list[tuple[float, int, RadioPacket]] = []
+        self._pending: list[tuple[float, str, int, int, RadioPacket]] = []
+        # Lockstep bookkeeping: packets published per receiver, packets taken in per sender
+        self.sent_to: Counter[str] = Counter()
+        self.arrived_from: Counter[str] = Counter()
         self._pubs: dict[tuple[str, str], zenoh.Publisher] = {}
         self._seq = 0
         self._arrivals = 0
@@ -191,7 +197,8 @@ class RadioNode:
             pub = reliable(self.session, keys.radio(self.world, self.name, f"{kind}/{dst}"))
             self._pubs[(kind, dst)] = pub
         pub.put(encode(RadioPacket(self.name, dst, kind, self._seq, now, delivery.deliver_time,
-                                   self.history.latest_seq, size, body)))
+                                   self.history.latest_seq, size, body, self.episode)))
+        self.sent_to[dst] += 1
         self._write(ev="send", t=now, src=self.name, dst=dst, kind=kind, bytes=size,
                     seq=self._seq, deliver_at=delivery.deliver_time)
         return True
@@ -203,18 +210,15 @@ class RadioNode:
         # Tables and packets in arrival order (a tick's table arrives before its clock)
         while True:
             try:
-                what, key, payload = self._inbox.get_nowait()
+                item = self._inbox.get_nowait()
             except queue.Empty:
                 break
-            if what == "links":
-                self._on_table(payload)
-            else:
-                self._on_packet(key, payload, now)
+            self._take(item, now)
         # Deliver what is due, each checked against the tables at both ends of its flight
         self._last_poll = now
         out: list[Received] = []
         while self._pending and self._pending[0][0] <= now + TABLE_EPS_S:
-            _, _, pkt = heapq.heappop(self._pending)
+            *_, pkt = heapq.heappop(self._pending)
             cause = self._check(pkt)
             if cause != "ok":
                 self.rx.dropped_packets[cause] += 1
@@ -229,6 +233,42 @@ class RadioNode:
                         bytes=pkt.size, sent=pkt.sent, deliver_at=pkt.deliver_at, seq=pkt.seq)
             out.append(Received(pkt.src, pkt.kind, pkt.body, pkt.sent, now, pkt.size))
         return out
+
+    def _take(self, item: tuple[str, str, bytes], now: float) -> None:
+        what, key, payload = item
+        if what == "links":
+            self._on_table(payload)
+            return
+        parts = key.split("/")
+        if len(parts) == 6:
+            self.arrived_from[parts[3]] += 1
+        self._on_packet(key, payload, now)
+
+    def await_sent(
+        self, sent: dict[str, int], links_seq: int, *, now: float, timeout_s: float
+    ) -> bool:
+        """Lockstep: take in, before the tick at ``now`` is served, every packet the peers say
+        (through the world's clock) they had sent to this robot, and the link table the world
+        had published; False if they did not all arrive within ``timeout_s``.
+
+        Peer packets and the clock travel different routes, so without this a packet sent a
+        tick ago could reach the robot a tick early or late and make runs differ."""
+        deadline = time.monotonic() + timeout_s
+
+        def missing() -> bool:
+            return self.history.latest_seq < links_seq or any(
+                self.arrived_from[src] < n for src, n in sent.items() if src != self.name
+            )
+
+        while missing():
+            left = deadline - time.monotonic()
+            if left <= 0:
+                return False
+            try:
+                self._take(self._inbox.get(timeout=left), now)
+            except queue.Empty:
+                continue
+        return True
 
     def _on_table(self, payload: bytes) -> None:
         msg = decode(payload, LinkTableMsg, self.drops)
@@ -246,6 +286,9 @@ class RadioNode:
         pkt = decode(payload, RadioPacket, self.drops)
         if pkt is None:
             return
+        if pkt.episode != self.episode:  # sent before a world reset: never merged
+            self.drops.add("stale_episode")
+            return
         # The key names the sender and the receiver: the payload must agree
         parts = key.split("/")
         if len(parts) != 6 or parts[3] != pkt.src or parts[5] != self.name or pkt.dst != self.name:
@@ -255,8 +298,11 @@ class RadioNode:
         self.rx.received_bytes += pkt.size
         if pkt.deliver_at <= self._last_poll + TABLE_EPS_S:
             self.late_packets += 1
-        self._arrivals += 1  # tie-breaker: senders number their packets independently
-        heapq.heappush(self._pending, (float(pkt.deliver_at), self._arrivals, pkt))
+        self._arrivals += 1
+        # Ties broken by sender and its numbering, not arrival order: deliveries reproducible
+        heapq.heappush(
+            self._pending, (float(pkt.deliver_at), pkt.src, int(pkt.seq), self._arrivals, pkt)
+        )
 
     def _check(self, pkt: RadioPacket) -> str:
         """``ok``, or the cause the receiver's own tables give for refusing the packet."""

@@ -175,6 +175,12 @@ class BenchWorld:
                 name, self.client, robots=self.robots, **self._caster_options(name)
             )
             self.sync_ms[name] = (time.perf_counter() - t0) * 1e3
+        # What a world reset pays: the static scene re-read, the robots' meshes kept
+        self.resync_ms: dict[str, float] = {}
+        for name, caster in self.casters.items():
+            t0 = time.perf_counter()
+            caster.sync_static(**self._caster_options(name))
+            self.resync_ms[name] = (time.perf_counter() - t0) * 1e3
 
     def _caster_options(self, backend: str) -> dict[str, Any]:
         """As the world server: Embree cannot read heightfields back from PyBullet."""
@@ -217,24 +223,36 @@ class LidarFigures:
     rays_per_step_batch: int
     sync_ms: float
     update_dynamic_ms: float
+    resync_ms: float = math.nan
 
 
 def _rays_per_s(
-    caster: RayCaster, batches: list[Batch], repeats: int
+    casts: list[Callable[[], np.ndarray]], rays: int, repeats: int
 ) -> tuple[float, float, list[np.ndarray]]:
-    """Best of ``repeats`` passes over ``batches`` (origin, dirs, body): per CPU s, per wall s."""
+    """Best of ``repeats`` passes over ``casts`` (``rays`` in all): per CPU s, per wall s."""
     best_cpu = best_wall = 0.0
     out: list[np.ndarray] = []
-    rays = sum(len(d) for _, d, _ in batches)
     for _ in range(repeats):
-        out = []
         w0, c0 = time.perf_counter(), time.process_time()
-        for origin, dirs, body in batches:
-            out.append(caster.cast(origin, dirs, 100.0, exclude_robot=body))
+        out = [cast() for cast in casts]
         cpu, wall = time.process_time() - c0, time.perf_counter() - w0
         best_cpu = max(best_cpu, rays / max(cpu, 1e-9))
         best_wall = max(best_wall, rays / max(wall, 1e-9))
     return best_cpu, best_wall, out
+
+
+def _one_cast(caster: RayCaster, batch: Batch) -> Callable[[], np.ndarray]:
+    origin, dirs, body = batch
+    return lambda: caster.cast(origin, dirs, 100.0, exclude_robot=body)
+
+
+def _fan_cast(caster: RayCaster, batches: Sequence[Batch]) -> Callable[[], np.ndarray]:
+    """Every robot's batch of one step in one ``cast_fans`` call, as the world casts them."""
+    origins = np.array([o[0] for o, _, _ in batches])
+    dirs = np.concatenate([d for _, d, _ in batches])
+    counts = [len(d) for _, d, _ in batches]
+    bodies = [b for _, _, b in batches]
+    return lambda: caster.cast_fans(origins, dirs, counts, 100.0, exclude_robots=bodies)
 
 
 def lidar_throughput(
@@ -243,30 +261,34 @@ def lidar_throughput(
     """Per backend figures, and the share of full-sweep rays all backends agree on (1 cm).
 
     Every robot's sensor casts the ``lidar`` pattern (or the first ``robots``: the reference
-    backend is slow), split per physics step as the world server splits a sweep."""
+    backend is slow), split per physics step as the world server splits a sweep; a step's
+    batches of all robots go in one ``cast_fans`` call, as the world server casts them."""
     from world_server.sensors.lidar import LidarSweep
 
     sweep = LidarSweep(lidar)
     cols = sweep.pattern.cols
     per_step = max(1, round(cols * world.cfg.run.physics_dt_s * lidar.rate_hz))
-    step_batches: list[Batch] = []
+    step_batches: list[list[Batch]] = [[] for _ in range(0, cols, per_step)]
     sweep_batches: list[Batch] = []
     casting = list(zip(world.robots, world.sensor_poses(), strict=True))[:robots]
     for robot, (pos, rot) in casting:
-        for s in range(0, cols, per_step):
+        for k, s in enumerate(range(0, cols, per_step)):
             batch = np.arange(s, min(s + per_step, cols))
             d = np.ascontiguousarray(sweep.directions(batch) @ rot.T)
-            step_batches.append((np.broadcast_to(pos, d.shape).copy(), d, robot.body_id))
+            step_batches[k].append((np.broadcast_to(pos, d.shape).copy(), d, robot.body_id))
         d = np.ascontiguousarray(sweep.directions(np.arange(cols)) @ rot.T)
         sweep_batches.append((np.broadcast_to(pos, d.shape).copy(), d, robot.body_id))
+    rays = sum(len(d) for _, d, _ in sweep_batches)
 
     figures, distances = [], []
     for name, caster in world.casters.items():
         origin, dirs, body = sweep_batches[0]
         caster.cast(origin, dirs, 100.0, exclude_robot=body)  # warm-up (JIT) on real rays
         reps = repeats if name != "bullet" else 1  # the reference is slow and steady
-        step_cpu, step_wall, _ = _rays_per_s(caster, step_batches, reps)
-        sweep_cpu, sweep_wall, dist = _rays_per_s(caster, sweep_batches, reps)
+        fans = [_fan_cast(caster, step) for step in step_batches]
+        step_cpu, step_wall, _ = _rays_per_s(fans, rays, reps)
+        singles = [_one_cast(caster, b) for b in sweep_batches]
+        sweep_cpu, sweep_wall, dist = _rays_per_s(singles, rays, reps)
         distances.append(np.concatenate(dist))
         upd = repeat(caster.update_dynamic, 40)
         figures.append(
@@ -276,9 +298,10 @@ def lidar_throughput(
                 sweep_cpu,
                 step_wall,
                 sweep_wall,
-                per_step * sweep.pattern.rings,
+                per_step * sweep.pattern.rings * len(casting),
                 world.sync_ms[name],
                 statistics.median(upd.cpu_ms),
+                world.resync_ms[name],
             )
         )
     # Agreement: every backend against the first (inf = no hit within range; both inf agree)
@@ -310,6 +333,28 @@ class SimTrace:
     last_scan: Scan | None = None
 
 
+class _TimedFans:
+    """The caster's ``cast_fans`` with its wall and CPU time and rays counted."""
+
+    def __init__(self, caster: RayCaster) -> None:
+        self.caster = caster
+        self.reset()
+
+    def reset(self) -> None:
+        self.wall_s = self.cpu_s = 0.0
+        self.rays = 0
+
+    def cast_fans(self, origins, directions, counts, max_range, *, exclude_robots):
+        w0, c0 = time.perf_counter(), time.thread_time()
+        out = self.caster.cast_fans(
+            origins, directions, counts, max_range, exclude_robots=exclude_robots
+        )
+        self.cpu_s += time.thread_time() - c0
+        self.wall_s += time.perf_counter() - w0
+        self.rays += len(directions)
+        return out
+
+
 def simulate(world: BenchWorld, *, sim_s: float, backend: str, record: int = 0) -> SimTrace:
     """Step the world as the server does (wander commands each control tick); per physics
     step: drive, ``stepSimulation``, caster refresh, lidar columns, odometry, IMU, contacts.
@@ -319,6 +364,7 @@ def simulate(world: BenchWorld, *, sim_s: float, backend: str, record: int = 0) 
     from usar_swarm.messages import Imu
     from world_server.robot import ImuModel, WheelOdometry
     from world_server.sensors.lidar import LidarSweep
+    from world_server.sensors.lidar_batch import fire_lidars
 
     cfg, model, p = world.cfg, world.model, world.p
     caster = world.casters[backend]
@@ -342,6 +388,7 @@ def simulate(world: BenchWorld, *, sim_s: float, backend: str, record: int = 0) 
     last_odom: list[Odom | None] = [None] * n
     mounts = [list(r.mount(model.lidar_link)) for r in world.robots]
     trace = SimTrace()
+    timed = _TimedFans(caster)
     t = 0.0
     for k in range(round(sim_s / dt)):
         # Control tick: each robot's behaviour answers from its newest scan
@@ -358,32 +405,27 @@ def simulate(world: BenchWorld, *, sim_s: float, backend: str, record: int = 0) 
         t0, t = t, t + dt
         with trace.sync.time():
             caster.update_dynamic()
-        # Lidar columns due in this step, from the sensor pose of this step
+        # Lidar columns due in this step, from the sensor pose of this step: one cast for all
         w0, c0 = time.perf_counter(), time.thread_time()
-        cast_wall = cast_cpu = 0.0
-        for i, (robot, lidar) in enumerate(zip(world.robots, lidars, strict=True)):
-            cols = lidar.due_columns(t0, dt)
-            if not cols.size:
-                continue
-            pos, rot = robot.link_pose(model.lidar_link)
-            dirs = lidar.directions(cols) @ rot.T
-            cw, cc = time.perf_counter(), time.thread_time()
-            dist = caster.cast(
-                np.broadcast_to(pos, dirs.shape), dirs, lidar.cfg.max_range_m,
-                exclude_robot=robot.body_id,
-            )
-            cast_wall += time.perf_counter() - cw
-            cast_cpu += time.thread_time() - cc
-            trace.rays += len(dirs)
-            done = lidar.record(cols, dist)
-            if done is not None:
+        done = fire_lidars(
+            lidars,
+            [robot.link_pose(model.lidar_link) for robot in world.robots],
+            timed,
+            t_start=t0,
+            dt=dt,
+            exclude_robots=[robot.body_id for robot in world.robots],
+        )
+        for i, scan in enumerate(done):
+            if scan is not None:
                 trace.sweeps += 1
-                scans[i] = done.to_message(robot=world.names[i], mount=mounts[i])
+                scans[i] = scan.to_message(robot=world.names[i], mount=mounts[i])
                 if i == record:
                     trace.events.append(("scan", scans[i]))
                     trace.last_scan = scans[i]
         trace.lidar.add((time.perf_counter() - w0) * 1e3, (time.thread_time() - c0) * 1e3)
-        trace.cast.add(cast_wall * 1e3, cast_cpu * 1e3)
+        trace.cast.add(timed.wall_s * 1e3, timed.cpu_s * 1e3)
+        trace.rays += timed.rays
+        timed.reset()
         # Odometry, IMU and contacts, encoded as the server encodes them (no publishing)
         with trace.other.time():
             for i, robot in enumerate(world.robots):
@@ -819,12 +861,13 @@ def render(report: BenchReport, out: Console) -> None:
     out.print(f"machine: {os.cpu_count()} cores, load average {load} when the bench started")
     t = Table(title="Lidar casters (M rays/s; per core = per CPU second of the casting thread)")
     for col in ("backend", "per-step batch", "per core, step", "per core, sweep",
-                "wall, step", "wall, sweep", "sync ms", "update_dynamic ms"):
+                "wall, step", "wall, sweep", "sync ms", "static resync ms", "update_dynamic ms"):
         t.add_column(col, justify="right" if col != "backend" else "left")
     for f in report.lidar:
         t.add_row(f.backend, f"{f.rays_per_step_batch} rays", _f(f.step_per_core / 1e6),
                   _f(f.sweep_per_core / 1e6), _f(f.step_per_wall / 1e6),
-                  _f(f.sweep_per_wall / 1e6), _f(f.sync_ms, ".0f"), _f(f.update_dynamic_ms, ".3f"))
+                  _f(f.sweep_per_wall / 1e6), _f(f.sync_ms, ".0f"), _f(f.resync_ms, ".0f"),
+                  _f(f.update_dynamic_ms, ".3f"))
     out.print(t)
     out.print(f"backends agree within {AGREE_TOLERANCE_M * 100:.0f} cm on "
               f"{report.agreement:.5f} of {report.agreement_rays} rays "

@@ -12,6 +12,7 @@ Examples::
 from __future__ import annotations
 
 import json
+import signal
 import time
 from pathlib import Path
 from typing import Annotated, Any
@@ -72,8 +73,14 @@ def run(
     time_limit: Annotated[
         float | None, typer.Option("--time-limit", help="sim seconds at most (= --duration)")
     ] = None,
+    worlds: Annotated[
+        int, typer.Option("--worlds", min=1, help="K isolated worlds w0..w{K-1}, seeds seed+k")
+    ] = 1,
 ) -> None:
-    """Launch a world server plus one robot-agent process per robot and run to the end."""
+    """Launch a world server plus one robot-agent process per robot and run to the end.
+
+    With `--worlds K` K worlds run side by side on one Zenoh network (one router, keys under
+    usar/w<k>/), each in its own sub-folder of the run folder."""
     from usar_swarm.launcher import StatsWatcher, launch, progress_bar, teardown
 
     overrides = _parse_sets(sets)
@@ -92,6 +99,9 @@ def run(
     if waypoints is not None:
         overrides["agent.behaviour"] = "waypoints"
     cfg = load_or_exit(config, overrides)
+    if worlds > 1:
+        _run_worlds(cfg, worlds)
+        return
 
     handle = launch(cfg)
     console.print(f"run folder [bold]{handle.run_dir}[/bold], router {handle.endpoint}")
@@ -150,6 +160,68 @@ def run(
         raise typer.Exit(1)
 
 
+def _run_worlds(cfg: Config, worlds: int) -> None:
+    """``run --worlds K`` (issue 7): launch, show every world's progress, tear all down."""
+    from usar_swarm.launcher import StatsWatcher, launch_worlds, progress_bar, teardown_worlds
+
+    handle = launch_worlds(cfg, worlds=worlds)
+    console.print(f"run folder [bold]{handle.run_dir}[/bold], router {handle.endpoint}, "
+                  f"worlds {', '.join(r.world for r in handle.runs)}")
+    watchers = [StatsWatcher(handle.endpoint, r.world, session=handle.router)
+                for r in handle.runs]
+    interrupted = False
+    try:
+        with progress_bar(console) as progress:
+            tasks = [progress.add_task(f"{r.world} starting", total=cfg.run.duration_s, info="")
+                     for r in handle.runs]
+            while any(r.server.proc.poll() is None for r in handle.runs):
+                for run, watcher, task in zip(handle.runs, watchers, tasks, strict=True):
+                    stats = watcher.latest
+                    if stats is None:
+                        continue
+                    dead = [c.name for c in run.children[1:] if c.proc.poll() not in (None, 0)]
+                    info = (f"ep {stats.episode}  sim {stats.stamp:6.1f}s  rtf {stats.rtf:5.2f}  "
+                            f"alive {len(stats.alive)}/{len(stats.expected)}")
+                    if dead:
+                        info += f"  [red]exited: {', '.join(dead)}[/red]"
+                    state = "done" if run.server.proc.poll() is not None else stats.state
+                    progress.update(task, completed=stats.stamp, description=f"{run.world} {state}",
+                                    info=info)
+                time.sleep(0.25)
+    except KeyboardInterrupt:
+        interrupted = True
+        console.print("stopping (Ctrl-C)...")
+        for watcher in watchers:
+            watcher.request_stop("ctrl-c")
+    finally:
+        if interrupted:
+            deadline = time.monotonic() + 15
+            while (any(r.server.proc.poll() is None for r in handle.runs)
+                   and time.monotonic() < deadline):
+                time.sleep(0.1)
+        for watcher in watchers:
+            watcher.close()
+        codes = teardown_worlds(handle)
+    missing = []
+    for run in handle.runs:
+        path = run.run_dir / "summary.json"
+        if not path.is_file():
+            missing.append(run.world)
+            continue
+        summary = json.loads(path.read_text())
+        cov = f", coverage {summary['coverage']:.1%}" if "coverage" in summary else ""
+        console.print(f"{run.world}: sim {summary['sim_time_s']:.1f} s in "
+                      f"{summary['wall_time_s']:.1f} s wall (rtf {summary['rtf']}){cov}, "
+                      f"episodes {len(summary.get('episodes', [1]))}; stop: "
+                      f"{summary['stop_reason']}")
+    print(handle.run_dir)
+    failed = {n: c for n, c in codes.items() if c not in (0, None)}
+    if missing or failed:
+        console.print(f"[red]failed[/red]: no summary from {missing or 'none'}, exit codes "
+                      f"{failed or 'ok'}; see {handle.run_dir}/<world>/logs")
+        raise typer.Exit(1)
+
+
 @world_app.command("save")
 def world_save(
     config: Annotated[Path, typer.Argument(help="run config YAML")],
@@ -194,6 +266,38 @@ def eval_slam(
     for key, value in res.items():
         print(f"{key:>22}: {value}")
     print(f"ate_pct={res['ate_pct']} map_accuracy={res['map_accuracy']}")
+
+
+@eval_app.command("nav")
+def eval_nav(
+    config: Annotated[Path, typer.Argument(help="eval config")] = Path("configs/eval_nav.yaml"),
+    pairs: Annotated[int, typer.Option("--pairs", min=1, help="start/goal pairs per cell")] = 50,
+    seed: Annotated[int | None, typer.Option("--seed")] = None,
+    mode: Annotated[str, typer.Option("--mode", help="known | unknown | both")] = "both",
+    robots: Annotated[str, typer.Option("--robots", help="1 | 4 | both")] = "both",
+) -> None:
+    """Seeded start/goal pairs in a cluttered 30x30 m world, with the map known and unknown,
+    1 robot and 4 robots whose paths cross; prints success, collisions, path length over the
+    straight line and planner/DWA ms. Example: `usar-swarm eval nav --pairs 5 --mode known
+    --robots 1`. Last line: success=<x> collisions=<n> robot_collisions=<m>."""
+    from rich.console import Console as RichConsole
+
+    from usar_swarm.evals.nav import MODES, TEAMS, NavEvalOptions, run_nav_eval
+
+    choices = {"known": ("known",), "unknown": ("unknown",), "both": MODES}
+    teams = {"1": (1,), "4": (4,), "both": TEAMS}
+    if mode not in choices:
+        raise typer.BadParameter(f"{mode!r} is not known, unknown or both", param_hint="--mode")
+    if robots not in teams:
+        raise typer.BadParameter(f"{robots!r} is not 1, 4 or both", param_hint="--robots")
+    cfg = load_or_exit(config, {"run.seed": seed} if seed is not None else {})
+    opts = NavEvalOptions(pairs=pairs, modes=choices[mode], teams=teams[robots])
+    report = run_nav_eval(cfg, console=console, options=opts)
+    RichConsole(width=160).print(report.table())
+    print(f"figures: {report.run_dir / 'nav_eval.json'}")
+    for m in opts.modes:
+        print(f"success[{m}]={report.success(m):.3f}")
+    print(report.last_line(), flush=True)
 
 
 # --------------------------------------------------------------------------- inject (issue 5)
@@ -309,6 +413,57 @@ def inject(
     print(json.dumps(reply.args))
 
 
+# --------------------------------------------------------------------------- reset (issue 7)
+
+
+@app.command()
+def reset(
+    world: Annotated[str, typer.Option("--world", help="world name")] = "w0",
+    connect: Annotated[str, typer.Option("--connect", help="Zenoh endpoint of the world")] = (
+        "tcp/127.0.0.1:7447"),
+    seed: Annotated[int | None, typer.Option("--seed", min=0, help="world seed of the new "
+                                             "episode (default: the next one)")] = None,
+    timeout: Annotated[float, typer.Option("--timeout", help="wall seconds to wait")] = 120.0,
+) -> None:
+    """Start the next episode of a running world without restarting its processes: a new
+    world, robots back at the start layout, maps cleared, clock at 0. Prints the reply.
+
+    Examples: `usar-swarm reset --world w0`, `usar-swarm reset --world w1 --seed 42
+    --connect tcp/127.0.0.1:7447`. Last line: the reply's args as JSON (episode, world_seed,
+    wall_s).
+    """
+    from usar_swarm import keys
+    from usar_swarm.codec import decode, encode
+    from usar_swarm.messages import Control
+    from usar_swarm.transport import ZenohOptions, open_session
+
+    session = open_session(ZenohOptions(mode="peer", connect=[connect]))
+    reply: Control | None = None
+    request = encode(Control("reset", {"seed": seed}))
+    try:
+        # Ask until the world's queryable answers (routes take a moment on a fresh session);
+        # one answer may take a while: it comes once the new episode is ready
+        deadline = time.monotonic() + timeout
+        while reply is None and time.monotonic() < deadline:
+            for r in session.get(keys.ctl(world, "reset"), payload=request,
+                                 timeout=max(0.1, deadline - time.monotonic())):
+                if r.ok is not None:
+                    reply = decode(r.ok.payload.to_bytes(), Control)
+            if reply is None:
+                time.sleep(0.2)
+    finally:
+        session.close()
+    if reply is None:
+        console.print(f"[red]world {world!r} did not answer at {connect}[/red]")
+        raise typer.Exit(3)
+    if reply.command != "reset_done":
+        console.print(f"[red]rejected[/red]: {reply.args.get('error')}", highlight=False)
+        raise typer.Exit(1)
+    console.print(f"episode {reply.args.get('episode')} of {world}: world seed "
+                  f"{reply.args.get('world_seed')}, ready in {reply.args.get('wall_s', 0):.2f} s")
+    print(json.dumps(reply.args))
+
+
 # --------------------------------------------------------------------------- bench (issue 8)
 
 
@@ -412,7 +567,18 @@ def experiment(
         raise typer.Exit(1)
 
 
+def _terminate_like_interrupt(signum: int, frame: object) -> None:
+    """SIGTERM (``kill``, a job scheduler, CI) stops a command the way Ctrl-C does, so its
+    processes are torn down rather than orphaned in their own process groups."""
+    handler = signal.getsignal(signal.SIGINT)
+    if callable(handler) and handler is not signal.default_int_handler:
+        handler(signal.SIGINT, frame)
+        return
+    raise KeyboardInterrupt
+
+
 def main() -> None:
+    signal.signal(signal.SIGTERM, _terminate_like_interrupt)
     app()
 
 

@@ -60,3 +60,13 @@ def comm_links(w: str) -> str:
 
 def radio(w: str, src: str, what: str) -> str:
     return f"{PREFIX}/{w}/radio/{src}/{what}"
+
+
+def policy_obs(w: str, name: str) -> str:
+    """Decision requests of robot ``name`` (behaviour ``policy``): ``policy_obs`` messages."""
+    return robot(w, name, "obs")
+
+
+def policy_goal(w: str, name: str) -> str:
+    """Where a policy answers robot ``name``'s decision requests: ``policy_goal`` messages."""
+    return robot(w, name, "goal")

@@ -2,6 +2,11 @@
 
 Every child runs in its own process group so that teardown reaches its children too, and every
 wait has a timeout: a run never leaves orphans behind and never hangs.
+
+``launch_worlds`` runs K isolated worlds side by side on one Zenoh network (training): the
+launcher holds the network's one router, world k is named ``w<k>`` (keys under ``usar/w<k>/``)
+with the seed + k and its own run sub-folder, and its world server and agents are peers that
+join that router.
 """
 
 from __future__ import annotations
@@ -48,6 +53,20 @@ class RunHandle:
         return self.children[0]
 
 
+@dataclass
+class WorldsHandle:
+    """K worlds launched side by side, and the router they share (held by this process)."""
+
+    run_dir: Path
+    endpoint: str
+    router: zenoh.Session
+    runs: list[RunHandle] = field(default_factory=list)
+
+    @property
+    def children(self) -> list[Child]:
+        return [c for run in self.runs for c in run.children]
+
+
 def new_run_dir(config: Config) -> Path:
     stamp = dt.datetime.now().strftime("%Y%m%d-%H%M%S")
     base = config.run.out_dir.resolve() / f"{config.run.name}-{stamp}"
@@ -70,32 +89,40 @@ def _spawn(name: str, argv: list[str], log: Path) -> Child:
 
 
 def launch(
-    config: Config, *, run_dir: Path | None = None, agents: bool = True, quiet_agents: bool = False
+    config: Config,
+    *,
+    run_dir: Path | None = None,
+    agents: bool = True,
+    quiet_agents: bool = False,
+    router: str | None = None,
 ) -> RunHandle:
-    """Write the run folder, start the world server, then the agents."""
+    """Write the run folder, start the world server, then the agents.
+
+    Without ``router`` the world server is the run's Zenoh router; with it (an endpoint) the
+    world server is a peer that joins that router, and so are the agents.
+    """
     listen = resolve_endpoints(config.zenoh.listen)
     config.zenoh.listen = listen
+    if router is not None:
+        config.zenoh.connect = [router]
     run_dir = run_dir or new_run_dir(config)
     (run_dir / "logs").mkdir(parents=True, exist_ok=True)
     (run_dir / "config.yaml").write_text(dump_config(config))
-    endpoint = listen[0]
+    endpoint = router or listen[0]
     handle = RunHandle(run_dir=run_dir, world=config.run.world_name, endpoint=endpoint)
     py = sys.executable
-    handle.children.append(
-        _spawn(
-            "world",
-            [
-                py,
-                "-m",
-                "world_server",
-                "--config",
-                str(run_dir / "config.yaml"),
-                "--run-dir",
-                str(run_dir),
-            ],
-            run_dir / "logs" / "world.log",
-        )
-    )
+    server_argv = [
+        py,
+        "-m",
+        "world_server",
+        "--config",
+        str(run_dir / "config.yaml"),
+        "--run-dir",
+        str(run_dir),
+    ]
+    if router is not None:
+        server_argv += ["--zenoh-mode", "peer"]
+    handle.children.append(_spawn("world", server_argv, run_dir / "logs" / "world.log"))
     if agents:
         for name in config.robots.robot_names():
             argv = [
@@ -113,6 +140,44 @@ def launch(
             ]
             handle.children.append(_spawn(name, argv, run_dir / "logs" / f"{name}.log"))
     return handle
+
+
+def world_config(config: Config, k: int) -> Config:
+    """World k of a parallel run: named ``w<k>``, run (and world) seed + k, its own endpoint."""
+    cfg = config.model_copy(deep=True)
+    cfg.run.world_name = f"w{k}"
+    cfg.run.seed = config.run.seed + k
+    if config.world.seed is not None:
+        cfg.world.seed = config.world.seed + k
+    cfg.zenoh.listen = ["tcp/127.0.0.1:0"]
+    return cfg
+
+
+def launch_worlds(config: Config, *, worlds: int, run_dir: Path | None = None) -> WorldsHandle:
+    """K isolated worlds on one Zenoh network: the router here, on ``config.zenoh.listen``."""
+    if worlds < 1:
+        raise ValueError(f"worlds must be at least 1, got {worlds}")
+    endpoint = resolve_endpoints(config.zenoh.listen)[0]
+    run_dir = run_dir or new_run_dir(config)
+    router = open_session(ZenohOptions(mode="router", listen=[endpoint]))
+    handle = WorldsHandle(run_dir=run_dir, endpoint=endpoint, router=router)
+    try:
+        for k in range(worlds):
+            cfg = world_config(config, k)
+            handle.runs.append(launch(cfg, run_dir=run_dir / cfg.run.world_name, router=endpoint))
+    except BaseException:
+        teardown_worlds(handle)
+        raise
+    return handle
+
+
+def teardown_worlds(handle: WorldsHandle, *, grace_s: float = 10.0) -> dict[str, int | None]:
+    """Stop every world's processes (all at once, each with the deadlines of ``teardown``),
+    then the router; codes are keyed ``<world>/<process>``."""
+    teardown(RunHandle(handle.run_dir, "", handle.endpoint, handle.children), grace_s=grace_s)
+    with contextlib.suppress(Exception):
+        handle.router.close()
+    return {f"{run.world}/{c.name}": c.proc.returncode for run in handle.runs for c in run.children}
 
 
 def _signal_group(proc: subprocess.Popen, sig: int) -> None:
@@ -152,8 +217,10 @@ def progress_bar(console) -> Progress:
 class StatsWatcher:
     """Follows the world's 1 Hz stats over Zenoh (for progress bars and tests)."""
 
-    def __init__(self, endpoint: str, world: str) -> None:
-        self.session = open_session(ZenohOptions(mode="peer", connect=[endpoint]))
+    def __init__(self, endpoint: str, world: str, *, session: zenoh.Session | None = None) -> None:
+        """``session``: watch on an open session (kept open on close) instead of a new one."""
+        self._own = session is None
+        self.session = session or open_session(ZenohOptions(mode="peer", connect=[endpoint]))
         self.world = world
         self.latest: WorldStats | None = None
         self._lock = threading.Lock()
@@ -171,4 +238,5 @@ class StatsWatcher:
     def close(self) -> None:
         with contextlib.suppress(Exception):
             self._sub.undeclare()
-            self.session.close()
+            if self._own:
+                self.session.close()

@@ -20,6 +20,10 @@ class Clock:
     running: bool
     scan_seq: dict
     odom_seq: dict
+    episode: int = 0  # 0, 1, ...: which reset of the world this belongs to
+    imu_seq: dict | None = None  # robot -> last IMU seq sent before this clock (None: no IMU)
+    radio_seq: dict | None = None  # receiver -> {sender: packets sent to it}, from the cmd_vel
+    links_seq: int | None = None  # seq of the last link table published before this clock
 
 
 @message("scan")
@@ -40,6 +44,7 @@ class Scan:
     col_time: np.ndarray
     mount: list
     max_range: float
+    episode: int = 0
 
 
 @message("odom")
@@ -54,6 +59,7 @@ class Odom:
     yaw: float
     v: float
     w: float
+    episode: int = 0
 
 
 @message("imu")
@@ -63,6 +69,7 @@ class Imu:
     seq: int
     gyro: np.ndarray
     accel: np.ndarray
+    episode: int = 0
 
 
 @message("image")
@@ -77,6 +84,7 @@ class Image:
     depth: np.ndarray | None
     hfov_deg: float
     baseline_m: float
+    episode: int = 0
 
 
 @message("cmd_vel")
@@ -88,6 +96,8 @@ class CmdVel:
     tick: int
     v: float
     w: float
+    episode: int = 0
+    radio_sent: dict | None = None  # receiver -> packets this robot's radio published to it
 
 
 @message("status")
@@ -96,6 +106,7 @@ class Status:
     stamp: float
     state: str
     detail: dict
+    episode: int = 0
 
 
 @message("truth_poses")
@@ -105,6 +116,7 @@ class TruthPoses:
     stamp: float
     names: list
     poses: np.ndarray
+    episode: int = 0
 
 
 @message("ctl")
@@ -126,6 +138,9 @@ class WorldStats:
     alive: list
     expected: list
     duration_s: float
+    episode: int = 0
+    coverage: float | None = None
+    """The team's latest coverage sample (share of the reachable free area), if measured."""
 
 
 @message("start_pose")
@@ -153,6 +168,7 @@ class PoseEstimate:
     yaw: float
     matrix: np.ndarray
     status: str
+    episode: int = 0
 
 
 @message("local_map")
@@ -171,6 +187,7 @@ class LocalMap:
     shape: list
     state: bytes
     traversable: bytes
+    episode: int = 0
 
 
 def pack_layer(layer: np.ndarray) -> bytes:
@@ -223,6 +240,7 @@ class RadioPacket:
     table_seq: int
     size: int
     body: bytes
+    episode: int = 0
 
 
 @message("comm_stats")
@@ -234,3 +252,54 @@ class CommStats:
     final: bool
     radio: dict
     exchange: dict
+
+
+# --------------------------------------------------------------------------- external policy
+
+
+@message("policy_obs")
+class PolicyObs:
+    """A decision request (``usar/<w>/robot/<r>/obs``): the robot's macro action ended.
+
+    ``channels`` is uint8 [4, rows, cols] on the world lattice of ``cell_m`` cells from
+    ``origin`` (explored share, obstacles, robot positions, goal candidates; 0..255 = 0..1).
+    ``candidates`` is float32 [K, 4] (x, y, gain_m2, cost_m), the first ``n_candidates`` rows
+    valid. ``teammates`` lists, in team order, what the last beacon of each teammate said.
+    ``reward`` holds the reward ingredients since this robot's previous decision. See
+    docs/policy.md.
+    """
+
+    robot: str
+    stamp: float
+    episode: int
+    decision: int
+    reason: str
+    pose: list
+    cell_m: float
+    origin: list
+    channels: np.ndarray
+    teammate_detected: bool
+    teammates: list
+    explored_m2: float
+    candidates: np.ndarray
+    n_candidates: int
+    reward: dict
+    done: bool
+
+
+@message("policy_goal")
+class PolicyGoal:
+    """A policy's answer (``usar/<w>/robot/<r>/goal``) to decision ``decision`` of ``episode``.
+
+    ``candidate`` >= 0 picks a row of the request's candidates; -1 means the point
+    (``x``, ``y``) with heading ``yaw`` (None: any). ``hold_s``: seconds to stay at the goal.
+    """
+
+    robot: str
+    episode: int
+    decision: int
+    candidate: int
+    x: float
+    y: float
+    yaw: float | None
+    hold_s: float

@@ -27,6 +27,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--connect", action="append", default=None, help="another router to join (repeatable)"
     )
+    parser.add_argument(
+        "--zenoh-mode",
+        choices=["router", "peer"],
+        default="router",
+        help="peer: join the router of --connect (several worlds on one network)",
+    )
     args = parser.parse_args(argv)
     overrides = {}
     if args.listen:
@@ -42,8 +48,11 @@ def main(argv: list[str] | None = None) -> int:
     from world_server.server import main as run_world
 
     config.zenoh.listen = resolve_endpoints(config.zenoh.listen)
-    print(f"world {config.run.world_name}: router on {', '.join(config.zenoh.listen)}", flush=True)
-    return run_world(config, run_dir=args.run_dir)
+    print(
+        f"world {config.run.world_name}: {args.zenoh_mode} on {', '.join(config.zenoh.listen)}",
+        flush=True,
+    )
+    return run_world(config, run_dir=args.run_dir, zenoh_mode=args.zenoh_mode)
 
 
 if __name__ == "__main__":

@@ -5,6 +5,15 @@ applies the robots' commands, steps physics, fires the lidar columns due in that
 rolling shutter, as a spinning VLP-16 does) and the other sensors at their own rates. Per
 control tick it publishes the clock; in ``lockstep`` mode the tick completes only when every
 live agent has answered it, so a run is reproducible from its seed.
+
+A run is one or more episodes. A query on ``usar/<w>/ctl/reset`` starts the next one in place,
+between two ticks, without restarting any process: a new world (the next default seed, or the
+one asked for) replaces the scene, the robots go back to the start layout, the clock, the comm
+service, the coverage monitor and the metrics start over, and the agents re-join through the
+tick-0 handshake before the reply goes out. Every message of an episode carries its number,
+so whatever was still in flight from the previous one is dropped, not merged. The next
+default world is generated in a background thread while the current episode runs, which
+keeps a reset well under the time a world takes to generate.
 """
 
 from __future__ import annotations
@@ -15,6 +24,8 @@ import signal
 import threading
 import time
 import zlib
+from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -50,10 +61,13 @@ from world_server.comm_service import CommService, antenna_positions
 from world_server.coverage import CoverageMonitor, draw_coverage, draw_team_map, link_event_points
 from world_server.robot import ImuModel, Robot, WheelOdometry
 from world_server.sensors.camera import StereoCamera
-from world_server.sensors.casters import make_caster
+from world_server.sensors.casters import RayCaster, make_caster
 from world_server.sensors.lidar import LidarSweep
+from world_server.sensors.lidar_batch import fire_lidars
 from world_server.world import (
+    TruthGrid,
     WorldSpec,
+    generate_world,
     height_at,
     start_poses,
     truth_grid,
@@ -76,6 +90,67 @@ class Rate:
                 self.next = t + self.period
             return True
         return False
+
+
+def episode_world_seed(base: int, episode: int) -> int:
+    """The world seed of ``episode`` when a reset names none.
+
+    Episode 0 is the config's world seed; later ones are drawn from (base, episode), so that
+    parallel worlds (``run --worlds K`` gives world k the seed + k) never share a world the
+    way consecutive seeds would (world 0's episode 1 would be world 1's episode 0).
+    """
+    if episode == 0:
+        return int(base)
+    state = np.random.SeedSequence([int(base), int(episode)]).generate_state(1, np.uint32)
+    return int(state[0] & 0x7FFFFFFF)
+
+
+@dataclass
+class WorldPlan:
+    """An episode's world, ready to load: the spec, its start layout and its coverage truth."""
+
+    spec: WorldSpec
+    seed: int
+    poses: list[tuple[float, float, float]]
+    cover: TruthGrid
+
+
+class PlanPrefetch:
+    """Builds the next default episode's :class:`WorldPlan` in a background thread.
+
+    World generation is rejection sampling in Python (0.5 to 2.5 s for 20 to 60 m worlds);
+    done while the current episode runs, a reset only loads the result.
+    """
+
+    def __init__(self, seed: int, build: Callable[[int], WorldPlan]) -> None:
+        self.seed = seed
+        self._build = build
+        self._plan: WorldPlan | None = None
+        self._error: Exception | None = None
+        self._thread = threading.Thread(target=self._run, name=f"prefetch-{seed}", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        try:
+            self._plan = self._build(self.seed)
+        except Exception as exc:  # handed to the reset that takes the plan
+            self._error = exc
+
+    def take(self) -> WorldPlan:
+        self._thread.join()
+        if self._error is not None:
+            raise self._error
+        assert self._plan is not None
+        return self._plan
+
+
+@dataclass
+class ResetRequest:
+    """A reset query the world answers once the new episode is ready."""
+
+    query: zenoh.Query
+    seed: int | None
+    received: float  # time.monotonic() at arrival
 
 
 @dataclass
@@ -119,6 +194,7 @@ class WorldServer:
         self._lock = threading.Lock()
         self._tick_answered = threading.Condition(self._lock)
         self._pending_cmds: dict[str, CmdVel] = {}
+        self._radio_sent: dict[str, dict] = {}  # robot -> its radio's packets per receiver
         self.alive: set[str] = set()
         self.t = 0.0
         self.tick = 0
@@ -133,6 +209,17 @@ class WorldServer:
         self.spec.save(run_dir / "world.json")
         self.scene = build_scene(self.client, self.spec)
 
+        # Episodes: 0 is the config's world; each reset starts the next one in place
+        self.episode = 0
+        self.base_world_seed = config.world_seed
+        self.world_seed = self.spec.seed if self.spec.seed is not None else config.world_seed
+        self.episodes: list[dict] = []
+        self.resets: Counter[str] = Counter()
+        self._reset_req: ResetRequest | None = None
+        self._prefetch: PlanPrefetch | None = None
+        self._named_seed: int | None = None  # the seed the last reset asked for
+        self._finished = False
+
         # Robots and sensors
         self.rng = np.random.default_rng(config.run.seed + 1000)
         names = config.robots.robot_names()
@@ -145,20 +232,8 @@ class WorldServer:
         for i, (name, (x, y, yaw)) in enumerate(zip(names, poses, strict=True)):
             self.slots[name] = self._make_slot(i, name, x, y, yaw)
         self.robot_body = {s.robot.body_id: n for n, s in self.slots.items()}
-        lidar_cfg = config.sensors.lidar
-        # One caster for the lidars and any line-of-sight test, built even without lidar.
-        self.caster = make_caster(
-            lidar_cfg.backend,
-            self.client,
-            robots=[s.robot for s in self.slots.values()],
-            **self._caster_options(lidar_cfg.backend),
-        )
-        for name, slot in self.slots.items():
-            slot.start = tuple(slot.robot.pose())
-            x, y, _, _, _, yaw = slot.start
-            self.events.add(
-                0.0, "spawn", robot=name, x=round(x, 3), y=round(y, 3), yaw=round(yaw, 3)
-            )
+        self.caster = self._make_caster()
+        self._note_starts()
 
         # Zenoh entities of the world itself
         self.pub_clock = reliable(self.session, keys.clock(self.world))
@@ -175,6 +250,7 @@ class WorldServer:
         self._queryables = [
             self.session.declare_queryable(keys.config(self.world), self._on_query),
             self.session.declare_queryable(keys.robot_any(self.world, "start"), self._on_start),
+            self.session.declare_queryable(keys.ctl(self.world, "reset"), self._on_reset),
         ]
         self.estimates: dict[str, list[tuple[float, np.ndarray, str]]] = {n: [] for n in names}
         self.maps: dict[str, LocalMap] = {}
@@ -185,30 +261,54 @@ class WorldServer:
             self.session.declare_subscriber(keys.robot_any(self.world, "status"), self._on_status),
         ]
         # Communication model: link tables, scenario and run-time injection (issue 5)
-        self.comm = CommService(
-            config,
+        self.comm = self._make_comm()
+        # Coverage of the reachable free floor, on the agents' map lattice (issue 6)
+        self.coverage = self._make_coverage(
+            truth_grid(self.spec, resolution=config.agent.mapping.resolution_m, robot=self.model)
+        )
+
+    # ------------------------------------------------------------------ setup helpers
+
+    def _make_caster(self) -> RayCaster:
+        """One caster for the lidars and any line-of-sight test, built even without lidar."""
+        backend = self.cfg.sensors.lidar.backend
+        return make_caster(
+            backend,
+            self.client,
+            robots=[s.robot for s in self.slots.values()],
+            **self._caster_options(backend),
+        )
+
+    def _note_starts(self) -> None:
+        """Each robot's spawned pose is its known start pose (served on ``.../start``)."""
+        for name, slot in self.slots.items():
+            slot.start = tuple(slot.robot.pose())
+            x, y, _, _, _, yaw = slot.start
+            self.events.add(
+                0.0, "spawn", robot=name, x=round(x, 3), y=round(y, 3), yaw=round(yaw, 3)
+            )
+
+    def _make_comm(self) -> CommService:
+        return CommService(
+            self.cfg,
             session=self.session,
             client=self.client,
             classify=self.scene.classify,
             positions=antenna_positions(self.slots),
             events=self.events,
         )
-        # Coverage of the reachable free floor, on the agents' map lattice (issue 6)
-        cover = truth_grid(
-            self.spec, resolution=config.agent.mapping.resolution_m, robot=self.model
-        )
-        self.coverage = CoverageMonitor(
+
+    def _make_coverage(self, cover: TruthGrid) -> CoverageMonitor:
+        return CoverageMonitor(
             occupied=cover.occupied,
             traversable=cover.traversable,
             origin=cover.origin,
             resolution=cover.resolution,
             starts_xy=[s.start[:2] for s in self.slots.values()],
             robot_radius_m=self.model.radius_m,
-            robots=names,
-            target=config.run.until_coverage,
+            robots=list(self.slots),
+            target=self.cfg.run.until_coverage,
         )
-
-    # ------------------------------------------------------------------ setup helpers
 
     def _world_spec(self) -> WorldSpec:
         return world_from_config(
@@ -230,7 +330,6 @@ class WorldServer:
         return {"heightfields": [hf]}
 
     def _make_slot(self, index: int, name: str, x: float, y: float, yaw: float) -> RobotSlot:
-        sensors = self.cfg.sensors
         robot = Robot.spawn(
             self.client,
             self.model,
@@ -240,7 +339,18 @@ class WorldServer:
             yaw=yaw,
             ground_z=height_at(self.spec, x, y),
         )
-        seed = self.cfg.run.seed * 1009 + index
+        pubs = {
+            topic: reliable(self.session, keys.robot(self.world, name, topic))
+            for topic in ("scan", "odom", "imu", "camera/stereo")
+        }
+        return self._fresh_slot(index, name, robot, pubs)
+
+    def _fresh_slot(
+        self, index: int, name: str, robot: Robot, pubs: dict[str, zenoh.Publisher]
+    ) -> RobotSlot:
+        """A slot with new sensor models (noise streams seeded per robot and episode)."""
+        sensors = self.cfg.sensors
+        seed = (self.cfg.run.seed + 7919 * self.episode) * 1009 + index
         lidar = (
             LidarSweep(sensors.lidar, rng=np.random.default_rng(seed + 1))
             if sensors.lidar.enabled
@@ -251,10 +361,6 @@ class WorldServer:
             if (sensors.camera.enabled and self.model.camera_link)
             else None
         )
-        pubs = {
-            topic: reliable(self.session, keys.robot(self.world, name, topic))
-            for topic in ("scan", "odom", "imu", "camera/stereo")
-        }
         return RobotSlot(
             name=name,
             robot=robot,
@@ -281,7 +387,12 @@ class WorldServer:
             self.drops.add("malformed")
             return
         with self._lock:
+            if msg.episode != self.episode:  # an answer to the previous episode's clock
+                self.drops.add("stale_episode")
+                return
             self._pending_cmds[msg.robot] = msg
+            if isinstance(msg.radio_sent, dict):  # lockstep: peers' packets, for the next clock
+                self._radio_sent[msg.robot] = msg.radio_sent
             self._tick_answered.notify_all()
 
     def _on_ctl(self, sample: zenoh.Sample) -> None:
@@ -322,6 +433,41 @@ class WorldServer:
             encode(StartPose(name, x, y, z, roll, pitch, yaw)),
         )
 
+    def _on_reset(self, query: zenoh.Query) -> None:
+        """Queue a reset for the loop; the reply waits until the new episode is ready."""
+        payload = query.payload.to_bytes() if query.payload is not None else b""
+        msg = decode(payload, Control, self.drops)
+        error = None
+        seed = None
+        if msg is None or msg.command != "reset":
+            error = "expected a ctl message with command 'reset'"
+        else:
+            seed = msg.args.get("seed")
+            if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int)):
+                error = f"seed must be an integer or nil, got {seed!r}"
+            elif seed is not None and not 0 <= seed < 2**63:
+                error = f"seed must be in [0, 2**63), got {seed}"
+            elif seed is not None and self.cfg.world.file is not None:
+                error = "the world comes from a file (world.file): a reset cannot take a seed"
+        with self._lock:
+            if error is None and (self._finished or self.stop_reason is not None):
+                error = "the run is over"
+            if error is None and self._reset_req is not None:
+                error = "a reset is already in progress"
+            if error is None:
+                self._reset_req = ResetRequest(query, seed, time.monotonic())
+                self.resets["accepted"] += 1
+                self._tick_answered.notify_all()
+                return
+        self._reject_reset(query, error)
+
+    def _reject_reset(self, query: zenoh.Query, error: str) -> None:
+        self.resets["rejected"] += 1
+        self.events.add(self.t, "reset_rejected", error=error)
+        reply = Control("reset_rejected", {"error": error})
+        query.reply(keys.ctl(self.world, "reset"), encode(reply))
+        query.drop()
+
     def _on_pose(self, sample: zenoh.Sample) -> None:
         msg = decode(sample.payload.to_bytes(), PoseEstimate, self.drops)
         if msg is None or msg.robot not in self.estimates:
@@ -330,20 +476,33 @@ class WorldServer:
             self.drops.add("malformed")
             return
         with self._lock:
-            self.estimates[msg.robot].append((msg.stamp, msg.matrix.copy(), msg.status))
+            if not self._stale(msg.episode):
+                self.estimates[msg.robot].append((msg.stamp, msg.matrix.copy(), msg.status))
 
     def _on_map(self, sample: zenoh.Sample) -> None:
         msg = decode(sample.payload.to_bytes(), LocalMap, self.drops)
         if msg is not None and msg.robot in self.slots:
             with self._lock:
-                self.maps[msg.robot] = msg
+                if not self._stale(msg.episode):
+                    self.maps[msg.robot] = msg
 
     def _on_status(self, sample: zenoh.Sample) -> None:
         msg = decode(sample.payload.to_bytes(), Status, self.drops)
         if msg is not None and msg.robot in self.slots:
             with self._lock:
+                if self._stale(msg.episode):
+                    return
                 self.final_status[msg.robot] = msg
                 self._tick_answered.notify_all()
+
+    def _stale(self, episode: int) -> bool:
+        """A message of another episode (in flight across a reset): count it and drop it.
+
+        Call with ``self._lock`` held: the reset moves the episode on under the same lock."""
+        if episode == self.episode:
+            return False
+        self.drops.add("stale_episode")
+        return True
 
     # ------------------------------------------------------------------ the loop
 
@@ -354,8 +513,12 @@ class WorldServer:
         expected = set(self.slots)
         # Joined (liveliness), then a handshake: tick 0 is sent until every agent answers it,
         # which proves both directions of the data path are routed before sim time starts.
+        # After a reset the same handshake tells the agents a new episode has begun.
         answered: set[str] = set()
         next_hello = next_stats = 0.0
+        hello = encode(
+            Clock(0.0, 0, self.cfg.run.control_dt_s, self.cfg.run.mode, True, {}, {}, self.episode)
+        )
         with self._lock:
             while not (expected <= self.alive and expected <= answered):
                 if time.monotonic() >= next_stats:  # observers see the world waiting
@@ -368,13 +531,7 @@ class WorldServer:
                     return False
                 if expected <= self.alive and time.monotonic() >= next_hello:
                     next_hello = time.monotonic() + 0.2
-                    self.pub_clock.put(
-                        encode(
-                            Clock(
-                                0.0, 0, self.cfg.run.control_dt_s, self.cfg.run.mode, True, {}, {}
-                            )
-                        )
-                    )
+                    self.pub_clock.put(hello)
                 self._tick_answered.wait(timeout=min(left, 0.1))
                 answered = {n for n, c in self._pending_cmds.items() if c.tick == 0}
             self._pending_cmds.clear()
@@ -384,18 +541,26 @@ class WorldServer:
         cfg = self.cfg.run
         steps_per_tick = round(cfg.control_dt_s / cfg.physics_dt_s)
         total_ticks = math.ceil(cfg.duration_s / cfg.control_dt_s - 1e-9)
-        traj_rate = Rate(cfg.trajectory_rate_hz)
-        coverage_rate = Rate(1.0)  # issue 6: one coverage sample per sim second
         self._publish_stats("waiting", 0.0)
         joined = self.wait_for_agents()
-        wall0 = time.monotonic()
-        last_stats = wall0
         self.events.add(0.0, "start", mode=cfg.mode, robots=sorted(self.slots), joined=joined)
         if not joined:
             self.stop_reason = "agents did not join"
+        self._start_prefetch()
+        wall0 = last_stats = time.monotonic()
+        traj_rate = Rate(cfg.trajectory_rate_hz)
+        coverage_rate = Rate(1.0)  # issue 6: one coverage sample per sim second
         self._record(traj_rate)
         try:
             while self.stop_reason is None and self.tick < total_ticks:
+                if self._reset_req is not None:  # issue 7: the next episode, between ticks
+                    if not self._reset_episode(wall0):
+                        break
+                    wall0 = last_stats = time.monotonic()
+                    traj_rate = Rate(cfg.trajectory_rate_hz)
+                    coverage_rate = Rate(1.0)
+                    self._record(traj_rate)
+                    continue
                 self._apply_commands()
                 for _ in range(steps_per_tick):
                     self._physics_step()
@@ -417,14 +582,154 @@ class WorldServer:
         except KeyboardInterrupt:
             self.stop_reason = "interrupted"
         wall = time.monotonic() - wall0
-        reason = self.stop_reason or "duration reached"
+        with self._lock:
+            reason = self.stop_reason = self.stop_reason or "duration reached"
+            self._finished = True
+            pending, self._reset_req = self._reset_req, None
+        if pending is not None:
+            self._reject_reset(pending.query, f"the run is over ({reason})")
         self.events.add(self.t, "stop", reason=reason)
         self.pub_clock.put(
-            encode(Clock(self.t, self.tick, cfg.control_dt_s, cfg.mode, False, {}, {}))
+            encode(
+                Clock(self.t, self.tick, cfg.control_dt_s, cfg.mode, False, {}, {}, self.episode)
+            )
         )
         self._await_final_status()
         self._publish_stats("done", wall)
         return self._finish(wall, reason, joined)
+
+    # ------------------------------------------------------------------ episodes (issue 7)
+
+    def _plan(self, seed: int) -> WorldPlan:
+        """The world of an episode: generated from ``seed`` (or the world file), its starts
+        and the truth lattice coverage is measured on. Pure computation: runs in a thread."""
+        if self.cfg.world.file is not None:
+            spec = WorldSpec.load(self.cfg.world.file)
+            seed = spec.seed if spec.seed is not None else self.base_world_seed
+        else:
+            spec = generate_world(self.cfg.world, seed=seed, robot_radius_m=self.model.radius_m)
+        poses = start_poses(self.cfg.robots, spec, robot_radius_m=self.model.radius_m)
+        cover = truth_grid(spec, resolution=self.cfg.agent.mapping.resolution_m, robot=self.model)
+        return WorldPlan(spec, int(seed), poses, cover)
+
+    def _start_prefetch(self) -> None:
+        """Build the world the next reset most likely asks for while this episode runs: the
+        next default one, or after a reset that named seed S, the world of S + 1 (clients that
+        count their seeds up)."""
+        guess = (
+            episode_world_seed(self.base_world_seed, self.episode + 1)
+            if self._named_seed is None
+            else self._named_seed + 1
+        )
+        self._prefetch = PlanPrefetch(guess, self._plan)
+
+    def _take_plan(self, seed: int | None) -> WorldPlan:
+        self._named_seed = seed
+        if seed is None:
+            seed = episode_world_seed(self.base_world_seed, self.episode + 1)
+        prefetch, self._prefetch = self._prefetch, None
+        if prefetch is not None and prefetch.seed == seed:
+            return prefetch.take()
+        return self._plan(seed)
+
+    def _episode_record(self, reason: str, cov: dict, wall_s: float) -> dict:
+        return {
+            "episode": self.episode,
+            "world_seed": self.world_seed,
+            "sim_time_s": round(self.t, 6),
+            "ticks": self.tick,
+            "coverage": cov["coverage"],
+            "exploration_time_s": cov["exploration_time_s"],
+            "stop_reason": reason,
+            "wall_time_s": round(wall_s, 3),
+        }
+
+    def _reset_episode(self, wall0: float) -> bool:
+        """Start the next episode in place; False when the agents did not re-join."""
+        req = self._reset_req
+        assert req is not None
+        times: dict[str, float] = {}
+        t0 = time.perf_counter()
+
+        # The new world first: a world that cannot be built leaves this episode running
+        try:
+            plan = self._take_plan(req.seed)
+        except Exception as exc:  # a bad seed or world file: answered, never a crash
+            with self._lock:
+                self._reset_req = None
+            self._reject_reset(req.query, f"cannot build the world: {exc}")
+            self._start_prefetch()
+            return True
+        times["world_s"] = time.perf_counter() - t0
+
+        # Close the ending episode: its record goes to summary.json and the event log
+        with self._lock:
+            maps = dict(self.maps)
+        self.coverage.sample(self.t, maps)
+        record = self._episode_record("reset", self.coverage.summary(), time.monotonic() - wall0)
+        self.episodes.append(record)
+        self.events.add(self.t, "episode_end", **record)
+
+        # Scene, robots back at the start layout with fresh sensor models, the caster
+        t1 = time.perf_counter()
+        self.scene.remove()
+        self.spec = plan.spec
+        self.spec.save(self.run_dir / "world.json")
+        self.scene = build_scene(self.client, self.spec)
+        with self._lock:  # the episode moves on: from now on older messages are stale
+            self.episode += 1
+            self.world_seed = plan.seed
+            self.t, self.tick = 0.0, 0
+            self._pending_cmds.clear()
+            self.maps.clear()
+            self.final_status.clear()
+            self.estimates = {n: [] for n in self.slots}
+        for i, (name, (x, y, yaw)) in enumerate(zip(list(self.slots), plan.poses, strict=True)):
+            old = self.slots[name]
+            old.robot.reset_pose(x, y, yaw, ground_z=height_at(self.spec, x, y))
+            self.slots[name] = self._fresh_slot(i, name, old.robot, old.pubs)
+        self.events.add(0.0, "episode_start", episode=self.episode, world_seed=self.world_seed)
+        self._note_starts()
+        times["scene_s"] = time.perf_counter() - t1
+        t2 = time.perf_counter()  # same robots: only the static scene is re-read
+        self.caster.sync_static(**self._caster_options(self.cfg.sensors.lidar.backend))
+        times["caster_s"] = time.perf_counter() - t2
+
+        # Comm service and coverage monitor start over
+        t3 = time.perf_counter()
+        self.comm.close()
+        self.comm = self._make_comm()
+        self._radio_sent = {}  # the agents' radios restart their counts
+        self.coverage = self._make_coverage(plan.cover)
+        times["metrics_s"] = time.perf_counter() - t3
+
+        # The agents re-join through the tick-0 handshake; then the reply
+        t4 = time.perf_counter()
+        joined = self.wait_for_agents()
+        times["handshake_s"] = time.perf_counter() - t4
+        wall = time.monotonic() - req.received
+        with self._lock:
+            self._reset_req = None
+        self.events.add(
+            0.0,
+            "reset",
+            episode=self.episode,
+            world_seed=self.world_seed,
+            wall_s=round(wall, 4),
+            joined=joined,
+            **{k: round(v, 4) for k, v in times.items()},
+        )
+        if not joined:
+            with self._lock:
+                self.stop_reason = self.stop_reason or "agents did not re-join after a reset"
+            self._reject_reset(req.query, self.stop_reason)
+            return False
+        self.resets["done"] += 1
+        done = {"episode": self.episode, "world_seed": self.world_seed, "wall_s": wall}
+        req.query.reply(keys.ctl(self.world, "reset"), encode(Control("reset_done", done)))
+        req.query.drop()  # the reply is final: the caller's get returns now
+        self._start_prefetch()
+        return True
 
     def _await_final_status(self, timeout_s: float = 20.0) -> None:
         """Give live agents a moment to send their last map and a 'done' status."""
@@ -458,28 +763,39 @@ class WorldServer:
         p.stepSimulation(physicsClientId=self.client)
         t0, self.t = self.t, self.t + dt
         self.caster.update_dynamic()
+        self._fire_lidars(t0, dt)
         for slot in self.slots.values():
-            self._sense(slot, t0, dt)
+            self._sense(slot)
             self._count_contacts(slot)
 
-    def _sense(self, slot: RobotSlot, t0: float, dt: float) -> None:
+    def _fire_lidars(self, t0: float, dt: float) -> None:
+        """Every robot's lidar columns due in this step, from its pose of this step, in one
+        cast (``fire_lidars``); completed sweeps are published."""
+        slots = [s for s in self.slots.values() if s.lidar is not None]
+        if not slots:
+            return
+        lidar_link = self.model.lidar_link
+        done = fire_lidars(
+            [s.lidar for s in slots if s.lidar is not None],
+            [s.robot.link_pose(lidar_link) for s in slots],
+            self.caster,
+            t_start=t0,
+            dt=dt,
+            exclude_robots=[s.robot.body_id for s in slots],
+        )
+        for slot, scan in zip(slots, done, strict=True):
+            if scan is not None:
+                self._publish_scan(slot, scan)
+
+    def _sense(self, slot: RobotSlot) -> None:
+        """Odometry, IMU and camera, each at its own rate."""
         robot, model = slot.robot, self.model
-        if slot.lidar is not None:
-            cols = slot.lidar.due_columns(t0, dt)
-            if cols.size:
-                pos, rot = robot.link_pose(model.lidar_link)
-                dirs = slot.lidar.directions(cols) @ rot.T
-                origins = np.broadcast_to(pos, dirs.shape)
-                dist = self.caster.cast(
-                    origins, dirs, slot.lidar.cfg.max_range_m, exclude_robot=robot.body_id
-                )
-                done = slot.lidar.record(cols, dist)
-                if done is not None:
-                    self._publish_scan(slot, done)
         if slot.odom_rate.due(self.t):
             x, y, yaw, v, w = slot.odom.update(*robot.wheel_speeds(), slot.odom_rate.period)
             slot.odom_seq += 1
-            slot.pubs["odom"].put(encode(Odom(slot.name, self.t, slot.odom_seq, x, y, yaw, v, w)))
+            slot.pubs["odom"].put(
+                encode(Odom(slot.name, self.t, slot.odom_seq, x, y, yaw, v, w, self.episode))
+            )
         if self.cfg.sensors.imu.enabled and slot.imu_rate.due(self.t):
             gyro, accel = slot.imu.measure(
                 rotation=robot.rotation(),
@@ -487,7 +803,9 @@ class WorldServer:
                 linear_acceleration_world=robot.linear_acceleration(),
             )
             slot.imu_seq += 1
-            slot.pubs["imu"].put(encode(Imu(slot.name, self.t, slot.imu_seq, gyro, accel)))
+            slot.pubs["imu"].put(
+                encode(Imu(slot.name, self.t, slot.imu_seq, gyro, accel, self.episode))
+            )
         if (
             slot.camera is not None
             and slot.camera_rate is not None
@@ -508,6 +826,7 @@ class WorldServer:
                         depth,
                         cam.hfov_deg,
                         cam.baseline_m,
+                        self.episode,
                     )
                 )
             )
@@ -524,6 +843,7 @@ class WorldServer:
             col_time=scan.col_time,
             mount=list(slot.robot.mount(self.model.lidar_link)),
             max_range=slot.lidar.cfg.max_range_m,
+            episode=self.episode,
         )
         slot.pubs["scan"].put(encode(msg))
 
@@ -556,11 +876,18 @@ class WorldServer:
             slot.trajectory.append((self.t, x, y, yaw, z, roll, pitch))
             names.append(name)
             poses.append((x, y, z, yaw))
-        self.pub_truth.put(encode(TruthPoses(self.t, names, np.asarray(poses))))
+        self.pub_truth.put(encode(TruthPoses(self.t, names, np.asarray(poses), self.episode)))
 
     def _publish_tick(self) -> None:
         scans = {n: s.scan_seq for n, s in self.slots.items()}
         odoms = {n: s.odom_seq for n, s in self.slots.items()}
+        # Receiver -> {sender: packets sent to it}, as the senders' last answers said
+        radio = {
+            dst: {src: int(sent.get(dst, 0)) for src, sent in self._radio_sent.items()}
+            for dst in self.slots
+        }
+        imu_on = self.cfg.sensors.imu.enabled
+        imus = {n: s.imu_seq for n, s in self.slots.items()} if imu_on else None
         self.pub_clock.put(
             encode(
                 Clock(
@@ -571,15 +898,20 @@ class WorldServer:
                     True,
                     scans,
                     odoms,
+                    self.episode,
+                    imus,
+                    radio,
+                    self._links_seq(),
                 )
             )
         )
 
     def _await_answers(self) -> None:
-        """Lockstep: wait until every live agent has answered this tick (or times out)."""
+        """Lockstep: wait until every live agent has answered this tick (or times out); a
+        reset request ends the wait, as the tick's answers no longer matter."""
         deadline = time.monotonic() + self.cfg.run.lockstep_timeout_s
         with self._lock:
-            while self.stop_reason is None:
+            while self.stop_reason is None and self._reset_req is None:
                 waiting = [
                     n
                     for n in self.alive
@@ -634,6 +966,8 @@ class WorldServer:
             title=title,
         )
         events = read_events(self.events.path) if self.events.path.exists() else []
+        starts = [k for k, ev in enumerate(events) if ev.get("event") == "episode_start"]
+        events = events[starts[-1] :] if starts else events  # this episode's only
         draw_team_map(
             self.run_dir / "team_map.png",
             state=self.coverage.team_state(),
@@ -644,6 +978,18 @@ class WorldServer:
             link_events=link_event_points(events, trajectories),
             title=title,
         )
+
+    def _links_seq(self) -> int:
+        """Seq of the last link table the comm service published (0: none yet)."""
+        service = getattr(self, "comm", None)
+        return int(getattr(service, "seq", 0)) if service is not None else 0
+
+    def _latest_coverage(self) -> float | None:
+        """The last coverage sample of this episode (None before the first)."""
+        monitor = getattr(self, "coverage", None)
+        if monitor is None or not monitor.tracker.curve.size:
+            return None
+        return monitor.tracker.latest
 
     def _publish_stats(self, state: str, wall: float, *, locked: bool = False) -> None:
         """``locked``: the caller holds ``self._lock`` already."""
@@ -656,7 +1002,15 @@ class WorldServer:
         self.pub_stats.put(
             encode(
                 WorldStats(
-                    self.t, wall, rtf, state, alive, sorted(self.slots), self.cfg.run.duration_s
+                    self.t,
+                    wall,
+                    rtf,
+                    state,
+                    alive,
+                    sorted(self.slots),
+                    self.cfg.run.duration_s,
+                    self.episode,
+                    self._latest_coverage(),
                 )
             )
         )
@@ -696,6 +1050,15 @@ class WorldServer:
         grid = truth_grid(self.spec, resolution=0.05, robot=self.model)
         self._add_slam_metrics(summary, trajectories)
         self._write_coverage(summary, trajectories)  # issue 6
+        # Issue 7: the files are the last episode's; every episode has its record
+        record = self._episode_record(reason, summary, wall)
+        self.events.add(self.t, "episode_end", **record)
+        summary.update(
+            episode=self.episode,
+            world_seed=self.world_seed,
+            episodes=[*self.episodes, record],
+            resets=dict(self.resets),
+        )
         (self.run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
         draw_world(
             self.run_dir / "world.png",
@@ -706,7 +1069,7 @@ class WorldServer:
             trajectories={n: t[:, 1:3] for n, t in trajectories.items() if t.size},
             collisions={n: s.collision_xy for n, s in self.slots.items()},
             title=f"{self.world}: {len(self.slots)} robots, {self.t:.0f} s sim "
-            f"({self.cfg.run.mode}, seed {self.cfg.run.seed})",
+            f"({self.cfg.run.mode}, world seed {self.world_seed}, episode {self.episode})",
         )
         return summary
 
@@ -763,13 +1126,17 @@ def _raise_interrupt(signum: int, frame: object) -> None:
     raise KeyboardInterrupt
 
 
-def main(config: Config, *, run_dir: Path) -> int:
-    """Run one world to its end; the exit code is 0 when every agent joined."""
+def main(config: Config, *, run_dir: Path, zenoh_mode: str = "router") -> int:
+    """Run one world to its end; the exit code is 0 when every agent joined.
+
+    ``zenoh_mode``: ``router`` (the run's router, the default) or ``peer`` (joins the router
+    of ``zenoh.connect``: several worlds on one network)."""
     run_dir.mkdir(parents=True, exist_ok=True)
     if not (run_dir / "config.yaml").exists():
         (run_dir / "config.yaml").write_text(dump_config(config))
     signal.signal(signal.SIGTERM, _raise_interrupt)
-    server = WorldServer(config, run_dir=run_dir)
+    opts = ZenohOptions(mode=zenoh_mode, listen=config.zenoh.listen, connect=config.zenoh.connect)
+    server = WorldServer(config, run_dir=run_dir, zenoh_opts=opts)
     try:
         summary = server.run()
     finally:

@@ -12,6 +12,7 @@ from typing import Protocol
 from robot_agent.behaviours.base import Observation
 from robot_agent.behaviours.explore import Explore
 from robot_agent.behaviours.navigate import Waypoints
+from robot_agent.behaviours.policy import Policy
 from robot_agent.behaviours.teleop import Teleop
 from robot_agent.behaviours.wander import Wander
 
@@ -25,6 +26,7 @@ REGISTRY: dict[str, Callable[..., Behaviour]] = {
     "wander": Wander,
     "teleop": Teleop,
     "waypoints": Waypoints,
+    "policy": Policy,  # issue 7: goals from an external policy
 }
 
 

@@ -112,7 +112,7 @@ class Explore:
         **_: object,
     ) -> None:
         self.cfg = explore_cfg or ExploreConfig()
-        self.driver = NavDriver(nav_cfg, model)
+        self.driver = NavDriver(nav_cfg, model, team=team)  # teammates are DWA obstacles
         self.explorer = FrontierExplorer(self.cfg)
         self.team = team
         self.goal: Goal | None = None  # the explorer goal the navigator is driving to

@@ -1,13 +1,16 @@
 """Goal-driven behaviours on the navigation stack (costmap, A*, DWA, recovery).
 
 ``NavDriver`` turns the agent's perception into what the ``Navigator`` needs (its SLAM pose,
-its own map, the latest scan's obstacle points) and keeps the goal outcomes; behaviours on top
-of it decide the goals: ``Waypoints`` follows the seed's waypoint lists.
+its own map, the latest scan's obstacle points, the teammates its radio heard from lately) and
+keeps the goal outcomes; behaviours on top of it decide the goals: ``Waypoints`` follows the
+seed's waypoint lists.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -15,19 +18,47 @@ from robot_agent.behaviours.base import Observation
 from robot_agent.mapping import PointClass
 from robot_agent.nav import Navigator
 from robot_agent.nav.navigator import GoalResult, NavGrid, NavStatus
+from robot_agent.nav.social import TeamState, extrapolate
 from usar_swarm.config.models import RobotModelConfig
 from usar_swarm.config.nav import NavConfig, RobotLimits
 from usar_swarm.geometry import scan_to_points
 
 
+class Teammates(Protocol):
+    """The radio side's view of the team (``CommTeamView``): the last beacon of each peer,
+    with its sim ``stamp`` and world-frame ``pose`` (x, y, yaw)."""
+
+    def teammates(self) -> Mapping[str, Any]: ...
+
+
 class NavDriver:
-    """Feeds a Navigator from an Observation; rebuilds its grid at most every ``grid_period_s``."""
+    """Feeds a Navigator from an Observation; rebuilds its grid at most every ``grid_period_s``.
+
+    Teammates are obstacles for the local planner (the seed's DWA "also avoids teammates"):
+    their positions from the radio beacons, only those heard within ``nav.teammate_timeout_s``;
+    with the radio down the robots still see each other in the lidar. Each beacon position
+    is carried forward with the teammate's velocity (the difference of its last two beacons),
+    and ``robot`` (this robot's name) gives the right of way of the rules of the road: a
+    teammate whose name sorts first has it. Without a name nobody yields.
+    """
 
     near_band_m = 1.2  # the lowest ring's blind radius, plus a margin
 
-    def __init__(self, cfg: NavConfig, model: RobotModelConfig, *, grid_period_s: float = 0.5):
+    def __init__(
+        self,
+        cfg: NavConfig,
+        model: RobotModelConfig,
+        *,
+        grid_period_s: float = 0.5,
+        team: Teammates | None = None,
+        robot: str | None = None,
+    ):
         self.model = model
+        self.robot = robot
+        self._beacons: dict[str, tuple[float, np.ndarray, np.ndarray]] = {}  # stamp, xy, vel
+        self.cfg = cfg
         self.navigator = Navigator(cfg, RobotLimits.from_model(model))
+        self.team = team
         self.grid_period_s = grid_period_s
         self._grid: NavGrid | None = None
         self._grid_time = -np.inf
@@ -79,6 +110,44 @@ class NavDriver:
         keep = obstacle | (in_band & (r < self.near_band_m))
         return world[keep, :2]
 
+    def teammates_xy(self, now: float) -> np.ndarray:
+        """[K, 2] positions of the teammates heard from within the timeout (world frame)."""
+        return self.team_state(now).xy
+
+    def team_state(self, now: float) -> TeamState:
+        """The teammates heard from within the timeout: position carried forward to ``now``,
+        heading, velocity and right of way."""
+        if self.team is None:
+            return TeamState.empty()
+        names, xy, yaw, vel, age = [], [], [], [], []
+        for name, mate in sorted(self.team.teammates().items()):
+            # Velocity from the last two beacons (a new stamp: a new beacon)
+            here = np.asarray(mate.pose[:2], dtype=float)
+            last = self._beacons.get(name)
+            if last is None or mate.stamp != last[0]:
+                v = np.zeros(2)
+                if last is not None and 0.0 < mate.stamp - last[0] <= 3.0:
+                    v = (here - last[1]) / (mate.stamp - last[0])
+                self._beacons[name] = (mate.stamp, here, v)
+            if now - mate.stamp > self.cfg.teammate_timeout_s:
+                continue
+            names.append(name)
+            xy.append(here)
+            yaw.append(float(mate.pose[2]) if len(mate.pose) > 2 else math.nan)
+            vel.append(self._beacons[name][2])
+            age.append(now - mate.stamp)
+        if not names:
+            return TeamState.empty()
+        vel_a = np.asarray(vel, dtype=float)
+        return TeamState(
+            xy=extrapolate(
+                np.asarray(xy), vel_a, np.asarray(age), horizon_s=self.cfg.teammate_extrapolate_s
+            ),
+            yaw=np.asarray(yaw, dtype=float),
+            velocity=vel_a,
+            right_of_way=np.array([self.robot is not None and n < self.robot for n in names]),
+        )
+
     def step(self, obs: Observation) -> tuple[float, float]:
         per = obs.perception
         grid = self._nav_grid(obs)
@@ -87,7 +156,9 @@ class NavDriver:
         pose = per.pose
         xyyaw = (pose[0, 3], pose[1, 3], float(np.arctan2(pose[1, 0], pose[0, 0])))
         vel = (obs.odom.v, obs.odom.w) if obs.odom is not None else (0.0, 0.0)
-        v, w, status = self.navigator.step(obs.now, xyyaw, vel, grid, self.scan_xy(obs, pose), [])
+        v, w, status = self.navigator.step(
+            obs.now, xyyaw, vel, grid, self.scan_xy(obs, pose), self.team_state(obs.now)
+        )
         if self.status is None or (status.state, status.mode) != (
             self.status.state,
             self.status.mode,
@@ -103,7 +174,12 @@ class NavDriver:
 
 
 class Waypoints:
-    """Visit a list of (x, y, yaw, hold_s) in order; an unreachable one is reported and skipped."""
+    """Visit a list of (x, y, yaw, hold_s) in order; an unreachable one is reported and skipped.
+
+    ``report()`` (the agent's status detail ``route``) carries each goal's outcome, time,
+    driven and straight-line distance and sim-time span, and the planners' mean milliseconds:
+    what ``usar-swarm eval nav`` scores.
+    """
 
     def __init__(
         self,
@@ -111,13 +187,16 @@ class Waypoints:
         nav_cfg: NavConfig,
         model: RobotModelConfig,
         waypoints: list[tuple[float, float, float, float]],
+        team: Teammates | None = None,
+        robot: str | None = None,
         **_: object,
     ) -> None:
-        self.driver = NavDriver(nav_cfg, model)
+        self.driver = NavDriver(nav_cfg, model, team=team, robot=robot)
         self.queue = list(waypoints)
         self.index = -1
         self.outcomes: list[str] = []
         self.messages: list[str] = []
+        self.legs: list[dict[str, Any]] = []
 
     @property
     def done(self) -> bool:
@@ -127,6 +206,7 @@ class Waypoints:
         nav = self.driver.navigator
         for result in self.driver.results:
             self.outcomes.append(result.outcome)
+            self.legs.append(_leg(result, obs.now))
             self.messages.append(f"{result.goal[:2]}: {result.outcome} {result.message}")
             print(
                 f"t={obs.now:.1f} goal {result.goal[:2]} {result.outcome} in "
@@ -149,4 +229,23 @@ class Waypoints:
             "waypoints": len(self.queue),
             "visited": max(0, min(self.index, len(self.queue))),
             "outcomes": self.outcomes,
+            "legs": self.legs,
+            "nav_ms": self.driver.navigator.times.as_dict(),
         }
+
+
+def _leg(result: GoalResult, now: float) -> dict[str, Any]:
+    """One goal's result as plain JSON values."""
+    start = result.start_xy
+    return {
+        "goal": [round(result.goal[0], 3), round(result.goal[1], 3)],
+        "start": None if start is None else [round(start[0], 3), round(start[1], 3)],
+        "outcome": str(getattr(result.outcome, "value", result.outcome)),
+        "time_s": round(result.time_s, 2),
+        "distance_m": round(result.distance_m, 3),
+        "straight_m": round(result.straight_m, 3),
+        "t_start": None if result.t_start is None else round(result.t_start, 2),
+        "t_end": round(now if result.t_start is None else result.t_start + result.time_s, 2),
+        "recoveries": result.recoveries,
+        "message": result.message,
+    }

@@ -21,9 +21,11 @@ from robot_agent.nav.navigator import (
     Navigator,
     NavState,
     NavStatus,
+    NavTimes,
     Outcome,
 )
 from robot_agent.nav.recovery import RECOVERY_BEHAVIOURS, RecoveryManager, StuckDetector
+from robot_agent.nav.social import GiveWay, TeamState
 
 __all__ = [
     "INSCRIBED",
@@ -33,17 +35,20 @@ __all__ = [
     "AStarPlanner",
     "DWAPlanner",
     "DWAResult",
+    "GiveWay",
     "GoalResult",
     "NavConfig",
     "NavGrid",
     "NavState",
     "NavStatus",
+    "NavTimes",
     "Outcome",
     "Navigator",
     "PlanResult",
     "RecoveryManager",
     "RobotLimits",
     "StuckDetector",
+    "TeamState",
     "astar_cells",
     "build_costmap",
     "lethal_mask",

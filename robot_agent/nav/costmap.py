@@ -99,3 +99,36 @@ def build_costmap(
     cost[dist <= r_in] = INSCRIBED
     cost[lethal] = LETHAL
     return cost
+
+
+def stamp_discs(
+    cost: np.ndarray,
+    centres_xy: np.ndarray,
+    *,
+    radius: float,
+    origin: tuple[float, float],
+    resolution: float,
+    value: int = INSCRIBED,
+) -> np.ndarray:
+    """A copy of ``cost`` with every cell whose centre lies within ``radius`` of a centre
+    raised to ``value`` (default INSCRIBED: blocked for the global planner).
+
+    For moving obstacles known by position only (teammates): stamped per tick on top of the
+    cached static costmap, so that the global path goes round a teammate instead of leaving
+    the local planner to squeeze past it.
+    """
+    out = cost.copy()
+    rows, cols = cost.shape
+    k = int(np.ceil(radius / resolution))
+    for x, y in np.asarray(centres_xy, dtype=float).reshape(-1, 2):
+        c = int(np.floor((x - origin[0]) / resolution))
+        r = int(np.floor((y - origin[1]) / resolution))
+        r0, r1, c0, c1 = max(r - k, 0), min(r + k + 1, rows), max(c - k, 0), min(c + k + 1, cols)
+        if r0 >= r1 or c0 >= c1:
+            continue
+        yy = origin[1] + (np.arange(r0, r1) + 0.5) * resolution
+        xx = origin[0] + (np.arange(c0, c1) + 0.5) * resolution
+        inside = (yy[:, None] - y) ** 2 + (xx[None, :] - x) ** 2 <= radius**2
+        block = out[r0:r1, c0:c1]
+        block[inside] = np.maximum(block[inside], np.uint8(value))
+    return out

@@ -37,21 +37,26 @@ class LocalField:
     dist: np.ndarray  # [H + 2, W + 2] float32 with a ring of inf; inf everywhere if no obstacle
     teammates: np.ndarray  # [K, 2]
     teammate_radius: float
+    teammate_velocity: np.ndarray | None = None  # [K, 2] m/s, for ``clearance(after_s=...)``
 
-    def clearance(self, xy: np.ndarray) -> np.ndarray:
+    def clearance(self, xy: np.ndarray, *, after_s: float = 0.0) -> np.ndarray:
         """Lower bound on the distance from each point ``xy[..., 2]`` to any obstacle.
 
         A point and an obstacle each lie somewhere in their pixel, so the true distance is at
         least the pixel-centre distance minus one pixel diagonal. Points outside the window get
         ``inf`` (the border ring of ``dist``): the window is sized so that nothing outside it can
-        be within the scoring cap.
+        be within the scoring cap. ``after_s``: against the teammates where their velocity
+        takes them in that time (the static obstacles stay).
         """
         h, w = self.dist.shape
         col = np.clip(np.floor((xy[..., 0] - self.origin[0]) / self.resolution), -1, w - 2)
         row = np.clip(np.floor((xy[..., 1] - self.origin[1]) / self.resolution), -1, h - 2)
         out = self.dist[row.astype(np.intp) + 1, col.astype(np.intp) + 1]
         out = out - np.float32(math.sqrt(2.0) * self.resolution)
-        for mx, my in self.teammates:
+        mates = self.teammates
+        if after_s and self.teammate_velocity is not None:
+            mates = mates + after_s * self.teammate_velocity
+        for mx, my in mates:
             d = np.hypot(xy[..., 0] - mx, xy[..., 1] - my) - self.teammate_radius
             out = np.minimum(out, d)
         return out.astype(np.float64)
@@ -158,6 +163,7 @@ class DWAPlanner:
         scan_xy: np.ndarray | None,
         teammates_xy: np.ndarray | None,
         lethal: np.ndarray | None,
+        teammates_velocity: np.ndarray | None = None,
         origin: tuple[float, float],
         resolution: float,
     ) -> LocalField:
@@ -207,6 +213,9 @@ class DWAPlanner:
             dist=dist,
             teammates=mates.reshape(-1, 2)[:, :2],
             teammate_radius=self.cfg.teammate_radius_m,
+            teammate_velocity=None
+            if teammates_velocity is None
+            else np.asarray(teammates_velocity, float).reshape(-1, 2),
         )
 
     def arc_clearance(
@@ -236,11 +245,36 @@ class DWAPlanner:
         v = np.asarray(v, dtype=float)
         return np.where(np.abs(v) < 1e-9, self.turn_radius, min(self.radius, now))
 
+    def feasible(
+        self, field: LocalField, pose: np.ndarray, trajectories: np.ndarray, v: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """(clearance [S], safe [S]) of arcs [S, T, 3] at speeds v [S].
+
+        Safe: the arc keeps ``safe_threshold``; or, for a robot already inside its padded
+        radius, a moving arc that dips at most ``escape_tolerance_m`` below the clearance it
+        has now and ends ``escape_gain_m`` clear of it. Two robots side by side are each
+        inside the other's teammate disc, and driving on is tangential: it gains nothing at
+        first, so the plain rule leaves both standing for good. The end is judged against
+        where the teammates will be (their velocity): two robots driving side by side the same
+        way gain nothing on each other, and may not go on doing so.
+        """
+        v = np.asarray(v, dtype=float)
+        clear = self.arc_clearance(field, trajectories, v)
+        ok = clear >= self.safe_threshold(field, pose, v)
+        now = float(field.clearance(pose[None, :2])[0])
+        if now < self.radius:
+            end = field.clearance(trajectories[:, -1, :2], after_s=float(self.times[-1]))
+            ok |= (
+                (np.abs(v) >= 1e-9)
+                & (clear >= now - self.cfg.escape_tolerance_m)
+                & (end >= now + self.cfg.escape_gain_m)
+            )
+        return clear, ok
+
     def is_safe(self, field: LocalField, pose: np.ndarray, v: float, w: float) -> bool:
-        """Whether holding (v, w) for the horizon keeps the clearance; used for recoveries."""
+        """Whether holding (v, w) for the horizon is safe (``feasible``); used for recoveries."""
         traj = rollout(np.asarray(pose, float), np.array([v]), np.array([w]), self.times)
-        need = self.safe_threshold(field, pose, np.array([v]))[0]
-        return bool(self.arc_clearance(field, traj, v)[0] >= need)
+        return bool(self.feasible(field, pose, traj, np.array([v]))[1][0])
 
     # ------------------------------------------------------------------ the planner
 
@@ -252,9 +286,11 @@ class DWAPlanner:
         path_xy: np.ndarray,
         field: LocalField,
         final_goal: bool = True,
+        v_cap: float | None = None,
     ) -> DWAResult:
         """Best (v, w) for this tick. ``path_xy`` is the remaining global path; ``final_goal``
-        says its last point is the goal (the robot must be able to stop there)."""
+        says its last point is the goal (the robot must be able to stop there); ``v_cap``
+        lowers the top speed for this tick (the robot slows down to it within its limits)."""
         cfg = self.cfg
         pose = np.asarray(pose, dtype=float)
         v0, w0 = velocity
@@ -289,6 +325,8 @@ class DWAPlanner:
             d_goal = float(np.hypot(*(path_xy[-1] - pose[:2])))
             v_stop = 0.8 * math.sqrt(2.0 * self.limits.max_accel_mps2 * d_goal)
             v_hi = max(v_lo, min(v_hi, v_stop))
+        if v_cap is not None:
+            v_hi = max(v_lo, min(v_hi, v_cap))
         vs = np.unique(
             np.r_[np.linspace(v_lo, v_hi, cfg.v_samples), np.clip([0.0, v0], v_lo, v_hi)]
         )
@@ -299,8 +337,7 @@ class DWAPlanner:
 
         # Forward-simulate and reject arcs that come too close
         traj = rollout(pose, vv, ww, self.times)
-        clear = self.arc_clearance(field, traj, vv)
-        ok = clear >= self.safe_threshold(field, pose, vv)
+        clear, ok = self.feasible(field, pose, traj, vv)
         n_ok = int(ok.sum())
         if n_ok == 0:
             turn = self._turn_to_path(pose, path_xy, field, (v_lo, v_hi, w_lo, w_hi))

@@ -20,6 +20,7 @@ returns the velocity command.
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass
 from enum import Enum
 from typing import NamedTuple
@@ -28,9 +29,18 @@ import numpy as np
 
 from robot_agent.nav.astar import GLOBAL_PLANNERS, PlanResult
 from robot_agent.nav.config import NavConfig, RobotLimits
-from robot_agent.nav.costmap import LETHAL, build_costmap
+from robot_agent.nav.costmap import LETHAL, build_costmap, stamp_discs
 from robot_agent.nav.dwa import LOCAL_PLANNERS, LocalField
 from robot_agent.nav.recovery import RecoveryBehaviour, RecoveryManager, StuckDetector
+from robot_agent.nav.social import (
+    GiveWay,
+    TeamState,
+    as_team_state,
+    blocking_mate,
+    goal_occupied,
+    keep_right_cost,
+    oncoming,
+)
 from usar_swarm.geometry import wrap_angle
 
 
@@ -73,6 +83,15 @@ class GoalResult:
     distance_m: float  # driven while the goal was active
     recoveries: int
     message: str = ""
+    start_xy: tuple[float, float] | None = None  # where the robot was when the goal started
+    t_start: float | None = None  # sim time the goal started
+
+    @property
+    def straight_m(self) -> float:
+        """Straight-line distance from the start to the goal (nan when unknown)."""
+        if self.start_xy is None:
+            return math.nan
+        return math.hypot(self.goal[0] - self.start_xy[0], self.goal[1] - self.start_xy[1])
 
 
 @dataclass(frozen=True)
@@ -93,6 +112,32 @@ class NavStatus:
 
 
 @dataclass
+class NavTimes:
+    """Wall milliseconds of the planners, summed with counts (what the nav eval reports).
+
+    The global figure covers the A* searches only; the local one the local obstacle field
+    plus the DWA sampling, i.e. the whole per-tick cost of local control.
+    """
+
+    plan_ms: float = 0.0
+    plans: int = 0
+    local_ms: float = 0.0
+    local_steps: int = 0
+    costmap_ms: float = 0.0
+    costmaps: int = 0
+
+    def as_dict(self) -> dict[str, float | int]:
+        return {
+            "plans": self.plans,
+            "plan_ms": round(self.plan_ms / max(self.plans, 1), 3),
+            "local_steps": self.local_steps,
+            "local_ms": round(self.local_ms / max(self.local_steps, 1), 3),
+            "costmaps": self.costmaps,
+            "costmap_ms": round(self.costmap_ms / max(self.costmaps, 1), 3),
+        }
+
+
+@dataclass
 class _Goal:
     goal_id: int
     x: float
@@ -109,6 +154,11 @@ class _Goal:
     hold_start: float | None = None
     recovery: RecoveryBehaviour | None = None
     recoveries: int = 0
+    start_xy: np.ndarray | None = None  # where the robot was when the goal started
+    give_way: GiveWay | None = None
+    give_ways: int = 0
+    occupied_since: float | None = None  # a teammate stands on the goal since then
+    snap_ok: bool = False  # the goal lies in a static obstacle's inflation: its stand-in counts
 
 
 class Navigator:
@@ -126,6 +176,9 @@ class Navigator:
         self.local = LOCAL_PLANNERS[cfg.local_planner](cfg, limits)
         self.stuck = StuckDetector(window_s=cfg.stuck_time_s, progress_m=cfg.stuck_progress_m)
         self.recovery = RecoveryManager(cfg)
+        self.deadlock = StuckDetector(
+            window_s=cfg.give_way_after_s, progress_m=cfg.give_way_progress_m
+        )
         self.robot_radius = limits.radius_m + cfg.footprint_padding_m
         self._goal: _Goal | None = None
         self._pending: list[GoalResult] = []
@@ -135,6 +188,7 @@ class Navigator:
         self._cost: np.ndarray | None = None
         self._cost_key: tuple[int, int | None] | None = None
         self._state = NavState.IDLE
+        self.times = NavTimes()
 
     # ------------------------------------------------------------------ goal API
 
@@ -162,12 +216,15 @@ class Navigator:
         t0 = now if now is not None else self._now
         hold = self.cfg.hold_s_default if hold_s is None else hold_s
         self._goal = _Goal(self._next_id, float(x), float(y), yaw, float(hold), t0)
+        if self._last_xy is not None:
+            self._goal.start_xy = self._last_xy.copy()
         self._next_id += 1
         self._state = NavState.PLANNING
         self.recovery.reset()
         self.local.reset()
         if self._last_xy is not None and t0 is not None:
             self.stuck.reset(t0, self._last_xy)
+            self.deadlock.reset(t0, self._last_xy)
         return self._goal.goal_id
 
     def cancel(self, *, now: float | None = None) -> GoalResult | None:
@@ -185,10 +242,15 @@ class Navigator:
         velocity: tuple[float, float],
         grid: NavGrid | tuple,
         scan_xy: np.ndarray | None = None,
-        teammates_xy: np.ndarray | list | None = None,
+        teammates_xy: TeamState | np.ndarray | list | None = None,
     ) -> tuple[float, float, NavStatus]:
-        """One control tick: returns (v, w) to command and the navigation status."""
+        """One control tick: returns (v, w) to command and the navigation status.
+
+        ``teammates_xy``: their positions [K, 2], or a ``TeamState`` with heading, velocity and
+        right of way (what the rules of ``social`` need; positions alone only make obstacles).
+        """
         pose = np.asarray(pose, dtype=float)
+        team = as_team_state(teammates_xy)
         grid = grid if isinstance(grid, NavGrid) else NavGrid(*grid)
         xy = pose[:2]
 
@@ -198,30 +260,53 @@ class Navigator:
             if goal.t_start is None:
                 goal.t_start = now
                 self.stuck.reset(now, xy)
+                self.deadlock.reset(now, xy)
+            if goal.start_xy is None:
+                goal.start_xy = xy.copy()
             if self._last_xy is not None:
                 goal.distance += float(np.hypot(*(xy - self._last_xy)))
         self._now, self._last_xy = now, xy.copy()
         if goal is None:
             return self._emit(*self._brake(velocity), mode="stop")
 
+        # A goal past its time limit ends (aborted), as a user's cancel would
+        if self._timed_out(goal, now):
+            self._finish(Outcome.ABORTED, now, "timeout")
+            return self._emit(*self._brake(velocity), mode="stop")
+
         # Costmap (reused while the grid version is unchanged) and local obstacle field
         cost = self._costmap(grid)
+        t0 = time.perf_counter()
         field = self.local.local_field(
             xy,
             scan_xy=scan_xy,
-            teammates_xy=teammates_xy,
+            teammates_xy=team.xy,
+            teammates_velocity=team.velocity,
             lethal=cost == LETHAL,
             origin=grid.origin,
             resolution=grid.resolution,
         )
+        self.times.local_ms += (time.perf_counter() - t0) * 1e3
+        plan_cost = self._with_teammates(cost, grid, pose, team, goal=(goal.x, goal.y))
 
         # At the goal: align the heading if asked, hold, then report reached
         if goal.arrived or self._at_goal(goal, xy):
             return self._arrive(goal, now, pose, velocity)
 
-        # A recovery behaviour owns the wheels until it ends
+        # A goal a teammate stands on: wait near it (no recoveries), give up if it stays
+        if self._wait_for_occupied_goal(goal, now, xy, team):
+            self._finish(Outcome.UNREACHABLE, now, "goal occupied by a teammate")
+            return self._emit(*self._brake(velocity), mode="stop")
+
+        # Giving way, or a recovery behaviour, owns the wheels until it ends
+        if goal.give_way is not None:
+            return self._give_way(goal, now, pose, velocity, field, team)
         if goal.recovery is not None:
             return self._recover(goal, now, pose, velocity, field)
+
+        # Face to face with a teammate that has right of way: give way
+        if self._state == NavState.DRIVING and self._deadlocked(goal, now, xy, team):
+            return self._start_give_way(goal, now, pose, velocity, team)
 
         # Stuck while driving: next recovery, or give up
         self.recovery.note_position(xy)
@@ -232,9 +317,9 @@ class Navigator:
         if (
             goal.plan is None
             or now - goal.last_plan_t >= self.cfg.replan_period_s
-            or self._path_blocked(goal, cost, xy)
+            or self._path_blocked(goal, plan_cost, xy)
         ):
-            self._replan(goal, now, cost, grid, xy)
+            self._replan(goal, now, plan_cost, grid, xy)
         if goal.plan is None:
             if goal.no_plan_since is not None and (
                 now - goal.no_plan_since >= self.cfg.planner_patience_s
@@ -246,12 +331,20 @@ class Navigator:
         # Local control along the remaining path
         if self._state != NavState.DRIVING:
             self.stuck.reset(now, xy)
+            self.deadlock.reset(now, xy)
             self._state = NavState.DRIVING
         path = goal.plan.xy
         goal.path_index = self._advance(path, goal.path_index, xy, grid.resolution)
+        t0 = time.perf_counter()
         res = self.local.plan(
-            pose=pose, velocity=velocity, path_xy=path[goal.path_index :], field=field
+            pose=pose,
+            velocity=velocity,
+            path_xy=path[goal.path_index :],
+            field=field,
+            v_cap=self._teammate_speed_cap(xy, field.teammates),
         )
+        self.times.local_ms += (time.perf_counter() - t0) * 1e3
+        self.times.local_steps += 1
         return self._emit(res.v, res.w, mode=res.mode, path=path)
 
     # ------------------------------------------------------------------ pieces of the tick
@@ -259,6 +352,7 @@ class Navigator:
     def _costmap(self, grid: NavGrid) -> np.ndarray:
         key = (id(grid.state), grid.version)
         if self._cost is None or grid.version is None or key != self._cost_key:
+            t0 = time.perf_counter()
             self._cost = build_costmap(
                 grid.state,
                 grid.traversable,
@@ -269,12 +363,142 @@ class Navigator:
                 unknown_cost=self.cfg.unknown_cost if self.cfg.allow_unknown else None,
             )
             self._cost_key = key
+            self.times.costmap_ms += (time.perf_counter() - t0) * 1e3
+            self.times.costmaps += 1
         return self._cost
+
+    def _with_teammates(
+        self,
+        cost: np.ndarray,
+        grid: NavGrid,
+        pose: np.ndarray,
+        team: TeamState,
+        *,
+        goal: tuple[float, float],
+    ) -> np.ndarray:
+        """The costmap with each teammate near enough to matter stamped as a blocked disc,
+        and the keep-right band beside each oncoming one.
+
+        The disc keeps the global path as far from a teammate as DWA demands (robot plus
+        teammate radius plus the lethal-cell margin). A teammate so close that its disc would
+        cover the robot itself is left to DWA: stamping it would block the path's start. One
+        standing on the goal is left out too: the path leads up to it, DWA stops short, and
+        the robot waits there (``_wait_for_occupied_goal``) instead of finding no path.
+        """
+        mates = team.xy
+        if len(mates) == 0:
+            return cost
+        margin = self.local.lethal_margin(grid.resolution)
+        radius = self.robot_radius + self.cfg.teammate_radius_m + margin
+        d = np.hypot(*(mates - pose[:2]).T)
+        near = (d > radius + grid.resolution) & (d <= self.cfg.blocked_check_m + radius)
+        near &= np.hypot(*(mates - np.asarray(goal)).T) > radius
+        if not near.any():
+            return cost
+        out = stamp_discs(
+            cost, mates[near], radius=radius, origin=grid.origin, resolution=grid.resolution
+        )
+        if self.cfg.keep_right:
+            cfg = self.cfg
+            ahead = near & oncoming(
+                pose, team, range_m=cfg.keep_right_range_m, facing_rad=cfg.keep_right_facing_rad
+            )
+            out = keep_right_cost(
+                out,
+                pose,
+                mates[ahead],
+                radius=radius,
+                band_m=cfg.keep_right_band_m,
+                value=cfg.keep_right_cost,
+                origin=grid.origin,
+                resolution=grid.resolution,
+            )
+        return out
+
+    def _wait_for_occupied_goal(
+        self, goal: _Goal, now: float, xy: np.ndarray, team: TeamState
+    ) -> bool:
+        """Track a teammate standing on the goal while the robot is near it; True once it
+        has stood there ``goal_occupied_timeout_s``. Waiting is not being stuck."""
+        target = self._target_xy(goal)
+        near = float(np.hypot(*(xy - target))) <= self.cfg.goal_occupied_near_m
+        radius = self.robot_radius + self.cfg.teammate_radius_m
+        if not near or not goal_occupied(target, team, radius=radius):
+            goal.occupied_since = None
+            return False
+        if goal.occupied_since is None:
+            goal.occupied_since = now
+        self.stuck.reset(now, xy)
+        self.deadlock.reset(now, xy)
+        return now - goal.occupied_since >= self.cfg.goal_occupied_timeout_s
+
+    def _deadlocked(self, goal: _Goal, now: float, xy: np.ndarray, team: TeamState) -> bool:
+        """No progress for ``give_way_after_s`` with a teammate that has right of way near."""
+        cfg = self.cfg
+        stalled = self.deadlock.update(now, xy)
+        if not cfg.give_way or goal.give_ways >= cfg.max_give_ways or not stalled:
+            return False
+        return blocking_mate(xy, team, radius_m=cfg.give_way_radius_m) is not None
+
+    def _start_give_way(
+        self,
+        goal: _Goal,
+        now: float,
+        pose: np.ndarray,
+        velocity: tuple[float, float],
+        team: TeamState,
+    ) -> tuple[float, float, NavStatus]:
+        k = blocking_mate(pose[:2], team, radius_m=self.cfg.give_way_radius_m)
+        assert k is not None
+        goal.give_way = GiveWay(self.cfg)
+        goal.give_way.start(now, team.xy[k])
+        goal.give_ways += 1
+        self._state = NavState.RECOVERING
+        return self._emit(*self._brake(velocity), mode=GiveWay.name)
+
+    def _give_way(
+        self,
+        goal: _Goal,
+        now: float,
+        pose: np.ndarray,
+        velocity: tuple[float, float],
+        field: LocalField,
+        team: TeamState,
+    ) -> tuple[float, float, NavStatus]:
+        assert goal.give_way is not None
+        cmd = goal.give_way.step(now, pose, team, self.local, field)
+        if cmd is None:
+            # Done: plan afresh from here (the teammate has moved on, or is stamped in)
+            goal.give_way = None
+            goal.plan = None
+            goal.no_plan_since = now
+            self.stuck.reset(now, pose[:2])
+            self.deadlock.reset(now, pose[:2])
+            self.local.reset()
+            self._state = NavState.PLANNING
+            return self._emit(*self._brake(velocity), mode=GiveWay.name)
+        return self._emit(*self._limit(*cmd, velocity), mode=GiveWay.name)
+
+    def _teammate_speed_cap(self, xy: np.ndarray, mates: np.ndarray) -> float | None:
+        if len(mates) == 0:
+            return None
+        if np.hypot(*(mates - xy).T).min() > self.cfg.teammate_slow_radius_m:
+            return None
+        return self.cfg.teammate_slow_speed_mps
+
+    def _timed_out(self, goal: _Goal, now: float) -> bool:
+        limit = self.cfg.goal_timeout_s
+        if limit is None or goal.t_start is None:
+            return False
+        if goal.start_xy is not None:
+            straight = float(np.hypot(goal.x - goal.start_xy[0], goal.y - goal.start_xy[1]))
+            limit += self.cfg.goal_timeout_per_m * straight
+        return now - goal.t_start > limit
 
     def _target_xy(self, goal: _Goal) -> np.ndarray:
         """Where the robot must get to: the goal, or its snapped stand-in when the goal itself
-        lies in an obstacle's inflation."""
-        if goal.plan is not None and goal.plan.goal_snapped:
+        lies in a static obstacle's inflation (a teammate on the goal does not move it)."""
+        if goal.plan is not None and goal.plan.goal_snapped and goal.snap_ok:
             return goal.plan.goal_xy
         return np.array([goal.x, goal.y])
 
@@ -341,6 +565,7 @@ class Navigator:
     def _replan(
         self, goal: _Goal, now: float, cost: np.ndarray, grid: NavGrid, xy: np.ndarray
     ) -> None:
+        t0 = time.perf_counter()
         plan = self.planner.plan(
             cost,
             origin=grid.origin,
@@ -348,9 +573,12 @@ class Navigator:
             start_xy=(float(xy[0]), float(xy[1])),
             goal_xy=(goal.x, goal.y),
         )
+        self.times.plan_ms += (time.perf_counter() - t0) * 1e3
+        self.times.plans += 1
         goal.last_plan_t = now
         if plan is not None:
             goal.plan, goal.path_index, goal.no_plan_since = plan, 0, None
+            goal.snap_ok = self._statically_blocked(goal, grid)
             return
         # Keep a still-valid old path; otherwise start the patience clock
         if goal.plan is not None and not self._path_blocked(goal, cost, xy):
@@ -358,6 +586,16 @@ class Navigator:
         goal.plan = None
         if goal.no_plan_since is None:
             goal.no_plan_since = now
+
+    def _statically_blocked(self, goal: _Goal, grid: NavGrid) -> bool:
+        """Whether the goal cell is blocked in the costmap without teammates."""
+        cost = self._cost
+        if cost is None:
+            return False
+        c = int(math.floor((goal.x - grid.origin[0]) / grid.resolution))
+        r = int(math.floor((goal.y - grid.origin[1]) / grid.resolution))
+        rows, cols = cost.shape
+        return not (0 <= r < rows and 0 <= c < cols) or cost[r, c] >= self.cfg.lethal_threshold
 
     def _path_blocked(self, goal: _Goal, cost: np.ndarray, xy: np.ndarray) -> bool:
         """A cell of the path ahead (past the robot's own footprint) became lethal."""
@@ -403,6 +641,10 @@ class Navigator:
             distance_m=goal.distance,
             recoveries=goal.recoveries,
             message=message,
+            start_xy=None
+            if goal.start_xy is None
+            else (float(goal.start_xy[0]), float(goal.start_xy[1])),
+            t_start=t0,
         )
         self._pending.append(result)
         self._goal = None

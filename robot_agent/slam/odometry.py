@@ -10,6 +10,11 @@ Frames: KISS-ICP runs in the sensor frame; its "world" is our map frame, anchore
 robot's known start pose, so ``KissICP.last_pose`` is the sensor pose in the map. The base
 pose is ``sensor_pose @ inv(mount)``.
 
+Gravity: with an IMU, each scan's pose (ICP's or the wheel fallback's) is turned a little
+toward the accelerometer's up direction before it enters the local map (``slam/gravity.py``),
+so roll and pitch cannot drift on slopes, nor height with them. The map and the threshold stay
+consistent: the corrected pose is the one the scan is inserted at and the next one starts from.
+
 Timing: KISS-ICP deskews every point to the sensor frame at the *latest* point of the sweep
 (normalised stamp 1), so that is the instant each returned pose refers to (``result.time``).
 """
@@ -17,7 +22,7 @@ Timing: KISS-ICP deskews every point to the sensor frame at the *latest* point o
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
+from typing import Literal, TypeGuard
 
 import numpy as np
 from kiss_icp.kiss_icp import KissICP
@@ -28,6 +33,7 @@ from robot_agent.slam.degeneracy import (
     estimate_normals,
     planar_information,
 )
+from robot_agent.slam.gravity import GravityObservation, level_toward, tilt_error
 from robot_agent.slam.se3 import is_rigid, se3_inv, se3_log, se3_scale
 
 Status = Literal["init", "icp", "wheel_fallback"]
@@ -53,6 +59,8 @@ class OdometryResult:
     """Smallest eigenvalue of the (x, y, yaw) point-to-plane information; None if unchecked."""
     sigma_m: float | None = None
     """KISS-ICP's adaptive threshold used for this scan (None if ICP did not run)."""
+    tilt_error_rad: float | None = None
+    """Angle between the scan's pose and gravity before levelling; None if not levelled."""
 
 
 class LidarOdometry:
@@ -92,13 +100,15 @@ class LidarOdometry:
         wheel_delta: np.ndarray,
         *,
         dt: float | None = None,
+        gravity: GravityObservation | None = None,
     ) -> OdometryResult:
         """Register one sweep.
 
         ``points_sensor`` [N, 3] in the sensor frame at each point's firing time ``times`` [N]
         (seconds within the sweep); ``wheel_delta`` the base motion since the previous scan
         (since ``start_pose`` for the first one) over ``dt`` seconds (default: the scan
-        period), which both seeds ICP and deskews the sweep.
+        period), which both seeds ICP and deskews the sweep. ``gravity``: the IMU's up
+        direction over the sweep, to level the pose with (None: no IMU, no levelling).
         """
         points, times = self._validate(points_sensor, times, wheel_delta)
         dt = self.cfg.scan_period_s if dt is None else float(dt)
@@ -117,7 +127,24 @@ class LidarOdometry:
         n_points = int(source.shape[0])
         points_base = self._to_base(frame)
 
+        tilt: dict[str, float] = {}
+
+        def level(pose: np.ndarray) -> np.ndarray:
+            """The pose turned toward gravity (a no-op without a usable observation)."""
+            if not self._gravity_usable(gravity):
+                return pose
+            base = pose @ self._mount_inv
+            tilt["tilt_error_rad"] = tilt_error(base, gravity.up_base)
+            base = level_toward(
+                base,
+                gravity.up_base,
+                gain=self.cfg.gravity_gain,
+                max_step_rad=self.cfg.gravity_max_step_rad,
+            )
+            return base @ self._mount
+
         def result(status: Status, reason: str, **kw: object) -> OdometryResult:
+            kw = {**tilt, **kw}
             return OdometryResult(
                 pose_base_map=self.pose,
                 status=status,
@@ -137,14 +164,14 @@ class LidarOdometry:
 
         # Degeneracy before ICP: too few points, or geometry that leaves a direction free
         if n_points < self.cfg.min_points:
-            self._fallback(prediction, frame_down)
+            self._fallback(level(prediction), frame_down)
             return result("wheel_fallback", f"too few points: {n_points} < {self.cfg.min_points}")
         normals, planar = estimate_normals(
             source, frame_down, k=self.cfg.normal_neighbors, max_planarity=self.cfg.max_planarity
         )
         info = planar_information(self._to_base(source), normals @ self._mount[:3, :3].T, planar)
         if info.min_eigenvalue < self.cfg.min_planar_information:
-            self._fallback(prediction, frame_down)
+            self._fallback(level(prediction), frame_down)
             return result(
                 "wheel_fallback",
                 f"degenerate geometry: {describe_direction(info.weakest_direction)} "
@@ -167,13 +194,13 @@ class LidarOdometry:
         deviation = se3_inv(prediction) @ new_pose
         bad = self._disagreement(deviation)
         if bad:
-            self._fallback(prediction, frame_down)
+            self._fallback(level(prediction), frame_down)
             return result(
                 "wheel_fallback", bad, planar_information=info.min_eigenvalue, sigma_m=sigma
             )
 
-        # Update step: threshold, local map, delta, and the last pose
-        self._commit(new_pose, frame_down, deviation=deviation, insert=True)
+        # Level with gravity, then update: threshold, local map, delta, and the last pose
+        self._commit(level(new_pose), frame_down, deviation=deviation, insert=True)
         return result("icp", "registered", planar_information=info.min_eigenvalue, sigma_m=sigma)
 
     # ------------------------------------------------------------------ steps
@@ -213,6 +240,15 @@ class LidarOdometry:
         motion = se3_scale(delta_sensor, span / dt)
         frame = self._kiss.preprocessor.preprocess(points, times, motion)
         return frame.reshape(-1, 3), t1
+
+    def _gravity_usable(self, gravity: GravityObservation | None) -> TypeGuard[GravityObservation]:
+        """An IMU reading to level with: levelling on, samples in it, no unexplained motion."""
+        return (
+            gravity is not None
+            and self.cfg.gravity_gain > 0.0
+            and gravity.samples > 0
+            and gravity.dynamic_mps2 <= self.cfg.gravity_max_dynamic_mps2
+        )
 
     def _disagreement(self, deviation_sensor: np.ndarray) -> str:
         """Why ICP's delta cannot be right, or '' if it agrees with wheel odometry."""

@@ -18,6 +18,7 @@ from usar_swarm.config.models import LidarConfig
 from usar_swarm.geometry import pose_matrix, scan_to_points
 from usar_swarm.messages import Scan
 from world_server.sensors.casters import CASTERS, Heightfield, make_caster
+from world_server.sensors.casters.bullet_scene import all_bodies
 from world_server.sensors.lidar import BeamPattern, LidarSweep
 
 BACKENDS = sorted(CASTERS)
@@ -326,8 +327,13 @@ def test_embree_agrees_with_bullet_on_jackal_teams(client: int) -> None:
     for k, (x, y) in enumerate([(3.0, 1.0), (-2.0, 3.5), (1.0, -3.0), (-4.0, -2.0)]):
         add_box(client, (0.4 + 0.1 * k, 0.3, 0.5), (x, y, 0.5), yaw=0.3 * k)
     add_cylinder(client, 0.3, 1.2, (2.5, -1.5, 0.6))
-    layout = [(0.0, 0.0, 0.2), (1.3, 0.6, 2.0), (-0.9, 1.4, -1.1), (0.4, -1.6, 0.7),
-              (-1.5, -0.8, 3.0)]
+    layout = [
+        (0.0, 0.0, 0.2),
+        (1.3, 0.6, 2.0),
+        (-0.9, 1.4, -1.1),
+        (0.4, -1.6, 0.7),
+        (-1.5, -0.8, 3.0),
+    ]
     robots = [
         Robot.spawn(client, model, name=f"r{i}", x=x, y=y, yaw=yaw)
         for i, (x, y, yaw) in enumerate(layout)
@@ -476,3 +482,168 @@ def test_scan_to_points_lands_on_the_walls(client: int) -> None:
         gaps.append(np.where(outside > 0, outside, np.abs(inside)))
     assert np.max(np.min(gaps, axis=0)) < 1e-4
     assert ring.max() == 15 and 0.0 <= t.min() and t.max() < 0.1
+
+
+# --------------------------------------------------------------------------- (f) batching
+
+
+def jackal_team(cid: int, layout: list[tuple[float, float, float]]) -> list:
+    """Real Jackals among boxes and a post, settled on a box floor (as the world's robots)."""
+    from usar_swarm.config import load_config, robot_model
+    from world_server.robot import Robot
+
+    model = robot_model(load_config())
+    add_box(cid, (15.0, 15.0, 0.05), (0.0, 0.0, -0.05))
+    for k, (x, y) in enumerate([(3.0, 1.0), (-2.0, 3.5), (1.0, -3.0), (-4.0, -2.0)]):
+        add_box(cid, (0.4 + 0.1 * k, 0.3, 0.5), (x, y, 0.5), yaw=0.3 * k)
+    add_cylinder(cid, 0.3, 1.2, (2.5, -1.5, 0.6))
+    robots = [
+        Robot.spawn(cid, model, name=f"r{i}", x=x, y=y, yaw=yaw)
+        for i, (x, y, yaw) in enumerate(layout)
+    ]
+    p.setGravity(0, 0, -9.81, physicsClientId=cid)
+    for _ in range(60):
+        p.stepSimulation(physicsClientId=cid)
+    return robots
+
+
+TEAM = [(0.0, 0.0, 0.2), (1.3, 0.6, 2.0), (-0.9, 1.4, -1.1), (0.4, -1.6, 0.7)]
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_cast_fans_equals_one_cast_per_fan(client: int, backend: str) -> None:
+    robots = jackal_team(client, TEAM)
+    caster = make_caster(backend, client, robots=robots)
+    caster.update_dynamic()
+    lidar = robots[0].model.lidar_link
+    pattern = BeamPattern.from_config(LidarConfig())
+    # Fans of different widths (one wrapping past the seam, one empty), one excluding nobody
+    spans = [np.arange(1780, 1830) % 1800, np.arange(0), np.arange(400, 700), np.arange(1200, 1290)]
+    excludes = [robots[0].body_id, robots[1].body_id, None, robots[3].body_id]
+    origins, fans, singles = [], [], []
+    for robot, cols, body in zip(robots, spans, excludes, strict=True):
+        pos, rot = robot.link_pose(lidar)
+        d = np.ascontiguousarray(pattern.by_column[cols].reshape(-1, 3) @ rot.T)
+        origins.append(pos)
+        fans.append(d)
+        singles.append(caster.cast(np.broadcast_to(pos, d.shape), d, 100.0, exclude_robot=body))
+    together = caster.cast_fans(
+        np.array(origins),
+        np.concatenate(fans),
+        [len(d) for d in fans],
+        100.0,
+        exclude_robots=excludes,
+    )
+    np.testing.assert_array_equal(together, np.concatenate(singles))
+    assert np.isfinite(together).mean() > 0.5
+    with pytest.raises(ValueError, match="counts add up to"):
+        caster.cast_fans(
+            np.array(origins), np.concatenate(fans), [1, 2, 3, 4], 100.0, exclude_robots=excludes
+        )
+
+
+def test_fire_lidars_gives_the_scans_of_one_cast_per_robot(client: int) -> None:
+    from world_server.sensors.lidar_batch import fire_lidars
+
+    robots = jackal_team(client, TEAM)
+    caster = make_caster("embree", client, robots=robots)
+    cfg = LidarConfig(horizontal_resolution=900)
+    together = [LidarSweep(cfg, seed=k) for k in range(len(robots))]
+    alone = [LidarSweep(cfg, seed=k) for k in range(len(robots))]
+    lidar, dt, t = robots[0].model.lidar_link, 0.007, 0.0  # 0.007: steps straddle sweeps
+    scans_together, scans_alone = [], []
+    for _ in range(40):
+        for i, robot in enumerate(robots):  # the robots turn, so the poses change every step
+            robot.set_command(0.5, 0.8 * (-1) ** i, t)
+            robot.step(dt, now=t)
+        p.stepSimulation(physicsClientId=client)
+        caster.update_dynamic()
+        poses = [r.link_pose(lidar) for r in robots]
+        bodies = [r.body_id for r in robots]
+        scans_together += fire_lidars(
+            together, poses, caster, t_start=t, dt=dt, exclude_robots=bodies
+        )
+        for sweep, (pos, rot), body in zip(alone, poses, bodies, strict=True):
+            scans_alone.append(sweep.step(t, dt, pose_from(pos, rot), caster, exclude_robot=body))
+        t += dt
+    done = [(a, b) for a, b in zip(scans_together, scans_alone, strict=True) if a or b]
+    assert len(done) == 2 * len(robots)  # 0.28 s: two whole sweeps each
+    for a, b in done:
+        assert a is not None and b is not None
+        assert a.stamp == b.stamp and a.seq == b.seq
+        np.testing.assert_array_equal(a.ranges, b.ranges)
+        assert a.ranges.flags.c_contiguous and (a.ranges > 0).mean() > 0.5
+
+
+def pose_from(pos: np.ndarray, rot: np.ndarray) -> np.ndarray:
+    t = np.eye(4)
+    t[:3, :3], t[:3, 3] = rot, pos
+    return t
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_static_resync_gives_the_rays_of_a_full_sync(client: int, backend: str) -> None:
+    """A world reset: the scene is replaced around the same robots, then only re-read."""
+    robots = jackal_team(client, TEAM)
+    caster = make_caster(backend, client, robots=robots)
+    link_scenes = list(getattr(caster, "_scenes", []))
+    # The new episode's scene: the old static bodies go, others (and a heightfield) come
+    ids = {r.body_id for r in robots}
+    for uid in [b for b in all_bodies(client) if b not in ids]:
+        p.removeBody(uid, physicsClientId=client)
+    add_box(client, (15.0, 15.0, 0.05), (0.0, 0.0, -0.05))
+    add_box(client, (0.5, 2.0, 0.6), (2.5, 0.0, 0.6), yaw=0.4)
+    add_cylinder(client, 0.2, 1.0, (-1.8, -1.0, 0.5))
+    nx, ny, scale = 8, 6, (0.5, 0.5, 1.0)
+    data = np.random.default_rng(2).uniform(0.0, 0.3, nx * ny)
+    shape = p.createCollisionShape(
+        p.GEOM_HEIGHTFIELD,
+        meshScale=scale,
+        heightfieldData=data.tolist(),
+        numHeightfieldRows=nx,
+        numHeightfieldColumns=ny,
+        physicsClientId=client,
+    )
+    terrain = p.createMultiBody(0, shape, basePosition=(-3.0, 3.0, 0.15), physicsClientId=client)
+    hf = Heightfield(terrain, data, nx, ny, scale)
+    options = {"heightfields": [hf]} if backend == "embree" else {}
+    dirs_s = BeamPattern.from_config(LidarConfig()).directions.reshape(-1, 3)
+    lidar = robots[0].model.lidar_link
+    pos, rot = robots[0].link_pose(lidar)
+    d0 = np.ascontiguousarray(dirs_s @ rot.T)
+    before = caster.cast(np.broadcast_to(pos, d0.shape), d0, 100.0, exclude_robot=robots[0].body_id)
+    caster.sync_static(**options)
+    fresh = make_caster(backend, client, robots=robots, **options)
+    assert list(getattr(caster, "_scenes", [])) == link_scenes  # the robots' meshes were kept
+    for robot in robots[:2]:
+        pos, rot = robot.link_pose(lidar)
+        d = np.ascontiguousarray(dirs_s @ rot.T)
+        o = np.broadcast_to(pos, d.shape)
+        kept = caster.cast(o, d, 100.0, exclude_robot=robot.body_id)
+        np.testing.assert_array_equal(kept, fresh.cast(o, d, 100.0, exclude_robot=robot.body_id))
+        assert np.isfinite(kept).mean() > 0.4
+    # The new scene really is what the rays see: the old boxes are gone, new ones came
+    after = caster.cast(np.broadcast_to(pos, d0.shape), d0, 100.0, exclude_robot=robots[0].body_id)
+    assert (np.abs(np.minimum(after, 99) - np.minimum(before, 99)) > 0.05).sum() > 500
+
+
+def test_embree_link_frames_are_pybullets(client: int) -> None:
+    """The caster's own quaternion-to-matrix and batched link-state reads match PyBullet's."""
+    from world_server.sensors.casters.bullet_scene import inertial_poses
+
+    robots = jackal_team(client, TEAM[:2])
+    caster = make_caster("embree", client, robots=robots)
+    for robot in robots:
+        robot.set_command(0.6, 1.0, 0.0)
+    for _ in range(30):
+        for robot in robots:
+            robot.step(1 / 240, now=0.0)
+        p.stepSimulation(physicsClientId=client)
+    caster.update_dynamic()
+    rot, pos = [], []
+    for body, links in zip(caster._bodies, caster._body_links, strict=True):
+        r, x = inertial_poses(client, body, links)
+        rot.append(r)
+        pos.append(x)
+    np.testing.assert_allclose(caster._rot, np.concatenate(rot), atol=1e-12)
+    np.testing.assert_allclose(caster._pos, np.concatenate(pos), atol=1e-12)

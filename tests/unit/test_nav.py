@@ -456,3 +456,379 @@ def test_preempt_and_cancel(limits: RobotLimits) -> None:
     assert 0.0 <= v < 0.5 and w == 0.0  # braking within the acceleration limit
     _, _, status = nav.step(1.1, (1.0, 1.0, 0.0), (0.0, 0.0), grid)
     assert status.results == () and nav.cancel() is None
+
+
+# --------------------------------------------------------------------------- teammates, time limit
+
+
+def test_a_parked_teammate_on_the_path_is_driven_around(limits: RobotLimits) -> None:
+    # An open room; the teammate stands on the straight line and the 'lidar' does not see it,
+    # so only the radio position keeps the robot off it
+    state = np.zeros((60, 100), np.int8)
+    state[0, :] = state[-1, :] = state[:, 0] = state[:, -1] = 1
+    mate = np.array([[5.0, 3.0]])
+    cfg = NavConfig()
+    need = limits.radius_m + cfg.footprint_padding_m + cfg.teammate_radius_m
+
+    def run(teammates):
+        nav = Navigator(cfg, limits)
+        nav.set_goal(8.5, 3.0)
+        _, results, track, _, _ = _simulate(nav, state, (1.5, 3.0, 0.0), t_max=60.0,
+                                            teammates=teammates)
+        return results, np.linalg.norm(track[:, :2] - mate, axis=1).min()
+
+    results, closest = run(mate)
+    assert [r.outcome for r in results] == [Outcome.REACHED]
+    assert closest >= need - 1e-6
+    _, closest_blind = run(None)
+    assert closest_blind < need  # without the teammate it would have driven through
+
+
+def test_navdriver_passes_only_fresh_teammates(limits: RobotLimits) -> None:
+    from robot_agent.behaviours.explore import Teammate
+    from robot_agent.behaviours.navigate import NavDriver
+
+    class Team:
+        def teammates(self):
+            return {
+                "r2": Teammate(9.0, (1.0, 2.0, 0.0), None, None),
+                "r3": Teammate(5.0, (3.0, 4.0, 0.0), None, None),  # 5 s old at t = 10
+                "r4": Teammate(8.5, (5.0, 6.0, 1.0), (0.0, 0.0), None),
+            }
+
+    model = RobotModelConfig.model_validate(yaml.safe_load(JACKAL_YAML.read_text()))
+    cfg = NavConfig(teammate_timeout_s=2.0)
+    driver = NavDriver(cfg, model, team=Team())
+    assert driver.teammates_xy(10.0).tolist() == [[1.0, 2.0], [5.0, 6.0]]
+    assert driver.teammates_xy(20.0).shape == (0, 2)
+    assert NavDriver(cfg, model).teammates_xy(10.0).shape == (0, 2)
+
+
+def test_goal_past_its_time_limit_is_aborted(limits: RobotLimits) -> None:
+    state = np.zeros((60, 60), np.int8)
+    state[-1, :] = 1
+    cfg = NavConfig(goal_timeout_s=3.0, goal_timeout_per_m=0.5)
+    nav = Navigator(cfg, limits)
+    nav.set_goal(5.0, 1.0)
+    # The robot does not move: the limit is 3 + 0.5 * 4 m = 5 s after the goal started
+    _, results, _, _, _ = _simulate(nav, state, (1.0, 1.0, 0.0), t_max=30.0, moves=False)
+    assert [(r.outcome, r.message) for r in results] == [(Outcome.ABORTED, "timeout")]
+    assert results[0].time_s == pytest.approx(5.0, abs=0.11)
+    assert results[0].start_xy == (1.0, 1.0) and results[0].straight_m == pytest.approx(4.0)
+    assert results[0].t_start == 0.0
+
+
+def test_navigator_times_its_planners(limits: RobotLimits) -> None:
+    nav = Navigator(NavConfig(), limits)
+    nav.set_goal(11.0, 1.0)
+    _simulate(nav, _maze(), (1.0, 1.0, 0.0), t_max=5.0)
+    times = nav.times.as_dict()
+    assert times["plans"] >= 1 and times["local_steps"] >= 40 and times["costmaps"] == 1
+    assert times["plan_ms"] > 0 and times["local_ms"] > 0
+
+
+# --------------------------------------------------------------------------- known-map prior
+
+
+def test_prior_map_loads_into_the_grid(tmp_path: Path) -> None:
+    from robot_agent.mapping import OccupancyGrid
+    from robot_agent.mapping.export import save_map_server
+    from robot_agent.mapping.grid import GridGeometry
+    from robot_agent.perception import apply_prior_map
+    from usar_swarm.config.mapping import MappingConfig
+
+    rng = np.random.default_rng(3)
+    truth = rng.choice(np.array([-1, 0, 1], np.int8), size=(40, 60), p=[0.2, 0.6, 0.2])
+
+    class Map:
+        geometry = GridGeometry((-3.0, -2.0), RES, truth.shape)
+
+        def state(self):
+            return truth
+
+    _, yml = save_map_server(Map(), tmp_path / "prior")
+    # A fixed grid on the same lattice: the state comes back exactly
+    fixed = OccupancyGrid(MappingConfig(bounds=(-3.0, -2.0, 3.0, 2.0), prior_map=yml))
+    assert apply_prior_map(fixed, yml) == int((truth != -1).sum())
+    assert np.array_equal(fixed.state(), truth)
+    # A growing grid smaller than the map grows to hold it; the map's cells land in place
+    grow = OccupancyGrid(MappingConfig(initial_size_m=2.0, chunk_m=1.0))
+    apply_prior_map(grow, yml)
+    r0, c0 = grow.world_to_cell((-3.0 + RES / 2, -2.0 + RES / 2))
+    assert np.array_equal(grow.state()[r0 : r0 + 40, c0 : c0 + 60], truth)
+    assert (grow.state() != -1).sum() == (truth != -1).sum()
+    # Evidence at the clamps: a free cell needs several hits to turn occupied
+    cfg = fixed.config
+    assert fixed.log_odds[truth == 0].max() == pytest.approx(cfg.l_min)
+    assert fixed.log_odds[truth == 1].min() == pytest.approx(cfg.l_max)
+
+
+def test_stamp_discs_blocks_cells_within_the_radius() -> None:
+    from robot_agent.nav.costmap import stamp_discs
+
+    cost = np.zeros((50, 50), np.uint8)
+    cost[0, 0] = LETHAL
+    out = stamp_discs(cost, np.array([[2.0, 3.0], [0.05, 0.05]]), radius=0.5, origin=(0.0, 0.0),
+                      resolution=RES)
+    rr, cc = np.mgrid[0:50, 0:50]
+    d = np.hypot((cc + 0.5) * RES - 2.0, (rr + 0.5) * RES - 3.0)
+    assert (out[d <= 0.5] == INSCRIBED).all() and (out[(d > 0.5) & (rr > 10)] == 0).all()
+    assert out[0, 0] == LETHAL and cost.max() == LETHAL and (cost[1:] == 0).all()  # a copy
+
+
+# --------------------------------------------------------------------------- eval nav design
+
+
+@pytest.fixture(scope="module")
+def eval_world():
+    """The eval's world (a generated cluttered 30 x 30 m one), its truth and goal space."""
+    from usar_swarm.config import load_config, robot_model
+    from usar_swarm.evals.nav import free_space
+    from world_server.world import truth_grid, world_from_config
+
+    cfg = load_config(Path(__file__).resolve().parents[2] / "configs/eval_nav.yaml")
+    model = robot_model(cfg)
+    spec = world_from_config(cfg.world, seed=cfg.run.seed, robot_radius_m=model.radius_m)
+    truth = truth_grid(spec, resolution=RES, robot=model)
+    blocked = truth.occupied | ~truth.traversable
+    space = free_space(blocked, origin=truth.origin, resolution=RES, clearance_m=0.9,
+                       passable_m=0.6)
+    return truth, blocked, space
+
+
+def _truth_path_exists(blocked: np.ndarray, origin, a, b, limits: RobotLimits) -> bool:
+    cfg = NavConfig()
+    cost = build_costmap(blocked.astype(np.int8), ~blocked, resolution=RES,
+                         robot_radius=limits.radius_m + cfg.footprint_padding_m,
+                         inflation_radius=cfg.inflation_radius_m,
+                         cost_scaling=cfg.cost_scaling_factor, unknown_cost=None)
+    plan = AStarPlanner(snap_radius_m=0.0).plan(cost, origin=origin, resolution=RES,
+                                               start_xy=a, goal_xy=b)
+    return plan is not None
+
+
+def test_sequential_legs_are_long_free_and_reachable(eval_world, limits: RobotLimits) -> None:
+    from usar_swarm.evals.nav import sequential_legs
+
+    truth, blocked, space = eval_world
+    start = tuple(space.centres()[0])
+    goals = sequential_legs(space, np.random.default_rng(1), start_xy=start, n=12, min_leg_m=8.0,
+                            max_leg_m=14.0)
+    assert goals == sequential_legs(space, np.random.default_rng(1), start_xy=start, n=12,
+                                    min_leg_m=8.0, max_leg_m=14.0)  # seeded
+    points = [start, *goals]
+    for a, b in zip(points[:-1], points[1:], strict=True):
+        assert 8.0 <= math.dist(a, b) <= 14.0
+        r, c = int((b[1] - truth.origin[1]) / RES), int((b[0] - truth.origin[0]) / RES)
+        assert space.ok[r, c] and space.clearance[r, c] >= 0.9
+        assert _truth_path_exists(blocked, truth.origin, a, b, limits)
+
+
+def test_crossing_trials_swap_through_an_open_centre(eval_world) -> None:
+    from usar_swarm.evals.nav import crossing_trial
+
+    _, _, space = eval_world
+    rng = np.random.default_rng(2)
+    for _ in range(5):
+        tr = crossing_trial(space, rng, robots=4, min_leg_m=8.0, max_leg_m=12.0)
+        starts = np.array([s[:2] for s in tr.starts])
+        goals = np.array(tr.goals)
+        legs = np.hypot(*(goals - starts).T)
+        assert (legs >= 8.0).all() and (legs <= 12.0 + 4 * 0.8).all()
+        # Each straight line passes close to the centre, and each goal is another's start
+        mid = 0.5 * (starts + goals)
+        assert np.hypot(*(mid - np.array(tr.centre)).T).max() <= 0.8
+        assert sorted(map(tuple, goals)) == sorted(map(tuple, starts))
+        # Facing its goal at the start
+        for (x, y, yaw), g in zip(tr.starts, tr.goals, strict=True):
+            assert abs(math.remainder(math.atan2(g[1] - y, g[0] - x) - yaw, 2 * math.pi)) < 1e-3
+
+
+def test_scoring_assigns_contacts_to_legs_and_counts_robot_contacts_once(tmp_path) -> None:
+    from usar_swarm.evals.nav import Leg, Trial, cell_figures, score_trial
+
+    legs = [Leg("r1", (5.0, 0.0), 5.0), Leg("r1", (5.0, 5.0), 5.0), Leg("r2", (0.0, 5.0), 4.0)]
+    trial = Trial("known", 4, tmp_path, legs)
+    rep = {
+        "r1": [
+            {"outcome": "reached", "time_s": 10.0, "distance_m": 6.0, "t_start": 0.1,
+             "t_end": 10.1},
+            {"outcome": "unreachable", "time_s": 5.0, "distance_m": 1.0, "t_start": 10.2,
+             "t_end": 15.2},
+        ],
+        "r2": [{"outcome": "reached", "time_s": 8.0, "distance_m": 5.0, "t_start": 0.1,
+                "t_end": 8.1}],
+    }
+    summary = {"sim_time_s": 16.0, "robots": {
+        n: {"agent": {"route": {"legs": v, "nav_ms": {"plans": 2, "plan_ms": 3.0,
+                                                      "local_steps": 10, "local_ms": 1.0}}}}
+        for n, v in rep.items()}}
+    events = [
+        {"t": 3.0, "event": "collision", "robot": "r1", "kind": "robot", "other": "r2"},
+        {"t": 3.0, "event": "collision", "robot": "r2", "kind": "robot", "other": "r1"},
+        {"t": 12.0, "event": "collision", "robot": "r1", "kind": "obstacle", "other": "crate"},
+        {"t": 1.0, "event": "spawn", "robot": "r1"},
+    ]
+    score_trial(trial, summary, events)
+    assert [leg.outcome for leg in legs] == ["reached", "unreachable", "reached"]
+    assert trial.robot_contacts == 1 and trial.obstacle_contacts == 1
+    assert (legs[0].robot_hits, legs[1].obstacle_hits, legs[2].robot_hits) == (1, 1, 0)
+    fig = cell_figures([trial])
+    assert (fig.pairs, fig.reached, fig.clean_trials, fig.trials) == (3, 2, 0, 1)
+    assert fig.path_ratio == pytest.approx((6.0 / 5.0 + 5.0 / 4.0) / 2)
+    assert fig.plan_ms == pytest.approx(3.0) and fig.dwa_ms == pytest.approx(1.0)
+
+
+def test_robot_slows_down_near_a_teammate(limits: RobotLimits) -> None:
+    state = np.zeros((60, 100), np.int8)
+    state[0, :] = 1
+    cfg = NavConfig()
+
+    def top_speed(teammates) -> float:
+        nav = Navigator(cfg, limits)
+        nav.set_goal(9.0, 3.0)
+        pose, vel, top = np.array([1.0, 3.0, 0.0]), (0.0, 0.0), 0.0
+        grid = NavGrid(state, np.ones_like(state, bool), (0.0, 0.0), RES, version=0)
+        for i in range(40):
+            v, w, _ = nav.step(i * 0.1, pose, vel, grid, None, teammates)
+            pose = rollout(pose, np.array([v]), np.array([w]), np.array([0.1]))[0, 0]
+            vel, top = (v, w), max(top, v)
+        return top
+
+    beside = np.array([[2.5, 4.5]])  # beside the path, within the slow radius all along
+    assert top_speed(beside) <= cfg.teammate_slow_speed_mps + 1e-9
+    assert top_speed(None) > 2 * cfg.teammate_slow_speed_mps
+
+
+# --------------------------------------------------------------------------- rules of the road
+
+
+def _team_run(cfg: NavConfig, limits: RobotLimits, starts, goals, *, t_max: float = 40.0,
+              parked=()):
+    """Robots r1, r2, ... each with its own real Navigator in an open 12 x 8 m room, stepped
+    together on exact unicycles. Each sees the others as a TeamState (pose, velocity, right of
+    way by name: r1 first) and in its 'lidar' as a ring of body points; ``parked`` robots
+    stand still without a goal. Returns (outcomes with messages, closest centre distance, the
+    modes each navigating robot used)."""
+    from robot_agent.nav import TeamState
+
+    state = np.zeros((80, 120), np.int8)
+    state[0, :] = state[-1, :] = state[:, 0] = state[:, -1] = 1
+    grid = NavGrid(state, np.ones_like(state, bool), (0.0, 0.0), RES, version=0)
+    walls = _occupied_centres(state)
+    ring = 0.25 * np.c_[np.cos(np.linspace(0, 6.28, 24)), np.sin(np.linspace(0, 6.28, 24))]
+    poses = [np.asarray(p, float) for p in [*starts, *parked]]
+    vels = [(0.0, 0.0)] * len(poses)
+    navs = [Navigator(cfg, limits) for _ in starts]
+    for nav, g in zip(navs, goals, strict=True):
+        nav.set_goal(*g)
+    outcomes: list = [None] * len(navs)
+    modes: list[set[str]] = [set() for _ in navs]
+    closest = np.inf
+    dt = cfg.control_dt_s
+    for i in range(int(t_max / dt)):
+        cmds = [(0.0, 0.0)] * len(poses)
+        for k, nav in enumerate(navs):
+            if outcomes[k] is not None:
+                continue
+            others = [j for j in range(len(poses)) if j != k]
+            team = TeamState(
+                np.array([poses[j][:2] for j in others]),
+                np.array([poses[j][2] for j in others]),
+                np.array([vels[j][0] * np.array([math.cos(poses[j][2]), math.sin(poses[j][2])])
+                          for j in others]),
+                np.array([j < k for j in others]),
+            )
+            near = walls[np.linalg.norm(walls - poses[k][:2], axis=1) < 6.0]
+            scan = np.concatenate([near, *(poses[j][:2] + ring for j in others)])
+            v, w, status = nav.step(i * dt, poses[k], vels[k], grid, scan, team)
+            modes[k].add(status.mode)
+            if status.results:
+                outcomes[k] = (status.result.outcome, status.result.message)
+            cmds[k] = (v, w)
+        for k, (v, w) in enumerate(cmds):
+            poses[k] = rollout(poses[k], np.array([v]), np.array([w]), np.array([dt]))[0, 0]
+            vels[k] = (v, w)
+        closest = min(closest, min(float(np.hypot(*(a[:2] - b[:2])))
+                                   for j, a in enumerate(poses) for b in poses[j + 1:]))
+        if all(o is not None for o in outcomes):
+            break
+    return outcomes, closest, modes
+
+
+def test_face_to_face_deadlock_resolved_by_giving_way(limits: RobotLimits) -> None:
+    # Two robots nose to nose, each going where the other is: r2 has no right of way
+    starts, goals = [(5.0, 4.0, 0.0), (5.75, 4.0, math.pi)], [(9.0, 4.0), (1.0, 4.0)]
+    outcomes, closest, modes = _team_run(NavConfig(), limits, starts, goals)
+    assert [o[0] for o in outcomes] == [Outcome.REACHED, Outcome.REACHED], outcomes
+    assert "give_way" in modes[1] and "give_way" not in modes[0]  # only the lower priority
+    assert closest >= 0.7  # never closer than where they started: no contact
+    # Without the rules both stand nose to nose until their recoveries run out
+    outcomes, _, _ = _team_run(NavConfig(give_way=False, keep_right=False), limits, starts, goals)
+    assert [o[0] for o in outcomes] == [Outcome.UNREACHABLE, Outcome.UNREACHABLE], outcomes
+
+
+def test_side_by_side_robots_drive_apart(limits: RobotLimits) -> None:
+    # Closer than the teammate discs allow (the eval's stuck pair): no turn is safe, driving on
+    # is tangential; the escape rule lets each drive on while the gap does not shrink
+    starts, goals = [(6.0, 4.0, 0.0), (6.0, 4.58, 0.0)], [(1.0, 4.6), (11.0, 4.0)]
+    outcomes, closest, _ = _team_run(NavConfig(), limits, starts, goals)
+    assert [o[0] for o in outcomes] == [Outcome.REACHED, Outcome.REACHED], outcomes
+    assert closest >= 0.58 - NavConfig().escape_tolerance_m - 1e-6
+    off = NavConfig(give_way=False, escape_tolerance_m=0.0, escape_gain_m=10.0)
+    outcomes, _, _ = _team_run(off, limits, starts, goals)
+    assert [o[0] for o in outcomes] == [Outcome.UNREACHABLE, Outcome.UNREACHABLE], outcomes
+
+
+def test_head_on_robots_keep_right(limits: RobotLimits) -> None:
+    starts, goals = [(1.0, 4.0, 0.0), (11.0, 4.0, math.pi)], [(11.0, 4.0), (1.0, 4.0)]
+    outcomes, closest, _ = _team_run(NavConfig(), limits, starts, goals)
+    assert [o[0] for o in outcomes] == [Outcome.REACHED, Outcome.REACHED], outcomes
+    _, closest_off, _ = _team_run(NavConfig(keep_right=False), limits, starts, goals)
+    assert closest > closest_off + 0.05  # swerving apart early leaves more room
+
+
+def test_keep_right_band_is_on_the_left_of_an_oncoming_teammate() -> None:
+    from robot_agent.nav import TeamState
+    from robot_agent.nav.social import keep_right_cost, oncoming
+
+    pose = np.array([1.0, 4.0, 0.0])
+    team = TeamState(np.array([[5.0, 4.0], [5.0, 1.0]]), np.array([math.pi, math.pi]),
+                     np.zeros((2, 2)), np.zeros(2, bool))
+    assert oncoming(pose, team, range_m=4.5, facing_rad=1.3).tolist() == [True, False]
+    cost = keep_right_cost(np.zeros((80, 120), np.uint8), pose, team.xy[:1], radius=0.8,
+                           band_m=1.5, value=240, origin=(0.0, 0.0), resolution=RES)
+    assert cost[int(5.5 / RES), 50] == 240 and cost[int(2.5 / RES), 50] == 0  # left, not right
+
+
+def test_goal_occupied_by_a_parked_teammate_ends_unreachable(limits: RobotLimits) -> None:
+    cfg = NavConfig()
+    outcomes, closest, modes = _team_run(cfg, limits, [(2.0, 4.0, 0.0)], [(8.0, 4.0)],
+                                         parked=[(8.0, 4.0, 0.0)], t_max=60.0)
+    assert outcomes == [(Outcome.UNREACHABLE, "goal occupied by a teammate")]
+    assert not modes[0] & set(cfg.recovery_sequence)  # waiting, not recovering
+    assert closest >= limits.radius_m + cfg.teammate_radius_m
+
+
+def test_navdriver_extrapolates_teammates_and_gives_right_of_way_by_name(limits) -> None:
+    from robot_agent.behaviours.explore import Teammate
+    from robot_agent.behaviours.navigate import NavDriver
+
+    beacons = {"r1": Teammate(1.0, (1.0, 2.0, 0.0), None, None),
+               "r3": Teammate(1.0, (4.0, 4.0, 0.0), None, None)}
+
+    class Team:
+        def teammates(self):
+            return beacons
+
+    model = RobotModelConfig.model_validate(yaml.safe_load(JACKAL_YAML.read_text()))
+    cfg = NavConfig(teammate_extrapolate_s=1.0, teammate_timeout_s=5.0)
+    driver = NavDriver(cfg, model, team=Team(), robot="r2")
+    first = driver.team_state(1.2)
+    assert first.xy.tolist() == [[1.0, 2.0], [4.0, 4.0]]  # one beacon: no velocity yet
+    assert first.right_of_way.tolist() == [True, False]
+    beacons["r1"] = Teammate(2.0, (1.5, 2.0, 0.0), None, None)  # 0.5 m/s along x
+    later = driver.team_state(2.4)
+    assert later.velocity[0] == pytest.approx([0.5, 0.0])
+    assert later.xy[0] == pytest.approx([1.5 + 0.5 * 0.4, 2.0])
+    assert driver.team_state(5.0).xy[0] == pytest.approx([2.0, 2.0])  # at most 1 s ahead

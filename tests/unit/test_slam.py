@@ -20,7 +20,7 @@ import pytest
 from robot_agent.slam import LidarOdometry, SlamConfig
 from robot_agent.slam.config import to_kiss_config
 from robot_agent.slam.metrics import ate, drift, kiss_ate, path_length, rpe
-from robot_agent.slam.se3 import se3_exp, se3_inv, se3_log, se3_scale
+from robot_agent.slam.se3 import se3_exp, se3_inv, se3_log, se3_scale, so3_log
 from usar_swarm.geometry import planar_pose_matrix, pose_matrix
 
 MOUNT = pose_matrix(0.12, 0.0, 0.3, 0.0, 0.0, 0.3)  # yawed on purpose: exercises the mount
@@ -182,6 +182,7 @@ def cast_sweep(
     noise: float = 0.03,
     mount: np.ndarray = MOUNT,
     rng: np.random.Generator,
+    caster=None,
 ) -> Sweep:
     """One VLP-16 sweep: column ``c`` fires at ``t0 + c / columns * period`` from the sensor
     pose at that instant; points come back in the sensor frame of their own firing time."""
@@ -202,7 +203,10 @@ def cast_sweep(
     )
     d_world = np.einsum("cij,rcj->rci", poses[:, :3, :3], d).reshape(-1, 3)
     frac = np.ones(origin.shape[0])
-    for a in range(0, origin.shape[0], MAX_RAY_BATCH):
+    if caster is not None:  # the world's Embree caster (a heightfield is slow in Bullet)
+        dist = caster.cast(origin, np.ascontiguousarray(d_world), max_range)
+        frac = np.where(np.isfinite(dist), dist / max_range, 1.0)
+    for a in range(0, origin.shape[0] if caster is None else 0, MAX_RAY_BATCH):
         b = min(a + MAX_RAY_BATCH, origin.shape[0])
         hits = p.rayTestBatch(
             origin[a:b], origin[a:b] + max_range * d_world[a:b], numThreads=1, physicsClientId=cid
@@ -433,3 +437,199 @@ def test_se3_exp_log_round_trip_including_near_pi() -> None:
         np.testing.assert_allclose(se3_exp(se3_log(t)), t, atol=1e-8)
         np.testing.assert_allclose(se3_scale(t, 0.5) @ se3_scale(t, 0.5), t, atol=1e-8)
         np.testing.assert_allclose(se3_inv(t) @ t, np.eye(4), atol=1e-12)
+
+
+# --------------------------------------------------------------------------- gravity on hills
+
+RAMP_SLOPE, RAMP_FROM_M, RAMP_TO_M = 0.25, -6.0, 4.0  # a 14 degree climb, eased in and out
+
+
+def _softplus(x: np.ndarray) -> np.ndarray:
+    return np.logaddexp(0.0, x)
+
+
+def hill_height(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """A ramp across the x axis, eased over a metre at both ends, banked a little (roll)."""
+    rise = _softplus(x - RAMP_FROM_M) - _softplus(x - RAMP_TO_M)
+    return RAMP_SLOPE * rise * (1.0 + 0.1 * y)
+
+
+def hills_world(cid: int, *, size: float = 30.0, spacing: float = 0.25):
+    """A heightfield of ``hill_height`` in a walled square with posts taller than the ramp (they
+    fix x and y); returns an Embree caster of the scene, the world server's default."""
+    from world_server.sensors.casters import make_caster
+    from world_server.sensors.casters.bullet_scene import Heightfield
+
+    n = int(size / spacing) + 1
+    g = (np.arange(n) - (n - 1) / 2) * spacing
+    gx, gy = np.meshgrid(g, g)
+    heights = hill_height(gx, gy)
+    shape = p.createCollisionShape(
+        p.GEOM_HEIGHTFIELD,
+        meshScale=[spacing, spacing, 1.0],
+        heightfieldData=heights.ravel().tolist(),
+        numHeightfieldRows=n,
+        numHeightfieldColumns=n,
+        physicsClientId=cid,
+    )
+    z_mid = 0.5 * (heights.min() + heights.max())  # Bullet centres it on its height range
+    ground = p.createMultiBody(0, shape, basePosition=[0.0, 0.0, z_mid], physicsClientId=cid)
+    h, t = size / 2.0, 0.1
+    for cx, cy, hx, hy in ((0, h, h, t), (0, -h, h, t), (h, 0, t, h), (-h, 0, t, h)):
+        _box(cid, (cx, cy, 2.0), (hx, hy, 3.0))
+    rng = np.random.default_rng(3)
+    for _ in range(25):
+        x, y = rng.uniform(-h + 1.0, h - 1.0), rng.choice([-1, 1]) * rng.uniform(2.5, h - 1.0)
+        _box(cid, (x, y, 2.0), (0.3, 0.3, 3.0), yaw=rng.uniform(0, np.pi))
+    hf = Heightfield(ground, heights.ravel(), n, n, (spacing, spacing, 1.0))
+    return make_caster("embree", cid, heightfields=[hf])
+
+
+def hill_poses(t: np.ndarray, *, speed: float = 1.0, x0: float = -9.0) -> np.ndarray:
+    """Base poses [N, 4, 4] driving along +x up the ramp, weaving a little, wheels on the
+    ground: the base z axis is the surface normal, x the heading projected onto it."""
+    x = x0 + speed * np.asarray(t, dtype=np.float64)
+    y = 0.6 * np.sin(0.3 * x)
+    e = 1e-4
+    dhx = (hill_height(x + e, y) - hill_height(x - e, y)) / (2 * e)
+    dhy = (hill_height(x, y + e) - hill_height(x, y - e)) / (2 * e)
+    normal = np.stack([-dhx, -dhy, np.ones_like(x)], axis=1)
+    normal /= np.linalg.norm(normal, axis=1, keepdims=True)
+    heading = np.stack([np.ones_like(x), 0.18 * np.cos(0.3 * x), np.zeros_like(x)], axis=1)
+    fwd = heading - np.sum(heading * normal, axis=1, keepdims=True) * normal
+    fwd /= np.linalg.norm(fwd, axis=1, keepdims=True)
+    out = np.zeros((x.size, 4, 4))
+    out[:, :3, 0], out[:, :3, 1], out[:, :3, 2] = fwd, np.cross(normal, fwd), normal
+    out[:, :3, 3] = np.stack([x, y, hill_height(x, y) + 0.1], axis=1)
+    out[:, 3, 3] = 1.0
+    return out
+
+
+def imu_samples(t: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """(specific force, angular velocity) [N, 3] in the base frame along ``hill_poses``, with
+    the world's default IMU noise: turn-on biases and white noise."""
+    dt = 1e-3
+    poses = [hill_poses(t + k * dt) for k in (-1, 0, 1)]
+    pos = [q[:, :3, 3] for q in poses]
+    accel_world = (pos[0] - 2 * pos[1] + pos[2]) / dt**2
+    rot = poses[1][:, :3, :3]
+    force = np.einsum("nji,nj->ni", rot, accel_world + (0.0, 0.0, 9.81))
+    turn = np.einsum("nji,njk->nik", poses[0][:, :3, :3], poses[2][:, :3, :3])
+    omega = np.array([so3_log(r) for r in turn]) / (2 * dt)
+    force += rng.normal(0.0, 0.02, 3) + rng.normal(0.0, 0.05, force.shape)
+    omega += rng.normal(0.0, 0.002, 3) + rng.normal(0.0, 0.005, omega.shape)
+    return force, omega
+
+
+def tilt_deg(est: np.ndarray, truth: np.ndarray) -> float:
+    """Angle between the estimated and the true base z axes."""
+    return float(np.degrees(np.arccos(np.clip(est[:3, 2] @ truth[:3, 2], -1.0, 1.0))))
+
+
+def test_gravity_holds_attitude_and_height_on_a_ramp() -> None:
+    """Up a 14 degree ramp raw ICP stays nearly level (point-to-point matching of the ground
+    rings, which move with the sensor, holds the pitch) and its height falls behind; levelled
+    with the IMU's gravity, roll/pitch and z stay close to the truth."""
+    from robot_agent.slam.gravity import GravityEstimator
+
+    period, columns, n = 0.1, 450, 120
+    t_last = (columns - 1) / columns * period
+    ref = np.arange(n) * period + t_last
+    truth = hill_poses(ref)
+    rng = np.random.default_rng(5)
+    with bullet() as cid:
+        caster = hills_world(cid)
+        sweeps = [
+            cast_sweep(cid, hill_poses, k * period, columns=columns, rng=rng, caster=caster)
+            for k in range(n)
+        ]
+    wheel = [np.eye(4)] + [
+        noisy_wheel(se2_delta(truth[k - 1], truth[k]), period, rng) for k in range(1, n)
+    ]
+    imu_t = np.arange(0.0, ref[-1] + 0.01, 0.01)
+    accel, gyro = imu_samples(imu_t, rng)
+    wheel_t = np.arange(0.0, ref[-1] + 0.02, 0.02)
+    step = hill_poses(wheel_t + 1e-3)[:, :3, 3] - hill_poses(wheel_t)[:, :3, 3]
+    speed = np.linalg.norm(step, axis=1) / 1e-3  # the wheels roll along the surface
+
+    def run(cfg: SlamConfig, *, with_imu: bool) -> tuple[list[np.ndarray], list[float | None]]:
+        odo = LidarOdometry(cfg, start_pose=truth[0], mount=MOUNT)
+        grav = GravityEstimator()
+        est, tilts = [], []
+        for k, sw in enumerate(sweeps):
+            t0 = k * period
+            # Samples up to the end of the sweep, as the agent has them when the scan arrives
+            for i in np.flatnonzero((imu_t > (ref[k - 1] if k else -1.0)) & (imu_t <= ref[k])):
+                if with_imu:
+                    grav.add_imu(imu_t[i], accel[i], gyro[i])
+            for i in np.flatnonzero((wheel_t > (ref[k - 1] if k else -1.0)) & (wheel_t <= ref[k])):
+                grav.add_wheel(wheel_t[i], speed[i], 0.0)
+            obs = grav.up_between(ref[k - 1] if k else 0.0, ref[k])
+            res = odo.update(sw.points, t0 + sw.times, wheel[k], gravity=obs)
+            assert res.status in ("init", "icp"), res.reason
+            est.append(res.pose_base_map)
+            tilts.append(res.tilt_error_rad)
+        return est, tilts
+
+    raw, raw_tilts = run(SlamConfig(), with_imu=False)
+    off, _ = run(SlamConfig(gravity_gain=0.0), with_imu=True)
+    levelled, tilts = run(SlamConfig(), with_imu=True)
+
+    # Without an IMU (or with levelling off) the odometry is plain KISS-ICP
+    assert all(t is None for t in raw_tilts)
+    np.testing.assert_allclose(np.array(off), np.array(raw), atol=1e-9)
+    assert sum(t is not None for t in tilts) >= n - 2
+
+    def errors(est: list[np.ndarray]) -> tuple[float, float]:
+        """RMS tilt error (deg) and largest height error (m)."""
+        tilt = [tilt_deg(e, g) for e, g in zip(est, truth, strict=True)]
+        dz = [abs(e[2, 3] - g[2, 3]) for e, g in zip(est, truth, strict=True)]
+        return float(np.sqrt(np.mean(np.square(tilt)))), max(dz)
+
+    raw_tilt, raw_dz = errors(raw)
+    tilt, dz = errors(levelled)
+    print(f"rms tilt {raw_tilt:.2f} -> {tilt:.2f} deg, max |dz| {raw_dz:.3f} -> {dz:.3f} m")
+    assert raw_tilt > 3.0 and raw_dz > 0.3, "the scene must challenge raw ICP"
+    assert tilt < 0.3 * raw_tilt and tilt < 1.5
+    assert dz < 0.3 * raw_dz and dz < 0.25
+    lev_ate, raw_ate = ate(list(truth), levelled), ate(list(truth), raw)
+    assert lev_ate.rmse_m < raw_ate.rmse_m
+
+
+def test_level_toward_turns_only_roll_and_pitch_by_the_gain() -> None:
+    from robot_agent.slam.gravity import level_toward, tilt_error
+
+    truth = pose_matrix(1.0, 2.0, 0.5, 0.1, -0.2, 2.5)
+    up_base = truth[:3, :3].T @ np.array([0.0, 0.0, 1.0])  # what a still IMU reads
+    est = truth.copy()
+    est[:3, :3] = se3_exp(np.array([0, 0, 0, 0.03, -0.02, 0.0]))[:3, :3] @ truth[:3, :3]
+    before = tilt_error(est, up_base)
+    after = level_toward(est, up_base, gain=0.25, max_step_rad=1.0)
+    assert tilt_error(after, up_base) == pytest.approx(0.75 * before, rel=1e-6)
+    np.testing.assert_allclose(after[:3, 3], est[:3, 3])
+    turn = se3_log(after @ se3_inv(est))[3:]  # about a horizontal axis: no yaw added
+    assert abs(turn[2]) < 1e-12 and np.linalg.norm(turn) > 0.0
+    capped = level_toward(est, up_base, gain=1.0, max_step_rad=0.01)
+    assert tilt_error(capped, up_base) == pytest.approx(before - 0.01, abs=1e-9)
+    full = level_toward(est, up_base, gain=1.0, max_step_rad=1.0)
+    assert tilt_error(full, up_base) < 1e-9
+
+
+def test_gravity_estimator_removes_wheel_acceleration_and_flags_bumps() -> None:
+    from robot_agent.slam.gravity import GravityEstimator
+
+    tilt = pose_matrix(0, 0, 0, 0.05, 0.2, 0.0)[:3, :3]
+    up = tilt.T @ np.array([0.0, 0.0, 9.81])
+    est = GravityEstimator()
+    for k in range(21):  # accelerating at 1 m/s^2 while turning at 0.5 rad/s
+        t = k * 0.01
+        v = 0.5 + 1.0 * t
+        est.add_wheel(t, v, 0.5)
+        est.add_imu(t, up + np.array([1.0, v * 0.5, 0.0]))
+    obs = est.up_between(0.0, 0.2)
+    assert obs is not None and obs.samples == 21
+    np.testing.assert_allclose(obs.up_base, up / 9.81, atol=2e-3)
+    assert obs.dynamic_mps2 < 0.05
+    est.add_imu(0.21, up + np.array([0.0, 0.0, 30.0]))  # a bump the wheels did not see
+    assert est.up_between(0.15, 0.21).dynamic_mps2 > 0.5
+    assert est.up_between(0.3, 0.4) is None

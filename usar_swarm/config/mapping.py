@@ -10,6 +10,7 @@ unknown and is looked at again.
 from __future__ import annotations
 
 import math
+from pathlib import Path
 from typing import TYPE_CHECKING
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
@@ -43,6 +44,11 @@ class MappingConfig(BaseModel):
     initial_size_m: float = Field(20.0, gt=0, description="side of a growing grid at the start")
     initial_center: tuple[float, float] = (0.0, 0.0)
     chunk_m: float = Field(8.0, gt=0, description="a growing grid grows by whole chunks")
+    prior_map: Path | None = Field(
+        None,
+        description="map_server YAML loaded into the grid at start as full-confidence evidence "
+        "(known-map navigation, as nav2's static map); scans keep updating it. None: start empty",
+    )
 
     # --- log-odds
     l_hit: float = Field(0.85, gt=0)

@@ -15,6 +15,7 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 from usar_swarm.config.explore import ExploreConfig
 from usar_swarm.config.mapping import MappingConfig
 from usar_swarm.config.nav import NavConfig
+from usar_swarm.config.policy import PolicyConfig
 from usar_swarm.config.slam import SlamConfig
 
 
@@ -319,7 +320,7 @@ class WanderConfig(Strict):
 
 
 class AgentConfig(Strict):
-    behaviour: Literal["explore", "wander", "teleop", "waypoints"] = Field(
+    behaviour: Literal["explore", "wander", "teleop", "waypoints", "policy"] = Field(
         "explore", description="explore: the built-in decentralized frontier explorer"
     )
     wander: WanderConfig = Field(default_factory=WanderConfig)
@@ -330,6 +331,7 @@ class AgentConfig(Strict):
     mapping: MappingConfig = Field(default_factory=MappingConfig)
     nav: NavConfig = Field(default_factory=NavConfig)
     explore: ExploreConfig = Field(default_factory=ExploreConfig)
+    policy: PolicyConfig = Field(default_factory=PolicyConfig)  # issue 7: external policy
     waypoints_file: Path | None = Field(
         None, description="waypoint file in the seed's format (behaviour 'waypoints')"
     )

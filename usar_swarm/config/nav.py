@@ -95,6 +95,82 @@ class NavConfig(BaseModel):
         0.3, gt=0, description="heading error to that point below which it does not turn"
     )
     teammate_radius_m: float = Field(0.35, ge=0, description="radius of a teammate obstacle")
+    teammate_slow_radius_m: float = Field(
+        2.5,
+        ge=0,
+        description="within this distance of a teammate the robot drives no faster than "
+        "teammate_slow_speed_mps: DWA's obstacles stand still over its horizon, a teammate "
+        "does not, and two robots closing at full speed outrun the check",
+    )
+    teammate_slow_speed_mps: float = Field(0.4, gt=0)
+    teammate_timeout_s: float = Field(
+        2.0,
+        gt=0,
+        description="a teammate's radio position older than this is not an obstacle: it has "
+        "moved on (up to 2 m at full speed), and its own body is in the lidar anyway",
+    )
+
+    teammate_extrapolate_s: float = Field(
+        1.0,
+        ge=0,
+        description="a teammate's beacon position is carried forward with its velocity (from "
+        "its last two beacons) for at most this long: beacons come at the exchange rate (1 Hz)",
+    )
+
+    # --- rules of the road between teammates (robot_agent/nav/social.py)
+    keep_right: bool = Field(
+        True,
+        description="pass an oncoming teammate on the right: both robots apply it, so two "
+        "robots meeting head-on swerve apart instead of mirroring each other",
+    )
+    keep_right_range_m: float = Field(4.0, gt=0, description="oncoming teammates within this")
+    keep_right_facing_rad: float = Field(
+        1.3, gt=0, description="a teammate is oncoming when ahead and facing us within this"
+    )
+    keep_right_band_m: float = Field(
+        1.5, gt=0, description="length of the costly band stamped on a teammate's passing-left side"
+    )
+    keep_right_cost: int = Field(240, ge=1, le=252, description="cost of that band (not lethal)")
+    give_way: bool = Field(
+        True,
+        description="the lower-priority robot of a face-to-face deadlock backs off or steps "
+        "aside (priority: the robot name, lowest first)",
+    )
+    give_way_radius_m: float = Field(
+        1.5, gt=0, description="a teammate with right of way this close can cause a deadlock"
+    )
+    give_way_after_s: float = Field(
+        2.0, gt=0, description="no give_way_progress_m within this near it counts as deadlock"
+    )
+    give_way_progress_m: float = Field(0.1, gt=0)
+    give_way_clear_m: float = Field(
+        1.6, gt=0, description="the yielding robot moves off until the teammate is this far"
+    )
+    give_way_speed_mps: float = Field(0.3, gt=0)
+    give_way_timeout_s: float = Field(6.0, gt=0, description="moving off ends after this")
+    give_way_wait_s: float = Field(
+        2.0, ge=0, description="then it stands still this long to let the teammate pass"
+    )
+    max_give_ways: int = Field(
+        4, ge=0, description="give-ways per goal; later deadlocks go to the recoveries"
+    )
+    escape_tolerance_m: float = Field(
+        0.02,
+        ge=0,
+        description="a robot already closer than its padded radius (a teammate drove up) may "
+        "take an arc dipping this much below its current clearance, if the arc ends clear of it "
+        "by escape_gain_m: side by side, driving on is tangential and never gains at first",
+    )
+    escape_gain_m: float = Field(0.03, gt=0)
+    goal_occupied_near_m: float = Field(
+        2.5, gt=0, description="within this of a goal a teammate stands on, the robot waits"
+    )
+    goal_occupied_timeout_s: float = Field(
+        12.0,
+        gt=0,
+        description="a goal a teammate keeps standing on ends 'unreachable' after this long "
+        "waiting near it (no recoveries meanwhile: they cannot move the teammate)",
+    )
 
     # --- goal
     goal_tolerance_m: float = Field(0.25, gt=0)
@@ -106,6 +182,15 @@ class NavConfig(BaseModel):
     )
     blocked_check_m: float = Field(
         6.0, gt=0, description="path length ahead checked for newly lethal cells each tick"
+    )
+    goal_timeout_s: float | None = Field(
+        None,
+        gt=0,
+        description="a goal not reached after this plus goal_timeout_per_m times its "
+        "straight-line distance ends 'aborted' (None: no limit, as move_base)",
+    )
+    goal_timeout_per_m: float = Field(
+        0.0, ge=0, description="seconds per metre of straight-line distance added to the limit"
     )
 
     # --- stuck detection and recovery (move_base recovery_behaviors)

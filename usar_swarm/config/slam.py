@@ -61,6 +61,23 @@ class SlamConfig(BaseModel):
         True, description="insert fallback scans at the wheel pose so the map keeps up"
     )
 
+    # --- gravity: roll and pitch held to the IMU's up direction (no IMU: no correction)
+    gravity_gain: float = Field(
+        0.3,
+        ge=0,
+        le=1,
+        description="share of the tilt error to gravity removed per scan; 0 turns it off",
+    )
+    gravity_max_step_rad: float = Field(
+        0.02, gt=0, description="largest attitude correction of one scan"
+    )
+    gravity_max_dynamic_mps2: float = Field(
+        0.5,
+        ge=0,
+        description="skip a scan whose specific force, less the wheels' acceleration, is "
+        "further than this from 1 g (bumps, slip: the up direction is not gravity's)",
+    )
+
     @model_validator(mode="after")
     def _range_order(self) -> SlamConfig:
         if self.min_range_m >= self.max_range_m:

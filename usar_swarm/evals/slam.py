@@ -111,5 +111,7 @@ def run_slam_eval(config: Config, *, console: Console) -> dict:
         "steep_cells_marked": mp.get("steep_cells_marked"),
         "icp_ms_per_scan": times.get("icp_ms_per_scan"),
         "mapping_ms_per_scan": times.get("mapping_ms_per_scan"),
+        "icp_cpu_ms_per_scan": times.get("icp_cpu_ms_per_scan"),
+        "mapping_cpu_ms_per_scan": times.get("mapping_cpu_ms_per_scan"),
         "collisions": robot.get("collisions"),
     }

@@ -315,7 +315,8 @@ class Robot:
         )
         speeds = [s[1] for s in states]
         n = len(self.left_joints)
-        return float(np.mean(speeds[:n])), float(np.mean(speeds[n:]))
+        # Plain floats: np.mean on a 2-element list costs more than the joint query
+        return sum(speeds[:n]) / n, sum(speeds[n:]) / (len(speeds) - n)
 
     def contacts(self, *, exclude_body_ids: Iterable[int] = ()) -> list[int]:
         """Bodies touching this robot now; see ``world_server.robot.contacts``."""

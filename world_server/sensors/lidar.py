@@ -16,7 +16,7 @@ range 0 means no return.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -36,6 +36,13 @@ class BeamPattern:
     col_time: np.ndarray  # (cols,) s after the sweep start
     period: float  # s per sweep
     directions: np.ndarray  # (rings, cols, 3) unit vectors, x forward, z up
+    by_column: np.ndarray = field(init=False, repr=False)  # (cols, rings, 3), C order
+
+    def __post_init__(self) -> None:
+        # Columns fire together, so store them contiguous: a step's run of columns is a view
+        object.__setattr__(
+            self, "by_column", np.ascontiguousarray(self.directions.transpose(1, 0, 2))
+        )
 
     @classmethod
     def from_config(cls, cfg: LidarConfig) -> BeamPattern:
@@ -120,7 +127,8 @@ class LidarSweep:
         self._t0 = start_time
         self._next = 0  # global index (sweep * cols + column) of the next column to fire
         self._pending: tuple[int, int] | None = None
-        self._buffer = np.full((self.pattern.rings, self.pattern.cols), np.inf, np.float32)
+        # Column-major, as the columns arrive: a step's distances are one contiguous block
+        self._buffer = np.full((self.pattern.cols, self.pattern.rings), np.inf, np.float32)
         self._filled = 0
 
     def due_columns(self, t_start: float, dt: float) -> np.ndarray:
@@ -149,8 +157,15 @@ class LidarSweep:
         return np.arange(self._pending[0], end, dtype=np.int64) % cols
 
     def directions(self, cols: np.ndarray) -> np.ndarray:
-        """Unit beam directions (len(cols) * rings, 3) in the sensor frame, column by column."""
-        return self.pattern.directions[:, cols, :].transpose(1, 0, 2).reshape(-1, 3)
+        """Unit beam directions (len(cols) * rings, 3) in the sensor frame, column by column.
+
+        A run of consecutive columns (every step but the one that wraps a sweep) is a
+        read-only view, not a copy."""
+        by_column = self.pattern.by_column
+        n = len(cols)
+        if n and cols[n - 1] - cols[0] == n - 1:
+            return by_column[cols[0] : cols[0] + n].reshape(-1, 3)
+        return by_column[cols].reshape(-1, 3)
 
     def rays(self, cols: np.ndarray, sensor_pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """World-frame (origins, directions) of these columns from a 4x4 sensor pose."""
@@ -170,14 +185,14 @@ class LidarSweep:
             raise ValueError("record() got columns other than the last due_columns() returned")
         self._pending = None
         rings, ncols = self.pattern.rings, self.pattern.cols
-        dist = np.asarray(distances, np.float32).reshape(len(cols), rings).T
+        dist = np.reshape(distances, (len(cols), rings))
         done: SweepScan | None = None
         g, i = g0, 0
         while g < g1:  # at most two pieces: the end of one sweep and the start of the next
             sweep_end = (g // ncols + 1) * ncols
             stop = min(g1, sweep_end)
             c0 = g % ncols
-            self._buffer[:, c0 : c0 + stop - g] = dist[:, i : i + stop - g]
+            self._buffer[c0 : c0 + stop - g] = dist[i : i + stop - g]
             self._filled += stop - g
             i += stop - g
             if stop == sweep_end:
@@ -208,7 +223,7 @@ class LidarSweep:
     def _finish(self, sweep: int) -> SweepScan:
         """Noise, dropout and the range gate on a complete sweep."""
         cfg, pat = self.cfg, self.pattern
-        raw = self._buffer.astype(np.float64)
+        raw = np.ascontiguousarray(self._buffer.T, dtype=np.float64)  # (rings, cols)
         hit = np.isfinite(raw)
         noisy = raw + self.rng.normal(0.0, 1.0, raw.shape) * cfg.range_noise_std_m
         keep = hit & (noisy >= cfg.min_range_m) & (noisy <= cfg.max_range_m) & (noisy > 0)

@@ -7,12 +7,12 @@ against it (tests/unit/test_lidar.py). A robot's own body never returns to its o
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Sequence
 from typing import ClassVar, Protocol, runtime_checkable
 
 import numpy as np
 
-from .bullet_scene import HasBodyId
+from .bullet_scene import HasBodyId, Heightfield, LinkTriangles
 
 
 @runtime_checkable
@@ -22,6 +22,16 @@ class RayCaster(Protocol):
     def sync(self, client_id: int, *, robots: Iterable[int | HasBodyId] | None = None) -> None:
         """(Re)read the client's bodies. ``robots`` are the bodies a cast may exclude (default:
         every body that can move); call again after adding or removing bodies."""
+        ...
+
+    def sync_static(
+        self,
+        *,
+        heightfields: Sequence[Heightfield] = (),
+        triangles: Sequence[LinkTriangles] = (),
+    ) -> None:
+        """Re-read the static bodies only, after the scene was replaced around the same robots
+        (a world reset); ``heightfields``/``triangles`` as the backend's constructor takes."""
         ...
 
     def update_dynamic(self) -> None:
@@ -39,6 +49,20 @@ class RayCaster(Protocol):
         """Distances (N,) float64 to the first hit along unit ``directions``; ``inf`` for none
         within ``max_range``. ``exclude_robot`` (a body id given as a robot to ``sync``) is
         invisible to these rays."""
+        ...
+
+    def cast_fans(
+        self,
+        origins: np.ndarray,
+        directions: np.ndarray,
+        counts: Sequence[int] | np.ndarray,
+        max_range: float,
+        *,
+        exclude_robots: Sequence[int | None],
+    ) -> np.ndarray:
+        """Fans of rays in one call, e.g. every robot's lidar columns of one physics step: fan
+        ``g`` is the next ``counts[g]`` ``directions`` from ``origins[g]``, blind to
+        ``exclude_robots[g]``. The same distances as one ``cast`` per fan."""
         ...
 
 

@@ -18,7 +18,15 @@ import numpy as np
 import pybullet as p
 
 from .base import register_caster
-from .bullet_scene import HasBodyId, Heightfield, all_bodies, body_ids, is_static, link_indices
+from .bullet_scene import (
+    HasBodyId,
+    Heightfield,
+    LinkTriangles,
+    all_bodies,
+    body_ids,
+    is_static,
+    link_indices,
+)
 
 MAX_BATCH = 16_383
 FIRST_ROBOT_BIT = 6
@@ -63,8 +71,42 @@ class BulletCaster:
             for link in link_indices(client_id, body):
                 p.setCollisionFilterGroupMask(body, link, bit, -1, physicsClientId=client_id)
 
+    def sync_static(
+        self, *, heightfields: Sequence[Heightfield] = (), triangles: Sequence[LinkTriangles] = ()
+    ) -> None:
+        """Nothing to do: the robots keep their filter bits and Bullet sees the new scene."""
+        if self.client_id is None:
+            raise RuntimeError("call sync(client_id) before sync_static")
+
     def update_dynamic(self) -> None:
         """Nothing to do: Bullet casts against its own current poses."""
+
+    def cast_fans(
+        self,
+        origins: np.ndarray,
+        directions: np.ndarray,
+        counts: Sequence[int] | np.ndarray,
+        max_range: float,
+        *,
+        exclude_robots: Sequence[int | None],
+    ) -> np.ndarray:
+        """One ``cast`` per fan (each needs its own filter mask)."""
+        fan_o = np.reshape(origins, (-1, 3))
+        d = np.reshape(directions, (-1, 3))
+        if len(counts) != len(fan_o) or len(exclude_robots) != len(fan_o):
+            raise ValueError("one count and one exclude_robots entry per fan origin")
+        if int(np.sum(counts)) != len(d):
+            raise ValueError(
+                f"counts add up to {int(np.sum(counts))} rays, got {len(d)} directions"
+            )
+        out, s = np.empty(len(d)), 0
+        for origin, n, body in zip(fan_o, counts, exclude_robots, strict=True):
+            fan = d[s : s + n]
+            out[s : s + n] = self.cast(
+                np.broadcast_to(origin, fan.shape), fan, max_range, exclude_robot=body
+            )
+            s += n
+        return out
 
     def cast(
         self,

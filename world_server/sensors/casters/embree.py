@@ -7,8 +7,11 @@ in its inertial frame, built once, and rays are carried into that frame (instanc
 Each cast first goes through the static scene, then a bounding-sphere test picks, per moving
 body and then per link, the rays that can still reach it before their current hit (a cone test
 on the directions when all rays share one origin, as a lidar batch does; a numba loop otherwise);
-only those are cast against that link, shortening the hit distance as they go. Excluding a robot
-is skipping its links, so a robot's own body can never return to its own sensor.
+those that also cross the link's box in its frame are cast against that link, shortening the
+hit distance as they go. ``cast_fans`` does all robots' lidar columns of a physics step in
+one such pass (one static query, one query per reachable link), with the same distances.
+Excluding a robot is skipping its links, so a robot's own body can never return to its own
+sensor.
 
 Curved primitives are faceted to ``facet_tolerance_m`` (0.2 mm by default), well below the 1 cm
 at which the tests hold this backend to ``rayTestBatch``. Convex shapes are mirrored as Bullet's
@@ -35,6 +38,7 @@ from collections.abc import Iterable, Sequence
 
 import numba
 import numpy as np
+import pybullet as p
 from embreex.mesh_construction import TriangleMesh
 from embreex.rtcore import EmbreeDevice
 from embreex.rtcore_scene import EmbreeScene
@@ -48,7 +52,6 @@ from .bullet_scene import (
     body_ids,
     has_extent,
     heightfield_link_triangles,
-    inertial_poses,
     is_static,
     link_indices,
     link_triangles,
@@ -139,17 +142,11 @@ def _cones(origin, centres, radii):
 
 
 @numba.njit(cache=True)
-def _cull_shared(o, d, tmax, body_c, body_r, body_start, link_c, link_r, excluded):
-    """``_cull`` for rays sharing one origin (a lidar batch): sphere tests become cone tests.
-
-    Bodies outside the batch's own cone of directions (a few columns span a narrow one) are
-    dropped before any per-ray work.
-    """
-    n, nb, nl = d.shape[0], body_c.shape[0], link_c.shape[0]
-    origin = o[0].astype(np.float64)
-    bu, bcos, bnear = _cones(origin, body_c, body_r)
-    lu, lcos, lnear = _cones(origin, link_c, link_r)
-    # The batch's cone: mean direction and the widest angle from it
+def _active_bodies(origin, d, tmax, bu, bcos, bnear, excluded):
+    """Bodies a fan of rays from ``origin`` can reach: those inside the fan's own cone of
+    directions (a few columns span a narrow one) and nearer than its longest ray."""
+    n, nb = d.shape[0], bu.shape[0]
+    # The fan's cone: mean direction and the widest angle from it
     ax, ay, az, tfar = 0.0, 0.0, 0.0, 0.0
     for i in range(n):
         ax += d[i, 0]
@@ -173,60 +170,174 @@ def _cull_shared(o, d, tmax, body_c, body_r, body_start, link_c, link_r, exclude
             continue
         c = min(1.0, max(-1.0, bu[b, 0] * ax + bu[b, 1] * ay + bu[b, 2] * az))
         active[b] = math.acos(c) - math.acos(bcos[b]) <= half + 1e-6
-    # Per ray: body cone, then its links' cones; count, then fill in the same order
+    return active
+
+
+@numba.njit(cache=True)
+def _cull_fans(fan_o, d, tmax, starts, body_c, body_r, body_start, link_c, link_r, excluded):
+    """``_cull`` for fans of rays, each sharing one origin (a lidar's step): sphere tests
+    become cone tests. Fan ``g`` is rays ``starts[g]:starts[g + 1]`` from ``fan_o[g]``, blind
+    to body ``excluded[g]``. Candidates are grouped by link, and within a link by fan and ray,
+    so the result is the same whether fans are culled together or one at a time.
+    """
+    nf, nl = fan_o.shape[0], link_c.shape[0]
     offsets = np.zeros(nl + 1, np.int64)
     rays = np.empty(0, np.int64)
     fill = np.zeros(nl, np.int64)
-    for rep in range(2):
+    for rep in range(2):  # count the (ray, link) candidates, then fill them in the same order
         if rep == 1:
             for j in range(nl):
                 offsets[j + 1] += offsets[j]
             rays = np.empty(offsets[nl], np.int64)
             fill[:] = offsets[:-1]
-        for b in range(nb):
-            if not active[b]:
+        for g in range(nf):
+            s, e = starts[g], starts[g + 1]
+            if e == s:
                 continue
-            for i in range(n):
-                dx, dy, dz, tm = d[i, 0], d[i, 1], d[i, 2], tmax[i]
-                if tm < bnear[b] or dx * bu[b, 0] + dy * bu[b, 1] + dz * bu[b, 2] < bcos[b]:
+            origin = fan_o[g].astype(np.float64)
+            bu, bcos, bnear = _cones(origin, body_c, body_r)
+            lu, lcos, lnear = _cones(origin, link_c, link_r)
+            active = _active_bodies(origin, d[s:e], tmax[s:e], bu, bcos, bnear, excluded[g])
+            # Per ray: body cone, then its links' cones
+            for b in range(body_c.shape[0]):
+                if not active[b]:
                     continue
-                for j in range(body_start[b], body_start[b + 1]):
-                    if tm >= lnear[j] and dx * lu[j, 0] + dy * lu[j, 1] + dz * lu[j, 2] >= lcos[j]:
-                        if rep == 0:
-                            offsets[j + 1] += 1
-                        else:
-                            rays[fill[j]] = i
-                            fill[j] += 1
+                for i in range(s, e):
+                    dx, dy, dz, tm = d[i, 0], d[i, 1], d[i, 2], tmax[i]
+                    if tm < bnear[b] or dx * bu[b, 0] + dy * bu[b, 1] + dz * bu[b, 2] < bcos[b]:
+                        continue
+                    for j in range(body_start[b], body_start[b + 1]):
+                        if tm >= lnear[j] and (
+                            dx * lu[j, 0] + dy * lu[j, 1] + dz * lu[j, 2] >= lcos[j]
+                        ):
+                            if rep == 0:
+                                offsets[j + 1] += 1
+                            else:
+                                rays[fill[j]] = i
+                                fill[j] += 1
     return offsets, rays
 
 
 @numba.njit(cache=True)
-def _to_local(o, d, rays, offsets, rot, pos):
-    """Candidate rays carried into their link's inertial frame, grouped as ``rays`` is."""
+def _to_local(o, d, tmax, rays, offsets, rot, pos, box_lo, box_hi):
+    """Candidate rays carried into their link's inertial frame, grouped as ``rays`` is, less
+    those that miss the link's box there (its triangles' bounds: an exact test, cheaper than
+    a query). Returns the kept (offsets, rays, local origins, local directions)."""
     lo = np.empty((rays.size, 3), np.float32)
     ld = np.empty((rays.size, 3), np.float32)
+    kept = np.empty(rays.size, np.int64)
+    out = np.zeros(offsets.size, np.int64)
+    w = 0
     for j in range(offsets.size - 1):
         for k in range(offsets[j], offsets[j + 1]):
             i = rays[k]
             x, y, z = o[i, 0] - pos[j, 0], o[i, 1] - pos[j, 1], o[i, 2] - pos[j, 2]
             for a in range(3):  # R^T v: column a of R
-                lo[k, a] = x * rot[j, 0, a] + y * rot[j, 1, a] + z * rot[j, 2, a]
-                ld[k, a] = d[i, 0] * rot[j, 0, a] + d[i, 1] * rot[j, 1, a] + d[i, 2] * rot[j, 2, a]
-    return lo, ld
+                lo[w, a] = x * rot[j, 0, a] + y * rot[j, 1, a] + z * rot[j, 2, a]
+                ld[w, a] = d[i, 0] * rot[j, 0, a] + d[i, 1] * rot[j, 1, a] + d[i, 2] * rot[j, 2, a]
+            # Slab test of the segment [0, tmax] against the box
+            t0, t1 = 0.0, np.float64(tmax[i])
+            for a in range(3):
+                oa, da = np.float64(lo[w, a]), np.float64(ld[w, a])
+                if abs(da) < 1e-12:
+                    if oa < box_lo[j, a] or oa > box_hi[j, a]:
+                        t0, t1 = 1.0, 0.0
+                else:
+                    ta, tb = (box_lo[j, a] - oa) / da, (box_hi[j, a] - oa) / da
+                    t0, t1 = max(t0, min(ta, tb)), min(t1, max(ta, tb))
+            if t0 <= t1:
+                kept[w] = i
+                w += 1
+        out[j + 1] = w
+    return out, kept[:w], lo[:w], ld[:w]
 
 
 @numba.njit(cache=True)
-def _dynamic_candidates(o, d, tmax, body_c, body_r, body_start, link_c, link_r, rot, pos, excluded):
-    """One compiled call per cast: cull (shared-origin or general), then carry the candidates
-    into their links' frames. Returns (offsets, rays, local origins, local directions)."""
+def _dynamic_candidates(
+    o, d, tmax, body_c, body_r, body_start, link_c, link_r, rot, pos, box_lo, box_hi, excluded
+):
+    """One compiled call per cast of rays with their own origins: cull (as one fan when they
+    share an origin), then carry the candidates into their links' frames. Returns (offsets,
+    rays, local origins, local directions)."""
     if _shared_origin(o):
-        offsets, rays = _cull_shared(
-            o, d, tmax, body_c, body_r, body_start, link_c, link_r, excluded
+        starts = np.array([0, o.shape[0]], np.int64)
+        fan_excluded = np.array([excluded], np.int64)
+        offsets, rays = _cull_fans(
+            o[:1], d, tmax, starts, body_c, body_r, body_start, link_c, link_r, fan_excluded
         )
     else:
         offsets, rays = _cull(o, d, tmax, body_c, body_r, body_start, link_c, link_r, excluded)
-    lo, ld = _to_local(o, d, rays, offsets, rot, pos)
-    return offsets, rays, lo, ld
+    return _to_local(o, d, tmax, rays, offsets, rot, pos, box_lo, box_hi)
+
+
+@numba.njit(cache=True)
+def _fan_candidates(
+    fan_o,
+    o,
+    d,
+    tmax,
+    starts,
+    body_c,
+    body_r,
+    body_start,
+    link_c,
+    link_r,
+    rot,
+    pos,
+    box_lo,
+    box_hi,
+    excluded,
+):
+    """``_dynamic_candidates`` for fans of rays (``EmbreeCaster.cast_fans``)."""
+    offsets, rays = _cull_fans(
+        fan_o, d, tmax, starts, body_c, body_r, body_start, link_c, link_r, excluded
+    )
+    return _to_local(o, d, tmax, rays, offsets, rot, pos, box_lo, box_hi)
+
+
+@numba.njit(cache=True)
+def _bounding_spheres(rot, pos, local_c, link_r, body_start):
+    """World centres of the links' spheres, and each body's sphere around its links'."""
+    nl, nb = rot.shape[0], body_start.shape[0] - 1
+    link_c = np.empty((nl, 3))
+    for j in range(nl):
+        for a in range(3):
+            link_c[j, a] = pos[j, a] + (
+                rot[j, a, 0] * local_c[j, 0]
+                + rot[j, a, 1] * local_c[j, 1]
+                + rot[j, a, 2] * local_c[j, 2]
+            )
+    body_c = np.zeros((nb, 3))
+    body_r = np.zeros(nb)
+    for b in range(nb):
+        s, e = body_start[b], body_start[b + 1]
+        for j in range(s, e):
+            body_c[b] += link_c[j]
+        body_c[b] /= max(e - s, 1)
+        for j in range(s, e):
+            dx = link_c[j, 0] - body_c[b, 0]
+            dy = link_c[j, 1] - body_c[b, 1]
+            dz = link_c[j, 2] - body_c[b, 2]
+            body_r[b] = max(body_r[b], math.sqrt(dx * dx + dy * dy + dz * dz) + link_r[j])
+    return link_c, body_c, body_r
+
+
+@numba.njit(cache=True)
+def _quat_matrices(quat):
+    """Rotation matrices (L, 3, 3) of (x, y, z, w) quaternions, as Bullet forms them."""
+    n = quat.shape[0]
+    rot = np.empty((n, 3, 3))
+    for j in range(n):
+        x, y, z, w = quat[j, 0], quat[j, 1], quat[j, 2], quat[j, 3]
+        s = 2.0 / (x * x + y * y + z * z + w * w)
+        xs, ys, zs = x * s, y * s, z * s
+        wx, wy, wz = w * xs, w * ys, w * zs
+        xx, xy, xz = x * xs, x * ys, x * zs
+        yy, yz, zz = y * ys, y * zs, z * zs
+        rot[j, 0, 0], rot[j, 0, 1], rot[j, 0, 2] = 1.0 - (yy + zz), xy - wz, xz + wy
+        rot[j, 1, 0], rot[j, 1, 1], rot[j, 1, 2] = xy + wz, 1.0 - (xx + zz), yz - wx
+        rot[j, 2, 0], rot[j, 2, 1], rot[j, 2, 2] = xz - wy, yz + wx, 1.0 - (xx + yy)
+    return rot
 
 
 def _scene(device: EmbreeDevice, triangles: np.ndarray) -> EmbreeScene:
@@ -260,59 +371,70 @@ class EmbreeCaster:
         self.convex_shell = gjk_radius_m
         self.plane_half_size = plane_half_size_m
         self._supplied: dict[tuple[int, int], np.ndarray] = {}
-        for hf in heightfields:
-            self._supplied[(hf.body, hf.link)] = heightfield_link_triangles(hf)
-        for lt in triangles:
-            self._supplied[(lt.body, lt.link)] = np.asarray(lt.triangles, float)
+        self._supply(heightfields, triangles)
         self._device = EmbreeDevice()
         self.client_id: int | None = None
         self._static: EmbreeScene | None = None
         self.static_triangles = 0
         self._clear_dynamic()
 
+    def _supply(self, heightfields: Sequence[Heightfield], triangles: Sequence[LinkTriangles]):
+        for hf in heightfields:
+            self._supplied[(hf.body, hf.link)] = heightfield_link_triangles(hf)
+        for lt in triangles:
+            self._supplied[(lt.body, lt.link)] = np.asarray(lt.triangles, float)
+
     def _clear_dynamic(self) -> None:
         self._bodies: list[int] = []
         self._body_links: list[list[int]] = []
+        self._robots: set[int] = set()
+        self._body_index: dict[int, int] = {}
         self._body_start = np.zeros(1, np.int64)
         self._scenes: list[EmbreeScene] = []
         self._local_c = np.zeros((0, 3))
         self._link_r = np.zeros(0)
+        self._box_lo = np.zeros((0, 3))
+        self._box_hi = np.zeros((0, 3))
         self._rot = np.zeros((0, 3, 3))
         self._pos = np.zeros((0, 3))
         self._link_c = np.zeros((0, 3))
         self._body_c = np.zeros((0, 3))
         self._body_r = np.zeros(0)
 
+    def _link_triangles(self, body: int, link: int, *, dynamic: bool) -> np.ndarray | None:
+        assert self.client_id is not None
+        tris = link_triangles(
+            self.client_id,
+            body,
+            link,
+            tolerance=self.tolerance,
+            plane_half_size=self.plane_half_size,
+            supplied=self._supplied,
+            cylinder_inflation=self.cylinder_inflation,
+            convex_shell=self.convex_shell if dynamic else 0.0,
+        )
+        if tris is None and has_extent(self.client_id, body, link):
+            warnings.warn(
+                f"body {body} link {link} has a collider the embree caster cannot read "
+                "(a heightfield?); supply it",
+                stacklevel=3,
+            )
+        return tris
+
     def sync(self, client_id: int, *, robots: Iterable[int | HasBodyId] | None = None) -> None:
         self.client_id = client_id
         forced = set(body_ids(robots) or [])
-        static_parts: list[np.ndarray] = []
         self._clear_dynamic()
-        local_c, link_r, starts = [], [], [0]
+        local_c, link_r, box_lo, box_hi, starts = [], [], [], [], [0]
+        static_bodies = []
         for body in all_bodies(client_id):
-            dynamic = body in forced or not is_static(client_id, body)
+            if body not in forced and is_static(client_id, body):
+                static_bodies.append(body)
+                continue
             links_with_geometry = []
             for link in link_indices(client_id, body):
-                tris = link_triangles(
-                    client_id,
-                    body,
-                    link,
-                    tolerance=self.tolerance,
-                    plane_half_size=self.plane_half_size,
-                    supplied=self._supplied,
-                    cylinder_inflation=self.cylinder_inflation,
-                    convex_shell=self.convex_shell if dynamic else 0.0,
-                )
+                tris = self._link_triangles(body, link, dynamic=True)
                 if tris is None:
-                    if has_extent(client_id, body, link):
-                        warnings.warn(
-                            f"body {body} link {link} has a collider the embree "
-                            "caster cannot read (a heightfield?); supply it",
-                            stacklevel=2,
-                        )
-                    continue
-                if not dynamic:
-                    static_parts.append(world_triangles(client_id, body, link, tris))
                     continue
                 # A moving link: its own scene in its inertial frame plus a bounding sphere
                 verts = tris.reshape(-1, 3)
@@ -320,8 +442,10 @@ class EmbreeCaster:
                 self._scenes.append(_scene(self._device, tris))
                 local_c.append(centre)
                 link_r.append(float(np.linalg.norm(verts - centre, axis=1).max()) + 1e-4)
+                box_lo.append(verts.min(0) - 1e-4)  # padded: float32 rays, never too tight
+                box_hi.append(verts.max(0) + 1e-4)
                 links_with_geometry.append(link)
-            if dynamic and links_with_geometry:
+            if links_with_geometry:
                 self._bodies.append(body)
                 self._body_links.append(links_with_geometry)
                 starts.append(starts[-1] + len(links_with_geometry))
@@ -330,35 +454,83 @@ class EmbreeCaster:
         self._body_start = np.asarray(starts, np.int64)
         self._local_c = np.asarray(local_c, float).reshape(-1, 3)
         self._link_r = np.asarray(link_r, float)
-        if static_parts:
-            tris = np.concatenate(static_parts)
+        self._box_lo = np.asarray(box_lo, float).reshape(-1, 3)
+        self._box_hi = np.asarray(box_hi, float).reshape(-1, 3)
+        self._build_static(static_bodies)
+        self.update_dynamic()
+
+    def sync_static(
+        self,
+        *,
+        heightfields: Sequence[Heightfield] = (),
+        triangles: Sequence[LinkTriangles] = (),
+    ) -> None:
+        """Re-read only the static bodies, keeping the moving ones' meshes: what a world reset
+        needs (new scene, same robots), without the 0.3 to 0.5 s of rebuilding the robots'
+        links. ``heightfields`` and ``triangles`` supply the new scene's unreadable parts.
+        Falls back to a full ``sync`` if the client's moving bodies are not the ones synced."""
+        if self.client_id is None:
+            raise RuntimeError("call sync(client_id) before sync_static")
+        client = self.client_id
+        kept = set(self._bodies)
+        # What was supplied for bodies that are gone goes with them
+        self._supplied = {k: v for k, v in self._supplied.items() if k[0] in kept}
+        self._supply(heightfields, triangles)
+        bodies = all_bodies(client)
+        static_bodies = [b for b in bodies if b not in self._robots and is_static(client, b)]
+        moving = set(bodies) - set(static_bodies)
+        if not moving <= self._robots or not kept <= moving:
+            self.sync(client, robots=self._robots & moving)
+            return
+        self._build_static(static_bodies)
+        self.update_dynamic()
+
+    def _build_static(self, bodies: list[int]) -> None:
+        """Static bodies (mass 0, not robots): one scene of world-frame triangles."""
+        assert self.client_id is not None
+        parts = []
+        for body in bodies:
+            for link in link_indices(self.client_id, body):
+                tris = self._link_triangles(body, link, dynamic=False)
+                if tris is not None:
+                    parts.append(world_triangles(self.client_id, body, link, tris))
+        if parts:
+            tris = np.concatenate(parts)
             self.static_triangles = len(tris)
             self._static = _scene(self._device, tris)
         else:
             self._static, self.static_triangles = None, 0
-        self.update_dynamic()
 
     def update_dynamic(self) -> None:
         if self.client_id is None:
             raise RuntimeError("call sync(client_id) before update_dynamic")
-        nl = len(self._scenes)
-        self._rot = np.empty((nl, 3, 3))
-        self._pos = np.empty((nl, 3))
-        for b, (body, links) in enumerate(zip(self._bodies, self._body_links, strict=True)):
-            s, e = self._body_start[b], self._body_start[b + 1]
-            self._rot[s:e], self._pos[s:e] = inertial_poses(self.client_id, body, links)
+        c = self.client_id
+        # Inertial frames of the moving links: base first, then the links, in sync order
+        frames: list[float] = []
+        for body, links in zip(self._bodies, self._body_links, strict=True):
+            if links[0] < 0:
+                xyz, quat = p.getBasePositionAndOrientation(body, physicsClientId=c)
+                frames += (*xyz, *quat)
+            moving = links[1:] if links[0] < 0 else links
+            if moving:
+                for state in p.getLinkStates(
+                    body, moving, computeForwardKinematics=1, physicsClientId=c
+                ):
+                    frames += (*state[0], *state[1])
+        poses = np.asarray(frames, float).reshape(-1, 7)
+        self._pos = poses[:, :3]
+        self._rot = _quat_matrices(poses[:, 3:])
         # Bounding spheres in the world: links, then each body around its links
-        self._link_c = self._pos + np.einsum("lij,lj->li", self._rot, self._local_c)
-        nb = len(self._bodies)
-        self._body_c = np.empty((nb, 3))
-        self._body_r = np.empty(nb)
-        for b in range(nb):
-            s, e = self._body_start[b], self._body_start[b + 1]
-            c = self._link_c[s:e].mean(0)
-            self._body_c[b] = c
-            self._body_r[b] = (
-                np.linalg.norm(self._link_c[s:e] - c, axis=1) + self._link_r[s:e]
-            ).max()
+        self._link_c, self._body_c, self._body_r = _bounding_spheres(
+            self._rot, self._pos, self._local_c, self._link_r, self._body_start
+        )
+
+    def _excluded_index(self, exclude_robot: int | None) -> int:
+        if exclude_robot is None:
+            return -1
+        if exclude_robot not in self._robots:
+            raise ValueError(f"body {exclude_robot} was not given as a robot to sync")
+        return self._body_index.get(exclude_robot, -1)
 
     def cast(
         self,
@@ -370,43 +542,106 @@ class EmbreeCaster:
     ) -> np.ndarray:
         if self.client_id is None:
             raise RuntimeError("call sync(client_id) before cast")
-        excluded = -1
-        if exclude_robot is not None:
-            if exclude_robot not in self._robots:
-                raise ValueError(f"body {exclude_robot} was not given as a robot to sync")
-            excluded = self._body_index.get(exclude_robot, -1)
+        excluded = self._excluded_index(exclude_robot)
         o = np.ascontiguousarray(np.reshape(origins, (-1, 3)), dtype=_F32)
         d = np.ascontiguousarray(np.reshape(directions, (-1, 3)), dtype=_F32)
-        best = np.full(len(o), max_range, _F32)
+        best = self._cast_static(o, d, max_range)
+        if self._scenes and len(o):
+            self._cast_links(
+                best,
+                *_dynamic_candidates(
+                    o,
+                    d,
+                    best,
+                    self._body_c,
+                    self._body_r,
+                    self._body_start,
+                    self._link_c,
+                    self._link_r,
+                    self._rot,
+                    self._pos,
+                    self._box_lo,
+                    self._box_hi,
+                    excluded,
+                ),
+            )
+        return self._distances(best, max_range)
 
-        # Static world: one query for every ray
+    def cast_fans(
+        self,
+        origins: np.ndarray,
+        directions: np.ndarray,
+        counts: Sequence[int] | np.ndarray,
+        max_range: float,
+        *,
+        exclude_robots: Sequence[int | None],
+    ) -> np.ndarray:
+        """Several lidars' rays in one call: the same distances as one ``cast`` per fan, with
+        one static query and one query per reachable link for all of them (per-call costs
+        are most of a step's small batches)."""
+        if self.client_id is None:
+            raise RuntimeError("call sync(client_id) before cast_fans")
+        fan_o = np.ascontiguousarray(np.reshape(origins, (-1, 3)), dtype=_F32)
+        counts = np.asarray(counts, np.int64)
+        if len(counts) != len(fan_o) or len(exclude_robots) != len(fan_o):
+            raise ValueError("one count and one exclude_robots entry per fan origin")
+        excluded = np.array([self._excluded_index(b) for b in exclude_robots], np.int64)
+        d = np.ascontiguousarray(np.reshape(directions, (-1, 3)), dtype=_F32)
+        if counts.sum() != len(d):
+            raise ValueError(f"counts add up to {counts.sum()} rays, got {len(d)} directions")
+        o = np.repeat(fan_o, counts, axis=0)
+        best = self._cast_static(o, d, max_range)
+        if self._scenes and len(o):
+            starts = np.zeros(len(counts) + 1, np.int64)
+            np.cumsum(counts, out=starts[1:])
+            self._cast_links(
+                best,
+                *_fan_candidates(
+                    fan_o,
+                    o,
+                    d,
+                    best,
+                    starts,
+                    self._body_c,
+                    self._body_r,
+                    self._body_start,
+                    self._link_c,
+                    self._link_r,
+                    self._rot,
+                    self._pos,
+                    self._box_lo,
+                    self._box_hi,
+                    excluded,
+                ),
+            )
+        return self._distances(best, max_range)
+
+    def _cast_static(self, o: np.ndarray, d: np.ndarray, max_range: float) -> np.ndarray:
+        """Static world: one query for every ray; float32 distances, ``max_range`` for none."""
+        best = np.full(len(o), max_range, _F32)
         if self._static is not None and len(o):
             best = self._static.run(o, d, dists=best, query="DISTANCE")
+        return best
 
-        # Moving links: only the rays whose segment reaches the link's bounding sphere, carried
-        # into the link's frame and cast against its scene
-        if self._scenes and len(o):
-            offsets, rays, lo, ld = _dynamic_candidates(
-                o,
-                d,
-                best,
-                self._body_c,
-                self._body_r,
-                self._body_start,
-                self._link_c,
-                self._link_r,
-                self._rot,
-                self._pos,
-                excluded,
-            )
-            if rays.size:
-                for j in np.flatnonzero(offsets[1:] > offsets[:-1]):
-                    s, e = offsets[j], offsets[j + 1]
-                    idx = rays[s:e]
-                    best[idx] = self._scenes[j].run(
-                        lo[s:e], ld[s:e], dists=best[idx], query="DISTANCE"
-                    )
+    def _cast_links(
+        self,
+        best: np.ndarray,
+        offsets: np.ndarray,
+        rays: np.ndarray,
+        lo: np.ndarray,
+        ld: np.ndarray,
+    ) -> None:
+        """Moving links: the culled candidates, in each link's frame, against its scene;
+        shortens ``best`` in place."""
+        if not rays.size:
+            return
+        for j in np.flatnonzero(offsets[1:] > offsets[:-1]):
+            s, e = offsets[j], offsets[j + 1]
+            idx = rays[s:e]
+            best[idx] = self._scenes[j].run(lo[s:e], ld[s:e], dists=best[idx], query="DISTANCE")
 
+    @staticmethod
+    def _distances(best: np.ndarray, max_range: float) -> np.ndarray:
         out = best.astype(np.float64)
         out[best >= _F32(max_range)] = np.inf
         return out
