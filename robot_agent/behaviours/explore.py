@@ -109,10 +109,12 @@ class Explore:
         model: RobotModelConfig,
         explore_cfg: ExploreConfig | None = None,
         team: TeamView | None = None,
+        robot: str | None = None,
         **_: object,
     ) -> None:
         self.cfg = explore_cfg or ExploreConfig()
-        self.driver = NavDriver(nav_cfg, model, team=team)  # teammates are DWA obstacles
+        # Teammates are DWA obstacles; the robot's name gives its right of way
+        self.driver = NavDriver(nav_cfg, model, team=team, robot=robot)
         self.explorer = FrontierExplorer(self.cfg)
         self.team = team
         self.goal: Goal | None = None  # the explorer goal the navigator is driving to

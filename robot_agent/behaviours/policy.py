@@ -69,7 +69,9 @@ class Policy(Explore):
         episode: int = 0,
         **_: object,
     ) -> None:
-        super().__init__(nav_cfg=nav_cfg, model=model, explore_cfg=explore_cfg, team=team)
+        super().__init__(
+            nav_cfg=nav_cfg, model=model, explore_cfg=explore_cfg, team=team, robot=robot or None
+        )
         self.pcfg = policy_cfg or PolicyConfig()
         self.name = robot
         self.mates_order = [n for n in team_names if n != robot]

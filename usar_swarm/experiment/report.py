@@ -203,8 +203,9 @@ def plot_figure21(
         ax.set_xticks(sorted({c.robots for c in table}))
         ax.set_title(f"profile {profile}")
         ax.set_xlabel("team size (robots)")
-        ax.set_ylabel("exploration time (sim s)")
-        ax.grid(alpha=0.3)
+        ax.set_ylabel("exploration time (sim s, log scale)")
+        ax.set_yscale("log")  # ours and the seed's differ by an order of magnitude
+        ax.grid(alpha=0.3, which="both")
         ax.legend(fontsize=7, ncol=2)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
