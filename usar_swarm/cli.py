@@ -302,6 +302,34 @@ def eval_nav(
 
 # --------------------------------------------------------------------------- inject (issue 5)
 
+
+def _ask_world(
+    connect: str, key: str, payload: bytes, *, timeout_s: float, per_try_s: float | None
+) -> Any:
+    """Query a world's control queryable until it answers; its ``Control`` reply, or None.
+
+    Asks again while there is no answer: routes take a moment on a fresh session.
+    ``per_try_s`` bounds one try (None: a try may take all the time left)."""
+    from usar_swarm.codec import decode
+    from usar_swarm.messages import Control
+    from usar_swarm.transport import ZenohOptions, open_session
+
+    session = open_session(ZenohOptions(mode="peer", connect=[connect]))
+    try:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            left = max(0.1, deadline - time.monotonic())
+            for r in session.get(key, payload=payload, timeout=min(per_try_s or left, left)):
+                if r.ok is not None:
+                    reply = decode(r.ok.payload.to_bytes(), Control)
+                    if reply is not None:
+                        return reply
+            time.sleep(0.2)
+    finally:
+        session.close()
+    return None
+
+
 INJECT_KINDS = ("blackout", "radio_down", "partition", "jam", "loss_ramp")
 
 
@@ -381,27 +409,14 @@ def inject(
     `usar-swarm inject loss_ramp --from 0 --to 0.8 --duration 20`.
     """
     from usar_swarm import keys
-    from usar_swarm.codec import decode, encode
+    from usar_swarm.codec import encode
     from usar_swarm.messages import Control
-    from usar_swarm.transport import ZenohOptions, open_session
 
     args = inject_args(event, robots=robots, groups=groups, circle=circle, rect=rect,
                        loss_from=loss_from, loss_to=loss_to, duration=duration, until=until,
                        at=at)
-    session = open_session(ZenohOptions(mode="peer", connect=[connect]))
-    reply: Control | None = None
-    try:
-        # Ask until the world's queryable answers (routes take a moment on a fresh session)
-        deadline = time.monotonic() + timeout
-        while reply is None and time.monotonic() < deadline:
-            for r in session.get(keys.ctl(world, "inject"), payload=encode(Control("inject", args)),
-                                 timeout=min(2.0, max(0.1, deadline - time.monotonic()))):
-                if r.ok is not None:
-                    reply = decode(r.ok.payload.to_bytes(), Control)
-            if reply is None:
-                time.sleep(0.2)
-    finally:
-        session.close()
+    reply = _ask_world(connect, keys.ctl(world, "inject"), encode(Control("inject", args)),
+                       timeout_s=timeout, per_try_s=2.0)
     if reply is None:
         console.print(f"[red]world {world!r} did not answer at {connect}[/red]")
         raise typer.Exit(3)
@@ -433,26 +448,12 @@ def reset(
     wall_s).
     """
     from usar_swarm import keys
-    from usar_swarm.codec import decode, encode
+    from usar_swarm.codec import encode
     from usar_swarm.messages import Control
-    from usar_swarm.transport import ZenohOptions, open_session
 
-    session = open_session(ZenohOptions(mode="peer", connect=[connect]))
-    reply: Control | None = None
-    request = encode(Control("reset", {"seed": seed}))
-    try:
-        # Ask until the world's queryable answers (routes take a moment on a fresh session);
-        # one answer may take a while: it comes once the new episode is ready
-        deadline = time.monotonic() + timeout
-        while reply is None and time.monotonic() < deadline:
-            for r in session.get(keys.ctl(world, "reset"), payload=request,
-                                 timeout=max(0.1, deadline - time.monotonic())):
-                if r.ok is not None:
-                    reply = decode(r.ok.payload.to_bytes(), Control)
-            if reply is None:
-                time.sleep(0.2)
-    finally:
-        session.close()
+    # One answer may take a while: it comes once the new episode is ready
+    reply = _ask_world(connect, keys.ctl(world, "reset"), encode(Control("reset", {"seed": seed})),
+                       timeout_s=timeout, per_try_s=None)
     if reply is None:
         console.print(f"[red]world {world!r} did not answer at {connect}[/red]")
         raise typer.Exit(3)
