@@ -8,38 +8,11 @@ import numpy as np
 
 from robot_agent.behaviours import REGISTRY, Observation
 from robot_agent.behaviours.explore import Explore, Teammate, TeamSnapshot, merge_maps
+from tests.unit.handmade_maps import ORIGIN, RES, F, U, X
+from tests.unit.handmade_maps import HandMadeGrid as FakeGrid
+from tests.unit.handmade_maps import HandMadePerception as FakePerception
 from usar_swarm.config import Config, robot_model
 from usar_swarm.geometry import planar_pose_matrix
-
-U, F, X = -1, 0, 1
-RES = 0.1
-ORIGIN = (-5.0, -5.0)
-
-
-@dataclass
-class FakeGrid:
-    """What the behaviour and NavDriver read of an OccupancyGrid."""
-
-    grid: np.ndarray
-    origin: tuple[float, float] = ORIGIN
-    resolution: float = RES
-
-    def state(self) -> np.ndarray:
-        return self.grid
-
-    def traversability(self) -> np.ndarray:
-        return np.where(self.grid == U, -1, (self.grid == F).astype(np.int8)).astype(np.int8)
-
-    def traversable(self) -> np.ndarray:
-        return self.traversability() == 1
-
-
-@dataclass
-class FakePerception:
-    grid: FakeGrid
-    pose: np.ndarray
-    map_version: int = 1
-    mount: np.ndarray = field(default_factory=lambda: np.eye(4))
 
 
 @dataclass

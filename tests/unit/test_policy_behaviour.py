@@ -9,40 +9,14 @@ import numpy as np
 from robot_agent.behaviours import REGISTRY, Observation
 from robot_agent.behaviours.explore import Teammate
 from robot_agent.behaviours.policy import Policy
+from tests.unit.handmade_maps import F, U, X
+from tests.unit.handmade_maps import HandMadeGrid as FakeGrid
+from tests.unit.handmade_maps import HandMadePerception as FakePerception
 from usar_swarm.codec import decode, encode
 from usar_swarm.config import Config, robot_model
 from usar_swarm.config.policy import PolicyConfig
 from usar_swarm.geometry import planar_pose_matrix
 from usar_swarm.messages import PolicyGoal, PolicyObs
-
-U, F, X = -1, 0, 1
-RES = 0.1
-ORIGIN = (-5.0, -5.0)
-
-
-@dataclass
-class FakeGrid:
-    grid: np.ndarray
-    origin: tuple[float, float] = ORIGIN
-    resolution: float = RES
-    log_odds: np.ndarray = field(default_factory=lambda: np.zeros((100, 100)))
-
-    def state(self) -> np.ndarray:
-        return self.grid
-
-    def traversability(self) -> np.ndarray:
-        return np.where(self.grid == U, -1, (self.grid == F).astype(np.int8)).astype(np.int8)
-
-    def traversable(self) -> np.ndarray:
-        return self.traversability() == 1
-
-
-@dataclass
-class FakePerception:
-    grid: FakeGrid
-    pose: np.ndarray
-    map_version: int = 1
-    mount: np.ndarray = field(default_factory=lambda: np.eye(4))
 
 
 @dataclass
