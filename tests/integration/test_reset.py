@@ -196,11 +196,10 @@ def test_reset_twice_keeps_the_processes(procs: Procs, tmp_path: Path) -> None:
     for proc in everyone:
         assert not group_alive(proc.pid)
 
-    # Every episode's clock counts from tick 1 at 0.1 s again (stamp = tick x dt; on a loaded
-    # machine this subscriber has been seen to get its first clock one tick late)
+    # Every episode's clock counts from tick 1 at 0.1 s again (stamp = tick x dt)
     for episode in (0, 1, 2):
         ticks = [t for t, _ in watch.clocks[episode] if t > 0]
-        assert min(ticks) <= 2 and ticks == sorted(ticks)
+        assert min(ticks) == 1 and ticks == sorted(ticks)
         for tick, stamp in watch.clocks[episode]:
             assert stamp == pytest.approx(tick * cfg.run.control_dt_s, abs=1e-6)
         assert watch.sim_time(episode) >= EPISODE_S
