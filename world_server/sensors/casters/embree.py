@@ -553,15 +553,7 @@ class EmbreeCaster:
                     o,
                     d,
                     best,
-                    self._body_c,
-                    self._body_r,
-                    self._body_start,
-                    self._link_c,
-                    self._link_r,
-                    self._rot,
-                    self._pos,
-                    self._box_lo,
-                    self._box_hi,
+                    *self._moving_state(),
                     excluded,
                 ),
             )
@@ -602,19 +594,19 @@ class EmbreeCaster:
                     d,
                     best,
                     starts,
-                    self._body_c,
-                    self._body_r,
-                    self._body_start,
-                    self._link_c,
-                    self._link_r,
-                    self._rot,
-                    self._pos,
-                    self._box_lo,
-                    self._box_hi,
+                    *self._moving_state(),
                     excluded,
                 ),
             )
         return self._distances(best, max_range)
+
+    def _moving_state(self) -> tuple[np.ndarray, ...]:
+        """The moving links' bounding spheres, poses and boxes, as the culling kernels take
+        them (after ``update_dynamic``)."""
+        return (
+            self._body_c, self._body_r, self._body_start, self._link_c, self._link_r,
+            self._rot, self._pos, self._box_lo, self._box_hi,
+        )  # fmt: skip
 
     def _cast_static(self, o: np.ndarray, d: np.ndarray, max_range: float) -> np.ndarray:
         """Static world: one query for every ray; float32 distances, ``max_range`` for none."""
