@@ -21,7 +21,8 @@ import typer
 import yaml
 from rich.console import Console
 
-from usar_swarm.config import Config, ConfigError, load_config
+from usar_swarm.config import Config, ConfigError
+from usar_swarm.config.profiles import load_config_with_profile
 
 app = typer.Typer(
     help="usar-swarm: multi-robot USAR exploration simulator (PyBullet + KISS-ICP + Zenoh).",
@@ -45,10 +46,13 @@ def _parse_sets(sets: list[str]) -> dict[str, Any]:
     return out
 
 
-def load_or_exit(config: Path | None, overrides: dict[str, Any]) -> Config:
-    """Load a config; on any error print it and exit 2 before anything starts."""
+def load_or_exit(
+    config: Path | None, overrides: dict[str, Any], *, profile: str | None = None
+) -> Config:
+    """Load a config (with a profile laid over it); on any error print it and exit 2 before
+    anything starts."""
     try:
-        return load_config(config, overrides=overrides)
+        return load_config_with_profile(config, profile=profile, overrides=overrides)
     except ConfigError as exc:
         typer.echo(f"config error\n{exc}", err=True)
         raise typer.Exit(2) from exc
@@ -76,8 +80,15 @@ def run(
     worlds: Annotated[
         int, typer.Option("--worlds", min=1, help="K isolated worlds w0..w{K-1}, seeds seed+k")
     ] = 1,
+    profile: Annotated[
+        str | None,
+        typer.Option("--profile", help="full | training | a profile YAML, over the config"),
+    ] = None,
 ) -> None:
     """Launch a world server plus one robot-agent process per robot and run to the end.
+
+    `--profile training` lays configs/profiles/training.yaml over the config (explicit
+    `--set` and options still win), as `usar-swarm experiment` and `bench` do.
 
     With `--worlds K` K worlds run side by side on one Zenoh network (one router, keys under
     usar/w<k>/), each in its own sub-folder of the run folder."""
@@ -98,7 +109,7 @@ def run(
             overrides[key] = str(value.resolve()) if isinstance(value, Path) else value
     if waypoints is not None:
         overrides["agent.behaviour"] = "waypoints"
-    cfg = load_or_exit(config, overrides)
+    cfg = load_or_exit(config, overrides, profile=profile)
     if worlds > 1:
         _run_worlds(cfg, worlds)
         return

@@ -114,3 +114,18 @@ def test_effective_config_round_trips(tmp_path: Path) -> None:
 def test_husky_model_resolves_pybullet_data() -> None:
     cfg = load_config(CONFIGS / "husky_demo.yaml")
     assert cfg.robots.model.urdf == "pybullet_data:husky/husky.urdf"
+
+
+def test_prior_map_path_is_relative_to_the_config(tmp_path: Path) -> None:
+    """A known-map path in a user's config is found next to the config, wherever the run
+    starts; a missing one is a config error that names the key before any process starts."""
+    (tmp_path / "maps").mkdir()
+    (tmp_path / "maps" / "floor.yaml").write_text("image: floor.pgm\nresolution: 0.1\n")
+    cfg_file = tmp_path / "run.yaml"
+    cfg_file.write_text("agent:\n  mapping:\n    prior_map: maps/floor.yaml\n")
+    cfg = load_config(cfg_file)
+    assert cfg.agent.mapping.prior_map == (tmp_path / "maps" / "floor.yaml").resolve()
+
+    cfg_file.write_text("agent:\n  mapping:\n    prior_map: maps/missing.yaml\n")
+    with pytest.raises(ConfigError, match=r"run\.yaml: agent\.mapping\.prior_map"):
+        load_config(cfg_file)

@@ -172,6 +172,12 @@ def load_config(
         config.world.file = (base / config.world.file).resolve()
     if config.scenario.file is not None and not config.scenario.file.is_absolute():
         config.scenario.file = (base / config.scenario.file).resolve()
+    prior = config.agent.mapping.prior_map
+    if prior is not None:
+        prior = prior if prior.is_absolute() else (base / prior).resolve()
+        if not prior.is_file():
+            raise ConfigError(f"{label}: agent.mapping.prior_map: no map_server YAML at {prior}")
+        config.agent.mapping.prior_map = prior
     if config.agent.waypoints_file is not None:
         _load_waypoints_into(config, base, label)
     return config
