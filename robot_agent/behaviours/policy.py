@@ -319,7 +319,7 @@ class Policy(Explore):
         if fs is None or len(fs) == 0:
             return np.zeros((k, 4), np.float32), []
         # Eligible as the explorer sees it: reachable, fresh first, blacklisted as last resort
-        blacklisted, abandoned = self.explorer._blacklist_masks(fs.goal_xy, now)
+        blacklisted, abandoned = self.explorer.blacklist_masks(fs.goal_xy, now)
         eligible = fs.reachable & ~blacklisted & ~abandoned
         if not eligible.any():
             eligible = fs.reachable & ~abandoned

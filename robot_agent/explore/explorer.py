@@ -153,7 +153,7 @@ class FrontierExplorer:
 
         # Eligible clusters: fresh ones first, blacklisted ones as the last resort
         reachable = np.isfinite(cost)
-        blacklisted, abandoned = self._blacklist_masks(fs.goal_xy, now)
+        blacklisted, abandoned = self.blacklist_masks(fs.goal_xy, now)
         fresh = reachable & ~blacklisted & ~abandoned
         retry = reachable & blacklisted & ~abandoned
         if fresh.any():
@@ -248,8 +248,9 @@ class FrontierExplorer:
         repeats = f.visits + f.attempts - 1
         f.until = self._now + cfg.blacklist_s * cfg.blacklist_backoff**repeats
 
-    def _blacklist_masks(self, goal_xy: np.ndarray, now: float) -> tuple[np.ndarray, np.ndarray]:
-        """(blacklisted now, abandoned for good) per cluster goal."""
+    def blacklist_masks(self, goal_xy: np.ndarray, now: float) -> tuple[np.ndarray, np.ndarray]:
+        """(blacklisted now, abandoned for good) per cluster goal: the explorer's memory of
+        failed goals, which any goal ranking (the policy behaviour's candidates too) must honour."""
         k = len(goal_xy)
         if not self._failures or k == 0:
             return np.zeros(k, bool), np.zeros(k, bool)
