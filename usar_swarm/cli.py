@@ -542,6 +542,7 @@ def experiment(
         exp = load_experiment(config)
         trials = expand(exp)
         chosen = select(trials, parse_filter(only))
+        base = load_experiment(exp.baseline) if exp.baseline is not None else None
         if not report_only and not dry_run:
             check_configs(exp, chosen)
     except ConfigError as exc:
@@ -560,11 +561,12 @@ def experiment(
         result = run_experiment(exp, chosen, jobs=jobs or exp.default_jobs(), console=console)
     rows = read_results(exp.out_dir)
     sessions = read_sessions(exp.out_dir)
+    baseline = None if base is None else (base.name, expand(base), read_results(base.out_dir))
     text = write_report(
         exp.out_dir, title=f"Experiment {exp.name}", trials=trials, rows=rows,
         curves=load_curves(exp.out_dir, trials), sessions=sessions,
         reference=exp.reference.times_s, source=exp.reference.source,
-        coverage_target=exp.coverage_target,
+        coverage_target=exp.coverage_target, baseline=baseline,
     )
     print(text)
     console.print(f"report: {exp.out_dir / 'report.md'}")

@@ -12,7 +12,13 @@ import yaml
 from usar_swarm.config.loader import ConfigError
 from usar_swarm.experiment import expand, load_experiment, parse_filter, select
 from usar_swarm.experiment.eta import Running, expected_sim_s, remaining_wall_s
-from usar_swarm.experiment.report import cells, falls_with_team_size, write_report
+from usar_swarm.experiment.report import (
+    baseline_comparisons,
+    cells,
+    falls_with_team_size,
+    profile_comparisons,
+    write_report,
+)
 from usar_swarm.experiment.results import (
     append_result,
     clear_trial_dir,
@@ -65,7 +71,9 @@ def test_seed_matrix_is_60_training_trials_plus_30_on_full() -> None:
 
 def test_made_net_variant_extends_the_matrix_with_comm_loss(tmp_path: Path) -> None:
     base, lossy = load_experiment(SEED), load_experiment(MADE_NET)
-    assert [t.id for t in expand(lossy)] == [t.id for t in expand(base)]
+    # the seed's 60 trials: the parent's full-profile rows are removed by `full: null`
+    assert [t.id for t in expand(lossy)] == [t.id for t in expand(base) if t.profile == "training"]
+    assert lossy.baseline == SEED.resolve()
     assert lossy.out_dir != base.out_dir
     assert lossy.overrides["comm.made_net.success_prob"] == 0.5
     assert lossy.reference == base.reference
@@ -259,3 +267,44 @@ def test_report_from_synthetic_rows(tmp_path: Path) -> None:
     rows.append({**rows[0], "trial_id": r3_mid.id, "robots": 3, "exploration_time_s": 40.0})
     table = cells(expand(exp), rows, reference=exp.reference.times_s)
     assert falls_with_team_size(table) is True and table[1].below_reference is True
+
+
+def test_report_compares_profiles_and_a_baseline(tmp_path: Path) -> None:
+    """Training against full per cell, and a variant against its baseline experiment: the
+    ratios come from the cells' means, and a cell with a failed trial has no ratio."""
+    base_file = tmp_path / "base.yaml"  # profile order matters: the first is compared
+    base_file.write_text(yaml.safe_dump(_tiny(tmp_path, profiles={"training": {}, "full": {}}),
+                                        sort_keys=False))
+    variant = _write(tmp_path, {"extends": "base.yaml", "name": "lossy", "baseline": "base.yaml",
+                                "output": str(tmp_path / "lossy"), "profiles": {"full": None}},
+                     "lossy.yaml")
+    base, lossy = load_experiment(base_file), load_experiment(variant)
+    assert {t.profile for t in expand(lossy)} == {"training"}  # null removed the full rows
+    assert lossy.baseline == base_file.resolve()
+
+    def rows_for(exp, times: dict[tuple[str, int], float | None]) -> list[dict]:
+        out = []
+        for t in expand(exp):
+            value = times[(t.profile, t.robots)]
+            reason = "coverage" if value is not None else "duration reached"
+            out.append({**result_row(t, _summary(reason, t=value), run_dir=tmp_path, wall_s=1.0),
+                        "robots": t.robots})
+        return out
+
+    base_rows = rows_for(base, {("training", 2): 60.0, ("training", 3): 40.0,
+                                ("full", 2): 50.0, ("full", 3): None})
+    lossy_rows = rows_for(lossy, {("training", 2): 90.0, ("training", 3): 50.0})
+    base_table = cells(expand(base), base_rows, reference={})
+    (train_vs_full,) = profile_comparisons(base_table)
+    assert [p.ratio for p in train_vs_full.pairs] == [pytest.approx(1.2), None]
+
+    lossy_table = cells(expand(lossy), lossy_rows, reference={})
+    (against,) = baseline_comparisons(lossy_table, base_table, name="base")
+    assert [p.ratio for p in against.pairs] == [pytest.approx(1.5), pytest.approx(1.25)]
+
+    text = write_report(tmp_path / "lossy", title="lossy", trials=expand(lossy), rows=lossy_rows,
+                        curves={}, sessions=[], reference={},
+                        baseline=("base", expand(base), base_rows))
+    assert "## Against `base`, profile `training`" in text
+    assert "| 12x12 | 90.0 / 60.0 (1.50x) | 50.0 / 40.0 (1.25x) | 1.38x |" in text
+    assert "mean ratio 1.38x (min 1.25x, max 1.50x); within 15 %: 0 of 2" in text

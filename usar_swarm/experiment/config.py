@@ -4,7 +4,9 @@ An experiment file names one base run config per world size and says which team 
 and profiles to cross them with; everything a single run needs comes from the run configs and
 the profiles, so an experiment file holds only what varies and what is compared. ``extends``
 lays a file over another (the comm-loss variant of a matrix is the matrix plus two overrides),
-mappings merged key by key, anything else replaced.
+mappings merged key by key, anything else replaced, and a key set to null removed (so a
+variant can drop a profile of its parent). ``baseline`` names another experiment whose results
+the report puts beside this one's, cell by cell.
 
 Errors name the file and the dotted key, with a suggestion for an unknown key, through the run
 config loader's own formatter::
@@ -98,6 +100,10 @@ class ExperimentConfig(_Strict):
         default_factory=dict, description="dotted run-config keys, as `usar-swarm run --set`"
     )
     reference: Reference = Field(default_factory=Reference)
+    baseline: Path | None = Field(
+        None, description="experiment file (relative to this one) whose results the report "
+        "compares with, cell by cell"
+    )
     jobs: int | None = Field(None, ge=1, description="trials at once; default from the cores")
     output: Path | None = Field(
         None, description="experiment folder (relative to the working directory, as run.out_dir"
@@ -127,7 +133,9 @@ class ExperimentConfig(_Strict):
 def _deep_merge(base: dict[str, Any], top: dict[str, Any]) -> dict[str, Any]:
     out = dict(base)
     for key, value in top.items():
-        if isinstance(value, dict) and isinstance(out.get(key), dict):
+        if value is None:
+            out.pop(key, None)  # null removes the parent's key
+        elif isinstance(value, dict) and isinstance(out.get(key), dict):
             out[key] = _deep_merge(out[key], value)
         else:
             out[key] = value
@@ -147,6 +155,9 @@ def _resolved_data(path: Path, seen: tuple[Path, ...] = ()) -> dict[str, Any]:
         if isinstance(entry, dict) and isinstance(entry.get("config"), str):
             cfg = Path(entry["config"])
             entry["config"] = str(cfg if cfg.is_absolute() else (path.parent / cfg).resolve())
+    base = data.get("baseline")
+    if isinstance(base, str) and not Path(base).is_absolute():
+        data["baseline"] = str((path.parent / base).resolve())
     parent = data.pop("extends", None)
     if parent is None:
         return data
@@ -187,6 +198,8 @@ def load_experiment(path: Path | str) -> ExperimentConfig:
                     f" (worlds: {', '.join(exp.worlds)})")
                 raise ConfigError(f"{path}: profiles.{profile}.worlds: unknown world "
                                   f"'{world}'{hint}")
+    if exp.baseline is not None and not exp.baseline.is_file():
+        raise ConfigError(f"{path}: baseline: file not found: {exp.baseline}")
     for world in exp.reference.times_s:
         if world not in exp.worlds:
             close = difflib.get_close_matches(world, list(exp.worlds), n=1)

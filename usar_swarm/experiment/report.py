@@ -85,6 +85,106 @@ def falls_with_team_size(row: Sequence[Cell]) -> bool | None:
     return ordered[-1].mean_time_s < ordered[0].mean_time_s  # type: ignore[operator]
 
 
+@dataclass(frozen=True)
+class Pair:
+    """The same (world, team size) cell in two tables: ours and the one compared with."""
+
+    world: str
+    robots: int
+    ours: Cell
+    theirs: Cell
+
+    @property
+    def ratio(self) -> float | None:
+        """Our mean time over theirs, when both cells are complete (a mean over the successes
+        alone would flatter the cell with failures)."""
+        a, b = self.ours, self.theirs
+        if not (a.complete and b.complete) or not a.mean_time_s or not b.mean_time_s:
+            return None
+        return a.mean_time_s / b.mean_time_s
+
+
+@dataclass(frozen=True)
+class Comparison:
+    """Two tables side by side: a profile against another of the same experiment, or this
+    experiment against a baseline experiment (the comm-loss matrix against the plain one)."""
+
+    title: str
+    note: str
+    pairs: list[Pair]
+
+    def ratios(self) -> list[float]:
+        return [r for r in (p.ratio for p in self.pairs) if r is not None]
+
+
+def pair_cells(ours: Sequence[Cell], theirs: Sequence[Cell]) -> list[Pair]:
+    """Cells of ``ours`` with their counterpart (same world and team size) in ``theirs``."""
+    index = {(c.world, c.robots): c for c in theirs}
+    return [Pair(c.world, c.robots, c, index[(c.world, c.robots)])
+            for c in ours if (c.world, c.robots) in index]
+
+
+def profile_comparisons(table: Sequence[Cell]) -> list[Comparison]:
+    """Every later profile against the first one, on the rows both ran (the training profile
+    against the full one: issue 8 asks for exploration times within 15 %)."""
+    profiles = list(dict.fromkeys(c.profile for c in table))
+    out = []
+    for first, other in ((profiles[0], p) for p in profiles[1:]):
+        mine = [c for c in table if c.profile == first]
+        theirs = [c for c in table if c.profile == other]
+        pairs = pair_cells(mine, theirs)
+        if pairs:
+            out.append(Comparison(
+                f"Profile `{first}` against profile `{other}`",
+                f"*{first} / {other}* per cell, then the ratio.", pairs))
+    return out
+
+
+def baseline_comparisons(
+    table: Sequence[Cell], baseline: Sequence[Cell], *, name: str
+) -> list[Comparison]:
+    """This experiment against a baseline experiment, profile by profile."""
+    out = []
+    for profile in dict.fromkeys(c.profile for c in table):
+        pairs = pair_cells([c for c in table if c.profile == profile],
+                           [c for c in baseline if c.profile == profile])
+        if pairs:
+            out.append(Comparison(
+                f"Against `{name}`, profile `{profile}`",
+                f"*this experiment / {name}* per cell, then the ratio (above 1: slower).",
+                pairs))
+    return out
+
+
+def _render_comparison(comp: Comparison, teams: Sequence[int]) -> list[str]:
+    lines = [f"## {comp.title}", "", comp.note, ""]
+    lines.append("| world | " + " | ".join(f"{n} robots" for n in teams) + " | mean ratio |")
+    lines.append("|---" * (len(teams) + 2) + "|")
+    for world in dict.fromkeys(p.world for p in comp.pairs):
+        by_n = {p.robots: p for p in comp.pairs if p.world == world}
+        parts, ratios = [], []
+        for n in teams:
+            p = by_n.get(n)
+            if p is None:
+                parts.append("")
+                continue
+            r = p.ratio
+            if r is not None:
+                ratios.append(r)
+            parts.append(f"{_fmt(p.ours.mean_time_s)} / {_fmt(p.theirs.mean_time_s)} "
+                         + ("(-)" if r is None else f"({r:.2f}x)"))
+        mean = f"{np.mean(ratios):.2f}x" if ratios else "-"
+        lines.append(f"| {world}x{world} | " + " | ".join(parts) + f" | {mean} |")
+    ratios = comp.ratios()
+    if ratios:
+        within = sum(1 for r in ratios if abs(r - 1.0) <= 0.15)
+        lines += ["", f"- complete cell pairs: {len(ratios)}; mean ratio {np.mean(ratios):.2f}x "
+                      f"(min {min(ratios):.2f}x, max {max(ratios):.2f}x); within 15 %: "
+                      f"{within} of {len(ratios)}"]
+    lines.append("")
+    return lines
+
+
 def _rows_of(table: Sequence[Cell]) -> dict[tuple[str, str], list[Cell]]:
     rows: dict[tuple[str, str], list[Cell]] = {}
     for c in table:
@@ -104,9 +204,11 @@ def render_markdown(
     matrix_wall_s: float | None = None,
     serial_wall_s: float | None = None,
     coverage_target: float = 0.95,
+    comparisons: Sequence[Comparison] = (),
 ) -> str:
     """The report's text: one table per profile (ours / reference, per cell), completion,
-    the checks of the issue, the matrix's wall time."""
+    the checks of the issue, the comparisons (profile against profile, against a baseline
+    experiment), the matrix's wall time."""
     teams = sorted({c.robots for c in table})
     rows = _rows_of(table)
     lines = [f"# {title}", ""]
@@ -138,6 +240,8 @@ def render_markdown(
             falls = {True: "yes", False: "no", None: "-"}[falls_with_team_size(row)]
             lines.append(f"| {world}x{world} | " + " | ".join(parts) + f" | {falls} |")
         lines.append("")
+    for comp in comparisons:
+        lines += _render_comparison(comp, teams)
 
     expected = sum(c.expected for c in table)
     reached = sum(c.reached for c in table)
@@ -173,10 +277,16 @@ def render_markdown(
 
 
 def plot_figure21(
-    table: Sequence[Cell], path: Path, *, reference: Mapping[str, Mapping[int, float]]
+    table: Sequence[Cell],
+    path: Path,
+    *,
+    reference: Mapping[str, Mapping[int, float]],
+    baseline: Sequence[Cell] = (),
+    baseline_name: str = "baseline",
 ) -> None:
     """Exploration time against team size, one line per world size (ours solid with markers,
-    the reference dashed in the same colour), one panel per profile."""
+    the reference dashed in the same colour, a baseline experiment dotted), one panel per
+    profile."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -195,6 +305,11 @@ def plot_figure21(
             n = [c.robots for c in row]
             ours = [c.mean_time_s if c.mean_time_s is not None else math.nan for c in row]
             ax.plot(n, ours, "-o", color=colours[world], label=f"{world}x{world} ours")
+            base = sorted((c for c in baseline if c.profile == profile and c.world == world
+                           and c.mean_time_s is not None), key=lambda c: c.robots)
+            if base:
+                ax.plot([c.robots for c in base], [c.mean_time_s for c in base], ":x",
+                        color=colours[world], alpha=0.8, label=f"{world}x{world} {baseline_name}")
             ref = reference.get(world, {})
             if ref:
                 rn = sorted(ref)
@@ -269,17 +384,27 @@ def write_report(
     reference: Mapping[str, Mapping[int, float]],
     source: str = "",
     coverage_target: float = 0.95,
+    baseline: tuple[str, Sequence[Trial], Sequence[Mapping[str, Any]]] | None = None,
 ) -> str:
-    """Write report.md, figure21.png and coverage_curves.png into ``out_dir``; the text."""
+    """Write report.md, figure21.png and coverage_curves.png into ``out_dir``; the text.
+    ``baseline`` is (name, trials, result rows) of an experiment to compare with."""
     out_dir.mkdir(parents=True, exist_ok=True)
     table = cells(trials, rows, reference=reference)
+    comparisons = profile_comparisons(table)
+    base_table: list[Cell] = []
+    base_name = "baseline"
+    if baseline is not None:
+        base_name, base_trials, base_rows = baseline
+        base_table = cells(base_trials, base_rows, reference=reference)
+        comparisons += baseline_comparisons(table, base_table, name=base_name)
     ids = {t.id for t in trials}
     serial = sum(float(r["wall_s"]) for r in rows if r["trial_id"] in ids and r.get("wall_s"))
     text = render_markdown(
         table, title=title, source=source, matrix_wall_s=matrix_wall_s(sessions),
-        serial_wall_s=serial or None, coverage_target=coverage_target,
+        serial_wall_s=serial or None, coverage_target=coverage_target, comparisons=comparisons,
     )
     (out_dir / "report.md").write_text(text)
-    plot_figure21(table, out_dir / "figure21.png", reference=reference)
+    plot_figure21(table, out_dir / "figure21.png", reference=reference, baseline=base_table,
+                  baseline_name=base_name)
     plot_coverage_curves(curves, out_dir / "coverage_curves.png", target=coverage_target)
     return text
