@@ -2,10 +2,23 @@
 
 The scene is built here with plain PyBullet calls, like the world generator's output: boundary
 walls, a heightfield of smooth hills, about 100 boxes, cylinders and two-part compound obstacles,
-and 6 robot-like multi-link bodies. Every figure is for one thread.
+and 6 robot-like multi-link bodies. Figures are rays per CPU second of this process (= per core:
+every backend casts on the calling thread), the best of a few passes, so that other jobs on a
+shared machine inflate them as little as they can. Each backend is timed on
 
-    .venv/bin/python bench/bench_lidar.py            # full VLP-16 (16 x 1800)
-    .venv/bin/python bench/bench_lidar.py --flat     # no heightfield
+- the static scene alone (the same world without its robots, the same rays);
+- per-step fans: all 6 robots' columns of one physics step in one ``cast_fans`` call, which is
+  how the world server casts;
+- per-robot batches of one step and of a full sweep, one ``cast`` each.
+
+``embree`` runs once per scene API (``direct``: Embree's C API called from numba, and
+``embreex``: the binding's ``EmbreeScene.run``), both with the caster's default scenes, and
+once more as it was before the direct path (``embreex`` with robust, medium-quality scenes), so
+one run compares them.
+
+    .venv/bin/python bench/bench_lidar.py                    # every backend and API
+    .venv/bin/python bench/bench_lidar.py --only embree      # skip the slow reference
+    .venv/bin/python bench/bench_lidar.py --flat             # no heightfield
 """
 
 from __future__ import annotations
@@ -13,18 +26,22 @@ from __future__ import annotations
 import argparse
 import math
 import time
+from collections.abc import Callable
+from functools import partial
 
 import numpy as np
 import pybullet as p
 
 from usar_swarm.config.models import LidarConfig
-from world_server.sensors.casters import CASTERS, Heightfield, make_caster
+from world_server.sensors.casters import CASTERS, SCENE_APIS, Heightfield, make_caster
 from world_server.sensors.lidar import BeamPattern
 
 SIZE = 30.0
 
 
-def build_world(cid: int, *, terrain: bool, seed: int = 0) -> tuple[list[Heightfield], list[int]]:
+def build_world(
+    cid: int, *, terrain: bool, with_robots: bool = True, seed: int = 0
+) -> tuple[list[Heightfield], list[int]]:
     rng = np.random.default_rng(seed)
     quat = p.getQuaternionFromEuler
     heightfields = []
@@ -90,6 +107,8 @@ def build_world(cid: int, *, terrain: bool, seed: int = 0) -> tuple[list[Heightf
         p.createMultiBody(
             0, shape, basePosition=(x, y, z), baseOrientation=quat((0, 0, yaw)), physicsClientId=cid
         )
+    if not with_robots:
+        return heightfields, []
     # Six robots: base box, four wheels, a mast
     base = p.createCollisionShape(p.GEOM_BOX, halfExtents=(0.25, 0.21, 0.09), physicsClientId=cid)
     wheel = p.createCollisionShape(p.GEOM_CYLINDER, radius=0.1, height=0.05, physicsClientId=cid)
@@ -131,59 +150,117 @@ def sensor_origins(cid: int, robots: list[int]) -> list[np.ndarray]:
     ]
 
 
-def bench(caster, cid: int, robots: list[int], *, batch_cols: int, repeats: int) -> float:
-    """Rays per second casting every robot's sweep in batches of ``batch_cols`` columns; the
-    best of ``repeats`` passes, since the machine is shared with other processes."""
+Cast = Callable[[], np.ndarray]
+
+
+def sweep_casts(caster, origins, bodies, *, batch_cols: int, fans: bool) -> tuple[list[Cast], int]:
+    """One callable per cast of every robot's sweep in batches of ``batch_cols`` columns: a
+    ``cast`` per robot and batch, or (``fans``) one ``cast_fans`` per batch for all robots.
+    ``bodies`` are what each sensor is blind to (None: nothing). Returns them and their rays."""
     dirs = BeamPattern.from_config(LidarConfig()).directions  # (rings, cols, 3)
     cols = dirs.shape[1]
-    origins = sensor_origins(cid, robots)
+    casts: list[Cast] = []
+    rays = 0
+    for s in range(0, cols, batch_cols):
+        d = np.ascontiguousarray(dirs[:, s : s + batch_cols].reshape(-1, 3))
+        if fans:
+            fan_d = np.concatenate([d] * len(origins))
+            counts = [len(d)] * len(origins)
+            casts.append(
+                partial(
+                    caster.cast_fans,
+                    np.array(origins),
+                    fan_d,
+                    counts,
+                    100.0,
+                    exclude_robots=list(bodies),
+                )
+            )
+        else:
+            for o, body in zip(origins, bodies, strict=True):
+                o_rep = np.ascontiguousarray(np.broadcast_to(o, d.shape))
+                casts.append(partial(caster.cast, o_rep, d, 100.0, exclude_robot=body))
+        rays += len(d) * len(origins)
+    return casts, rays
+
+
+def rays_per_cpu_s(casts: list[Cast], rays: int, *, repeats: int) -> float:
+    """Rays per CPU second of this process over all ``casts``, the best of ``repeats`` passes
+    (the machine is shared: CPU time is what other jobs inflate least)."""
     best = 0.0
     for _ in range(repeats):
-        rays, t0 = 0, time.perf_counter()
-        for body, o in zip(robots, origins, strict=True):
-            for s in range(0, cols, batch_cols):
-                d = dirs[:, s : s + batch_cols].reshape(-1, 3)
-                caster.cast(np.broadcast_to(o, d.shape), d, 100.0, exclude_robot=body)
-                rays += len(d)
-        best = max(best, rays / (time.perf_counter() - t0))
+        t0 = time.process_time()
+        for cast in casts:
+            cast()
+        best = max(best, rays / max(time.process_time() - t0, 1e-9))
     return best
+
+
+def variants(only: str | None) -> list[tuple[str, str, dict]]:
+    """(label, backend, options) of every backend, of ``embree`` once per scene API, and of
+    ``embreex`` with its own robust medium-quality scenes (the embree caster until issue 8)."""
+    out = []
+    for name in sorted(CASTERS):
+        if name == "embree":
+            out += [(f"embree/{api}", name, {"api": api}) for api in SCENE_APIS]
+            out.append(("embree/embreex,robust", name, {"api": "embreex", "robust": True}))
+        else:
+            out.append((name, name, {}))
+    return [v for v in out if only is None or only in v[0]]
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--flat", action="store_true", help="plane floor instead of a heightfield")
-    ap.add_argument("--repeats", type=int, default=5, help="passes for embree (best is kept)")
+    ap.add_argument("--repeats", type=int, default=5, help="passes per figure (best is kept)")
+    ap.add_argument("--only", help="backends whose label contains this, e.g. embree/direct")
     args = ap.parse_args()
     cid = p.connect(p.DIRECT)
     heightfields, robots = build_world(cid, terrain=not args.flat)
     for _ in range(50):  # let the robots settle on the ground
         p.stepSimulation(physicsClientId=cid)
+    # The same world without its robots: the static scene alone
+    bare = p.connect(p.DIRECT)
+    bare_heightfields, _ = build_world(bare, terrain=not args.flat, with_robots=False)
     step_cols = 90  # 1800 columns over 20 physics steps of 5 ms at 10 Hz
+    origins = sensor_origins(cid, robots)
     print(
         f"scene: {p.getNumBodies(physicsClientId=cid)} bodies, "
-        f"{'flat' if args.flat else 'heightfield'} ground, 6 robots"
+        f"{'flat' if args.flat else 'heightfield'} ground, 6 robots; M rays per CPU second"
     )
-    for name in sorted(CASTERS):
-        t = time.perf_counter()
-        caster = make_caster(
-            name, cid, robots=robots, **({"heightfields": heightfields} if name == "embree" else {})
-        )
-        sync = time.perf_counter() - t
-        caster.cast(np.zeros((1, 3)), np.array([[1.0, 0, 0]]), 10.0)  # warm-up (numba compile)
+    for label, name, options in variants(args.only):
+        t = time.process_time()
+        hf = {"heightfields": heightfields} if name == "embree" else {}
+        caster = make_caster(name, cid, robots=robots, **options, **hf)
+        sync = time.process_time() - t
+        hf = {"heightfields": bare_heightfields} if name == "embree" else {}
+        static = make_caster(name, bare, robots=[], **options, **hf)
+        for c in (caster, static):  # warm-up (numba compile)
+            c.cast(np.zeros((1, 3)), np.array([[1.0, 0, 0]]), 10.0)
         reps = args.repeats if name == "embree" else 1
-        full = bench(caster, cid, robots, batch_cols=1800, repeats=reps)
-        step = bench(caster, cid, robots, batch_cols=step_cols, repeats=reps)
+        blind = [None] * len(origins)
+        figures = {
+            "static scene, full sweeps (28,800 rays)": (static, blind, 1800, False),
+            f"per-step fans, 6 robots ({6 * step_cols * 16} rays)": (caster, robots, 90, True),
+            f"per-step batches, one robot ({step_cols * 16} rays)": (caster, robots, 90, False),
+            "full sweeps, one robot (28,800 rays)": (caster, robots, 1800, False),
+        }
+        tris = getattr(caster, "static_triangles", None)
+        print(
+            f"{label:22s} sync {sync * 1e3:7.1f} ms CPU"
+            + (f", {tris} static triangles" * bool(tris))
+        )
+        for what, (c, bodies, cols, fans) in figures.items():
+            casts, rays = sweep_casts(c, origins, bodies, batch_cols=cols, fans=fans)
+            print(f"        {what}: {rays_per_cpu_s(casts, rays, repeats=reps) / 1e6:6.2f}")
         upd = float("inf")
         for _ in range(5):
-            t = time.perf_counter()
+            t = time.process_time()
             for _ in range(40):
                 caster.update_dynamic()
-            upd = min(upd, (time.perf_counter() - t) / 40)
-        extra = f", {caster.static_triangles} static triangles" if name == "embree" else ""
-        print(f"{name:7s} sync {sync * 1e3:7.1f} ms{extra}")
-        print(f"        full sweep batches (28,800 rays): {full / 1e6:6.2f} M rays/s")
-        print(f"        per-step batches ({step_cols * 16} rays): {step / 1e6:6.2f} M rays/s")
-        print(f"        update_dynamic (6 robots): {upd * 1e3:.3f} ms")
+            upd = min(upd, (time.process_time() - t) / 40)
+        print(f"        update_dynamic (6 robots): {upd * 1e3:.3f} ms CPU")
+    p.disconnect(physicsClientId=bare)
     p.disconnect(physicsClientId=cid)
 
 

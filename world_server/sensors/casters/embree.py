@@ -1,9 +1,10 @@
-"""The fast caster: the PyBullet scene mirrored into Embree 4 (``embreex``).
+"""The fast caster: the PyBullet scene mirrored into Embree 4 (the library ``embreex`` ships).
 
 Static bodies (mass 0 everywhere, not a robot) are triangulated once, in world coordinates, into
-one Embree scene. Moving bodies are not rebuilt per step: building an ``embreex`` mesh costs about
-2 us per triangle in its Python-level copy, so every moving link instead gets its own small scene
-in its inertial frame, built once, and rays are carried into that frame (instancing by hand).
+one Embree scene. Moving bodies are not rebuilt per step (a BVH build each step would cost more
+than the step's rays; ``embreex``'s meshes also copy about 2 us per triangle in Python), so every
+moving link instead gets its own small scene in its inertial frame, built once, and rays are
+carried into that frame (instancing by hand).
 Each cast first goes through the static scene, then a bounding-sphere test picks, per moving
 body and then per link, the rays that can still reach it before their current hit (a cone test
 on the directions when all rays share one origin, as a lidar batch does; a numba loop otherwise);
@@ -11,7 +12,9 @@ those that also cross the link's box in its frame are cast against that link, sh
 hit distance as they go. ``cast_fans`` does all robots' lidar columns of a physics step in
 one such pass (one static query, one query per reachable link), with the same distances.
 Excluding a robot is skipping its links, so a robot's own body can never return to its own
-sensor.
+sensor. Queries go through a scene API (``scenes.py``): by default Embree's C API called from
+numba, every query and all of a cast's link queries one compiled loop each; ``api="embreex"``
+(also the fallback when the direct path cannot load) is the binding's own ``EmbreeScene.run``.
 
 Curved primitives are faceted to ``facet_tolerance_m`` (0.2 mm by default), well below the 1 cm
 at which the tests hold this backend to ``rayTestBatch``. Convex shapes are mirrored as Bullet's
@@ -39,9 +42,6 @@ from collections.abc import Iterable, Sequence
 import numba
 import numpy as np
 import pybullet as p
-from embreex.mesh_construction import TriangleMesh
-from embreex.rtcore import EmbreeDevice
-from embreex.rtcore_scene import EmbreeScene
 
 from .base import register_caster
 from .bullet_scene import (
@@ -57,6 +57,7 @@ from .bullet_scene import (
     link_triangles,
     world_triangles,
 )
+from .scenes import make_scenes
 
 _F32 = np.float32
 
@@ -296,6 +297,25 @@ def _fan_candidates(
 
 
 @numba.njit(cache=True)
+def _fan_origins(fan_o, starts):
+    """Each ray's origin, its fan's (``np.repeat``'s result at a quarter of its cost here)."""
+    o = np.empty((starts[-1], 3), fan_o.dtype)
+    for g in range(fan_o.shape[0]):
+        for i in range(starts[g], starts[g + 1]):
+            o[i, 0], o[i, 1], o[i, 2] = fan_o[g, 0], fan_o[g, 1], fan_o[g, 2]
+    return o
+
+
+@numba.njit(cache=True)
+def _distances(best, far):
+    """float64 distances of float32 ones, ``inf`` where nothing was nearer than ``far``."""
+    out = np.empty(best.size)
+    for i in range(best.size):
+        out[i] = np.inf if best[i] >= far else best[i]
+    return out
+
+
+@numba.njit(cache=True)
 def _bounding_spheres(rot, pos, local_c, link_r, body_start):
     """World centres of the links' spheres, and each body's sphere around its links'."""
     nl, nb = rot.shape[0], body_start.shape[0] - 1
@@ -340,12 +360,6 @@ def _quat_matrices(quat):
     return rot
 
 
-def _scene(device: EmbreeDevice, triangles: np.ndarray) -> EmbreeScene:
-    scene = EmbreeScene(device)
-    TriangleMesh(scene, np.ascontiguousarray(triangles, dtype=_F32))
-    return scene
-
-
 @register_caster("embree")
 class EmbreeCaster:
     name = "embree"
@@ -360,10 +374,15 @@ class EmbreeCaster:
         plane_half_size_m: float = 500.0,
         heightfields: Sequence[Heightfield] = (),
         triangles: Sequence[LinkTriangles] = (),
+        api: str = "direct",
+        robust: bool = False,
+        build_quality: str = "high",
     ) -> None:
         """``heightfields`` and ``triangles`` supply what PyBullet cannot report (heightfields,
         concave vertex-list meshes). Queries run on the calling thread: ``num_threads`` must be 1
-        (each world process already has its share of the cores)."""
+        (each world process already has its share of the cores). ``api`` names the scene API
+        (``scenes.SCENE_APIS``; ``self.api`` is the one in use after any fallback), ``robust``
+        and ``build_quality`` how it builds scenes (``scenes.py`` weighs them)."""
         if num_threads != 1:
             raise ValueError("the embree caster casts on the calling thread; num_threads=1")
         self.tolerance = facet_tolerance_m
@@ -372,9 +391,10 @@ class EmbreeCaster:
         self.plane_half_size = plane_half_size_m
         self._supplied: dict[tuple[int, int], np.ndarray] = {}
         self._supply(heightfields, triangles)
-        self._device = EmbreeDevice()
+        self._scene_api = make_scenes(api, robust=robust, quality=build_quality)
+        self.api = self._scene_api.name
         self.client_id: int | None = None
-        self._static: EmbreeScene | None = None
+        self._static: object | None = None
         self.static_triangles = 0
         self._clear_dynamic()
 
@@ -390,7 +410,8 @@ class EmbreeCaster:
         self._robots: set[int] = set()
         self._body_index: dict[int, int] = {}
         self._body_start = np.zeros(1, np.int64)
-        self._scenes: list[EmbreeScene] = []
+        self._scenes: list[object] = []
+        self._link_scenes: object = self._scene_api.group([])
         self._local_c = np.zeros((0, 3))
         self._link_r = np.zeros(0)
         self._box_lo = np.zeros((0, 3))
@@ -439,7 +460,7 @@ class EmbreeCaster:
                 # A moving link: its own scene in its inertial frame plus a bounding sphere
                 verts = tris.reshape(-1, 3)
                 centre = (verts.min(0) + verts.max(0)) / 2
-                self._scenes.append(_scene(self._device, tris))
+                self._scenes.append(self._scene_api.build(tris))
                 local_c.append(centre)
                 link_r.append(float(np.linalg.norm(verts - centre, axis=1).max()) + 1e-4)
                 box_lo.append(verts.min(0) - 1e-4)  # padded: float32 rays, never too tight
@@ -449,6 +470,7 @@ class EmbreeCaster:
                 self._bodies.append(body)
                 self._body_links.append(links_with_geometry)
                 starts.append(starts[-1] + len(links_with_geometry))
+        self._link_scenes = self._scene_api.group(self._scenes)
         self._robots = forced | set(self._bodies)
         self._body_index = {b: i for i, b in enumerate(self._bodies)}
         self._body_start = np.asarray(starts, np.int64)
@@ -497,7 +519,7 @@ class EmbreeCaster:
         if parts:
             tris = np.concatenate(parts)
             self.static_triangles = len(tris)
-            self._static = _scene(self._device, tris)
+            self._static = self._scene_api.build(tris)
         else:
             self._static, self.static_triangles = None, 0
 
@@ -581,11 +603,11 @@ class EmbreeCaster:
         d = np.ascontiguousarray(np.reshape(directions, (-1, 3)), dtype=_F32)
         if counts.sum() != len(d):
             raise ValueError(f"counts add up to {counts.sum()} rays, got {len(d)} directions")
-        o = np.repeat(fan_o, counts, axis=0)
+        starts = np.zeros(len(counts) + 1, np.int64)
+        np.cumsum(counts, out=starts[1:])
+        o = _fan_origins(fan_o, starts)
         best = self._cast_static(o, d, max_range)
         if self._scenes and len(o):
-            starts = np.zeros(len(counts) + 1, np.int64)
-            np.cumsum(counts, out=starts[1:])
             self._cast_links(
                 best,
                 *_fan_candidates(
@@ -612,7 +634,7 @@ class EmbreeCaster:
         """Static world: one query for every ray; float32 distances, ``max_range`` for none."""
         best = np.full(len(o), max_range, _F32)
         if self._static is not None and len(o):
-            best = self._static.run(o, d, dists=best, query="DISTANCE")
+            self._scene_api.intersect(self._static, o, d, best)
         return best
 
     def _cast_links(
@@ -625,15 +647,9 @@ class EmbreeCaster:
     ) -> None:
         """Moving links: the culled candidates, in each link's frame, against its scene;
         shortens ``best`` in place."""
-        if not rays.size:
-            return
-        for j in np.flatnonzero(offsets[1:] > offsets[:-1]):
-            s, e = offsets[j], offsets[j + 1]
-            idx = rays[s:e]
-            best[idx] = self._scenes[j].run(lo[s:e], ld[s:e], dists=best[idx], query="DISTANCE")
+        if rays.size:
+            self._scene_api.intersect_groups(self._link_scenes, offsets, rays, lo, ld, best)
 
     @staticmethod
     def _distances(best: np.ndarray, max_range: float) -> np.ndarray:
-        out = best.astype(np.float64)
-        out[best >= _F32(max_range)] = np.inf
-        return out
+        return _distances(best, _F32(max_range))

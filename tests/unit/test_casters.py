@@ -1,0 +1,139 @@
+"""The embree caster's scene APIs: Embree's C API called from numba (``direct``) against the
+``embreex`` binding on the same scenes, and the fallback when the direct path cannot load.
+
+(The agreement of the embree caster with PyBullet's ``rayTestBatch`` is in test_lidar.py.)
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pybullet as p
+import pytest
+
+from usar_swarm.config.models import LidarConfig
+from usar_swarm.geometry import pose_matrix
+from world_server.sensors.casters import SCENE_APIS, make_caster, rtcore
+from world_server.sensors.casters.scenes import make_scenes
+from world_server.sensors.lidar import BeamPattern
+
+from .test_lidar import build_clutter, place_robot
+
+FLOAT_NOISE_M = 1e-4  # float32 distances of up to 30 m, robust and non-robust edge tests
+
+
+@pytest.fixture
+def client() -> Iterator[int]:
+    cid = p.connect(p.DIRECT)
+    try:
+        yield cid
+    finally:
+        p.disconnect(physicsClientId=cid)
+
+
+def lidar_and_scattered_casts(cid: int, r1: int, r2: int, casters: list) -> list[np.ndarray]:
+    """Each caster's distances for lidar sweeps from r1 (blind to itself, r2 in view) at three
+    poses, one step's fans of both robots, and scattered rays: the same rays for every one."""
+    dirs_s = BeamPattern.from_config(LidarConfig()).directions.reshape(-1, 3)
+    out: list[list[np.ndarray]] = [[] for _ in casters]
+    poses = [((0.0, 0.0, 0.3), (1.4, 0.9, 0.6)), ((5.0, -3.0, -1.0), (4.0, -4.5, 1.1)),
+             ((-6.0, -5.0, 0.8), (-4.8, -4.4, 2.0))]  # fmt: skip
+    for (x, y, yaw), (x2, y2, yaw2) in poses:
+        place_robot(cid, r1, x, y, yaw, joints=x)
+        place_robot(cid, r2, x2, y2, yaw2, joints=y2)
+        dirs = dirs_s @ pose_matrix(0, 0, 0, 0.05, -0.03, yaw)[:3, :3].T
+        origin = np.array([x, y, 0.7])
+        fan_o = np.array([origin, (x2, y2, 0.75)])
+        fan_d = np.concatenate([dirs[:1440], dirs[1440:2880]])
+        for k, caster in enumerate(casters):
+            caster.update_dynamic()
+            out[k].append(caster.cast(np.broadcast_to(origin, dirs.shape), dirs, 30.0,
+                                      exclude_robot=r1))  # fmt: skip
+            out[k].append(caster.cast_fans(fan_o, fan_d, [1440, 1440], 30.0,
+                                           exclude_robots=[r1, r2]))  # fmt: skip
+    rng = np.random.default_rng(5)
+    origins = np.column_stack(
+        [rng.uniform(-8, 8, 20000), rng.uniform(-6, 6, 20000), rng.uniform(0.2, 3.0, 20000)]
+    )
+    dirs = rng.normal(size=(20000, 3))
+    dirs /= np.linalg.norm(dirs, axis=1)[:, None]
+    for k, caster in enumerate(casters):
+        out[k].append(caster.cast(origins, dirs, 30.0))
+    return [np.concatenate(o) for o in out]
+
+
+def differ(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Rays whose distances differ beyond float noise (a hit against none counts)."""
+    with np.errstate(invalid="ignore"):  # inf - inf
+        close = np.abs(a - b) <= FLOAT_NOISE_M
+    return ~((np.isinf(a) & np.isinf(b)) | close)
+
+
+def test_the_direct_path_loads_on_embreexs_library() -> None:
+    core = rtcore.load()  # checks the RTCRayHit layout on the library itself
+    assert core.version // 10000 == 4
+    assert core.path in rtcore.library_candidates()
+    assert "embreex" in str(core.path)
+    assert core.intersect1 != 0
+
+
+def test_direct_and_embreex_give_the_same_distances_on_the_same_scene(client: int) -> None:
+    hf, r1, r2 = build_clutter(client)
+    opts = {"robots": [r1, r2], "heightfields": [hf], "robust": True, "build_quality": "medium"}
+    direct = make_caster("embree", client, api="direct", **opts)
+    embreex = make_caster("embree", client, api="embreex", **opts)
+    assert (direct.api, embreex.api) == ("direct", "embreex")
+    d, e = lidar_and_scattered_casts(client, r1, r2, [direct, embreex])
+    hits = np.isfinite(e)
+    assert 0.3 < hits.mean() < 0.95  # a real mix of hits and misses
+    assert not differ(d, e).any()
+    assert np.abs(d[hits] - e[hits]).max() <= 1e-5  # the same BVH and tests: float noise only
+
+
+def test_default_fast_scenes_agree_with_embreexs_robust_ones(client: int) -> None:
+    """The defaults (non-robust edge tests, a high-quality BVH) against ``embreex``'s robust
+    medium scenes: seams may let an odd ray through, not more."""
+    hf, r1, r2 = build_clutter(client)
+    fast = make_caster("embree", client, robots=[r1, r2], heightfields=[hf])
+    robust = make_caster("embree", client, robots=[r1, r2], heightfields=[hf], api="embreex",
+                         robust=True)  # fmt: skip
+    assert fast.api == "direct"
+    f, r = lidar_and_scattered_casts(client, r1, r2, [fast, robust])
+    bad = differ(f, r)
+    print(f"fast vs robust scenes: {bad.sum()} of {bad.size} rays differ beyond float noise")
+    assert bad.mean() <= 1e-4
+
+
+def test_direct_falls_back_to_embreex_with_the_reason_logged(
+    client: int, monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture
+) -> None:
+    def unavailable() -> rtcore.RTCore:
+        raise rtcore.RTCoreUnavailable("no libembree4 here (test)")
+
+    monkeypatch.setattr(rtcore, "load", unavailable)
+    hf, r1, r2 = build_clutter(client)
+    with caplog.at_level(logging.WARNING):
+        caster = make_caster("embree", client, robots=[r1, r2], heightfields=[hf])
+    assert caster.api == "embreex"
+    assert "no libembree4 here (test)" in caplog.text
+    dirs = BeamPattern.from_config(LidarConfig()).directions.reshape(-1, 3)
+    assert np.isfinite(caster.cast(np.zeros_like(dirs) + (0, 0, 0.7), dirs, 30.0)).mean() > 0.3
+
+
+def test_load_says_why_it_cannot(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(rtcore, "library_candidates", lambda: [])
+    with pytest.raises(rtcore.RTCoreUnavailable, match="no libembree4 found beside embreex"):
+        rtcore.load.__wrapped__()
+    with pytest.raises(rtcore.RTCoreUnavailable, match="cannot load /nonexistent/libembree4.so"):
+        rtcore.RTCore(Path("/nonexistent/libembree4.so"))
+
+
+def test_unknown_scene_api_and_quality_are_errors() -> None:
+    assert set(SCENE_APIS) == {"direct", "embreex"}
+    with pytest.raises(ValueError, match="unknown embree scene API 'optix'; known:"):
+        make_scenes("optix")
+    with pytest.raises(ValueError, match="build quality 'best' not in"):
+        make_scenes("direct", quality="best")
