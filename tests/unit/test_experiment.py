@@ -308,3 +308,25 @@ def test_report_compares_profiles_and_a_baseline(tmp_path: Path) -> None:
     assert "## Against `base`, profile `training`" in text
     assert "| 12x12 | 90.0 / 60.0 (1.50x) | 50.0 / 40.0 (1.25x) | 1.38x |" in text
     assert "mean ratio 1.38x (min 1.25x, max 1.50x); within 15 %: 0 of 2" in text
+
+
+def test_sessions_side_by_side_count_once_and_share_results(tmp_path: Path) -> None:
+    """Two shells on one experiment folder (`--only profile=full` beside the rest): the
+    matrix's wall time is the time covered, and a trial the other session finished is not run
+    again."""
+    from usar_swarm.experiment.report import matrix_wall_s
+    from usar_swarm.experiment.runner import finished_elsewhere
+
+    sessions = [
+        {"started": "2026-12-14T10:00:00", "wall_s": 600.0, "trials_run": 5},
+        {"started": "2026-12-14T10:05:00", "wall_s": 600.0, "trials_run": 4},  # overlaps 300 s
+        {"started": "2026-12-14T12:00:00", "wall_s": 100.0, "trials_run": 1},  # resumed later
+        {"started": "2026-12-14T13:00:00", "wall_s": 50.0, "trials_run": 0},  # ran nothing
+    ]
+    assert matrix_wall_s(sessions) == pytest.approx(900.0 + 100.0)
+
+    exp = load_experiment(_write(tmp_path, _tiny(tmp_path)))
+    first, second, *_ = expand(exp)
+    append_result(exp.out_dir, result_row(first, _summary("coverage", t=9.0), run_dir=tmp_path,
+                                          wall_s=3.0))
+    assert finished_elsewhere(exp.out_dir, first) and not finished_elsewhere(exp.out_dir, second)

@@ -367,10 +367,27 @@ def plot_coverage_curves(
 
 
 def matrix_wall_s(sessions: Sequence[Mapping[str, Any]]) -> float | None:
-    """Wall time of the matrix: the sessions that ran trials, added up (a resumed experiment
-    is the sum of its parts)."""
-    spent = [float(s["wall_s"]) for s in sessions if s.get("trials_run")]
-    return sum(spent) if spent else None
+    """Wall time of the matrix: the time covered by the sessions that ran trials (a resumed
+    experiment is the sum of its parts; sessions that ran side by side count once)."""
+    import datetime as dt
+
+    spans = []
+    for s in sessions:
+        if not s.get("trials_run"):
+            continue
+        try:
+            start = dt.datetime.fromisoformat(str(s["started"])).timestamp()
+        except (KeyError, ValueError):
+            start = None
+        spans.append((start, float(s["wall_s"])))
+    if not spans:
+        return None
+    total = sum(w for t, w in spans if t is None)
+    end = -math.inf
+    for t, w in sorted((t, w) for t, w in spans if t is not None):
+        total += max(0.0, t + w - max(t, end))
+        end = max(end, t + w)
+    return total
 
 
 def write_report(

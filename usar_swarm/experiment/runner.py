@@ -90,6 +90,11 @@ class _CtrlC:
             signal.signal(signal.SIGINT, self.previous)  # type: ignore[arg-type]
 
 
+def finished_elsewhere(out_dir: Path, trial: Trial) -> bool:
+    """Whether results.csv has a row for ``trial`` already: sessions may share a folder."""
+    return any(r["trial_id"] == trial.id for r in read_results(out_dir))
+
+
 def sessions_path(out_dir: Path) -> Path:
     return out_dir / "sessions.jsonl"
 
@@ -196,6 +201,11 @@ def run_experiment(
                 # Start trials while a job slot is free
                 while pending and len(active) < jobs and not ctrl_c.hit:
                     trial, attempt = pending.pop(0)
+                    if attempt == 1 and finished_elsewhere(out_dir, trial):
+                        # another session on this folder (a second shell, `--only`) ran it
+                        result.skipped += 1
+                        progress.advance(task)
+                        continue
                     active.append(_start(exp, trial, attempt))
 
                 # Collect trials whose world has ended, or that lost an agent (a crashed agent
