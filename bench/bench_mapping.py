@@ -5,7 +5,10 @@ ground profile; the robot drives 6 m at 1 m/s (a scan every 0.1 m). Scans are ge
 (analytically, ``robot_agent.mapping.synthetic``), then only ``integrate`` is timed. CPU time
 of this thread is printed next to wall time because the 2-core machine is shared.
 
-    .venv/bin/python bench/bench_mapping.py [--scans 60] [--noise 0.03]
+    .venv/bin/python bench/bench_mapping.py [--scans 60] [--noise 0.03] [--yaw 0.3]
+
+``--yaw`` turns the robot (and its drive) off the x axis: at yaw 0 every other beam of the
+1800 lies on one of the 900 classification sectors' borders, the classifier's slow case.
 """
 
 from __future__ import annotations
@@ -51,13 +54,18 @@ def main() -> None:
     parser.add_argument("--scans", type=int, default=60)
     parser.add_argument("--noise", type=float, default=0.03)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--yaw", type=float, default=0.0, help="heading of the drive (rad)")
     args = parser.parse_args()
 
     scene = world(args.seed)
     rng = np.random.default_rng(args.seed)
-    xs = -3.0 + 0.1 * np.arange(args.scans)
-    poses = [np.array([x, 0.0, float(scene.ground.height(np.array([x]))[0]) + 0.3]) for x in xs]
-    scans = [scan(scene, p, noise_std=args.noise, rng=rng) for p in poses]
+    s = -3.0 + 0.1 * np.arange(args.scans)
+    xs, ys = s * np.cos(args.yaw), s * np.sin(args.yaw)
+    poses = [
+        np.array([x, y, float(scene.ground.height(np.array([x]))[0]) + 0.3])
+        for x, y in zip(xs, ys, strict=True)
+    ]
+    scans = [scan(scene, p, yaw=args.yaw, noise_std=args.noise, rng=rng) for p in poses]
     n_points = len(scans[0][0])
 
     grid = OccupancyGrid(MappingConfig(bounds=world_bounds((30.0, 30.0))))
@@ -80,7 +88,8 @@ def main() -> None:
         return 1e3 * float(np.percentile(a, q))
 
     print(f"grid {grid.shape[1]} x {grid.shape[0]} cells at {grid.resolution} m, "
-          f"{n_points} points per scan, {args.scans} scans, noise {args.noise} m")  # fmt: skip
+          f"{n_points} points per scan, {args.scans} scans, "
+          f"noise {args.noise} m, yaw {args.yaw}")  # fmt: skip
     print(f"first call (JIT compile or cache load): {first * 1e3:.0f} ms")
     print(f"integrate  cpu ms/scan: median {ms(cpu, 50):.2f}  p90 {ms(cpu, 90):.2f}  "
           f"max {ms(cpu, 100):.2f}")  # fmt: skip

@@ -136,6 +136,25 @@ def apply_prior_map(grid: OccupancyGrid, yaml_path: Path | str) -> int:
     return int((state != -1).sum())
 
 
+@dataclass(frozen=True)
+class MappedScan:
+    """The last scan the mapper integrated, with the classes the mapper gave its points.
+
+    The local planner takes its obstacle points from here: the scan is classified once, by the
+    mapper, and the planner sees exactly the obstacles the map got (same deskewed points, same
+    pose). The arrays are shared with the mapper, not copied: read them, do not write them.
+    """
+
+    points_base: np.ndarray
+    """(N, 3) deskewed points in the base frame at the scan's pose."""
+    points_map: np.ndarray
+    """(N, 3) the same points in the map frame, as integrated."""
+    sensor_map: np.ndarray
+    """(3,) sensor origin in the map frame."""
+    classes: np.ndarray
+    """(N,) uint8 ``PointClass`` of each point (``OccupancyGrid.last_classes``)."""
+
+
 class Perception:
     """SLAM and mapping for one robot, anchored at its known start pose."""
 
@@ -152,6 +171,7 @@ class Perception:
         self.last_result: OdometryResult | None = None
         self.times = StageTimes()
         self.map_version = 0
+        self.mapped: MappedScan | None = None  # the latest scan, if it was mapped
 
     @property
     def pose(self) -> np.ndarray:
@@ -168,6 +188,7 @@ class Perception:
 
     def add_scan(self, scan: Scan) -> OdometryResult | None:
         """Register the scan (KISS-ICP seeded by wheel odometry), then map it."""
+        self.mapped = None  # until this scan is mapped
         # Points and their absolute firing times
         pts, _, t_rel = scan_to_points(scan.ranges, scan.elevation, scan.azimuth, scan.col_time)
         if len(pts) < 3:
@@ -206,6 +227,8 @@ class Perception:
             assert self.grid is not None
             self.grid.integrate(pts_map, origin)
             self.map_version += 1
+            assert self.grid.last_classes is not None
+            self.mapped = MappedScan(result.points_base, pts_map, origin, self.grid.last_classes)
         t2, c2 = time.perf_counter(), time.thread_time()
 
         self.times.icp_ms += (t1 - t0) * 1e3

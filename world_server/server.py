@@ -546,7 +546,8 @@ class WorldServer:
         self.events.add(0.0, "start", mode=cfg.mode, robots=sorted(self.slots), joined=joined)
         if not joined:
             self.stop_reason = "agents did not join"
-        self._start_prefetch()
+        # No prefetch yet: most runs are one episode, and building a world in a thread costs
+        # seconds of CPU and the GIL while the robots start; every reset starts the next one
         wall0 = last_stats = time.monotonic()
         traj_rate = Rate(cfg.trajectory_rate_hz)
         coverage_rate = Rate(1.0)  # issue 6: one coverage sample per sim second
@@ -615,7 +616,8 @@ class WorldServer:
     def _start_prefetch(self) -> None:
         """Build the world the next reset most likely asks for while this episode runs: the
         next default one, or after a reset that named seed S, the world of S + 1 (clients that
-        count their seeds up)."""
+        count their seeds up). Called after each reset only, never in the first episode: a run
+        that resets once has shown it will reset again, one that never does pays nothing."""
         guess = (
             episode_world_seed(self.base_world_seed, self.episode + 1)
             if self._named_seed is None

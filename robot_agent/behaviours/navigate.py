@@ -21,7 +21,6 @@ from robot_agent.nav.navigator import GoalResult, NavGrid, NavStatus
 from robot_agent.nav.social import TeamState, extrapolate
 from usar_swarm.config.models import RobotModelConfig
 from usar_swarm.config.nav import NavConfig, RobotLimits
-from usar_swarm.geometry import scan_to_points
 
 
 class Teammates(Protocol):
@@ -80,35 +79,33 @@ class NavDriver:
             )
         return self._grid
 
-    def scan_xy(self, obs: Observation, pose: np.ndarray) -> np.ndarray:
+    def scan_xy(self, obs: Observation) -> np.ndarray:
         """Obstacle points of the latest scan in the local planner's window, in the map frame.
 
-        The mapper's own classification against the local ground (``OccupancyGrid.classify``):
-        on hills a fixed height band of the robot's frame takes the ground rising ahead for a
-        wall (a slope bending from 0 to 20 degrees over 2.5 m is 0.17 m above the robot's plane
-        1.5 m ahead), and a pitching robot reads its far floor as obstacles. Inside
-        ``near_band_m`` the band is kept as well: there the lowest ring has not reached the
-        floor yet, so a face has no ground in front of it and some of its points pass the
-        classifier as ground; on the ground that close the robot's plane is the floor's.
+        The mapper's own classification against the local ground, read back from the scan it
+        just integrated (``Perception.mapped``) rather than computed a second time: on hills a
+        fixed height band of the robot's frame takes the ground rising ahead for a wall (a
+        slope bending from 0 to 20 degrees over 2.5 m is 0.17 m above the robot's plane 1.5 m
+        ahead), and a pitching robot reads its far floor as obstacles. Inside ``near_band_m``
+        the band is kept as well: there the lowest ring has not reached the floor yet, so a
+        face has no ground in front of it and some of its points pass the classifier as
+        ground; on the ground that close the robot's plane is the floor's.
         """
-        scan = obs.scan
         per = obs.perception
-        if scan is None or per is None or per.grid is None:
+        mapped = per.mapped if obs.scan is not None and per is not None else None
+        if mapped is None:  # no scan yet, or the latest one was not mapped
             return np.empty((0, 2))
-        pts, _, _ = scan_to_points(scan.ranges, scan.elevation, scan.azimuth, scan.col_time)
-        base = pts @ per.mount[:3, :3].T + per.mount[:3, 3]
+        base = mapped.points_base
         r = np.hypot(base[:, 0], base[:, 1])
         near = r < self.navigator.local.window_radius
         base, r = base[near], r[near]
-        world = base @ pose[:3, :3].T + pose[:3, 3]
-        sensor = (pose @ per.mount)[:3, 3]
-        obstacle = per.grid.classify(world, sensor) == PointClass.OBSTACLE
+        obstacle = mapped.classes[near] == PointClass.OBSTACLE
         ground_z = -self.model.spawn_z_m
         in_band = (base[:, 2] > ground_z + self.model.max_step_m + 0.05) & (
             base[:, 2] < ground_z + self.model.height_m + 0.2
         )
         keep = obstacle | (in_band & (r < self.near_band_m))
-        return world[keep, :2]
+        return mapped.points_map[near][keep, :2]
 
     def teammates_xy(self, now: float) -> np.ndarray:
         """[K, 2] positions of the teammates heard from within the timeout (world frame)."""
@@ -157,7 +154,7 @@ class NavDriver:
         xyyaw = (pose[0, 3], pose[1, 3], float(np.arctan2(pose[1, 0], pose[0, 0])))
         vel = (obs.odom.v, obs.odom.w) if obs.odom is not None else (0.0, 0.0)
         v, w, status = self.navigator.step(
-            obs.now, xyyaw, vel, grid, self.scan_xy(obs, pose), self.team_state(obs.now)
+            obs.now, xyyaw, vel, grid, self.scan_xy(obs), self.team_state(obs.now)
         )
         if self.status is None or (status.state, status.mode) != (
             self.status.state,

@@ -82,6 +82,41 @@ def _band_exit(oz: float, pz: float, z_top: float) -> float:
     return 1.0 if t > 1.0 else t
 
 
+# atan on [0, 1] to 1.2e-5 rad (Abramowitz & Stegun 4.4.49), and the margin around a sector
+# border inside which the sector is taken from atan2 itself
+_ATAN = (0.9998660, -0.3302995, 0.1801410, -0.0851330, 0.0208351)
+_ATAN_MARGIN_RAD = 1e-4
+
+
+@njit(cache=True)
+def _sector(dx: float, dy: float, sectors: int) -> int:
+    """``int((atan2(dy, dx) + pi) / (2 pi) * sectors)``, clipped to the last sector.
+
+    libm's atan2 is a third of the classification's cost; a polynomial gets the same sector
+    for all but the points within ``_ATAN_MARGIN_RAD`` of a border (3 % at 900 sectors), and
+    those take atan2, so the result is the formula's exactly.
+    """
+    ax = abs(dx)
+    ay = abs(dy)
+    swap = ay > ax
+    z = ax / ay if swap else ay / ax
+    z2 = z * z
+    a = z * (_ATAN[0] + z2 * (_ATAN[1] + z2 * (_ATAN[2] + z2 * (_ATAN[3] + z2 * _ATAN[4]))))
+    if swap:
+        a = 0.5 * np.pi - a
+    if dx < 0.0:
+        a = np.pi - a
+    if dy < 0.0:
+        a = -a
+    x = (a + np.pi) / (2.0 * np.pi) * sectors
+    s = int(x)
+    margin = _ATAN_MARGIN_RAD / (2.0 * np.pi) * sectors
+    if x - s < margin or x - s > 1.0 - margin:
+        # Near a border (or on the -pi / pi seam, where the sign of a zero dy decides)
+        s = int((np.arctan2(dy, dx) + np.pi) / (2.0 * np.pi) * sectors)
+    return s if s < sectors else sectors - 1
+
+
 @njit(cache=True)
 def classify_points(
     pts: np.ndarray,
@@ -109,15 +144,16 @@ def classify_points(
     where the beam leaves the band, FAR up to max_range, NO_RETURN up to the band exit and
     ``no_return_range`` when the beam points level or up (a downward beam without a return is a
     dropout or a hole, and proves nothing).
+
+    After the sort every sector's range, height and no-return flag are copied into arrays in
+    sorted order, so the stack test and the chain walk read memory in sequence rather than
+    through the permutation (a third of the cost of the first version, same results).
     """
     n = pts.shape[0]
     per_point = origins.shape[0] > 1
     r = np.empty(n)
-    stacked = np.zeros(n, np.bool_)
-    foot = np.zeros(n, np.bool_)
-    sec = np.empty(n, np.int64)
+    sec = np.empty(n, np.int32)
     counts = np.zeros(sectors + 1, np.int64)
-    two_pi = 2.0 * np.pi
 
     # Range and azimuth sector of every point
     for i in range(n):
@@ -129,31 +165,48 @@ def classify_points(
         t_out[i] = 0.0
         cls_out[i] = _IGNORED
         if not (np.isfinite(ri) and np.isfinite(pts[i, 2])) or ri <= min_range or ri == 0.0:
-            sec[i] = sectors
+            s = sectors
         else:
-            s = int((np.arctan2(dy, dx) + np.pi) / two_pi * sectors)
-            sec[i] = s if s < sectors else sectors - 1
-        counts[sec[i]] += 1
+            s = _sector(dx, dy, sectors)
+        sec[i] = s
+        counts[s] += 1
 
-    # Counting sort by sector, then insertion sort by range inside each (a few dozen points)
+    # Counting sort by sector (stable: point order inside a sector)
     start = np.zeros(sectors + 2, np.int64)
     for s in range(sectors + 1):
         start[s + 1] = start[s] + counts[s]
     fill = start[:-1].copy()
-    order = np.empty(n, np.int64)
+    order = np.empty(n, np.int32)
+    rs = np.empty(n)
     for i in range(n):
-        order[fill[sec[i]]] = i
+        k = fill[sec[i]]
+        order[k] = i
+        rs[k] = r[i]
         fill[sec[i]] += 1
+
+    # Insertion sort by range inside each sector (a few dozen points, nearly sorted already)
     for s in range(sectors):
         a, b = start[s], start[s + 1]
         for k in range(a + 1, b):
             key = order[k]
-            rk = r[key]
+            rk = rs[k]
             j = k - 1
-            while j >= a and r[order[j]] > rk:
+            while j >= a and rs[j] > rk:
                 order[j + 1] = order[j]
+                rs[j + 1] = rs[j]
                 j -= 1
             order[j + 1] = key
+            rs[j + 1] = rk
+
+    # Heights and no-return flags in sorted order
+    m = start[sectors]
+    zs = np.empty(m)
+    nrs = np.empty(m, np.bool_)
+    for k in range(m):
+        zs[k] = pts[order[k], 2]
+        nrs[k] = no_return[order[k]]
+    stacked = np.zeros(m, np.bool_)
+    foot = np.zeros(m, np.bool_)
 
     # Walk each sector outward from the ground under the sensor
     for s in range(sectors):
@@ -161,22 +214,31 @@ def classify_points(
         if a == b:
             continue
         # Points with a clearly lower point at about the same range sit on a vertical structure;
-        # that lower point is its foot
+        # that lower point is its foot. Each pair once: k sees q when q is within ``window``
+        # above it, q sees k when k is within ``window`` below it (both tests as written, so
+        # float rounding decides exactly as a per-point window would)
         for k in range(a, b):
-            i = order[k]
-            if no_return[i]:
+            if nrs[k]:
                 continue
-            lo, hi = k, k
-            while lo > a and r[order[lo - 1]] >= r[i] - window:
-                lo -= 1
-            while hi < b - 1 and r[order[hi + 1]] <= r[i] + window:
-                hi += 1
-            for q in range(lo, hi + 1):
-                j = order[q]
-                if j != i and not no_return[j]:
-                    if pts[i, 2] - pts[j, 2] > stack_tol + tan_ground * abs(r[i] - r[j]):
-                        stacked[i] = True
-                        foot[j] = True
+            rk = rs[k]
+            zk = zs[k]
+            up = rk + window
+            for q in range(k + 1, b):
+                rq = rs[q]
+                k_sees_q = rq <= up
+                q_sees_k = rk >= rq - window
+                if not (k_sees_q or q_sees_k):
+                    break
+                if nrs[q]:
+                    continue
+                dz = zk - zs[q]
+                allow = stack_tol + tan_ground * abs(rk - rq)
+                if k_sees_q and dz > allow:
+                    stacked[k] = True
+                    foot[q] = True
+                if q_sees_k and -dz > allow:
+                    stacked[q] = True
+                    foot[k] = True
         o0 = order[a] if per_point else 0
         last_gz = origins[o0, 2] - sensor_height
         u_min = last_gz
@@ -184,9 +246,9 @@ def classify_points(
             i = order[k]
             o = i if per_point else 0
             oz = origins[o, 2]
-            pz = pts[i, 2]
-            ri = r[i]
-            if no_return[i]:
+            pz = zs[k]
+            ri = rs[k]
+            if nrs[k]:
                 # A beam through the band that met nothing clears it, up to a limited range
                 cls_out[i] = _NO_RETURN
                 if pz >= oz:
@@ -194,8 +256,8 @@ def classify_points(
                     t_out[i] = min(t, no_return_range / ri)
                 continue
             u = pz - tan_ground * ri
-            if u <= u_min + tol and not stacked[i]:
-                cls_out[i] = _FOOT if foot[i] else _GROUND
+            if u <= u_min + tol and not stacked[k]:
+                cls_out[i] = _FOOT if foot[k] else _GROUND
                 t_out[i] = 1.0
                 last_gz = pz
                 if u < u_min:

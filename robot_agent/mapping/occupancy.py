@@ -139,6 +139,9 @@ class OccupancyGrid:
             geometry = GridGeometry.from_bounds((x0, y0, cx + half, cy + half), res)
         self._chunk_cells = max(1, int(round(cfg.chunk_m / cfg.resolution_m)))
         self._scan_id = 0
+        self.last_classes: np.ndarray | None = None
+        """(N,) uint8 ``PointClass`` of the last integrated scan, in its point order: the local
+        planner reads the obstacles of that scan here instead of classifying it a second time."""
         self._allocate(geometry)
 
     # ----------------------------------------------------------------------- storage
@@ -275,6 +278,7 @@ class OccupancyGrid:
             cfg.elevation_max_count, cfg.max_step_m, cfg.elevation_switch_votes,
         )  # fmt: skip
         self._derived.clear()
+        self.last_classes = cls
 
         counts = np.bincount(cls, minlength=len(PointClass))
         return ScanStats(

@@ -134,6 +134,9 @@ def test_reset_twice_keeps_the_processes(procs: Procs, tmp_path: Path) -> None:
     world = procs.start("world", ["-m", "world_server", "--config", str(config_path),
                                   "--run-dir", str(run_dir)])
     watch = Watch(endpoint)
+    # The watch is linked to the world (so its clock subscriber is in place) before any agent
+    # can join and start episode 0's clock: a session still connecting misses tick 1
+    watch.ask(keys.robot(WORLD, NAMES[0], "start"))
     agents = [procs.start(n, ["-m", "robot_agent", "--world", WORLD, "--robot", n, "--connect",
                               endpoint, "--run-dir", str(run_dir)]) for n in NAMES]
     everyone = [world, *agents]
