@@ -15,3 +15,9 @@ world:
 robots:
   count: 1
   start: bottom_left
+agent:
+  nav:
+    # A waypoint not reached in this time (plus 10 s per metre of straight line) is given up
+    # as a user would, so one bad waypoint cannot use up the eval's 600 s
+    goal_timeout_s: 60
+    goal_timeout_per_m: 10

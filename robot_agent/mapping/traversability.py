@@ -7,10 +7,11 @@ wherever cells seen at different times meet (on hills, every revisit).
 
 Slope: a least-squares gradient g with ``dz = g . s`` over the long edges (cells ``slope_k``
 apart: height difference dz, centroid offset s) in a square window around each cell: box sums
-of the offsets' second moments and of ``s dz``, so the whole grid costs five box filters. The
-fit is rejected when it has too few edges or when their offsets all point one way (the smallest
-eigenvalue of the mean ``s s^T``): edges along one lidar ring say nothing about the slope across
-it.
+of the offsets' second moments and of ``s dz``, so the whole grid costs six box filters per
+window. The fit is rejected when it has too few edges or when their offsets all point one way
+(the smallest eigenvalue of the mean ``s s^T``): edges along one lidar ring say nothing about the
+slope across it. A cell whose fit is rejected takes the fit of a wider window (``WIDEN``), so
+ground seen only sparsely still gets a slope instead of counting as traversable.
 
 Step: per neighbour edge, moved from its centroids to the cell centres along the local gradient
 (``dz - g . (s - nominal)``); on a 20-degree slope that is 0.036 m at 0.1 m cells, so steps and
@@ -32,6 +33,11 @@ from robot_agent.mapping.elevation import EDGE_X, EDGE_Y
 UNKNOWN = -1
 NOT_TRAVERSABLE = 0
 TRAVERSABLE = 1
+
+# Wider fit windows (factors of the half width) tried, in turn, where the narrow fit is rejected:
+# with a 0.2 m half width, 0.3 to 0.8 m (the 5 m mounds of the slopes world are smooth at that
+# scale). (2.0, 4.0) alone marked the same share of steep cells offline for half the extra time.
+WIDEN = (1.5, 2.0, 3.0, 4.0)
 
 
 def edge_mask(edge_n: np.ndarray, blocked: np.ndarray, *, min_votes: int, k: int = 1) -> np.ndarray:
@@ -55,19 +61,30 @@ def edge_gradient(
     half_window: int,
     min_edges: int,
     min_spread: float,
+    widen: tuple[float, ...] = WIDEN,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Ground gradient (dz/dx, dz/dy) per cell from a window fit on edges; NaN where not
     estimable. ``use`` (2, rows, cols) selects the edges (indexed by their first cell);
-    offsets in metres, ``min_spread`` in cells^2."""
+    offsets in metres, ``min_spread`` in cells^2.
+
+    A cell whose fit is rejected tries wider windows, ``half_window`` times each factor of
+    ``widen`` in turn, and takes the first fit accepted. Ground seen from afar is crossed by
+    one or two rings per cell, too few edges or all along the ring for the narrow window; left
+    without a slope, such a cell counted as traversable, which is how half of the seen steep
+    cells went unmarked. The narrow window still decides wherever it can (the robot's
+    surroundings), so the wide ones smooth only what would otherwise have no slope at all.
+    """
     shape = use.shape[1:]
     gx = np.full(shape, np.nan, dtype=np.float32)
     gy = np.full(shape, np.nan, dtype=np.float32)
     any_edge = use.any(axis=0)
     if not any_edge.any():
         return gx, gy
-    # Work on the bounding box of the edges plus the window
+    halves = [half_window] + [max(half_window, int(round(half_window * f))) for f in widen]
+    halves = sorted(set(halves), key=halves.index)
+    # Work on the bounding box of the edges plus the widest window
     rr, cc = np.nonzero(any_edge)
-    h = half_window
+    h = max(halves)
     r0, r1 = max(rr.min() - h, 0), min(rr.max() + h + 1, shape[0])
     c0, c1 = max(cc.min() - h, 0), min(cc.max() + h + 1, shape[1])
     w = use[:, r0:r1, c0:c1]
@@ -75,23 +92,29 @@ def edge_gradient(
     sx = np.where(w, edge_sx[:, r0:r1, c0:c1] / resolution, 0.0)
     sy = np.where(w, edge_sy[:, r0:r1, c0:c1] / resolution, 0.0)
     dz = np.where(w, edge_dz[:, r0:r1, c0:c1], 0.0)
-    size = 2 * h + 1
-
-    def box(a: np.ndarray) -> np.ndarray:
-        return uniform_filter(a.sum(axis=0), size=size, mode="constant", cval=0.0)
-
-    n = box(w.astype(np.float64)) * size * size
-    axx, axy, ayy = box(sx * sx), box(sx * sy), box(sy * sy)
-    bx, by = box(sx * dz), box(sy * dz)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        # Reject fits on too few edges, or on edges that all run one way
-        tr, det = axx + ayy, axx * ayy - axy * axy
-        lam_min = 0.5 * (tr - np.sqrt(np.maximum(tr * tr - 4 * det, 0.0))) * size * size / n
-        ok = (n >= min_edges - 0.5) & (lam_min >= min_spread)
-        a = (ayy * bx - axy * by) / det / resolution
-        b = (axx * by - axy * bx) / det / resolution
-    gx[r0:r1, c0:c1] = np.where(ok, a, np.nan)
-    gy[r0:r1, c0:c1] = np.where(ok, b, np.nan)
+    pairs = ((sx, sx), (sx, sy), (sy, sy), (sx, dz), (sy, dz))
+    moments = [w.sum(axis=0).astype(np.float64), *((a * b).sum(axis=0) for a, b in pairs)]
+    out_x = np.full(moments[0].shape, np.nan)
+    out_y = np.full(moments[0].shape, np.nan)
+    todo = np.ones(moments[0].shape, dtype=bool)
+    for half in halves:
+        # Window means of the moments (the common factor cancels, but for the count)
+        size = 2 * half + 1
+        n, axx, axy, ayy, bx, by = (
+            uniform_filter(m, size=size, mode="constant", cval=0.0) for m in moments
+        )
+        with np.errstate(invalid="ignore", divide="ignore"):
+            # Reject fits on too few edges, or on edges that all run one way
+            tr, det = axx + ayy, axx * ayy - axy * axy
+            lam_min = 0.5 * (tr - np.sqrt(np.maximum(tr * tr - 4 * det, 0.0))) / n
+            ok = todo & (n * (size * size) >= min_edges - 0.5) & (lam_min >= min_spread)
+            out_x = np.where(ok, (ayy * bx - axy * by) / det / resolution, out_x)
+            out_y = np.where(ok, (axx * by - axy * bx) / det / resolution, out_y)
+        todo &= ~ok
+        if not todo.any():
+            break
+    gx[r0:r1, c0:c1] = out_x
+    gy[r0:r1, c0:c1] = out_y
     return gx, gy
 
 

@@ -43,6 +43,9 @@ from robot_agent.nav.social import (
 )
 from usar_swarm.geometry import wrap_angle
 
+# Remembered blocked path points per goal (the newest kept): bounds a re-stamping
+_MAX_BLOCKED_POINTS = 400
+
 
 class NavState(str, Enum):
     IDLE = "idle"
@@ -159,6 +162,9 @@ class _Goal:
     give_ways: int = 0
     occupied_since: float | None = None  # a teammate stands on the goal since then
     snap_ok: bool = False  # the goal lies in a static obstacle's inflation: its stand-in counts
+    blocked_xy: np.ndarray | None = None  # [K, 2] where the path ahead turned lethal (memory)
+    blocked_mask: np.ndarray | None = None  # those places as cells (rebuilt when the grid moves)
+    blocked_key: tuple | None = None  # (origin, shape) the mask was built for
 
 
 class Navigator:
@@ -287,7 +293,8 @@ class Navigator:
             resolution=grid.resolution,
         )
         self.times.local_ms += (time.perf_counter() - t0) * 1e3
-        plan_cost = self._with_teammates(cost, grid, pose, team, goal=(goal.x, goal.y))
+        base_cost = self._with_teammates(cost, grid, pose, team, goal=(goal.x, goal.y))
+        plan_cost = self._with_blocked_memory(base_cost, goal, grid)
 
         # At the goal: align the heading if asked, hold, then report reached
         if goal.arrived or self._at_goal(goal, xy):
@@ -314,12 +321,15 @@ class Navigator:
             return self._start_recovery(goal, now, pose, velocity, "stuck")
 
         # Global plan: periodically, when missing, or when the path ahead became lethal
-        if (
-            goal.plan is None
-            or now - goal.last_plan_t >= self.cfg.replan_period_s
-            or self._path_blocked(goal, plan_cost, xy)
-        ):
-            self._replan(goal, now, plan_cost, grid, xy)
+        # (where the map made it so is remembered for this goal and avoided from now on; a
+        # teammate moves on, and is not)
+        blocked = self._path_blocked(goal, plan_cost, xy)
+        if blocked:
+            static = self._blocked_points(goal, cost, xy)
+            if len(static) and self._remember_blocked(goal, static, xy, grid.resolution):
+                plan_cost = self._with_blocked_memory(base_cost, goal, grid)
+        if goal.plan is None or now - goal.last_plan_t >= self.cfg.replan_period_s or blocked:
+            self._replan(goal, now, plan_cost, grid, xy, fallback=base_cost)
         if goal.plan is None:
             if goal.no_plan_since is not None and (
                 now - goal.no_plan_since >= self.cfg.planner_patience_s
@@ -567,16 +577,30 @@ class Navigator:
         return self._emit(*self._limit(*cmd, velocity), mode=behaviour.name)
 
     def _replan(
-        self, goal: _Goal, now: float, cost: np.ndarray, grid: NavGrid, xy: np.ndarray
+        self,
+        goal: _Goal,
+        now: float,
+        cost: np.ndarray,
+        grid: NavGrid,
+        xy: np.ndarray,
+        *,
+        fallback: np.ndarray | None = None,
     ) -> None:
+        """Plan on ``cost``; when that finds no path and the goal remembers blocked places,
+        forget them and plan on ``fallback`` (the costmap without them): a memory must never
+        make a reachable goal unreachable."""
         t0 = time.perf_counter()
+        start_xy, goal_xy = (float(xy[0]), float(xy[1])), (goal.x, goal.y)
         plan = self.planner.plan(
-            cost,
-            origin=grid.origin,
-            resolution=grid.resolution,
-            start_xy=(float(xy[0]), float(xy[1])),
-            goal_xy=(goal.x, goal.y),
+            cost, origin=grid.origin, resolution=grid.resolution, start_xy=start_xy, goal_xy=goal_xy
         )
+        if plan is None and goal.blocked_xy is not None and fallback is not None:
+            goal.blocked_xy = goal.blocked_mask = None
+            cost = fallback
+            plan = self.planner.plan(
+                cost, origin=grid.origin, resolution=grid.resolution, start_xy=start_xy,
+                goal_xy=goal_xy,
+            )  # fmt: skip
         self.times.plan_ms += (time.perf_counter() - t0) * 1e3
         self.times.plans += 1
         goal.last_plan_t = now
@@ -603,12 +627,58 @@ class Navigator:
 
     def _path_blocked(self, goal: _Goal, cost: np.ndarray, xy: np.ndarray) -> bool:
         """A cell of the path ahead (past the robot's own footprint) became lethal."""
+        return len(self._blocked_points(goal, cost, xy)) > 0
+
+    def _blocked_points(self, goal: _Goal, cost: np.ndarray, xy: np.ndarray) -> np.ndarray:
+        """[K, 2] points of the path ahead (past the robot's own footprint, within
+        ``blocked_check_m``) whose cells became lethal."""
         if goal.plan is None:
-            return False
+            return np.zeros((0, 2))
         cells = goal.plan.cells[goal.path_index :]
-        ahead = np.linalg.norm(goal.plan.xy[goal.path_index :] - xy, axis=1)
+        pts = goal.plan.xy[goal.path_index :]
+        ahead = np.linalg.norm(pts - xy, axis=1)
         check = (ahead > self.robot_radius) & (ahead <= self.cfg.blocked_check_m)
-        return bool((cost[cells[check, 0], cells[check, 1]] >= self.cfg.lethal_threshold).any())
+        lethal = cost[cells[:, 0], cells[:, 1]] >= self.cfg.lethal_threshold
+        return pts[check & lethal]
+
+    def _remember_blocked(
+        self, goal: _Goal, points: np.ndarray, xy: np.ndarray, resolution: float
+    ) -> bool:
+        """Add the blocked path points to the goal's memory; True when any was added.
+
+        Points whose disc would reach the robot's own cell are left out: the memory must not
+        wall the robot in (the way back out of a dead end starts right beside it).
+        """
+        radius = self.cfg.blocked_memory_m
+        if radius <= 0:
+            return False
+        far = np.hypot(*(points - xy).T) > self.robot_radius + radius + resolution
+        if not far.any():
+            return False
+        old = goal.blocked_xy if goal.blocked_xy is not None else np.zeros((0, 2))
+        goal.blocked_xy = np.concatenate([old, points[far]])[-_MAX_BLOCKED_POINTS:]
+        goal.blocked_mask = None
+        return True
+
+    def _with_blocked_memory(self, cost: np.ndarray, goal: _Goal, grid: NavGrid) -> np.ndarray:
+        """``cost`` with the goal's remembered blocked places raised to the lethal threshold
+        (their cells are stamped once, and again only when the grid grows or moves)."""
+        if goal.blocked_xy is None or len(goal.blocked_xy) == 0:
+            return cost
+        key = (tuple(grid.origin), cost.shape)
+        if goal.blocked_mask is None or goal.blocked_key != key:
+            stamped = stamp_discs(
+                np.zeros(cost.shape, dtype=np.uint8),
+                goal.blocked_xy,
+                radius=self.cfg.blocked_memory_m,
+                origin=grid.origin,
+                resolution=grid.resolution,
+                value=1,
+            )
+            goal.blocked_mask, goal.blocked_key = stamped.astype(bool), key
+        return np.where(
+            goal.blocked_mask, np.maximum(cost, np.uint8(self.cfg.lethal_threshold)), cost
+        )
 
     def _advance(self, path: np.ndarray, index: int, xy: np.ndarray, resolution: float) -> int:
         """Index of the path point nearest the robot, searching only a little ahead so that a

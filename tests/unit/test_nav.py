@@ -518,6 +518,52 @@ def test_goal_past_its_time_limit_is_aborted(limits: RobotLimits) -> None:
     assert results[0].t_start == 0.0
 
 
+def _flicker_run(cfg: NavConfig, limits: RobotLimits, *, t_max: float = 90.0):
+    """A wall across a 12 x 10 m room, open above y = 8 m, with two gaps 4 m apart on either
+    side of the straight line, each with a post that the 'map' holds only while the robot is
+    within 2 m of it: narrow passages at the map's resolution look open from afar and close
+    up close. Returns (results, trajectory)."""
+    base = np.zeros((100, 120), np.int8)
+    base[0, :] = base[-1, :] = base[:, 0] = base[:, -1] = 1
+    base[:80, 60:62] = 1  # the wall, open above y = 8 m
+    posts = []
+    for y0 in (1.4, 5.4):  # two 1.2 m gaps, each with a 0.4 m post in the middle
+        r0 = int(round(y0 / RES))
+        base[r0 : r0 + 12, 60:62] = 0
+        posts.append((slice(r0 + 4, r0 + 8), slice(58, 64), np.array([6.1, y0 + 0.6])))
+    nav = Navigator(cfg, limits)
+    nav.set_goal(10.5, 4.0)
+    pose, vel, track, results = np.array([1.5, 4.0, 0.0]), (0.0, 0.0), [], []
+    dt = cfg.control_dt_s
+    for i in range(int(t_max / dt)):
+        state = base.copy()
+        for rs, cs, centre in posts:
+            if np.hypot(*(pose[:2] - centre)) < 2.0:
+                state[rs, cs] = 1
+        grid = NavGrid(state, np.ones_like(state, bool), (0.0, 0.0), RES, version=None)
+        centres = _occupied_centres(state)
+        scan = centres[np.linalg.norm(centres - pose[:2], axis=1) < 6.0]
+        v, w, status = nav.step(i * dt, pose, vel, grid, scan)
+        results.extend(status.results)
+        if results:
+            break
+        pose = rollout(pose, np.array([v]), np.array([w]), np.array([dt]))[0, 0]
+        vel = (v, w)
+        track.append(pose.copy())
+    return results, np.array(track)
+
+
+def test_passages_that_close_up_close_are_remembered(limits: RobotLimits) -> None:
+    # The memory of where the path turned lethal sends the robot over the top
+    results, track = _flicker_run(NavConfig(), limits)
+    assert [r.outcome for r in results] == [Outcome.REACHED], results
+    assert track[:, 1].max() > 8.0
+    # Without it the robot drives between the two gaps for as long as it is let
+    results, track = _flicker_run(NavConfig(blocked_memory_m=0.0), limits, t_max=45.0)
+    assert results == [], results
+    assert track[:, 0].max() < 6.0
+
+
 def test_navigator_times_its_planners(limits: RobotLimits) -> None:
     nav = Navigator(NavConfig(), limits)
     nav.set_goal(11.0, 1.0)

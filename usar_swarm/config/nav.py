@@ -183,6 +183,14 @@ class NavConfig(BaseModel):
     blocked_check_m: float = Field(
         6.0, gt=0, description="path length ahead checked for newly lethal cells each tick"
     )
+    blocked_memory_m: float = Field(
+        0.3,
+        ge=0,
+        description="where the path ahead turned lethal stays blocked, this far around, for the "
+        "rest of the goal (0: forget). A narrow passage at the limit of the map's resolution "
+        "opens when seen from afar and closes up close; without the memory the robot drives "
+        "back and forth between two such passages for good (each far one looks open)",
+    )
     goal_timeout_s: float | None = Field(
         None,
         gt=0,
