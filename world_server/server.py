@@ -542,6 +542,7 @@ class WorldServer:
         steps_per_tick = round(cfg.control_dt_s / cfg.physics_dt_s)
         total_ticks = math.ceil(cfg.duration_s / cfg.control_dt_s - 1e-9)
         self._publish_stats("waiting", 0.0)
+        self._warm_up_caster()
         joined = self.wait_for_agents()
         self.events.add(0.0, "start", mode=cfg.mode, robots=sorted(self.slots), joined=joined)
         if not joined:
@@ -769,6 +770,25 @@ class WorldServer:
         for slot in self.slots.values():
             self._sense(slot)
             self._count_contacts(slot)
+
+    def _warm_up_caster(self) -> None:
+        """Cast one beam per lidar the way a physics step does, and throw it away: on a fresh
+        install the caster's numba kernels compile on their first call (about 13 CPU-s), and
+        that belongs to the start-up, while the agents start too, not to the first tick, where
+        an agent waiting out a 30 s tick on a loaded machine took the world for dead."""
+        slots = [s for s in self.slots.values() if s.lidar is not None]
+        if not slots:
+            return
+        t0 = time.monotonic()
+        poses = [s.robot.link_pose(self.model.lidar_link) for s in slots]
+        origins = np.array([pos for pos, _ in poses], dtype=np.float64)
+        dirs = np.array([rot[:, 0] for _, rot in poses], dtype=np.float64)
+        max_range = slots[0].lidar.cfg.max_range_m
+        bodies = [s.robot.body_id for s in slots]
+        self.caster.update_dynamic()
+        self.caster.cast_fans(origins, dirs, [1] * len(slots), max_range, exclude_robots=bodies)
+        self.caster.cast(origins[:1], dirs[:1], max_range, exclude_robot=bodies[0])
+        self.events.add(0.0, "caster_warm_up", wall_s=round(time.monotonic() - t0, 3))
 
     def _fire_lidars(self, t0: float, dt: float) -> None:
         """Every robot's lidar columns due in this step, from its pose of this step, in one
