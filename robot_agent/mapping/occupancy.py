@@ -12,7 +12,7 @@ one per point for a deskewed sweep. Per scan it
 5. fuses the ground points into the elevation and edge layers (``elevation.update_elevation``).
 
 Slope, step and traversability are derived lazily from these layers when asked for
-(``traversability``).
+(``traversability``), and only where a write changed their inputs (see "derived layers").
 
 Evidence from other robots: ``log_odds`` is the live float32 array (row = y, col = x, origin =
 outer corner of cell (0, 0)); ``add_log_odds`` adds another grid's evidence on the same lattice
@@ -37,6 +37,7 @@ from robot_agent.mapping.ground import PointClass, classify_points
 from robot_agent.mapping.raytrace import trace_free
 from robot_agent.mapping.ros import RosOccupancyGrid, occupancy_values
 from robot_agent.mapping.traversability import (
+    WIDEN,
     centre_heights,
     edge_gradient,
     edge_mask,
@@ -50,6 +51,25 @@ FREE = 0
 OCCUPIED = 1
 
 _OBSTACLE = np.uint8(PointClass.OBSTACLE)
+
+# Side in cells of the tiles the derived layers are recomputed by (at least the influence
+# diameter, so a changed cell dirties at most 2 x 2 tiles)
+DERIVED_TILE_CELLS = 96
+
+
+def _slope_half_window(cfg: MappingConfig) -> int:
+    return max(1, int(round(cfg.slope_window_m / cfg.resolution_m)))
+
+
+def influence_radius(cfg: MappingConfig) -> int:
+    """Cells: how far a change of a raw layer (tri-state, elevation, edge statistics) can move
+    a derived layer. The chain: obstacle-margin dilation (or the raw step, one neighbour), the
+    long edge (``slope_k``), the widest slope-fit window (``edge_gradient`` widens the narrow
+    one by ``WIDEN``), the step's neighbour, plus one cell to spare."""
+    margin = int(round(cfg.slope_obstacle_margin_m / cfg.resolution_m))
+    half = _slope_half_window(cfg)
+    widest = max([half] + [int(round(half * f)) for f in WIDEN])
+    return max(margin, 1) + cfg.slope_k + widest + 1 + 1
 
 
 @njit(cache=True)
@@ -139,6 +159,8 @@ class OccupancyGrid:
             geometry = GridGeometry.from_bounds((x0, y0, cx + half, cy + half), res)
         self._chunk_cells = max(1, int(round(cfg.chunk_m / cfg.resolution_m)))
         self._scan_id = 0
+        self._radius = influence_radius(cfg)
+        self._tile = max(DERIVED_TILE_CELLS, 2 * self._radius + 1)
         self.last_classes: np.ndarray | None = None
         """(N,) uint8 ``PointClass`` of the last integrated scan, in its point order: the local
         planner reads the obstacles of that scan here instead of classifying it a second time."""
@@ -176,7 +198,7 @@ class OccupancyGrid:
         self._elev_buf = np.empty(n, dtype=np.int32)
         self._scratch_sum = np.zeros((n, 3), dtype=np.float64)
         self._scratch_n = np.zeros(n, dtype=np.int32)
-        self._derived: dict[str, np.ndarray] = {}
+        self._reset_derived()
 
     def _grow(self, x_min: float, y_min: float, x_max: float, y_max: float) -> bool:
         geometry, (dr, dc) = self.geometry.grown_to_cover(
@@ -277,7 +299,9 @@ class OccupancyGrid:
             self._long_sx.reshape(2, -1), self._long_sy.reshape(2, -1), cfg.slope_k,
             cfg.elevation_max_count, cfg.max_step_m, cfg.elevation_switch_votes,
         )  # fmt: skip
-        self._derived.clear()
+        # Derived layers: tri-state of the cells traced, tiles around those that changed
+        self._log_odds_changed(np.concatenate((self._free_buf[:n_free], self._hit_buf[:n_hit])))
+        self._ground_changed(self._elev_buf[:n_elev])
         self.last_classes = cls
 
         counts = np.bincount(cls, minlength=len(PointClass))
@@ -345,7 +369,8 @@ class OccupancyGrid:
         region = self._log_odds[a0:a1, b0:b1]
         region += delta[a0 - r0 : a1 - r0, b0 - c0 : b1 - c0]
         np.clip(region, self.config.l_min, self.config.l_max, out=region)
-        self._derived.clear()
+        rr, cc = np.mgrid[a0:a1, b0:b1]
+        self._log_odds_changed((rr * cols + cc).reshape(-1))
 
     # ----------------------------------------------------------------------- geometry
 
@@ -379,7 +404,8 @@ class OccupancyGrid:
 
     @property
     def log_odds(self) -> np.ndarray:
-        """The live (rows, cols) float32 log-odds; 0 = never observed. Writes go into the map."""
+        """The live (rows, cols) float32 log-odds; 0 = never observed. Writes go into the map;
+        call ``invalidate`` after writing here directly."""
         return self._log_odds
 
     @property
@@ -409,106 +435,253 @@ class OccupancyGrid:
         return (1.0 / (1.0 + np.exp(-self._log_odds))).astype(np.float32)
 
     def state(self) -> np.ndarray:
-        """(rows, cols) int8 tri-state: -1 unknown, 0 free, 1 occupied."""
-        out = np.full(self.shape, UNKNOWN, dtype=np.int8)
-        out[self._log_odds < self.config.free_log_odds] = FREE
-        out[self._log_odds > self.config.occupied_log_odds] = OCCUPIED
-        return out
+        """(rows, cols) int8 tri-state: -1 unknown, 0 free, 1 occupied (a copy: the grid keeps
+        its own, updated cell by cell as scans change it)."""
+        return self._tri_state().copy()
 
     def known_mask(self) -> np.ndarray:
         """(rows, cols) bool: free or occupied."""
-        return self.state() != UNKNOWN
+        return self._tri_state() != UNKNOWN
 
-    def _cached(self, key: str) -> np.ndarray:
-        """Derived layers, computed on demand and dropped by every update."""
-        if key in self._derived:
-            return self._derived[key]
+    # ----------------------------------------------------------------------- derived layers
+    #
+    # Slope, step, ground height and traversability come from the raw layers (log-odds through
+    # the tri-state, elevation, edges) by a chain of local operations that reaches
+    # ``influence_radius`` cells. They are kept per tile: a write marks the tiles within that
+    # radius of the cells whose inputs it changed, and a request recomputes only those, each on
+    # its tile grown by the radius. A scan changes cells within the lidar's range, so on a big
+    # map a request costs a few tiles instead of the whole grid. A tile is always computed on
+    # the same window whether one tile or all of them are recomputed, which keeps incremental
+    # results bit-identical to a full recompute: the slope fit's window sums (running sums)
+    # round differently with the origin of their window, so a window around the dirty cells
+    # would not.
+
+    def _tri_state(self) -> np.ndarray:
+        """The grid's own tri-state (not a copy); rebuilt from the log-odds when dropped."""
+        if self._state is None:
+            cfg = self.config
+            state = np.full(self.shape, UNKNOWN, dtype=np.int8)
+            state[self._log_odds < cfg.free_log_odds] = FREE
+            state[self._log_odds > cfg.occupied_log_odds] = OCCUPIED
+            self._state = state
+        return self._state
+
+    def _reset_derived(self) -> None:
+        """Drop every derived layer and the tri-state: the next request recomputes all tiles."""
+        s = self._tile
+        rows, cols = self.geometry.shape
+        self._dirty = np.ones((-(-rows // s), -(-cols // s)), dtype=bool)
+        self._derived: dict[str, np.ndarray] = {}
+        self._handed_out: set[str] = set()
+        self._state: np.ndarray | None = None
+        self._pending: list[np.ndarray] = []  # cells whose own layers change, nothing else
+        self._edge_cells: np.ndarray | None = None  # cells that may index edge statistics
+
+    def invalidate(self) -> None:
+        """Recompute every derived layer on the next request: for writes into ``log_odds`` (or
+        another raw layer) that bypass ``integrate`` and ``add_log_odds``."""
+        self._reset_derived()
+
+    def _reach_tiles(self, cells: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(n, m) tile rows and cols within ``influence_radius`` of each flat cell (a reach
+        spans at most 2 tiles per axis when the tile is wider than its diameter; repeats pad)."""
+        s, reach = self._tile, self._radius
+        n_r, n_c = self._dirty.shape
+        rr, cc = np.divmod(cells.astype(np.int64), self.geometry.shape[1])
+        span = np.arange(-(-(2 * reach + 1) // s) + 1)
+        r_lo, r_hi = np.maximum((rr - reach) // s, 0), np.minimum((rr + reach) // s, n_r - 1)
+        c_lo, c_hi = np.maximum((cc - reach) // s, 0), np.minimum((cc + reach) // s, n_c - 1)
+        tr = np.minimum(r_lo[:, None] + span, r_hi[:, None])
+        tc = np.minimum(c_lo[:, None] + span, c_hi[:, None])
+        return np.repeat(tr, len(span), axis=1), np.tile(tc, (1, len(span)))
+
+    def _edge_cell_mask(self) -> np.ndarray:
+        """(rows, cols) bool, a superset of the cells indexing edge statistics: every cell ground
+        was fused into (rebuilt from the edges after a reset)."""
+        if self._edge_cells is None:
+            self._edge_cells = self._edge_n.any(axis=0) | self._long_n.any(axis=0)
+        return self._edge_cells
+
+    def _ground_changed(self, cells: np.ndarray) -> None:
+        """Elevation and edges of the flat ``cells`` changed: their reach is dirty."""
+        if cells.size == 0:
+            return
+        self._edge_cell_mask().reshape(-1)[cells] = True
+        tr, tc = self._reach_tiles(cells)
+        self._dirty[tr, tc] = True
+
+    def _log_odds_changed(self, cells: np.ndarray) -> None:
+        """The log-odds of flat ``cells`` changed: update their tri-state; where it changed,
+        the cell's own ground, height and traversability are redone. The derived chain reads
+        the log-odds only through the occupied mask, and only next to edges (the margin around
+        obstacles, edges touching them): a change to or from occupied with edges that close
+        dirties its reach; free <-> unknown, or away from all ground, is local."""
+        if self._state is None or cells.size == 0:
+            return  # everything is recomputed anyway
         cfg = self.config
-        if key == "ground":
-            # Obstacle cells hold obstacle bottoms taken for ground: leave them out
-            occupied = self._log_odds > cfg.occupied_log_odds
-            self._derived[key] = np.where(occupied, np.float32(np.nan), self._elevation)
-        elif key == "edges":
-            # Edges the step test may use: not touching an occupied cell
-            occupied = self._log_odds > cfg.occupied_log_odds
-            self._derived[key] = edge_mask(self._edge_n, occupied, min_votes=1)
-        elif key == "raw_step":
-            # Rise onto each cell before the slope correction (at most 0.04 m on 20 degrees)
-            use = self._cached("edges") & (self._edge_n >= cfg.step_min_votes)
-            flat = np.zeros(self.shape, dtype=np.float32)
-            self._derived[key] = step_onto(
-                use, self._edge_dz, self._edge_sx, self._edge_sy, flat, flat,
-                resolution=cfg.resolution_m,
-            )  # fmt: skip
-        elif key in ("gx", "gy"):
-            # Leave out of the fits: edges ending at or right beside an obstacle (face bottoms
-            # and noise-displaced face points taken for ground gather there; the robot's centre
-            # cannot get this close anyway), at a cell a step above its neighbours (an obstacle
-            # top or face taken for ground), and edges steeper than any ground
-            near = self._log_odds > cfg.occupied_log_odds
-            margin = int(round(cfg.slope_obstacle_margin_m / cfg.resolution_m))
-            if margin > 0 and near.any():
-                near = cv2.dilate(near.view(np.uint8), np.ones((2 * margin + 1,) * 2, np.uint8))
-                near = near.view(bool)
-            near = near | (self._cached("raw_step") > cfg.max_step_m)
-            k = cfg.slope_k
-            use = edge_mask(self._long_n, near, min_votes=1, k=k)
-            tan_ground = math.tan(math.radians(cfg.ground_max_slope_deg))
-            use &= np.abs(self._long_dz) <= tan_ground * k * cfg.resolution_m
-            half = max(1, int(round(cfg.slope_window_m / cfg.resolution_m)))
-            self._derived["gx"], self._derived["gy"] = edge_gradient(
-                use,
-                self._long_dz,
-                self._long_sx,
-                self._long_sy,
-                resolution=cfg.resolution_m,
-                half_window=half,
-                min_edges=cfg.slope_min_edges,
-                min_spread=cfg.slope_min_spread_cells,
+        lo = self._log_odds.reshape(-1)[cells]
+        new = np.full(lo.shape, UNKNOWN, dtype=np.int8)
+        new[lo < cfg.free_log_odds] = FREE
+        new[lo > cfg.occupied_log_odds] = OCCUPIED
+        flat = self._state.reshape(-1)
+        old = flat[cells]
+        changed = new != old
+        cells, old, new = cells[changed], old[changed], new[changed]
+        flat[cells] = new
+        if self._derived:
+            self._pending.append(cells)
+        chain = cells[(old == OCCUPIED) | (new == OCCUPIED)]
+        if chain.size:
+            # Edges within reach of the occupied mask: the margin (or a raw step's neighbour)
+            # plus the long edge, one cell to spare; counted in an integral image
+            reach = max(int(round(cfg.slope_obstacle_margin_m / cfg.resolution_m)), 1)
+            reach += cfg.slope_k + 1
+            rows, cols = self.geometry.shape
+            sat = cv2.integral(self._edge_cell_mask().view(np.uint8))
+            rr, cc = np.divmod(chain.astype(np.int64), cols)
+            r0, r1 = np.maximum(rr - reach, 0), np.minimum(rr + reach + 1, rows)
+            c0, c1 = np.maximum(cc - reach, 0), np.minimum(cc + reach + 1, cols)
+            edges = sat[r1, c1] - sat[r0, c1] - sat[r1, c0] + sat[r0, c0]
+            near = chain[edges > 0]
+            if near.size:
+                tr, tc = self._reach_tiles(near)
+                self._dirty[tr, tc] = True
+
+    def _layer(self, key: str) -> np.ndarray:
+        """A derived layer, brought up to date first. The array is the grid's own, so it is
+        copied before the next update writes into it (callers may hold it)."""
+        if self._pending or self._dirty.any():
+            self._refresh()
+        self._handed_out.add(key)
+        return self._derived[key]
+
+    def _refresh(self) -> None:
+        """Redo the cell-local layers of the pending cells, then recompute the dirty tiles of
+        every derived layer, each on its tile grown by the influence radius."""
+        cfg = self.config
+        s, reach = self._tile, self._radius
+        rows, cols = self.geometry.shape
+        state = self._tri_state()
+        d = self._derived
+        # Own the arrays about to be written: copy those handed out since the last update
+        for key in self._handed_out & d.keys():
+            d[key] = d[key].copy()
+        self._handed_out.clear()
+
+        # Cells whose state changed where nothing else depends on it: the layers that are
+        # functions of the cell alone (slope and step there are unchanged)
+        if self._pending and d:
+            cells = np.concatenate(self._pending)
+            occupied = self._log_odds.reshape(-1)[cells] > cfg.occupied_log_odds
+            ground = np.where(occupied, np.float32(np.nan), self._elevation.reshape(-1)[cells])
+            d["ground"].reshape(-1)[cells] = ground
+            d["height"].reshape(-1)[cells] = centre_heights(
+                ground,
+                self._offset_x.reshape(-1)[cells],
+                self._offset_y.reshape(-1)[cells],
+                d["gx"].reshape(-1)[cells],
+                d["gy"].reshape(-1)[cells],
             )
-        elif key == "slope":
-            self._derived[key] = slope_deg(self._cached("gx"), self._cached("gy"))
-        elif key == "height":
-            self._derived[key] = centre_heights(
-                self._cached("ground"),
-                self._offset_x,
-                self._offset_y,
-                self._cached("gx"),
-                self._cached("gy"),
-            )
-        elif key == "step":
-            use = self._cached("edges") & (self._edge_n >= cfg.step_min_votes)
-            self._derived[key] = step_onto(
-                use,
-                self._edge_dz,
-                self._edge_sx,
-                self._edge_sy,
-                self._cached("gx"),
-                self._cached("gy"),
-                resolution=cfg.resolution_m,
-            )
-        elif key == "traversability":
-            self._derived[key] = traversability(
-                self.state(),
-                self._cached("slope"),
-                self._cached("step"),
+            d["traversability"].reshape(-1)[cells] = traversability(
+                state.reshape(-1)[cells],
+                d["slope"].reshape(-1)[cells],
+                d["step"].reshape(-1)[cells],
                 max_slope_deg=cfg.max_slope_deg,
                 max_step_m=cfg.max_step_m,
             )
-        return self._derived[key]
+        self._pending = []
+
+        # Dirty tiles: the whole chain on the tile grown by the reach
+        for ti, tj in np.argwhere(self._dirty):
+            r0, r1 = ti * s, min(ti * s + s, rows)
+            c0, c1 = tj * s, min(tj * s + s, cols)
+            w0, w1 = max(r0 - reach, 0), min(r1 + reach, rows)
+            v0, v1 = max(c0 - reach, 0), min(c1 + reach, cols)
+            layers = self._derive(w0, w1, v0, v1, state)
+            for key, values in layers.items():
+                if key not in d:
+                    d[key] = np.empty(values.shape[:-2] + (rows, cols), dtype=values.dtype)
+                d[key][..., r0:r1, c0:c1] = values[..., r0 - w0 : r1 - w0, c0 - v0 : c1 - v0]
+        self._dirty[:] = False
+
+    def _derive(
+        self, r0: int, r1: int, c0: int, c1: int, state: np.ndarray
+    ) -> dict[str, np.ndarray]:
+        """Every derived layer on the window rows r0:r1, cols c0:c1 (right within
+        ``influence_radius`` of the window's inner borders only)."""
+        cfg = self.config
+        win = (slice(r0, r1), slice(c0, c1))
+        e_win = (slice(None), slice(r0, r1), slice(c0, c1))
+        edge_n, edge_dz = self._edge_n[e_win], self._edge_dz[e_win]
+        edge_sx, edge_sy = self._edge_sx[e_win], self._edge_sy[e_win]
+        long_n, long_dz = self._long_n[e_win], self._long_dz[e_win]
+        offset_x, offset_y = self._offset_x[win], self._offset_y[win]
+        st = state[win]
+        occupied = self._log_odds[win] > cfg.occupied_log_odds
+        out: dict[str, np.ndarray] = {}
+
+        # Ground: obstacle cells hold obstacle bottoms taken for ground, leave them out
+        out["ground"] = np.where(occupied, np.float32(np.nan), self._elevation[win])
+        # Edges the step test may use: not touching an occupied cell
+        out["edges"] = edge_mask(edge_n, occupied, min_votes=1)
+        step_edges = out["edges"] & (edge_n >= cfg.step_min_votes)
+        # Rise onto each cell before the slope correction (at most 0.04 m on 20 degrees)
+        flat = np.zeros(st.shape, dtype=np.float32)
+        out["raw_step"] = step_onto(
+            step_edges, edge_dz, edge_sx, edge_sy, flat, flat, resolution=cfg.resolution_m
+        )
+        # Leave out of the slope fits: edges ending at or right beside an obstacle (face
+        # bottoms and noise-displaced face points taken for ground gather there; the robot's
+        # centre cannot get this close anyway), at a cell a step above its neighbours (an
+        # obstacle top or face taken for ground), and edges steeper than any ground
+        near = occupied
+        margin = int(round(cfg.slope_obstacle_margin_m / cfg.resolution_m))
+        if margin > 0 and near.any():
+            near = cv2.dilate(near.view(np.uint8), np.ones((2 * margin + 1,) * 2, np.uint8))
+            near = near.view(bool)
+        near = near | (out["raw_step"] > cfg.max_step_m)
+        k = cfg.slope_k
+        use = edge_mask(long_n, near, min_votes=1, k=k)
+        tan_ground = math.tan(math.radians(cfg.ground_max_slope_deg))
+        use &= np.abs(long_dz) <= tan_ground * k * cfg.resolution_m
+        out["gx"], out["gy"] = edge_gradient(
+            use,
+            long_dz,
+            self._long_sx[e_win],
+            self._long_sy[e_win],
+            resolution=cfg.resolution_m,
+            half_window=_slope_half_window(cfg),
+            min_edges=cfg.slope_min_edges,
+            min_spread=cfg.slope_min_spread_cells,
+        )
+        # Slope, heights at the cell centres, and steps corrected by the local gradient
+        out["slope"] = slope_deg(out["gx"], out["gy"])
+        out["height"] = centre_heights(out["ground"], offset_x, offset_y, out["gx"], out["gy"])
+        out["step"] = step_onto(
+            step_edges, edge_dz, edge_sx, edge_sy, out["gx"], out["gy"],
+            resolution=cfg.resolution_m,
+        )  # fmt: skip
+        out["traversability"] = traversability(
+            st,
+            out["slope"],
+            out["step"],
+            max_slope_deg=cfg.max_slope_deg,
+            max_step_m=cfg.max_step_m,
+        )
+        return out
 
     def ground_height(self) -> np.ndarray:
         """(rows, cols) float32 ground height at the cell centres; NaN unknown or occupied."""
-        return self._cached("height")
+        return self._layer("height")
 
     def slope_deg(self) -> np.ndarray:
         """(rows, cols) float32 terrain slope from a local gradient fit; NaN where unknown."""
-        return self._cached("slope")
+        return self._layer("slope")
 
     def step_m(self) -> np.ndarray:
         """(rows, cols) float32 largest rise onto the cell from a 4-neighbour, over edges seen
         in ``step_min_votes`` scans; NaN where there is no such edge."""
-        return self._cached("step")
+        return self._layer("step")
 
     def traversability(self) -> np.ndarray:
         """(rows, cols) int8: -1 unknown, 0 not traversable, 1 traversable.
@@ -516,7 +689,7 @@ class OccupancyGrid:
         Not traversable: occupied, or slope > max_slope_deg, or step > max_step_m. Traversable:
         free and not flagged. Unknown: the rest (see ``traversability.traversability``).
         """
-        return self._cached("traversability")
+        return self._layer("traversability")
 
     def traversable(self) -> np.ndarray:
         """(rows, cols) bool: traversability() == 1 (unknown counts as not traversable)."""

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy import ndimage
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
@@ -15,6 +16,7 @@ from robot_agent.explore import (
     find_frontiers,
     frontier_mask,
     passable_mask,
+    unknown_gain,
 )
 
 RES = 0.1
@@ -52,6 +54,33 @@ def test_frontier_cells_of_a_7x7_map_are_exact():
         dtype=bool,
     )
     np.testing.assert_array_equal(frontier_mask(m), expected)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_frontier_mask_and_gain_equal_their_definitions_on_random_maps(seed: int):
+    """The fast kernels (OpenCV dilation and integral image) against the definitions: scipy's
+    binary dilation with nothing outside the grid, and unknown cells counted window by window."""
+    rng = np.random.default_rng(seed)
+    h, w = rng.integers(20, 90, 2)
+    m = rng.choice(np.array([U, F, X], np.int8), size=(h, w), p=[0.3, 0.6, 0.1])
+    m[: h // 3, : w // 2] = F  # a known block: frontiers along its edge
+    trav = rng.random((h, w)) > 0.1
+    near_unknown = ndimage.binary_dilation(m == U, structure=np.ones((3, 3), bool), border_value=0)
+    expected = (m == F) & trav & near_unknown
+    np.testing.assert_array_equal(frontier_mask(m, trav), expected)
+    rc = np.stack([rng.integers(-5, h + 5, 50), rng.integers(-5, w + 5, 50)], axis=-1)
+    radius = int(rng.integers(1, 12))
+    counts = [
+        (
+            (m == U)[
+                max(r - radius, 0) : max(r + radius + 1, 0),
+                max(c - radius, 0) : max(c + radius + 1, 0),
+            ]
+        ).sum()
+        for r, c in rc
+    ]
+    gain = unknown_gain(m, rc, radius_cells=radius, resolution=RES)
+    np.testing.assert_array_equal(gain, np.array(counts) * RES**2)
 
 
 def test_untraversable_cells_are_not_frontier():

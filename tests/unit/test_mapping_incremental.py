@@ -1,0 +1,162 @@
+"""Incremental derived layers: recomputing only the tiles a write touched must give exactly what a
+full recompute gives, scan after scan, across a grid growth and a merge of another grid."""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+import pytest
+
+import robot_agent.mapping.occupancy as occupancy
+from robot_agent.mapping.config import MappingConfig
+from robot_agent.mapping.grid import GridGeometry
+from robot_agent.mapping.occupancy import OccupancyGrid, influence_radius
+from robot_agent.mapping.synthetic import Box, GroundProfile, Scene, room, scan
+
+SENSOR_Z = 0.3
+LAYERS = ("ground", "edges", "raw_step", "gx", "gy", "slope", "height", "step", "traversability")
+
+# A 16 x 8 m room: a 15-degree ramp up to a plateau, crates, one low step on the floor
+SCENE = Scene(
+    boxes=room((16.0, 8.0))
+    + (
+        Box((-5.0, 1.5, 0.0), (-4.2, 2.3, 0.8)),
+        Box((-2.0, -3.0, 0.0), (-1.2, -2.2, 0.5)),
+        Box((-6.5, -2.0, 0.0), (-5.5, -1.0, 0.06)),
+    ),
+    ground=GroundProfile.ramp(0.0, 3.0, 15.0),
+)
+
+
+def _derived(grid: OccupancyGrid) -> dict[str, np.ndarray]:
+    grid.traversability()  # brings every layer up to date
+    return {"state": grid.state(), **{k: grid._derived[k].copy() for k in LAYERS}}
+
+
+def _full(grid: OccupancyGrid) -> dict[str, np.ndarray]:
+    """The same map with every derived layer recomputed from scratch."""
+    fresh = copy.deepcopy(grid)
+    fresh.invalidate()
+    return _derived(fresh)
+
+
+def _assert_same(a: dict[str, np.ndarray], b: dict[str, np.ndarray], what: str) -> None:
+    for key in a:
+        assert a[key].dtype == b[key].dtype, f"{what}: {key} dtype"
+        assert np.array_equal(a[key], b[key], equal_nan=a[key].dtype.kind == "f"), (
+            f"{what}: {key} differs in {int((a[key] != b[key]).sum())} cells"
+        )
+
+
+@pytest.mark.parametrize("tile", [1, 64])
+def test_incremental_layers_equal_a_full_recompute(
+    tile: int, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # tile 1 gives the smallest tile the radius allows (2R + 1 cells): many tiles per grid
+    monkeypatch.setattr(occupancy, "DERIVED_TILE_CELLS", tile)
+    cfg = MappingConfig(initial_size_m=10.0, initial_center=(-5.0, 0.0), chunk_m=4.0)
+    grid = OccupancyGrid(cfg)
+    rng = np.random.default_rng(3)
+    grew = partial = 0
+    for k, x in enumerate(np.linspace(-6.0, 4.5, 10)):
+        y = 0.6 * np.sin(k)
+        origin = np.array([x, y, SENSOR_Z + GroundProfile.ramp(0.0, 3.0, 15.0).height(x)])
+        pts, no_ret = scan(
+            SCENE, tuple(origin), yaw=0.3 * k, columns=900, noise_std=0.02, max_range=6.0, rng=rng
+        )
+        stats = grid.integrate(pts, origin, no_return=no_ret)
+        grew += stats.grew
+        partial += not grid._dirty.all()
+        _assert_same(_derived(grid), _full(grid), f"scan {k}")
+    assert grew >= 1 and grid.shape[1] > 100, "the path should have grown the grid"
+    if tile == 1:
+        assert partial >= 5, "most scans should recompute part of the grid only"
+    layers = _derived(grid)
+    assert (layers["slope"] > 10).sum() > 100, "the ramp should have slopes"
+    assert (layers["traversability"] == 1).sum() > 1000
+
+    # Evidence from another robot's grid (same lattice), then one more scan
+    other = OccupancyGrid(MappingConfig(bounds=(-8.0, -4.0, -2.0, 4.0)))
+    pts, no_ret = scan(SCENE, (-3.0, 2.5, SENSOR_Z), columns=900, max_range=6.0)
+    other.integrate(pts, np.array([-3.0, 2.5, SENSOR_Z]), no_return=no_ret)
+    grid.add_log_odds(other.log_odds, other.geometry)
+    _assert_same(_derived(grid), _full(grid), "after add_log_odds")
+    pts, no_ret = scan(SCENE, (-1.0, -1.0, SENSOR_Z), columns=900, max_range=6.0)
+    grid.integrate(pts, np.array([-1.0, -1.0, SENSOR_Z]), no_return=no_ret)
+    _assert_same(_derived(grid), _full(grid), "scan after add_log_odds")
+
+    # Single new obstacle cells on sloped ground: the change reaches as far as the chain does
+    # (margin, long edges, widened slope fits), the hardest case for the dirty tiles
+    slope = _derived(grid)["slope"]
+    candidates = np.argwhere(np.isfinite(slope) & (grid.state() == 0))
+    shape = grid.shape
+    for r, c in candidates[rng.choice(len(candidates), 6, replace=False)]:
+        # A one-cell grid (the whole grid's bounds would make a growing grid grow)
+        x0, y0 = grid.origin
+        cell = GridGeometry(
+            (x0 + c * cfg.resolution_m, y0 + r * cfg.resolution_m), cfg.resolution_m, (1, 1)
+        )
+        grid.add_log_odds(np.full((1, 1), 2 * cfg.l_max, np.float32), cell)
+        assert grid.shape == shape and grid.state()[r, c] == 1
+        assert not grid._dirty.all()
+        _assert_same(_derived(grid), _full(grid), f"obstacle at {(r, c)}")
+
+
+def test_far_changes_update_only_their_own_cells(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Free space and walls revealed far beyond the ground the scan measured (elevation stops at
+    4 m, free space at 15 m) change no tile, only the cells' own layers."""
+    monkeypatch.setattr(occupancy, "DERIVED_TILE_CELLS", 1)
+    hall = Scene(
+        boxes=room((32.0, 6.0)) + (Box((4.0, -3.0, 0.0), (4.5, -1.0, 1.0)),),
+        ground=GroundProfile.ramp(-12.0, 2.0, 12.0),
+    )
+    grid = OccupancyGrid(MappingConfig(bounds=(-16.5, -3.5, 16.5, 3.5)))
+    local = 0
+    for k, x in enumerate(np.linspace(-14.0, -9.0, 6)):
+        origin = np.array([x, 0.5 * np.cos(k), SENSOR_Z + hall.ground.height(x)])
+        pts, no_ret = scan(hall, tuple(origin), yaw=0.2 * k, columns=900, max_range=20.0)
+        grid.integrate(pts, origin, no_return=no_ret)
+        local += bool(grid._pending) and not grid._dirty[:, -4:].any()
+        _assert_same(_derived(grid), _full(grid), f"scan {k}")
+    assert local >= 3, "far cells should have been updated one by one"
+    assert (_derived(grid)["traversability"][:, 200:] == 0).sum() > 20, "far walls are mapped"
+
+
+def test_tiles_match_one_window_over_the_whole_grid(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Tiling changes nothing but the rounding of the slope fit's window sums: the tiles' margin
+    (the influence radius) is wide enough for every layer."""
+    monkeypatch.setattr(occupancy, "DERIVED_TILE_CELLS", 1)
+    grid = OccupancyGrid(MappingConfig(bounds=(-8.5, -4.5, 8.5, 4.5)))
+    for x in (-5.0, -2.0, 1.0):
+        origin = np.array([x, 0.0, SENSOR_Z + GroundProfile.ramp(0.0, 3.0, 15.0).height(x)])
+        pts, no_ret = scan(SCENE, tuple(origin), columns=900, max_range=8.0)
+        grid.integrate(pts, origin, no_return=no_ret)
+    tiled = _derived(grid)
+    rows, cols = grid.shape
+    whole = grid._derive(0, rows, 0, cols, grid.state())
+    assert grid._dirty.size > 4
+    for key in ("ground", "edges", "raw_step", "traversability"):
+        assert np.array_equal(tiled[key], whole[key], equal_nan=key != "edges"), key
+    for key in ("gx", "gy", "slope", "height", "step"):
+        assert np.array_equal(np.isnan(tiled[key]), np.isnan(whole[key])), key
+        np.testing.assert_allclose(tiled[key], whole[key], rtol=0, atol=1e-5, err_msg=key)
+
+
+def test_held_layers_do_not_change_under_the_caller() -> None:
+    grid = OccupancyGrid(MappingConfig(bounds=(-8.5, -4.5, 8.5, 4.5)))
+    pts, no_ret = scan(SCENE, (-5.0, 0.0, SENSOR_Z), columns=900, max_range=8.0)
+    grid.integrate(pts, np.array([-5.0, 0.0, SENSOR_Z]), no_return=no_ret)
+    held = grid.traversability()
+    before = held.copy()
+    pts, no_ret = scan(SCENE, (-1.0, 0.0, SENSOR_Z), columns=900, max_range=8.0)
+    grid.integrate(pts, np.array([-1.0, 0.0, SENSOR_Z]), no_return=no_ret)
+    assert not np.array_equal(grid.traversability(), before)
+    assert np.array_equal(held, before)
+
+
+def test_influence_radius_follows_the_config() -> None:
+    base = influence_radius(MappingConfig())
+    assert influence_radius(MappingConfig(slope_k=6)) == base + 2
+    assert influence_radius(MappingConfig(slope_obstacle_margin_m=0.5)) == base + 3
+    assert influence_radius(MappingConfig(slope_window_m=0.4)) > base
