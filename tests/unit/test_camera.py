@@ -10,13 +10,6 @@ from usar_swarm.config.models import CameraConfig
 from world_server.sensors.camera import StereoCamera
 
 
-@pytest.fixture
-def client():
-    cid = p.connect(p.DIRECT)
-    yield cid
-    p.disconnect(physicsClientId=cid)
-
-
 def test_box_ahead_depth_and_disparity(client: int) -> None:
     # A 2 m wide, 2 m tall wall whose near face is 3 m in front of the camera
     col = p.createCollisionShape(p.GEOM_BOX, halfExtents=[0.1, 1.0, 1.0], physicsClientId=client)

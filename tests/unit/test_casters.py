@@ -7,11 +7,9 @@
 from __future__ import annotations
 
 import logging
-from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
-import pybullet as p
 import pytest
 
 from usar_swarm.config.models import LidarConfig
@@ -23,15 +21,6 @@ from world_server.sensors.lidar import BeamPattern
 from .test_lidar import build_clutter, place_robot
 
 FLOAT_NOISE_M = 1e-4  # float32 distances of up to 30 m, robust and non-robust edge tests
-
-
-@pytest.fixture
-def client() -> Iterator[int]:
-    cid = p.connect(p.DIRECT)
-    try:
-        yield cid
-    finally:
-        p.disconnect(physicsClientId=cid)
 
 
 def lidar_and_scattered_casts(cid: int, r1: int, r2: int, casters: list) -> list[np.ndarray]:

@@ -7,7 +7,6 @@ Ground truth is analytic where the geometry allows it (a box room), and ``rayTes
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator
 
 import numpy as np
 import pybullet as p
@@ -22,15 +21,6 @@ from world_server.sensors.casters.bullet_scene import all_bodies
 from world_server.sensors.lidar import BeamPattern, LidarSweep
 
 BACKENDS = sorted(CASTERS)
-
-
-@pytest.fixture
-def client() -> Iterator[int]:
-    cid = p.connect(p.DIRECT)
-    try:
-        yield cid
-    finally:
-        p.disconnect(physicsClientId=cid)
 
 
 # --------------------------------------------------------------------------- scene helpers

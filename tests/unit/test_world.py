@@ -55,13 +55,6 @@ def dense() -> WorldSpec:
     return generate_world(_cfg((24.0, 24.0), density=0.3), seed=4, robot_radius_m=ROBOT_R)
 
 
-@pytest.fixture
-def client():
-    cid = p.connect(p.DIRECT)
-    yield cid
-    p.disconnect(physicsClientId=cid)
-
-
 # ----------------------------------------------------------------------------- helpers
 
 
