@@ -40,7 +40,11 @@ def _experiment(tmp: Path, *, time_limit_s: float = 25.0, target: float = 0.95) 
         "profiles": {"training": {}},
         "seed": {"base": 2},
         "coverage_target": target,
-        "overrides": {"run.mode": "lockstep", "run.stop_when_done": target < 1.0},
+        "overrides": {"run.mode": "lockstep", "run.stop_when_done": target < 1.0, **(
+            # A trial that must run until stopped maps to 3 m only: with the full 15 m a
+            # 12 m world is wholly known within seconds, and reaching 100 % ends the trial
+            {"agent.mapping.max_range_m": 3.0, "agent.mapping.no_return_range_m": 3.0}
+            if target >= 1.0 else {})},
         "reference": {"times_s": {12: {2: 60.0}}},
         "jobs": 2,
         "output": str(tmp / "out"),
