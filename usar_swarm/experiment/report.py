@@ -10,6 +10,7 @@ not reach it is flagged, since a mean over the successes alone flatters it.
 
 from __future__ import annotations
 
+import datetime as dt
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -369,8 +370,6 @@ def plot_coverage_curves(
 def matrix_wall_s(sessions: Sequence[Mapping[str, Any]]) -> float | None:
     """Wall time of the matrix: the time covered by the sessions that ran trials (a resumed
     experiment is the sum of its parts; sessions that ran side by side count once)."""
-    import datetime as dt
-
     spans = []
     for s in sessions:
         if not s.get("trials_run"):
