@@ -19,6 +19,7 @@ teammate's map opens a region) it resumes.
 
 from __future__ import annotations
 
+import math
 import time
 from collections import Counter
 from collections.abc import Mapping, Sequence
@@ -47,6 +48,17 @@ class Teammate:
     pose: tuple[float, float, float]
     goal: XY | None
     prev_goal: XY | None
+
+
+def teammate_claims(mates: Sequence[Teammate]) -> list[tuple[float, float, float]]:
+    """(x, y, distance from the teammate) of each teammate's goal (its last one if it has none
+    now), for the explorer's rule that the nearer robot keeps a contested frontier."""
+    claims = []
+    for m in mates:
+        g = m.goal if m.goal is not None else m.prev_goal
+        if g is not None:
+            claims.append((g[0], g[1], math.hypot(g[0] - m.pose[0], g[1] - m.pose[1])))
+    return claims
 
 
 @dataclass(frozen=True)
@@ -203,13 +215,12 @@ class Explore:
         pose = per.pose
         xy = (float(pose[0, 3]), float(pose[1, 3]))
         mates = self._fresh_teammates(obs.now)
-        mate_goals = [m.goal if m.goal is not None else m.prev_goal for m in mates]
         goal = self.explorer.select(
             obs.now,
             xy,
             state,
             trav,
-            teammate_goals=[g for g in mate_goals if g is not None],
+            teammate_goals=teammate_claims(mates),
             teammate_poses=[m.pose[:2] for m in mates],
             origin=grid.origin,
             resolution=grid.resolution,

@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 
 from robot_agent.behaviours.base import Observation
-from robot_agent.behaviours.explore import Explore, Teammate, TeamView
+from robot_agent.behaviours.explore import Explore, Teammate, TeamView, teammate_claims
 from robot_agent.explore import Goal
 from robot_agent.explore.grid import UNKNOWN
 from robot_agent.policy_obs import (
@@ -308,10 +308,9 @@ class Policy(Explore):
         """Candidate rows and their goals, from the explorer's clusters and utilities."""
         k = self.pcfg.candidates
         mates = self._fresh_teammates(now)
-        mate_goals = [m.goal if m.goal is not None else m.prev_goal for m in mates]
         self.explorer.select(
             now, xy, state, trav,
-            teammate_goals=[g for g in mate_goals if g is not None],
+            teammate_goals=teammate_claims(mates),
             teammate_poses=[m.pose[:2] for m in mates],
             origin=grid.origin, resolution=grid.resolution,
         )  # fmt: skip

@@ -95,7 +95,10 @@ class FrontierExplorer:
         ``cost_to_go_m`` is a field of path lengths in metres from the robot (inf where
         unreachable), a callable giving one goal's path cost (None when unreachable), or None
         to let the explorer run its own Dijkstra over the free space eroded by the robot radius.
-        Poses and goals are world (x, y[, yaw]); extra entries are ignored.
+        Poses are world (x, y[, yaw]); extra entries are ignored. Teammate goals are (x, y) or
+        (x, y, dist), ``dist`` being how far the teammate is from it: then only a teammate
+        nearer to a frontier than this robot keeps it from this robot (see
+        ``_proximity_penalty``).
         """
         cfg = self.cfg
         self._now = now
@@ -144,8 +147,9 @@ class FrontierExplorer:
         # Utility with the teammate penalties
         utility = cfg.gain_weight * fs.gain_m2 - cfg.cost_weight * cost
         utility -= _proximity_penalty(
-            fs.goal_xy, teammate_goals, cfg.teammate_goal_radius_m, cfg.teammate_goal_weight
-        )
+            fs.goal_xy, teammate_goals, cfg.teammate_goal_radius_m, cfg.teammate_goal_weight,
+            claimant_xy=xy,
+        )  # fmt: skip
         utility -= _proximity_penalty(
             fs.goal_xy, teammate_poses, cfg.teammate_pose_radius_m, cfg.teammate_pose_weight
         )
@@ -282,11 +286,24 @@ def _proximity_penalty(
     others: Sequence[Sequence[float]] | np.ndarray,
     radius: float,
     weight: float,
+    *,
+    claimant_xy: np.ndarray | None = None,
 ) -> np.ndarray:
-    """Sum over ``others`` of weight x (1 - d / radius), for those within radius of each goal."""
+    """Sum over ``others`` of weight x (1 - d / radius), for those within radius of each goal.
+
+    With ``claimant_xy`` (this robot), an entry (x, y, dist) of ``others`` whose teammate is
+    ``dist`` from its goal penalizes a candidate only if the teammate is the nearer of the two
+    (in straight line): the nearer robot keeps a contested frontier and the other moves on.
+    Without that rule two robots near each other that want the same frontier both yield,
+    each to where the other was going, at every plan, and turn back and forth on the spot.
+    """
     pts = np.asarray(others, dtype=np.float64)
     if pts.size == 0 or radius <= 0 or weight == 0 or len(goal_xy) == 0:
         return np.zeros(len(goal_xy))
-    pts = pts.reshape(len(pts), -1)[:, :2]
-    d = np.hypot(*(goal_xy[:, None, :] - pts[None]).transpose(2, 0, 1))
-    return weight * np.clip(1.0 - d / radius, 0.0, None).sum(axis=1)
+    pts = pts.reshape(len(pts), -1)
+    d = np.hypot(*(goal_xy[:, None, :] - pts[None, :, :2]).transpose(2, 0, 1))
+    near = np.clip(1.0 - d / radius, 0.0, None)
+    if claimant_xy is not None and pts.shape[1] >= 3:
+        own = np.hypot(*(goal_xy - np.asarray(claimant_xy)[:2]).T)
+        near = np.where(pts[None, :, 2] < own[:, None], near, 0.0)
+    return weight * near.sum(axis=1)

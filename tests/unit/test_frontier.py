@@ -437,3 +437,33 @@ def test_two_robots_explore_a_random_world_until_done():
     assert all(ex.done for ex in explorers), [ex.reason for ex in explorers]
     assert tracker.latest >= 0.99, tracker.latest
     assert tracker.time_to(0.95) is not None and tracker.time_to(0.95) < t
+
+
+def _rounds(claims: bool, n: int = 5) -> list[tuple[float, float]]:
+    """Two robots near the corridor's left end choosing at the same time, each from the goal
+    the other announced in the round before; the left frontier of each round's pair."""
+    m = _corridor()
+    poses = [(4.0, 1.0), (4.5, 1.0)]
+    ex = [FrontierExplorer(), FrontierExplorer()]
+    announced: list = [None, None]
+    lefts = []
+    for k in range(n):
+        goals = []
+        for i in (0, 1):
+            other = announced[1 - i]
+            mates = []
+            if other is not None:
+                d = float(np.hypot(*(np.subtract(other, poses[1 - i]))))
+                mates = [(*other, d)] if claims else [other]
+            goals.append(_select(ex[i], m, now=float(k), pose=poses[i], teammate_goals=mates).xy)
+        announced = goals
+        lefts.append(tuple(g[0] < 7.0 for g in goals))
+    return lefts
+
+
+def test_the_nearer_robot_keeps_a_contested_frontier():
+    # Without distances both yield to each other at every plan and swap ends back and forth
+    assert _rounds(claims=False) == [(True, True), (False, False), (True, True), (False, False),
+                                     (True, True)]  # fmt: skip
+    # With them the nearer robot (the first) keeps the left end, the other takes the right
+    assert _rounds(claims=True) == [(True, True)] + [(True, False)] * 4
