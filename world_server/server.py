@@ -276,6 +276,7 @@ class WorldServer:
             backend,
             self.client,
             robots=[s.robot for s in self.slots.values()],
+            num_threads=self.cfg.sensors.lidar.caster_thread_count(),
             **self._caster_options(backend),
         )
 

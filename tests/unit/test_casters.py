@@ -82,6 +82,16 @@ def test_direct_and_embreex_give_the_same_distances_on_the_same_scene(client: in
     assert np.abs(d[hits] - e[hits]).max() <= 1e-5  # the same BVH and tests: float noise only
 
 
+def test_threads_split_a_cast_without_changing_a_distance(client: int) -> None:
+    hf, r1, r2 = build_clutter(client)
+    one = make_caster("embree", client, robots=[r1, r2], heightfields=[hf])
+    three = make_caster("embree", client, robots=[r1, r2], heightfields=[hf], num_threads=3)
+    assert three._scene_api.threads == 3
+    a, b = lidar_and_scattered_casts(client, r1, r2, [one, three])
+    assert np.isfinite(a).mean() > 0.3
+    assert np.array_equal(a, b)  # bit for bit: each ray is cast once, by one thread
+
+
 def test_default_fast_scenes_agree_with_embreexs_robust_ones(client: int) -> None:
     """The defaults (non-robust edge tests, a high-quality BVH) against ``embreex``'s robust
     medium scenes: seams may let an odd ray through, not more."""

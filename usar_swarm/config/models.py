@@ -7,6 +7,7 @@ setup: a Clearpath Jackal with a VLP-16 at 10 Hz and 5 m line-of-sight communica
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 from typing import Literal
 
@@ -210,6 +211,16 @@ class LidarConfig(Strict):
         description="ray caster: embree (fast, ~5 M rays/s a core) or bullet (rayTestBatch, "
         "the reference it is tested against)",
     )
+    caster_threads: int = Field(
+        0,
+        ge=0,
+        description="threads the world's ray caster shares a cast between (embree: its static "
+        "part; bullet: rayTestBatch's numThreads); 0: one per core, at most 4",
+    )
+
+    def caster_thread_count(self) -> int:
+        """``caster_threads`` with 0 resolved for this machine."""
+        return self.caster_threads or max(1, min(4, os.cpu_count() or 1))
 
     @model_validator(mode="after")
     def _fov_order(self) -> LidarConfig:

@@ -379,19 +379,20 @@ class EmbreeCaster:
         build_quality: str = "high",
     ) -> None:
         """``heightfields`` and ``triangles`` supply what PyBullet cannot report (heightfields,
-        concave vertex-list meshes). Queries run on the calling thread: ``num_threads`` must be 1
-        (each world process already has its share of the cores). ``api`` names the scene API
+        concave vertex-list meshes). ``num_threads`` threads share the static part of a cast
+        (the bulk of it; ``scenes.DirectScenes``), the rest runs on the calling thread. ``api``
+        names the scene API
         (``scenes.SCENE_APIS``; ``self.api`` is the one in use after any fallback), ``robust``
         and ``build_quality`` how it builds scenes (``scenes.py`` weighs them)."""
-        if num_threads != 1:
-            raise ValueError("the embree caster casts on the calling thread; num_threads=1")
         self.tolerance = facet_tolerance_m
         self.cylinder_inflation = gjk_slack_m
         self.convex_shell = gjk_radius_m
         self.plane_half_size = plane_half_size_m
         self._supplied: dict[tuple[int, int], np.ndarray] = {}
         self._supply(heightfields, triangles)
-        self._scene_api = make_scenes(api, robust=robust, quality=build_quality)
+        self._scene_api = make_scenes(
+            api, robust=robust, quality=build_quality, threads=num_threads
+        )
         self.api = self._scene_api.name
         self.client_id: int | None = None
         self._static: object | None = None

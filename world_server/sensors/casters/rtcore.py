@@ -148,10 +148,11 @@ def _ray_tfar(fn, scene, rec, f, ox, oy, oz, dx, dy, dz, tfar) -> float:
     return f[TFAR]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def intersect_distances(fn, scene, o, d, tfar) -> None:
     """Shorten ``tfar`` (N,) float32 in place to each ray's first hit in ``scene``; rays are
-    float32 (N, 3) origins and directions, starting at distance 0."""
+    float32 (N, 3) origins and directions, starting at distance 0. Runs without the GIL:
+    queries on a committed scene are thread-safe, so threads can share a batch."""
     rec = _record()
     f = rec.view(np.float32)
     for i in range(o.shape[0]):

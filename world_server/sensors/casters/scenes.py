@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from typing import ClassVar, Protocol
 
 import numpy as np
@@ -80,22 +81,46 @@ def register_scene_api(name: str) -> Callable[[type], type]:
 
 @register_scene_api("direct")
 class DirectScenes:
-    """Embree's C API from numba; ``RTCoreUnavailable`` from the constructor if it cannot."""
+    """Embree's C API from numba; ``RTCoreUnavailable`` from the constructor if it cannot.
 
-    def __init__(self, *, robust: bool, quality: str) -> None:
+    With ``threads`` > 1, a static query of at least ``MIN_SPLIT_RAYS`` rays per thread is
+    split into that many contiguous parts cast at once (the kernel runs without the GIL): in
+    ``fast`` mode the world server's casting is its largest cost and the agents leave a core
+    partly idle. Each ray's distance is the same whatever the split.
+    """
+
+    MIN_SPLIT_RAYS = 1024
+
+    def __init__(self, *, robust: bool, quality: str, threads: int = 1) -> None:
         from . import rtcore
 
         if quality not in rtcore.BUILD_QUALITIES:
             raise ValueError(f"build quality {quality!r} not in {sorted(rtcore.BUILD_QUALITIES)}")
+        if threads < 1:
+            raise ValueError(f"threads must be at least 1, got {threads}")
         self._rtc = rtcore
         self.core = rtcore.load()
-        self.robust, self.quality = robust, quality
+        self.robust, self.quality, self.threads = robust, quality, threads
+        self._pool = ThreadPoolExecutor(threads - 1, "embree") if threads > 1 else None
 
     def build(self, triangles: np.ndarray) -> object:
         return self.core.new_scene(triangles, robust=self.robust, quality=self.quality)
 
     def intersect(self, scene, o, d, tfar) -> None:
-        self._rtc.intersect_distances(self.core.intersect1, scene.handle, o, d, tfar)
+        fn, handle, cast = self.core.intersect1, scene.handle, self._rtc.intersect_distances
+        parts = min(self.threads, len(o) // self.MIN_SPLIT_RAYS)
+        if self._pool is None or parts < 2:
+            cast(fn, handle, o, d, tfar)
+            return
+        # The first part on this thread, the others on the pool's
+        cuts = np.linspace(0, len(o), parts + 1).astype(np.int64)
+        jobs = [
+            self._pool.submit(cast, fn, handle, o[a:b], d[a:b], tfar[a:b])
+            for a, b in zip(cuts[1:-1], cuts[2:], strict=True)
+        ]
+        cast(fn, handle, o[: cuts[1]], d[: cuts[1]], tfar[: cuts[1]])
+        for job in jobs:
+            job.result()
 
     def group(self, scenes):
         # The handles for numba; the scenes, which own them, ride along
@@ -109,7 +134,7 @@ class DirectScenes:
 class EmbreexScenes:
     """``embreex``'s ``EmbreeScene`` and ``TriangleMesh`` (medium quality whatever asked)."""
 
-    def __init__(self, *, robust: bool, quality: str) -> None:
+    def __init__(self, *, robust: bool, quality: str, threads: int = 1) -> None:
         from embreex.rtcore import EmbreeDevice
 
         self._device = EmbreeDevice()
@@ -136,11 +161,14 @@ class EmbreexScenes:
             best[idx] = scenes[j].run(lo[s:e], ld[s:e], dists=best[idx], query="DISTANCE")
 
 
-def make_scenes(name: str, *, robust: bool = True, quality: str = "medium") -> SceneAPI:
+def make_scenes(
+    name: str, *, robust: bool = True, quality: str = "medium", threads: int = 1
+) -> SceneAPI:
     """The scene API ``name`` building scenes with ``robust`` and ``quality`` (see the module
-    docstring); ``direct`` falls back to ``embreex``, with the reason logged, where Embree's
-    library cannot be called directly (missing, another version, a ray layout other than
-    embree 4's)."""
+    docstring), casting static queries on ``threads`` threads (``direct`` only; ``embreex``
+    casts on the calling thread); ``direct`` falls back to ``embreex``, with the reason logged,
+    where Embree's library cannot be called directly (missing, another version, a ray layout
+    other than embree 4's)."""
     from .rtcore import RTCoreUnavailable
 
     try:
@@ -150,7 +178,7 @@ def make_scenes(name: str, *, robust: bool = True, quality: str = "medium") -> S
             f"unknown embree scene API {name!r}; known: {sorted(SCENE_APIS)}"
         ) from None
     try:
-        return cls(robust=robust, quality=quality)
+        return cls(robust=robust, quality=quality, threads=threads)
     except RTCoreUnavailable as err:
         log.warning("embree caster: direct Embree calls unavailable (%s); using embreex", err)
         return EmbreexScenes(robust=robust, quality=quality)
