@@ -7,7 +7,9 @@ one per point for a deskewed sweep. Per scan it
 1. classifies points against the local ground (``ground.classify_points``),
 2. grows the grid if it is not fixed and the beams leave it,
 3. traces every beam's free part in 2-D and marks obstacle hits, each cell at most once per scan
-   for a miss and once for a hit, the hit winning (``raytrace.trace_free``),
+   for a miss and once for a hit, the hit winning (``raytrace.trace_free``); with
+   ``gap_fill_deg``, virtual beams also clear the gaps between a coarse sweep's columns
+   (``gapfill``),
 4. adds the log-odds and clamps them,
 5. fuses the ground points into the elevation and edge layers (``elevation.update_elevation``).
 
@@ -32,9 +34,10 @@ from numba import njit
 
 from robot_agent.mapping.config import MappingConfig
 from robot_agent.mapping.elevation import update_elevation
+from robot_agent.mapping.gapfill import gap_beams
 from robot_agent.mapping.grid import GridGeometry
 from robot_agent.mapping.ground import PointClass, classify_points
-from robot_agent.mapping.raytrace import trace_free
+from robot_agent.mapping.raytrace import trace_free, trace_from
 from robot_agent.mapping.ros import RosOccupancyGrid, occupancy_values
 from robot_agent.mapping.traversability import (
     WIDEN,
@@ -276,6 +279,16 @@ class OccupancyGrid:
             pts, origins, cls, t_free, ox, oy, inv_res, rows, cols,
             self._miss_stamp, sid, self._free_buf,
         )  # fmt: skip
+        if cfg.gap_fill_deg > 0.0 and origins.shape[0] == 1:
+            # Virtual beams in the gaps between a coarse sweep's columns
+            ends = gap_beams(
+                pts, origins[0], cls, t_free, math.radians(cfg.gap_fill_deg),
+                math.radians(cfg.gap_fill_max_deg), 0.5 * g.resolution,
+            )  # fmt: skip
+            n_free = trace_from(
+                origins[0, 0], origins[0, 1], ends, ox, oy, inv_res, rows, cols,
+                self._miss_stamp, sid, self._free_buf, n_free,
+            )  # fmt: skip
         n_hit = _mark_hits(
             pts, cls, ox, oy, inv_res, rows, cols, self._hit_stamp, sid, self._hit_buf
         )

@@ -334,3 +334,30 @@ def trace_free(
         n_out = _traverse(sx, sy, ex, ey, include_end, rows, cols, stamp, scan_id, out, n_out,
                           r)  # fmt: skip
     return n_out
+
+
+@njit(cache=True)
+def trace_from(
+    origin_x: float,
+    origin_y: float,
+    ends: np.ndarray,
+    grid_x: float,
+    grid_y: float,
+    inv_res: float,
+    rows: int,
+    cols: int,
+    stamp: np.ndarray,
+    scan_id: int,
+    out: np.ndarray,
+    n_out: int,
+) -> int:
+    """Record the cells from one map-frame origin to each of ``ends`` (M, 2), end cells
+    included, after the ``n_out`` cells ``out`` holds; returns the new count (the virtual beams
+    of ``gapfill``, in the scan ``scan_id`` whose beams ``trace_free`` recorded)."""
+    sx = (origin_x - grid_x) * inv_res
+    sy = (origin_y - grid_y) * inv_res
+    for k in range(ends.shape[0]):
+        ex = (ends[k, 0] - grid_x) * inv_res
+        ey = (ends[k, 1] - grid_y) * inv_res
+        n_out = _traverse(sx, sy, ex, ey, True, rows, cols, stamp, scan_id, out, n_out, 0.0)
+    return n_out

@@ -98,6 +98,17 @@ class MappingConfig(BaseModel):
     no_return_range_m: float = Field(
         5.0, ge=0, description="no-return beams clear at most this far (0: never)"
     )
+    gap_fill_deg: float = Field(
+        0.0,
+        ge=0,
+        lt=45,
+        description="azimuth step of the free-space fill between a coarse lidar's columns "
+        "(robot_agent.mapping.gapfill): gaps of the sweep are cleared as far as both of their "
+        "neighbouring beams ran free; 0: off (the full profile's 1800 columns need none)",
+    )
+    gap_fill_max_deg: float = Field(
+        2.0, gt=0, description="wider gaps between beams are left unknown (no returns there)"
+    )
 
     # --- elevation and traversability
     elevation_max_range_m: float = Field(
