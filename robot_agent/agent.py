@@ -62,6 +62,7 @@ class Agent:
         start: StartPose,
         behaviour: str | None = None,
         silence_timeout_s: float = 30.0,
+        startup_timeout_s: float = 300.0,
         run_dir: Path | None = None,
     ) -> None:
         self.cfg = config
@@ -69,7 +70,11 @@ class Agent:
         self.name = name
         self.session = session
         self.model = robot_model(config)
+        # Before the world's first message the wait is longer: on a fresh install under load
+        # the world compiles its kernels before the first tick, which took over 30 s
         self.silence_timeout_s = silence_timeout_s
+        self.startup_timeout_s = startup_timeout_s
+        self._heard_world = False
         self.run_dir = run_dir
         self.drops = DropCounter()
         self.episode = 0  # issue 7: the world's reset count; a new one rebuilds the state below
@@ -194,11 +199,13 @@ class Agent:
     def run(self) -> int:
         """Serve ticks until the world says the run is over; 0 on a clean end."""
         while True:
+            timeout = self.silence_timeout_s if self._heard_world else self.startup_timeout_s
             try:
-                batch = [self.inbox.get(timeout=self.silence_timeout_s)]
+                batch = [self.inbox.get(timeout=timeout)]
             except queue.Empty:
-                print(f"{self.name}: world silent for {self.silence_timeout_s} s, exiting")
+                print(f"{self.name}: world silent for {timeout} s, exiting")
                 return 4
+            self._heard_world = True
             while not self.inbox.empty():  # take what is queued: a lagging agent skips ahead
                 batch.append(self.inbox.get_nowait())
             clocks = []
