@@ -351,7 +351,7 @@ class Navigator:
             velocity=velocity,
             path_xy=path[goal.path_index :],
             field=field,
-            v_cap=self._teammate_speed_cap(xy, field.teammates),
+            v_cap=self._teammate_speed_cap(pose, field.teammates),
         )
         self.times.local_ms += (time.perf_counter() - t0) * 1e3
         self.times.local_steps += 1
@@ -489,12 +489,16 @@ class Navigator:
             return self._emit(*self._brake(velocity), mode=GiveWay.name)
         return self._emit(*self._limit(*cmd, velocity), mode=GiveWay.name)
 
-    def _teammate_speed_cap(self, xy: np.ndarray, mates: np.ndarray) -> float | None:
+    def _teammate_speed_cap(self, pose: np.ndarray, mates: np.ndarray) -> float | None:
+        """The slow-down near a teammate, for teammates ahead of the robot only: one behind
+        (the robot is driving away from it, as a team leaving its start corner does) cannot be
+        run into, and capping there only delays the team."""
         if len(mates) == 0:
             return None
-        if np.hypot(*(mates - xy).T).min() > self.cfg.teammate_slow_radius_m:
-            return None
-        return self.cfg.teammate_slow_speed_mps
+        rel = mates - pose[:2]
+        ahead = rel @ np.array([np.cos(pose[2]), np.sin(pose[2])]) > 0.0
+        near = np.hypot(*rel.T) <= self.cfg.teammate_slow_radius_m
+        return self.cfg.teammate_slow_speed_mps if (ahead & near).any() else None
 
     def _timed_out(self, goal: _Goal, now: float) -> bool:
         limit = self.cfg.goal_timeout_s

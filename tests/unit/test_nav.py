@@ -741,9 +741,39 @@ def test_robot_slows_down_near_a_teammate(limits: RobotLimits) -> None:
             vel, top = (v, w), max(top, v)
         return top
 
-    beside = np.array([[2.5, 4.5]])  # beside the path, within the slow radius all along
-    assert top_speed(beside) <= cfg.teammate_slow_speed_mps + 1e-9
+    ahead = np.array([[3.0, 4.2]])  # beside the path ahead, within the slow radius all along
+    assert top_speed(ahead) <= cfg.teammate_slow_speed_mps + 1e-9
     assert top_speed(None) > 2 * cfg.teammate_slow_speed_mps
+    behind = np.array([[-0.5, 3.5]])  # 1.6 m away, but the robot drives away from it
+    assert top_speed(behind) > 2 * cfg.teammate_slow_speed_mps
+
+
+def test_robot_turning_away_from_a_teammate_beside_it_drives_off_uncapped(
+    limits: RobotLimits,
+) -> None:
+    """A team's start: the path leads back past a teammate standing beside the robot. The
+    robot turns on the spot (its heading sweeps past the teammate, so the slow-down comes on
+    and goes off again) and must then drive off at full speed while still within the slow
+    radius: the teammate is beside and then behind it, never ahead of where it drives."""
+    state = np.zeros((60, 100), np.int8)
+    state[0, :] = 1
+    cfg = NavConfig()
+    mate = np.array([[5.0, 4.5]])  # 1.5 m to the robot's left
+    nav = Navigator(cfg, limits)
+    nav.set_goal(0.5, 3.0)  # 4.5 m behind the robot
+    pose, vel = np.array([5.0, 3.0, 0.0]), (0.0, 0.0)
+    grid = NavGrid(state, np.ones_like(state, bool), (0.0, 0.0), RES, version=0)
+    modes, top_near = [], 0.0
+    for i in range(60):
+        v, w, status = nav.step(i * 0.1, pose, vel, grid, None, mate)
+        modes.append(status.mode)
+        if np.hypot(*(pose[:2] - mate[0])) < cfg.teammate_slow_radius_m:
+            top_near = max(top_near, v)
+        pose = rollout(pose, np.array([v]), np.array([w]), np.array([0.1]))[0, 0]
+        vel = (v, w)
+    assert "rotate" in modes[:5]  # it did turn on the spot first
+    assert top_near > 2 * cfg.teammate_slow_speed_mps
+    assert np.hypot(*(pose[:2] - mate[0])) > cfg.teammate_slow_radius_m + 1.0  # no stall
 
 
 # --------------------------------------------------------------------------- rules of the road
