@@ -19,9 +19,13 @@ sensors:
     rate_hz: 5.0
   imu:
     enabled: false  # no agent reads the IMU; it costs the world 100 messages/s a robot
+  odom:
+    rate_hz: 20.0  # four samples per scan to deskew and seed ICP with; each is a message
 agent:
   pose_rate_hz: 5.0  # one estimate per scan
-  map_rate_hz: 0.5  # the local map for the world's metrics; the team exchange has its own rate
+  # The local map for the world's coverage, as often as in `full`: at 0.5 Hz the times to 95 %
+  # came in whole pairs of seconds (the team exchange has its own rate)
+  map_rate_hz: 1.0
   slam:
     # 0.75 m voxels were as accurate as 0.5 m in the SLAM bench's 30 m world and faster;
     # the scan period follows the 5 Hz lidar.
@@ -29,5 +33,9 @@ agent:
     scan_period_s: 0.2
   mapping:
     sectors: 225  # ground chain: two columns per sector, as in the full profile
+    # Free space between the 450 columns, at the full profile's 0.2-degree spacing
+    # (robot_agent/mapping/gapfill.py): beyond 7 m the columns leave unknown wedges between
+    # them; filled, 20x20 with 3 robots took 11.9 s instead of 13.1 (4 worlds x 3 starts)
+    gap_fill_deg: 0.2
   nav:
     control_dt_s: 0.2  # the DWA's command period follows the control tick
