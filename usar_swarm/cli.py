@@ -516,8 +516,9 @@ def bench(
 def experiment(
     config: Annotated[Path, typer.Argument(help="experiment YAML (configs/experiments/)")],
     only: Annotated[
-        str | None, typer.Option("--only", help="trials matching world=20,robots=3 (keys: world, "
-                                 "robots, start, profile, seed; a repeated key widens)")
+        list[str] | None,
+        typer.Option("--only", help="trials matching world=20,robots=3 (keys: world, robots, "
+                     "start, profile, seed; a repeated key widens; several --only: any of them)"),
     ] = None,
     jobs: Annotated[int | None, typer.Option("--jobs", help="trials at once")] = None,
     dry_run: Annotated[bool, typer.Option("--dry-run", help="list the trials, run none")] = False,
@@ -530,10 +531,11 @@ def experiment(
 
     Examples: `usar-swarm experiment configs/experiments/seed_table4.yaml --dry-run`,
     `usar-swarm experiment configs/experiments/seed_table4.yaml --only world=20,robots=3`,
+    `... --only world=20,profile=full --only world=30` (either),
     `usar-swarm experiment configs/experiments/seed_table4.yaml --report-only`.
     Last line: trials=<run>/<all> reached=<n> matrix_wall_s=<s>.
     """
-    from usar_swarm.experiment import expand, load_experiment, parse_filter, select
+    from usar_swarm.experiment import expand, load_experiment, select_any
     from usar_swarm.experiment.report import matrix_wall_s, write_report
     from usar_swarm.experiment.results import load_curves, plan, read_results
     from usar_swarm.experiment.runner import check_configs, read_sessions, run_experiment
@@ -541,7 +543,7 @@ def experiment(
     try:
         exp = load_experiment(config)
         trials = expand(exp)
-        chosen = select(trials, parse_filter(only))
+        chosen = select_any(trials, only)
         base = load_experiment(exp.baseline) if exp.baseline is not None else None
         if not report_only and not dry_run:
             check_configs(exp, chosen)

@@ -10,7 +10,7 @@ import pytest
 import yaml
 
 from usar_swarm.config.loader import ConfigError
-from usar_swarm.experiment import expand, load_experiment, parse_filter, select
+from usar_swarm.experiment import expand, load_experiment, parse_filter, select, select_any
 from usar_swarm.experiment.eta import Running, expected_sim_s, remaining_wall_s
 from usar_swarm.experiment.report import (
     baseline_comparisons,
@@ -101,6 +101,11 @@ def test_seed_rules_and_filters(tmp_path: Path) -> None:
     chosen = select(seed_trials, parse_filter("world=20,robots=3,profile=training"))
     assert sorted(t.start for t in chosen) == ["bottom_left", "middle", "top_right"]
     assert len(select(seed_trials, parse_filter("world=20,world=40,start=middle"))) == 15
+    # Several --only filters: trials matching any of them, in matrix order
+    either = select_any(seed_trials, ["world=20,profile=full", "world=30,robots=2"])
+    assert len(either) == 15 + 6
+    assert [t.id for t in either] == [t.id for t in seed_trials if t in either]
+    assert select_any(seed_trials, None) == seed_trials
     with pytest.raises(ConfigError, match=r"--only 'wrld=20': unknown key 'wrld' \(did you mean "
                                           r"'world'\?\)"):
         parse_filter("wrld=20")

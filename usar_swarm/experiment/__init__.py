@@ -2,7 +2,7 @@
 resumable, reported beside a reference table (``usar-swarm experiment``)."""
 
 from usar_swarm.experiment.config import ExperimentConfig, load_experiment
-from usar_swarm.experiment.trials import Trial, expand, parse_filter, select
+from usar_swarm.experiment.trials import Trial, expand, parse_filter, select, select_any
 
 __all__ = [
     "ExperimentConfig",
@@ -11,4 +11,5 @@ __all__ = [
     "load_experiment",
     "parse_filter",
     "select",
+    "select_any",
 ]

@@ -109,6 +109,15 @@ def select(trials: Iterable[Trial], only: dict[str, set[str]]) -> list[Trial]:
     return [t for t in trials if all(str(getattr(t, k)) in v for k, v in only.items())]
 
 
+def select_any(trials: Iterable[Trial], filters: Iterable[str] | None) -> list[Trial]:
+    """The trials matching any of the ``--only`` filters (all trials for none), in matrix
+    order."""
+    trials = list(trials)
+    parsed = [parse_filter(f) for f in filters or ()] or [{}]
+    picked = {t.id for f in parsed for t in select(trials, f)}
+    return [t for t in trials if t.id in picked]
+
+
 def trial_overrides(exp: ExperimentConfig, trial: Trial, *, run_dir: Path) -> dict[str, Any]:
     """Dotted overrides of one trial: the experiment's, then what the trial itself fixes."""
     return {
