@@ -19,7 +19,7 @@ import zenoh
 from robot_agent.behaviours import Observation, make_behaviour
 from robot_agent.behaviours.explore import CommTeamView
 from robot_agent.exchange_node import CommNode
-from robot_agent.perception import Perception
+from robot_agent.perception import Perception, warm_up_kernels
 from robot_agent.radio_node import radio_log_path
 from usar_swarm import keys
 from usar_swarm.codec import DropCounter, decode, decode_strict, encode
@@ -134,6 +134,9 @@ class Agent:
         if self._imu_subscribed:  # issue 3
             imu_key = keys.robot(world, name, "imu")  # gravity levels SLAM on slopes
             self._subs.append(session.declare_subscriber(imu_key, self._enqueue))
+        # Compile the kernels before joining, so that the first ticks run as every later one
+        warm_s = warm_up_kernels(config, self.model)
+        print(f"{name}: kernels warmed up in {warm_s:.2f} CPU-s", flush=True)
         self._token = session.liveliness().declare_token(keys.alive(world, name))
         self._next_status = 0.0
 
@@ -345,12 +348,16 @@ class Agent:
         )
         if clock.mode == "lockstep":
             self._await_decision()  # issue 7: the world waits for the policy
+        # The map before the answer: the world samples coverage once the tick is answered
+        if clock.stamp + 1e-6 >= self._next_map:  # on the period's grid, without drift
+            period = 1.0 / self.cfg.agent.map_rate_hz
+            self._next_map += period
+            if self._next_map <= clock.stamp:  # fell behind (a period shorter than the tick)
+                self._next_map = clock.stamp + period
+            self._publish_map()
         self.pub_cmd.put(encode(CmdVel(self.name, clock.stamp, clock.tick, v, w, self.episode,
                                        dict(self.comm.radio.sent_to))))
         self.stats.ticks += 1
-        if clock.stamp >= self._next_map:
-            self._next_map = clock.stamp + 1.0 / self.cfg.agent.map_rate_hz
-            self._publish_map()
         if clock.stamp >= self._next_status:
             self._next_status = clock.stamp + 1.0 / self.cfg.agent.status_rate_hz
             self._publish_status("running")

@@ -486,6 +486,7 @@ class WorldServer:
             with self._lock:
                 if not self._stale(msg.episode):
                     self.maps[msg.robot] = msg
+                    self._tick_answered.notify_all()  # coverage may be waiting for it
 
     def _on_status(self, sample: zenoh.Sample) -> None:
         msg = decode(sample.payload.to_bytes(), Status, self.drops)
@@ -953,6 +954,8 @@ class WorldServer:
         if not rate.due(self.t):
             return
         with self._lock:
+            if self.cfg.run.mode == "lockstep":
+                self._await_maps()
             maps, statuses = dict(self.maps), dict(self.final_status)
         value = self.coverage.sample(self.t, maps)
         target = self.cfg.run.until_coverage
@@ -966,6 +969,24 @@ class WorldServer:
                 self.stop_reason = f"coverage {value:.3f} reached the target {target}"
             elif self.cfg.run.stop_when_done and done:
                 self.stop_reason = f"every robot reports exploration done (coverage {value:.3f})"
+
+    def _await_maps(self) -> None:
+        """Lockstep: every live agent's map of this tick before coverage is sampled (with the
+        lock held). An agent publishes its map before it answers the tick, but a map is large
+        and its decoding can end after the answer arrived; the sample then depended on the
+        machine's timing, and the first run of a fresh install reached 95 % a second earlier
+        than every later one. Robots that never sent a map are not waited for."""
+        period = 1.0 / self.cfg.agent.map_rate_hz
+        due = math.floor(self.t / period + 1e-6) * period - 1e-6
+        deadline = time.monotonic() + self.cfg.run.lockstep_timeout_s
+        while True:
+            late = [n for n in self.alive if n in self.maps and self.maps[n].stamp < due]
+            left = deadline - time.monotonic()
+            if not late or left <= 0:
+                if late:
+                    self.events.add(self.t, "map_timeout", robots=sorted(late))
+                return
+            self._tick_answered.wait(timeout=min(left, 0.05))
 
     def _write_coverage(self, summary: dict, trajectories: dict[str, np.ndarray]) -> None:
         """Issue 6: last sample from the final maps, summary fields, coverage.png, team_map.png."""

@@ -40,7 +40,12 @@ class RunConfig(Strict):
     )
     world_name: str = Field("w0", pattern=r"^[A-Za-z0-9_-]+$")
     out_dir: Path = Path("runs")
-    startup_timeout_s: float = Field(60.0, gt=0, description="wall seconds for agents to join")
+    startup_timeout_s: float = Field(
+        300.0,
+        gt=0,
+        description="wall seconds for agents to join (on a fresh install they compile their "
+        "kernels first, about a minute on a loaded 2-core machine)",
+    )
     wait_for_agents: bool = Field(
         True, description="start the clock only once every robot's agent has joined"
     )
