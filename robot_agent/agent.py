@@ -18,9 +18,10 @@ import zenoh
 
 from robot_agent.behaviours import Observation, make_behaviour
 from robot_agent.behaviours.explore import CommTeamView
-from robot_agent.exchange_node import CommNode
-from robot_agent.perception import Perception, warm_up_kernels
+from robot_agent.exchange_node import CommNode, SimRate
+from robot_agent.perception import Perception
 from robot_agent.radio_node import radio_log_path
+from robot_agent.warmup import warm_up_kernels
 from usar_swarm import keys
 from usar_swarm.codec import DropCounter, decode, decode_strict, encode
 from usar_swarm.config import Config, robot_model
@@ -97,7 +98,7 @@ class Agent:
         self._odom_seq = 0
         self._imu_seq = 0
         self._map_seq = 0
-        self._next_map = 0.0
+        self._map_rate = SimRate(config.agent.map_rate_hz)  # on its period's grid
         self.stats = AgentStats()
         self.scan: Scan | None = None
         self.odom: Odom | None = None
@@ -163,7 +164,8 @@ class Agent:
         self.behaviour = self._make_behaviour(self._behaviour_seed())
         self._pending_scan = None
         self._scan_seq = self._odom_seq = self._imu_seq = self._map_seq = 0  # world's restart too
-        self._next_map = self._next_status = 0.0
+        self._map_rate = SimRate(self.cfg.agent.map_rate_hz)
+        self._next_status = 0.0
         self.stats = AgentStats()
         self.scan, self.odom, self.now = None, None, 0.0
 
@@ -349,11 +351,7 @@ class Agent:
         if clock.mode == "lockstep":
             self._await_decision()  # issue 7: the world waits for the policy
         # The map before the answer: the world samples coverage once the tick is answered
-        if clock.stamp + 1e-6 >= self._next_map:  # on the period's grid, without drift
-            period = 1.0 / self.cfg.agent.map_rate_hz
-            self._next_map += period
-            if self._next_map <= clock.stamp:  # fell behind (a period shorter than the tick)
-                self._next_map = clock.stamp + period
+        if self._map_rate.due(clock.stamp):
             self._publish_map()
         self.pub_cmd.put(encode(CmdVel(self.name, clock.stamp, clock.tick, v, w, self.episode,
                                        dict(self.comm.radio.sent_to))))

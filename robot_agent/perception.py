@@ -241,37 +241,3 @@ class Perception:
         self.last_result = result
         return result
 
-
-def warm_up_kernels(config: Config, model: RobotModelConfig) -> float:
-    """Map a synthetic sweep of a small room, explore and plan in it once, and throw it all
-    away; returns the CPU seconds it took.
-
-    The mapper's, explorer's and planner's numba kernels compile on their first call (tens of
-    seconds on a fresh install under load). Done here, before the agent joins its world, that
-    is start-up time; done in the first scans of a lockstep run, it outlasted the world's wait
-    for an answer and the agent skipped scans, so the first run of a fresh install differed
-    from every later one.
-    """
-    from robot_agent.explore import FrontierExplorer
-    from robot_agent.mapping.synthetic import Box, Scene, room, scan
-    from robot_agent.nav import NavGrid, Navigator
-    from usar_swarm.config.nav import RobotLimits
-
-    c0 = time.process_time()
-    cfg = mapping_config(config, model, 0.3).model_copy(
-        update={"bounds": (-4.0, -4.0, 4.0, 4.0), "prior_map": None}
-    )
-    grid = OccupancyGrid(cfg)
-    scene = Scene(boxes=(*room((6.0, 6.0)), Box((1.0, 1.0, 0.0), (1.5, 1.5, 1.0))))
-    origin = (-1.0, -1.0, cfg.sensor_height_m)
-    pts, no_return = scan(scene, origin, rings=16, columns=180)
-    grid.integrate(pts[~no_return], np.asarray(origin))
-    state, trav = grid.state(), grid.traversable()
-    FrontierExplorer(config.agent.explore).select(
-        0.0, origin[:2], state, trav, origin=grid.origin, resolution=grid.resolution
-    )
-    nav = Navigator(config.agent.nav, RobotLimits.from_model(model))
-    nav.set_goal(1.5, -1.5)
-    nav_grid = NavGrid(state, trav, grid.origin, grid.resolution, version=0)
-    nav.step(0.0, np.array([origin[0], origin[1], 0.0]), (0.0, 0.0), nav_grid, None, None)
-    return time.process_time() - c0
