@@ -166,6 +166,8 @@ class BenchWorld:
             )
             for name, (x, y, yaw) in zip(self.names, poses, strict=True)
         ]
+        for robot in self.robots:  # as the server: no IMU, no acceleration to track
+            robot.track_acceleration = config.sensors.imu.enabled
         self.starts = [r.pose() for r in self.robots]
         self.casters = {}
         self.sync_ms: dict[str, float] = {}

@@ -64,6 +64,7 @@ from world_server.sensors.camera import StereoCamera
 from world_server.sensors.casters import RayCaster, make_caster
 from world_server.sensors.lidar import LidarSweep
 from world_server.sensors.lidar_batch import fire_lidars
+from world_server.stages import StageClock
 from world_server.world import (
     TruthGrid,
     WorldSpec,
@@ -198,6 +199,9 @@ class WorldServer:
         self.alive: set[str] = set()
         self.t = 0.0
         self.tick = 0
+        # The main thread's CPU by stage, over every episode's sim time (summary.json)
+        self.stages = StageClock()
+        self.stage_sim_s = 0.0
 
         # Physics
         self.client = p.connect(p.DIRECT)
@@ -340,6 +344,7 @@ class WorldServer:
             yaw=yaw,
             ground_z=height_at(self.spec, x, y),
         )
+        robot.track_acceleration = self.cfg.sensors.imu.enabled
         pubs = {
             topic: reliable(self.session, keys.robot(self.world, name, topic))
             for topic in ("scan", "odom", "imu", "camera/stereo")
@@ -555,6 +560,7 @@ class WorldServer:
         traj_rate = Rate(cfg.trajectory_rate_hz)
         coverage_rate = Rate(1.0)  # issue 6: one coverage sample per sim second
         self._record(traj_rate)
+        self.stages.restart()
         try:
             while self.stop_reason is None and self.tick < total_ticks:
                 if self._reset_req is not None:  # issue 7: the next episode, between ticks
@@ -564,25 +570,34 @@ class WorldServer:
                     traj_rate = Rate(cfg.trajectory_rate_hz)
                     coverage_rate = Rate(1.0)
                     self._record(traj_rate)
+                    self.stages.restart()
                     continue
                 self._apply_commands()
+                self.stages.lap("commands")
                 for _ in range(steps_per_tick):
                     self._physics_step()
                     self._record(traj_rate)
+                    self.stages.lap("trajectory")
                 self.tick += 1
+                self.stage_sim_s += cfg.control_dt_s
                 self.comm.step(self.t)  # link table before the tick's clock (issue 5)
+                self.stages.lap("comm")
                 self._publish_tick()
+                self.stages.lap("clock")
                 if cfg.mode == "lockstep":
                     self._await_answers()
                 elif cfg.mode == "realtime":
                     ahead = self.t - (time.monotonic() - wall0)
                     if ahead > 0:
                         time.sleep(ahead)
+                self.stages.lap("waits")
                 self._sample_coverage(coverage_rate)  # issue 6
+                self.stages.lap("coverage")
                 now = time.monotonic()
                 if now - last_stats >= 1.0:
                     self._publish_stats("running", now - wall0)
                     last_stats = now
+                self.stages.lap("stats")
         except KeyboardInterrupt:
             self.stop_reason = "interrupted"
         wall = time.monotonic() - wall0
@@ -765,13 +780,20 @@ class WorldServer:
         watchdog = self.cfg.run.watchdog_s
         for slot in self.slots.values():
             slot.robot.step(dt, now=self.t, watchdog_s=watchdog)
+        self.stages.lap("drive")
         p.stepSimulation(physicsClientId=self.client)
+        self.stages.lap("physics")
         t0, self.t = self.t, self.t + dt
         self.caster.update_dynamic()
+        self.stages.lap("caster_sync")
         self._fire_lidars(t0, dt)
+        self.stages.lap("lidar")
         for slot in self.slots.values():
             self._sense(slot)
+        self.stages.lap("sensors")
+        for slot in self.slots.values():
             self._count_contacts(slot)
+        self.stages.lap("contacts")
 
     def _warm_up_caster(self) -> None:
         """Cast one beam per lidar the way a physics step does, and throw it away: on a fresh
@@ -1090,6 +1112,7 @@ class WorldServer:
             },
             "dropped_messages": self.drops.as_dict(),
             "comm": self.comm.summary(self.t),  # issue 5
+            "world_cpu_ms_per_sim_s": self.stages.per_sim_s(self.stage_sim_s),
         }
         grid = truth_grid(self.spec, resolution=0.05, robot=self.model)
         self._add_slam_metrics(summary, trajectories)

@@ -6,9 +6,11 @@ run:
   # One decision every 0.2 s: MADE-Net's policy acts far slower than that, the DWA copes
   # (0.16 m of travel per tick at the wander speed, against a 1 m clearance).
   control_dt_s: 0.2
-  # Physics at 100 Hz: the skid-steer tracks commands as at 200 Hz (tests/unit/test_robot.py)
-  # and the world's per-step work (drive, step, lidar slice, odometry) halves.
-  physics_dt_s: 0.01
+  # Physics at 50 Hz: the skid-steer still tracks commands as at 200 Hz, within 0.03 m/s and
+  # 0.05 rad/s (tests/unit/test_robot.py), and the world's per-step work (drive, step, caster
+  # refresh, lidar slice, contacts) is a quarter of the full profile's. At 40 Hz a slow turn in
+  # place lags its command by a third.
+  physics_dt_s: 0.02
 sensors:
   lidar:
     # 16 rings kept (ground and step classification needs the vertical spacing); 450 columns
@@ -17,6 +19,9 @@ sensors:
     rings: 16
     horizontal_resolution: 450
     rate_hz: 5.0
+    # One thread: the agents keep both cores busy, and splitting a step's 2,880 rays over two
+    # threads cost the world's main thread more in hand-offs than it saved (RTF 4.1 against 9.0)
+    caster_threads: 1
   imu:
     enabled: false  # no agent reads the IMU; it costs the world 100 messages/s a robot
   odom:

@@ -179,7 +179,8 @@ def test_ranges_match_the_analytic_room(client: int, backend: str) -> None:
     for ring in range(pat.rings):
         res = (noisy.ranges[ring] - gated[ring])[both[ring]]
         assert abs(res.mean()) < 4 * sigma / math.sqrt(res.size)
-        assert 0.9 * sigma < res.std() < 1.1 * sigma
+        # A sample std's own spread is sigma / sqrt(2 n): the top rings see 40 to 600 walls
+        assert abs(res.std() - sigma) < max(0.1, 4 / math.sqrt(2 * res.size)) * sigma
         assert np.abs(res).max() < 6 * sigma
 
 

@@ -431,9 +431,10 @@ def test_imu_gyro_follows_a_constant_turn(world, jackal):
 
 
 @pytest.mark.parametrize("dt", [0.01, 0.02])
-@pytest.mark.parametrize("command", [(1.0, 0.0), (0.0, 1.0), (1.0, 0.5)])
+@pytest.mark.parametrize("command", [(1.0, 0.0), (0.0, 1.0), (1.0, 0.5), (0.0, 0.3)])
 def test_commands_track_at_coarser_physics_steps(jackal, dt, command):
-    """The training profile steps physics at 0.01 s: the skid-steer must track as at 0.005 s."""
+    """The training profile steps physics at 0.02 s: the skid-steer must track as at 0.005 s,
+    a slow turn in place (0.3 rad/s) included."""
     client = p.connect(p.DIRECT)
     try:
         p.setAdditionalSearchPath(pybullet_data.getDataPath(), physicsClientId=client)

@@ -79,6 +79,9 @@ class Robot:
     _base_inertial: tuple[tuple[float, ...], tuple[float, ...]] = ((0.0,) * 3, (0.0,) * 4)
     _com_to_base: tuple[tuple[float, ...], tuple[float, ...]] = ((0.0,) * 3, (0.0,) * 4)
     _wheel_targets: tuple[float, float] | None = None
+    # The base's acceleration is differentiated at every step for the IMU; a world without
+    # IMUs turns it off (two PyBullet queries per robot and step)
+    track_acceleration: bool = True
     _last_velocity: np.ndarray | None = None
     _acceleration: np.ndarray = field(default_factory=lambda: np.zeros(3))
 
@@ -208,15 +211,15 @@ class Robot:
         """Apply the command for the next physics step of ``dt``; returns the shaped (v, w).
 
         ``watchdog_s``, when given, replaces the watchdog set at spawn. Also differentiates
-        the base velocity since the previous call, for the IMU.
+        the base velocity since the previous call, for the IMU (``track_acceleration``).
         """
         if watchdog_s is not None:
             self.shaper.watchdog_s = watchdog_s
-        # Track acceleration across physics steps
-        velocity = self.body_twist()[0]
-        if self._last_velocity is not None and dt > 0:
-            self._acceleration = (velocity - self._last_velocity) / dt
-        self._last_velocity = velocity
+        if self.track_acceleration:
+            velocity = self.body_twist()[0]
+            if self._last_velocity is not None and dt > 0:
+                self._acceleration = (velocity - self._last_velocity) / dt
+            self._last_velocity = velocity
         # Shape the command and drive the wheels
         v, w = self.shaper.step(dt, now)
         self._drive(v, w)
@@ -306,6 +309,8 @@ class Robot:
 
     def linear_acceleration(self) -> np.ndarray:
         """World-frame acceleration of the base origin over the last physics step."""
+        if not self.track_acceleration:
+            raise RuntimeError(f"{self.name}: acceleration is not tracked (track_acceleration)")
         return self._acceleration.copy()
 
     def wheel_speeds(self) -> tuple[float, float]:

@@ -223,13 +223,16 @@ class LidarSweep:
     def _finish(self, sweep: int) -> SweepScan:
         """Noise, dropout and the range gate on a complete sweep."""
         cfg, pat = self.cfg, self.pattern
-        raw = np.ascontiguousarray(self._buffer.T, dtype=np.float64)  # (rings, cols)
+        # float32 throughout, as the scan goes out: numpy draws float32 normals (ziggurat) at
+        # about twice the float64 rate, and the noise is centimetres on metres
+        raw = np.ascontiguousarray(self._buffer.T)  # (rings, cols)
         hit = np.isfinite(raw)
-        noisy = raw + self.rng.normal(0.0, 1.0, raw.shape) * cfg.range_noise_std_m
+        noise = self.rng.standard_normal(raw.shape, dtype=np.float32)
+        noisy = raw + noise * np.float32(cfg.range_noise_std_m)
         keep = hit & (noisy >= cfg.min_range_m) & (noisy <= cfg.max_range_m) & (noisy > 0)
         if cfg.dropout_prob > 0:
-            keep &= self.rng.random(raw.shape) >= cfg.dropout_prob
-        ranges = np.where(keep, noisy, 0.0).astype(np.float32)
+            keep &= self.rng.random(raw.shape, dtype=np.float32) >= cfg.dropout_prob
+        ranges = np.where(keep, noisy, np.float32(0.0))
         assert self._t0 is not None
         return SweepScan(
             stamp=self._t0 + sweep * pat.period,

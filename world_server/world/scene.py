@@ -99,15 +99,23 @@ def _static_body(col: int, vis: int, pos: tuple[float, float, float], yaw: float
 
 
 def _ground(spec: WorldSpec, cid: int) -> int:
-    """Heightfield whose surface is ``height_at``, or a flat slab with its top at z = 0."""
+    """Heightfield whose surface is ``height_at``, or flat ground with its top at z = 0.
+
+    Flat ground collides as a plane and looks like a slab reaching ``GROUND_MARGIN_M`` past the
+    walls: Bullet's convex-plane contacts cost less than its box-box ones, about a seventh of a
+    physics step with four robots (their 16 wheels are always touching the ground)."""
     if spec.terrain is None:
         w, h = spec.size
         he = [w / 2 + GROUND_MARGIN_M, h / 2 + GROUND_MARGIN_M, FLAT_GROUND_DEPTH_M / 2]
-        col = p.createCollisionShape(p.GEOM_BOX, halfExtents=he, physicsClientId=cid)
+        col = p.createCollisionShape(p.GEOM_PLANE, planeNormal=[0, 0, 1], physicsClientId=cid)
         vis = p.createVisualShape(
-            p.GEOM_BOX, halfExtents=he, rgbaColor=list(GROUND_COLOR), physicsClientId=cid
+            p.GEOM_BOX,
+            halfExtents=he,
+            rgbaColor=list(GROUND_COLOR),
+            visualFramePosition=[0.0, 0.0, -FLAT_GROUND_DEPTH_M / 2],
+            physicsClientId=cid,
         )
-        return _static_body(col, vis, (0.0, 0.0, -FLAT_GROUND_DEPTH_M / 2), 0.0, cid)
+        return _static_body(col, vis, (0.0, 0.0, 0.0), 0.0, cid)
     heights = spec.terrain.heights
     ny, nx = heights.shape
     dx, dy = spec.terrain.spacing
