@@ -124,21 +124,33 @@ _BASIC = {
 }
 
 
+def _type_checks(cls: type) -> tuple[tuple[str, str, tuple[type, ...], bool], ...]:
+    """(field, basic type name, allowed types, may be None) of each checked field of ``cls``,
+    read from its annotations once and kept on the class (a decode per message reads them)."""
+    checks = cls.__dict__.get("_wire_checks")
+    if checks is None:
+        rows = []
+        for f in dataclasses.fields(cls):
+            ann = f.type if isinstance(f.type, str) else getattr(f.type, "__name__", "")
+            base = ann.split("[", 1)[0].split(" | ")[0]
+            allowed = _BASIC.get(base)
+            if allowed is not None:
+                rows.append((f.name, base, allowed, "None" in ann))
+        checks = tuple(rows)
+        cls._wire_checks = checks  # type: ignore[attr-defined]
+    return checks
+
+
 def _check_types(cls: type, msg: Any) -> None:
     """Reject fields whose wire value has the wrong basic type (a float sent as a string)."""
-    for f in dataclasses.fields(cls):
-        ann = f.type if isinstance(f.type, str) else getattr(f.type, "__name__", "")
-        base = ann.split("[", 1)[0].split(" | ")[0]
-        allowed = _BASIC.get(base)
-        value = getattr(msg, f.name)
-        if allowed is None or (value is None and "None" in ann):
+    for name, base, allowed, nullable in _type_checks(cls):
+        value = getattr(msg, name)
+        if value is None and nullable:
             continue
         if isinstance(value, bool) and base in ("float", "int"):
-            raise DecodeError("malformed", f"{f.name}: bool where {base} expected")
+            raise DecodeError("malformed", f"{name}: bool where {base} expected")
         if not isinstance(value, allowed):
-            raise DecodeError(
-                "malformed", f"{f.name}: {type(value).__name__} where {base} expected"
-            )
+            raise DecodeError("malformed", f"{name}: {type(value).__name__} where {base} expected")
 
 
 def decode(

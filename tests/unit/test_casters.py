@@ -136,3 +136,69 @@ def test_unknown_scene_api_and_quality_are_errors() -> None:
         make_scenes("optix")
     with pytest.raises(ValueError, match="build quality 'best' not in"):
         make_scenes("direct", quality="best")
+
+
+def test_rigid_links_fold_wheels_and_mounts_but_not_what_moves() -> None:
+    """A wheel spinning on its axle and a fixed mount move with the base as one piece (one
+    scene for the embree caster); a spinning box, an off-axle cylinder and what hangs from
+    them do not."""
+    import pybullet as p
+
+    from usar_swarm.config.loader import ROBOT_MODELS, load_robot_model
+    from world_server.robot import Robot
+    from world_server.sensors.casters.bullet_scene import rigid_links
+
+    cid = p.connect(p.DIRECT)
+    try:
+        axle = p.getQuaternionFromEuler((np.pi / 2, 0.0, 0.0))  # cylinder z along the y axle
+
+        def cylinder(at=(0.0, 0.0, 0.0), turn=axle):
+            return p.createCollisionShape(
+                p.GEOM_CYLINDER, radius=0.1, height=0.05, collisionFramePosition=at,
+                collisionFrameOrientation=turn, physicsClientId=cid,
+            )  # fmt: skip
+
+        box = p.createCollisionShape(p.GEOM_BOX, halfExtents=[0.05] * 3, physicsClientId=cid)
+        links = [  # (shape, parent link + 1 (0 = the base), joint, COM offset)
+            (cylinder(), 0, p.JOINT_REVOLUTE, (0.0, 0.0, 0.0)),  # 0: a wheel
+            (box, 0, p.JOINT_REVOLUTE, (0.0, 0.0, 0.0)),  # 1: a box turning
+            (cylinder((0.03, 0.0, 0.0)), 0, p.JOINT_REVOLUTE, (0.0, 0.0, 0.0)),  # 2: off its axle
+            (box, 0, p.JOINT_FIXED, (0.0, 0.0, 0.0)),  # 3: a sensor mount
+            (cylinder(), 2, p.JOINT_FIXED, (0.0, 0.0, 0.0)),  # 4: fixed to the turning box
+            (cylinder(turn=(0, 0, 0, 1)), 0, p.JOINT_REVOLUTE, (0.0, 0.0, 0.0)),  # 5: across
+            (cylinder(), 0, p.JOINT_REVOLUTE, (0.02, 0.0, 0.01)),  # 6: a wheel, COM off-centre
+        ]
+        body = p.createMultiBody(
+            baseMass=1.0,
+            baseCollisionShapeIndex=box,
+            linkMasses=[0.1] * len(links),
+            linkCollisionShapeIndices=[s for s, *_ in links],
+            linkVisualShapeIndices=[-1] * len(links),
+            linkPositions=[(0.2 * k, 0.3, 0.0) for k in range(len(links))],
+            linkOrientations=[(0, 0, 0, 1)] * len(links),
+            linkInertialFramePositions=[com for *_, com in links],
+            linkInertialFrameOrientations=[(0, 0, 0, 1)] * len(links),
+            linkParentIndices=[parent for _, parent, *_ in links],
+            linkJointTypes=[joint for _, _, joint, _ in links],
+            linkJointAxis=[(0, 1, 0)] * len(links),
+            physicsClientId=cid,
+        )
+        # PyBullet may renumber the links (parents first): compare by what each link is
+        names = [p.getJointInfo(body, j, physicsClientId=cid)[12].decode() for j in range(7)]
+        found = {names[j] for j in rigid_links(cid, body)}
+        assert found == {"link1", "link4", "link7"}  # named in creation order, from 1
+        # A Jackal from its URDF: four wheels (32-gon hulls, 0.5 mm) and the fixed mounts
+        jackal = Robot.spawn(
+            cid, load_robot_model("jackal", base=ROBOT_MODELS), name="r1", x=3.0, y=0.0, yaw=0.0
+        )
+        joints = p.getNumJoints(jackal.body_id, physicsClientId=cid)
+        assert rigid_links(cid, jackal.body_id) == list(range(joints))
+        assert rigid_links(cid, jackal.body_id, tolerance=1e-4) == [
+            j for j in range(joints) if j not in jackal.left_joints + jackal.right_joints
+        ]
+        caster = make_caster("embree", cid, robots=[jackal])
+        links_of = dict(zip(caster._bodies, caster._body_links, strict=True))
+        assert links_of[jackal.body_id] == [-1]  # one scene for the whole robot
+        assert len(links_of[body]) == 1 + 4  # the base and the four links that move
+    finally:
+        p.disconnect(cid)

@@ -12,6 +12,7 @@ that built them passes their data in (``Heightfield``, ``LinkTriangles``).
 
 from __future__ import annotations
 
+import math
 import os
 import warnings
 from collections.abc import Iterable, Mapping
@@ -191,6 +192,94 @@ def link_triangles(
             continue
         parts.append(_posed(tris, shape[5], shape[6]))
     return np.concatenate(parts) if parts else None
+
+
+_REVOLVED = (p.GEOM_CYLINDER, p.GEOM_CAPSULE, p.GEOM_SPHERE)  # their z axis is the symmetry axis
+SPIN_TOLERANCE_M = 1e-3  # how far a spinning polygon (a URDF wheel's hull) may stray when folded
+
+
+def _polygon_sagitta(points: np.ndarray, axis: np.ndarray) -> float:
+    """How far a convex hull of ``points`` (link frame) turned about ``axis`` may stray from
+    itself: per axial level of vertices, the spread of their distances to the axis plus the
+    sagitta of the widest gap between two neighbouring ones."""
+    z = points @ axis
+    radial = points - np.outer(z, axis)
+    r = np.linalg.norm(radial, axis=1)
+    u = np.cross(axis, [1.0, 0.0, 0.0] if abs(axis[0]) < 0.9 else [0.0, 1.0, 0.0])
+    u /= np.linalg.norm(u)
+    v = np.cross(axis, u)
+    worst = 0.0
+    for level in np.unique(np.round(z, 6)):
+        on = np.abs(z - level) < 1e-6
+        rr = r[on]
+        if rr.max() < 1e-9:
+            continue  # a vertex on the axis
+        angles = np.sort(np.arctan2(radial[on] @ v, radial[on] @ u))
+        gaps = np.diff(np.concatenate([angles, angles[:1] + 2 * math.pi]))
+        sagitta = rr.max() * (1.0 - math.cos(gaps.max() / 2))
+        worst = max(worst, float(rr.max() - rr.min() + sagitta))
+    return worst
+
+
+def _spins_in_place(
+    client_id: int, body: int, joint: int, axis: np.ndarray, tolerance: float
+) -> bool:
+    """Whether turning revolute ``joint`` leaves its link's collision geometry where it was,
+    within ``tolerance``: every shape is a solid of revolution centred on the joint's axis, or
+    a convex hull that is one turned polygon about it (a URDF cylinder's 32-gon: 0.5 mm for a
+    Jackal wheel). PyBullet gives the axis, the shapes' frames and the hull's vertices in the
+    link's inertial frame; the axis goes through the joint, the link frame's origin."""
+    shapes = p.getCollisionShapeData(body, joint, physicsClientId=client_id)
+    norm = float(np.linalg.norm(axis))
+    if not shapes or norm == 0.0:
+        return False
+    a = axis / norm
+    info = p.getDynamicsInfo(body, joint, physicsClientId=client_id)
+    origin = -(_rotation(info[4]).T @ np.asarray(info[3], float))  # the joint, inertial frame
+    for k, shape in enumerate(shapes):
+        if shape[2] == p.GEOM_MESH:
+            idx = k if len(shapes) > 1 else -1
+            n, verts = p.getMeshData(
+                body, joint, collisionShapeIndex=idx, physicsClientId=client_id
+            )
+            if n < 4 or _polygon_sagitta(np.asarray(verts, float) - origin, a) > tolerance:
+                return False
+            continue
+        if shape[2] not in _REVOLVED:
+            return False
+        centre = np.asarray(shape[5], float) - origin
+        if np.linalg.norm(centre - (centre @ a) * a) > 1e-6:  # off the axle
+            return False
+        sym = _rotation(shape[6])[:, 2]
+        if shape[2] != p.GEOM_SPHERE and np.linalg.norm(np.cross(sym, a)) > 1e-6:
+            return False
+    return True
+
+
+def rigid_links(client_id: int, body: int, *, tolerance: float = SPIN_TOLERANCE_M) -> list[int]:
+    """Links whose collision geometry moves with the base as one rigid piece, to be cast as
+    part of it: links on fixed joints, and links on revolute joints that spin a solid of
+    revolution about its own axis (wheels), each through a parent that is the base or rigid
+    itself. The wheel's angle then changes which way its facets face, by at most
+    ``tolerance``, and nothing else."""
+    rigid, out = {-1}, []
+    for joint in range(p.getNumJoints(body, physicsClientId=client_id)):
+        info = p.getJointInfo(body, joint, physicsClientId=client_id)
+        kind, axis, parent = info[2], np.asarray(info[13], float), info[16]
+        if parent not in rigid:
+            continue
+        if kind == p.JOINT_FIXED or (
+            kind == p.JOINT_REVOLUTE and _spins_in_place(client_id, body, joint, axis, tolerance)
+        ):
+            rigid.add(joint)
+            out.append(joint)
+    return out
+
+
+def relative_inertial_pose(client_id: int, body: int, link: int) -> tuple[np.ndarray, np.ndarray]:
+    """(rotation, position) of a link's inertial frame in its base's inertial frame, now."""
+    rots, pos = inertial_poses(client_id, body, [-1, link])
+    return rots[0].T @ rots[1], rots[0].T @ (pos[1] - pos[0])
 
 
 def heightfield_link_triangles(hf: Heightfield) -> np.ndarray:

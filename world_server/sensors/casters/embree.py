@@ -55,6 +55,8 @@ from .bullet_scene import (
     is_static,
     link_indices,
     link_triangles,
+    relative_inertial_pose,
+    rigid_links,
     world_triangles,
 )
 from .scenes import make_scenes
@@ -454,10 +456,7 @@ class EmbreeCaster:
                 static_bodies.append(body)
                 continue
             links_with_geometry = []
-            for link in link_indices(client_id, body):
-                tris = self._link_triangles(body, link, dynamic=True)
-                if tris is None:
-                    continue
+            for link, tris in self._moving_parts(body):
                 # A moving link: its own scene in its inertial frame plus a bounding sphere
                 verts = tris.reshape(-1, 3)
                 centre = (verts.min(0) + verts.max(0)) / 2
@@ -481,6 +480,28 @@ class EmbreeCaster:
         self._box_hi = np.asarray(box_hi, float).reshape(-1, 3)
         self._build_static(static_bodies)
         self.update_dynamic()
+
+    def _moving_parts(self, body: int) -> list[tuple[int, np.ndarray]]:
+        """(link, triangles in its inertial frame) of a moving body, one per link that moves
+        on its own: the base carries every rigid link (``rigid_links``: sensor mounts, wheels
+        spinning on their axles) posed in its frame, so that a Jackal is one scene, one pose
+        to read per step and one culling sphere instead of six."""
+        assert self.client_id is not None
+        rigid = set(rigid_links(self.client_id, body))
+        base: list[np.ndarray] = []
+        parts: list[tuple[int, np.ndarray]] = []
+        for link in link_indices(self.client_id, body):
+            tris = self._link_triangles(body, link, dynamic=True)
+            if tris is None:
+                continue
+            if link < 0:
+                base.append(tris)
+            elif link in rigid:
+                rot, pos = relative_inertial_pose(self.client_id, body, link)
+                base.append(tris @ rot.T + pos)
+            else:
+                parts.append((link, tris))
+        return ([(-1, np.concatenate(base))] if base else []) + parts
 
     def sync_static(
         self,
