@@ -754,13 +754,14 @@ class TeamCase:
     profile: str
     robots: int
     size_m: float
-    duration_s: float  # sim seconds of a measured run
+    duration_s: float  # sim seconds of a measured run in lockstep
+    fast_s: float  # in fast mode: at least 15 s of wall time after the 5 s warm-up
     quick_s: float  # with --quick: a smoke test of the whole path, start-up dominates
 
 
 TEAM_CASES = (
-    TeamCase("full6", "full", 6, 40.0, 40.0, 2.0),
-    TeamCase("training4", "training", 4, 30.0, 60.0, 3.0),
+    TeamCase("full6", "full", 6, 40.0, 40.0, 40.0, 2.0),
+    TeamCase("training4", "training", 4, 30.0, 60.0, 240.0, 3.0),
 )
 
 
@@ -833,7 +834,9 @@ def run_bench(
     try:
         for case in TEAM_CASES:
             for mode in ("fast",) if quick else modes:
-                duration = case.quick_s if quick else case.duration_s
+                duration = case.quick_s if quick else (
+                    case.fast_s if mode == "fast" else case.duration_s
+                )
                 console.log(f"team {case.label}: {case.robots} robots, {case.size_m:.0f} m, "
                             f"{case.profile} profile, {mode}, {duration:.0f} s of sim")
                 run = team_run(

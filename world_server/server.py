@@ -194,6 +194,9 @@ class WorldServer:
         self.stop_reason: str | None = None
         self._lock = threading.Lock()
         self._tick_answered = threading.Condition(self._lock)
+        # The coverage monitor takes each map as it arrives, on the subscriber's thread
+        # (decompressing a map releases the GIL), and the loop samples it
+        self._coverage_lock = threading.Lock()
         self._pending_cmds: dict[str, CmdVel] = {}
         self._radio_sent: dict[str, dict] = {}  # robot -> its radio's packets per receiver
         self.alive: set[str] = set()
@@ -487,11 +490,19 @@ class WorldServer:
 
     def _on_map(self, sample: zenoh.Sample) -> None:
         msg = decode(sample.payload.to_bytes(), LocalMap, self.drops)
-        if msg is not None and msg.robot in self.slots:
-            with self._lock:
-                if not self._stale(msg.episode):
-                    self.maps[msg.robot] = msg
-                    self._tick_answered.notify_all()  # coverage may be waiting for it
+        if msg is None or msg.robot not in self.slots:
+            return
+        with self._lock:
+            if self._stale(msg.episode):
+                return
+            coverage = self.coverage
+        # Absorbed before it is stored: a map the loop sees has been counted
+        with self._coverage_lock:
+            coverage.absorb({msg.robot: msg})
+        with self._lock:
+            if msg.episode == self.episode:
+                self.maps[msg.robot] = msg
+                self._tick_answered.notify_all()  # coverage may be waiting for it
 
     def _on_status(self, sample: zenoh.Sample) -> None:
         msg = decode(sample.payload.to_bytes(), Status, self.drops)
@@ -685,7 +696,8 @@ class WorldServer:
         # Close the ending episode: its record goes to summary.json and the event log
         with self._lock:
             maps = dict(self.maps)
-        self.coverage.sample(self.t, maps)
+        with self._coverage_lock:
+            self.coverage.sample(self.t, maps)
         record = self._episode_record("reset", self.coverage.summary(), time.monotonic() - wall0)
         self.episodes.append(record)
         self.events.add(self.t, "episode_end", **record)
@@ -979,7 +991,8 @@ class WorldServer:
             if self.cfg.run.mode == "lockstep":
                 self._await_maps()
             maps, statuses = dict(self.maps), dict(self.final_status)
-        value = self.coverage.sample(self.t, maps)
+        with self._coverage_lock:
+            value = self.coverage.sample(self.t, maps)
         target = self.cfg.run.until_coverage
         done = set(self.slots) <= {
             n for n, st in statuses.items() if (st.detail.get("explore") or {}).get("done")
@@ -1014,7 +1027,8 @@ class WorldServer:
         """Issue 6: last sample from the final maps, summary fields, coverage.png, team_map.png."""
         with self._lock:
             maps = dict(self.maps)
-        self.coverage.sample(self.t, maps)
+        with self._coverage_lock:
+            self.coverage.sample(self.t, maps)
         cov = self.coverage.summary()
         per_robot = cov.pop("per_robot")
         summary.update(cov)
