@@ -179,8 +179,6 @@ class RobotSlot:
     collisions: dict[str, int] = field(default_factory=lambda: {"obstacle": 0, "robot": 0})
     collision_xy: list[tuple[float, float]] = field(default_factory=list)
     answered_tick: int = -1
-    # The lidar's pose at the last cast, when casts span several physics steps
-    lidar_pose: tuple[np.ndarray, np.ndarray] | None = None
     commands: list[tuple[float, int, float, float]] = field(default_factory=list)
     start: tuple[float, ...] = ()
 
@@ -797,23 +795,17 @@ class WorldServer:
         self.stages.lap("drive")
         p.stepSimulation(physicsClientId=self.client)
         self.stages.lap("physics")
-        self.t += dt
-        # The columns due since the last cast, every cast_every_steps physics steps
-        every = self.cfg.sensors.lidar.cast_every_steps
-        steps = round(self.t / dt)
-        cast = steps % every == 0
-        if cast:
-            self.caster.update_dynamic()
-            self.stages.lap("caster_sync")
-            self._fire_lidars((steps - every) * dt, every * dt)
-            self.stages.lap("lidar")
+        t0, self.t = self.t, self.t + dt
+        self.caster.update_dynamic()
+        self.stages.lap("caster_sync")
+        self._fire_lidars(t0, dt)
+        self.stages.lap("lidar")
         for slot in self.slots.values():
             self._sense(slot)
         self.stages.lap("sensors")
-        if cast:  # at the casts' pace too: a bump lasts longer than two steps (40 ms)
-            for slot in self.slots.values():
-                self._count_contacts(slot)
-            self.stages.lap("contacts")
+        for slot in self.slots.values():
+            self._count_contacts(slot)
+        self.stages.lap("contacts")
 
     def _warm_up_caster(self) -> None:
         """Cast one beam per lidar the way a physics step does, and throw it away: on a fresh
@@ -835,28 +827,19 @@ class WorldServer:
         self.events.add(0.0, "caster_warm_up", wall_s=round(time.monotonic() - t0, 3))
 
     def _fire_lidars(self, t0: float, dt: float) -> None:
-        """Every robot's lidar columns due in [t0, t0 + dt), from its pose now, in one cast
-        (``fire_lidars``); completed sweeps are published. A cast that spans several physics
-        steps turns each column to the heading of its firing time, from the previous cast's
-        pose."""
+        """Every robot's lidar columns due in this step, from its pose of this step, in one
+        cast (``fire_lidars``); completed sweeps are published."""
         slots = [s for s in self.slots.values() if s.lidar is not None]
         if not slots:
             return
         lidar_link = self.model.lidar_link
-        poses = [s.robot.link_pose(lidar_link) for s in slots]
-        previous = None
-        if self.cfg.sensors.lidar.cast_every_steps > 1:
-            previous = [s.lidar_pose or pose for s, pose in zip(slots, poses, strict=True)]
-            for slot, pose in zip(slots, poses, strict=True):
-                slot.lidar_pose = pose
         done = fire_lidars(
             [s.lidar for s in slots if s.lidar is not None],
-            poses,
+            [s.robot.link_pose(lidar_link) for s in slots],
             self.caster,
             t_start=t0,
             dt=dt,
             exclude_robots=[s.robot.body_id for s in slots],
-            previous_poses=previous,
         )
         for slot, scan in zip(slots, done, strict=True):
             if scan is not None:
