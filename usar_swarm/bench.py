@@ -444,7 +444,8 @@ def simulate(world: BenchWorld, *, sim_s: float, backend: str, record: int = 0) 
                         linear_acceleration_world=robot.linear_acceleration(),
                     )
                     encode(Imu(world.names[i], t, k, gyro, accel))
-                robot.contacts(exclude_body_ids=(world.scene.ground_id,))
+                if (k + 1) % cfg.run.contact_every_steps == 0:
+                    robot.contacts(exclude_body_ids=(world.scene.ground_id,))
     return trace
 
 

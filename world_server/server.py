@@ -803,9 +803,10 @@ class WorldServer:
         for slot in self.slots.values():
             self._sense(slot)
         self.stages.lap("sensors")
-        for slot in self.slots.values():
-            self._count_contacts(slot)
-        self.stages.lap("contacts")
+        if round(self.t / dt) % self.cfg.run.contact_every_steps == 0:
+            for slot in self.slots.values():
+                self._count_contacts(slot)
+            self.stages.lap("contacts")
 
     def _warm_up_caster(self) -> None:
         """Cast one beam per lidar the way a physics step does, and throw it away: on a fresh

@@ -11,6 +11,8 @@ run:
   # refresh, lidar slice, contacts) is a quarter of the full profile's. At 40 Hz a slow turn in
   # place lags its command by a third.
   physics_dt_s: 0.02
+  # Collisions counted every second step (25 Hz): a bump lasts longer than 40 ms
+  contact_every_steps: 2
 sensors:
   lidar:
     # 16 rings kept (ground and step classification needs the vertical spacing); 450 columns

@@ -50,6 +50,10 @@ class RunConfig(Strict):
         True, description="start the clock only once every robot's agent has joined"
     )
     trajectory_rate_hz: float = Field(10.0, gt=0, description="ground-truth recording rate")
+    contact_every_steps: int = Field(
+        1, ge=1, description="physics steps between two reads of the robots' contacts (the "
+        "collision counts); a bump lasts several steps"
+    )
     until_coverage: float | None = Field(
         None, gt=0, le=1, description="stop once the team's coverage reaches this share "
         "(duration_s is then the time limit); None: run for duration_s"
