@@ -108,6 +108,8 @@ class DirectScenes:
 
     def intersect(self, scene, o, d, tfar) -> None:
         fn, handle, cast = self.core.intersect1, scene.handle, self._rtc.intersect_distances
+        if self.core.intersect8:  # packets of 8 (checked on the library at load)
+            fn, cast = self.core.intersect8, self._rtc.intersect8_distances
         parts = min(self.threads, len(o) // self.MIN_SPLIT_RAYS)
         if self._pool is None or parts < 2:
             cast(fn, handle, o, d, tfar)
