@@ -179,6 +179,8 @@ class RobotSlot:
     collisions: dict[str, int] = field(default_factory=lambda: {"obstacle": 0, "robot": 0})
     collision_xy: list[tuple[float, float]] = field(default_factory=list)
     answered_tick: int = -1
+    # The lidar's pose at the last cast, when casts span several physics steps
+    lidar_pose: tuple[np.ndarray, np.ndarray] | None = None
     commands: list[tuple[float, int, float, float]] = field(default_factory=list)
     start: tuple[float, ...] = ()
 
@@ -795,15 +797,20 @@ class WorldServer:
         self.stages.lap("drive")
         p.stepSimulation(physicsClientId=self.client)
         self.stages.lap("physics")
-        t0, self.t = self.t, self.t + dt
-        self.caster.update_dynamic()
-        self.stages.lap("caster_sync")
-        self._fire_lidars(t0, dt)
-        self.stages.lap("lidar")
+        self.t += dt
+        # The columns due since the last cast, every cast_every_steps physics steps
+        every = self.cfg.sensors.lidar.cast_every_steps
+        steps = round(self.t / dt)
+        cast = steps % every == 0
+        if cast:
+            self.caster.update_dynamic()
+            self.stages.lap("caster_sync")
+            self._fire_lidars((steps - every) * dt, every * dt)
+            self.stages.lap("lidar")
         for slot in self.slots.values():
             self._sense(slot)
         self.stages.lap("sensors")
-        if round(self.t / dt) % self.cfg.run.contact_every_steps == 0:
+        if steps % self.cfg.run.contact_every_steps == 0:
             for slot in self.slots.values():
                 self._count_contacts(slot)
             self.stages.lap("contacts")
@@ -828,19 +835,28 @@ class WorldServer:
         self.events.add(0.0, "caster_warm_up", wall_s=round(time.monotonic() - t0, 3))
 
     def _fire_lidars(self, t0: float, dt: float) -> None:
-        """Every robot's lidar columns due in this step, from its pose of this step, in one
-        cast (``fire_lidars``); completed sweeps are published."""
+        """Every robot's lidar columns due in [t0, t0 + dt), from its pose now, in one cast
+        (``fire_lidars``); completed sweeps are published. A cast that spans several physics
+        steps turns each column to the heading of its firing time, from the previous cast's
+        pose."""
         slots = [s for s in self.slots.values() if s.lidar is not None]
         if not slots:
             return
         lidar_link = self.model.lidar_link
+        poses = [s.robot.link_pose(lidar_link) for s in slots]
+        previous = None
+        if self.cfg.sensors.lidar.cast_every_steps > 1:
+            previous = [s.lidar_pose or pose for s, pose in zip(slots, poses, strict=True)]
+            for slot, pose in zip(slots, poses, strict=True):
+                slot.lidar_pose = pose
         done = fire_lidars(
             [s.lidar for s in slots if s.lidar is not None],
-            [s.robot.link_pose(lidar_link) for s in slots],
+            poses,
             self.caster,
             t_start=t0,
             dt=dt,
             exclude_robots=[s.robot.body_id for s in slots],
+            previous_poses=previous,
         )
         for slot, scan in zip(slots, done, strict=True):
             if scan is not None:

@@ -24,6 +24,9 @@ sensors:
     # One thread: the agents keep both cores busy, and splitting a step's 2,880 rays over two
     # threads cost the world's main thread more in hand-offs than it saved (RTF 4.1 against 9.0)
     caster_threads: 1
+    # The columns due are cast every second physics step (5 casts a sweep), each column turned
+    # to the heading it fired at: a third fewer calls into the caster, same rays
+    cast_every_steps: 2
   imu:
     enabled: false  # no agent reads the IMU; it costs the world 100 messages/s a robot
   odom:

@@ -566,6 +566,42 @@ def test_fire_lidars_gives_the_scans_of_one_cast_per_robot(client: int) -> None:
         assert a.ranges.flags.c_contiguous and (a.ranges > 0).mean() > 0.5
 
 
+def test_a_cast_over_several_steps_turns_each_column_to_its_firing_heading(client: int) -> None:
+    """A sensor turning at 2 rad/s, cast every 40 ms (the training profile's two 50 Hz steps):
+    each column must be where the sensor pointed when it fired, as a rolling shutter is;
+    cast from the end pose alone, the columns of a slice smear by up to 0.08 rad."""
+    from world_server.sensors.lidar_batch import fire_lidars
+
+    build_room(client)
+    caster = make_caster("embree", client)
+    cfg = LidarConfig(horizontal_resolution=450, rate_hz=5.0, range_noise_std_m=0.0)
+    origin, omega, dt = np.array(SENSOR[:3]), 2.0, 0.04
+
+    def pose(t: float) -> tuple[np.ndarray, np.ndarray]:
+        return origin, pose_matrix(0, 0, 0, 0, 0, SENSOR[5] + omega * t)[:3, :3]
+
+    scans = {}
+    for turned in (True, False):
+        sweep, t, done = LidarSweep(cfg, seed=1), 0.0, [None]
+        while done[0] is None:
+            previous = [pose(t)] if turned else None
+            done = fire_lidars([sweep], [pose(t + dt)], caster, t_start=t, dt=dt,
+                               exclude_robots=[None], previous_poses=previous)  # fmt: skip
+            t += dt
+        scans[turned] = done[0].ranges
+    # Truth: every column from the heading at its own firing time
+    pat = BeamPattern.from_config(cfg)
+    truth = np.empty((pat.rings, pat.cols))
+    for c in range(pat.cols):
+        rot = pose(float(pat.col_time[c]))[1]
+        truth[:, c] = room_truth(origin, pat.directions[:, c] @ rot.T)
+    hit = (scans[True] > 0) & np.isfinite(truth) & (truth < 20)
+    assert hit.mean() > 0.5
+    assert np.abs(scans[True] - truth)[hit].max() < 0.01
+    # The end pose alone is off by a slice's turn: the check can tell them apart
+    assert np.abs(scans[False] - truth)[hit].max() > 0.1
+
+
 def pose_from(pos: np.ndarray, rot: np.ndarray) -> np.ndarray:
     t = np.eye(4)
     t[:3, :3], t[:3, 3] = rot, pos

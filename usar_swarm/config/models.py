@@ -227,6 +227,14 @@ class LidarConfig(Strict):
         "part; bullet: rayTestBatch's numThreads); 0: one per core, at most 4",
     )
 
+    cast_every_steps: int = Field(
+        1,
+        ge=1,
+        description="physics steps between two casts of the columns due: each column is still "
+        "cast as its own step would cast it (its heading at its firing time, from where the "
+        "sensor was at the end of its step)",
+    )
+
     def caster_thread_count(self) -> int:
         """``caster_threads`` with 0 resolved for this machine."""
         return self.caster_threads or max(1, min(4, os.cpu_count() or 1))
@@ -385,3 +393,15 @@ class Config(Strict):
     @property
     def world_seed(self) -> int:
         return self.run.seed if self.world.seed is None else self.world.seed
+
+    @model_validator(mode="after")
+    def _lidar_casts_within_a_sweep(self) -> Config:
+        lidar = self.sensors.lidar
+        span = lidar.cast_every_steps * self.run.physics_dt_s
+        if lidar.enabled and span >= 1.0 / lidar.rate_hz - 1e-12:
+            raise ValueError(
+                f"sensors.lidar.cast_every_steps ({lidar.cast_every_steps}) x run.physics_dt_s "
+                f"({self.run.physics_dt_s}) = {span:g} s must be shorter than a lidar sweep "
+                f"(1 / sensors.lidar.rate_hz = {1.0 / lidar.rate_hz:g} s)"
+            )
+        return self

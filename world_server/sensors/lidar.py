@@ -156,6 +156,13 @@ class LidarSweep:
         self._next = end
         return np.arange(self._pending[0], end, dtype=np.int64) % cols
 
+    def due_fire_times(self) -> tuple[float, float]:
+        """(firing time of the first column of the last ``due_columns``, time between two
+        columns): column ``j`` of that step fires at ``first + j * interval``."""
+        if self._pending is None or self._t0 is None:
+            raise ValueError("due_fire_times() without a due_columns() step")
+        return self._t0 + self._pending[0] * self._tau, self._tau
+
     def directions(self, cols: np.ndarray) -> np.ndarray:
         """Unit beam directions (len(cols) * rings, 3) in the sensor frame, column by column.
 

@@ -10,8 +10,10 @@ so are the distances (``cast_fans`` promises the same result).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
+import numba
 import numpy as np
 
 from world_server.sensors.casters.base import RayCaster
@@ -26,11 +28,16 @@ def fire_lidars(
     t_start: float,
     dt: float,
     exclude_robots: Sequence[int | None],
+    previous_poses: Sequence[tuple[np.ndarray, np.ndarray]] | None = None,
 ) -> list[SweepScan | None]:
-    """One physics step of [t_start, t_start + dt) for every lidar: the sweep each completes.
+    """One cast of [t_start, t_start + dt) for every lidar: the sweep each completes.
 
-    ``sensor_poses`` are (position (3,), rotation (3, 3)) of each lidar this step; lidar ``k``
-    cannot see body ``exclude_robots[k]`` (its own robot). All lidars share one max range.
+    ``sensor_poses`` are (position (3,), rotation (3, 3)) of each lidar at the end of the
+    interval; lidar ``k`` cannot see body ``exclude_robots[k]`` (its own robot). All lidars
+    share one max range. With ``previous_poses`` (the poses at ``t_start``), each column is
+    turned to the heading the sensor had when it fired, interpolated between the two: an
+    interval of several physics steps then smears a turning robot's scan no more than one
+    step does. The rays leave from the end pose (4 cm of travel at 1 m/s over 40 ms).
     """
     if not sweeps:
         return []
@@ -52,7 +59,12 @@ def fire_lidars(
     ):
         origins[k] = pos
         if n:
-            np.matmul(sweep.directions(c), rot.T, out=dirs[s : s + n])
+            local = sweep.directions(c)
+            out = dirs[s : s + n]
+            if previous_poses is None or not _turn_columns(
+                out, local, previous_poses[k][1], rot, sweep, t_start, dt
+            ):
+                np.matmul(local, rot.T, out=out)
         s += n
     # One cast for all of them, then each sweep takes its share
     dist = caster.cast_fans(origins, dirs, counts, max_range, exclude_robots=exclude_robots)
@@ -62,3 +74,52 @@ def fire_lidars(
         done.append(sweep.record(c, dist[s : s + n]) if n else None)
         s += n
     return done
+
+
+def _turn_columns(
+    out: np.ndarray,
+    local: np.ndarray,
+    rot0: np.ndarray,
+    rot1: np.ndarray,
+    sweep: LidarSweep,
+    t_start: float,
+    dt: float,
+) -> bool:
+    """World directions of the due columns, each from the rotation at its firing time: the
+    turn from ``rot0`` (at ``t_start``) to ``rot1`` (the end) about its fixed axis, in
+    proportion. False (``out`` untouched) if the sensor did not turn."""
+    first, interval = sweep.due_fire_times()
+    return _turned(out, local, sweep.pattern.rings, rot0, rot1, first, interval, t_start, dt)
+
+
+@numba.njit(cache=True)
+def _turned(out, local, rings, rot0, rot1, first, interval, t_start, dt) -> bool:
+    """``out[i] = rot0 @ R(axis, f * angle) @ local[i]`` (Rodrigues), where ``R(axis, angle)``
+    is the turn ``rot0.T @ rot1`` and ``f`` the share of the step gone when the column of ray
+    ``i`` fired (rays column by column); False, with nothing written, for no turn."""
+    rel = rot0.T @ rot1  # the turn, in the sensor frame at t_start
+    cos = min(1.0, max(-1.0, (rel[0, 0] + rel[1, 1] + rel[2, 2] - 1.0) / 2.0))
+    angle = math.acos(cos)
+    if angle < 1e-9:
+        return False
+    kx, ky, kz = rel[2, 1] - rel[1, 2], rel[0, 2] - rel[2, 0], rel[1, 0] - rel[0, 1]
+    norm = math.sqrt(kx * kx + ky * ky + kz * kz)  # angle < pi: a robot turns far less
+    kx, ky, kz = kx / norm, ky / norm, kz / norm
+    m = np.empty((3, 3))
+    for j in range(out.shape[0] // rings):
+        f = min(1.0, max(0.0, (first + j * interval - t_start) / dt))
+        s, c = math.sin(f * angle), math.cos(f * angle)
+        v = 1.0 - c
+        r00, r01, r02 = c + kx * kx * v, kx * ky * v - kz * s, kx * kz * v + ky * s
+        r10, r11, r12 = ky * kx * v + kz * s, c + ky * ky * v, ky * kz * v - kx * s
+        r20, r21, r22 = kz * kx * v - ky * s, kz * ky * v + kx * s, c + kz * kz * v
+        for a in range(3):
+            m[a, 0] = rot0[a, 0] * r00 + rot0[a, 1] * r10 + rot0[a, 2] * r20
+            m[a, 1] = rot0[a, 0] * r01 + rot0[a, 1] * r11 + rot0[a, 2] * r21
+            m[a, 2] = rot0[a, 0] * r02 + rot0[a, 1] * r12 + rot0[a, 2] * r22
+        for i in range(j * rings, (j + 1) * rings):
+            x, y, z = local[i, 0], local[i, 1], local[i, 2]
+            out[i, 0] = m[0, 0] * x + m[0, 1] * y + m[0, 2] * z
+            out[i, 1] = m[1, 0] * x + m[1, 1] * y + m[1, 2] * z
+            out[i, 2] = m[2, 0] * x + m[2, 1] * y + m[2, 2] * z
+    return True
