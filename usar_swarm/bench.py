@@ -392,6 +392,8 @@ def simulate(world: BenchWorld, *, sim_s: float, backend: str, record: int = 0) 
     trace = SimTrace()
     timed = _TimedFans(caster)
     t = 0.0
+    every = cfg.sensors.lidar.cast_every_steps  # the columns due, cast every N steps
+    previous = None
     for k in range(round(sim_s / dt)):
         # Control tick: each robot's behaviour answers from its newest scan
         if k % steps_per_tick == 0:
@@ -404,30 +406,34 @@ def simulate(world: BenchWorld, *, sim_s: float, backend: str, record: int = 0) 
             for robot in world.robots:
                 robot.step(dt, now=t, watchdog_s=cfg.run.watchdog_s)
             p.stepSimulation(physicsClientId=world.client)
-        t0, t = t, t + dt
-        with trace.sync.time():
-            caster.update_dynamic()
-        # Lidar columns due in this step, from the sensor pose of this step: one cast for all
-        w0, c0 = time.perf_counter(), time.thread_time()
-        done = fire_lidars(
-            lidars,
-            [robot.link_pose(model.lidar_link) for robot in world.robots],
-            timed,
-            t_start=t0,
-            dt=dt,
-            exclude_robots=[robot.body_id for robot in world.robots],
-        )
-        for i, scan in enumerate(done):
-            if scan is not None:
-                trace.sweeps += 1
-                scans[i] = scan.to_message(robot=world.names[i], mount=mounts[i])
-                if i == record:
-                    trace.events.append(("scan", scans[i]))
-                    trace.last_scan = scans[i]
-        trace.lidar.add((time.perf_counter() - w0) * 1e3, (time.thread_time() - c0) * 1e3)
-        trace.cast.add(timed.wall_s * 1e3, timed.cpu_s * 1e3)
-        trace.rays += timed.rays
-        timed.reset()
+        t += dt
+        if (k + 1) % every == 0:  # the cast, and the contact check, every N steps
+            with trace.sync.time():
+                caster.update_dynamic()
+            # Lidar columns due since the last cast, from the sensor pose now: one cast for all
+            w0, c0 = time.perf_counter(), time.thread_time()
+            poses = [robot.link_pose(model.lidar_link) for robot in world.robots]
+            done = fire_lidars(
+                lidars,
+                poses,
+                timed,
+                t_start=t - every * dt,
+                dt=every * dt,
+                exclude_robots=[robot.body_id for robot in world.robots],
+                previous_poses=(previous or poses) if every > 1 else None,
+            )
+            previous = poses
+            for i, scan in enumerate(done):
+                if scan is not None:
+                    trace.sweeps += 1
+                    scans[i] = scan.to_message(robot=world.names[i], mount=mounts[i])
+                    if i == record:
+                        trace.events.append(("scan", scans[i]))
+                        trace.last_scan = scans[i]
+            trace.lidar.add((time.perf_counter() - w0) * 1e3, (time.thread_time() - c0) * 1e3)
+            trace.cast.add(timed.wall_s * 1e3, timed.cpu_s * 1e3)
+            trace.rays += timed.rays
+            timed.reset()
         # Odometry, IMU and contacts, encoded as the server encodes them (no publishing)
         with trace.other.time():
             for i, robot in enumerate(world.robots):
@@ -496,6 +502,8 @@ def stage_timings(
     lid = cfg.sensors.lidar
     per_sweep = lid.rings * lid.horizontal_resolution
     steps_per_tick = round(cfg.run.control_dt_s / cfg.run.physics_dt_s)
+    every = lid.cast_every_steps
+    cast_label = "physics step" if every == 1 else f"cast (every {every} steps)"
 
     # Ray cast of one robot's sweep: all cast time of the run over the sweeps it amounts to
     sweeps_cast = trace.rays / per_sweep
@@ -508,14 +516,18 @@ def stage_timings(
         Stage.of(f"physics step ({LIDAR_ROBOTS} robots)", trace.physics, skip=10,
                  note=f"dt {cfg.run.physics_dt_s} s; drive + stepSimulation"),
         Stage.of("caster update_dynamic", trace.sync, skip=10, note="robot poses into the caster"),
-        Stage.of(f"lidar per physics step ({LIDAR_ROBOTS} robots)", trace.lidar, skip=10,
+        Stage.of(f"lidar per {cast_label} ({LIDAR_ROBOTS} robots)", trace.lidar, skip=10,
                  note="due columns + rotate + cast + record"),
         cast_sweep,
         Stage.of(f"odom+imu+contacts per step ({LIDAR_ROBOTS})", trace.other, skip=10,
                  note="encoded, not published"),
     ]
-    tick = [sum(s.wall_ms for s in stages[:3] + stages[4:5]) * steps_per_tick,
-            sum(s.cpu_ms for s in stages[:3] + stages[4:5]) * steps_per_tick]
+    # Physics and sensing run every step; the caster refresh and the cast every N steps
+    casts_per_tick = steps_per_tick / every
+    tick = [(stages[0].wall_ms + stages[4].wall_ms) * steps_per_tick
+            + (stages[1].wall_ms + stages[2].wall_ms) * casts_per_tick,
+            (stages[0].cpu_ms + stages[4].cpu_ms) * steps_per_tick
+            + (stages[1].cpu_ms + stages[2].cpu_ms) * casts_per_tick]
     stages.append(Stage("world server per control tick", tick[0], math.nan, tick[1],
                         steps_per_tick, f"{steps_per_tick} steps x the rows above; no Zenoh"))
 
