@@ -421,6 +421,7 @@ def simulate(world: BenchWorld, *, sim_s: float, backend: str, record: int = 0) 
                 dt=every * dt,
                 exclude_robots=[robot.body_id for robot in world.robots],
                 previous_poses=(previous or poses) if every > 1 else None,
+                substeps=every,
             )
             previous = poses
             for i, scan in enumerate(done):

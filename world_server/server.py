@@ -857,6 +857,7 @@ class WorldServer:
             dt=dt,
             exclude_robots=[s.robot.body_id for s in slots],
             previous_poses=previous,
+            substeps=self.cfg.sensors.lidar.cast_every_steps,
         )
         for slot, scan in zip(slots, done, strict=True):
             if scan is not None:

@@ -566,39 +566,44 @@ def test_fire_lidars_gives_the_scans_of_one_cast_per_robot(client: int) -> None:
         assert a.ranges.flags.c_contiguous and (a.ranges > 0).mean() > 0.5
 
 
-def test_a_cast_over_several_steps_turns_each_column_to_its_firing_heading(client: int) -> None:
-    """A sensor turning at 2 rad/s, cast every 40 ms (the training profile's two 50 Hz steps):
-    each column must be where the sensor pointed when it fired, as a rolling shutter is;
-    cast from the end pose alone, the columns of a slice smear by up to 0.08 rad."""
+def test_a_cast_over_several_steps_is_the_cast_of_each_step(client: int) -> None:
+    """A sensor turning at 2 rad/s and driving at 1 m/s, cast every 40 ms (the training
+    profile's two 50 Hz steps): each column must be cast as its own step would have cast it,
+    turned to the heading it fired at, from where the sensor was at the end of its step. Cast
+    from the end pose alone, the columns of a cast smear by up to 0.08 rad and 2 cm."""
     from world_server.sensors.lidar_batch import fire_lidars
 
     build_room(client)
     caster = make_caster("embree", client)
     cfg = LidarConfig(horizontal_resolution=450, rate_hz=5.0, range_noise_std_m=0.0)
-    origin, omega, dt = np.array(SENSOR[:3]), 2.0, 0.04
+    start, omega, speed, step, n = np.array(SENSOR[:3]), 2.0, 1.0, 0.02, 2
 
     def pose(t: float) -> tuple[np.ndarray, np.ndarray]:
-        return origin, pose_matrix(0, 0, 0, 0, 0, SENSOR[5] + omega * t)[:3, :3]
+        turned = pose_matrix(0, 0, 0, 0, 0, SENSOR[5] + omega * t)[:3, :3]
+        return start + (speed * t, 0.0, 0.0), turned
 
     scans = {}
-    for turned in (True, False):
+    for stepwise in (True, False):
         sweep, t, done = LidarSweep(cfg, seed=1), 0.0, [None]
         while done[0] is None:
-            previous = [pose(t)] if turned else None
-            done = fire_lidars([sweep], [pose(t + dt)], caster, t_start=t, dt=dt,
-                               exclude_robots=[None], previous_poses=previous)  # fmt: skip
-            t += dt
-        scans[turned] = done[0].ranges
-    # Truth: every column from the heading at its own firing time
+            previous = [pose(t)] if stepwise else None
+            done = fire_lidars(
+                [sweep], [pose(t + n * step)], caster, t_start=t, dt=n * step,
+                exclude_robots=[None], previous_poses=previous, substeps=n,
+            )  # fmt: skip
+            t += n * step
+        scans[stepwise] = done[0].ranges
+    # Truth: every column from the heading at its firing time, from the end of its step
     pat = BeamPattern.from_config(cfg)
     truth = np.empty((pat.rings, pat.cols))
     for c in range(pat.cols):
-        rot = pose(float(pat.col_time[c]))[1]
-        truth[:, c] = room_truth(origin, pat.directions[:, c] @ rot.T)
+        fired = float(pat.col_time[c])
+        origin = pose((math.floor(fired / step + 1e-9) + 1) * step)[0]
+        truth[:, c] = room_truth(origin, pat.directions[:, c] @ pose(fired)[1].T)
     hit = (scans[True] > 0) & np.isfinite(truth) & (truth < 20)
     assert hit.mean() > 0.5
-    assert np.abs(scans[True] - truth)[hit].max() < 0.01
-    # The end pose alone is off by a slice's turn: the check can tell them apart
+    assert np.abs(scans[True] - truth)[hit].max() < 0.005
+    # The end pose alone is off by a cast's turn: the check can tell them apart
     assert np.abs(scans[False] - truth)[hit].max() > 0.1
 
 

@@ -29,15 +29,16 @@ def fire_lidars(
     dt: float,
     exclude_robots: Sequence[int | None],
     previous_poses: Sequence[tuple[np.ndarray, np.ndarray]] | None = None,
+    substeps: int = 1,
 ) -> list[SweepScan | None]:
     """One cast of [t_start, t_start + dt) for every lidar: the sweep each completes.
 
     ``sensor_poses`` are (position (3,), rotation (3, 3)) of each lidar at the end of the
     interval; lidar ``k`` cannot see body ``exclude_robots[k]`` (its own robot). All lidars
-    share one max range. With ``previous_poses`` (the poses at ``t_start``), each column is
-    turned to the heading the sensor had when it fired, interpolated between the two: an
-    interval of several physics steps then smears a turning robot's scan no more than one
-    step does. The rays leave from the end pose (4 cm of travel at 1 m/s over 40 ms).
+    share one max range. With ``previous_poses`` (the poses at ``t_start``), an interval of
+    ``substeps`` physics steps is cast as those steps would have cast it: each column turned to
+    the heading the sensor had when it fired, and leaving from where the sensor was at the end
+    of its own step (the positions interpolated between the two poses).
     """
     if not sweeps:
         return []
@@ -53,11 +54,17 @@ def fire_lidars(
     # World-frame beams of every lidar, from its sensor pose of this step
     origins = np.empty((len(sweeps), 3))
     dirs = np.empty((total, 3))
+    fans: list[tuple[np.ndarray, int, int | None]] = []  # (origin, rays, excluded body)
     s = 0
     for k, (sweep, c, n, (pos, rot)) in enumerate(
         zip(sweeps, cols, counts, sensor_poses, strict=True)
     ):
         origins[k] = pos
+        if previous_poses is not None and substeps > 1 and n:
+            fans += _step_fans(sweep, previous_poses[k][0], pos, t_start, dt / substeps,
+                               substeps, exclude_robots[k])  # fmt: skip
+        else:
+            fans.append((pos, n, exclude_robots[k]))
         if n:
             local = sweep.directions(c)
             out = dirs[s : s + n]
@@ -66,14 +73,47 @@ def fire_lidars(
             ):
                 np.matmul(local, rot.T, out=out)
         s += n
-    # One cast for all of them, then each sweep takes its share
-    dist = caster.cast_fans(origins, dirs, counts, max_range, exclude_robots=exclude_robots)
+    # One cast for all of them (a fan per lidar, or per lidar and step), then each sweep
+    # takes its share
+    if len(fans) > len(sweeps):
+        dist = caster.cast_fans(
+            np.array([o for o, _, _ in fans]), dirs, [m for _, m, _ in fans], max_range,
+            exclude_robots=[b for _, _, b in fans],
+        )  # fmt: skip
+    else:
+        dist = caster.cast_fans(origins, dirs, counts, max_range, exclude_robots=exclude_robots)
     done: list[SweepScan | None] = []
     s = 0
     for sweep, c, n in zip(sweeps, cols, counts, strict=True):
         done.append(sweep.record(c, dist[s : s + n]) if n else None)
         s += n
     return done
+
+
+def _step_fans(
+    sweep: LidarSweep,
+    pos0: np.ndarray,
+    pos1: np.ndarray,
+    t_start: float,
+    step: float,
+    substeps: int,
+    exclude: int | None,
+) -> list[tuple[np.ndarray, int, int | None]]:
+    """The due columns of one lidar split by the physics step they fired in (they are
+    consecutive, so each step's are a run), each run from the sensor position at the end of
+    its step, interpolated from ``pos0`` (at ``t_start``) to ``pos1``."""
+    first, interval = sweep.due_fire_times()
+    n_cols, rings = sweep.pending_columns(), sweep.pattern.rings
+    fans, done = [], 0
+    for k in range(substeps):
+        # Columns firing before the end of step k: fire time < t_start + (k + 1) * step
+        end = n_cols if k == substeps - 1 else min(
+            n_cols, max(done, math.ceil((t_start + (k + 1) * step - first) / interval - 1e-9))
+        )  # fmt: skip
+        if end > done:
+            fans.append((pos0 + (k + 1) / substeps * (pos1 - pos0), (end - done) * rings, exclude))
+        done = end
+    return fans
 
 
 def _turn_columns(
