@@ -18,7 +18,7 @@ import zenoh
 
 from robot_agent.behaviours import Observation, make_behaviour
 from robot_agent.behaviours.explore import CommTeamView
-from robot_agent.exchange_node import CommNode, SimRate
+from robot_agent.exchange_node import CommNode
 from robot_agent.perception import Perception
 from robot_agent.radio_node import radio_log_path
 from robot_agent.warmup import warm_up_kernels
@@ -40,6 +40,7 @@ from usar_swarm.messages import (
     Status,
     pack_layer,
 )
+from usar_swarm.rates import SimRate
 from usar_swarm.transport import reliable
 
 

@@ -28,6 +28,7 @@ from usar_swarm import keys
 from usar_swarm.codec import DropCounter, decode, encode
 from usar_swarm.config import Config
 from usar_swarm.messages import CommStats
+from usar_swarm.rates import SimRate
 from usar_swarm.transport import reliable
 
 Goal = tuple[float, float] | None
@@ -73,22 +74,6 @@ def grid_on_lattice(spec: GridSpec, grid: LatticeGrid | np.ndarray | None) -> np
     if r1 > r0 and c1 > c0:
         out[r0:r1, c0:c1] = values[r0 - dr : r1 - dr, c0 - dc : c1 - dc]
     return out
-
-
-class SimRate:
-    """Fires every ``period`` of sim time from ``start``, without drift."""
-
-    def __init__(self, hz: float, *, start: float = 0.0) -> None:
-        self.period = 1.0 / hz
-        self.next = start
-
-    def due(self, t: float) -> bool:
-        if t + 1e-9 < self.next:
-            return False
-        self.next += self.period
-        if self.next <= t:
-            self.next = t + self.period
-        return True
 
 
 class ExchangeNode:

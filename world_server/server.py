@@ -55,6 +55,7 @@ from usar_swarm.messages import (
 )
 from usar_swarm.metrics.maps import score_map
 from usar_swarm.metrics.slam_eval import slam_metrics
+from usar_swarm.rates import SimRate
 from usar_swarm.reports import draw_world
 from usar_swarm.transport import ZenohOptions, open_session, reliable
 from world_server.comm_service import CommService, antenna_positions
@@ -75,22 +76,6 @@ from world_server.world import (
     world_from_config,
 )
 from world_server.world.scene import build_scene
-
-
-class Rate:
-    """Fires every ``period`` of sim time, without drift."""
-
-    def __init__(self, hz: float, start: float = 0.0) -> None:
-        self.period = 1.0 / hz
-        self.next = start
-
-    def due(self, t: float) -> bool:
-        if t + 1e-9 >= self.next:
-            self.next += self.period
-            if self.next <= t:  # fell behind (period shorter than the step)
-                self.next = t + self.period
-            return True
-        return False
 
 
 def episode_world_seed(base: int, episode: int) -> int:
@@ -164,9 +149,9 @@ class RobotSlot:
     odom: WheelOdometry
     imu: ImuModel
     camera: StereoCamera | None
-    odom_rate: Rate
-    imu_rate: Rate
-    camera_rate: Rate | None
+    odom_rate: SimRate
+    imu_rate: SimRate
+    camera_rate: SimRate | None
     pubs: dict[str, zenoh.Publisher]
     scan_seq: int = 0
     odom_seq: int = 0
@@ -379,9 +364,9 @@ class WorldServer:
             odom=WheelOdometry(sensors.odom, self.model, rng=np.random.default_rng(seed + 2)),
             imu=ImuModel(sensors.imu, rng=np.random.default_rng(seed + 3)),
             camera=camera,
-            odom_rate=Rate(sensors.odom.rate_hz),
-            imu_rate=Rate(sensors.imu.rate_hz),
-            camera_rate=Rate(sensors.camera.rate_hz) if camera else None,
+            odom_rate=SimRate(sensors.odom.rate_hz),
+            imu_rate=SimRate(sensors.imu.rate_hz),
+            camera_rate=SimRate(sensors.camera.rate_hz) if camera else None,
             pubs=pubs,
         )
 
@@ -570,8 +555,8 @@ class WorldServer:
         # No prefetch yet: most runs are one episode, and building a world in a thread costs
         # seconds of CPU and the GIL while the robots start; every reset starts the next one
         wall0 = last_stats = time.monotonic()
-        traj_rate = Rate(cfg.trajectory_rate_hz)
-        coverage_rate = Rate(1.0)  # issue 6: one coverage sample per sim second
+        traj_rate = SimRate(cfg.trajectory_rate_hz)
+        coverage_rate = SimRate(1.0)  # issue 6: one coverage sample per sim second
         self._record(traj_rate)
         self.stages.restart()
         try:
@@ -580,8 +565,8 @@ class WorldServer:
                     if not self._reset_episode(wall0):
                         break
                     wall0 = last_stats = time.monotonic()
-                    traj_rate = Rate(cfg.trajectory_rate_hz)
-                    coverage_rate = Rate(1.0)
+                    traj_rate = SimRate(cfg.trajectory_rate_hz)
+                    coverage_rate = SimRate(1.0)
                     self._record(traj_rate)
                     self.stages.restart()
                     continue
@@ -940,7 +925,7 @@ class WorldServer:
                 other=self.robot_body.get(body) or str(self.scene.classify(body)),
             )
 
-    def _record(self, rate: Rate) -> None:
+    def _record(self, rate: SimRate) -> None:
         if not rate.due(self.t):
             return
         names, poses = [], []
@@ -1001,7 +986,7 @@ class WorldServer:
                     return
                 self._tick_answered.wait(timeout=min(left, 0.5))
 
-    def _sample_coverage(self, rate: Rate) -> None:
+    def _sample_coverage(self, rate: SimRate) -> None:
         """Issue 6: coverage each sim second; stop at the target, or when all robots are done."""
         if not rate.due(self.t):
             return

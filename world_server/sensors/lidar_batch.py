@@ -137,7 +137,10 @@ def _turned(out, local, rings, rot0, rot1, first, interval, t_start, dt) -> bool
     """``out[i] = rot0 @ R(axis, f * angle) @ local[i]`` (Rodrigues), where ``R(axis, angle)``
     is the turn ``rot0.T @ rot1`` and ``f`` the share of the step gone when the column of ray
     ``i`` fired (rays column by column); False, with nothing written, for no turn."""
-    rel = rot0.T @ rot1  # the turn, in the sensor frame at t_start
+    rel = np.empty((3, 3))  # rot0.T @ rot1: the turn, in the sensor frame at t_start
+    for a in range(3):
+        for b in range(3):
+            rel[a, b] = rot0[0, a] * rot1[0, b] + rot0[1, a] * rot1[1, b] + rot0[2, a] * rot1[2, b]
     cos = min(1.0, max(-1.0, (rel[0, 0] + rel[1, 1] + rel[2, 2] - 1.0) / 2.0))
     angle = math.acos(cos)
     if angle < 1e-9:
