@@ -146,6 +146,8 @@ class RadioNode:
         self.rx = RxCounters()
         self.drops = DropCounter()
         self.late_packets = 0  # arrived after a poll that should have delivered them
+        # Lockstep: packets a peer said it sent that had not come by the tick's timeout
+        self.lost_in_transport: Counter[str] = Counter()
         self._last_poll = -1.0
         self._inbox: queue.SimpleQueue[tuple[str, str, bytes]] = queue.SimpleQueue()
         self._pending: list[tuple[float, str, int, int, RadioPacket]] = []
@@ -263,6 +265,13 @@ class RadioNode:
         while missing():
             left = deadline - time.monotonic()
             if left <= 0:
+                # Whatever has not come is lost, and counted: waiting for it again at every
+                # later tick would make each of them time out (one lost packet stalled a
+                # 6-robot run to 5 s of wall per tick)
+                for src, n in sent.items():
+                    if src != self.name and self.arrived_from[src] < n:
+                        self.lost_in_transport[src] += n - self.arrived_from[src]
+                        self.arrived_from[src] = n
                 return False
             try:
                 self._take(self._inbox.get(timeout=left), now)
@@ -323,6 +332,7 @@ class RadioNode:
             "rx": self.rx.as_dict(),
             "in_flight": len(self._pending),
             "late_packets": self.late_packets,
+            "lost_in_transport": sum(self.lost_in_transport.values()),
             "table_seq": self.history.latest_seq,
             "dropped_messages": self.drops.as_dict(),
         }

@@ -105,6 +105,25 @@ def test_receiver_drops_packets_over_down_links(session, tmp_path):
         r2.close()
 
 
+def test_a_packet_lost_in_transport_costs_one_timeout_not_every_tick(session):
+    """Lockstep: r2 says (through the clock) it sent r1 two packets, one never comes. r1 waits
+    for it once, counts it lost, and the next tick, with nothing else missing, does not wait."""
+    comm = CommConfig()
+    r1 = RadioNode(session=session, world=WORLD, name="r1", comm=comm)
+    links = session.declare_publisher(keys.comm_links(WORLD))
+    try:
+        links.put(table_msg(table(0.0, OK), 1))
+        wait_for(lambda: r1.poll(0.0) == [] and r1.table is not None)
+        pkt = RadioPacket("r2", "r1", "map", 1, 0.0, 0.01, 1, 100, b"x")
+        session.put(keys.radio(WORLD, "r2", "map/r1"), encode(pkt))
+        assert not r1.await_sent({"r2": 2}, 1, now=0.1, timeout_s=1.0)  # the second is lost
+        assert r1.arrived_from["r2"] == 2 and r1.stats()["lost_in_transport"] == 1
+        # Nothing new is missing: True (it would time out and say False were it still waiting)
+        assert r1.await_sent({"r2": 2}, 1, now=0.2, timeout_s=5.0)
+    finally:
+        r1.close()
+
+
 # --------------------------------------------------------------------------- ray tests
 
 
