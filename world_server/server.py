@@ -835,7 +835,7 @@ class WorldServer:
             for slot, pose in zip(slots, poses, strict=True):
                 slot.lidar_pose = pose
         done = fire_lidars(
-            [s.lidar for s in slots if s.lidar is not None],
+            [s.lidar for s in slots],
             poses,
             self.caster,
             t_start=t0,

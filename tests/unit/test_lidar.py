@@ -182,6 +182,9 @@ def test_ranges_match_the_analytic_room(client: int, backend: str) -> None:
         # A sample std's own spread is sigma / sqrt(2 n): the top rings see 40 to 600 walls
         assert abs(res.std() - sigma) < max(0.1, 4 / math.sqrt(2 * res.size)) * sigma
         assert np.abs(res).max() < 6 * sigma
+    # All rings together (about 20,000 returns): the spread within 3 % (6 standard errors)
+    pooled = (noisy.ranges - gated)[both]
+    assert abs(pooled.std() - sigma) < 0.03 * sigma
 
 
 # --------------------------------------------------------------------------- (b) agreement

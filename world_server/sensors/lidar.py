@@ -156,12 +156,6 @@ class LidarSweep:
         self._next = end
         return np.arange(self._pending[0], end, dtype=np.int64) % cols
 
-    def pending_columns(self) -> int:
-        """How many columns the last ``due_columns`` returned."""
-        if self._pending is None:
-            raise ValueError("pending_columns() without a due_columns() step")
-        return self._pending[1] - self._pending[0]
-
     def due_fire_times(self) -> tuple[float, float]:
         """(firing time of the first column of the last ``due_columns``, time between two
         columns): column ``j`` of that step fires at ``first + j * interval``."""

@@ -51,37 +51,33 @@ def fire_lidars(
     total = sum(counts)
     if total == 0:
         return [None] * len(sweeps)
-    # World-frame beams of every lidar, from its sensor pose of this step
-    origins = np.empty((len(sweeps), 3))
+    # World-frame beams of every lidar: a fan from its sensor pose, or with previous poses a
+    # fan per physics step, each column turned to its firing heading
     dirs = np.empty((total, 3))
     fans: list[tuple[np.ndarray, int, int | None]] = []  # (origin, rays, excluded body)
     s = 0
     for k, (sweep, c, n, (pos, rot)) in enumerate(
         zip(sweeps, cols, counts, sensor_poses, strict=True)
     ):
-        origins[k] = pos
-        if previous_poses is not None and substeps > 1 and n:
-            fans += _step_fans(sweep, previous_poses[k][0], pos, t_start, dt / substeps,
-                               substeps, exclude_robots[k])  # fmt: skip
-        else:
-            fans.append((pos, n, exclude_robots[k]))
-        if n:
-            local = sweep.directions(c)
-            out = dirs[s : s + n]
-            if previous_poses is None or not _turn_columns(
-                out, local, previous_poses[k][1], rot, sweep, t_start, dt
-            ):
-                np.matmul(local, rot.T, out=out)
+        out = dirs[s : s + n]
         s += n
-    # One cast for all of them (a fan per lidar, or per lidar and step), then each sweep
-    # takes its share
-    if len(fans) > len(sweeps):
-        dist = caster.cast_fans(
-            np.array([o for o, _, _ in fans]), dirs, [m for _, m, _ in fans], max_range,
-            exclude_robots=[b for _, _, b in fans],
-        )  # fmt: skip
-    else:
-        dist = caster.cast_fans(origins, dirs, counts, max_range, exclude_robots=exclude_robots)
+        if previous_poses is None or not n:
+            fans.append((pos, n, exclude_robots[k]))
+            if n:
+                np.matmul(sweep.directions(c), rot.T, out=out)
+            continue
+        (pos0, rot0), rings = previous_poses[k], sweep.pattern.rings
+        first, interval = sweep.due_fire_times()
+        for origin, m in _step_fans(len(c), first, interval, pos0, pos, t_start, dt, substeps):
+            fans.append((origin, m * rings, exclude_robots[k]))
+        local = sweep.directions(c)
+        if not _turned(out, local, rings, rot0, rot, first, interval, t_start, dt):
+            np.matmul(local, rot.T, out=out)
+    # One cast for all of them, then each sweep takes its share
+    dist = caster.cast_fans(
+        np.array([o for o, _, _ in fans]), dirs, [m for _, m, _ in fans], max_range,
+        exclude_robots=[b for _, _, b in fans],
+    )  # fmt: skip
     done: list[SweepScan | None] = []
     s = 0
     for sweep, c, n in zip(sweeps, cols, counts, strict=True):
@@ -91,19 +87,20 @@ def fire_lidars(
 
 
 def _step_fans(
-    sweep: LidarSweep,
+    n_cols: int,
+    first: float,
+    interval: float,
     pos0: np.ndarray,
     pos1: np.ndarray,
     t_start: float,
-    step: float,
+    dt: float,
     substeps: int,
-    exclude: int | None,
-) -> list[tuple[np.ndarray, int, int | None]]:
-    """The due columns of one lidar split by the physics step they fired in (they are
-    consecutive, so each step's are a run), each run from the sensor position at the end of
-    its step, interpolated from ``pos0`` (at ``t_start``) to ``pos1``."""
-    first, interval = sweep.due_fire_times()
-    n_cols, rings = sweep.pending_columns(), sweep.pattern.rings
+) -> list[tuple[np.ndarray, int]]:
+    """(origin, columns) of each physics step of the cast [t_start, t_start + dt): the due
+    columns (consecutive, column ``j`` firing at ``first + j * interval``) split by the step
+    they fired in, each run from the sensor position at the end of its step, interpolated from
+    ``pos0`` (at ``t_start``) to ``pos1``."""
+    step = dt / substeps
     fans, done = [], 0
     for k in range(substeps):
         # Columns firing before the end of step k: fire time < t_start + (k + 1) * step
@@ -111,25 +108,9 @@ def _step_fans(
             n_cols, max(done, math.ceil((t_start + (k + 1) * step - first) / interval - 1e-9))
         )  # fmt: skip
         if end > done:
-            fans.append((pos0 + (k + 1) / substeps * (pos1 - pos0), (end - done) * rings, exclude))
+            fans.append((pos0 + (k + 1) / substeps * (pos1 - pos0), end - done))
         done = end
     return fans
-
-
-def _turn_columns(
-    out: np.ndarray,
-    local: np.ndarray,
-    rot0: np.ndarray,
-    rot1: np.ndarray,
-    sweep: LidarSweep,
-    t_start: float,
-    dt: float,
-) -> bool:
-    """World directions of the due columns, each from the rotation at its firing time: the
-    turn from ``rot0`` (at ``t_start``) to ``rot1`` (the end) about its fixed axis, in
-    proportion. False (``out`` untouched) if the sensor did not turn."""
-    first, interval = sweep.due_fire_times()
-    return _turned(out, local, sweep.pattern.rings, rot0, rot1, first, interval, t_start, dt)
 
 
 @numba.njit(cache=True)

@@ -158,19 +158,17 @@ def _address(typingctx, arr):
 
 
 @numba.njit(cache=True)
-def _record() -> np.ndarray:
-    """A 16-byte aligned, zeroed RTCRayHit record of ``RECORD_WORDS`` uint32 words."""
-    raw = np.zeros(RECORD_WORDS + RECORD_ALIGN // 4, np.uint32)
-    skip = ((-_address(raw)) % RECORD_ALIGN) // 4
-    return raw[skip : skip + RECORD_WORDS]
-
-
-@numba.njit(cache=True)
 def _aligned(words: int, align: int) -> np.ndarray:
     """``words`` zeroed uint32 words starting on an ``align``-byte boundary."""
     raw = np.zeros(words + align // 4, np.uint32)
     skip = ((-_address(raw)) % align) // 4
     return raw[skip : skip + words]
+
+
+@numba.njit(cache=True)
+def _record() -> np.ndarray:
+    """A 16-byte aligned, zeroed RTCRayHit record of ``RECORD_WORDS`` uint32 words."""
+    return _aligned(RECORD_WORDS, RECORD_ALIGN)
 
 
 @numba.njit(cache=True, nogil=True)
