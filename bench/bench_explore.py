@@ -27,8 +27,8 @@ from robot_agent.behaviours import Observation
 from robot_agent.behaviours.explore import Explore, TeamSnapshot
 from robot_agent.mapping import MappingConfig, OccupancyGrid, world_bounds
 from robot_agent.mapping.synthetic import Box, GroundProfile, Scene, room, scan
-from usar_swarm.config import Config, robot_model
-from usar_swarm.geometry import planar_pose_matrix
+from usar_swarm.base.config import Config, robot_model
+from usar_swarm.base.geometry import planar_pose_matrix
 
 SIZE_M = 60.0
 SENSOR_Z = 0.3
@@ -143,8 +143,10 @@ def main() -> None:
 
     def stats(name: str, ms: list[float]) -> None:
         half = np.asarray(ms[len(ms) // 2 :])  # the second half: a big map
-        print(f"{name:<28} CPU-ms mean {np.mean(ms):7.2f}   second half mean {half.mean():7.2f}"
-              f"  median {np.median(half):7.2f}  (n={len(ms)})")
+        print(
+            f"{name:<28} CPU-ms mean {np.mean(ms):7.2f}   second half mean {half.mean():7.2f}"
+            f"  median {np.median(half):7.2f}  (n={len(ms)})"
+        )
 
     known = float((own.state() != -1).mean())
     print(f"grid {own.shape}, own map known {known:.0%}, {plans} plans")

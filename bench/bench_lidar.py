@@ -32,7 +32,7 @@ from functools import partial
 import numpy as np
 import pybullet as p
 
-from usar_swarm.config.models import LidarConfig
+from usar_swarm.base.config.models import LidarConfig
 from world_server.sensors.casters import CASTERS, SCENE_APIS, Heightfield, make_caster
 from world_server.sensors.lidar import BeamPattern
 

@@ -1,6 +1,6 @@
 """Wall time of a world reset: a running 3-robot 20 x 20 m world asked for N new episodes.
 
-The world and its agents are launched as a real run (``usar_swarm.launcher.launch``); each
+The world and its agents are launched as a real run (``usar_swarm.apps.launcher.launch``); each
 reset is the query ``usar/<w>/ctl/reset`` any client sends, timed from the query to the
 reply (new world loaded, robots respawned, agents re-joined through the tick-0 handshake).
 The world's own breakdown of each reset (world generation or prefetch, scene, caster,
@@ -21,13 +21,13 @@ import tempfile
 import time
 from pathlib import Path
 
-from usar_swarm import keys
-from usar_swarm.codec import decode, decode_strict, encode
-from usar_swarm.config import load_config
-from usar_swarm.eventlog import read_events
-from usar_swarm.launcher import launch, teardown
-from usar_swarm.messages import Clock, Control
-from usar_swarm.transport import ZenohOptions, open_session
+from usar_swarm.apps.launcher import launch, teardown
+from usar_swarm.base import keys
+from usar_swarm.base.codec import decode, decode_strict, encode
+from usar_swarm.base.config import load_config
+from usar_swarm.base.eventlog import read_events
+from usar_swarm.base.messages import Clock, Control
+from usar_swarm.base.transport import ZenohOptions, open_session
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -66,8 +66,11 @@ def main() -> int:
     sub = session.declare_subscriber(keys.clock(handle.world), on_clock)
     walls: list[float] = []
     try:
-        print(f"world {handle.world}: {cfg.world.size_m} m, {cfg.robots.count} robots, "
-              f"{args.mode}, run folder {handle.run_dir}", flush=True)
+        print(
+            f"world {handle.world}: {cfg.world.size_m} m, {cfg.robots.count} robots, "
+            f"{args.mode}, run folder {handle.run_dir}",
+            flush=True,
+        )
         for k in range(args.resets + 1):
             # Let the episode run a little (the next world is prefetched meanwhile)
             deadline = time.monotonic() + 300
@@ -82,9 +85,11 @@ def main() -> int:
             t0 = time.monotonic()
             reply = None
             while reply is None:
-                for r in session.get(keys.ctl(handle.world, "reset"),
-                                     payload=encode(Control("reset", {"seed": seed})),
-                                     timeout=120.0):
+                for r in session.get(
+                    keys.ctl(handle.world, "reset"),
+                    payload=encode(Control("reset", {"seed": seed})),
+                    timeout=120.0,
+                ):
                     if r.ok is not None:
                         reply = decode_strict(r.ok.payload.to_bytes(), Control)
             wall = time.monotonic() - t0
@@ -92,9 +97,12 @@ def main() -> int:
                 print("rejected:", reply.args)
                 return 1
             walls.append(wall)
-            print(f"reset {k + 1}: episode {reply.args['episode']}, world seed "
-                  f"{reply.args['world_seed']}, {wall:.3f} s (world says "
-                  f"{reply.args['wall_s']:.3f} s)", flush=True)
+            print(
+                f"reset {k + 1}: episode {reply.args['episode']}, world seed "
+                f"{reply.args['world_seed']}, {wall:.3f} s (world says "
+                f"{reply.args['wall_s']:.3f} s)",
+                flush=True,
+            )
         session.put(keys.ctl(handle.world, "stop"), encode(Control("stop", {"reason": "bench"})))
         handle.server.proc.wait(timeout=120)
     finally:
@@ -107,10 +115,15 @@ def main() -> int:
     rows = [e for e in read_events(handle.run_dir / "events.jsonl") if e["event"] == "reset"]
     print(f"{'episode':>8} " + " ".join(f"{p:>12}" for p in parts) + f" {'wall_s':>8}")
     for e in rows:
-        print(f"{e['episode']:>8} " + " ".join(f"{e[p]:>12.3f}" for p in parts)
-              + f" {e['wall_s']:>8.3f}")
-    print(f"reset_wall_s min={min(walls):.3f} median={statistics.median(walls):.3f} "
-          f"max={max(walls):.3f}")
+        print(
+            f"{e['episode']:>8} "
+            + " ".join(f"{e[p]:>12.3f}" for p in parts)
+            + f" {e['wall_s']:>8.3f}"
+        )
+    print(
+        f"reset_wall_s min={min(walls):.3f} median={statistics.median(walls):.3f} "
+        f"max={max(walls):.3f}"
+    )
     return 0
 
 

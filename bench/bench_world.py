@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pybullet as p
 
-from usar_swarm.config.models import ObstaclesConfig, TerrainConfig, WorldConfig
+from usar_swarm.base.config.models import ObstaclesConfig, TerrainConfig, WorldConfig
 from world_server.world import generate_world, truth_grid
 from world_server.world.scene import build_scene
 

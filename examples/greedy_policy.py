@@ -27,9 +27,9 @@ import time
 import numpy as np
 import zenoh
 
-from usar_swarm import keys
-from usar_swarm.codec import DropCounter, decode, encode
-from usar_swarm.messages import Clock, PolicyGoal, PolicyObs
+from usar_swarm.base import keys
+from usar_swarm.base.codec import DropCounter, decode, encode
+from usar_swarm.base.messages import Clock, PolicyGoal, PolicyObs
 
 HOLD = -2  # candidate index meaning "hold still, then ask again"
 
@@ -92,15 +92,29 @@ def main(*, connect: str, world: str, spread_m: float, idle_s: float) -> int:
                 taken.pop(req.robot, None)
             else:
                 taken[req.robot] = (float(req.candidates[k, 0]), float(req.candidates[k, 1]))
-            goal = PolicyGoal(req.robot, req.episode, req.decision, k, 0.0, 0.0, None,
-                              idle_s if k == HOLD else 0.0)
+            goal = PolicyGoal(
+                req.robot,
+                req.episode,
+                req.decision,
+                k,
+                0.0,
+                0.0,
+                None,
+                idle_s if k == HOLD else 0.0,
+            )
             session.put(keys.policy_goal(world, req.robot), encode(goal))
             answered += 1
-            print(f"t={req.stamp:.1f} {req.robot} #{req.decision} {req.reason}: "
-                  + ("hold" if k == HOLD else
-                     f"candidate {k} ({req.candidates[k, 0]:.1f}, {req.candidates[k, 1]:.1f}) "
-                     f"cost {req.candidates[k, 3]:.1f} m")
-                  + f", explored {req.explored_m2:.0f} m2", flush=True)
+            print(
+                f"t={req.stamp:.1f} {req.robot} #{req.decision} {req.reason}: "
+                + (
+                    "hold"
+                    if k == HOLD
+                    else f"candidate {k} ({req.candidates[k, 0]:.1f}, {req.candidates[k, 1]:.1f}) "
+                    f"cost {req.candidates[k, 3]:.1f} m"
+                )
+                + f", explored {req.explored_m2:.0f} m2",
+                flush=True,
+            )
     except KeyboardInterrupt:
         return 0
     finally:
@@ -113,8 +127,7 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
     p = argparse.ArgumentParser(
         description=__doc__.split("\n\n")[0],
         formatter_class=argparse.RawDescriptionHelpFormatter,
-        epilog="example: python examples/greedy_policy.py --connect tcp/127.0.0.1:7447 "
-        "--world w0",
+        epilog="example: python examples/greedy_policy.py --connect tcp/127.0.0.1:7447 --world w0",
     )
     p.add_argument("--connect", required=True, help="router endpoint, e.g. tcp/127.0.0.1:7447")
     p.add_argument("--world", default="w0", help="world name (key prefix usar/<world>/)")
@@ -125,5 +138,4 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
 
 if __name__ == "__main__":
     args = parse()
-    sys.exit(main(connect=args.connect, world=args.world, spread_m=args.spread,
-                  idle_s=args.idle))
+    sys.exit(main(connect=args.connect, world=args.world, spread_m=args.spread, idle_s=args.idle))

@@ -49,8 +49,8 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, _interrupt)
 
     from robot_agent.agent import main as run_agent
-    from usar_swarm.config import ConfigError, load_config
-    from usar_swarm.transport import ZenohOptions, open_session
+    from usar_swarm.base.config import ConfigError, load_config
+    from usar_swarm.base.transport import ZenohOptions, open_session
 
     try:
         config = load_config(args.config) if args.config else None

@@ -18,15 +18,15 @@ import zenoh
 
 from robot_agent.behaviours import Observation, make_behaviour
 from robot_agent.behaviours.explore import CommTeamView
-from robot_agent.exchange_node import CommNode
+from robot_agent.comm_node import CommNode
 from robot_agent.perception import Perception
 from robot_agent.radio_node import radio_log_path
 from robot_agent.warmup import warm_up_kernels
-from usar_swarm import keys
-from usar_swarm.codec import DropCounter, decode, decode_strict, encode
-from usar_swarm.config import Config, robot_model
-from usar_swarm.geometry import pose_matrix
-from usar_swarm.messages import (
+from usar_swarm.base import keys
+from usar_swarm.base.codec import DropCounter, decode, decode_strict, encode
+from usar_swarm.base.config import Config, robot_model
+from usar_swarm.base.geometry import pose_matrix
+from usar_swarm.base.messages import (
     Clock,
     CmdVel,
     Imu,
@@ -40,8 +40,8 @@ from usar_swarm.messages import (
     Status,
     pack_layer,
 )
-from usar_swarm.rates import SimRate
-from usar_swarm.transport import reliable
+from usar_swarm.base.rates import SimRate
+from usar_swarm.base.transport import reliable
 
 
 @dataclass
@@ -247,9 +247,7 @@ class Agent:
             else 0
         )
         deadline = time.monotonic() + timeout_s
-        while (
-            self._scan_seq < want_scan or self._odom_seq < want_odom or self._imu_seq < want_imu
-        ):
+        while self._scan_seq < want_scan or self._odom_seq < want_odom or self._imu_seq < want_imu:
             left = deadline - time.monotonic()
             if left <= 0:
                 self.stats.late_scans += 1
@@ -336,8 +334,11 @@ class Agent:
 
     def _on_tick(self, clock: Clock) -> None:
         if clock.tick == 0:  # the world's start-up handshake: answer, do nothing else
-            self.pub_cmd.put(encode(CmdVel(self.name, 0.0, 0, 0.0, 0.0, self.episode,
-                                           dict(self.comm.radio.sent_to))))
+            self.pub_cmd.put(
+                encode(
+                    CmdVel(self.name, 0.0, 0, 0.0, 0.0, self.episode, dict(self.comm.radio.sent_to))
+                )
+            )
             return
         self.now = clock.stamp
         if self._pending_scan is not None:
@@ -354,8 +355,19 @@ class Agent:
         # The map before the answer: the world samples coverage once the tick is answered
         if self._map_rate.due(clock.stamp):
             self._publish_map()
-        self.pub_cmd.put(encode(CmdVel(self.name, clock.stamp, clock.tick, v, w, self.episode,
-                                       dict(self.comm.radio.sent_to))))
+        self.pub_cmd.put(
+            encode(
+                CmdVel(
+                    self.name,
+                    clock.stamp,
+                    clock.tick,
+                    v,
+                    w,
+                    self.episode,
+                    dict(self.comm.radio.sent_to),
+                )
+            )
+        )
         self.stats.ticks += 1
         if clock.stamp >= self._next_status:
             self._next_status = clock.stamp + 1.0 / self.cfg.agent.status_rate_hz
@@ -454,7 +466,7 @@ class Agent:
 
 def fetch_config(session: zenoh.Session, world: str, *, timeout_s: float) -> Config:
     """Ask the world server for its effective config (it answers on ``usar/<w>/config``)."""
-    from usar_swarm.config import config_from_yaml_text
+    from usar_swarm.base.config import config_from_yaml_text
 
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:

@@ -18,11 +18,11 @@ from robot_agent.mapping import OccupancyGrid
 from robot_agent.slam import LidarOdometry
 from robot_agent.slam.gravity import GravityEstimator
 from robot_agent.slam.odometry import OdometryResult
-from usar_swarm.config import Config
-from usar_swarm.config.mapping import MappingConfig
-from usar_swarm.config.models import RobotModelConfig
-from usar_swarm.geometry import planar_pose_matrix, pose_matrix, scan_to_points
-from usar_swarm.messages import Imu, Odom, Scan
+from usar_swarm.base.config import Config
+from usar_swarm.base.config.mapping import MappingConfig
+from usar_swarm.base.config.models import RobotModelConfig
+from usar_swarm.base.geometry import planar_pose_matrix, pose_matrix, scan_to_points
+from usar_swarm.base.messages import Imu, Odom, Scan
 
 
 class OdomBuffer:
@@ -116,7 +116,7 @@ def apply_prior_map(grid: OccupancyGrid, yaml_path: Path | str) -> int:
     """
     from robot_agent.mapping.export import load_map_server
     from robot_agent.mapping.grid import GridGeometry
-    from usar_swarm.metrics.coverage import resample_nearest
+    from usar_swarm.base.metrics.coverage import resample_nearest
 
     ros = load_map_server(Path(yaml_path))
     src = GridGeometry(ros.origin[:2], ros.resolution, (ros.height, ros.width))
@@ -240,4 +240,3 @@ class Perception:
         self.last_ref_time = ref_time
         self.last_result = result
         return result
-

@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from robot_agent.explore.grid import OCCUPIED, UNKNOWN
+from robot_agent.mapping.grid import OCCUPIED, UNKNOWN
 
 CHANNELS = ("explored", "obstacles", "robots", "candidates")
 CANDIDATE_FIELDS = ("x", "y", "gain_m2", "cost_m")

@@ -4,7 +4,7 @@ Packets travel directly between agents on ``usar/<w>/radio/<src>/<kind>/<dst>`` 
 neither relays nor sees them). The node follows the world's link tables
 (``usar/<w>/comm/links``) and enforces them on both ends:
 
-- sending: :class:`~usar_swarm.comm.Radio` delivers only over a link the latest table holds up,
+- sending: :class:`~usar_swarm.base.comm.Radio` delivers only over a link the latest table holds up,
   within the link's capacity, and stamps the delivery time (latency + serialization); anything
   else is dropped and counted by the table's cause;
 - receiving: the packet is held until the receiver's sim clock reaches its delivery time, then
@@ -31,12 +31,12 @@ from typing import IO, Any
 import numpy as np
 import zenoh
 
-from usar_swarm import keys
-from usar_swarm.codec import DropCounter, decode, encode
-from usar_swarm.comm import CAUSES, DROP_CAUSES, LinkTable, Packet, Radio
-from usar_swarm.config.models import CommConfig
-from usar_swarm.messages import LinkTableMsg, RadioPacket
-from usar_swarm.transport import reliable
+from usar_swarm.base import keys
+from usar_swarm.base.codec import DropCounter, decode, encode
+from usar_swarm.base.comm import CAUSES, DROP_CAUSES, LinkTable, Packet, Radio
+from usar_swarm.base.config.models import CommConfig
+from usar_swarm.base.messages import LinkTableMsg, RadioPacket
+from usar_swarm.base.transport import reliable
 
 HEADER_BYTES = 64  # what a packet costs on the link beyond its body
 TABLE_EPS_S = 1e-6  # sim times and table stamps are sums of steps; compare with slack
@@ -116,8 +116,9 @@ def table_from_msg(msg: LinkTableMsg) -> LinkTable:
     """A :class:`LinkTable` from the wire; raises ValueError when it does not add up."""
     if list(msg.causes) != list(CAUSES):
         raise ValueError(f"cause names {msg.causes} differ from {list(CAUSES)}")
-    table = LinkTable(names=tuple(str(n) for n in msg.names), cause=np.asarray(msg.cause),
-                      stamp=float(msg.stamp))
+    table = LinkTable(
+        names=tuple(str(n) for n in msg.names), cause=np.asarray(msg.cause), stamp=float(msg.stamp)
+    )
     if not np.array_equal(np.asarray(msg.up, dtype=bool), table.up):
         raise ValueError("up matrix disagrees with the cause codes")
     return table
@@ -140,8 +141,7 @@ class RadioNode:
         self.episode = episode  # packets of another episode (a world reset) are stale
         self.world = world
         self.name = name
-        self.radio = Radio(capacity_bytes_per_s=comm.capacity_bytes_per_s,
-                           latency_s=comm.latency_s)
+        self.radio = Radio(capacity_bytes_per_s=comm.capacity_bytes_per_s, latency_s=comm.latency_s)
         self.history = TableHistory()
         self.rx = RxCounters()
         self.drops = DropCounter()
@@ -162,10 +162,10 @@ class RadioNode:
             log_path.parent.mkdir(parents=True, exist_ok=True)
             self._log = log_path.open("a", buffering=1)
         self._subs = [
+            session.declare_subscriber(keys.comm_links(world), lambda s: self._put("links", s)),
             session.declare_subscriber(
-                keys.comm_links(world), lambda s: self._put("links", s)),
-            session.declare_subscriber(
-                keys.radio(world, "*", f"*/{name}"), lambda s: self._put("packet", s)),
+                keys.radio(world, "*", f"*/{name}"), lambda s: self._put("packet", s)
+            ),
         ]
 
     def _put(self, what: str, sample: zenoh.Sample) -> None:
@@ -189,8 +189,16 @@ class RadioNode:
         size = len(body) + HEADER_BYTES
         delivery = self.radio.send(Packet(self.name, dst, size, now))
         if not delivery.delivered:
-            self._write(ev="drop", side="tx", t=now, src=self.name, dst=dst, kind=kind,
-                        bytes=size, cause=delivery.cause)
+            self._write(
+                ev="drop",
+                side="tx",
+                t=now,
+                src=self.name,
+                dst=dst,
+                kind=kind,
+                bytes=size,
+                cause=delivery.cause,
+            )
             return False
         assert delivery.deliver_time is not None
         self._seq += 1
@@ -198,11 +206,33 @@ class RadioNode:
         if pub is None:
             pub = reliable(self.session, keys.radio(self.world, self.name, f"{kind}/{dst}"))
             self._pubs[(kind, dst)] = pub
-        pub.put(encode(RadioPacket(self.name, dst, kind, self._seq, now, delivery.deliver_time,
-                                   self.history.latest_seq, size, body, self.episode)))
+        pub.put(
+            encode(
+                RadioPacket(
+                    self.name,
+                    dst,
+                    kind,
+                    self._seq,
+                    now,
+                    delivery.deliver_time,
+                    self.history.latest_seq,
+                    size,
+                    body,
+                    self.episode,
+                )
+            )
+        )
         self.sent_to[dst] += 1
-        self._write(ev="send", t=now, src=self.name, dst=dst, kind=kind, bytes=size,
-                    seq=self._seq, deliver_at=delivery.deliver_time)
+        self._write(
+            ev="send",
+            t=now,
+            src=self.name,
+            dst=dst,
+            kind=kind,
+            bytes=size,
+            seq=self._seq,
+            deliver_at=delivery.deliver_time,
+        )
         return True
 
     # ------------------------------------------------------------------ receiving
@@ -225,14 +255,32 @@ class RadioNode:
             if cause != "ok":
                 self.rx.dropped_packets[cause] += 1
                 self.rx.dropped_bytes[cause] += pkt.size
-                self._write(ev="drop", side="rx", t=now, src=pkt.src, dst=self.name,
-                            kind=pkt.kind, bytes=pkt.size, cause=cause, sent=pkt.sent,
-                            seq=pkt.seq)
+                self._write(
+                    ev="drop",
+                    side="rx",
+                    t=now,
+                    src=pkt.src,
+                    dst=self.name,
+                    kind=pkt.kind,
+                    bytes=pkt.size,
+                    cause=cause,
+                    sent=pkt.sent,
+                    seq=pkt.seq,
+                )
                 continue
             self.rx.delivered_packets += 1
             self.rx.delivered_bytes += pkt.size
-            self._write(ev="deliver", t=now, src=pkt.src, dst=self.name, kind=pkt.kind,
-                        bytes=pkt.size, sent=pkt.sent, deliver_at=pkt.deliver_at, seq=pkt.seq)
+            self._write(
+                ev="deliver",
+                t=now,
+                src=pkt.src,
+                dst=self.name,
+                kind=pkt.kind,
+                bytes=pkt.size,
+                sent=pkt.sent,
+                deliver_at=pkt.deliver_at,
+                seq=pkt.seq,
+            )
             out.append(Received(pkt.src, pkt.kind, pkt.body, pkt.sent, now, pkt.size))
         return out
 

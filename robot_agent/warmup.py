@@ -6,14 +6,14 @@ import time
 
 import numpy as np
 
-from robot_agent.explore import FrontierExplorer
+from robot_agent.frontiers import FrontierExplorer
 from robot_agent.mapping import OccupancyGrid
 from robot_agent.mapping.synthetic import Box, Scene, room, scan
 from robot_agent.nav import NavGrid, Navigator
 from robot_agent.perception import mapping_config
-from usar_swarm.config import Config
-from usar_swarm.config.models import RobotModelConfig
-from usar_swarm.config.nav import RobotLimits
+from usar_swarm.base.config import Config
+from usar_swarm.base.config.models import RobotModelConfig
+from usar_swarm.base.config.nav import RobotLimits
 
 
 def warm_up_kernels(config: Config, model: RobotModelConfig) -> float:

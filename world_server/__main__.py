@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from usar_swarm.config import ConfigError, load_config
+from usar_swarm.base.config import ConfigError, load_config
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -44,7 +44,7 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as exc:
         print(f"config error\n{exc}", file=sys.stderr)
         return 2
-    from usar_swarm.transport import resolve_endpoints
+    from usar_swarm.base.transport import resolve_endpoints
     from world_server.server import main as run_world
 
     config.zenoh.listen = resolve_endpoints(config.zenoh.listen)

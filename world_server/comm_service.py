@@ -3,7 +3,7 @@
 At ``comm.rate_hz`` of sim time the service takes every robot's antenna position (ground-truth
 base position plus ``comm.antenna_height_m``), ray-tests the pairs the link model asks about for
 the walls and obstacles in between, folds in the scenario's active events and publishes the
-resulting :class:`~usar_swarm.comm.LinkTable` on ``usar/<w>/comm/links``. Agents shape and
+resulting :class:`~usar_swarm.base.comm.LinkTable` on ``usar/<w>/comm/links``. Agents shape and
 check every peer packet against these tables; the world never sees the packets themselves.
 
 Events injected at run time arrive as queries on ``usar/<w>/ctl/inject`` (the reply says
@@ -25,16 +25,16 @@ import pybullet as p
 import zenoh
 from pydantic import ValidationError
 
-from usar_swarm import keys
-from usar_swarm.codec import DropCounter, decode, encode
-from usar_swarm.comm import CAUSES, LinkTable, Scenario, make_link_model, scenario_events
-from usar_swarm.comm.links import occlusion_matrix
-from usar_swarm.comm.radio import DROP_CAUSES
-from usar_swarm.config import Config, ConfigError
-from usar_swarm.config.models import ScenarioEvent
-from usar_swarm.eventlog import EventLog
-from usar_swarm.messages import CommStats, Control, LinkTableMsg
-from usar_swarm.transport import reliable
+from usar_swarm.base import keys
+from usar_swarm.base.codec import DropCounter, decode, encode
+from usar_swarm.base.comm import CAUSES, LinkTable, Scenario, make_link_model, scenario_events
+from usar_swarm.base.comm.links import occlusion_matrix
+from usar_swarm.base.comm.radio import DROP_CAUSES
+from usar_swarm.base.config import Config, ConfigError
+from usar_swarm.base.config.models import ScenarioEvent
+from usar_swarm.base.eventlog import EventLog
+from usar_swarm.base.messages import CommStats, Control, LinkTableMsg
+from usar_swarm.base.transport import reliable
 
 FINAL_WAIT_S = 3.0  # wall seconds the summary waits for the agents' final counters
 MAX_HITS = 32  # obstacles counted along one line of sight (more is "very blocked" anyway)
@@ -136,8 +136,9 @@ class CommService:
         self.positions = positions
         self.events = events
         self.model = make_link_model(self.cfg, seed=config.run.seed + 2000)
-        self.scenario = Scenario(scenario_events(config.scenario, robots=self.names),
-                                 robots=self.names)
+        self.scenario = Scenario(
+            scenario_events(config.scenario, robots=self.names), robots=self.names
+        )
         # Walls, obstacles and terrain block; robots (not world bodies) do not
         self._blocking = lambda body: classify(body) is not None
         self.period = 1.0 / self.cfg.rate_hz
@@ -182,26 +183,45 @@ class CommService:
         for args, received in pending:
             event = event_from_args(args, now=stamp)
             self.scenario.inject(event)
-            self.events.add(stamp, "comm_event_injected", index=len(self.scenario.events) - 1,
-                            received_t=round(received, STAMP_DIGITS), **_event_fields(event))
+            self.events.add(
+                stamp,
+                "comm_event_injected",
+                index=len(self.scenario.events) - 1,
+                received_t=round(received, STAMP_DIGITS),
+                **_event_fields(event),
+            )
         # Antennas, ray tests for the candidate pairs, the model, the scenario
         names, xyz = self.positions()
         antennas = np.asarray(xyz, dtype=float).reshape(len(names), 3) + [
-            0.0, 0.0, self.cfg.antenna_height_m]
+            0.0,
+            0.0,
+            self.cfg.antenna_height_m,
+        ]
         pairs = self.model.candidate_pairs(antennas)
-        counts = count_obstacles(self.client, antennas[pairs[:, 0]], antennas[pairs[:, 1]],
-                                 blocking=self._blocking) if len(pairs) else np.zeros(0)
+        counts = (
+            count_obstacles(
+                self.client, antennas[pairs[:, 0]], antennas[pairs[:, 1]], blocking=self._blocking
+            )
+            if len(pairs)
+            else np.zeros(0)
+        )
         occ = occlusion_matrix(len(names), pairs, counts)
         effects = self.scenario.effects_at(stamp)
-        table = self.model.evaluate(t=stamp, names=names, positions=antennas, occlusions=occ,
-                                    effects=effects)
+        table = self.model.evaluate(
+            t=stamp, names=names, positions=antennas, occlusions=occ, effects=effects
+        )
         # Account, log, publish
         self._account(table, effects.events)
         self.table = table
         self.evaluations += 1
         self.seq += 1
-        self.pub.put(encode(LinkTableMsg(stamp, self.seq, list(table.names), table.up,
-                                         table.cause, list(CAUSES))))
+        self.pub.put(
+            encode(
+                LinkTableMsg(
+                    stamp, self.seq, list(table.names), table.up, table.cause, list(CAUSES)
+                )
+            )
+        )
         return table
 
     def _account(self, table: LinkTable, active_events: Sequence[int]) -> None:
@@ -213,11 +233,11 @@ class CommService:
         # Scenario events that started or ended
         active = set(active_events)
         for k in sorted(active - self._active):
-            self.events.add(t, "comm_event_start", index=k,
-                            **_event_fields(self.scenario.events[k]))
+            self.events.add(
+                t, "comm_event_start", index=k, **_event_fields(self.scenario.events[k])
+            )
         for k in sorted(self._active - active):
-            self.events.add(t, "comm_event_end", index=k,
-                            **_event_fields(self.scenario.events[k]))
+            self.events.add(t, "comm_event_end", index=k, **_event_fields(self.scenario.events[k]))
         self._active = active
         # Links that came up or went down (a pair is up when both directions are)
         for a, b in self._pairs:
@@ -274,9 +294,19 @@ class CommService:
             self.events.add(self._last_t, "comm_inject_rejected", error=str(exc))
             query.reply(key, encode(Control("inject_rejected", {"error": str(exc)})))
             return
-        query.reply(key, encode(Control("inject_accepted", {
-            "received_t": round(self._last_t, STAMP_DIGITS), "period_s": self.period,
-            **_event_fields(event)})))
+        query.reply(
+            key,
+            encode(
+                Control(
+                    "inject_accepted",
+                    {
+                        "received_t": round(self._last_t, STAMP_DIGITS),
+                        "period_s": self.period,
+                        **_event_fields(event),
+                    },
+                )
+            ),
+        )
 
     def _on_stats(self, sample: zenoh.Sample) -> None:
         msg = decode(sample.payload.to_bytes(), CommStats, self.drops)
@@ -309,8 +339,12 @@ class CommService:
                 self._stats_arrived.wait(timeout=min(left, 0.2))
             stats = dict(self._agent_stats)
         totals: dict[str, Any] = {
-            "sent_packets": 0, "sent_bytes": 0, "delivered_packets": 0, "delivered_bytes": 0,
-            "dropped_packets": Counter(), "dropped_bytes": Counter(),
+            "sent_packets": 0,
+            "sent_bytes": 0,
+            "delivered_packets": 0,
+            "delivered_bytes": 0,
+            "dropped_packets": Counter(),
+            "dropped_bytes": Counter(),
         }
         for st in stats.values():
             tx, rx = st.radio.get("tx", {}), st.radio.get("rx", {})
@@ -371,4 +405,3 @@ def antenna_positions(slots: Mapping[str, Any]) -> Callable[[], tuple[list[str],
         return names, xyz.reshape(len(names), 3)
 
     return read
-

@@ -1,7 +1,7 @@
 """Exploration coverage on the world side: what share of the reachable floor the team has mapped.
 
 The denominator is the truth's free floor reachable from the start poses for the robot's
-footprint (``usar_swarm.metrics.coverage.reachable_free``); the numerator the union of the
+footprint (``usar_swarm.base.metrics.coverage.reachable_free``); the numerator the union of the
 cells the robots have mapped, read from the ``local_map`` messages they publish (global
 coverage, as in the seed §5.1.4: a cell counts once any robot knows it, whether or not the
 others heard of it). A cell counts as explored from the first map that knows it: a log-odds
@@ -9,7 +9,7 @@ cell can fall back into the unknown band after conflicting hits, but it has been
 so the coverage curve never goes down.
 
 :class:`CoverageMonitor` keeps one sticky "explored" mask per robot on the truth lattice,
-samples the team's coverage into a :class:`~usar_swarm.metrics.coverage.CoverageTracker`,
+samples the team's coverage into a :class:`~usar_swarm.base.metrics.coverage.CoverageTracker`,
 and writes the summary fields and the two pictures (``coverage.png``, ``team_map.png``).
 """
 
@@ -22,14 +22,14 @@ from typing import Any
 
 import numpy as np
 
-from usar_swarm.messages import LocalMap, unpack_layer
-from usar_swarm.metrics.coverage import (
+from usar_swarm.base.messages import LocalMap, unpack_layer
+from usar_swarm.base.metrics.coverage import (
     CoverageTracker,
     per_robot_coverage,
     reachable_free,
     resample_nearest,
 )
-from usar_swarm.reports import plot_trajectories
+from usar_swarm.base.reports import plot_trajectories
 
 DEFAULT_TARGET = 0.95  # the seed's end of a trial (§5.1.4)
 
@@ -53,7 +53,11 @@ class CoverageMonitor:
         self.resolution = float(resolution)
         self.occupied = occupied.astype(bool)
         self.reachable = reachable_free(
-            occupied, traversable, list(starts_xy), resolution=resolution, origin=origin,
+            occupied,
+            traversable,
+            list(starts_xy),
+            resolution=resolution,
+            origin=origin,
             robot_radius=robot_radius_m,
         )
         self.target = DEFAULT_TARGET if target is None else float(target)
@@ -162,8 +166,13 @@ def draw_coverage(
     ax.axhline(100 * target, color="tab:red", ls="--", lw=1.2, label=f"target {target:.0%}")
     if reached_at is not None:
         ax.axvline(reached_at, color="tab:green", ls=":", lw=1.2)
-        ax.annotate(f"{reached_at:.1f} s", (reached_at, 100 * target), xytext=(5, -15),
-                    textcoords="offset points", color="tab:green")
+        ax.annotate(
+            f"{reached_at:.1f} s",
+            (reached_at, 100 * target),
+            xytext=(5, -15),
+            textcoords="offset points",
+            color="tab:green",
+        )
     ax.set_xlabel("sim time [s]")
     ax.set_ylabel("coverage of reachable free area [%]")
     ax.set_ylim(0, 102)
@@ -230,12 +239,23 @@ def draw_team_map(
     plot_trajectories(
         ax, {n: np.asarray(t)[:, 1:3] for n, t in trajectories.items() if np.size(t)}, lw=1.4
     )
-    for kind, label, marker, color in (("link_up", "link up", "^", "tab:green"),
-                                       ("link_down", "link down", "v", "tab:red")):
+    for kind, label, marker, color in (
+        ("link_up", "link up", "^", "tab:green"),
+        ("link_down", "link down", "v", "tab:red"),
+    ):
         pts = np.array([(x, y) for k, _, x, y in link_events if k == kind]).reshape(-1, 2)
         if len(pts):
-            ax.plot(pts[:, 0], pts[:, 1], marker, color=color, ms=6, mec="k", mew=0.5,
-                    ls="none", label=f"{label} ({len(pts)})")
+            ax.plot(
+                pts[:, 0],
+                pts[:, 1],
+                marker,
+                color=color,
+                ms=6,
+                mec="k",
+                mew=0.5,
+                ls="none",
+                label=f"{label} ({len(pts)})",
+            )
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.set_title(title)

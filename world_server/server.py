@@ -33,11 +33,11 @@ import numpy as np
 import pybullet as p
 import zenoh
 
-from usar_swarm import keys
-from usar_swarm.codec import DropCounter, decode, encode
-from usar_swarm.config import Config, dump_config, robot_model
-from usar_swarm.eventlog import EventLog, read_events
-from usar_swarm.messages import (
+from usar_swarm.base import keys
+from usar_swarm.base.codec import DropCounter, decode, encode
+from usar_swarm.base.config import Config, dump_config, robot_model
+from usar_swarm.base.eventlog import EventLog, read_events
+from usar_swarm.base.messages import (
     Clock,
     CmdVel,
     Control,
@@ -53,11 +53,11 @@ from usar_swarm.messages import (
     WorldStats,
     unpack_layer,
 )
-from usar_swarm.metrics.maps import score_map
-from usar_swarm.metrics.slam_eval import slam_metrics
-from usar_swarm.rates import SimRate
-from usar_swarm.reports import draw_world
-from usar_swarm.transport import ZenohOptions, open_session, reliable
+from usar_swarm.base.metrics.maps import score_map
+from usar_swarm.base.metrics.slam_eval import slam_metrics
+from usar_swarm.base.rates import SimRate
+from usar_swarm.base.reports import draw_world
+from usar_swarm.base.transport import ZenohOptions, open_session, reliable
 from world_server.comm_service import CommService, antenna_positions
 from world_server.coverage import CoverageMonitor, draw_coverage, draw_team_map, link_event_points
 from world_server.robot import ImuModel, Robot, WheelOdometry

@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
-from usar_swarm.messages import CmdVel, Odom, Scan
+from usar_swarm.base.messages import CmdVel, Odom, Scan
 
 if TYPE_CHECKING:
     from robot_agent.perception import Perception

@@ -1,6 +1,6 @@
 """The default behaviour: decentralized frontier exploration on the robot's team map.
 
-Each robot runs its own :class:`~robot_agent.explore.FrontierExplorer` on what it knows: its
+Each robot runs its own :class:`~robot_agent.frontiers.FrontierExplorer` on what it knows: its
 own grid, filled in with what teammates sent over the radio (the exchange's team map), so a
 robot does not drive to frontiers a teammate has already closed. Goals teammates announced in
 their beacons, and teammates' positions, are penalized so that robots that hear each other
@@ -30,12 +30,12 @@ import numpy as np
 
 from robot_agent.behaviours.base import Observation
 from robot_agent.behaviours.navigate import NavDriver
-from robot_agent.explore import FrontierExplorer, Goal
-from robot_agent.explore.grid import FREE, UNKNOWN
-from usar_swarm.config.explore import ExploreConfig
-from usar_swarm.config.models import RobotModelConfig
-from usar_swarm.config.nav import NavConfig
-from usar_swarm.metrics.coverage import resample_nearest
+from robot_agent.frontiers import FrontierExplorer, Goal
+from robot_agent.mapping.grid import FREE, UNKNOWN
+from usar_swarm.base.config.explore import ExploreConfig
+from usar_swarm.base.config.models import RobotModelConfig
+from usar_swarm.base.config.nav import NavConfig
+from usar_swarm.base.metrics.coverage import resample_nearest
 
 XY = tuple[float, float]
 
@@ -82,7 +82,7 @@ class CommTeamView:
     """A :class:`TeamView` over the agent's ``CommNode`` (its exchange's team map and beacons)."""
 
     def __init__(self, comm: Any) -> None:
-        self.exchange = comm.exchange  # robot_agent.exchange_node.ExchangeNode
+        self.exchange = comm.exchange  # robot_agent.comm_node.ExchangeNode
 
     def team_map(self) -> TeamSnapshot | None:
         spec = self.exchange.grid
@@ -181,9 +181,12 @@ class Explore:
             if goal is None or outcome == "preempted":
                 continue
             self.explorer.report_outcome(goal, outcome, now=obs.now)
-            print(f"t={obs.now:.1f} explore goal {goal.id} ({goal.xy[0]:.2f}, {goal.xy[1]:.2f}) "
-                  f"{outcome} after {result.time_s:.1f} s, {result.distance_m:.1f} m "
-                  f"{result.message}", flush=True)
+            print(
+                f"t={obs.now:.1f} explore goal {goal.id} ({goal.xy[0]:.2f}, {goal.xy[1]:.2f}) "
+                f"{outcome} after {result.time_s:.1f} s, {result.distance_m:.1f} m "
+                f"{result.message}",
+                flush=True,
+            )
             if result.goal_id == self._nav_id:
                 self._drop_goal()
             self._next_plan = obs.now  # choose the next goal at once
@@ -266,14 +269,18 @@ class Explore:
                 and abs(team.resolution - grid.resolution) < 1e-9
                 and np.allclose(team.origin, grid.origin)
             )
-            team_state = team.state if same else resample_nearest(
-                team.state,
-                src_origin=team.origin,
-                src_resolution=team.resolution,
-                dst_shape=own.shape,
-                dst_origin=grid.origin,
-                dst_resolution=grid.resolution,
-                fill=UNKNOWN,
+            team_state = (
+                team.state
+                if same
+                else resample_nearest(
+                    team.state,
+                    src_origin=team.origin,
+                    src_resolution=team.resolution,
+                    dst_shape=own.shape,
+                    dst_origin=grid.origin,
+                    dst_resolution=grid.resolution,
+                    fill=UNKNOWN,
+                )
             )
         return merge_maps(own, grid.traversability(), team_state)
 

@@ -19,8 +19,8 @@ from robot_agent.mapping import PointClass
 from robot_agent.nav import Navigator
 from robot_agent.nav.navigator import GoalResult, NavGrid, NavStatus
 from robot_agent.nav.social import TeamState, extrapolate
-from usar_swarm.config.models import RobotModelConfig
-from usar_swarm.config.nav import NavConfig, RobotLimits
+from usar_swarm.base.config.models import RobotModelConfig
+from usar_swarm.base.config.nav import NavConfig, RobotLimits
 
 
 class Teammates(Protocol):

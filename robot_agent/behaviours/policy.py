@@ -6,8 +6,8 @@ the robot's side of that loop (the protocol is docs/policy.md):
 
 1. When a macro action ends (``reached``, ``unreachable``, ``timeout``, ``teammate_detected``,
    ``idle`` after a hold) and once at the start of an episode (``start``), it publishes a
-   :class:`~usar_swarm.messages.PolicyObs` decision request and holds still.
-2. A :class:`~usar_swarm.messages.PolicyGoal` answering that request (same episode and
+   :class:`~usar_swarm.base.messages.PolicyObs` decision request and holds still.
+2. A :class:`~usar_swarm.base.messages.PolicyGoal` answering that request (same episode and
    decision id) starts the next macro action; an answer to any other request is stale and is
    counted and dropped.
 3. In lockstep the agent does not answer the world's tick while a request is pending (see
@@ -31,8 +31,8 @@ import numpy as np
 
 from robot_agent.behaviours.base import Observation
 from robot_agent.behaviours.explore import Explore, Teammate, TeamView, teammate_claims
-from robot_agent.explore import Goal
-from robot_agent.explore.grid import UNKNOWN
+from robot_agent.frontiers import Goal
+from robot_agent.mapping.grid import UNKNOWN
 from robot_agent.policy_obs import (
     Lattice,
     MacroProgress,
@@ -40,11 +40,11 @@ from robot_agent.policy_obs import (
     observation_channels,
     rank_candidates,
 )
-from usar_swarm.config.explore import ExploreConfig
-from usar_swarm.config.models import RobotModelConfig
-from usar_swarm.config.nav import NavConfig
-from usar_swarm.config.policy import PolicyConfig
-from usar_swarm.messages import PolicyGoal, PolicyObs
+from usar_swarm.base.config.explore import ExploreConfig
+from usar_swarm.base.config.models import RobotModelConfig
+from usar_swarm.base.config.nav import NavConfig
+from usar_swarm.base.config.policy import PolicyConfig
+from usar_swarm.base.messages import PolicyGoal, PolicyObs
 
 REASONS = ("start", "reached", "unreachable", "timeout", "teammate_detected", "idle")
 POINT = -1  # PolicyGoal.candidate: drive to (x, y[, yaw])
@@ -149,8 +149,10 @@ class Policy(Explore):
             "decisions": self.decision,
             "awaiting": self.awaiting,
             "reasons": dict(self.reasons),
-            **{k: self.counts.get(k, 0) for k in ("stale_goals", "invalid_goals", "holds",
-                                                  "decision_timeouts")},
+            **{
+                k: self.counts.get(k, 0)
+                for k in ("stale_goals", "invalid_goals", "holds", "decision_timeouts")
+            },
         }
         return detail
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from robot_agent.behaviours.base import Observation
-from usar_swarm.config.models import RobotModelConfig, WanderConfig
+from usar_swarm.base.config.models import RobotModelConfig, WanderConfig
 
 
 class Wander:

@@ -14,7 +14,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from robot_agent.exchange.team_map import TileUpdate
-from usar_swarm.codec import message
+from usar_swarm.base.codec import message
 
 _ENTRY_OVERHEAD = 16  # bytes per tile entry besides its data: index, version, source
 

@@ -32,10 +32,9 @@ import cv2
 import numpy as np
 from numba import njit
 
-from robot_agent.mapping.config import MappingConfig
 from robot_agent.mapping.elevation import update_elevation
 from robot_agent.mapping.gapfill import gap_beams
-from robot_agent.mapping.grid import GridGeometry
+from robot_agent.mapping.grid import FREE, OCCUPIED, UNKNOWN, GridGeometry
 from robot_agent.mapping.ground import PointClass, classify_points
 from robot_agent.mapping.raytrace import trace_free, trace_from
 from robot_agent.mapping.ros import RosOccupancyGrid, occupancy_values
@@ -48,10 +47,7 @@ from robot_agent.mapping.traversability import (
     step_onto,
     traversability,
 )
-
-UNKNOWN = -1
-FREE = 0
-OCCUPIED = 1
+from usar_swarm.base.config.mapping import MappingConfig
 
 _OBSTACLE = np.uint8(PointClass.OBSTACLE)
 

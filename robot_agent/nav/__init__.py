@@ -6,7 +6,6 @@ pose, scan and teammates each control tick and sends the returned velocity comma
 """
 
 from robot_agent.nav.astar import AStarPlanner, PlanResult, astar_cells
-from robot_agent.nav.config import NavConfig, RobotLimits
 from robot_agent.nav.costmap import (
     INSCRIBED,
     LETHAL,
@@ -26,6 +25,7 @@ from robot_agent.nav.navigator import (
 )
 from robot_agent.nav.recovery import RECOVERY_BEHAVIOURS, RecoveryManager, StuckDetector
 from robot_agent.nav.social import GiveWay, TeamState
+from usar_swarm.base.config.nav import NavConfig, RobotLimits
 
 __all__ = [
     "INSCRIBED",

@@ -21,8 +21,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from robot_agent.nav.config import NavConfig, RobotLimits
-from usar_swarm.geometry import wrap_angle
+from usar_swarm.base.config.nav import NavConfig, RobotLimits
+from usar_swarm.base.geometry import wrap_angle
 
 # Poses along an arc are at most this far apart (m): bounds the swept-circle check error.
 _ROLLOUT_STEP_M = 0.05

@@ -28,7 +28,6 @@ from typing import NamedTuple
 import numpy as np
 
 from robot_agent.nav.astar import GLOBAL_PLANNERS, PlanResult
-from robot_agent.nav.config import NavConfig, RobotLimits
 from robot_agent.nav.costmap import LETHAL, build_costmap, stamp_discs
 from robot_agent.nav.dwa import LOCAL_PLANNERS, LocalField
 from robot_agent.nav.recovery import RecoveryBehaviour, RecoveryManager, StuckDetector
@@ -41,7 +40,8 @@ from robot_agent.nav.social import (
     keep_right_cost,
     oncoming,
 )
-from usar_swarm.geometry import wrap_angle
+from usar_swarm.base.config.nav import NavConfig, RobotLimits
+from usar_swarm.base.geometry import wrap_angle
 
 # Remembered blocked path points per goal (the newest kept): bounds a re-stamping
 _MAX_BLOCKED_POINTS = 400

@@ -16,8 +16,8 @@ from typing import Protocol
 
 import numpy as np
 
-from robot_agent.nav.config import NavConfig
-from usar_swarm.geometry import wrap_angle
+from usar_swarm.base.config.nav import NavConfig
+from usar_swarm.base.geometry import wrap_angle
 
 
 class StuckDetector:

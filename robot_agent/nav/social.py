@@ -21,9 +21,9 @@ from typing import NamedTuple
 
 import numpy as np
 
-from robot_agent.nav.config import NavConfig
 from robot_agent.nav.costmap import stamp_discs
-from usar_swarm.geometry import wrap_angle
+from usar_swarm.base.config.nav import NavConfig
+from usar_swarm.base.geometry import wrap_angle
 
 
 class TeamState(NamedTuple):
@@ -60,9 +60,7 @@ def extrapolate(
     return np.asarray(xy, float) + np.asarray(velocity, float) * age[:, None]
 
 
-def oncoming(
-    pose: np.ndarray, team: TeamState, *, range_m: float, facing_rad: float
-) -> np.ndarray:
+def oncoming(pose: np.ndarray, team: TeamState, *, range_m: float, facing_rad: float) -> np.ndarray:
     """[K] bool: teammates within ``range_m``, in our front half-plane cone and facing us.
 
     A teammate of unknown heading counts as oncoming when it is ahead: keeping right of a

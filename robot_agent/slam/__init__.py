@@ -1,6 +1,6 @@
 """Lidar odometry for one robot: KISS-ICP seeded by wheel odometry, with a degeneracy fallback."""
 
-from robot_agent.slam.config import SlamConfig
 from robot_agent.slam.odometry import LidarOdometry, OdometryResult
+from usar_swarm.base.config.slam import SlamConfig
 
 __all__ = ["LidarOdometry", "OdometryResult", "SlamConfig"]

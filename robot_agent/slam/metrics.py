@@ -1,4 +1,4 @@
-"""SLAM metrics for the agent side: ours (``usar_swarm.metrics.slam``) plus KISS-ICP's own.
+"""SLAM metrics for the agent side: ours (``usar_swarm.base.metrics.slam``) plus KISS-ICP's own.
 
 The numpy implementation lives in ``usar_swarm`` because the world-side metrics use it and
 ``usar_swarm`` must not import KISS-ICP. The two wrappers here expose ``kiss_icp.metrics``
@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 from kiss_icp.metrics import absolute_trajectory_error, sequence_error
 
-from usar_swarm.metrics.slam import Ate, Rpe, align_se3, ate, drift, path_length, rpe
+from usar_swarm.base.metrics.slam import Ate, Rpe, align_se3, ate, drift, path_length, rpe
 
 __all__ = [
     "Ate",

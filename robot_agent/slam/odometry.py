@@ -27,14 +27,15 @@ from typing import Literal, TypeGuard
 import numpy as np
 from kiss_icp.kiss_icp import KissICP
 
-from robot_agent.slam.config import SlamConfig, to_kiss_config
 from robot_agent.slam.degeneracy import (
     describe_direction,
     estimate_normals,
     planar_information,
 )
 from robot_agent.slam.gravity import GravityObservation, level_toward, tilt_error
+from robot_agent.slam.kiss_config import to_kiss_config
 from robot_agent.slam.se3 import is_rigid, se3_inv, se3_log, se3_scale
+from usar_swarm.base.config.slam import SlamConfig
 
 Status = Literal["init", "icp", "wheel_fallback"]
 

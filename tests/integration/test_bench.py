@@ -23,7 +23,7 @@ LAST_LINE = re.compile(
 
 def test_bench_quick_prints_its_figures(tmp_path: Path) -> None:
     res = subprocess.run(
-        [sys.executable, "-m", "usar_swarm.cli", "bench", "--quick", "--out", str(tmp_path)],
+        [sys.executable, "-m", "usar_swarm.apps.cli", "bench", "--quick", "--out", str(tmp_path)],
         cwd=REPO,
         capture_output=True,
         text=True,
@@ -45,14 +45,15 @@ def test_bench_quick_prints_its_figures(tmp_path: Path) -> None:
 
 
 def test_profiles_lay_over_the_file_and_under_overrides(tmp_path: Path) -> None:
-    from usar_swarm.config.profiles import load_config_with_profile
+    from usar_swarm.base.config.profiles import load_config_with_profile
 
     cfg = tmp_path / "run.yaml"
     cfg.write_text("sensors:\n  lidar:\n    rate_hz: 20\n    range_noise_std_m: 0.05\n")
     plain = load_config_with_profile(cfg)
     assert plain.sensors.lidar.rate_hz == 20
-    training = load_config_with_profile(cfg, profile="training",
-                                        overrides={"agent.map_rate_hz": 2.0})
+    training = load_config_with_profile(
+        cfg, profile="training", overrides={"agent.map_rate_hz": 2.0}
+    )
     assert training.sensors.lidar.rate_hz == 5.0  # the profile wins over the file
     assert training.sensors.lidar.range_noise_std_m == 0.05  # what it does not set stays
     assert training.agent.map_rate_hz == 2.0  # explicit overrides win over the profile
@@ -63,14 +64,17 @@ def test_profiles_lay_over_the_file_and_under_overrides(tmp_path: Path) -> None:
 
 
 def test_profile_errors_name_the_profile(tmp_path: Path) -> None:
-    from usar_swarm.config import ConfigError
-    from usar_swarm.config.profiles import load_config_with_profile
+    from usar_swarm.base.config import ConfigError
+    from usar_swarm.base.config.profiles import load_config_with_profile
 
     typo = r"unknown profile 'trainig' \(did you mean 'training'\?\)"
     with pytest.raises(ConfigError, match=typo):
         load_config_with_profile(None, profile="trainig")
     bad = tmp_path / "bad.yaml"
     bad.write_text("sensors:\n  lidar:\n    ringz: 8\n")
-    with pytest.raises(ConfigError, match=r"bad.yaml: sensors.lidar.ringz: unknown key "
-                                          r"\(did you mean 'rings'\?\)"):
+    with pytest.raises(
+        ConfigError,
+        match=r"bad.yaml: sensors.lidar.ringz: unknown key "
+        r"\(did you mean 'rings'\?\)",
+    ):
         load_config_with_profile(None, profile=bad)

@@ -13,7 +13,7 @@ def test_bad_config_exits_2_and_starts_nothing(tmp_path: Path) -> None:
     cfg = tmp_path / "bad.yaml"
     cfg.write_text(f"run:\n  out_dir: {tmp_path / 'runs'}\nrobots:\n  cuont: 3\n")
     res = subprocess.run(
-        [sys.executable, "-m", "usar_swarm.cli", "run", str(cfg)],
+        [sys.executable, "-m", "usar_swarm.apps.cli", "run", str(cfg)],
         cwd=REPO,
         capture_output=True,
         text=True,
@@ -26,7 +26,7 @@ def test_bad_config_exits_2_and_starts_nothing(tmp_path: Path) -> None:
 
 def test_agent_alone_reports_a_missing_world() -> None:
     """An agent started by hand with no world to reach exits with a clear error, not a hang."""
-    from usar_swarm.transport import free_port
+    from usar_swarm.base.transport import free_port
 
     res = subprocess.run(
         [

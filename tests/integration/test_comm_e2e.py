@@ -21,12 +21,12 @@ import pytest
 import yaml
 
 from tests.integration.conftest import REPO, Procs, group_alive
-from usar_swarm import keys
-from usar_swarm.codec import decode, encode
-from usar_swarm.config.models import CommConfig
-from usar_swarm.eventlog import read_events
-from usar_swarm.messages import Clock, CmdVel, CommStats, LinkTableMsg, TruthPoses
-from usar_swarm.transport import ZenohOptions, free_port, open_session
+from usar_swarm.base import keys
+from usar_swarm.base.codec import decode, encode
+from usar_swarm.base.config.models import CommConfig
+from usar_swarm.base.eventlog import read_events
+from usar_swarm.base.messages import Clock, CmdVel, CommStats, LinkTableMsg, TruthPoses
+from usar_swarm.base.transport import ZenohOptions, free_port, open_session
 from world_server.world.spec import Obstacle, Part, WorldSpec
 
 pytestmark = pytest.mark.integration
@@ -37,11 +37,25 @@ EPS = 1e-6
 # --------------------------------------------------------------------------- harness
 
 
-def base_config(tmp: Path, *, name: str, port: int, duration: float, poses: list,
-                size=(14.0, 8.0), **sections: Any) -> dict:
+def base_config(
+    tmp: Path,
+    *,
+    name: str,
+    port: int,
+    duration: float,
+    poses: list,
+    size=(14.0, 8.0),
+    **sections: Any,
+) -> dict:
     cfg: dict[str, Any] = {
-        "run": {"name": name, "seed": 3, "mode": "lockstep", "duration_s": duration,
-                "world_name": name, "out_dir": str(tmp / "runs")},
+        "run": {
+            "name": name,
+            "seed": 3,
+            "mode": "lockstep",
+            "duration_s": duration,
+            "world_name": name,
+            "out_dir": str(tmp / "runs"),
+        },
         "world": {"size_m": list(size), "obstacles": {"density": 0.0}},
         "robots": {"count": len(poses), "start": "explicit", "poses": poses},
         "sensors": {"lidar": {"horizontal_resolution": 450}},
@@ -65,11 +79,25 @@ class Run:
         self.names = [f"r{i + 1}" for i in range(cfg["robots"]["count"])]
         path = tmp / "config.yaml"
         path.write_text(yaml.safe_dump(cfg))
-        self.server = procs.start("world", ["-m", "world_server", "--config", str(path),
-                                            "--run-dir", str(self.run_dir)])
+        self.server = procs.start(
+            "world", ["-m", "world_server", "--config", str(path), "--run-dir", str(self.run_dir)]
+        )
         self.agents = [
-            procs.start(n, ["-m", "robot_agent", "--world", self.world, "--robot", n,
-                            "--connect", self.endpoint, "--run-dir", str(self.run_dir)])
+            procs.start(
+                n,
+                [
+                    "-m",
+                    "robot_agent",
+                    "--world",
+                    self.world,
+                    "--robot",
+                    n,
+                    "--connect",
+                    self.endpoint,
+                    "--run-dir",
+                    str(self.run_dir),
+                ],
+            )
             for n in self.names
         ]
         self.session = open_session(ZenohOptions(mode="peer", connect=[self.endpoint]))
@@ -82,11 +110,14 @@ class Run:
             self.session.declare_subscriber(keys.clock(self.world), self._on_clock),
             self.session.declare_subscriber(keys.comm_links(self.world), self._on_table),
             self.session.declare_subscriber(keys.truth(self.world, "poses"), self._on_truth),
-            self.session.declare_subscriber(keys.robot_any(self.world, "comm_stats"),
-                                            self._on_stats),
+            self.session.declare_subscriber(
+                keys.robot_any(self.world, "comm_stats"), self._on_stats
+            ),
         ]
-        self.teleop = {n: self.session.declare_publisher(keys.robot(self.world, n, "teleop"))
-                       for n in self.names}
+        self.teleop = {
+            n: self.session.declare_publisher(keys.robot(self.world, n, "teleop"))
+            for n in self.names
+        }
 
     def _on_clock(self, sample) -> None:
         msg = decode(sample.payload.to_bytes(), Clock)
@@ -161,7 +192,8 @@ def truth_distance(run_dir: Path, a: str, b: str):
 
 def cross(rec: dict, group_a: set[str], group_b: set[str]) -> bool:
     return (rec["src"] in group_a and rec["dst"] in group_b) or (
-        rec["src"] in group_b and rec["dst"] in group_a)
+        rec["src"] in group_b and rec["dst"] in group_a
+    )
 
 
 # --------------------------------------------------------------------------- (a) range
@@ -170,8 +202,14 @@ def cross(rec: dict, group_a: set[str], group_b: set[str]) -> bool:
 def test_out_of_range_then_converge(procs: Procs, tmp_path: Path) -> None:
     """12 m apart nothing is delivered; driven to 3.5 m apart, the team maps become identical."""
     port = free_port()
-    cfg = base_config(tmp_path, name="comm_a", port=port, duration=22.0, size=(18.0, 8.0),
-                      poses=[[-6.0, 0.0, 0.0], [6.0, 0.0, math.pi]])
+    cfg = base_config(
+        tmp_path,
+        name="comm_a",
+        port=port,
+        duration=22.0,
+        size=(18.0, 8.0),
+        poses=[[-6.0, 0.0, 0.0], [6.0, 0.0, math.pi]],
+    )
     run = Run(procs, tmp_path, cfg)
     drive_from = 4.0
     arrived: list[float] = []
@@ -199,8 +237,9 @@ def test_out_of_range_then_converge(procs: Procs, tmp_path: Path) -> None:
     assert delivered, "no packet at all was delivered once in range"
     assert all(r["sent"] >= t_up - EPS for r in delivered)
     assert max(distance(r["sent"]) for r in delivered) <= range_m + 0.05
-    out_of_range = [r for n in run.names for r in run.radio_log(n)
-                    if r["ev"] == "drop" and r["t"] < t_up - EPS]
+    out_of_range = [
+        r for n in run.names for r in run.radio_log(n) if r["ev"] == "drop" and r["t"] < t_up - EPS
+    ]
     assert out_of_range and {r["cause"] for r in out_of_range} == {"range"}
 
     # Before the link, each team map is its own; after it, both hold the same team map
@@ -211,16 +250,24 @@ def test_out_of_range_then_converge(procs: Procs, tmp_path: Path) -> None:
         by_stamp.setdefault(round(s.stamp, 3), {})[s.robot] = s
     before = [s for s in stats if s.stamp < t_up]
     assert before and all(s.exchange["sources"] == [s.robot] for s in before)
-    same = sorted(t for t, pair in by_stamp.items()
-                  if len(pair) == 2 and t > t_up
-                  and pair["r1"].exchange["team_hash"] == pair["r2"].exchange["team_hash"]
-                  and pair["r1"].exchange["sources"] == ["r1", "r2"]
-                  and pair["r1"].exchange["known_cells"] > 1000)
-    assert same, {t: {n: (s.exchange["team_hash"][:8], s.exchange["sources"]) for n, s in p.items()}
-                  for t, p in sorted(by_stamp.items())}
+    same = sorted(
+        t
+        for t, pair in by_stamp.items()
+        if len(pair) == 2
+        and t > t_up
+        and pair["r1"].exchange["team_hash"] == pair["r2"].exchange["team_hash"]
+        and pair["r1"].exchange["sources"] == ["r1", "r2"]
+        and pair["r1"].exchange["known_cells"] > 1000
+    )
+    assert same, {
+        t: {n: (s.exchange["team_hash"][:8], s.exchange["sources"]) for n, s in p.items()}
+        for t, p in sorted(by_stamp.items())
+    }
     known = by_stamp[same[0]]["r1"].exchange["known_cells"]
-    print(f"link up at {t_up:.1f} s, identical team maps at {same[0]:.1f} s "
-          f"({same[0] - t_up:.1f} s later), {known} known cells")
+    print(
+        f"link up at {t_up:.1f} s, identical team maps at {same[0]:.1f} s "
+        f"({same[0] - t_up:.1f} s later), {known} known cells"
+    )
     assert same[0] - t_up <= 5.0
 
     # summary.json: comm totals add up with the agents' own counters
@@ -242,9 +289,15 @@ def test_wall_blocks_every_packet(procs: Procs, tmp_path: Path) -> None:
     spec.obstacles.append(Obstacle("wall", 0.0, 0.0, 0.0, (Part.box(0.1, 2.5, 0.75),)))
     world_file = spec.save(tmp_path / "wall_world.json")
     port = free_port()
-    cfg = base_config(tmp_path, name="comm_b", port=port, duration=6.0, size=(12.0, 8.0),
-                      poses=[[-1.0, 0.0, 0.0], [1.0, 0.0, math.pi], [-1.0, 1.5, 0.0]],
-                      world={"file": str(world_file)})
+    cfg = base_config(
+        tmp_path,
+        name="comm_b",
+        port=port,
+        duration=6.0,
+        size=(12.0, 8.0),
+        poses=[[-1.0, 0.0, 0.0], [1.0, 0.0, math.pi], [-1.0, 1.5, 0.0]],
+        world={"file": str(world_file)},
+    )
     run = Run(procs, tmp_path, cfg)
     run.drive()
     summary = run.finish()
@@ -259,8 +312,11 @@ def test_wall_blocks_every_packet(procs: Procs, tmp_path: Path) -> None:
     drops = [r for r in across if r["ev"] == "drop"]
     assert len(drops) >= 4 * 5 and {r["cause"] for r in drops} == {"occlusion"}
     # On the same side of the wall the radio works
-    same_side = [r for r in logs["r1"] + logs["r3"] if r["ev"] == "deliver"
-                 and {r["src"], r["dst"]} == {"r1", "r3"}]
+    same_side = [
+        r
+        for r in logs["r1"] + logs["r3"]
+        if r["ev"] == "deliver" and {r["src"], r["dst"]} == {"r1", "r3"}
+    ]
     assert len(same_side) >= 10
     # The world's accounting says the same
     pairs = summary["comm"]["pairs"]
@@ -279,13 +335,30 @@ def test_wall_blocks_every_packet(procs: Procs, tmp_path: Path) -> None:
 def test_partition_window(procs: Procs, tmp_path: Path) -> None:
     """A scenario partition stops delivery across groups exactly during its window."""
     scenario = tmp_path / "partition.yaml"
-    scenario.write_text(yaml.safe_dump({"events": [
-        {"kind": "partition", "t_start_s": 3.0, "t_end_s": 6.0, "groups": [["r1"], ["r2", "r3"]]},
-    ]}))
+    scenario.write_text(
+        yaml.safe_dump(
+            {
+                "events": [
+                    {
+                        "kind": "partition",
+                        "t_start_s": 3.0,
+                        "t_end_s": 6.0,
+                        "groups": [["r1"], ["r2", "r3"]],
+                    },
+                ]
+            }
+        )
+    )
     port = free_port()
-    cfg = base_config(tmp_path, name="comm_c", port=port, duration=9.0,
-                      poses=[[-1.0, 0.0, 0.0], [1.0, 0.0, math.pi], [0.0, 1.5, 0.0]],
-                      comm={"exchange_rate_hz": 5.0}, scenario={"file": str(scenario)})
+    cfg = base_config(
+        tmp_path,
+        name="comm_c",
+        port=port,
+        duration=9.0,
+        poses=[[-1.0, 0.0, 0.0], [1.0, 0.0, math.pi], [0.0, 1.5, 0.0]],
+        comm={"exchange_rate_hz": 5.0},
+        scenario={"file": str(scenario)},
+    )
     run = Run(procs, tmp_path, cfg)
     run.drive()
     run.finish()
@@ -316,8 +389,9 @@ def test_partition_window(procs: Procs, tmp_path: Path) -> None:
     # Inside a group the radio kept working during the window
     assert sum(1 for r in delivered if {r["src"], r["dst"]} == {"r2", "r3"} and inside(r["sent"]))
     # Crossing sends during the window were dropped with cause injected
-    tried = [r for n in run.names for r in run.radio_log(n)
-             if r["ev"] == "drop" and cross(r, *groups)]
+    tried = [
+        r for n in run.names for r in run.radio_log(n) if r["ev"] == "drop" and cross(r, *groups)
+    ]
     assert tried and all(inside(r["t"]) and r["cause"] == "injected" for r in tried)
 
 
@@ -327,21 +401,44 @@ def test_partition_window(procs: Procs, tmp_path: Path) -> None:
 def test_inject_at_run_time(procs: Procs, tmp_path: Path) -> None:
     """`usar-swarm inject` takes effect within one link-table period and ends on time."""
     port = free_port()
-    cfg = base_config(tmp_path, name="comm_d", port=port, duration=20.0,
-                      poses=[[-1.0, 0.0, 0.0], [1.0, 0.0, math.pi]])
+    cfg = base_config(
+        tmp_path,
+        name="comm_d",
+        port=port,
+        duration=20.0,
+        poses=[[-1.0, 0.0, 0.0], [1.0, 0.0, math.pi]],
+    )
     run = Run(procs, tmp_path, cfg)
-    cli = [sys.executable, "-m", "usar_swarm.cli", "inject", "--world", run.world,
-           "--connect", run.endpoint]
+    cli = [
+        sys.executable,
+        "-m",
+        "usar_swarm.apps.cli",
+        "inject",
+        "--world",
+        run.world,
+        "--connect",
+        run.endpoint,
+    ]
     results: dict[str, subprocess.CompletedProcess] = {}
 
     def on_time(t: float) -> None:
         if t >= 3.0 and "blackout" not in results:
             results["blackout"] = subprocess.run(
-                [*cli, "blackout", "--duration", "3"], cwd=REPO, capture_output=True,
-                text=True, timeout=60, start_new_session=True)
+                [*cli, "blackout", "--duration", "3"],
+                cwd=REPO,
+                capture_output=True,
+                text=True,
+                timeout=60,
+                start_new_session=True,
+            )
             results["bad"] = subprocess.run(
-                [*cli, "radio_down", "--robots", "r9", "--duration", "1"], cwd=REPO,
-                capture_output=True, text=True, timeout=60, start_new_session=True)
+                [*cli, "radio_down", "--robots", "r9", "--duration", "1"],
+                cwd=REPO,
+                capture_output=True,
+                text=True,
+                timeout=60,
+                start_new_session=True,
+            )
 
     run.drive(on_time=on_time)
     run.finish()
@@ -365,8 +462,10 @@ def test_inject_at_run_time(procs: Procs, tmp_path: Path) -> None:
     with run.lock:
         tables = sorted(run.tables, key=lambda m: m.seq)
     assert [m.seq for m in tables] == list(range(tables[0].seq, tables[0].seq + len(tables)))
-    causes = [(m.stamp, {str(m.causes[c]) for c in np.asarray(m.cause)[~np.eye(2, dtype=bool)]})
-              for m in tables]
+    causes = [
+        (m.stamp, {str(m.causes[c]) for c in np.asarray(m.cause)[~np.eye(2, dtype=bool)]})
+        for m in tables
+    ]
     during = [c for t, c in causes if t_start - EPS <= t < t_start + 3.0 - EPS]
     assert len(during) == 30 and all(c == {"injected"} for c in during)
     assert [c for t, c in causes if t < t_start - EPS][-1] == {"ok"}

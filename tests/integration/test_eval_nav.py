@@ -22,10 +22,29 @@ def test_eval_nav_scores_the_legs_of_a_real_run(tmp_path: Path) -> None:
     cfg["world"]["size_m"] = [20, 20]
     path = tmp_path / "eval_nav.yaml"
     path.write_text(yaml.safe_dump(cfg))
-    argv = ["-m", "usar_swarm.cli", "eval", "nav", str(path), "--pairs", "3", "--mode", "known",
-            "--robots", "1", "--seed", "3"]
-    res = subprocess.run([sys.executable, *argv], cwd=REPO, capture_output=True, text=True,
-                         timeout=300, start_new_session=True)
+    argv = [
+        "-m",
+        "usar_swarm.apps.cli",
+        "eval",
+        "nav",
+        str(path),
+        "--pairs",
+        "3",
+        "--mode",
+        "known",
+        "--robots",
+        "1",
+        "--seed",
+        "3",
+    ]
+    res = subprocess.run(
+        [sys.executable, *argv],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        start_new_session=True,
+    )
     assert res.returncode == 0, res.stderr[-3000:]
     lines = res.stdout.strip().splitlines()
     last = re.fullmatch(r"success=(\d\.\d{3}) collisions=(\d+) robot_collisions=(\d+)", lines[-1])

@@ -27,35 +27,53 @@ IDS = ["training-w12-r2-bottom_left-s2", "training-w12-r2-top_right-s2"]
 
 
 def _experiment(tmp: Path, *, time_limit_s: float = 25.0, target: float = 0.95) -> Path:
-    (tmp / "world12.yaml").write_text(yaml.safe_dump({
-        "run": {"name": "w12"},
-        "world": {"size_m": [12, 12], "obstacles": {"density": 0.05}},
-    }))
+    (tmp / "world12.yaml").write_text(
+        yaml.safe_dump(
+            {
+                "run": {"name": "w12"},
+                "world": {"size_m": [12, 12], "obstacles": {"density": 0.05}},
+            }
+        )
+    )
     path = tmp / "tiny.yaml"
-    path.write_text(yaml.safe_dump({
-        "name": "tiny",
-        "worlds": {12: {"config": "world12.yaml", "time_limit_s": time_limit_s}},
-        "robots": [2],
-        "starts": ["bottom_left", "top_right"],
-        "profiles": {"training": {}},
-        "seed": {"base": 2},
-        "coverage_target": target,
-        "overrides": {"run.mode": "lockstep", "run.stop_when_done": target < 1.0, **(
-            # A trial that must run until stopped maps to 3 m only: with the full 15 m a
-            # 12 m world is wholly known within seconds, and reaching 100 % ends the trial
-            {"agent.mapping.max_range_m": 3.0, "agent.mapping.no_return_range_m": 3.0}
-            if target >= 1.0 else {})},
-        "reference": {"times_s": {12: {2: 60.0}}},
-        "jobs": 2,
-        "output": str(tmp / "out"),
-    }))
+    path.write_text(
+        yaml.safe_dump(
+            {
+                "name": "tiny",
+                "worlds": {12: {"config": "world12.yaml", "time_limit_s": time_limit_s}},
+                "robots": [2],
+                "starts": ["bottom_left", "top_right"],
+                "profiles": {"training": {}},
+                "seed": {"base": 2},
+                "coverage_target": target,
+                "overrides": {
+                    "run.mode": "lockstep",
+                    "run.stop_when_done": target < 1.0,
+                    # A trial that must run until stopped maps to 3 m only: with the full 15 m a
+                    # 12 m world is wholly known within seconds, and reaching 100 % ends the trial
+                    **(
+                        {"agent.mapping.max_range_m": 3.0, "agent.mapping.no_return_range_m": 3.0}
+                        if target >= 1.0
+                        else {}
+                    ),
+                },
+                "reference": {"times_s": {12: {2: 60.0}}},
+                "jobs": 2,
+                "output": str(tmp / "out"),
+            }
+        )
+    )
     return path
 
 
 def _cli(*args: str, timeout: float = 240) -> subprocess.CompletedProcess:
     return subprocess.run(
-        [sys.executable, "-m", "usar_swarm.cli", "experiment", *args],
-        cwd=REPO, capture_output=True, text=True, timeout=timeout, start_new_session=True,
+        [sys.executable, "-m", "usar_swarm.apps.cli", "experiment", *args],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        start_new_session=True,
     )
 
 
@@ -99,8 +117,7 @@ def test_tiny_matrix_runs_resumes_and_reports(tmp_path: Path) -> None:
         assert float(row["coverage"]) == pytest.approx(summary["coverage"])
         assert (row["reached"] == "True") == (summary["exploration_time_s"] is not None)
         if row["reached"] == "True":
-            assert float(row["exploration_time_s"]) == pytest.approx(
-                summary["exploration_time_s"])
+            assert float(row["exploration_time_s"]) == pytest.approx(summary["exploration_time_s"])
             assert summary["coverage"] >= 0.95
         assert float(row["wall_s"]) > 0 and float(row["sim_time_s"]) <= 25.0 + 0.5
     for name in ("report.md", "figure21.png", "coverage_curves.png", "experiment.yaml"):
@@ -141,8 +158,11 @@ def test_ctrl_c_tears_every_trial_down(tmp_path: Path) -> None:
     path = _experiment(tmp_path, time_limit_s=600.0, target=1.0)  # runs until stopped
     out = tmp_path / "out"
     proc = subprocess.Popen(
-        [sys.executable, "-m", "usar_swarm.cli", "experiment", str(path)],
-        cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        [sys.executable, "-m", "usar_swarm.apps.cli", "experiment", str(path)],
+        cwd=REPO,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
         start_new_session=True,
     )
     try:

@@ -36,9 +36,22 @@ def test_two_robots_explore_until_the_coverage_target(tmp_path: Path) -> None:
     path = tmp_path / "explore.yaml"
     path.write_text(yaml.safe_dump(cfg))
     res = subprocess.run(
-        [sys.executable, "-m", "usar_swarm.cli", "run", str(path),
-         "--until-coverage", str(TARGET), "--time-limit", str(TIME_LIMIT_S)],
-        cwd=REPO, capture_output=True, text=True, timeout=400, start_new_session=True,
+        [
+            sys.executable,
+            "-m",
+            "usar_swarm.apps.cli",
+            "run",
+            str(path),
+            "--until-coverage",
+            str(TARGET),
+            "--time-limit",
+            str(TIME_LIMIT_S),
+        ],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=400,
+        start_new_session=True,
     )
     assert res.returncode == 0, res.stderr[-3000:]
     run_dir = Path(res.stdout.strip().splitlines()[-1])

@@ -15,7 +15,7 @@ import pytest
 import yaml
 
 from tests.integration.conftest import REPO, Procs
-from usar_swarm.transport import free_port
+from usar_swarm.base.transport import free_port
 
 pytestmark = pytest.mark.integration
 
@@ -31,13 +31,26 @@ def test_greedy_example_explores_a_world_it_attached_to(procs: Procs, tmp_path: 
     path = tmp_path / "policy.yaml"
     path.write_text(yaml.safe_dump(cfg))
 
-    run = procs.start("run", ["-m", "usar_swarm.cli", "run", str(path),
-                              "--until-coverage", str(TARGET), "--time-limit", "150"])
+    run = procs.start(
+        "run",
+        [
+            "-m",
+            "usar_swarm.apps.cli",
+            "run",
+            str(path),
+            "--until-coverage",
+            str(TARGET),
+            "--time-limit",
+            "150",
+        ],
+    )
     deadline = time.monotonic() + 120
     while "router" not in procs.log("run") and time.monotonic() < deadline:
         time.sleep(0.5)
-    policy = procs.start("greedy", [str(REPO / "examples" / "greedy_policy.py"),
-                                    "--connect", endpoint, "--world", "w0"])
+    policy = procs.start(
+        "greedy",
+        [str(REPO / "examples" / "greedy_policy.py"), "--connect", endpoint, "--world", "w0"],
+    )
     codes = procs.wait_all(timeout_s=600)
     assert codes == {"run": 0, "greedy": 0}, procs.log("run")[-3000:]
     assert run.returncode == 0 and policy.returncode == 0
@@ -54,5 +67,7 @@ def test_greedy_example_explores_a_world_it_attached_to(procs: Procs, tmp_path: 
     # The example answered every request, and the team needed more than its first goals
     answered = procs.log("greedy").count(" #")
     assert answered == decisions > len(summary["robots"])
-    print(f"coverage {summary['coverage']:.3f} at {summary['exploration_time_s']} s sim, "
-          f"{decisions} decisions, wall {summary['wall_time_s']:.0f} s")
+    print(
+        f"coverage {summary['coverage']:.3f} at {summary['exploration_time_s']} s sim, "
+        f"{decisions} decisions, wall {summary['wall_time_s']:.0f} s"
+    )

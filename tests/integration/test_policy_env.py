@@ -14,7 +14,7 @@ from pettingzoo.test import parallel_api_test
 
 from robot_agent.behaviours.policy import REASONS
 from tests.integration.conftest import REPO, group_alive
-from usar_swarm.policy import UsarParallelEnv, macro_reward
+from usar_swarm.apps.policy import UsarParallelEnv, macro_reward
 
 pytestmark = pytest.mark.integration
 
@@ -61,8 +61,10 @@ def test_parallel_api_test_and_macro_actions_against_real_processes(tmp_path) ->
             assert due or any(term.values()) or any(trunc.values())
             for a in due:
                 assert infos[a]["reason"] in REASONS
-                assert rew[a] == pytest.approx(macro_reward(infos[a]["reward_terms"], env.weights)
-                                               + (env.weights.completion if term[a] else 0.0))
+                assert rew[a] == pytest.approx(
+                    macro_reward(infos[a]["reward_terms"], env.weights)
+                    + (env.weights.completion if term[a] else 0.0)
+                )
                 seen.add(infos[a]["reason"])
                 assert env.observation_space(a).contains(obs[a])
             if not env.agents:

@@ -21,12 +21,12 @@ import pytest
 import yaml
 
 from tests.integration.conftest import REPO, Procs, group_alive
-from usar_swarm import keys
-from usar_swarm.codec import decode, decode_strict, encode
-from usar_swarm.config import load_config, robot_model
-from usar_swarm.eventlog import read_events
-from usar_swarm.messages import Clock, Control, LocalMap, StartPose, TruthPoses, unpack_layer
-from usar_swarm.transport import ZenohOptions, free_port, open_session
+from usar_swarm.base import keys
+from usar_swarm.base.codec import decode, decode_strict, encode
+from usar_swarm.base.config import load_config, robot_model
+from usar_swarm.base.eventlog import read_events
+from usar_swarm.base.messages import Clock, Control, LocalMap, StartPose, TruthPoses, unpack_layer
+from usar_swarm.base.transport import ZenohOptions, free_port, open_session
 from world_server.server import episode_world_seed
 from world_server.world import generate_world, start_poses
 
@@ -40,8 +40,14 @@ EPISODE_S = 6.0  # sim seconds each episode runs before the next reset
 
 def write_config(tmp: Path, port: int) -> Path:
     cfg = {
-        "run": {"name": "reset", "seed": 11, "mode": "lockstep", "duration_s": 120.0,
-                "world_name": WORLD, "out_dir": str(tmp / "runs")},
+        "run": {
+            "name": "reset",
+            "seed": 11,
+            "mode": "lockstep",
+            "duration_s": 120.0,
+            "world_name": WORLD,
+            "out_dir": str(tmp / "runs"),
+        },
         "world": {"size_m": [12, 12], "obstacles": {"density": 0.04}},
         "robots": {"count": 2, "start": "bottom_left"},
         "sensors": {"lidar": {"horizontal_resolution": 450, "max_range_m": RANGE_M}},
@@ -107,8 +113,9 @@ class Watch:
         raise AssertionError(f"no answer on {key}")
 
     def reset(self, args: dict) -> Control:
-        reply = decode_strict(self.ask(keys.ctl(WORLD, "reset"), encode(Control("reset", args))),
-                              Control)
+        reply = decode_strict(
+            self.ask(keys.ctl(WORLD, "reset"), encode(Control("reset", args))), Control
+        )
         return reply
 
     def close(self) -> None:
@@ -120,8 +127,12 @@ class Watch:
 def known_xy(msg: LocalMap) -> np.ndarray:
     """Centres (K, 2) of the cells the map knows (free or occupied)."""
     rows, cols = np.nonzero(unpack_layer(msg.state, msg.shape) != -1)
-    return np.column_stack([msg.origin[0] + (cols + 0.5) * msg.resolution,
-                            msg.origin[1] + (rows + 0.5) * msg.resolution])
+    return np.column_stack(
+        [
+            msg.origin[0] + (cols + 0.5) * msg.resolution,
+            msg.origin[1] + (rows + 0.5) * msg.resolution,
+        ]
+    )
 
 
 def test_reset_twice_keeps_the_processes(procs: Procs, tmp_path: Path) -> None:
@@ -131,14 +142,31 @@ def test_reset_twice_keeps_the_processes(procs: Procs, tmp_path: Path) -> None:
     cfg = load_config(config_path)
     radius = robot_model(cfg).radius_m
     run_dir = tmp_path / "run"
-    world = procs.start("world", ["-m", "world_server", "--config", str(config_path),
-                                  "--run-dir", str(run_dir)])
+    world = procs.start(
+        "world", ["-m", "world_server", "--config", str(config_path), "--run-dir", str(run_dir)]
+    )
     watch = Watch(endpoint)
     # The watch is linked to the world (so its clock subscriber is in place) before any agent
     # can join and start episode 0's clock: a session still connecting misses tick 1
     watch.ask(keys.robot(WORLD, NAMES[0], "start"))
-    agents = [procs.start(n, ["-m", "robot_agent", "--world", WORLD, "--robot", n, "--connect",
-                              endpoint, "--run-dir", str(run_dir)]) for n in NAMES]
+    agents = [
+        procs.start(
+            n,
+            [
+                "-m",
+                "robot_agent",
+                "--world",
+                WORLD,
+                "--robot",
+                n,
+                "--connect",
+                endpoint,
+                "--run-dir",
+                str(run_dir),
+            ],
+        )
+        for n in NAMES
+    ]
     everyone = [world, *agents]
     pids = [p.pid for p in everyone]
     try:
@@ -148,8 +176,9 @@ def test_reset_twice_keeps_the_processes(procs: Procs, tmp_path: Path) -> None:
         bad = watch.reset({"seed": "seven"})
         assert bad.command == "reset_rejected"
         assert "seed must be an integer" in bad.args["error"]
-        wrong = decode_strict(watch.ask(keys.ctl(WORLD, "reset"), encode(Control("nope", {}))),
-                              Control)
+        wrong = decode_strict(
+            watch.ask(keys.ctl(WORLD, "reset"), encode(Control("nope", {}))), Control
+        )
         assert wrong.command == "reset_rejected"
 
         # Reset 1: the next default seed, by query; reset 2: a seed of our own, by the CLI
@@ -160,9 +189,24 @@ def test_reset_twice_keeps_the_processes(procs: Procs, tmp_path: Path) -> None:
                 reply = watch.reset({"seed": seed})
             else:
                 out = subprocess.run(
-                    [sys.executable, "-m", "usar_swarm.cli", "reset", "--world", WORLD,
-                     "--connect", endpoint, "--seed", str(seed)],
-                    capture_output=True, text=True, timeout=120, check=True, cwd=REPO)
+                    [
+                        sys.executable,
+                        "-m",
+                        "usar_swarm.apps.cli",
+                        "reset",
+                        "--world",
+                        WORLD,
+                        "--connect",
+                        endpoint,
+                        "--seed",
+                        str(seed),
+                    ],
+                    capture_output=True,
+                    text=True,
+                    timeout=120,
+                    check=True,
+                    cwd=REPO,
+                )
                 reply = Control("reset_done", json.loads(out.stdout.strip().splitlines()[-1]))
             assert reply.command == "reset_done", reply.args
             want_seed = episode_world_seed(cfg.world_seed, 1) if seed is None else seed
@@ -219,8 +263,14 @@ def test_reset_twice_keeps_the_processes(procs: Procs, tmp_path: Path) -> None:
             start = np.asarray(starts[episode][name])
             far_new = np.linalg.norm(new - start, axis=1) > reach
             far_old = np.linalg.norm(last_old - start, axis=1) > reach
-            figures = (episode, name, len(new), int(far_new.sum()), len(last_old),
-                       int(far_old.sum()))
+            figures = (
+                episode,
+                name,
+                len(new),
+                int(far_new.sum()),
+                len(last_old),
+                int(far_old.sum()),
+            )
             print("episode, robot, known new, beyond reach, known old, beyond reach:", figures)
             assert 0 < len(new) < len(last_old) and not far_new.any(), figures
             assert far_old.sum() > 50, figures  # so the old map would have shown
@@ -229,7 +279,10 @@ def test_reset_twice_keeps_the_processes(procs: Procs, tmp_path: Path) -> None:
     summary = json.loads((run_dir / "summary.json").read_text())
     assert [e["episode"] for e in summary["episodes"]] == [0, 1, 2]
     assert [e["world_seed"] for e in summary["episodes"]] == [
-        cfg.world_seed, replies[0].args["world_seed"], 4242]
+        cfg.world_seed,
+        replies[0].args["world_seed"],
+        4242,
+    ]
     assert [e["stop_reason"] for e in summary["episodes"]][:2] == ["reset", "reset"]
     for e in summary["episodes"]:
         assert e["sim_time_s"] >= EPISODE_S and 0 <= e["coverage"] <= 1

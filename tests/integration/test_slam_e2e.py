@@ -19,15 +19,26 @@ pytestmark = pytest.mark.integration
 
 def test_agents_localize_and_map(tmp_path: Path) -> None:
     cfg = {
-        "run": {"name": "slam", "seed": 3, "mode": "lockstep", "duration_s": 25.0,
-                "out_dir": str(tmp_path)},
+        "run": {
+            "name": "slam",
+            "seed": 3,
+            "mode": "lockstep",
+            "duration_s": 25.0,
+            "out_dir": str(tmp_path),
+        },
         "world": {"size_m": [16, 16], "obstacles": {"density": 0.06}},
         "robots": {"count": 2, "start": "bottom_left"},
     }
     path = tmp_path / "slam.yaml"
     path.write_text(yaml.safe_dump(cfg))
-    res = subprocess.run([sys.executable, "-m", "usar_swarm.cli", "run", str(path)], cwd=REPO,
-                         capture_output=True, text=True, timeout=600, start_new_session=True)
+    res = subprocess.run(
+        [sys.executable, "-m", "usar_swarm.apps.cli", "run", str(path)],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=600,
+        start_new_session=True,
+    )
     assert res.returncode == 0, res.stderr[-3000:]
     run_dir = Path(res.stdout.strip().splitlines()[-1])
     summary = json.loads((run_dir / "summary.json").read_text())

@@ -17,7 +17,7 @@ import pytest
 import yaml
 
 from tests.integration.conftest import REPO
-from usar_swarm.waypoints import load_waypoints
+from usar_swarm.base.waypoints import load_waypoints
 
 pytestmark = pytest.mark.integration
 
@@ -48,7 +48,7 @@ def test_waypoint_file_run_reaches_every_waypoint_in_order(tmp_path: Path) -> No
     wp_file.write_text(WAYPOINTS)
     routes = load_waypoints(wp_file)
     res = subprocess.run(
-        [sys.executable, "-m", "usar_swarm.cli", "run", str(path),
+        [sys.executable, "-m", "usar_swarm.apps.cli", "run", str(path),
          "--waypoints", str(wp_file), "--duration", "50"],
         cwd=REPO, capture_output=True, text=True, timeout=600, start_new_session=True,
     )  # fmt: skip
@@ -70,7 +70,6 @@ def test_waypoint_file_run_reaches_every_waypoint_in_order(tmp_path: Path) -> No
             assert d.min() < 0.6, (robot, w, d.min())
             first.append(int(np.argmax(d < 0.6)))
         assert first == sorted(first) and len(set(first)) == 3, (robot, first)
-
 
 
 def _truth_xy(traj: np.lib.npyio.NpzFile, robot: str) -> np.ndarray:

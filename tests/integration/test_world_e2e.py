@@ -13,10 +13,10 @@ import pytest
 import yaml
 
 from tests.integration.conftest import REPO, Procs, group_alive
-from usar_swarm import keys
-from usar_swarm.codec import decode, encode
-from usar_swarm.messages import CmdVel, Scan, TruthPoses, WorldStats
-from usar_swarm.transport import ZenohOptions, free_port, open_session
+from usar_swarm.base import keys
+from usar_swarm.base.codec import decode, encode
+from usar_swarm.base.messages import CmdVel, Scan, TruthPoses, WorldStats
+from usar_swarm.base.transport import ZenohOptions, free_port, open_session
 
 pytestmark = pytest.mark.integration
 
@@ -170,7 +170,7 @@ def test_lockstep_runs_are_identical(tmp_path: Path) -> None:
         text = cfg.read_text().replace(f"out_dir: {tmp_path / 'runs'}", f"out_dir: {out}")
         cfg.write_text(text)
         res = subprocess.run(
-            [sys.executable, "-m", "usar_swarm.cli", "run", str(cfg), "--seed", "11"],
+            [sys.executable, "-m", "usar_swarm.apps.cli", "run", str(cfg), "--seed", "11"],
             cwd=REPO,
             capture_output=True,
             text=True,

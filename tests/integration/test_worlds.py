@@ -20,9 +20,9 @@ import pytest
 import yaml
 
 from tests.integration.conftest import Procs, group_alive
-from usar_swarm.codec import decode
-from usar_swarm.messages import Clock, CmdVel, LocalMap, RadioPacket, Scan, Status
-from usar_swarm.transport import ZenohOptions, free_port, open_session
+from usar_swarm.base.codec import decode
+from usar_swarm.base.messages import Clock, CmdVel, LocalMap, RadioPacket, Scan, Status
+from usar_swarm.base.transport import ZenohOptions, free_port, open_session
 
 pytestmark = pytest.mark.integration
 
@@ -33,8 +33,13 @@ ROBOT_TYPES = {"scan": Scan, "cmd_vel": CmdVel, "status": Status, "map": LocalMa
 
 def write_config(tmp: Path, port: int) -> Path:
     cfg = {
-        "run": {"name": "worlds", "seed": 5, "mode": "lockstep", "duration_s": 5.0,
-                "out_dir": str(tmp / "runs")},
+        "run": {
+            "name": "worlds",
+            "seed": 5,
+            "mode": "lockstep",
+            "duration_s": 5.0,
+            "out_dir": str(tmp / "runs"),
+        },
         "world": {"size_m": [10, 10], "obstacles": {"density": 0.04}},
         "robots": {"count": 2, "start": "bottom_left"},
         "sensors": {"lidar": {"horizontal_resolution": 450}},
@@ -58,12 +63,13 @@ def wait_port(port: int, timeout_s: float = 60.0) -> None:
 def test_two_worlds_never_cross(procs: Procs, tmp_path: Path) -> None:
     port = free_port()
     config = write_config(tmp_path, port)
-    cli = procs.start("cli", ["-m", "usar_swarm.cli", "run", str(config), "--worlds", "2"])
+    cli = procs.start("cli", ["-m", "usar_swarm.apps.cli", "run", str(config), "--worlds", "2"])
     wait_port(port)
     session = open_session(ZenohOptions(mode="peer", connect=[f"tcp/127.0.0.1:{port}"]))
     seen: list[tuple[str, bytes]] = []
-    sub = session.declare_subscriber("usar/**", lambda s: seen.append(
-        (str(s.key_expr), s.payload.to_bytes())))
+    sub = session.declare_subscriber(
+        "usar/**", lambda s: seen.append((str(s.key_expr), s.payload.to_bytes()))
+    )
     try:
         deadline = time.monotonic() + 400
         while cli.poll() is None and time.monotonic() < deadline:

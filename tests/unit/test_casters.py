@@ -12,8 +12,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from usar_swarm.config.models import LidarConfig
-from usar_swarm.geometry import pose_matrix
+from usar_swarm.base.config.models import LidarConfig
+from usar_swarm.base.geometry import pose_matrix
 from world_server.sensors.casters import SCENE_APIS, make_caster, rtcore
 from world_server.sensors.casters.scenes import make_scenes
 from world_server.sensors.lidar import BeamPattern
@@ -144,7 +144,7 @@ def test_rigid_links_fold_wheels_and_mounts_but_not_what_moves() -> None:
     them do not."""
     import pybullet as p
 
-    from usar_swarm.config.loader import ROBOT_MODELS, load_robot_model
+    from usar_swarm.base.config.loader import ROBOT_MODELS, load_robot_model
     from world_server.robot import Robot
     from world_server.sensors.casters.bullet_scene import rigid_links
 

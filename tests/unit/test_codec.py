@@ -7,8 +7,8 @@ import numpy as np
 from hypothesis import given
 from hypothesis import strategies as st
 
-from usar_swarm.codec import SCHEMA_VERSION, DropCounter, decode, encode
-from usar_swarm.messages import CmdVel, Imu, Scan
+from usar_swarm.base.codec import SCHEMA_VERSION, DropCounter, decode, encode
+from usar_swarm.base.messages import CmdVel, Imu, Scan
 
 
 def test_round_trip_with_arrays() -> None:

@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from usar_swarm.comm import (
+from usar_swarm.base.comm import (
     CAUSES,
     Effects,
     LinkTable,
@@ -20,11 +20,11 @@ from usar_swarm.comm import (
     make_link_model,
     occlusion_matrix,
 )
-from usar_swarm.comm.links import INJECTED, LOSS, OK, PathLoss
-from usar_swarm.comm.radio import Delivery
-from usar_swarm.comm.scenario import ramp_loss
-from usar_swarm.config import ConfigError
-from usar_swarm.config.models import CommConfig, ScenarioConfig, ScenarioEvent, Zone
+from usar_swarm.base.comm.links import INJECTED, LOSS, OK, PathLoss
+from usar_swarm.base.comm.radio import Delivery
+from usar_swarm.base.comm.scenario import ramp_loss
+from usar_swarm.base.config import ConfigError
+from usar_swarm.base.config.models import CommConfig, ScenarioConfig, ScenarioEvent, Zone
 
 H = 0.3  # antenna height
 
@@ -338,7 +338,7 @@ def test_config_scenario_and_runtime_injection(tmp_path):
     path = tmp_path / "s.yaml"
     path.write_text("events: [{kind: radio_down, t_start_s: 0, robots: [a]}]\n")
     config = ScenarioConfig(file=path, events=[ScenarioEvent(kind="blackout", t_start_s=50)])
-    from usar_swarm.comm import scenario_events
+    from usar_swarm.base.comm import scenario_events
 
     scenario = Scenario(scenario_events(config, robots=NAMES), robots=NAMES)
     assert [e.kind for e in scenario.events] == ["radio_down", "blackout"]

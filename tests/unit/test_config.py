@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from usar_swarm.config import ConfigError, config_from_yaml_text, dump_config, load_config
+from usar_swarm.base.config import ConfigError, config_from_yaml_text, dump_config, load_config
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from usar_swarm.metrics.coverage import (
+from usar_swarm.base.metrics.coverage import (
     CoverageTracker,
     coverage,
     known_on_grid,

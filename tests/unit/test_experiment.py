@@ -9,17 +9,16 @@ import numpy as np
 import pytest
 import yaml
 
-from usar_swarm.config.loader import ConfigError
-from usar_swarm.experiment import expand, load_experiment, parse_filter, select, select_any
-from usar_swarm.experiment.eta import Running, expected_sim_s, remaining_wall_s
-from usar_swarm.experiment.report import (
+from usar_swarm.apps.experiment import expand, load_experiment, parse_filter, select, select_any
+from usar_swarm.apps.experiment.eta import Running, expected_sim_s, remaining_wall_s
+from usar_swarm.apps.experiment.report import (
     baseline_comparisons,
     cells,
     falls_with_team_size,
     profile_comparisons,
     write_report,
 )
-from usar_swarm.experiment.results import (
+from usar_swarm.apps.experiment.results import (
     append_result,
     clear_trial_dir,
     plan,
@@ -27,7 +26,8 @@ from usar_swarm.experiment.results import (
     result_row,
     trial_dir,
 )
-from usar_swarm.experiment.runner import check_configs
+from usar_swarm.apps.experiment.runner import check_configs
+from usar_swarm.base.config.loader import ConfigError
 
 REPO = Path(__file__).resolve().parents[2]
 SEED = REPO / "configs" / "experiments" / "seed_table4.yaml"
@@ -77,7 +77,7 @@ def test_made_net_variant_extends_the_matrix_with_comm_loss(tmp_path: Path) -> N
     assert lossy.out_dir != base.out_dir
     assert lossy.overrides["comm.made_net.success_prob"] == 0.5
     assert lossy.reference == base.reference
-    from usar_swarm.experiment.trials import trial_config
+    from usar_swarm.apps.experiment.trials import trial_config
 
     trial = expand(lossy)[0]
     cfg = trial_config(lossy, trial, run_dir=tmp_path / "t")
@@ -106,8 +106,11 @@ def test_seed_rules_and_filters(tmp_path: Path) -> None:
     assert len(either) == 15 + 6
     assert [t.id for t in either] == [t.id for t in seed_trials if t in either]
     assert select_any(seed_trials, None) == seed_trials
-    with pytest.raises(ConfigError, match=r"--only 'wrld=20': unknown key 'wrld' \(did you mean "
-                                          r"'world'\?\)"):
+    with pytest.raises(
+        ConfigError,
+        match=r"--only 'wrld=20': unknown key 'wrld' \(did you mean "
+        r"'world'\?\)",
+    ):
         parse_filter("wrld=20")
 
 
@@ -116,18 +119,27 @@ def test_seed_rules_and_filters(tmp_path: Path) -> None:
 
 def test_config_errors_name_file_and_key(tmp_path: Path) -> None:
     path = _write(tmp_path, {**_tiny(tmp_path), "robotz": [2]})
-    with pytest.raises(ConfigError, match=rf"{path}: robotz: unknown key \(did you mean "
-                                          r"'robots'\?\)"):
+    with pytest.raises(
+        ConfigError,
+        match=rf"{path}: robotz: unknown key \(did you mean "
+        r"'robots'\?\)",
+    ):
         load_experiment(path)
 
     path = _write(tmp_path, _tiny(tmp_path, profiles={"trainig": {}}))
-    with pytest.raises(ConfigError, match=rf"{path}: profiles.trainig: unknown profile 'trainig' "
-                                          r"\(did you mean 'training'\?\)"):
+    with pytest.raises(
+        ConfigError,
+        match=rf"{path}: profiles.trainig: unknown profile 'trainig' "
+        r"\(did you mean 'training'\?\)",
+    ):
         load_experiment(path)
 
     path = _write(tmp_path, _tiny(tmp_path, profiles={"full": {"worlds": [120]}}))
-    with pytest.raises(ConfigError, match=r"profiles.full.worlds: unknown world '120' \(did you "
-                                          r"mean '12'\?\)"):
+    with pytest.raises(
+        ConfigError,
+        match=r"profiles.full.worlds: unknown world '120' \(did you "
+        r"mean '12'\?\)",
+    ):
         load_experiment(path)
 
     path = _write(tmp_path, _tiny(tmp_path, robots=[0]))
@@ -142,8 +154,9 @@ def test_config_errors_name_file_and_key(tmp_path: Path) -> None:
     # A bad run-config override is caught before any trial runs, naming both files
     path = _write(tmp_path, _tiny(tmp_path, overrides={"comm.modle": "made_net"}))
     exp = load_experiment(path)
-    with pytest.raises(ConfigError,
-                       match=r"comm.modle: unknown key \(did you mean 'model'\?\)") as e:
+    with pytest.raises(
+        ConfigError, match=r"comm.modle: unknown key \(did you mean 'model'\?\)"
+    ) as e:
         check_configs(exp, expand(exp))
     assert str(path) in str(e.value) and "trial training-w12-r2-bottom_left-s1" in str(e.value)
 
@@ -172,8 +185,15 @@ def test_rerun_skips_finished_trials_and_reruns_killed_ones(tmp_path: Path) -> N
 
     # a: row in the CSV; b: natural summary but no row (killed between the writes);
     # c: interrupted run; d: summary half written
-    append_result(out, result_row(a, _summary("coverage 0.96 reached the target 0.95", t=20.0),
-                                  run_dir=trial_dir(out, a), wall_s=30.0))
+    append_result(
+        out,
+        result_row(
+            a,
+            _summary("coverage 0.96 reached the target 0.95", t=20.0),
+            run_dir=trial_dir(out, a),
+            wall_s=30.0,
+        ),
+    )
     for trial, text in (
         (b, json.dumps(_summary("duration reached", t=None))),
         (c, json.dumps(_summary("interrupted", t=None))),
@@ -191,8 +211,9 @@ def test_rerun_skips_finished_trials_and_reruns_killed_ones(tmp_path: Path) -> N
 
     # A start that never joined is not a result either
     run_dir = clear_trial_dir(out, b)
-    (run_dir / "summary.json").write_text(json.dumps(_summary("duration reached", t=None,
-                                                              joined=False)))
+    (run_dir / "summary.json").write_text(
+        json.dumps(_summary("duration reached", t=None, joined=False))
+    )
     assert b in plan(expand(exp), out).todo
 
     # Rows come back typed; a trial's last row wins
@@ -226,8 +247,9 @@ def test_eta_from_finished_trials(tmp_path: Path) -> None:
     one = remaining_wall_s(pending=[b, c, d], running=[], rows=rows, reference=ref, jobs=1)
     two = remaining_wall_s(pending=[b, c, d], running=[], rows=rows, reference=ref, jobs=2)
     assert one is not None and two is not None and two == pytest.approx(one / 2)
-    half_done = remaining_wall_s(pending=[c, d], running=[Running(b, 10.0)], rows=rows,
-                                 reference=ref, jobs=1)
+    half_done = remaining_wall_s(
+        pending=[c, d], running=[Running(b, 10.0)], rows=rows, reference=ref, jobs=1
+    )
     assert half_done is not None and half_done < one
     assert remaining_wall_s(pending=[], running=[], rows=rows, reference=ref, jobs=1) == 0.0
 
@@ -236,8 +258,12 @@ def test_eta_from_finished_trials(tmp_path: Path) -> None:
 
 
 def test_report_from_synthetic_rows(tmp_path: Path) -> None:
-    exp = load_experiment(_write(tmp_path, _tiny(tmp_path, reference={
-        "source": "made up", "times_s": {12: {2: 100.0, 3: 50.0}}})))
+    exp = load_experiment(
+        _write(
+            tmp_path,
+            _tiny(tmp_path, reference={"source": "made up", "times_s": {12: {2: 100.0, 3: 50.0}}}),
+        )
+    )
     r2_bl, r2_mid, r3_bl, r3_mid = expand(exp)
     rows = [
         result_row(r2_bl, _summary("coverage", t=60.0), run_dir=tmp_path, wall_s=10.0),
@@ -256,8 +282,16 @@ def test_report_from_synthetic_rows(tmp_path: Path) -> None:
 
     curves = {t: np.array([[0.0, 0.3], [5.0, 0.9], [9.0, 0.96]]) for t in (r2_bl, r2_mid)}
     sessions = [{"wall_s": 25.0, "trials_run": 3}, {"wall_s": 4.0, "trials_run": 0}]
-    text = write_report(exp.out_dir, title="tiny", trials=expand(exp), rows=rows, curves=curves,
-                        sessions=sessions, reference=exp.reference.times_s, source="made up")
+    text = write_report(
+        exp.out_dir,
+        title="tiny",
+        trials=expand(exp),
+        rows=rows,
+        curves=curves,
+        sessions=sessions,
+        reference=exp.reference.times_s,
+        source="made up",
+    )
     assert "| 12x12 | 70.0 / 100.0 (2/2) | - / 50.0 (0/2) ! | - |" in text
     assert "2 of 4 run" not in text and "3 of 4 run; 2 reached 95% (completion rate 50.0%" in text
     assert "cells below the reference, every trial reaching the target: 1 of 2" in text
@@ -278,11 +312,20 @@ def test_report_compares_profiles_and_a_baseline(tmp_path: Path) -> None:
     """Training against full per cell, and a variant against its baseline experiment: the
     ratios come from the cells' means, and a cell with a failed trial has no ratio."""
     base_file = tmp_path / "base.yaml"  # profile order matters: the first is compared
-    base_file.write_text(yaml.safe_dump(_tiny(tmp_path, profiles={"training": {}, "full": {}}),
-                                        sort_keys=False))
-    variant = _write(tmp_path, {"extends": "base.yaml", "name": "lossy", "baseline": "base.yaml",
-                                "output": str(tmp_path / "lossy"), "profiles": {"full": None}},
-                     "lossy.yaml")
+    base_file.write_text(
+        yaml.safe_dump(_tiny(tmp_path, profiles={"training": {}, "full": {}}), sort_keys=False)
+    )
+    variant = _write(
+        tmp_path,
+        {
+            "extends": "base.yaml",
+            "name": "lossy",
+            "baseline": "base.yaml",
+            "output": str(tmp_path / "lossy"),
+            "profiles": {"full": None},
+        },
+        "lossy.yaml",
+    )
     base, lossy = load_experiment(base_file), load_experiment(variant)
     assert {t.profile for t in expand(lossy)} == {"training"}  # null removed the full rows
     assert lossy.baseline == base_file.resolve()
@@ -292,12 +335,17 @@ def test_report_compares_profiles_and_a_baseline(tmp_path: Path) -> None:
         for t in expand(exp):
             value = times[(t.profile, t.robots)]
             reason = "coverage" if value is not None else "duration reached"
-            out.append({**result_row(t, _summary(reason, t=value), run_dir=tmp_path, wall_s=1.0),
-                        "robots": t.robots})
+            out.append(
+                {
+                    **result_row(t, _summary(reason, t=value), run_dir=tmp_path, wall_s=1.0),
+                    "robots": t.robots,
+                }
+            )
         return out
 
-    base_rows = rows_for(base, {("training", 2): 60.0, ("training", 3): 40.0,
-                                ("full", 2): 50.0, ("full", 3): None})
+    base_rows = rows_for(
+        base, {("training", 2): 60.0, ("training", 3): 40.0, ("full", 2): 50.0, ("full", 3): None}
+    )
     lossy_rows = rows_for(lossy, {("training", 2): 90.0, ("training", 3): 50.0})
     base_table = cells(expand(base), base_rows, reference={})
     (train_vs_full,) = profile_comparisons(base_table)
@@ -307,9 +355,16 @@ def test_report_compares_profiles_and_a_baseline(tmp_path: Path) -> None:
     (against,) = baseline_comparisons(lossy_table, base_table, name="base")
     assert [p.ratio for p in against.pairs] == [pytest.approx(1.5), pytest.approx(1.25)]
 
-    text = write_report(tmp_path / "lossy", title="lossy", trials=expand(lossy), rows=lossy_rows,
-                        curves={}, sessions=[], reference={},
-                        baseline=("base", expand(base), base_rows))
+    text = write_report(
+        tmp_path / "lossy",
+        title="lossy",
+        trials=expand(lossy),
+        rows=lossy_rows,
+        curves={},
+        sessions=[],
+        reference={},
+        baseline=("base", expand(base), base_rows),
+    )
     assert "## Against `base`, profile `training`" in text
     assert "| 12x12 | 90.0 / 60.0 (1.50x) | 50.0 / 40.0 (1.25x) | 1.38x |" in text
     assert "mean ratio 1.38x (min 1.25x, max 1.50x); within 15 %: 0 of 2" in text
@@ -319,8 +374,8 @@ def test_sessions_side_by_side_count_once_and_share_results(tmp_path: Path) -> N
     """Two shells on one experiment folder (`--only profile=full` beside the rest): the
     matrix's wall time is the time covered, and a trial the other session finished is not run
     again."""
-    from usar_swarm.experiment.report import matrix_wall_s
-    from usar_swarm.experiment.runner import finished_elsewhere
+    from usar_swarm.apps.experiment.report import matrix_wall_s
+    from usar_swarm.apps.experiment.runner import finished_elsewhere
 
     sessions = [
         {"started": "2026-12-14T10:00:00", "wall_s": 600.0, "trials_run": 5},
@@ -332,6 +387,7 @@ def test_sessions_side_by_side_count_once_and_share_results(tmp_path: Path) -> N
 
     exp = load_experiment(_write(tmp_path, _tiny(tmp_path)))
     first, second, *_ = expand(exp)
-    append_result(exp.out_dir, result_row(first, _summary("coverage", t=9.0), run_dir=tmp_path,
-                                          wall_s=3.0))
+    append_result(
+        exp.out_dir, result_row(first, _summary("coverage", t=9.0), run_dir=tmp_path, wall_s=3.0)
+    )
     assert finished_elsewhere(exp.out_dir, first) and not finished_elsewhere(exp.out_dir, second)

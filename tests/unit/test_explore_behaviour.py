@@ -11,8 +11,8 @@ from robot_agent.behaviours.explore import Explore, Teammate, TeamSnapshot, merg
 from tests.unit.handmade_maps import ORIGIN, RES, F, U, X
 from tests.unit.handmade_maps import HandMadeGrid as FakeGrid
 from tests.unit.handmade_maps import HandMadePerception as FakePerception
-from usar_swarm.config import Config, robot_model
-from usar_swarm.geometry import planar_pose_matrix
+from usar_swarm.base.config import Config, robot_model
+from usar_swarm.base.geometry import planar_pose_matrix
 
 
 @dataclass
@@ -38,8 +38,9 @@ def _room(known_cols: int) -> np.ndarray:
 
 def _behaviour(team: FakeTeam | None = None) -> Explore:
     cfg = Config()
-    return Explore(nav_cfg=cfg.agent.nav, model=robot_model(cfg), explore_cfg=cfg.agent.explore,
-                   team=team)
+    return Explore(
+        nav_cfg=cfg.agent.nav, model=robot_model(cfg), explore_cfg=cfg.agent.explore, team=team
+    )
 
 
 def _obs(t: float, per: FakePerception) -> Observation:

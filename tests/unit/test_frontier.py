@@ -8,7 +8,7 @@ from scipy import ndimage
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
-from robot_agent.explore import (
+from robot_agent.frontiers import (
     ExploreConfig,
     FrontierExplorer,
     cluster_frontiers,
@@ -409,7 +409,7 @@ def _sense(team: np.ndarray, occ: np.ndarray, xy: np.ndarray, rng_m: float = 4.0
 def test_two_robots_explore_a_random_world_until_done():
     """Closed loop: robots jump to their goals and sense there; the team map is shared. The
     explorers must keep going until the reachable area is covered, then say done."""
-    from usar_swarm.metrics.coverage import CoverageTracker, reachable_free
+    from usar_swarm.base.metrics.coverage import CoverageTracker, reachable_free
 
     occ = _box_world(np.random.default_rng(7))
     starts = np.array([[1.0, 1.0], [2.0, 1.0]])

@@ -6,10 +6,10 @@ import math
 
 import numpy as np
 
-from robot_agent.mapping.config import MappingConfig
 from robot_agent.mapping.gapfill import gap_beams
 from robot_agent.mapping.occupancy import FREE, UNKNOWN, OccupancyGrid
 from robot_agent.mapping.synthetic import Box, Scene, room, scan
+from usar_swarm.base.config.mapping import MappingConfig
 
 ORIGIN = (-8.5, -8.5, 0.3)
 BOUNDS = (-10.0, -10.0, 10.0, 10.0)

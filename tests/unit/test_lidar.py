@@ -12,10 +12,10 @@ import numpy as np
 import pybullet as p
 import pytest
 
-from usar_swarm.codec import decode, encode
-from usar_swarm.config.models import LidarConfig
-from usar_swarm.geometry import pose_matrix, scan_to_points
-from usar_swarm.messages import Scan
+from usar_swarm.base.codec import decode, encode
+from usar_swarm.base.config.models import LidarConfig
+from usar_swarm.base.geometry import pose_matrix, scan_to_points
+from usar_swarm.base.messages import Scan
 from world_server.sensors.casters import CASTERS, Heightfield, make_caster
 from world_server.sensors.casters.bullet_scene import all_bodies
 from world_server.sensors.lidar import BeamPattern, LidarSweep
@@ -313,7 +313,7 @@ def test_embree_agrees_with_bullet(client: int) -> None:
 def test_embree_agrees_with_bullet_on_jackal_teams(client: int) -> None:
     """Real Jackal URDFs (box chassis, URDF cylinders that PyBullet turns into 32-gon hulls,
     camera box), scanned from sensors 1-2 m from teammates, as a swarm sees itself."""
-    from usar_swarm.config import load_config, robot_model
+    from usar_swarm.base.config import load_config, robot_model
     from world_server.robot import Robot
 
     model = robot_model(load_config())
@@ -483,7 +483,7 @@ def test_scan_to_points_lands_on_the_walls(client: int) -> None:
 
 def jackal_team(cid: int, layout: list[tuple[float, float, float]]) -> list:
     """Real Jackals among boxes and a post, settled on a box floor (as the world's robots)."""
-    from usar_swarm.config import load_config, robot_model
+    from usar_swarm.base.config import load_config, robot_model
     from world_server.robot import Robot
 
     model = robot_model(load_config())

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from usar_swarm.metrics.maps import score_map
+from usar_swarm.base.metrics.maps import score_map
 
 
 def _room() -> np.ndarray:

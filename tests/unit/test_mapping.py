@@ -23,7 +23,7 @@ from robot_agent.mapping.synthetic import (
     room,
     scan,
 )
-from usar_swarm.geometry import rpy_matrix
+from usar_swarm.base.geometry import rpy_matrix
 
 SENSOR = (-1.0, 0.5, 0.3)
 HALF = (4.95, 3.95)  # inner faces mid-cell, so a noise-free hit has one right cell

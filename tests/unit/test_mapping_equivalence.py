@@ -29,8 +29,8 @@ from robot_agent.mapping.ground import _sector, classify_points
 from robot_agent.mapping.raytrace import trace_free
 from robot_agent.mapping.synthetic import Box, GroundProfile, Scene, room, scan
 from robot_agent.perception import MappedScan
-from usar_swarm.config.models import RobotModelConfig
-from usar_swarm.config.nav import NavConfig
+from usar_swarm.base.config.models import RobotModelConfig
+from usar_swarm.base.config.nav import NavConfig
 
 JACKAL_YAML = Path(__file__).resolve().parents[2] / "usar_swarm/assets/robots/jackal/jackal.yaml"
 
@@ -431,7 +431,7 @@ def test_trace_matches_first_version_through_cell_corners() -> None:
     steps = np.array([[1, 0], [1, 1], [2, 1], [3, 1], [3, 2], [0, 1]], dtype=float)
     dirs = np.concatenate([steps * sx for sx in ([1, 1], [-1, 1], [-1, -1], [1, -1])])
     lengths = np.linspace(0.05, 8.0, 160)
-    ends = (dirs[:, None, :] / np.hypot(*dirs.T)[:, None, None] * lengths[None, :, None])
+    ends = dirs[:, None, :] / np.hypot(*dirs.T)[:, None, None] * lengths[None, :, None]
     # Dense beams all round, 6 m long, so the seed covers the first metres and the tie beams
     # jump (one in eight of the tie beams is itself a seed beam)
     az = np.linspace(-np.pi, np.pi, 3600, endpoint=False)

@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 import robot_agent.mapping.occupancy as occupancy
-from robot_agent.mapping.config import MappingConfig
 from robot_agent.mapping.grid import GridGeometry
 from robot_agent.mapping.occupancy import OccupancyGrid, influence_radius
 from robot_agent.mapping.synthetic import Box, GroundProfile, Scene, room, scan
+from usar_swarm.base.config.mapping import MappingConfig
 
 SENSOR_Z = 0.3
 LAYERS = ("ground", "edges", "raw_step", "gx", "gy", "slope", "height", "step", "traversability")

@@ -19,9 +19,9 @@ from robot_agent.exchange import (
     encode_tile,
 )
 from robot_agent.exchange.tiles import Q_MAX
-from usar_swarm.codec import decode, encode
-from usar_swarm.comm import Packet, Radio, make_link_model
-from usar_swarm.config.models import CommConfig
+from usar_swarm.base.codec import decode, encode
+from usar_swarm.base.comm import Packet, Radio, make_link_model
+from usar_swarm.base.config.models import CommConfig
 
 SMALL = GridSpec(shape=(60, 70), tile_cells=16)  # 4 × 5 tiles, edge tiles padded
 

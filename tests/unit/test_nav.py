@@ -28,7 +28,7 @@ from robot_agent.nav import (
     build_costmap,
 )
 from robot_agent.nav.dwa import rollout
-from usar_swarm.config.models import RobotModelConfig
+from usar_swarm.base.config.models import RobotModelConfig
 
 JACKAL_YAML = Path(__file__).resolve().parents[2] / "usar_swarm/assets/robots/jackal/jackal.yaml"
 RES = 0.1
@@ -473,8 +473,9 @@ def test_a_parked_teammate_on_the_path_is_driven_around(limits: RobotLimits) -> 
     def run(teammates):
         nav = Navigator(cfg, limits)
         nav.set_goal(8.5, 3.0)
-        _, results, track, _, _ = _simulate(nav, state, (1.5, 3.0, 0.0), t_max=60.0,
-                                            teammates=teammates)
+        _, results, track, _, _ = _simulate(
+            nav, state, (1.5, 3.0, 0.0), t_max=60.0, teammates=teammates
+        )
         return results, np.linalg.norm(track[:, :2] - mate, axis=1).min()
 
     results, closest = run(mate)
@@ -581,7 +582,7 @@ def test_prior_map_loads_into_the_grid(tmp_path: Path) -> None:
     from robot_agent.mapping.export import save_map_server
     from robot_agent.mapping.grid import GridGeometry
     from robot_agent.perception import apply_prior_map
-    from usar_swarm.config.mapping import MappingConfig
+    from usar_swarm.base.config.mapping import MappingConfig
 
     rng = np.random.default_rng(3)
     truth = rng.choice(np.array([-1, 0, 1], np.int8), size=(40, 60), p=[0.2, 0.6, 0.2])
@@ -614,8 +615,9 @@ def test_stamp_discs_blocks_cells_within_the_radius() -> None:
 
     cost = np.zeros((50, 50), np.uint8)
     cost[0, 0] = LETHAL
-    out = stamp_discs(cost, np.array([[2.0, 3.0], [0.05, 0.05]]), radius=0.5, origin=(0.0, 0.0),
-                      resolution=RES)
+    out = stamp_discs(
+        cost, np.array([[2.0, 3.0], [0.05, 0.05]]), radius=0.5, origin=(0.0, 0.0), resolution=RES
+    )
     rr, cc = np.mgrid[0:50, 0:50]
     d = np.hypot((cc + 0.5) * RES - 2.0, (rr + 0.5) * RES - 3.0)
     assert (out[d <= 0.5] == INSCRIBED).all() and (out[(d > 0.5) & (rr > 10)] == 0).all()
@@ -628,8 +630,8 @@ def test_stamp_discs_blocks_cells_within_the_radius() -> None:
 @pytest.fixture(scope="module")
 def eval_world():
     """The eval's world (a generated cluttered 30 x 30 m one), its truth and goal space."""
-    from usar_swarm.config import load_config, robot_model
-    from usar_swarm.evals.nav import free_space
+    from usar_swarm.apps.evals.nav import free_space
+    from usar_swarm.base.config import load_config, robot_model
     from world_server.world import truth_grid, world_from_config
 
     cfg = load_config(Path(__file__).resolve().parents[2] / "configs/eval_nav.yaml")
@@ -637,31 +639,40 @@ def eval_world():
     spec = world_from_config(cfg.world, seed=cfg.run.seed, robot_radius_m=model.radius_m)
     truth = truth_grid(spec, resolution=RES, robot=model)
     blocked = truth.occupied | ~truth.traversable
-    space = free_space(blocked, origin=truth.origin, resolution=RES, clearance_m=0.9,
-                       passable_m=0.6)
+    space = free_space(
+        blocked, origin=truth.origin, resolution=RES, clearance_m=0.9, passable_m=0.6
+    )
     return truth, blocked, space
 
 
 def _truth_path_exists(blocked: np.ndarray, origin, a, b, limits: RobotLimits) -> bool:
     cfg = NavConfig()
-    cost = build_costmap(blocked.astype(np.int8), ~blocked, resolution=RES,
-                         robot_radius=limits.radius_m + cfg.footprint_padding_m,
-                         inflation_radius=cfg.inflation_radius_m,
-                         cost_scaling=cfg.cost_scaling_factor, unknown_cost=None)
-    plan = AStarPlanner(snap_radius_m=0.0).plan(cost, origin=origin, resolution=RES,
-                                               start_xy=a, goal_xy=b)
+    cost = build_costmap(
+        blocked.astype(np.int8),
+        ~blocked,
+        resolution=RES,
+        robot_radius=limits.radius_m + cfg.footprint_padding_m,
+        inflation_radius=cfg.inflation_radius_m,
+        cost_scaling=cfg.cost_scaling_factor,
+        unknown_cost=None,
+    )
+    plan = AStarPlanner(snap_radius_m=0.0).plan(
+        cost, origin=origin, resolution=RES, start_xy=a, goal_xy=b
+    )
     return plan is not None
 
 
 def test_sequential_legs_are_long_free_and_reachable(eval_world, limits: RobotLimits) -> None:
-    from usar_swarm.evals.nav import sequential_legs
+    from usar_swarm.apps.evals.nav import sequential_legs
 
     truth, blocked, space = eval_world
     start = tuple(space.centres()[0])
-    goals = sequential_legs(space, np.random.default_rng(1), start_xy=start, n=12, min_leg_m=8.0,
-                            max_leg_m=14.0)
-    assert goals == sequential_legs(space, np.random.default_rng(1), start_xy=start, n=12,
-                                    min_leg_m=8.0, max_leg_m=14.0)  # seeded
+    goals = sequential_legs(
+        space, np.random.default_rng(1), start_xy=start, n=12, min_leg_m=8.0, max_leg_m=14.0
+    )
+    assert goals == sequential_legs(
+        space, np.random.default_rng(1), start_xy=start, n=12, min_leg_m=8.0, max_leg_m=14.0
+    )  # seeded
     points = [start, *goals]
     for a, b in zip(points[:-1], points[1:], strict=True):
         assert 8.0 <= math.dist(a, b) <= 14.0
@@ -671,7 +682,7 @@ def test_sequential_legs_are_long_free_and_reachable(eval_world, limits: RobotLi
 
 
 def test_crossing_trials_swap_through_an_open_centre(eval_world) -> None:
-    from usar_swarm.evals.nav import crossing_trial
+    from usar_swarm.apps.evals.nav import crossing_trial
 
     _, _, space = eval_world
     rng = np.random.default_rng(2)
@@ -691,24 +702,45 @@ def test_crossing_trials_swap_through_an_open_centre(eval_world) -> None:
 
 
 def test_scoring_assigns_contacts_to_legs_and_counts_robot_contacts_once(tmp_path) -> None:
-    from usar_swarm.evals.nav import Leg, Trial, cell_figures, score_trial
+    from usar_swarm.apps.evals.nav import Leg, Trial, cell_figures, score_trial
 
     legs = [Leg("r1", (5.0, 0.0), 5.0), Leg("r1", (5.0, 5.0), 5.0), Leg("r2", (0.0, 5.0), 4.0)]
     trial = Trial("known", 4, tmp_path, legs)
     rep = {
         "r1": [
-            {"outcome": "reached", "time_s": 10.0, "distance_m": 6.0, "t_start": 0.1,
-             "t_end": 10.1},
-            {"outcome": "unreachable", "time_s": 5.0, "distance_m": 1.0, "t_start": 10.2,
-             "t_end": 15.2},
+            {
+                "outcome": "reached",
+                "time_s": 10.0,
+                "distance_m": 6.0,
+                "t_start": 0.1,
+                "t_end": 10.1,
+            },
+            {
+                "outcome": "unreachable",
+                "time_s": 5.0,
+                "distance_m": 1.0,
+                "t_start": 10.2,
+                "t_end": 15.2,
+            },
         ],
-        "r2": [{"outcome": "reached", "time_s": 8.0, "distance_m": 5.0, "t_start": 0.1,
-                "t_end": 8.1}],
+        "r2": [
+            {"outcome": "reached", "time_s": 8.0, "distance_m": 5.0, "t_start": 0.1, "t_end": 8.1}
+        ],
     }
-    summary = {"sim_time_s": 16.0, "robots": {
-        n: {"agent": {"route": {"legs": v, "nav_ms": {"plans": 2, "plan_ms": 3.0,
-                                                      "local_steps": 10, "local_ms": 1.0}}}}
-        for n, v in rep.items()}}
+    summary = {
+        "sim_time_s": 16.0,
+        "robots": {
+            n: {
+                "agent": {
+                    "route": {
+                        "legs": v,
+                        "nav_ms": {"plans": 2, "plan_ms": 3.0, "local_steps": 10, "local_ms": 1.0},
+                    }
+                }
+            }
+            for n, v in rep.items()
+        },
+    }
     events = [
         {"t": 3.0, "event": "collision", "robot": "r1", "kind": "robot", "other": "r2"},
         {"t": 3.0, "event": "collision", "robot": "r2", "kind": "robot", "other": "r1"},
@@ -779,8 +811,9 @@ def test_robot_turning_away_from_a_teammate_beside_it_drives_off_uncapped(
 # --------------------------------------------------------------------------- rules of the road
 
 
-def _team_run(cfg: NavConfig, limits: RobotLimits, starts, goals, *, t_max: float = 40.0,
-              parked=()):
+def _team_run(
+    cfg: NavConfig, limits: RobotLimits, starts, goals, *, t_max: float = 40.0, parked=()
+):
     """Robots r1, r2, ... each with its own real Navigator in an open 12 x 8 m room, stepped
     together on exact unicycles. Each sees the others as a TeamState (pose, velocity, right of
     way by name: r1 first) and in its 'lidar' as a ring of body points; ``parked`` robots
@@ -811,8 +844,12 @@ def _team_run(cfg: NavConfig, limits: RobotLimits, starts, goals, *, t_max: floa
             team = TeamState(
                 np.array([poses[j][:2] for j in others]),
                 np.array([poses[j][2] for j in others]),
-                np.array([vels[j][0] * np.array([math.cos(poses[j][2]), math.sin(poses[j][2])])
-                          for j in others]),
+                np.array(
+                    [
+                        vels[j][0] * np.array([math.cos(poses[j][2]), math.sin(poses[j][2])])
+                        for j in others
+                    ]
+                ),
                 np.array([j < k for j in others]),
             )
             near = walls[np.linalg.norm(walls - poses[k][:2], axis=1) < 6.0]
@@ -825,8 +862,14 @@ def _team_run(cfg: NavConfig, limits: RobotLimits, starts, goals, *, t_max: floa
         for k, (v, w) in enumerate(cmds):
             poses[k] = rollout(poses[k], np.array([v]), np.array([w]), np.array([dt]))[0, 0]
             vels[k] = (v, w)
-        closest = min(closest, min(float(np.hypot(*(a[:2] - b[:2])))
-                                   for j, a in enumerate(poses) for b in poses[j + 1:]))
+        closest = min(
+            closest,
+            min(
+                float(np.hypot(*(a[:2] - b[:2])))
+                for j, a in enumerate(poses)
+                for b in poses[j + 1 :]
+            ),
+        )
         if all(o is not None for o in outcomes):
             break
     return outcomes, closest, modes
@@ -869,18 +912,31 @@ def test_keep_right_band_is_on_the_left_of_an_oncoming_teammate() -> None:
     from robot_agent.nav.social import keep_right_cost, oncoming
 
     pose = np.array([1.0, 4.0, 0.0])
-    team = TeamState(np.array([[5.0, 4.0], [5.0, 1.0]]), np.array([math.pi, math.pi]),
-                     np.zeros((2, 2)), np.zeros(2, bool))
+    team = TeamState(
+        np.array([[5.0, 4.0], [5.0, 1.0]]),
+        np.array([math.pi, math.pi]),
+        np.zeros((2, 2)),
+        np.zeros(2, bool),
+    )
     assert oncoming(pose, team, range_m=4.5, facing_rad=1.3).tolist() == [True, False]
-    cost = keep_right_cost(np.zeros((80, 120), np.uint8), pose, team.xy[:1], radius=0.8,
-                           band_m=1.5, value=240, origin=(0.0, 0.0), resolution=RES)
+    cost = keep_right_cost(
+        np.zeros((80, 120), np.uint8),
+        pose,
+        team.xy[:1],
+        radius=0.8,
+        band_m=1.5,
+        value=240,
+        origin=(0.0, 0.0),
+        resolution=RES,
+    )
     assert cost[int(5.5 / RES), 50] == 240 and cost[int(2.5 / RES), 50] == 0  # left, not right
 
 
 def test_goal_occupied_by_a_parked_teammate_ends_unreachable(limits: RobotLimits) -> None:
     cfg = NavConfig()
-    outcomes, closest, modes = _team_run(cfg, limits, [(2.0, 4.0, 0.0)], [(8.0, 4.0)],
-                                         parked=[(8.0, 4.0, 0.0)], t_max=60.0)
+    outcomes, closest, modes = _team_run(
+        cfg, limits, [(2.0, 4.0, 0.0)], [(8.0, 4.0)], parked=[(8.0, 4.0, 0.0)], t_max=60.0
+    )
     assert outcomes == [(Outcome.UNREACHABLE, "goal occupied by a teammate")]
     assert not modes[0] & set(cfg.recovery_sequence)  # waiting, not recovering
     assert closest >= limits.radius_m + cfg.teammate_radius_m
@@ -890,8 +946,10 @@ def test_navdriver_extrapolates_teammates_and_gives_right_of_way_by_name(limits)
     from robot_agent.behaviours.explore import Teammate
     from robot_agent.behaviours.navigate import NavDriver
 
-    beacons = {"r1": Teammate(1.0, (1.0, 2.0, 0.0), None, None),
-               "r3": Teammate(1.0, (4.0, 4.0, 0.0), None, None)}
+    beacons = {
+        "r1": Teammate(1.0, (1.0, 2.0, 0.0), None, None),
+        "r3": Teammate(1.0, (4.0, 4.0, 0.0), None, None),
+    }
 
     class Team:
         def teammates(self):

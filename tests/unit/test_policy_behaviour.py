@@ -12,11 +12,11 @@ from robot_agent.behaviours.policy import Policy
 from tests.unit.handmade_maps import F, U, X
 from tests.unit.handmade_maps import HandMadeGrid as FakeGrid
 from tests.unit.handmade_maps import HandMadePerception as FakePerception
-from usar_swarm.codec import decode, encode
-from usar_swarm.config import Config, robot_model
-from usar_swarm.config.policy import PolicyConfig
-from usar_swarm.geometry import planar_pose_matrix
-from usar_swarm.messages import PolicyGoal, PolicyObs
+from usar_swarm.base.codec import decode, encode
+from usar_swarm.base.config import Config, robot_model
+from usar_swarm.base.config.policy import PolicyConfig
+from usar_swarm.base.geometry import planar_pose_matrix
+from usar_swarm.base.messages import PolicyGoal, PolicyObs
 
 
 @dataclass
@@ -57,8 +57,16 @@ def _obs(t: float, per: FakePerception) -> Observation:
 
 
 def _answer(beh: Policy, req: PolicyObs, **kw) -> PolicyGoal:
-    args = {"robot": "r1", "episode": req.episode, "decision": req.decision, "candidate": 0,
-            "x": 0.0, "y": 0.0, "yaw": None, "hold_s": 0.0} | kw
+    args = {
+        "robot": "r1",
+        "episode": req.episode,
+        "decision": req.decision,
+        "candidate": 0,
+        "x": 0.0,
+        "y": 0.0,
+        "yaw": None,
+        "hold_s": 0.0,
+    } | kw
     return PolicyGoal(**args)
 
 
@@ -79,8 +87,17 @@ def test_start_request_candidates_channels_and_hold_still():
     assert (valid[:, 3] > 0).all() and np.isfinite(valid[:, 3]).all()
     assert (req.channels[0][:, :5] == 255).all() and (req.channels[0][:, 5:] == 0).all()
     assert req.channels[2][2, 2] == 255  # the robot's own cell
-    assert req.teammates == [{"robot": "r2", "known": False, "pose": None, "goal": None,
-                              "prev_goal": None, "age_s": None, "detected": False}]
+    assert req.teammates == [
+        {
+            "robot": "r2",
+            "known": False,
+            "pose": None,
+            "goal": None,
+            "prev_goal": None,
+            "age_s": None,
+            "detected": False,
+        }
+    ]
     # Still waiting: holds still, no second request
     assert beh.step(_obs(0.2, per)) == (0.0, 0.0) and len(sent) == 1
 

@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from usar_swarm.codec import DropCounter, decode, encode
-from usar_swarm.messages import PolicyGoal, PolicyObs
-from usar_swarm.policy import RewardWeights, macro_reward, observation_space, to_observation
-from usar_swarm.policy.spaces import TEAMMATE_FIELDS, lattice_shape
+from usar_swarm.apps.policy import RewardWeights, macro_reward, observation_space, to_observation
+from usar_swarm.apps.policy.spaces import TEAMMATE_FIELDS, lattice_shape
+from usar_swarm.base.codec import DropCounter, decode, encode
+from usar_swarm.base.messages import PolicyGoal, PolicyObs
 
 
 def _request(k: int = 4, n: int = 2) -> PolicyObs:

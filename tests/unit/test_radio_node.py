@@ -10,13 +10,13 @@ import pybullet as p
 import pytest
 
 from robot_agent.radio_node import RadioNode, TableHistory
-from usar_swarm import keys
-from usar_swarm.codec import encode
-from usar_swarm.comm import CAUSES, LinkTable
-from usar_swarm.comm.links import OCCLUSION, OK, RANGE
-from usar_swarm.config.models import CommConfig
-from usar_swarm.messages import LinkTableMsg, RadioPacket
-from usar_swarm.transport import ZenohOptions, open_session
+from usar_swarm.base import keys
+from usar_swarm.base.codec import encode
+from usar_swarm.base.comm import CAUSES, LinkTable
+from usar_swarm.base.comm.links import OCCLUSION, OK, RANGE
+from usar_swarm.base.config.models import CommConfig
+from usar_swarm.base.messages import LinkTableMsg, RadioPacket
+from usar_swarm.base.transport import ZenohOptions, open_session
 from world_server.comm_service import count_obstacles, event_from_args
 
 WORLD = "unit_radio"
@@ -67,8 +67,9 @@ def wait_for(cond, timeout_s: float = 5.0) -> None:
 
 def test_receiver_drops_packets_over_down_links(session, tmp_path):
     comm = CommConfig()
-    r1 = RadioNode(session=session, world=WORLD, name="r1", comm=comm,
-                   log_path=tmp_path / "r1.jsonl")
+    r1 = RadioNode(
+        session=session, world=WORLD, name="r1", comm=comm, log_path=tmp_path / "r1.jsonl"
+    )
     r2 = RadioNode(session=session, world=WORLD, name="r2", comm=comm)
     links = session.declare_publisher(keys.comm_links(WORLD))
     try:
@@ -135,8 +136,11 @@ def test_count_obstacles_counts_distinct_blocking_bodies():
         wall_b = p.createMultiBody(0, box, basePosition=[2, 0, 1], physicsClientId=cid)
         # One body of two parts: crossing both parts is still one obstacle
         twin = p.createCollisionShapeArray(
-            [p.GEOM_BOX, p.GEOM_BOX], halfExtents=[[0.1, 1, 1], [0.1, 1, 1]],
-            collisionFramePositions=[[0, 0, 0], [0.5, 0, 0]], physicsClientId=cid)
+            [p.GEOM_BOX, p.GEOM_BOX],
+            halfExtents=[[0.1, 1, 1], [0.1, 1, 1]],
+            collisionFramePositions=[[0, 0, 0], [0.5, 0, 0]],
+            physicsClientId=cid,
+        )
         twin_body = p.createMultiBody(0, twin, basePosition=[0, 5, 1], physicsClientId=cid)
         robot = p.createMultiBody(0, box, basePosition=[0, 10, 1], physicsClientId=cid)
         world = {wall_a, wall_b, twin_body}
@@ -155,8 +159,7 @@ def test_count_obstacles_counts_distinct_blocking_bodies():
 def test_inject_requests_become_events():
     ev = event_from_args({"kind": "blackout", "duration_s": 3.0}, now=4.5)
     assert (ev.t_start_s, ev.t_end_s) == (4.5, 7.5)
-    ev = event_from_args({"kind": "partition", "groups": [["r1"], ["r2"]], "until_s": 9.0},
-                         now=2.0)
+    ev = event_from_args({"kind": "partition", "groups": [["r1"], ["r2"]], "until_s": 9.0}, now=2.0)
     assert (ev.t_start_s, ev.t_end_s, ev.groups) == (2.0, 9.0, [["r1"], ["r2"]])
     ev = event_from_args({"kind": "radio_down", "robots": ["r2"], "t_start_s": 0.0}, now=5.0)
     assert (ev.t_start_s, ev.t_end_s) == (0.0, None)

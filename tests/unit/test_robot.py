@@ -15,9 +15,9 @@ import pybullet as p
 import pybullet_data
 import pytest
 
-from usar_swarm.config.loader import ROBOT_MODELS, load_robot_model
-from usar_swarm.config.models import ImuConfig, OdomConfig, RobotModelConfig
-from usar_swarm.geometry import rpy_matrix
+from usar_swarm.base.config.loader import ROBOT_MODELS, load_robot_model
+from usar_swarm.base.config.models import ImuConfig, OdomConfig, RobotModelConfig
+from usar_swarm.base.geometry import rpy_matrix
 from world_server.robot import (
     CommandShaper,
     ImuModel,

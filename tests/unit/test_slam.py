@@ -18,10 +18,10 @@ import pybullet as p
 import pytest
 
 from robot_agent.slam import LidarOdometry, SlamConfig
-from robot_agent.slam.config import to_kiss_config
+from robot_agent.slam.kiss_config import to_kiss_config
 from robot_agent.slam.metrics import ate, drift, kiss_ate, path_length, rpe
 from robot_agent.slam.se3 import se3_exp, se3_inv, se3_log, se3_scale, so3_log
-from usar_swarm.geometry import planar_pose_matrix, pose_matrix
+from usar_swarm.base.geometry import planar_pose_matrix, pose_matrix
 
 MOUNT = pose_matrix(0.12, 0.0, 0.3, 0.0, 0.0, 0.3)  # yawed on purpose: exercises the mount
 MAX_RAY_BATCH = 16_383  # PyBullet refuses larger batches

@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from usar_swarm.waypoints import Waypoint, WaypointError, format_waypoints, parse_waypoints
+from usar_swarm.base.waypoints import Waypoint, WaypointError, format_waypoints, parse_waypoints
 
 SEED_EXAMPLE = """jackal1
 12 13 0 0 0 3.14 1

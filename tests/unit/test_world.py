@@ -12,7 +12,7 @@ import pybullet as p
 import pytest
 from scipy import ndimage
 
-from usar_swarm.config.models import ObstaclesConfig, TeamConfig, TerrainConfig, WorldConfig
+from usar_swarm.base.config.models import ObstaclesConfig, TeamConfig, TerrainConfig, WorldConfig
 from world_server.world import (
     CATALOG,
     Obstacle,
@@ -109,7 +109,7 @@ def test_same_seed_gives_identical_file_and_other_seed_differs(tmp_path: Path) -
     assert a.read_bytes() != c.read_bytes()
     # Another interpreter (other hash seed) writes the same bytes
     code = (
-        "import sys, math; from usar_swarm.config.models import *; "
+        "import sys, math; from usar_swarm.base.config.models import *; "
         "from world_server.world import generate_world; "
         "cfg = WorldConfig(terrain=TerrainConfig(max_slope_deg=20.0)); "
         f"generate_world(cfg, seed=7, robot_radius_m={ROBOT_R!r}).save(sys.argv[1])"

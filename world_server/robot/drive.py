@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from usar_swarm.config.models import RobotModelConfig
+from usar_swarm.base.config.models import RobotModelConfig
 
 
 def ramp_toward(current: float, target: float, max_step: float) -> float:

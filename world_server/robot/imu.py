@@ -12,7 +12,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from usar_swarm.config.models import ImuConfig
+from usar_swarm.base.config.models import ImuConfig
 
 GRAVITY = np.array([0.0, 0.0, -9.81])
 

@@ -19,7 +19,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from usar_swarm.config.models import OdomConfig, RobotModelConfig
+from usar_swarm.base.config.models import OdomConfig, RobotModelConfig
 from world_server.robot.drive import SkidSteerKinematics
 
 

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pybullet as p
 
-from usar_swarm.config.models import RobotModelConfig
+from usar_swarm.base.config.models import RobotModelConfig
 from world_server.robot.contacts import contacts
 from world_server.robot.drive import CommandShaper, SkidSteerKinematics
 from world_server.robot.urdf import (

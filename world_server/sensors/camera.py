@@ -11,7 +11,7 @@ import math
 import numpy as np
 import pybullet as p
 
-from usar_swarm.config.models import CameraConfig
+from usar_swarm.base.config.models import CameraConfig
 
 
 class StereoCamera:
@@ -27,8 +27,12 @@ class StereoCamera:
         forward, up = rot[:, 0], rot[:, 2]
         view = p.computeViewMatrix(eye.tolist(), (eye + forward).tolist(), up.tolist())
         _, _, rgba, zbuf, _ = p.getCameraImage(
-            self.cfg.width, self.cfg.height, view, self.projection,
-            renderer=p.ER_TINY_RENDERER, physicsClientId=self.client_id,
+            self.cfg.width,
+            self.cfg.height,
+            view,
+            self.projection,
+            renderer=p.ER_TINY_RENDERER,
+            physicsClientId=self.client_id,
         )
         rgb = np.asarray(rgba, dtype=np.uint8).reshape(self.cfg.height, self.cfg.width, 4)[..., :3]
         return np.ascontiguousarray(rgb), np.asarray(zbuf, dtype=np.float32).reshape(rgb.shape[:2])

@@ -5,7 +5,7 @@ sweep period, from wherever the sensor is at that moment. ``LidarSweep`` reprodu
 resolution of the physics step: each step the world asks which columns fire during it
 (``due_columns``), casts them from the sensor pose of that step, and hands the distances back
 (``record``); the sweep that completes comes back as an organized scan matching the ``Scan``
-message (``usar_swarm.geometry.scan_to_points`` turns it into sensor-frame points).
+message (``usar_swarm.base.geometry.scan_to_points`` turns it into sensor-frame points).
 
 Conventions: ring ``r`` points at ``elevation[r]`` (ascending, radians); column ``c`` at
 ``azimuth[c] = -pi + c * 2 pi / cols`` (counter-clockwise from behind, so the seam between
@@ -20,8 +20,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from usar_swarm.config.models import LidarConfig
-from usar_swarm.messages import Scan
+from usar_swarm.base.config.models import LidarConfig
+from usar_swarm.base.messages import Scan
 from world_server.sensors.casters.base import RayCaster
 
 _EPS_COLS = 1e-6  # slack, in columns, for float round-off in step times

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage
 
-from usar_swarm.config.models import TeamConfig, WorldConfig
+from usar_swarm.base.config.models import TeamConfig, WorldConfig
 
 from .catalog import CORE_RADIUS_M, get_kind
 from .footprint import (

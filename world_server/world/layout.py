@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-from usar_swarm.config.models import TeamConfig
+from usar_swarm.base.config.models import TeamConfig
 
 from .footprint import Footprint, all_footprints, obstacle_footprints, wall_footprints
 from .spec import WorldSpec

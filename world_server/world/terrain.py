@@ -14,7 +14,7 @@ import math
 
 import numpy as np
 
-from usar_swarm.config.models import RobotModelConfig, TerrainConfig
+from usar_swarm.base.config.models import RobotModelConfig, TerrainConfig
 
 from .spec import Terrain, WorldSpec
 

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from usar_swarm.config.models import RobotModelConfig
+from usar_swarm.base.config.models import RobotModelConfig
 
 from .footprint import all_footprints, rasterize
 from .spec import WorldSpec

@@ -178,8 +178,9 @@ def _icosphere_directions(subdivisions: int = 1) -> np.ndarray:
     pts /= np.linalg.norm(pts, axis=1, keepdims=True)
     for _ in range(subdivisions):
         hull = ConvexHull(pts)
-        edges = np.concatenate([hull.simplices[:, [0, 1]], hull.simplices[:, [1, 2]],
-                                hull.simplices[:, [2, 0]]])
+        edges = np.concatenate(
+            [hull.simplices[:, [0, 1]], hull.simplices[:, [1, 2]], hull.simplices[:, [2, 0]]]
+        )
         edges = np.unique(np.sort(edges, axis=1), axis=0)
         mid = pts[edges[:, 0]] + pts[edges[:, 1]]
         pts = np.concatenate([pts, mid / np.linalg.norm(mid, axis=1, keepdims=True)])

@@ -1,0 +1,1084 @@
+"""``usar-swarm bench``: how fast the simulator is on this machine. It measures, never tunes.
+
+Three parts, each on realistic data:
+
+1. **lidar**: rays/s per core of every caster backend in a generated 30 x 30 m world with 6
+   robots, cast in per-physics-step batches (as the world server casts them) and as full
+   sweeps, and the share of rays on which all backends agree within 1 cm;
+2. **stages**: milliseconds per stage in this process. A world-server-like loop (the server's
+   physics, lidar, odometry and IMU code, no Zenoh) drives 6 wandering robots; one robot's
+   scans and odometry then go through the agent's own ``Perception`` (ICP, mapping), its map
+   through the team exchange (a delta merge), the truth grid through the planner (A*), and a
+   full ``Scan`` through the codec;
+3. **team**: the real-time factor of real runs, every process on this machine, for (a) 6 robots,
+   40 x 40 m, ``full`` profile and (b) 4 robots, 30 x 30 m, ``training`` profile, in ``fast``
+   and ``lockstep`` mode, with the CPU share of each process.
+
+"Per core" figures divide by this process's CPU time, not wall time: the machine is shared,
+and CPU time is what other processes cannot inflate (both casters cast on the calling thread).
+PyBullet is imported inside functions only, as everywhere in ``usar_swarm``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import os
+import shutil
+import statistics
+import tempfile
+import time
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from rich.console import Console
+from rich.table import Table
+
+from usar_swarm.base.config import Config, robot_model
+from usar_swarm.base.config.models import LidarConfig
+from usar_swarm.base.config.profiles import load_config_with_profile
+from usar_swarm.base.messages import Odom, Scan
+
+if TYPE_CHECKING:
+    from robot_agent.perception import Perception
+    from world_server.sensors.casters import RayCaster
+
+Batch = tuple[np.ndarray, np.ndarray, int]  # origins, unit directions, the casting robot
+
+AGREE_TOLERANCE_M = 0.01
+LIDAR_WORLD_M = 30.0
+LIDAR_ROBOTS = 6
+
+
+# --------------------------------------------------------------------------- timing
+
+
+@dataclass
+class Timing:
+    """Wall and CPU milliseconds of repeated runs of one stage."""
+
+    wall_ms: list[float] = field(default_factory=list)
+    cpu_ms: list[float] = field(default_factory=list)
+
+    @contextlib.contextmanager
+    def time(self) -> Iterator[None]:
+        w0, c0 = time.perf_counter(), time.thread_time()
+        yield
+        self.cpu_ms.append((time.thread_time() - c0) * 1e3)
+        self.wall_ms.append((time.perf_counter() - w0) * 1e3)
+
+    def add(self, wall_ms: float, cpu_ms: float) -> None:
+        self.wall_ms.append(wall_ms)
+        self.cpu_ms.append(cpu_ms)
+
+
+@dataclass(frozen=True)
+class Stage:
+    """One row of the stage table: medians (and the 90th percentile) over ``n`` runs."""
+
+    name: str
+    wall_ms: float
+    p90_ms: float
+    cpu_ms: float
+    n: int
+    note: str = ""
+
+    @classmethod
+    def of(cls, name: str, timing: Timing, *, note: str = "", skip: int = 0) -> Stage:
+        """Summarize ``timing``, leaving out its first ``skip`` runs (warm-up)."""
+        wall = timing.wall_ms[skip:] or timing.wall_ms
+        cpu = timing.cpu_ms[skip:] or timing.cpu_ms
+        if not wall:
+            return cls(name, math.nan, math.nan, math.nan, 0, note)
+        return cls(
+            name,
+            statistics.median(wall),
+            float(np.percentile(wall, 90)),
+            statistics.median(cpu),
+            len(wall),
+            note,
+        )
+
+
+def repeat(fn: Callable[[], object], n: int) -> Timing:
+    timing = Timing()
+    for _ in range(n):
+        with timing.time():
+            fn()
+    return timing
+
+
+# --------------------------------------------------------------------------- in-process world
+
+
+def bench_config(profile: str | None, *, size_m: float, robots: int, seed: int) -> Config:
+    """A run config of one of the seed thesis' validation worlds with a profile laid over."""
+    overrides: dict[str, Any] = {
+        "world.size_m": [size_m, size_m],
+        "world.obstacles.density": 0.06,
+        "robots.count": robots,
+        "run.seed": seed,
+    }
+    return load_config_with_profile(None, profile=profile, overrides=overrides)
+
+
+class BenchWorld:
+    """The world server's scene, robots and casters in one PyBullet client, without Zenoh.
+
+    Built from the same modules the server uses (``world_from_config``, ``build_scene``,
+    ``Robot.spawn``, ``make_caster``), so the timings are the server's own code paths.
+    """
+
+    def __init__(self, config: Config, *, backends: Sequence[str]) -> None:
+        import pybullet as p
+
+        from world_server.robot import Robot
+        from world_server.sensors.casters import make_caster
+        from world_server.world import height_at, start_poses, world_from_config
+        from world_server.world.scene import build_scene
+
+        self.p = p
+        self.cfg = config
+        self.model = robot_model(config)
+        self.client = p.connect(p.DIRECT)
+        p.setGravity(0, 0, -9.81, physicsClientId=self.client)
+        p.setPhysicsEngineParameter(
+            fixedTimeStep=config.run.physics_dt_s, physicsClientId=self.client
+        )
+        self.spec = world_from_config(
+            config.world, seed=config.run.seed, robot_radius_m=self.model.radius_m
+        )
+        self.scene = build_scene(self.client, self.spec)
+        self.names = config.robots.robot_names()
+        poses = start_poses(config.robots, self.spec, robot_radius_m=self.model.radius_m)
+        self.robots = [
+            Robot.spawn(
+                self.client,
+                self.model,
+                name=name,
+                x=x,
+                y=y,
+                yaw=yaw,
+                ground_z=height_at(self.spec, x, y),
+            )
+            for name, (x, y, yaw) in zip(self.names, poses, strict=True)
+        ]
+        for robot in self.robots:  # as the server: no IMU, no acceleration to track
+            robot.track_acceleration = config.sensors.imu.enabled
+        self.starts = [r.pose() for r in self.robots]
+        self.casters = {}
+        self.sync_ms: dict[str, float] = {}
+        for name in backends:
+            t0 = time.perf_counter()
+            self.casters[name] = make_caster(
+                name, self.client, robots=self.robots, **self._caster_options(name)
+            )
+            self.sync_ms[name] = (time.perf_counter() - t0) * 1e3
+        # What a world reset pays: the static scene re-read, the robots' meshes kept
+        self.resync_ms: dict[str, float] = {}
+        for name, caster in self.casters.items():
+            t0 = time.perf_counter()
+            caster.sync_static(**self._caster_options(name))
+            self.resync_ms[name] = (time.perf_counter() - t0) * 1e3
+
+    def _caster_options(self, backend: str) -> dict[str, Any]:
+        """As the world server: Embree cannot read heightfields back from PyBullet."""
+        terrain = self.spec.terrain
+        if backend != "embree" or terrain is None:
+            return {}
+        from world_server.sensors.casters.bullet_scene import Heightfield
+
+        ny, nx = terrain.heights.shape
+        dx, dy = terrain.spacing
+        heights = terrain.heights.astype(np.float64).ravel()
+        return {"heightfields": [Heightfield(self.scene.ground_id, heights, nx, ny, (dx, dy, 1.0))]}
+
+    def settle(self, steps: int = 50) -> None:
+        """Let the robots come to rest on the ground before anything is measured."""
+        for _ in range(steps):
+            self.p.stepSimulation(physicsClientId=self.client)
+        for caster in self.casters.values():
+            caster.update_dynamic()
+
+    def sensor_poses(self) -> list[tuple[np.ndarray, np.ndarray]]:
+        return [r.link_pose(self.model.lidar_link) for r in self.robots]
+
+    def close(self) -> None:
+        self.p.disconnect(physicsClientId=self.client)
+
+
+# --------------------------------------------------------------------------- 1. lidar
+
+
+@dataclass(frozen=True)
+class LidarFigures:
+    """Throughput of one backend, rays per CPU second (= per core) and per wall second."""
+
+    backend: str
+    step_per_core: float
+    sweep_per_core: float
+    step_per_wall: float
+    sweep_per_wall: float
+    rays_per_step_batch: int
+    sync_ms: float
+    update_dynamic_ms: float
+    resync_ms: float = math.nan
+
+
+def _rays_per_s(
+    casts: list[Callable[[], np.ndarray]], rays: int, repeats: int
+) -> tuple[float, float, list[np.ndarray]]:
+    """Best of ``repeats`` passes over ``casts`` (``rays`` in all): per CPU s, per wall s."""
+    best_cpu = best_wall = 0.0
+    out: list[np.ndarray] = []
+    for _ in range(repeats):
+        w0, c0 = time.perf_counter(), time.process_time()
+        out = [cast() for cast in casts]
+        cpu, wall = time.process_time() - c0, time.perf_counter() - w0
+        best_cpu = max(best_cpu, rays / max(cpu, 1e-9))
+        best_wall = max(best_wall, rays / max(wall, 1e-9))
+    return best_cpu, best_wall, out
+
+
+def _one_cast(caster: RayCaster, batch: Batch) -> Callable[[], np.ndarray]:
+    origin, dirs, body = batch
+    return lambda: caster.cast(origin, dirs, 100.0, exclude_robot=body)
+
+
+def _fan_cast(caster: RayCaster, batches: Sequence[Batch]) -> Callable[[], np.ndarray]:
+    """Every robot's batch of one step in one ``cast_fans`` call, as the world casts them."""
+    origins = np.array([o[0] for o, _, _ in batches])
+    dirs = np.concatenate([d for _, d, _ in batches])
+    counts = [len(d) for _, d, _ in batches]
+    bodies = [b for _, _, b in batches]
+    return lambda: caster.cast_fans(origins, dirs, counts, 100.0, exclude_robots=bodies)
+
+
+def lidar_throughput(
+    world: BenchWorld, *, lidar: LidarConfig, repeats: int, robots: int | None = None
+) -> tuple[list[LidarFigures], float, int]:
+    """Per backend figures, and the share of full-sweep rays all backends agree on (1 cm).
+
+    Every robot's sensor casts the ``lidar`` pattern (or the first ``robots``: the reference
+    backend is slow), split per physics step as the world server splits a sweep; a step's
+    batches of all robots go in one ``cast_fans`` call, as the world server casts them."""
+    from world_server.sensors.lidar import LidarSweep
+
+    sweep = LidarSweep(lidar)
+    cols = sweep.pattern.cols
+    per_step = max(1, round(cols * world.cfg.run.physics_dt_s * lidar.rate_hz))
+    step_batches: list[list[Batch]] = [[] for _ in range(0, cols, per_step)]
+    sweep_batches: list[Batch] = []
+    casting = list(zip(world.robots, world.sensor_poses(), strict=True))[:robots]
+    for robot, (pos, rot) in casting:
+        for k, s in enumerate(range(0, cols, per_step)):
+            batch = np.arange(s, min(s + per_step, cols))
+            d = np.ascontiguousarray(sweep.directions(batch) @ rot.T)
+            step_batches[k].append((np.broadcast_to(pos, d.shape).copy(), d, robot.body_id))
+        d = np.ascontiguousarray(sweep.directions(np.arange(cols)) @ rot.T)
+        sweep_batches.append((np.broadcast_to(pos, d.shape).copy(), d, robot.body_id))
+    rays = sum(len(d) for _, d, _ in sweep_batches)
+
+    figures, distances = [], []
+    for name, caster in world.casters.items():
+        origin, dirs, body = sweep_batches[0]
+        caster.cast(origin, dirs, 100.0, exclude_robot=body)  # warm-up (JIT) on real rays
+        reps = repeats if name != "bullet" else 1  # the reference is slow and steady
+        fans = [_fan_cast(caster, step) for step in step_batches]
+        step_cpu, step_wall, _ = _rays_per_s(fans, rays, reps)
+        singles = [_one_cast(caster, b) for b in sweep_batches]
+        sweep_cpu, sweep_wall, dist = _rays_per_s(singles, rays, reps)
+        distances.append(np.concatenate(dist))
+        upd = repeat(caster.update_dynamic, 40)
+        figures.append(
+            LidarFigures(
+                name,
+                step_cpu,
+                sweep_cpu,
+                step_wall,
+                sweep_wall,
+                per_step * sweep.pattern.rings * len(casting),
+                world.sync_ms[name],
+                statistics.median(upd.cpu_ms),
+                world.resync_ms[name],
+            )
+        )
+    # Agreement: every backend against the first (inf = no hit within range; both inf agree)
+    ref = distances[0]
+    agree = np.ones(len(ref), bool)
+    for other in distances[1:]:
+        both_inf = np.isinf(ref) & np.isinf(other)
+        with np.errstate(invalid="ignore"):
+            close = np.abs(ref - other) <= AGREE_TOLERANCE_M
+        agree &= both_inf | close
+    return figures, float(agree.mean()), len(ref)
+
+
+# --------------------------------------------------------------------------- 2. stages
+
+
+@dataclass
+class SimTrace:
+    """What the world-like loop measured, and one robot's messages in arrival order."""
+
+    physics: Timing = field(default_factory=Timing)
+    sync: Timing = field(default_factory=Timing)
+    lidar: Timing = field(default_factory=Timing)
+    cast: Timing = field(default_factory=Timing)
+    other: Timing = field(default_factory=Timing)
+    rays: int = 0
+    sweeps: int = 0
+    events: list[tuple[str, Any]] = field(default_factory=list)
+    last_scan: Scan | None = None
+
+
+class _TimedFans:
+    """The caster's ``cast_fans`` with its wall and CPU time and rays counted."""
+
+    def __init__(self, caster: RayCaster) -> None:
+        self.caster = caster
+        self.reset()
+
+    def reset(self) -> None:
+        self.wall_s = self.cpu_s = 0.0
+        self.rays = 0
+
+    def cast_fans(self, origins, directions, counts, max_range, *, exclude_robots):
+        w0, c0 = time.perf_counter(), time.thread_time()
+        out = self.caster.cast_fans(
+            origins, directions, counts, max_range, exclude_robots=exclude_robots
+        )
+        self.cpu_s += time.thread_time() - c0
+        self.wall_s += time.perf_counter() - w0
+        self.rays += len(directions)
+        return out
+
+
+def simulate(world: BenchWorld, *, sim_s: float, backend: str, record: int = 0) -> SimTrace:
+    """Step the world as the server does (wander commands each control tick); per physics
+    step: drive, ``stepSimulation``, caster refresh, lidar columns, odometry, IMU, contacts.
+    Robot ``record``'s odometry, scans and ticks are kept for the perception replay."""
+    from robot_agent.behaviours import Observation, make_behaviour
+    from usar_swarm.base.codec import encode
+    from usar_swarm.base.messages import Imu
+    from world_server.robot import ImuModel, WheelOdometry
+    from world_server.sensors.lidar import LidarSweep
+    from world_server.sensors.lidar_batch import fire_lidars
+
+    cfg, model, p = world.cfg, world.model, world.p
+    caster = world.casters[backend]
+    dt = cfg.run.physics_dt_s
+    steps_per_tick = round(cfg.run.control_dt_s / dt)
+    odom_every = max(1, round(1.0 / (cfg.sensors.odom.rate_hz * dt)))
+    imu_every = max(1, round(1.0 / (cfg.sensors.imu.rate_hz * dt)))
+    n = len(world.robots)
+    rngs = [np.random.default_rng(cfg.run.seed * 1009 + i) for i in range(n)]
+    lidars = [LidarSweep(cfg.sensors.lidar, rng=rngs[i]) for i in range(n)]
+    odoms = [WheelOdometry(cfg.sensors.odom, model, rng=rngs[i]) for i in range(n)]
+    imus = [ImuModel(cfg.sensors.imu, rng=rngs[i]) for i in range(n)]
+    behaviours = [
+        make_behaviour(
+            "wander",
+            cfg=cfg.agent.wander,
+            model=model,
+            seed=i,
+            nav_cfg=cfg.agent.nav,
+            waypoints=[],
+        )
+        for i in range(n)
+    ]
+    scans: list[Scan | None] = [None] * n
+    last_odom: list[Odom | None] = [None] * n
+    mounts = [list(r.mount(model.lidar_link)) for r in world.robots]
+    trace = SimTrace()
+    timed = _TimedFans(caster)
+    t = 0.0
+    every = cfg.sensors.lidar.cast_every_steps  # the columns due, cast every N steps
+    previous = None
+    for k in range(round(sim_s / dt)):
+        # Control tick: each robot's behaviour answers from its newest scan
+        if k % steps_per_tick == 0:
+            for i, (robot, beh) in enumerate(zip(world.robots, behaviours, strict=True)):
+                v, w = beh.step(Observation(t, scans[i], last_odom[i]))
+                robot.set_command(v, w, t)
+            trace.events.append(("tick", t))
+        # Physics
+        with trace.physics.time():
+            for robot in world.robots:
+                robot.step(dt, now=t, watchdog_s=cfg.run.watchdog_s)
+            p.stepSimulation(physicsClientId=world.client)
+        t += dt
+        if (k + 1) % every == 0:  # the cast, and the contact check, every N steps
+            with trace.sync.time():
+                caster.update_dynamic()
+            # Lidar columns due since the last cast, from the sensor pose now: one cast for all
+            w0, c0 = time.perf_counter(), time.thread_time()
+            poses = [robot.link_pose(model.lidar_link) for robot in world.robots]
+            done = fire_lidars(
+                lidars,
+                poses,
+                timed,
+                t_start=t - every * dt,
+                dt=every * dt,
+                exclude_robots=[robot.body_id for robot in world.robots],
+                previous_poses=(previous or poses) if every > 1 else None,
+                substeps=every,
+            )
+            previous = poses
+            for i, scan in enumerate(done):
+                if scan is not None:
+                    trace.sweeps += 1
+                    scans[i] = scan.to_message(robot=world.names[i], mount=mounts[i])
+                    if i == record:
+                        trace.events.append(("scan", scans[i]))
+                        trace.last_scan = scans[i]
+            trace.lidar.add((time.perf_counter() - w0) * 1e3, (time.thread_time() - c0) * 1e3)
+            trace.cast.add(timed.wall_s * 1e3, timed.cpu_s * 1e3)
+            trace.rays += timed.rays
+            timed.reset()
+        # Odometry, IMU and contacts, encoded as the server encodes them (no publishing)
+        with trace.other.time():
+            for i, robot in enumerate(world.robots):
+                if (k + 1) % odom_every == 0:
+                    x, y, yaw, v, w = odoms[i].update(*robot.wheel_speeds(), odom_every * dt)
+                    last_odom[i] = Odom(world.names[i], t, k, x, y, yaw, v, w)
+                    encode(last_odom[i])
+                    if i == record:
+                        trace.events.append(("odom", last_odom[i]))
+                if cfg.sensors.imu.enabled and (k + 1) % imu_every == 0:
+                    gyro, accel = imus[i].measure(
+                        rotation=robot.rotation(),
+                        angular_velocity_world=robot.body_twist()[1],
+                        linear_acceleration_world=robot.linear_acceleration(),
+                    )
+                    encode(Imu(world.names[i], t, k, gyro, accel))
+                if (k + 1) % cfg.run.contact_every_steps == 0:
+                    robot.contacts(exclude_body_ids=(world.scene.ground_id,))
+    return trace
+
+
+def replay_perception(
+    world: BenchWorld, trace: SimTrace, *, record: int = 0
+) -> tuple[Perception, Timing, Timing]:
+    """Feed robot ``record``'s messages to the agent's ``Perception`` as the agent does: odometry
+    as it arrives, the newest scan at the next control tick. Per-scan ICP and mapping ms."""
+    from robot_agent.perception import Perception
+    from usar_swarm.base.geometry import pose_matrix
+
+    perception = Perception(world.cfg, world.model, pose_matrix(*world.starts[record]))
+    icp, mapping = Timing(), Timing()  # the first scan includes set-up and numba cache loads
+    pending: Scan | None = None
+    for kind, item in trace.events:
+        if kind == "odom":
+            perception.add_odom(item)
+        elif kind == "scan":
+            pending = item
+        elif kind == "tick" and pending is not None:
+            before = (perception.times.icp_ms, perception.times.mapping_ms)
+            c0 = time.thread_time()
+            perception.add_scan(pending)
+            cpu = (time.thread_time() - c0) * 1e3
+            d_icp = perception.times.icp_ms - before[0]
+            d_map = perception.times.mapping_ms - before[1]
+            share = d_icp / max(d_icp + d_map, 1e-9)  # split the CPU time as the wall time
+            icp.add(d_icp, cpu * share)
+            mapping.add(d_map, cpu * (1 - share))
+            pending = None
+    return perception, icp, mapping
+
+
+def stage_timings(
+    world: BenchWorld, *, sim_s: float, repeats: int, console: Console
+) -> list[Stage]:
+    """Milliseconds per stage on ``world`` with its config (profile) and 6 robots."""
+    from robot_agent.comm_node import grid_on_lattice
+    from robot_agent.exchange import GridSpec, MapExchange
+    from robot_agent.nav import AStarPlanner, build_costmap
+    from usar_swarm.base.codec import decode, encode
+    from world_server.world import truth_grid
+
+    cfg = world.cfg
+    backend = cfg.sensors.lidar.backend
+    console.log(f"stages: {sim_s:.0f} s of sim with {LIDAR_ROBOTS} robots ({backend} lidar)")
+    trace = simulate(world, sim_s=sim_s, backend=backend)
+    lid = cfg.sensors.lidar
+    per_sweep = lid.rings * lid.horizontal_resolution
+    steps_per_tick = round(cfg.run.control_dt_s / cfg.run.physics_dt_s)
+    every = lid.cast_every_steps
+    cast_label = "physics step" if every == 1 else f"cast (every {every} steps)"
+
+    # Ray cast of one robot's sweep: all cast time of the run over the sweeps it amounts to
+    sweeps_cast = trace.rays / per_sweep
+    cast_sweep = Stage(
+        "ray cast, one robot's sweep",
+        sum(trace.cast.wall_ms) / sweeps_cast,
+        math.nan,
+        sum(trace.cast.cpu_ms) / sweeps_cast,
+        trace.sweeps,
+        f"{lid.rings}x{lid.horizontal_resolution} in per-step batches, mean",
+    )
+    stages = [
+        Stage.of(
+            f"physics step ({LIDAR_ROBOTS} robots)",
+            trace.physics,
+            skip=10,
+            note=f"dt {cfg.run.physics_dt_s} s; drive + stepSimulation",
+        ),
+        Stage.of("caster update_dynamic", trace.sync, skip=10, note="robot poses into the caster"),
+        Stage.of(
+            f"lidar per {cast_label} ({LIDAR_ROBOTS} robots)",
+            trace.lidar,
+            skip=10,
+            note="due columns + rotate + cast + record",
+        ),
+        cast_sweep,
+        Stage.of(
+            f"odom+imu+contacts per step ({LIDAR_ROBOTS})",
+            trace.other,
+            skip=10,
+            note="encoded, not published",
+        ),
+    ]
+    # Physics and sensing run every step; the caster refresh and the cast every N steps
+    casts_per_tick = steps_per_tick / every
+    tick = [
+        (stages[0].wall_ms + stages[4].wall_ms) * steps_per_tick
+        + (stages[1].wall_ms + stages[2].wall_ms) * casts_per_tick,
+        (stages[0].cpu_ms + stages[4].cpu_ms) * steps_per_tick
+        + (stages[1].cpu_ms + stages[2].cpu_ms) * casts_per_tick,
+    ]
+    stages.append(
+        Stage(
+            "world server per control tick",
+            tick[0],
+            math.nan,
+            tick[1],
+            steps_per_tick,
+            f"{steps_per_tick} steps x the rows above; no Zenoh",
+        )
+    )
+
+    # ICP and mapping of one robot, on its own scans and odometry
+    perception, icp, mapping = replay_perception(world, trace)
+    if icp.wall_ms:
+        stages.append(
+            Stage(
+                "first scan: ICP + mapping",
+                icp.wall_ms[0] + mapping.wall_ms[0],
+                math.nan,
+                icp.cpu_ms[0] + mapping.cpu_ms[0],
+                1,
+                "set-up and numba cache loads, once per agent",
+            )
+        )
+    stages.append(
+        Stage.of(
+            "ICP per scan (KISS-ICP)", icp, skip=2, note=f"voxel {cfg.agent.slam.voxel_size_m} m"
+        )
+    )
+    stages.append(
+        Stage.of(
+            "mapping per scan", mapping, skip=2, note=f"{cfg.agent.mapping.resolution_m} m cells"
+        )
+    )
+
+    # Planning: costmap and A* across the world's truth grid
+    nav = cfg.agent.nav
+    res = cfg.agent.mapping.resolution_m
+    truth = truth_grid(world.spec, resolution=res, robot=world.model)
+    state = truth.occupied.astype(np.int8)
+
+    def costmap() -> np.ndarray:
+        return build_costmap(
+            state,
+            truth.traversable,
+            resolution=res,
+            robot_radius=world.model.radius_m + nav.footprint_padding_m,
+            inflation_radius=nav.inflation_radius_m,
+            cost_scaling=nav.cost_scaling_factor,
+            unknown_cost=nav.unknown_cost,
+        )
+
+    cost = costmap()
+    stages.append(
+        Stage.of(
+            "costmap build, whole world",
+            repeat(costmap, repeats),
+            note=f"{cost.shape[1]}x{cost.shape[0]} cells",
+        )
+    )
+    planner = AStarPlanner(
+        lethal_threshold=nav.lethal_threshold,
+        cost_weight=nav.cost_weight,
+        heuristic_weight=nav.heuristic_weight,
+        snap_radius_m=nav.snap_radius_m,
+    )
+    sx, sy = world.starts[0][:2]
+    half = LIDAR_WORLD_M / 2 - 1.5
+    plan_kw = dict(origin=truth.origin, resolution=res, start_xy=(sx, sy), goal_xy=(half, half))
+    plan = planner.plan(cost, **plan_kw)  # also the numba warm-up
+    note = (
+        "no path found"
+        if plan is None
+        else (f"start to far corner: {plan.length_m:.0f} m, {plan.expanded} cells expanded")
+    )
+    stages.append(
+        Stage.of(
+            "A* across the world", repeat(lambda: planner.plan(cost, **plan_kw), repeats), note=note
+        )
+    )
+
+    # Merge: one robot's whole map as a delta, applied by a teammate
+    spec = GridSpec.for_world(cfg.world.size_m, resolution_m=res)
+    lattice = grid_on_lattice(spec, perception.grid)
+    src = MapExchange(robot="r2", grid=spec)
+    publish = Timing()
+    with publish.time():
+        tiles = src.publish_local(lattice) if lattice is not None else []
+    delta = src.make_delta("r1", stamp=0.0)
+    stages.append(
+        Stage.of(
+            "map publish (tiles changed)", publish, note=f"{len(tiles)} tiles quantized + zlib"
+        )
+    )
+    if delta is not None:
+        merge = repeat(lambda: MapExchange(robot="r1", grid=spec).receive_delta(delta), repeats)
+        fresh = repeat(lambda: MapExchange(robot="r1", grid=spec), repeats)
+        merge = Timing(
+            [a - b for a, b in zip(merge.wall_ms, fresh.wall_ms, strict=True)],
+            [a - b for a, b in zip(merge.cpu_ms, fresh.cpu_ms, strict=True)],
+        )
+        stages.append(
+            Stage.of(
+                "merge: apply a map delta",
+                merge,
+                note=f"{len(delta.data)} tiles, {delta.payload_bytes / 1e3:.0f} kB",
+            )
+        )
+
+    # Codec: one full Scan message
+    scan = trace.last_scan
+    if scan is not None:
+        blob = encode(scan)
+        stages.append(
+            Stage.of(
+                "Scan encode",
+                repeat(lambda: encode(scan), repeats * 4),
+                note=f"{len(blob) / 1e3:.0f} kB",
+            )
+        )
+        stages.append(
+            Stage.of(
+                "Scan decode",
+                repeat(lambda: decode(blob, Scan), repeats * 4),
+                note="zero-copy arrays",
+            )
+        )
+    return stages
+
+
+# --------------------------------------------------------------------------- 3. team
+
+
+CLK_TCK = os.sysconf("SC_CLK_TCK")
+
+try:  # optional: /proc is read directly without it
+    import psutil
+except ImportError:  # pragma: no cover - depends on the environment
+    psutil = None
+
+
+def process_cpu_s(pid: int) -> float | None:
+    """CPU seconds (user + system) of a process so far; None once it is gone."""
+    if psutil is not None:
+        try:
+            times = psutil.Process(pid).cpu_times()
+            return float(times.user + times.system)
+        except psutil.Error:
+            return None
+    try:
+        text = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return None
+    fields = text.rsplit(")", 1)[1].split()  # after "pid (comm)": state is field 3
+    return (int(fields[11]) + int(fields[12])) / CLK_TCK
+
+
+def machine_busy_s() -> tuple[float, float] | None:
+    """(busy, total) CPU seconds of the whole machine since boot, from /proc/stat."""
+    try:
+        values = [int(v) for v in Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:]]
+    except (OSError, ValueError):
+        return None
+    total = sum(values[:8])
+    idle = values[3] + (values[4] if len(values) > 4 else 0)
+    return (total - idle) / CLK_TCK, total / CLK_TCK
+
+
+@dataclass
+class TeamRun:
+    """One real run: its RTF over the measured window, and who used the CPU meanwhile."""
+
+    label: str
+    profile: str
+    mode: str
+    robots: int
+    size_m: float
+    sim_s: float = 0.0
+    wall_s: float = 0.0
+    rtf_overall: float = math.nan
+    rtf_window: float = math.nan
+    intervals: int = 0
+    cpu_cores: dict[str, float] = field(default_factory=dict)
+    cpu_per_sim_s: dict[str, float] = field(default_factory=dict)
+    machine_cores: float = math.nan
+    scans_used: float = math.nan
+    agent_icp_ms: float = math.nan
+    agent_mapping_ms: float = math.nan
+    codes: dict[str, int | None] = field(default_factory=dict)
+
+    @property
+    def rtf(self) -> float:
+        """The windowed median when the window had intervals, else the whole run's."""
+        return self.rtf_window if self.intervals else self.rtf_overall
+
+
+def team_run(
+    *,
+    label: str,
+    profile: str,
+    robots: int,
+    size_m: float,
+    mode: str,
+    duration_s: float,
+    warmup_wall_s: float,
+    seed: int,
+    out_dir: Path,
+    console: Console,
+) -> TeamRun:
+    """Launch a world and its agents, follow the 1 Hz stats, and measure after start-up."""
+    from usar_swarm.apps.launcher import StatsWatcher, launch, teardown
+
+    cfg = bench_config(profile, size_m=size_m, robots=robots, seed=seed)
+    cfg.run.mode = mode
+    cfg.run.duration_s = duration_s
+    cfg.run.name = f"bench-{label}-{mode}"
+    cfg.run.out_dir = out_dir
+    cfg.run.stop_when_done = False  # a team that explored everything must not cut the window
+    res = TeamRun(label, profile, mode, robots, size_m)
+    handle = launch(cfg)
+    watcher = StatsWatcher(handle.endpoint, handle.world)
+    samples: list[tuple[float, float]] = []  # (sim stamp, wall) of each stats message
+    cpu0: dict[str, float] = {}
+    cpu1: dict[str, float] = {}
+    mach0 = mach1 = None
+    win0 = win1 = sim0 = sim1 = 0.0
+    wall_limit = time.monotonic() + 120.0 + duration_s / 0.1
+    stop_sent = False
+    try:
+        while handle.server.proc.poll() is None:
+            s = watcher.latest
+            fresh = s is not None and (not samples or s.wall_s > samples[-1][1])
+            if fresh and s.state == "running":
+                samples.append((s.stamp, s.wall_s))
+                # The measured window opens at the first stats after the warm-up
+                snap = {c.name: process_cpu_s(c.proc.pid) for c in handle.children}
+                if not cpu0 and s.wall_s >= warmup_wall_s:
+                    cpu0 = {k: v for k, v in snap.items() if v is not None}
+                    mach0, win0, sim0 = machine_busy_s(), time.monotonic(), s.stamp
+                elif cpu0:
+                    cpu1 = {k: v for k, v in snap.items() if v is not None}
+                    mach1, win1, sim1 = machine_busy_s(), time.monotonic(), s.stamp
+            if not stop_sent and time.monotonic() > wall_limit:
+                watcher.request_stop("bench wall-time limit")
+                stop_sent = True
+            time.sleep(0.05)
+    finally:
+        watcher.close()
+        res.codes = teardown(handle)
+
+    # RTF per stats interval inside the window, and its median
+    window = [(t, w) for t, w in samples if w >= warmup_wall_s]
+    pairs = zip(window[:-1], window[1:], strict=True)
+    rates = [(t1 - t0) / (w1 - w0) for (t0, w0), (t1, w1) in pairs if w1 > w0]
+    res.intervals = len(rates)
+    res.rtf_window = statistics.median(rates) if rates else math.nan
+    if cpu1 and win1 > win0:
+        span = win1 - win0
+        res.cpu_cores = {k: (cpu1[k] - cpu0[k]) / span for k in cpu1 if k in cpu0}
+        if sim1 > sim0:
+            res.cpu_per_sim_s = {k: (cpu1[k] - cpu0[k]) / (sim1 - sim0) for k in cpu1 if k in cpu0}
+        if mach0 is not None and mach1 is not None:
+            res.machine_cores = (mach1[0] - mach0[0]) / span
+    summary_path = handle.run_dir / "summary.json"
+    if summary_path.is_file():
+        import json
+
+        summary = json.loads(summary_path.read_text())
+        res.sim_s = summary.get("sim_time_s") or 0.0
+        res.wall_s = summary.get("wall_time_s") or 0.0
+        res.rtf_overall = summary.get("rtf") or math.nan
+        used, seen, icp, mapping = 0, 0, [], []
+        for entry in summary.get("robots", {}).values():
+            agent = entry.get("agent") or {}
+            slam = agent.get("slam") or {}
+            seen += entry.get("scans", 0)
+            used += slam.get("scans", 0)
+            if slam.get("scans"):
+                icp.append(slam["icp_ms_per_scan"])
+                mapping.append(slam["mapping_ms_per_scan"])
+        res.scans_used = used / seen if seen else math.nan
+        res.agent_icp_ms = statistics.median(icp) if icp else math.nan
+        res.agent_mapping_ms = statistics.median(mapping) if mapping else math.nan
+    else:
+        console.log(f"[red]{label}/{mode}: no summary.json[/red]; see {handle.run_dir}/logs")
+    return res
+
+
+# --------------------------------------------------------------------------- the whole bench
+
+
+@dataclass(frozen=True)
+class TeamCase:
+    label: str
+    profile: str
+    robots: int
+    size_m: float
+    duration_s: float  # sim seconds of a measured run in lockstep
+    fast_s: float  # in fast mode: at least 15 s of wall time after the 5 s warm-up
+    quick_s: float  # with --quick: a smoke test of the whole path, start-up dominates
+
+
+TEAM_CASES = (
+    TeamCase("full6", "full", 6, 40.0, 40.0, 40.0, 2.0),
+    TeamCase("training4", "training", 4, 30.0, 60.0, 240.0, 3.0),
+)
+
+
+@dataclass
+class BenchReport:
+    lidar: list[LidarFigures] = field(default_factory=list)
+    agreement: float = math.nan
+    agreement_rays: int = 0
+    stages: list[Stage] = field(default_factory=list)
+    teams: list[TeamRun] = field(default_factory=list)
+    profile: str = "full"
+    load_average: tuple[float, float, float] = (math.nan, math.nan, math.nan)
+
+    @property
+    def rays_per_core(self) -> float:
+        """The fast backend's per-step figure: how the world casts."""
+        per = {f.backend: f.step_per_core for f in self.lidar}
+        return per.get("embree", max(per.values(), default=math.nan))
+
+    def team_rtf(self, label: str, mode: str = "fast") -> float:
+        for t in self.teams:
+            if t.label == label and t.mode == mode:
+                return t.rtf
+        return math.nan
+
+    def last_line(self) -> str:
+        return (
+            f"rays_per_core={self.rays_per_core:.0f} rtf_full6={self.team_rtf('full6'):.3g} "
+            f"rtf_training4={self.team_rtf('training4'):.3g}"
+        )
+
+
+def run_bench(
+    *,
+    quick: bool = False,
+    skip_team: bool = False,
+    profile: str = "full",
+    seed: int = 1,
+    modes: Sequence[str] = ("fast", "lockstep"),
+    out_dir: Path | None = None,
+    console: Console,
+) -> BenchReport:
+    """Every measurement of the bench; ``quick`` shortens all of them (a smoke test)."""
+    from world_server.sensors.casters import CASTERS
+
+    report = BenchReport(profile=profile, load_average=os.getloadavg())
+    # 1. Lidar throughput, always with the full VLP-16 pattern
+    console.log(f"lidar: {sorted(CASTERS)} on a {LIDAR_WORLD_M:.0f} m world, {LIDAR_ROBOTS} robots")
+    # One world for both parts: the profile changes sensors and agents, never the world
+    cfg = bench_config(profile, size_m=LIDAR_WORLD_M, robots=LIDAR_ROBOTS, seed=seed)
+    full = bench_config("full", size_m=LIDAR_WORLD_M, robots=LIDAR_ROBOTS, seed=seed)
+    world = BenchWorld(cfg, backends=sorted(CASTERS))
+    try:
+        world.settle()
+        report.lidar, report.agreement, report.agreement_rays = lidar_throughput(
+            world,
+            lidar=full.sensors.lidar,
+            repeats=2 if quick else 5,
+            robots=2 if quick else None,
+        )
+        # 2. Stages
+        report.stages = stage_timings(
+            world, sim_s=2.0 if quick else 8.0, repeats=3 if quick else 10, console=console
+        )
+    finally:
+        world.close()
+    # 3. Team runs, one at a time so that they do not share the cores
+    if skip_team:
+        return report
+    keep = out_dir is not None
+    parent = out_dir or Path(tempfile.mkdtemp(prefix="usar-bench-"))
+    try:
+        for case in TEAM_CASES:
+            for mode in ("fast",) if quick else modes:
+                duration = (
+                    case.quick_s if quick else (case.fast_s if mode == "fast" else case.duration_s)
+                )
+                console.log(
+                    f"team {case.label}: {case.robots} robots, {case.size_m:.0f} m, "
+                    f"{case.profile} profile, {mode}, {duration:.0f} s of sim"
+                )
+                run = team_run(
+                    label=case.label,
+                    profile=case.profile,
+                    robots=case.robots,
+                    size_m=case.size_m,
+                    mode=mode,
+                    duration_s=duration,
+                    warmup_wall_s=1.0 if quick else 5.0,
+                    seed=seed,
+                    out_dir=parent,
+                    console=console,
+                )
+                report.teams.append(run)
+                console.log(f"  rtf {run.rtf:.3g} (whole run {run.rtf_overall:.3g})")
+    finally:
+        if not keep:
+            shutil.rmtree(parent, ignore_errors=True)
+    return report
+
+
+# --------------------------------------------------------------------------- output
+
+
+def _f(x: float, fmt: str = ".2f") -> str:
+    return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else format(x, fmt)
+
+
+def render(report: BenchReport, out: Console) -> None:
+    """The tables; the caller prints ``report.last_line()`` after them."""
+    load = ", ".join(f"{v:.1f}" for v in report.load_average)
+    out.print(f"machine: {os.cpu_count()} cores, load average {load} when the bench started")
+    t = Table(title="Lidar casters (M rays/s; per core = per CPU second of the casting thread)")
+    for col in (
+        "backend",
+        "per-step batch",
+        "per core, step",
+        "per core, sweep",
+        "wall, step",
+        "wall, sweep",
+        "sync ms",
+        "static resync ms",
+        "update_dynamic ms",
+    ):
+        t.add_column(col, justify="right" if col != "backend" else "left")
+    for f in report.lidar:
+        t.add_row(
+            f.backend,
+            f"{f.rays_per_step_batch} rays",
+            _f(f.step_per_core / 1e6),
+            _f(f.sweep_per_core / 1e6),
+            _f(f.step_per_wall / 1e6),
+            _f(f.sweep_per_wall / 1e6),
+            _f(f.sync_ms, ".0f"),
+            _f(f.resync_ms, ".0f"),
+            _f(f.update_dynamic_ms, ".3f"),
+        )
+    out.print(t)
+    out.print(
+        f"backends agree within {AGREE_TOLERANCE_M * 100:.0f} cm on "
+        f"{report.agreement:.5f} of {report.agreement_rays} rays "
+        f"(agreement={report.agreement:.5f})"
+    )
+
+    t = Table(title=f"Stages, in this process (profile {report.profile})")
+    for col in ("stage", "ms median", "ms p90", "cpu ms", "n", "note"):
+        t.add_column(col, justify="left" if col in ("stage", "note") else "right")
+    for s in report.stages:
+        t.add_row(
+            s.name, _f(s.wall_ms, ".3f"), _f(s.p90_ms, ".3f"), _f(s.cpu_ms, ".3f"), str(s.n), s.note
+        )
+    out.print(t)
+
+    if not report.teams:
+        out.print("team runs skipped (--skip-team): rtf_full6 and rtf_training4 are nan")
+        return
+    t = Table(
+        title="Team real-time factor, every process on this machine (the last line uses mode fast)"
+    )
+    for col in (
+        "case",
+        "mode",
+        "rtf (window median)",
+        "rtf whole run",
+        "intervals",
+        "sim s",
+        "wall s",
+        "scans used",
+        "agent ICP ms",
+        "agent map ms",
+        "exit",
+    ):
+        t.add_column(col, justify="left" if col in ("case", "mode") else "right")
+    for r in report.teams:
+        failed = {k: v for k, v in r.codes.items() if v not in (0, None)}
+        t.add_row(
+            f"{r.label} ({r.robots} x {r.size_m:.0f} m, {r.profile})",
+            r.mode,
+            _f(r.rtf_window, ".3g"),
+            _f(r.rtf_overall, ".3g"),
+            str(r.intervals),
+            _f(r.sim_s, ".1f"),
+            _f(r.wall_s, ".1f"),
+            _f(r.scans_used * 100, ".0f") + " %",
+            _f(r.agent_icp_ms, ".1f"),
+            _f(r.agent_mapping_ms, ".1f"),
+            "ok" if not failed else str(failed),
+        )
+    out.print(t)
+
+    t = Table(
+        title="CPU over the measured window: cores in use (1.00 = one core of "
+        f"{os.cpu_count()}) and CPU seconds per simulated second"
+    )
+    for col in (
+        "case",
+        "mode",
+        "world",
+        "agents (each)",
+        "agents total",
+        "others",
+        "world s/sim s",
+        "agent s/sim s",
+        "cores for rtf 1",
+    ):
+        t.add_column(col, justify="left" if col in ("case", "mode") else "right")
+    for r in report.teams:
+        agents = [v for k, v in r.cpu_cores.items() if k != "world"]
+        ours = sum(r.cpu_cores.values())
+        others = r.machine_cores - ours if not math.isnan(r.machine_cores) else math.nan
+        per_sim = [v for k, v in r.cpu_per_sim_s.items() if k != "world"]
+        t.add_row(
+            r.label,
+            r.mode,
+            _f(r.cpu_cores.get("world", math.nan)),
+            " ".join(f"{v:.2f}" for v in agents) or "-",
+            _f(sum(agents)),
+            _f(others),
+            _f(r.cpu_per_sim_s.get("world", math.nan)),
+            _f(statistics.mean(per_sim)) if per_sim else "-",
+            _f(sum(r.cpu_per_sim_s.values())) if r.cpu_per_sim_s else "-",
+        )
+    out.print(t)
+    out.print(
+        "others = the rest of the machine (other users, this bench's watcher); "
+        "cores for rtf 1 = all CPU seconds the team spends per simulated second"
+    )

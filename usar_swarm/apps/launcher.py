@@ -1,0 +1,242 @@
+"""Start a world server and one robot-agent process per robot, watch them, tear them down.
+
+Every child runs in its own process group so that teardown reaches its children too, and every
+wait has a timeout: a run never leaves orphans behind and never hangs.
+
+``launch_worlds`` runs K isolated worlds side by side on one Zenoh network (training): the
+launcher holds the network's one router, world k is named ``w<k>`` (keys under ``usar/w<k>/``)
+with the seed + k and its own run sub-folder, and its world server and agents are peers that
+join that router.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import datetime as dt
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import zenoh
+from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+from usar_swarm.base import keys
+from usar_swarm.base.codec import decode, encode
+from usar_swarm.base.config import Config, dump_config
+from usar_swarm.base.messages import Control, WorldStats
+from usar_swarm.base.transport import ZenohOptions, open_session, resolve_endpoints
+
+
+@dataclass
+class Child:
+    name: str
+    proc: subprocess.Popen
+    log: Path
+
+
+@dataclass
+class RunHandle:
+    """A launched world with its agents."""
+
+    run_dir: Path
+    world: str
+    endpoint: str
+    children: list[Child] = field(default_factory=list)
+
+    @property
+    def server(self) -> Child:
+        return self.children[0]
+
+
+@dataclass
+class WorldsHandle:
+    """K worlds launched side by side, and the router they share (held by this process)."""
+
+    run_dir: Path
+    endpoint: str
+    router: zenoh.Session
+    runs: list[RunHandle] = field(default_factory=list)
+
+    @property
+    def children(self) -> list[Child]:
+        return [c for run in self.runs for c in run.children]
+
+
+def new_run_dir(config: Config) -> Path:
+    stamp = dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+    base = config.run.out_dir.resolve() / f"{config.run.name}-{stamp}"
+    run_dir, n = base, 1
+    while run_dir.exists():
+        n += 1
+        run_dir = base.with_name(f"{base.name}-{n}")
+    (run_dir / "logs").mkdir(parents=True)
+    return run_dir
+
+
+def _spawn(name: str, argv: list[str], log: Path) -> Child:
+    fh = log.open("wb")
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    proc = subprocess.Popen(
+        argv, stdout=fh, stderr=subprocess.STDOUT, start_new_session=True, env=env
+    )
+    fh.close()
+    return Child(name, proc, log)
+
+
+def launch(
+    config: Config,
+    *,
+    run_dir: Path | None = None,
+    agents: bool = True,
+    quiet_agents: bool = False,
+    router: str | None = None,
+) -> RunHandle:
+    """Write the run folder, start the world server, then the agents.
+
+    Without ``router`` the world server is the run's Zenoh router; with it (an endpoint) the
+    world server is a peer that joins that router, and so are the agents.
+    """
+    listen = resolve_endpoints(config.zenoh.listen)
+    config.zenoh.listen = listen
+    if router is not None:
+        config.zenoh.connect = [router]
+    run_dir = run_dir or new_run_dir(config)
+    (run_dir / "logs").mkdir(parents=True, exist_ok=True)
+    (run_dir / "config.yaml").write_text(dump_config(config))
+    endpoint = router or listen[0]
+    handle = RunHandle(run_dir=run_dir, world=config.run.world_name, endpoint=endpoint)
+    py = sys.executable
+    server_argv = [
+        py,
+        "-m",
+        "world_server",
+        "--config",
+        str(run_dir / "config.yaml"),
+        "--run-dir",
+        str(run_dir),
+    ]
+    if router is not None:
+        server_argv += ["--zenoh-mode", "peer"]
+    handle.children.append(_spawn("world", server_argv, run_dir / "logs" / "world.log"))
+    if agents:
+        for name in config.robots.robot_names():
+            argv = [
+                py,
+                "-m",
+                "robot_agent",
+                "--world",
+                handle.world,
+                "--robot",
+                name,
+                "--connect",
+                endpoint,
+                "--run-dir",
+                str(run_dir),
+            ]
+            handle.children.append(_spawn(name, argv, run_dir / "logs" / f"{name}.log"))
+    return handle
+
+
+def world_config(config: Config, k: int) -> Config:
+    """World k of a parallel run: named ``w<k>``, run (and world) seed + k, its own endpoint."""
+    cfg = config.model_copy(deep=True)
+    cfg.run.world_name = f"w{k}"
+    cfg.run.seed = config.run.seed + k
+    if config.world.seed is not None:
+        cfg.world.seed = config.world.seed + k
+    cfg.zenoh.listen = ["tcp/127.0.0.1:0"]
+    return cfg
+
+
+def launch_worlds(config: Config, *, worlds: int, run_dir: Path | None = None) -> WorldsHandle:
+    """K isolated worlds on one Zenoh network: the router here, on ``config.zenoh.listen``."""
+    if worlds < 1:
+        raise ValueError(f"worlds must be at least 1, got {worlds}")
+    endpoint = resolve_endpoints(config.zenoh.listen)[0]
+    run_dir = run_dir or new_run_dir(config)
+    router = open_session(ZenohOptions(mode="router", listen=[endpoint]))
+    handle = WorldsHandle(run_dir=run_dir, endpoint=endpoint, router=router)
+    try:
+        for k in range(worlds):
+            cfg = world_config(config, k)
+            handle.runs.append(launch(cfg, run_dir=run_dir / cfg.run.world_name, router=endpoint))
+    except BaseException:
+        teardown_worlds(handle)
+        raise
+    return handle
+
+
+def teardown_worlds(handle: WorldsHandle, *, grace_s: float = 10.0) -> dict[str, int | None]:
+    """Stop every world's processes (all at once, each with the deadlines of ``teardown``),
+    then the router; codes are keyed ``<world>/<process>``."""
+    teardown(RunHandle(handle.run_dir, "", handle.endpoint, handle.children), grace_s=grace_s)
+    with contextlib.suppress(Exception):
+        handle.router.close()
+    return {f"{run.world}/{c.name}": c.proc.returncode for run in handle.runs for c in run.children}
+
+
+def _signal_group(proc: subprocess.Popen, sig: int) -> None:
+    with contextlib.suppress(ProcessLookupError, PermissionError):
+        os.killpg(proc.pid, sig)
+
+
+def teardown(handle: RunHandle, *, grace_s: float = 10.0) -> dict[str, int | None]:
+    """Stop every child: SIGINT, then SIGTERM, then SIGKILL, each with a deadline."""
+    for sig, wait_s in ((signal.SIGINT, grace_s), (signal.SIGTERM, 3.0), (signal.SIGKILL, 3.0)):
+        alive = [c for c in handle.children if c.proc.poll() is None]
+        if not alive:
+            break
+        for c in alive:
+            _signal_group(c.proc, sig)
+        deadline = time.monotonic() + wait_s
+        for c in alive:
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                c.proc.wait(timeout=max(0.05, deadline - time.monotonic()))
+    # Reap whatever is left of each group (grandchildren included).
+    for c in handle.children:
+        _signal_group(c.proc, signal.SIGKILL)
+    return {c.name: c.proc.returncode for c in handle.children}
+
+
+def progress_bar(console) -> Progress:
+    """The run progress bar shared by ``usar-swarm run`` and the evaluations."""
+    return Progress(
+        TextColumn("[bold]{task.description}"),
+        BarColumn(),
+        TextColumn("{task.fields[info]}"),
+        TimeElapsedColumn(),
+        console=console,
+    )
+
+
+class StatsWatcher:
+    """Follows the world's 1 Hz stats over Zenoh (for progress bars and tests)."""
+
+    def __init__(self, endpoint: str, world: str, *, session: zenoh.Session | None = None) -> None:
+        """``session``: watch on an open session (kept open on close) instead of a new one."""
+        self._own = session is None
+        self.session = session or open_session(ZenohOptions(mode="peer", connect=[endpoint]))
+        self.world = world
+        self.latest: WorldStats | None = None
+        self._lock = threading.Lock()
+        self._sub = self.session.declare_subscriber(keys.metrics(world), self._on_stats)
+
+    def _on_stats(self, sample: zenoh.Sample) -> None:
+        msg = decode(sample.payload.to_bytes(), WorldStats)
+        if msg is not None:
+            with self._lock:
+                self.latest = msg
+
+    def request_stop(self, reason: str) -> None:
+        self.session.put(keys.ctl(self.world, "stop"), encode(Control("stop", {"reason": reason})))
+
+    def close(self) -> None:
+        with contextlib.suppress(Exception):
+            self._sub.undeclare()
+            if self._own:
+                self.session.close()

@@ -1,0 +1,412 @@
+"""Typed configuration: one nested pydantic model per section of a run's YAML file.
+
+Every model forbids unknown keys so that a typo is an error (with a suggestion, see
+``loader.py``) instead of a silently ignored setting. Defaults reproduce the seed thesis'
+setup: a Clearpath Jackal with a VLP-16 at 10 Hz and 5 m line-of-sight communication.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from usar_swarm.base.config.explore import ExploreConfig
+from usar_swarm.base.config.mapping import MappingConfig
+from usar_swarm.base.config.nav import NavConfig
+from usar_swarm.base.config.policy import PolicyConfig
+from usar_swarm.base.config.slam import SlamConfig
+
+
+class Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", validate_assignment=True)
+
+
+# --------------------------------------------------------------------------- run and clock
+
+
+class RunConfig(Strict):
+    name: str = "run"
+    seed: int = 0
+    mode: Literal["realtime", "fast", "lockstep"] = "fast"
+    duration_s: float = Field(60.0, gt=0, description="simulated seconds before the run ends")
+    physics_dt_s: float = Field(0.005, gt=0, le=0.05)
+    control_dt_s: float = Field(0.1, gt=0, description="control tick: agents answer each one")
+    watchdog_s: float = Field(0.5, gt=0, description="a command older than this stops the robot")
+    lockstep_timeout_s: float = Field(
+        20.0, gt=0, description="wall seconds an agent may take to answer a lockstep tick"
+    )
+    world_name: str = Field("w0", pattern=r"^[A-Za-z0-9_-]+$")
+    out_dir: Path = Path("runs")
+    startup_timeout_s: float = Field(
+        300.0,
+        gt=0,
+        description="wall seconds for agents to join (on a fresh install they compile their "
+        "kernels first, about a minute on a loaded 2-core machine)",
+    )
+    wait_for_agents: bool = Field(
+        True, description="start the clock only once every robot's agent has joined"
+    )
+    trajectory_rate_hz: float = Field(10.0, gt=0, description="ground-truth recording rate")
+    contact_every_steps: int = Field(
+        1,
+        ge=1,
+        description="physics steps between two reads of the robots' contacts (the "
+        "collision counts); a bump lasts several steps",
+    )
+    until_coverage: float | None = Field(
+        None,
+        gt=0,
+        le=1,
+        description="stop once the team's coverage reaches this share "
+        "(duration_s is then the time limit); None: run for duration_s",
+    )
+    stop_when_done: bool = Field(
+        True, description="stop once every robot's explorer reports no reachable frontier left"
+    )
+
+    @model_validator(mode="after")
+    def _tick_is_multiple_of_step(self) -> RunConfig:
+        ratio = self.control_dt_s / self.physics_dt_s
+        if abs(ratio - round(ratio)) > 1e-6:
+            raise ValueError(
+                f"control_dt_s ({self.control_dt_s}) must be a whole multiple of "
+                f"physics_dt_s ({self.physics_dt_s})"
+            )
+        return self
+
+
+# --------------------------------------------------------------------------- world
+
+
+ObstacleKind = Literal["crate", "garbage_bin", "traffic_cone", "bookshelf", "dumpster", "rubble"]
+
+
+class ObstaclesConfig(Strict):
+    density: float = Field(
+        0.06,
+        ge=0.0,
+        le=0.35,
+        description="share of the floor covered; with real object sizes and robot-wide gaps "
+        "random placement saturates near 0.075 (world.json's info says what was placed)",
+    )
+    kinds: dict[ObstacleKind, float] = Field(
+        default_factory=lambda: {
+            "crate": 1.0,
+            "garbage_bin": 1.0,
+            "traffic_cone": 0.6,
+            "bookshelf": 1.0,
+            "dumpster": 0.6,
+            "rubble": 0.8,
+        },
+        description="relative frequency of each obstacle kind",
+    )
+    min_gap_m: float = Field(
+        1.2,
+        gt=0,
+        description="clearance between any two obstacles and to the walls (the Jackal's "
+        "footprint circle is 0.67 m across; mapping noise eats about 0.1 m a side)",
+    )
+    start_clearance_m: float = Field(
+        2.5, ge=0, description="obstacle-free radius around each start layout's centre"
+    )
+
+
+class TerrainConfig(Strict):
+    max_slope_deg: float = Field(0.0, ge=0.0, lt=60.0, description="0 gives a flat floor")
+    resolution_m: float = Field(0.25, gt=0)
+    feature_size_m: float = Field(4.0, gt=0, description="length scale of hills")
+    steep_share: float = Field(
+        0.15, ge=0.0, le=1.0, description="share of hills steeper than the robot can climb"
+    )
+
+
+class WorldConfig(Strict):
+    size_m: tuple[float, float] = (20.0, 20.0)
+    wall_height_m: float = Field(1.5, gt=0)
+    wall_thickness_m: float = Field(0.2, gt=0)
+    obstacles: ObstaclesConfig = Field(default_factory=ObstaclesConfig)
+    terrain: TerrainConfig = Field(default_factory=TerrainConfig)
+    seed: int | None = Field(None, description="world seed; defaults to run.seed")
+    file: Path | None = Field(None, description="load this saved world instead of generating")
+
+    @model_validator(mode="after")
+    def _positive_size(self) -> WorldConfig:
+        if min(self.size_m) < 4.0:
+            raise ValueError(f"size_m {self.size_m}: each side must be at least 4 m")
+        return self
+
+
+# --------------------------------------------------------------------------- robots
+
+
+class RobotModelConfig(Strict):
+    """A robot model: URDF plus what the simulator needs to drive and sense with it."""
+
+    name: str
+    urdf: str = Field(
+        description="path relative to the model file, or 'pybullet_data:<path>' for the "
+        "PyBullet data package"
+    )
+    left_wheels: list[str] = Field(min_length=1)
+    right_wheels: list[str] = Field(min_length=1)
+    wheel_radius_m: float = Field(gt=0)
+    track_m: float = Field(gt=0, description="distance between left and right wheel centres")
+    wheelbase_m: float = Field(gt=0)
+    length_m: float = Field(gt=0)
+    width_m: float = Field(gt=0)
+    height_m: float = Field(gt=0)
+    mass_kg: float = Field(gt=0)
+    lidar_link: str
+    camera_link: str | None = None
+    max_speed_mps: float = Field(2.0, gt=0)
+    max_yaw_rate_rps: float = Field(4.0, gt=0)
+    max_accel_mps2: float = Field(2.0, gt=0)
+    max_yaw_accel_rps2: float = Field(6.0, gt=0)
+    max_wheel_torque_nm: float = Field(20.0, gt=0)
+    wheel_friction: float = Field(1.0, gt=0)
+    skid_factor: float = Field(
+        1.5, ge=1.0, description="effective over geometric track for skid-steer turning"
+    )
+    max_slope_deg: float = Field(20.0, gt=0, description="steepest slope it can climb")
+    max_step_m: float = Field(0.08, ge=0, description="highest step it can climb")
+    spawn_z_m: float = Field(0.1, ge=0, description="base height above the ground at spawn")
+
+    @property
+    def radius_m(self) -> float:
+        """Radius of the circle that holds the footprint."""
+        return 0.5 * (self.length_m**2 + self.width_m**2) ** 0.5
+
+
+class TeamConfig(Strict):
+    count: int = Field(3, ge=1, le=64)
+    model: str | RobotModelConfig = Field(
+        "jackal", description="built-in model name, a model YAML path, or an inline model"
+    )
+    names: list[str] | None = None
+    start: Literal["bottom_left", "top_right", "middle", "explicit"] = "bottom_left"
+    poses: list[tuple[float, float, float]] = Field(
+        default_factory=list, description="explicit (x, y, yaw) per robot"
+    )
+    spacing_m: float = Field(1.2, gt=0, description="distance between neighbours at the start")
+
+    @model_validator(mode="after")
+    def _explicit_needs_poses(self) -> TeamConfig:
+        if self.start == "explicit" and len(self.poses) < self.count:
+            raise ValueError(f"start 'explicit' needs {self.count} poses, got {len(self.poses)}")
+        if self.names is not None and len(self.names) < self.count:
+            raise ValueError(f"names lists {len(self.names)} robots, count is {self.count}")
+        return self
+
+    def robot_names(self) -> list[str]:
+        if self.names is not None:
+            return list(self.names[: self.count])
+        return [f"r{i + 1}" for i in range(self.count)]
+
+
+# --------------------------------------------------------------------------- sensors
+
+
+class LidarConfig(Strict):
+    enabled: bool = True
+    rings: int = Field(16, ge=1, le=128)
+    fov_up_deg: float = 15.0
+    fov_down_deg: float = -15.0
+    horizontal_resolution: int = Field(1800, ge=8, description="columns per revolution")
+    rate_hz: float = Field(10.0, gt=0)
+    min_range_m: float = Field(0.4, ge=0)
+    max_range_m: float = Field(100.0, gt=0)
+    range_noise_std_m: float = Field(0.03, ge=0)
+    dropout_prob: float = Field(0.0, ge=0, lt=1, description="share of returns randomly lost")
+    backend: Literal["bullet", "embree"] = Field(
+        "embree",
+        description="ray caster: embree (fast, ~5 M rays/s a core) or bullet (rayTestBatch, "
+        "the reference it is tested against)",
+    )
+    caster_threads: int = Field(
+        0,
+        ge=0,
+        description="threads the world's ray caster shares a cast between (embree: its static "
+        "part; bullet: rayTestBatch's numThreads); 0: one per core, at most 4",
+    )
+
+    cast_every_steps: int = Field(
+        1,
+        ge=1,
+        description="physics steps between two casts of the columns due: each column is still "
+        "cast as its own step would cast it (its heading at its firing time, from where the "
+        "sensor was at the end of its step)",
+    )
+
+    def caster_thread_count(self) -> int:
+        """``caster_threads`` with 0 resolved for this machine."""
+        return self.caster_threads or max(1, min(4, os.cpu_count() or 1))
+
+    @model_validator(mode="after")
+    def _fov_order(self) -> LidarConfig:
+        if self.fov_down_deg > self.fov_up_deg:
+            raise ValueError("fov_down_deg must not exceed fov_up_deg")
+        if self.min_range_m >= self.max_range_m:
+            raise ValueError("min_range_m must be below max_range_m")
+        return self
+
+
+class OdomConfig(Strict):
+    rate_hz: float = Field(50.0, gt=0)
+    slip_std: float = Field(0.02, ge=0, description="multiplicative wheel-speed noise")
+    yaw_rate_noise_std_rps: float = Field(0.01, ge=0)
+
+
+class ImuConfig(Strict):
+    enabled: bool = True
+    rate_hz: float = Field(100.0, gt=0)
+    gyro_noise_std_rps: float = Field(0.005, ge=0)
+    gyro_bias_std_rps: float = Field(0.002, ge=0)
+    accel_noise_std_mps2: float = Field(0.05, ge=0)
+    accel_bias_std_mps2: float = Field(0.02, ge=0)
+
+
+class CameraConfig(Strict):
+    enabled: bool = False
+    rate_hz: float = Field(2.0, gt=0)
+    width: int = Field(320, ge=8)
+    height: int = Field(180, ge=8)
+    hfov_deg: float = Field(110.0, gt=0, lt=180)
+    baseline_m: float = Field(0.12, gt=0, description="ZED2 stereo baseline")
+    depth: bool = False
+    far_m: float = Field(20.0, gt=0)
+
+
+class SensorsConfig(Strict):
+    lidar: LidarConfig = Field(default_factory=LidarConfig)
+    odom: OdomConfig = Field(default_factory=OdomConfig)
+    imu: ImuConfig = Field(default_factory=ImuConfig)
+    camera: CameraConfig = Field(default_factory=CameraConfig)
+
+
+# --------------------------------------------------------------------------- communication
+
+
+class MadeNetCommConfig(Strict):
+    success_prob: float = Field(0.9, ge=0, le=1, description="chance an exchange succeeds")
+    dropout_steps: int = Field(7, ge=0, description="steps a failed exchange blocks the link")
+
+
+class PathLossCommConfig(Strict):
+    tx_power_dbm: float = 20.0
+    ref_loss_db: float = Field(40.0, description="loss at 1 m")
+    exponent: float = Field(2.5, gt=0)
+    obstacle_loss_db: float = Field(12.0, ge=0, description="extra loss per obstacle crossed")
+    shadowing_std_db: float = Field(4.0, ge=0)
+    rx_threshold_dbm: float = -75.0
+
+
+class CommConfig(Strict):
+    model: Literal["disk_los", "made_net", "path_loss"] = "disk_los"
+    range_m: float = Field(5.0, gt=0)
+    rate_hz: float = Field(10.0, gt=0, description="link-table rate")
+    capacity_bytes_per_s: float = Field(125_000.0, gt=0, description="1 Mbit/s by default")
+    latency_s: float = Field(0.01, ge=0)
+    antenna_height_m: float = Field(0.3, ge=0)
+    relay: bool = Field(False, description="pass on what was learned from other robots")
+    exchange_rate_hz: float = Field(
+        1.0, gt=0, description="beacon and map-delta rate (MADE-Net's exchange)"
+    )
+    made_net: MadeNetCommConfig = Field(default_factory=MadeNetCommConfig)
+    path_loss: PathLossCommConfig = Field(default_factory=PathLossCommConfig)
+
+
+class Zone(Strict):
+    shape: Literal["circle", "rect"]
+    center: tuple[float, float] | None = None
+    radius_m: float | None = None
+    min_xy: tuple[float, float] | None = None
+    max_xy: tuple[float, float] | None = None
+
+
+class ScenarioEvent(Strict):
+    kind: Literal["blackout", "radio_down", "partition", "jam", "loss_ramp"]
+    t_start_s: float = Field(ge=0)
+    t_end_s: float | None = Field(None, description="open-ended when omitted")
+    robots: list[str] = Field(default_factory=list)
+    groups: list[list[str]] = Field(default_factory=list)
+    zone: Zone | None = None
+    loss_from: float = Field(0.0, ge=0, le=1)
+    loss_to: float = Field(1.0, ge=0, le=1)
+
+
+class ScenarioConfig(Strict):
+    file: Path | None = None
+    events: list[ScenarioEvent] = Field(default_factory=list)
+
+
+# --------------------------------------------------------------------------- agents and zenoh
+
+
+class WanderConfig(Strict):
+    speed_mps: float = Field(0.8, gt=0)
+    turn_rate_rps: float = Field(1.2, gt=0)
+    clearance_m: float = Field(1.0, gt=0, description="turn away from anything nearer")
+    sector_deg: float = Field(60.0, gt=0, le=180, description="forward sector watched")
+
+
+class AgentConfig(Strict):
+    behaviour: Literal["explore", "wander", "teleop", "waypoints", "policy"] = Field(
+        "explore", description="explore: the built-in decentralized frontier explorer"
+    )
+    wander: WanderConfig = Field(default_factory=WanderConfig)
+    status_rate_hz: float = Field(1.0, gt=0)
+    pose_rate_hz: float = Field(10.0, gt=0, description="pose estimate publishing rate")
+    map_rate_hz: float = Field(1.0, gt=0, description="local map publishing rate")
+    slam: SlamConfig = Field(default_factory=SlamConfig)
+    mapping: MappingConfig = Field(default_factory=MappingConfig)
+    nav: NavConfig = Field(default_factory=NavConfig)
+    explore: ExploreConfig = Field(default_factory=ExploreConfig)
+    policy: PolicyConfig = Field(default_factory=PolicyConfig)  # issue 7: external policy
+    waypoints_file: Path | None = Field(
+        None, description="waypoint file in the seed's format (behaviour 'waypoints')"
+    )
+    waypoints: dict[str, list[tuple[float, float, float, float]]] = Field(
+        default_factory=dict,
+        description="per robot (x, y, yaw, hold_s); filled from waypoints_file at load time",
+    )
+
+
+class ZenohConfig(Strict):
+    listen: list[str] = Field(
+        default_factory=lambda: ["tcp/127.0.0.1:0"],
+        description="router endpoints; port 0 picks a free port at launch",
+    )
+    connect: list[str] = Field(default_factory=list)
+
+
+# --------------------------------------------------------------------------- whole file
+
+
+class Config(Strict):
+    run: RunConfig = Field(default_factory=RunConfig)
+    world: WorldConfig = Field(default_factory=WorldConfig)
+    robots: TeamConfig = Field(default_factory=TeamConfig)
+    sensors: SensorsConfig = Field(default_factory=SensorsConfig)
+    comm: CommConfig = Field(default_factory=CommConfig)
+    scenario: ScenarioConfig = Field(default_factory=ScenarioConfig)
+    agent: AgentConfig = Field(default_factory=AgentConfig)
+    zenoh: ZenohConfig = Field(default_factory=ZenohConfig)
+
+    @property
+    def world_seed(self) -> int:
+        return self.run.seed if self.world.seed is None else self.world.seed
+
+    @model_validator(mode="after")
+    def _lidar_casts_within_a_sweep(self) -> Config:
+        lidar = self.sensors.lidar
+        span = lidar.cast_every_steps * self.run.physics_dt_s
+        if lidar.enabled and span >= 1.0 / lidar.rate_hz - 1e-12:
+            raise ValueError(
+                f"sensors.lidar.cast_every_steps ({lidar.cast_every_steps}) x run.physics_dt_s "
+                f"({self.run.physics_dt_s}) = {span:g} s must be shorter than a lidar sweep "
+                f"(1 / sensors.lidar.rate_hz = {1.0 / lidar.rate_hz:g} s)"
+            )
+        return self
