@@ -87,7 +87,7 @@ def main() -> int:
             while reply is None:
                 for r in session.get(
                     keys.ctl(handle.world, "reset"),
-                    payload=encode(Control("reset", {"seed": seed})),
+                    payload=encode(Control(command="reset", args={"seed": seed})),
                     timeout=120.0,
                 ):
                     if r.ok is not None:
@@ -103,7 +103,10 @@ def main() -> int:
                 f"{reply.args['wall_s']:.3f} s)",
                 flush=True,
             )
-        session.put(keys.ctl(handle.world, "stop"), encode(Control("stop", {"reason": "bench"})))
+        session.put(
+            keys.ctl(handle.world, "stop"),
+            encode(Control(command="stop", args={"reason": "bench"})),
+        )
         handle.server.proc.wait(timeout=120)
     finally:
         sub.undeclare()

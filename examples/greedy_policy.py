@@ -93,14 +93,14 @@ def main(*, connect: str, world: str, spread_m: float, idle_s: float) -> int:
             else:
                 taken[req.robot] = (float(req.candidates[k, 0]), float(req.candidates[k, 1]))
             goal = PolicyGoal(
-                req.robot,
-                req.episode,
-                req.decision,
-                k,
-                0.0,
-                0.0,
-                None,
-                idle_s if k == HOLD else 0.0,
+                robot=req.robot,
+                episode=req.episode,
+                decision=req.decision,
+                candidate=k,
+                x=0.0,
+                y=0.0,
+                yaw=None,
+                hold_s=idle_s if k == HOLD else 0.0,
             )
             session.put(keys.policy_goal(world, req.robot), encode(goal))
             answered += 1

@@ -336,7 +336,15 @@ class Agent:
         if clock.tick == 0:  # the world's start-up handshake: answer, do nothing else
             self.pub_cmd.put(
                 encode(
-                    CmdVel(self.name, 0.0, 0, 0.0, 0.0, self.episode, dict(self.comm.radio.sent_to))
+                    CmdVel(
+                        robot=self.name,
+                        stamp=0.0,
+                        tick=0,
+                        v=0.0,
+                        w=0.0,
+                        episode=self.episode,
+                        radio_sent=dict(self.comm.radio.sent_to),
+                    )
                 )
             )
             return
@@ -358,13 +366,13 @@ class Agent:
         self.pub_cmd.put(
             encode(
                 CmdVel(
-                    self.name,
-                    clock.stamp,
-                    clock.tick,
-                    v,
-                    w,
-                    self.episode,
-                    dict(self.comm.radio.sent_to),
+                    robot=self.name,
+                    stamp=clock.stamp,
+                    tick=clock.tick,
+                    v=v,
+                    w=w,
+                    episode=self.episode,
+                    radio_sent=dict(self.comm.radio.sent_to),
                 )
             )
         )
@@ -384,15 +392,15 @@ class Agent:
         self.pub_pose.put(
             encode(
                 PoseEstimate(
-                    self.name,
-                    result.time,
-                    float(pose[0, 3]),
-                    float(pose[1, 3]),
-                    float(pose[2, 3]),
-                    yaw,
-                    pose,
-                    result.status,
-                    self.episode,
+                    robot=self.name,
+                    stamp=result.time,
+                    x=float(pose[0, 3]),
+                    y=float(pose[1, 3]),
+                    z=float(pose[2, 3]),
+                    yaw=yaw,
+                    matrix=pose,
+                    status=result.status,
+                    episode=self.episode,
                 )
             )
         )
@@ -403,15 +411,15 @@ class Agent:
             return
         self._map_seq += 1
         msg = LocalMap(
-            self.name,
-            self.now,
-            self._map_seq,
-            list(grid.origin),
-            grid.resolution,
-            list(grid.shape),
-            pack_layer(grid.state()),
-            pack_layer(grid.traversability()),
-            self.episode,
+            robot=self.name,
+            stamp=self.now,
+            seq=self._map_seq,
+            origin=list(grid.origin),
+            resolution=grid.resolution,
+            shape=list(grid.shape),
+            state=pack_layer(grid.state()),
+            traversable=pack_layer(grid.traversability()),
+            episode=self.episode,
         )
         self.pub_map.put(encode(msg))
 
@@ -455,7 +463,17 @@ class Agent:
             if self.perception.last_result is not None
             else "init",
         }
-        self.pub_status.put(encode(Status(self.name, self.now, state, detail, self.episode)))
+        self.pub_status.put(
+            encode(
+                Status(
+                    robot=self.name,
+                    stamp=self.now,
+                    state=state,
+                    detail=detail,
+                    episode=self.episode,
+                )
+            )
+        )
 
     def close(self) -> None:
         self._token.undeclare()

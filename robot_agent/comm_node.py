@@ -270,7 +270,15 @@ class CommNode:
 
     def publish_stats(self, *, final: bool) -> None:
         self.pub_stats.put(
-            encode(CommStats(self.name, self.now, final, self.radio.stats(), self.exchange.stats()))
+            encode(
+                CommStats(
+                    robot=self.name,
+                    stamp=self.now,
+                    final=final,
+                    radio=self.radio.stats(),
+                    exchange=self.exchange.stats(),
+                )
+            )
         )
 
     def finish(self, now: float) -> None:

@@ -209,16 +209,16 @@ class RadioNode:
         pub.put(
             encode(
                 RadioPacket(
-                    self.name,
-                    dst,
-                    kind,
-                    self._seq,
-                    now,
-                    delivery.deliver_time,
-                    self.history.latest_seq,
-                    size,
-                    body,
-                    self.episode,
+                    src=self.name,
+                    dst=dst,
+                    kind=kind,
+                    seq=self._seq,
+                    sent=now,
+                    deliver_at=delivery.deliver_time,
+                    table_seq=self.history.latest_seq,
+                    size=size,
+                    body=body,
+                    episode=self.episode,
                 )
             )
         )

@@ -218,7 +218,12 @@ class CommService:
         self.pub.put(
             encode(
                 LinkTableMsg(
-                    stamp, self.seq, list(table.names), table.up, table.cause, list(CAUSES)
+                    stamp=stamp,
+                    seq=self.seq,
+                    names=list(table.names),
+                    up=table.up,
+                    cause=table.cause,
+                    causes=list(CAUSES),
                 )
             )
         )
@@ -286,20 +291,20 @@ class CommService:
         msg = decode(payload, Control, self.drops)
         if msg is None or msg.command != "inject":
             error = {"error": "expected a ctl message with command 'inject'"}
-            query.reply(key, encode(Control("inject_rejected", error)))
+            query.reply(key, encode(Control(command="inject_rejected", args=error)))
             return
         try:
             event = self.inject(msg.args)
         except (ValueError, TypeError, ConfigError) as exc:
             self.events.add(self._last_t, "comm_inject_rejected", error=str(exc))
-            query.reply(key, encode(Control("inject_rejected", {"error": str(exc)})))
+            query.reply(key, encode(Control(command="inject_rejected", args={"error": str(exc)})))
             return
         query.reply(
             key,
             encode(
                 Control(
-                    "inject_accepted",
-                    {
+                    command="inject_accepted",
+                    args={
                         "received_t": round(self._last_t, STAMP_DIGITS),
                         "period_s": self.period,
                         **_event_fields(event),

@@ -426,7 +426,7 @@ class WorldServer:
         x, y, z, roll, pitch, yaw = slot.start
         query.reply(
             keys.robot(self.world, name, "start"),
-            encode(StartPose(name, x, y, z, roll, pitch, yaw)),
+            encode(StartPose(robot=name, x=x, y=y, z=z, roll=roll, pitch=pitch, yaw=yaw)),
         )
 
     def _on_reset(self, query: zenoh.Query) -> None:
@@ -460,7 +460,7 @@ class WorldServer:
     def _reject_reset(self, query: zenoh.Query, error: str) -> None:
         self.resets["rejected"] += 1
         self.events.add(self.t, "reset_rejected", error=error)
-        reply = Control("reset_rejected", {"error": error})
+        reply = Control(command="reset_rejected", args={"error": error})
         query.reply(keys.ctl(self.world, "reset"), encode(reply))
         query.drop()
 
@@ -522,7 +522,16 @@ class WorldServer:
         answered: set[str] = set()
         next_hello = next_stats = 0.0
         hello = encode(
-            Clock(0.0, 0, self.cfg.run.control_dt_s, self.cfg.run.mode, True, {}, {}, self.episode)
+            Clock(
+                stamp=0.0,
+                tick=0,
+                control_dt=self.cfg.run.control_dt_s,
+                mode=self.cfg.run.mode,
+                running=True,
+                scan_seq={},
+                odom_seq={},
+                episode=self.episode,
+            )
         )
         with self._lock:
             while not (expected <= self.alive and expected <= answered):
@@ -608,7 +617,16 @@ class WorldServer:
         self.events.add(self.t, "stop", reason=reason)
         self.pub_clock.put(
             encode(
-                Clock(self.t, self.tick, cfg.control_dt_s, cfg.mode, False, {}, {}, self.episode)
+                Clock(
+                    stamp=self.t,
+                    tick=self.tick,
+                    control_dt=cfg.control_dt_s,
+                    mode=cfg.mode,
+                    running=False,
+                    scan_seq={},
+                    odom_seq={},
+                    episode=self.episode,
+                )
             )
         )
         self._await_final_status()
@@ -745,7 +763,9 @@ class WorldServer:
             return False
         self.resets["done"] += 1
         done = {"episode": self.episode, "world_seed": self.world_seed, "wall_s": wall}
-        req.query.reply(keys.ctl(self.world, "reset"), encode(Control("reset_done", done)))
+        req.query.reply(
+            keys.ctl(self.world, "reset"), encode(Control(command="reset_done", args=done))
+        )
         req.query.drop()  # the reply is final: the caller's get returns now
         self._start_prefetch()
         return True
@@ -855,7 +875,19 @@ class WorldServer:
             x, y, yaw, v, w = slot.odom.update(*robot.wheel_speeds(), slot.odom_rate.period)
             slot.odom_seq += 1
             slot.pubs["odom"].put(
-                encode(Odom(slot.name, self.t, slot.odom_seq, x, y, yaw, v, w, self.episode))
+                encode(
+                    Odom(
+                        robot=slot.name,
+                        stamp=self.t,
+                        seq=slot.odom_seq,
+                        x=x,
+                        y=y,
+                        yaw=yaw,
+                        v=v,
+                        w=w,
+                        episode=self.episode,
+                    )
+                )
             )
         if self.cfg.sensors.imu.enabled and slot.imu_rate.due(self.t):
             gyro, accel = slot.imu.measure(
@@ -865,7 +897,16 @@ class WorldServer:
             )
             slot.imu_seq += 1
             slot.pubs["imu"].put(
-                encode(Imu(slot.name, self.t, slot.imu_seq, gyro, accel, self.episode))
+                encode(
+                    Imu(
+                        robot=slot.name,
+                        stamp=self.t,
+                        seq=slot.imu_seq,
+                        gyro=gyro,
+                        accel=accel,
+                        episode=self.episode,
+                    )
+                )
             )
         if (
             slot.camera is not None
@@ -879,15 +920,15 @@ class WorldServer:
             slot.pubs["camera/stereo"].put(
                 encode(
                     Image(
-                        slot.name,
-                        self.t,
-                        slot.cam_seq,
-                        left,
-                        right,
-                        depth,
-                        cam.hfov_deg,
-                        cam.baseline_m,
-                        self.episode,
+                        robot=slot.name,
+                        stamp=self.t,
+                        seq=slot.cam_seq,
+                        left=left,
+                        right=right,
+                        depth=depth,
+                        hfov_deg=cam.hfov_deg,
+                        baseline_m=cam.baseline_m,
+                        episode=self.episode,
                     )
                 )
             )
@@ -937,7 +978,11 @@ class WorldServer:
             slot.trajectory.append((self.t, x, y, yaw, z, roll, pitch))
             names.append(name)
             poses.append((x, y, z, yaw))
-        self.pub_truth.put(encode(TruthPoses(self.t, names, np.asarray(poses), self.episode)))
+        self.pub_truth.put(
+            encode(
+                TruthPoses(stamp=self.t, names=names, poses=np.asarray(poses), episode=self.episode)
+            )
+        )
 
     def _publish_tick(self) -> None:
         scans = {n: s.scan_seq for n, s in self.slots.items()}
@@ -952,17 +997,17 @@ class WorldServer:
         self.pub_clock.put(
             encode(
                 Clock(
-                    self.t,
-                    self.tick,
-                    self.cfg.run.control_dt_s,
-                    self.cfg.run.mode,
-                    True,
-                    scans,
-                    odoms,
-                    self.episode,
-                    imus,
-                    radio,
-                    self._links_seq(),
+                    stamp=self.t,
+                    tick=self.tick,
+                    control_dt=self.cfg.run.control_dt_s,
+                    mode=self.cfg.run.mode,
+                    running=True,
+                    scan_seq=scans,
+                    odom_seq=odoms,
+                    episode=self.episode,
+                    imu_seq=imus,
+                    radio_seq=radio,
+                    links_seq=self._links_seq(),
                 )
             )
         )
@@ -1085,15 +1130,15 @@ class WorldServer:
         self.pub_stats.put(
             encode(
                 WorldStats(
-                    self.t,
-                    wall,
-                    rtf,
-                    state,
-                    alive,
-                    sorted(self.slots),
-                    self.cfg.run.duration_s,
-                    self.episode,
-                    self._latest_coverage(),
+                    stamp=self.t,
+                    wall_s=wall,
+                    rtf=rtf,
+                    state=state,
+                    alive=alive,
+                    expected=sorted(self.slots),
+                    duration_s=self.cfg.run.duration_s,
+                    episode=self.episode,
+                    coverage=self._latest_coverage(),
                 )
             )
         )

@@ -153,7 +153,7 @@ class Run:
         while self.server.poll() is None and time.monotonic() < deadline:
             t = self.sim_t
             for name, (v, w) in (commands(t) if commands else {}).items():
-                self.teleop[name].put(encode(CmdVel(name, t, 0, v, w)))
+                self.teleop[name].put(encode(CmdVel(robot=name, stamp=t, tick=0, v=v, w=w)))
             if on_time is not None:
                 on_time(t)
             time.sleep(0.02)

@@ -114,7 +114,7 @@ class Watch:
 
     def reset(self, args: dict) -> Control:
         reply = decode_strict(
-            self.ask(keys.ctl(WORLD, "reset"), encode(Control("reset", args))), Control
+            self.ask(keys.ctl(WORLD, "reset"), encode(Control(command="reset", args=args))), Control
         )
         return reply
 
@@ -177,7 +177,7 @@ def test_reset_twice_keeps_the_processes(procs: Procs, tmp_path: Path) -> None:
         assert bad.command == "reset_rejected"
         assert "seed must be an integer" in bad.args["error"]
         wrong = decode_strict(
-            watch.ask(keys.ctl(WORLD, "reset"), encode(Control("nope", {}))), Control
+            watch.ask(keys.ctl(WORLD, "reset"), encode(Control(command="nope", args={}))), Control
         )
         assert wrong.command == "reset_rejected"
 
@@ -207,7 +207,9 @@ def test_reset_twice_keeps_the_processes(procs: Procs, tmp_path: Path) -> None:
                     check=True,
                     cwd=REPO,
                 )
-                reply = Control("reset_done", json.loads(out.stdout.strip().splitlines()[-1]))
+                reply = Control(
+                    command="reset_done", args=json.loads(out.stdout.strip().splitlines()[-1])
+                )
             assert reply.command == "reset_done", reply.args
             want_seed = episode_world_seed(cfg.world_seed, 1) if seed is None else seed
             assert reply.args["episode"] == episode
@@ -234,7 +236,9 @@ def test_reset_twice_keeps_the_processes(procs: Procs, tmp_path: Path) -> None:
                 assert math.hypot(tx - x, ty - y) < 0.02
                 assert abs(math.remainder(tyaw - yaw, math.tau)) < 0.02
 
-        watch.session.put(keys.ctl(WORLD, "stop"), encode(Control("stop", {"reason": "test"})))
+        watch.session.put(
+            keys.ctl(WORLD, "stop"), encode(Control(command="stop", args={"reason": "test"}))
+        )
         codes = procs.wait_all(timeout_s=90)
     finally:
         watch.close()

@@ -114,7 +114,7 @@ def test_world_and_three_agents(procs: Procs, tmp_path: Path) -> None:
         # Drive r1 straight at 0.5 m/s through its teleop behaviour while the world runs.
         deadline = time.monotonic() + 240
         while world.poll() is None and time.monotonic() < deadline:
-            teleop.put(encode(CmdVel("r1", 0.0, 0, 0.5, 0.0)))
+            teleop.put(encode(CmdVel(robot="r1", stamp=0.0, tick=0, v=0.5, w=0.0)))
             time.sleep(0.02)
         codes = procs.wait_all(timeout_s=30)
     finally:

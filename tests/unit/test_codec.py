@@ -14,15 +14,15 @@ from usar_swarm.base.messages import CmdVel, Imu, Scan
 def test_round_trip_with_arrays() -> None:
     ranges = np.arange(16 * 8, dtype=np.float32).reshape(16, 8)
     scan = Scan(
-        "r1",
-        1.5,
-        3,
-        ranges,
-        np.zeros(16, np.float32),
-        np.zeros(8, np.float32),
-        np.zeros(8, np.float32),
-        [0.12, 0, 0.05, 0, 0, 0],
-        100.0,
+        robot="r1",
+        stamp=1.5,
+        seq=3,
+        ranges=ranges,
+        elevation=np.zeros(16, np.float32),
+        azimuth=np.zeros(8, np.float32),
+        col_time=np.zeros(8, np.float32),
+        mount=[0.12, 0, 0.05, 0, 0, 0],
+        max_range=100.0,
     )
     out = decode(encode(scan), Scan)
     assert out is not None
@@ -50,9 +50,11 @@ def test_wrong_version_is_counted() -> None:
 
 def test_wrong_type_and_wrong_field_types_are_counted() -> None:
     drops = DropCounter()
-    imu = encode(Imu("r1", 0.0, 1, np.zeros(3), np.zeros(3)))
+    imu = encode(Imu(robot="r1", stamp=0.0, seq=1, gyro=np.zeros(3), accel=np.zeros(3)))
     assert decode(imu, CmdVel, drops) is None
-    bad = encode(CmdVel("r1", "soon", 1, 0.0, 0.0))  # a string where a float belongs
+    bad = encode(
+        CmdVel(robot="r1", stamp="soon", tick=1, v=0.0, w=0.0)
+    )  # a string where a float belongs
     assert decode(bad, CmdVel, drops) is None
     missing = msgpack.packb({"_t": "cmd_vel", "_v": SCHEMA_VERSION, "robot": "r1"})
     assert decode(missing, CmdVel, drops) is None

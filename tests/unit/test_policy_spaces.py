@@ -43,7 +43,11 @@ def test_a_request_round_trips_and_fits_the_space():
 
 def test_a_wrong_goal_is_counted_and_dropped():
     drops = DropCounter()
-    bad = encode(PolicyGoal("r1", 0, 1, 0, 0.0, 0.0, None, 0.0)).replace(b"hold_s", b"hold_x")
+    bad = encode(
+        PolicyGoal(
+            robot="r1", episode=0, decision=1, candidate=0, x=0.0, y=0.0, yaw=None, hold_s=0.0
+        )
+    ).replace(b"hold_s", b"hold_x")
     assert decode(bad, PolicyGoal, drops) is None and drops.as_dict() == {"malformed": 1}
     assert decode(encode(_request()), PolicyGoal, drops) is None and drops.counts["type"] == 1
 

@@ -29,7 +29,16 @@ def table(stamp: float, cause_12: int, names=("r1", "r2")) -> LinkTable:
 
 
 def table_msg(tab: LinkTable, seq: int) -> bytes:
-    return encode(LinkTableMsg(tab.stamp, seq, list(tab.names), tab.up, tab.cause, list(CAUSES)))
+    return encode(
+        LinkTableMsg(
+            stamp=tab.stamp,
+            seq=seq,
+            names=list(tab.names),
+            up=tab.up,
+            cause=tab.cause,
+            causes=list(CAUSES),
+        )
+    )
 
 
 # --------------------------------------------------------------------------- table history
@@ -79,7 +88,17 @@ def test_receiver_drops_packets_over_down_links(session, tmp_path):
         assert r2.send("r1", "map", b"x" * 1000, now=0.0)
         links.put(table_msg(table(0.005, OCCLUSION), 2))
         # A forged packet, sent after the link went down, claims the older table
-        forged = RadioPacket("r2", "r1", "map", 99, 0.006, 0.0061, 1, 100, b"y")
+        forged = RadioPacket(
+            src="r2",
+            dst="r1",
+            kind="map",
+            seq=99,
+            sent=0.006,
+            deliver_at=0.0061,
+            table_seq=1,
+            size=100,
+            body=b"y",
+        )
         session.put(keys.radio(WORLD, "r2", "map/r1"), encode(forged))
         # And one whose key names another sender than its payload
         session.put(keys.radio(WORLD, "r3", "map/r1"), encode(forged))
@@ -115,7 +134,17 @@ def test_a_packet_lost_in_transport_costs_one_timeout_not_every_tick(session):
     try:
         links.put(table_msg(table(0.0, OK), 1))
         wait_for(lambda: r1.poll(0.0) == [] and r1.table is not None)
-        pkt = RadioPacket("r2", "r1", "map", 1, 0.0, 0.01, 1, 100, b"x")
+        pkt = RadioPacket(
+            src="r2",
+            dst="r1",
+            kind="map",
+            seq=1,
+            sent=0.0,
+            deliver_at=0.01,
+            table_seq=1,
+            size=100,
+            body=b"x",
+        )
         session.put(keys.radio(WORLD, "r2", "map/r1"), encode(pkt))
         assert not r1.await_sent({"r2": 2}, 1, now=0.1, timeout_s=1.0)  # the second is lost
         assert r1.arrived_from["r2"] == 2 and r1.stats()["lost_in_transport"] == 1

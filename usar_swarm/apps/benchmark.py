@@ -444,7 +444,9 @@ def simulate(world: BenchWorld, *, sim_s: float, backend: str, record: int = 0) 
             for i, robot in enumerate(world.robots):
                 if (k + 1) % odom_every == 0:
                     x, y, yaw, v, w = odoms[i].update(*robot.wheel_speeds(), odom_every * dt)
-                    last_odom[i] = Odom(world.names[i], t, k, x, y, yaw, v, w)
+                    last_odom[i] = Odom(
+                        robot=world.names[i], stamp=t, seq=k, x=x, y=y, yaw=yaw, v=v, w=w
+                    )
                     encode(last_odom[i])
                     if i == record:
                         trace.events.append(("odom", last_odom[i]))
@@ -454,7 +456,7 @@ def simulate(world: BenchWorld, *, sim_s: float, backend: str, record: int = 0) 
                         angular_velocity_world=robot.body_twist()[1],
                         linear_acceleration_world=robot.linear_acceleration(),
                     )
-                    encode(Imu(world.names[i], t, k, gyro, accel))
+                    encode(Imu(robot=world.names[i], stamp=t, seq=k, gyro=gyro, accel=accel))
                 if (k + 1) % cfg.run.contact_every_steps == 0:
                     robot.contacts(exclude_body_ids=(world.scene.ground_id,))
     return trace

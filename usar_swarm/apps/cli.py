@@ -459,7 +459,7 @@ def inject(
     reply = _ask_world(
         connect,
         keys.ctl(world, "inject"),
-        encode(Control("inject", args)),
+        encode(Control(command="inject", args=args)),
         timeout_s=timeout,
         per_try_s=2.0,
     )
@@ -506,7 +506,7 @@ def reset(
     reply = _ask_world(
         connect,
         keys.ctl(world, "reset"),
-        encode(Control("reset", {"seed": seed})),
+        encode(Control(command="reset", args={"seed": seed})),
         timeout_s=timeout,
         per_try_s=None,
     )

@@ -233,7 +233,9 @@ class StatsWatcher:
                 self.latest = msg
 
     def request_stop(self, reason: str) -> None:
-        self.session.put(keys.ctl(self.world, "stop"), encode(Control("stop", {"reason": reason})))
+        self.session.put(
+            keys.ctl(self.world, "stop"), encode(Control(command="stop", args={"reason": reason}))
+        )
 
     def close(self) -> None:
         with contextlib.suppress(Exception):

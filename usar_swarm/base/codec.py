@@ -12,10 +12,12 @@ from __future__ import annotations
 
 import dataclasses
 from collections import Counter
+from collections.abc import Callable
 from typing import Any, TypeVar
 
 import msgpack
 import numpy as np
+from typing_extensions import dataclass_transform
 
 SCHEMA_VERSION = 1
 
@@ -23,13 +25,18 @@ _REGISTRY: dict[str, type] = {}
 T = TypeVar("T")
 
 
-def message(name: str):
-    """Register a dataclass as a wire message under ``name``."""
+@dataclass_transform(kw_only_default=True)
+def message(name: str) -> Callable[[type[T]], type[T]]:
+    """Register a dataclass as a wire message under ``name``.
+
+    Fields are keyword-only, so a message is always built by name (``Clock(stamp=..., ...)``)
+    and a type checker sees each field.
+    """
 
     def wrap(cls: type[T]) -> type[T]:
         if name in _REGISTRY:
             raise ValueError(f"message type {name!r} registered twice")
-        cls = dataclasses.dataclass(cls)
+        cls = dataclasses.dataclass(kw_only=True)(cls)
         cls._wire_name = name  # type: ignore[attr-defined]
         cls._wire_fields = tuple(f.name for f in dataclasses.fields(cls))  # type: ignore[attr-defined]
         _REGISTRY[name] = cls

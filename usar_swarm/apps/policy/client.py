@@ -101,7 +101,7 @@ class PolicyClient:
     def reset(self, seed: int | None, *, timeout_s: float = 60.0) -> Control | None:
         """Ask the world for a new episode (``usar/<w>/ctl/reset``); None when nothing answers
         (a world server without the reset queryable)."""
-        payload = encode(Control("reset", {"seed": seed}))
+        payload = encode(Control(command="reset", args={"seed": seed}))
         for reply in self.session.get(
             keys.ctl(self.world, "reset"), payload=payload, timeout=timeout_s
         ):

@@ -163,7 +163,16 @@ class UsarParallelEnv(ParallelEnv):
         # Release robots waiting for a goal: in lockstep the world waits for their answer
         for req in self._due.values():
             self.client.send_goal(
-                PolicyGoal(req.robot, req.episode, req.decision, HOLD, 0.0, 0.0, None, 0.0)
+                PolicyGoal(
+                    robot=req.robot,
+                    episode=req.episode,
+                    decision=req.decision,
+                    candidate=HOLD,
+                    x=0.0,
+                    y=0.0,
+                    yaw=None,
+                    hold_s=0.0,
+                )
             )
         self._due.clear()
         reply = self.client.reset(seed, timeout_s=self.start_timeout_s)
@@ -292,22 +301,38 @@ class UsarParallelEnv(ParallelEnv):
         if isinstance(action, dict):
             hold = float(action.get("hold_s", hold))
             return PolicyGoal(
-                req.robot,
-                req.episode,
-                req.decision,
-                -1,
-                float(action["x"]),
-                float(action["y"]),
-                action.get("yaw"),
-                hold,
+                robot=req.robot,
+                episode=req.episode,
+                decision=req.decision,
+                candidate=-1,
+                x=float(action["x"]),
+                y=float(action["y"]),
+                yaw=action.get("yaw"),
+                hold_s=hold,
             )
         arr = np.asarray(action)
         if arr.ndim == 1 and arr.size in (2, 3):
             yaw = float(arr[2]) if arr.size == 3 else None
             return PolicyGoal(
-                req.robot, req.episode, req.decision, -1, float(arr[0]), float(arr[1]), yaw, hold
+                robot=req.robot,
+                episode=req.episode,
+                decision=req.decision,
+                candidate=-1,
+                x=float(arr[0]),
+                y=float(arr[1]),
+                yaw=yaw,
+                hold_s=hold,
             )
-        return PolicyGoal(req.robot, req.episode, req.decision, int(arr), 0.0, 0.0, None, hold)
+        return PolicyGoal(
+            robot=req.robot,
+            episode=req.episode,
+            decision=req.decision,
+            candidate=int(arr),
+            x=0.0,
+            y=0.0,
+            yaw=None,
+            hold_s=hold,
+        )
 
     def _coverage(self) -> float:
         """The world's coverage when its stats carry it, else the robot-side estimate."""
