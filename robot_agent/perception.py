@@ -206,16 +206,18 @@ class Perception:
             self.last_ref_time = 0.0  # the start pose is the pose at sim time 0
 
         # Wheel motion since the previous scan's reference time
-        prev = self.odom.pose_at(self.last_ref_time)
+        last_ref = self.last_ref_time
+        assert last_ref is not None  # set with the first scan
+        prev = self.odom.pose_at(last_ref)
         now = self.odom.pose_at(ref_time)
         wheel_delta = (
             np.linalg.inv(prev) @ now if prev is not None and now is not None else np.eye(4)
         )
-        dt = ref_time - self.last_ref_time if self.last_ref_time else None
+        dt = ref_time - last_ref if last_ref else None
 
         # Lidar odometry
         t0, c0 = time.perf_counter(), time.thread_time()
-        gravity = self.gravity.up_between(self.last_ref_time, ref_time)
+        gravity = self.gravity.up_between(last_ref, ref_time)
         result = self.slam.update(pts, times, wheel_delta, dt=dt or None, gravity=gravity)
         t1, c1 = time.perf_counter(), time.thread_time()
 

@@ -19,6 +19,7 @@ Three pieces, all independent of Zenoh and of the behaviour that uses them:
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -81,8 +82,8 @@ def observation_channels(
     *,
     lattice: Lattice,
     index: np.ndarray,
-    robots_xy: np.ndarray | list = (),
-    candidates_xy: np.ndarray | list = (),
+    robots_xy: np.ndarray | Sequence = (),
+    candidates_xy: np.ndarray | Sequence = (),
 ) -> np.ndarray:
     """MADE-Net's four channels on ``lattice``, uint8 [4, rows, cols] (255 = 1).
 
@@ -183,7 +184,7 @@ class MacroProgress:
         now: float,
         log_odds: np.ndarray,
         pose_xy: tuple[float, float],
-        teammate_dist_m: list[float] | np.ndarray = (),
+        teammate_dist_m: Sequence[float] | np.ndarray = (),
     ) -> None:
         """One control tick: the robot's own log-odds, its pose and fresh teammate distances."""
         # Cells in view: log-odds changed since the last tick
@@ -212,8 +213,8 @@ class MacroProgress:
         """The ingredients since :meth:`start` (call :meth:`start` again for the next one)."""
         cell = self.resolution**2
         if self._known0 is None or self._known0.shape != own_known.shape:
-            known0 = np.zeros(own_known.shape, dtype=bool)
-            touched = np.zeros(own_known.shape, dtype=bool)
+            known0: np.ndarray = np.zeros(own_known.shape, dtype=bool)
+            touched: np.ndarray | None = np.zeros(own_known.shape, dtype=bool)
         else:
             known0, touched = self._known0, self._touched
         team_now = team_known if team_known.shape == known0.shape else own_known

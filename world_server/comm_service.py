@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import threading
 import time
-from collections import Counter
+from collections import Counter, defaultdict
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -88,7 +88,7 @@ class PairRecord:
     connected_s: float = 0.0
     up_events: int = 0
     down_events: int = 0
-    down_s: Counter[str] = field(default_factory=Counter)
+    down_s: defaultdict[str, float] = field(default_factory=lambda: defaultdict(float))
 
     def as_dict(self) -> dict[str, Any]:
         return {

@@ -150,8 +150,7 @@ def find_frontiers(
     )
     cell_rc = np.argwhere(labels > 0)
     cell_label = labels[cell_rc[:, 0], cell_rc[:, 1]] - 1
-    geo = {"origin": origin, "resolution": resolution}
-    cell_xy = cell_to_world(cell_rc, **geo).reshape(-1, 2)
+    cell_xy = cell_to_world(cell_rc, origin=origin, resolution=resolution).reshape(-1, 2)
 
     # Size and centroid
     size = np.bincount(cell_label, minlength=k)
@@ -181,7 +180,11 @@ def find_frontiers(
     best_anchor = cell_anchor[best]
     goal_rc = np.where(ok[:, None], np.stack([best_anchor // w, best_anchor % w], -1), -1)
     goal_rc = goal_rc.reshape(k, 2)
-    goal_xy = np.where(ok[:, None], cell_to_world(goal_rc, **geo).reshape(k, 2), np.nan)
+    goal_xy = np.where(
+        ok[:, None],
+        cell_to_world(goal_rc, origin=origin, resolution=resolution).reshape(k, 2),
+        np.nan,
+    )
     cost = np.where(ok, cost_m[goal_rc[:, 0], goal_rc[:, 1]], np.inf)
 
     # Information gain around where the robot will stand
@@ -199,7 +202,7 @@ def find_frontiers(
         size=size,
         centroid_xy=centroid,
         frontier_rc=frontier_rc,
-        frontier_xy=cell_to_world(frontier_rc, **geo).reshape(k, 2),
+        frontier_xy=cell_to_world(frontier_rc, origin=origin, resolution=resolution).reshape(k, 2),
         goal_rc=goal_rc,
         goal_xy=goal_xy,
         cost_m=cost,

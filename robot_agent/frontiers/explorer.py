@@ -102,7 +102,6 @@ class FrontierExplorer:
         """
         cfg = self.cfg
         self._now = now
-        geo = {"origin": origin, "resolution": resolution}
         xy = np.asarray(pose, dtype=np.float64)[:2]
         if not (team_map == FREE).any():
             return self._finish(None, done=False, reason="map has no free cells yet")
@@ -113,7 +112,8 @@ class FrontierExplorer:
             passable = passable_mask(
                 team_map, traversable, resolution=resolution, robot_radius_m=cfg.robot_radius_m
             )
-            start = tuple(int(v) for v in world_to_cell(xy, **geo))
+            row, col = (int(v) for v in world_to_cell(xy, origin=origin, resolution=resolution))
+            start = (row, col)
             if not in_bounds(np.array(start), team_map.shape):
                 return self._finish(None, done=False, reason="robot is outside its map")
             field = cost_to_go(
@@ -129,7 +129,8 @@ class FrontierExplorer:
             min_cells=cfg.min_cluster_cells,
             approach_m=cfg.approach_m,
             gain_radius_m=cfg.gain_radius_m,
-            **geo,
+            origin=origin,
+            resolution=resolution,
         )
         cost = fs.cost_m.copy()
         if callable(cost_to_go_m):

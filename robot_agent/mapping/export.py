@@ -25,7 +25,8 @@ UNKNOWN_PIXEL = 205
 
 
 class TrinaryMap(Protocol):
-    geometry: GridGeometry
+    @property
+    def geometry(self) -> GridGeometry: ...
 
     def state(self) -> np.ndarray: ...
 
@@ -46,11 +47,11 @@ def save_map_server(source: TrinaryMap | RosOccupancyGrid, stem: Path) -> tuple[
         origin = (*source.geometry.origin, 0.0)
         resolution = source.geometry.resolution
     # Tri-state -> pixels, first row = largest y
-    image = np.full(state.shape, UNKNOWN_PIXEL, dtype=np.uint8)
+    image: np.ndarray = np.full(state.shape, UNKNOWN_PIXEL, dtype=np.uint8)
     image[state == 0] = FREE_PIXEL
     image[state == 1] = OCCUPIED_PIXEL
     image = image[::-1]
-    rows, cols = image.shape
+    rows, cols = np.shape(image)[:2]
     pgm = stem.with_suffix(".pgm")
     yml = stem.with_suffix(".yaml")
     pgm.parent.mkdir(parents=True, exist_ok=True)

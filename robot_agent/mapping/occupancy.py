@@ -142,6 +142,9 @@ class ScanStats:
 class OccupancyGrid:
     """Log-odds occupancy grid with a ground-elevation layer; fixed or growing (see config)."""
 
+    _state: np.ndarray | None  # tri-state, rebuilt from the log-odds when dropped
+    _edge_cells: np.ndarray | None  # cells that may index edge statistics
+
     def __init__(self, config: MappingConfig | None = None) -> None:
         self.config = config if config is not None else MappingConfig()
         cfg = self.config
@@ -482,9 +485,9 @@ class OccupancyGrid:
         self._dirty = np.ones((-(-rows // s), -(-cols // s)), dtype=bool)
         self._derived: dict[str, np.ndarray] = {}
         self._handed_out: set[str] = set()
-        self._state: np.ndarray | None = None
+        self._state = None
         self._pending: list[np.ndarray] = []  # cells whose own layers change, nothing else
-        self._edge_cells: np.ndarray | None = None  # cells that may index edge statistics
+        self._edge_cells = None
 
     def invalidate(self) -> None:
         """Recompute every derived layer on the next request: for writes into ``log_odds`` (or
@@ -508,7 +511,7 @@ class OccupancyGrid:
         """(rows, cols) bool, a superset of the cells indexing edge statistics: every cell ground
         was fused into (rebuilt from the edges after a reset)."""
         if self._edge_cells is None:
-            self._edge_cells = self._edge_n.any(axis=0) | self._long_n.any(axis=0)
+            self._edge_cells = np.asarray(self._edge_n.any(axis=0) | self._long_n.any(axis=0))
         return self._edge_cells
 
     def _ground_changed(self, cells: np.ndarray) -> None:
@@ -646,8 +649,8 @@ class OccupancyGrid:
         near = occupied
         margin = int(round(cfg.slope_obstacle_margin_m / cfg.resolution_m))
         if margin > 0 and near.any():
-            near = cv2.dilate(near.view(np.uint8), np.ones((2 * margin + 1,) * 2, np.uint8))
-            near = near.view(bool)
+            kernel = np.ones((2 * margin + 1,) * 2, np.uint8)
+            near = cv2.dilate(near.view(np.uint8), kernel).view(bool)
         near = near | (out["raw_step"] > cfg.max_step_m)
         k = cfg.slope_k
         use = edge_mask(long_n, near, min_votes=1, k=k)

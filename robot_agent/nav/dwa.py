@@ -316,9 +316,9 @@ class DWAPlanner:
             v = float(np.clip(0.0, v_lo, v_hi))
             w = float(np.clip(math.copysign(cfg.rotate_speed_rps, err), w_lo, w_hi))
             traj = rollout(pose, np.array([v]), np.array([w]), self.times)
-            clear = float(self.arc_clearance(field, traj, v)[0])
-            if clear >= self.safe_threshold(field, pose, np.array([v]))[0]:
-                return DWAResult(v, w, "rotate", traj[0], clear, 1, 1)
+            turn_clear = float(self.arc_clearance(field, traj, v)[0])
+            if turn_clear >= self.safe_threshold(field, pose, np.array([v]))[0]:
+                return DWAResult(v, w, "rotate", traj[0], turn_clear, 1, 1)
 
         # Sample the dynamic window (always including standing still and the current command)
         if final_goal:

@@ -12,6 +12,7 @@ entry, and the sequence is plain config: ``["clear_and_replan", "rotate", "back_
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import Protocol
 
 import numpy as np
@@ -118,7 +119,7 @@ class ClearAndReplanRecovery:
         return None
 
 
-RECOVERY_BEHAVIOURS: dict[str, type[RecoveryBehaviour]] = {
+RECOVERY_BEHAVIOURS: dict[str, Callable[[NavConfig], RecoveryBehaviour]] = {
     "rotate": RotateRecovery,
     "back_off": BackOffRecovery,
     "clear_and_replan": ClearAndReplanRecovery,

@@ -17,13 +17,16 @@ forward with their velocity) without any negotiation, which is what makes them d
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
 from robot_agent.nav.costmap import stamp_discs
 from usar_swarm.base.config.nav import NavConfig
 from usar_swarm.base.geometry import wrap_angle
+
+if TYPE_CHECKING:
+    from robot_agent.nav.dwa import DWAPlanner, LocalField
 
 
 class TeamState(NamedTuple):
@@ -147,7 +150,9 @@ class GiveWay:
     def start(self, now: float, mate_xy: np.ndarray) -> None:
         self._t0, self._wait_from, self._mate = now, None, np.asarray(mate_xy, float).copy()
 
-    def step(self, now: float, pose: np.ndarray, team: TeamState, local, field):  # noqa: ANN001
+    def step(
+        self, now: float, pose: np.ndarray, team: TeamState, local: DWAPlanner, field: LocalField
+    ) -> tuple[float, float] | None:
         """(v, w) to command, or None when done. ``local`` is the DWA planner, ``field`` its
         obstacle field this tick."""
         cfg = self.cfg

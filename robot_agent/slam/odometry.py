@@ -144,7 +144,7 @@ class LidarOdometry:
             )
             return base @ self._mount
 
-        def result(status: Status, reason: str, **kw: object) -> OdometryResult:
+        def result(status: Status, reason: str, **kw: float) -> OdometryResult:
             kw = {**tilt, **kw}
             return OdometryResult(
                 pose_base_map=self.pose,

@@ -37,8 +37,9 @@ def message(name: str) -> Callable[[type[T]], type[T]]:
         if name in _REGISTRY:
             raise ValueError(f"message type {name!r} registered twice")
         cls = dataclasses.dataclass(kw_only=True)(cls)
+        fields = dataclasses.fields(cls)  # type: ignore[arg-type]
         cls._wire_name = name  # type: ignore[attr-defined]
-        cls._wire_fields = tuple(f.name for f in dataclasses.fields(cls))  # type: ignore[attr-defined]
+        cls._wire_fields = tuple(f.name for f in fields)  # type: ignore[attr-defined]
         _REGISTRY[name] = cls
         return cls
 
@@ -48,7 +49,7 @@ def message(name: str) -> Callable[[type[T]], type[T]]:
 def _default(obj: Any) -> Any:
     if isinstance(obj, np.ndarray):
         arr = np.ascontiguousarray(obj)
-        return {"nd": [arr.dtype.str, list(arr.shape), memoryview(arr).cast("B")]}
+        return {"nd": [arr.dtype.str, list(arr.shape), arr.data.cast("B")]}
     if isinstance(obj, np.generic):
         return obj.item()
     if dataclasses.is_dataclass(obj) and hasattr(obj, "_wire_name"):

@@ -170,9 +170,11 @@ def crossing_trial(
         phase = rng.uniform(0.0, 2.0 * math.pi)
         angles = phase + 2.0 * math.pi * np.arange(robots) / robots
         ring = np.column_stack([cx + radius * np.cos(angles), cy + radius * np.sin(angles)])
-        starts = [space.nearest_ok(p, within_m=snap_m) for p in ring]
-        goals = [space.nearest_ok(2.0 * np.array([cx, cy]) - p, within_m=snap_m) for p in ring]
-        if any(p is None for p in starts + goals):
+        snapped = [space.nearest_ok(p, within_m=snap_m) for p in ring]
+        opposite = [space.nearest_ok(2.0 * np.array([cx, cy]) - p, within_m=snap_m) for p in ring]
+        starts = [p for p in snapped if p is not None]
+        goals = [p for p in opposite if p is not None]
+        if len(starts) < robots or len(goals) < robots:
             continue
         s, g = np.array(starts, dtype=float), np.array(goals, dtype=float)
         if np.hypot(*(g - s).T).min() < min_leg_m:
@@ -316,7 +318,7 @@ def cell_figures(trials: list[Trial]) -> CellFigures:
         robot_collisions=sum(tr.robot_contacts for tr in trials),
         trials=len(trials),
         clean_trials=sum(tr.robot_contacts == 0 for tr in trials),
-        path_ratio=float(np.mean([leg.distance_m / leg.straight_m for leg in done]))
+        path_ratio=float(np.mean([(leg.distance_m or 0.0) / leg.straight_m for leg in done]))
         if done
         else math.nan,
         mean_leg_s=float(np.mean([leg.time_s for leg in done])) if done else math.nan,
@@ -492,7 +494,8 @@ def run_nav_eval(
     # The truth map: goal design, and the known-map mode's prior (map_server files)
     truth = truth_grid(spec, resolution=config.agent.mapping.resolution_m, robot=model)
     blocked = truth.occupied | ~truth.traversable
-    geometry = GridGeometry(tuple(truth.origin), truth.resolution, blocked.shape)
+    origin = (float(truth.origin[0]), float(truth.origin[1]))
+    geometry = GridGeometry(origin, truth.resolution, (blocked.shape[0], blocked.shape[1]))
     _, prior = save_map_server(_TruthMap(geometry, blocked), root / "truth_map")
     nav = config.agent.nav
     passable = model.radius_m + nav.footprint_padding_m + 2.0 * truth.resolution
@@ -512,7 +515,7 @@ def run_nav_eval(
         if team == 1:
             sx, sy = space.centres()[rng.integers(int(space.ok.sum()))]
             start = (round(float(sx), 2), round(float(sy), 2), round(rng.uniform(-3.14, 3.14), 3))
-            goals = sequential_legs(
+            route = sequential_legs(
                 space,
                 rng,
                 start_xy=start[:2],
@@ -521,7 +524,7 @@ def run_nav_eval(
                 max_leg_m=opts.max_leg_m,
             )
             for mode in opts.modes:
-                designs.append((mode, 1, [start], {names[0]: goals}))
+                designs.append((mode, 1, [start], {names[0]: route}))
         else:
             trials = [
                 crossing_trial(
@@ -531,8 +534,8 @@ def run_nav_eval(
             ]
             for mode in opts.modes:
                 for tr in trials:
-                    goals = {names[i]: [g] for i, g in enumerate(tr.goals)}
-                    designs.append((mode, team, tr.starts, goals))
+                    per_robot = {names[i]: [g] for i, g in enumerate(tr.goals)}
+                    designs.append((mode, team, tr.starts, per_robot))
     (root / "trials.json").write_text(json.dumps(designs, indent=1))
 
     # Run them one at a time

@@ -154,13 +154,13 @@ class _PairState:
     def __init__(self, fill: float, dtype: type) -> None:
         self.fill, self.dtype = fill, dtype
         self.names: tuple[str, ...] = ()
-        self.values = np.zeros((0, 0), dtype=dtype)
+        self.values: np.ndarray = np.zeros((0, 0), dtype=dtype)
 
     def for_names(self, names: Sequence[str]) -> np.ndarray:
         names = tuple(names)
         if names != self.names:
             n = len(names)
-            values = np.full((n, n), self.fill, dtype=self.dtype)
+            values: np.ndarray = np.full((n, n), self.fill, dtype=self.dtype)
             old = {name: k for k, name in enumerate(self.names)}
             idx = [(k, old[name]) for k, name in enumerate(names) if name in old]
             if idx:

@@ -82,6 +82,14 @@ class RunConfig(Strict):
 
 
 ObstacleKind = Literal["crate", "garbage_bin", "traffic_cone", "bookshelf", "dumpster", "rubble"]
+_DEFAULT_KIND_WEIGHTS: dict[ObstacleKind, float] = {
+    "crate": 1.0,
+    "garbage_bin": 1.0,
+    "traffic_cone": 0.6,
+    "bookshelf": 1.0,
+    "dumpster": 0.6,
+    "rubble": 0.8,
+}
 
 
 class ObstaclesConfig(Strict):
@@ -93,14 +101,7 @@ class ObstaclesConfig(Strict):
         "random placement saturates near 0.075 (world.json's info says what was placed)",
     )
     kinds: dict[ObstacleKind, float] = Field(
-        default_factory=lambda: {
-            "crate": 1.0,
-            "garbage_bin": 1.0,
-            "traffic_cone": 0.6,
-            "bookshelf": 1.0,
-            "dumpster": 0.6,
-            "rubble": 0.8,
-        },
+        default_factory=lambda: dict(_DEFAULT_KIND_WEIGHTS),
         description="relative frequency of each obstacle kind",
     )
     min_gap_m: float = Field(

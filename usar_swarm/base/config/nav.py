@@ -15,6 +15,7 @@ if TYPE_CHECKING:
     from usar_swarm.base.config.models import RobotModelConfig
 
 RecoveryName = Literal["rotate", "back_off", "clear_and_replan"]
+_DEFAULT_RECOVERY: tuple[RecoveryName, ...] = ("clear_and_replan", "rotate", "back_off", "rotate")
 
 
 class NavConfig(BaseModel):
@@ -205,7 +206,7 @@ class NavConfig(BaseModel):
     stuck_time_s: float = Field(5.0, gt=0, description="window in which progress is required")
     stuck_progress_m: float = Field(0.15, gt=0, description="progress needed within the window")
     recovery_sequence: list[RecoveryName] = Field(
-        default_factory=lambda: ["clear_and_replan", "rotate", "back_off", "rotate"],
+        default_factory=lambda: list(_DEFAULT_RECOVERY),
         min_length=1,
     )
     max_recoveries: int = Field(

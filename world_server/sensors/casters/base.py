@@ -8,7 +8,7 @@ against it (tests/unit/test_lidar.py). A robot's own body never returns to its o
 from __future__ import annotations
 
 from collections.abc import Callable, Iterable, Sequence
-from typing import ClassVar, Protocol, runtime_checkable
+from typing import ClassVar, Protocol, TypeVar, runtime_checkable
 
 import numpy as np
 
@@ -69,11 +69,14 @@ class RayCaster(Protocol):
 CASTERS: dict[str, type[RayCaster]] = {}
 
 
-def register_caster(name: str) -> Callable[[type], type]:
+C = TypeVar("C", bound=type)
+
+
+def register_caster(name: str) -> Callable[[C], C]:
     """Class decorator adding a backend under the name ``LidarConfig.backend`` uses."""
 
-    def add(cls: type) -> type:
-        cls.name = name
+    def add(cls: C) -> C:
+        cls.name = name  # type: ignore[attr-defined]
         CASTERS[name] = cls
         return cls
 

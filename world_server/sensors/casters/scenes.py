@@ -26,7 +26,7 @@ from __future__ import annotations
 import logging
 from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
-from typing import ClassVar, Protocol
+from typing import ClassVar, Protocol, TypeVar
 
 import numpy as np
 
@@ -70,9 +70,12 @@ class SceneAPI(Protocol):
 SCENE_APIS: dict[str, Callable[..., SceneAPI]] = {}
 
 
-def register_scene_api(name: str) -> Callable[[type], type]:
-    def add(cls: type) -> type:
-        cls.name = name
+S = TypeVar("S", bound=type)
+
+
+def register_scene_api(name: str) -> Callable[[S], S]:
+    def add(cls: S) -> S:
+        cls.name = name  # type: ignore[attr-defined]
         SCENE_APIS[name] = cls
         return cls
 
@@ -135,6 +138,8 @@ class DirectScenes:
 @register_scene_api("embreex")
 class EmbreexScenes:
     """``embreex``'s ``EmbreeScene`` and ``TriangleMesh`` (medium quality whatever asked)."""
+
+    name: ClassVar[str]
 
     def __init__(self, *, robust: bool, quality: str, threads: int = 1) -> None:
         from embreex.rtcore import EmbreeDevice
