@@ -18,8 +18,12 @@ run: $(STAMP)
 test: $(STAMP)
 	$(BIN)/pytest -q
 
+# Format, lint, types and the layer rule (base <- world_server, robot_agent <- apps)
 lint: $(STAMP)
-	$(BIN)/ruff check usar_swarm world_server robot_agent tests bench
+	$(BIN)/ruff format --check .
+	$(BIN)/ruff check .
+	$(BIN)/mypy
+	$(BIN)/lint-imports
 
 bench: $(STAMP)
 	$(BIN)/usar-swarm bench
