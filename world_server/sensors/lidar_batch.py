@@ -117,7 +117,11 @@ def _step_fans(
 def _turned(out, local, rings, rot0, rot1, first, interval, t_start, dt) -> bool:
     """``out[i] = rot0 @ R(axis, f * angle) @ local[i]`` (Rodrigues), where ``R(axis, angle)``
     is the turn ``rot0.T @ rot1`` and ``f`` the share of the step gone when the column of ray
-    ``i`` fired (rays column by column); False, with nothing written, for no turn."""
+    ``i`` fired (rays column by column); False, with nothing written, for no turn.
+
+    Degenerate inputs are no turn or a whole one, never a division by zero (compiled code
+    raises where numpy would not): a turn too small for its axis to be defined, and a zero
+    ``dt`` (every column fired at the end of the step)."""
     rel = np.empty((3, 3))  # rot0.T @ rot1: the turn, in the sensor frame at t_start
     for a in range(3):
         for b in range(3):
@@ -128,10 +132,12 @@ def _turned(out, local, rings, rot0, rot1, first, interval, t_start, dt) -> bool
         return False
     kx, ky, kz = rel[2, 1] - rel[1, 2], rel[0, 2] - rel[2, 0], rel[1, 0] - rel[0, 1]
     norm = math.sqrt(kx * kx + ky * ky + kz * kz)  # angle < pi: a robot turns far less
+    if norm < 1e-12:
+        return False
     kx, ky, kz = kx / norm, ky / norm, kz / norm
     m = np.empty((3, 3))
     for j in range(out.shape[0] // rings):
-        f = min(1.0, max(0.0, (first + j * interval - t_start) / dt))
+        f = min(1.0, max(0.0, (first + j * interval - t_start) / dt)) if dt > 0.0 else 1.0
         s, c = math.sin(f * angle), math.cos(f * angle)
         v = 1.0 - c
         r00, r01, r02 = c + kx * kx * v, kx * ky * v - kz * s, kx * kz * v + ky * s
