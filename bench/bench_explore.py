@@ -24,7 +24,8 @@ from types import SimpleNamespace
 import numpy as np
 
 from robot_agent.behaviours import Observation
-from robot_agent.behaviours.explore import Explore, TeamSnapshot
+from robot_agent.behaviours.explore import Explore
+from robot_agent.behaviours.team import TeamSnapshot
 from robot_agent.mapping import MappingConfig, OccupancyGrid, world_bounds
 from robot_agent.mapping.synthetic import Box, GroundProfile, Scene, room, scan
 from usar_swarm.base.config import Config, robot_model

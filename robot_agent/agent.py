@@ -16,8 +16,8 @@ from pathlib import Path
 import numpy as np
 import zenoh
 
-from robot_agent.behaviours import Observation, make_behaviour
-from robot_agent.behaviours.explore import CommTeamView
+from robot_agent.behaviours import Behaviour, BehaviourContext, Observation, make_behaviour
+from robot_agent.behaviours.team import CommTeamView
 from robot_agent.comm_node import CommNode
 from robot_agent.perception import Perception
 from robot_agent.radio_node import radio_log_path
@@ -72,16 +72,16 @@ class Agent:
         self.name = name
         self.session = session
         self.model = robot_model(config)
-        # Before the world's first message the wait is longer: on a fresh install under load
-        # the world compiles its kernels before the first tick, which took over 30 s
+        # Before the world's first message the wait is longer: the world compiles its kernels
+        # before the first tick, which on a fresh install under load takes tens of seconds
         self.silence_timeout_s = silence_timeout_s
         self.startup_timeout_s = startup_timeout_s
         self._heard_world = False
         self.run_dir = run_dir
         self.drops = DropCounter()
-        self.episode = 0  # issue 7: the world's reset count; a new one rebuilds the state below
+        self.episode = 0  # the world's reset count; a new one rebuilds the state below
         self.perception = self._make_perception(start)
-        # Peer radio and map exchange (issue 5)
+        # Peer radio and map exchange; the beacons carry the behaviour's goals
         self._make_comm = lambda episode: CommNode(
             config,
             episode=episode,
@@ -92,7 +92,7 @@ class Agent:
             local_map=lambda: self.perception.grid,
             pose=lambda: self.perception.pose,
             goals=self._announced_goals,
-        )  # issue 6: goals in the beacons
+        )
         self.comm = self._make_comm(0)
         self._pending_scan: Scan | None = None
         self._scan_seq = 0
@@ -106,35 +106,20 @@ class Agent:
         self.teleop: CmdVel | None = None
         self.now = 0.0
         self.behaviour_name = behaviour or config.agent.behaviour
-        self._make_behaviour = lambda seed: make_behaviour(  # rebuilt at each episode (issue 7)
-            self.behaviour_name,
-            cfg=config.agent.wander,
-            model=self.model,
-            seed=seed,
-            nav_cfg=config.agent.nav,
-            waypoints=config.agent.waypoints.get(name, []),
-            explore_cfg=config.agent.explore,  # issue 6: frontier exploration
-            team=CommTeamView(self.comm),
-            policy_cfg=config.agent.policy,  # issue 7: external policy
-            robot=name,
-            team_names=config.robots.robot_names(),
-            world_size=config.world.size_m,
-            publish=self._publish_policy_obs,
-        )
-        self.behaviour = self._make_behaviour(self._behaviour_seed())
+        self.behaviour = self._make_behaviour()
         self.inbox: queue.SimpleQueue[tuple[str, bytes]] = queue.SimpleQueue()
         self.pub_cmd = reliable(session, keys.robot(world, name, "cmd_vel"))
         self.pub_status = reliable(session, keys.robot(world, name, "status"))
         self.pub_pose = session.declare_publisher(keys.robot(world, name, "pose"))
         self.pub_map = reliable(session, keys.robot(world, name, "map"))
-        self.pub_obs = reliable(session, keys.policy_obs(world, name))  # issue 7
+        self.pub_obs = reliable(session, keys.policy_obs(world, name))  # decision requests
         self._subs = [
             session.declare_subscriber(keys.robot(world, name, topic), self._enqueue)
             for topic in ("scan", "odom", "teleop", "goal")
         ] + [session.declare_subscriber(keys.clock(world), self._enqueue)]
         self._imu_subscribed = config.sensors.imu.enabled and config.agent.slam.gravity_gain > 0
-        if self._imu_subscribed:  # issue 3
-            imu_key = keys.robot(world, name, "imu")  # gravity levels SLAM on slopes
+        if self._imu_subscribed:  # gravity levels SLAM on slopes
+            imu_key = keys.robot(world, name, "imu")
             self._subs.append(session.declare_subscriber(imu_key, self._enqueue))
         # Compile the kernels before joining, so that the first ticks run as every later one
         warm_s = warm_up_kernels(config, self.model)
@@ -150,8 +135,21 @@ class Agent:
         base = self.cfg.run.seed * 7919 + zlib.crc32(self.name.encode())
         return (base + 104729 * self.episode) & 0xFFFFFFFF
 
+    def _make_behaviour(self) -> Behaviour:
+        """This episode's behaviour, on this episode's radio and seed."""
+        ctx = BehaviourContext(
+            config=self.cfg,
+            model=self.model,
+            robot=self.name,
+            seed=self._behaviour_seed(),
+            episode=self.episode,
+            team=CommTeamView(self.comm),
+            publish_obs=self._publish_policy_obs,
+        )
+        return make_behaviour(self.behaviour_name, ctx)
+
     def _begin_episode(self, episode: int) -> None:
-        """Issue 7: the world was reset. Everything the last episode built goes (perception,
+        """The world was reset. Everything the last episode built goes (perception,
         behaviour, radio and team map, pending data, counters); the robot starts again from
         its new start pose. The caller then answers the new episode's tick 0."""
         self.episode = episode
@@ -162,7 +160,8 @@ class Agent:
         if log is not None:  # the run folder keeps the last episode's delivery log
             log.unlink(missing_ok=True)
         self.comm = self._make_comm(episode)
-        self.behaviour = self._make_behaviour(self._behaviour_seed())
+        self.behaviour.close()
+        self.behaviour = self._make_behaviour()
         self._pending_scan = None
         self._scan_seq = self._odom_seq = self._imu_seq = self._map_seq = 0  # world's restart too
         self._map_rate = SimRate(self.cfg.agent.map_rate_hz)
@@ -195,9 +194,8 @@ class Agent:
         return True
 
     def _announced_goals(self) -> tuple[tuple[float, float] | None, tuple[float, float] | None]:
-        """(current, previous) goal of the behaviour, for the beacons (issue 6)."""
-        goals = getattr(getattr(self, "behaviour", None), "announced_goals", None)
-        return goals() if goals is not None else (None, None)
+        """(current, previous) goal of the behaviour, for the beacons."""
+        return self.behaviour.announced_goals()
 
     def _enqueue(self, sample: zenoh.Sample) -> None:
         self.inbox.put((str(sample.key_expr), sample.payload.to_bytes()))
@@ -218,7 +216,7 @@ class Agent:
             for key, payload in batch:
                 clock = self._dispatch(key, payload)
                 if clock is not None:
-                    if clock.episode > self.episode:  # issue 7: the world was reset
+                    if clock.episode > self.episode:  # the world was reset
                         self._begin_episode(clock.episode)
                         clocks.clear()
                     clocks.append(clock)
@@ -267,17 +265,17 @@ class Agent:
             self.stats.late_radio += 1
 
     def _await_decision(self) -> None:
-        """Lockstep with an external policy (issue 7): hold this tick's answer while the
-        behaviour waits for a goal, so the world cannot run ahead of the policy; after the
-        behaviour's decision timeout it asks again and the tick is answered."""
-        waiting = getattr(self.behaviour, "awaiting_decision", None)
-        if waiting is None or not waiting():
+        """Lockstep with an external policy: hold this tick's answer while the behaviour
+        waits for a goal, so the world cannot run ahead of the policy; after the behaviour's
+        decision timeout it asks again and the tick is answered."""
+        behaviour = self.behaviour
+        if not behaviour.awaiting_decision():
             return
-        deadline = time.monotonic() + self.behaviour.decision_timeout_s
-        while waiting():
+        deadline = time.monotonic() + behaviour.decision_timeout_s
+        while behaviour.awaiting_decision():
             left = deadline - time.monotonic()
             if left <= 0:
-                self.behaviour.decision_timed_out()
+                behaviour.decision_timed_out()
                 return
             try:
                 key, payload = self.inbox.get(timeout=left)
@@ -312,18 +310,17 @@ class Agent:
                 self.odom = odom
                 self._odom_seq = max(self._odom_seq, odom.seq)
                 self.perception.add_odom(odom)
-        elif topic == "imu":  # issue 3: gravity levels SLAM on slopes
+        elif topic == "imu":  # gravity levels SLAM on slopes
             imu = decode(payload, Imu, self.drops)
             if imu is not None and not self._stale(imu.episode):
                 self.perception.add_imu(imu)
                 self._imu_seq = max(self._imu_seq, imu.seq)
         elif topic == "teleop":
             self.teleop = decode(payload, CmdVel, self.drops) or self.teleop
-        elif topic == "goal":  # issue 7: an external policy's answer
+        elif topic == "goal":  # an external policy's answer
             goal = decode(payload, PolicyGoal, self.drops)
-            on_goal = getattr(self.behaviour, "on_goal", None)
-            if goal is not None and on_goal is not None:
-                on_goal(goal)
+            if goal is not None:
+                self.behaviour.on_goal(goal)
         elif topic == "clock":
             clock = decode(payload, Clock, self.drops)
             if clock is not None and clock.episode < self.episode:
@@ -352,14 +349,12 @@ class Agent:
         if self._pending_scan is not None:
             self._perceive(self._pending_scan)
             self._pending_scan = None
-        self.comm.step(clock.stamp)  # peer radio and map exchange (issue 5)
-        if hasattr(self.behaviour, "episode"):  # issue 7: requests name their episode
-            self.behaviour.episode = getattr(clock, "episode", 0)
+        self.comm.step(clock.stamp)  # peer radio and map exchange
         v, w = self.behaviour.step(
             Observation(clock.stamp, self.scan, self.odom, self.teleop, self.perception)
         )
         if clock.mode == "lockstep":
-            self._await_decision()  # issue 7: the world waits for the policy
+            self._await_decision()  # the world waits for the policy
         # The map before the answer: the world samples coverage once the tick is answered
         if self._map_rate.due(clock.stamp):
             self._publish_map()
@@ -444,7 +439,7 @@ class Agent:
                 origin=np.asarray(grid.origin),
                 resolution=grid.resolution,
             )
-        self.comm.finish(stamp)  # final radio counters (issue 5)
+        self.comm.finish(stamp)  # final radio counters
         self._publish_status("done")
 
     def _publish_status(self, state: str) -> None:
@@ -457,8 +452,7 @@ class Agent:
             "late_radio": self.stats.late_radio,
             "dropped": self.drops.as_dict(),
             "slam": self.perception.times.as_dict(),
-            **({"route": self.behaviour.report()} if hasattr(self.behaviour, "report") else {}),
-            **(self.behaviour.status_detail() if hasattr(self.behaviour, "status_detail") else {}),
+            **self.behaviour.status_detail(),
             "slam_status": self.perception.last_result.status
             if self.perception.last_result is not None
             else "init",
@@ -479,7 +473,8 @@ class Agent:
         self._token.undeclare()
         for sub in self._subs:
             sub.undeclare()
-        self.comm.close()  # issue 5
+        self.behaviour.close()
+        self.comm.close()
 
 
 def fetch_config(session: zenoh.Session, world: str, *, timeout_s: float) -> Config:

@@ -19,80 +19,23 @@ teammate's map opens a region) it resumes.
 
 from __future__ import annotations
 
-import math
 import time
 from collections import Counter
-from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
-from typing import Any, Protocol
+from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
-from robot_agent.behaviours.base import Observation
+from robot_agent.behaviours.base import XY, Behaviour, BehaviourContext, Observation
 from robot_agent.behaviours.navigate import NavDriver
+from robot_agent.behaviours.team import Teammate, TeamView, teammate_claims
 from robot_agent.frontiers import FrontierExplorer, Goal
 from robot_agent.mapping.grid import FREE, UNKNOWN
+from robot_agent.nav.navigator import Outcome
 from usar_swarm.base.config.explore import ExploreConfig
 from usar_swarm.base.config.models import RobotModelConfig
 from usar_swarm.base.config.nav import NavConfig
 from usar_swarm.base.metrics.coverage import resample_nearest
-
-XY = tuple[float, float]
-
-
-@dataclass(frozen=True)
-class Teammate:
-    """What the last beacon of a teammate said (world frame)."""
-
-    stamp: float
-    pose: tuple[float, float, float]
-    goal: XY | None
-    prev_goal: XY | None
-
-
-def teammate_claims(mates: Sequence[Teammate]) -> list[tuple[float, float, float]]:
-    """(x, y, distance from the teammate) of each teammate's goal (its last one if it has none
-    now), for the explorer's rule that the nearer robot keeps a contested frontier."""
-    claims = []
-    for m in mates:
-        g = m.goal if m.goal is not None else m.prev_goal
-        if g is not None:
-            claims.append((g[0], g[1], math.hypot(g[0] - m.pose[0], g[1] - m.pose[1])))
-    return claims
-
-
-@dataclass(frozen=True)
-class TeamSnapshot:
-    """The team map as the radio side holds it: tri-state on a world-aligned lattice."""
-
-    state: np.ndarray  # int8: -1 unknown, 0 free, 1 occupied
-    origin: XY
-    resolution: float
-
-
-class TeamView(Protocol):
-    """What exploration reads from the radio side; ``CommTeamView`` adapts the CommNode."""
-
-    def team_map(self) -> TeamSnapshot | None: ...
-
-    def teammates(self) -> Mapping[str, Teammate]: ...
-
-
-class CommTeamView:
-    """A :class:`TeamView` over the agent's ``CommNode`` (its exchange's team map and beacons)."""
-
-    def __init__(self, comm: Any) -> None:
-        self.exchange = comm.exchange  # robot_agent.comm_node.ExchangeNode
-
-    def team_map(self) -> TeamSnapshot | None:
-        spec = self.exchange.grid
-        return TeamSnapshot(self.exchange.team_map(), tuple(spec.origin_xy), spec.resolution_m)
-
-    def teammates(self) -> Mapping[str, Teammate]:
-        return {
-            name: Teammate(info.stamp, info.pose, info.goal, info.prev_goal)
-            for name, info in self.exchange.exchange.peers.items()
-        }
 
 
 def merge_maps(
@@ -111,7 +54,7 @@ def merge_maps(
     return state, trav
 
 
-class Explore:
+class Explore(Behaviour):
     """Frontier exploration over the navigation stack; ``done`` when nothing is left."""
 
     def __init__(
@@ -122,7 +65,6 @@ class Explore:
         explore_cfg: ExploreConfig | None = None,
         team: TeamView | None = None,
         robot: str | None = None,
-        **_: object,
     ) -> None:
         self.cfg = explore_cfg or ExploreConfig()
         # Teammates are DWA obstacles; the robot's name gives its right of way
@@ -140,6 +82,17 @@ class Explore:
         self.plans = 0
         self.plan_ms = 0.0
         self.done_at: float | None = None
+
+    @classmethod
+    def from_context(cls, ctx: BehaviourContext) -> Explore:
+        agent = ctx.config.agent
+        return cls(
+            nav_cfg=agent.nav,
+            model=ctx.model,
+            explore_cfg=agent.explore,
+            team=ctx.team,
+            robot=ctx.robot,
+        )
 
     # ------------------------------------------------------------------ what others read
 
@@ -176,7 +129,7 @@ class Explore:
         # Goal outcomes back to the explorer (our own preemptions are not failures)
         for result in self.driver.results:
             goal = self._nav_goal.pop(result.goal_id, None)
-            outcome = str(getattr(result.outcome, "value", result.outcome))
+            outcome = Outcome(result.outcome).value
             self.outcomes[outcome] += 1
             if goal is None or outcome == "preempted":
                 continue

@@ -9,25 +9,18 @@ seed's waypoint lists.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 
-from robot_agent.behaviours.base import Observation
+from robot_agent.behaviours.base import Behaviour, BehaviourContext, Observation
+from robot_agent.behaviours.team import Teammates
 from robot_agent.mapping import PointClass
 from robot_agent.nav import Navigator
-from robot_agent.nav.navigator import GoalResult, NavGrid, NavStatus
+from robot_agent.nav.navigator import GoalResult, NavGrid, NavStatus, Outcome
 from robot_agent.nav.social import TeamState, extrapolate
 from usar_swarm.base.config.models import RobotModelConfig
 from usar_swarm.base.config.nav import NavConfig, RobotLimits
-
-
-class Teammates(Protocol):
-    """The radio side's view of the team (``CommTeamView``): the last beacon of each peer,
-    with its sim ``stamp`` and world-frame ``pose`` (x, y, yaw)."""
-
-    def teammates(self) -> Mapping[str, Any]: ...
 
 
 class NavDriver:
@@ -170,7 +163,7 @@ class NavDriver:
         return v, w
 
 
-class Waypoints:
+class Waypoints(Behaviour):
     """Visit a list of (x, y, yaw, hold_s) in order; an unreachable one is reported and skipped.
 
     ``report()`` (the agent's status detail ``route``) carries each goal's outcome, time,
@@ -186,14 +179,25 @@ class Waypoints:
         waypoints: list[tuple[float, float, float, float]],
         team: Teammates | None = None,
         robot: str | None = None,
-        **_: object,
     ) -> None:
         self.driver = NavDriver(nav_cfg, model, team=team, robot=robot)
         self.queue = list(waypoints)
         self.index = -1
-        self.outcomes: list[str] = []
+        self.outcomes: list[Outcome] = []
         self.messages: list[str] = []
         self.legs: list[dict[str, Any]] = []
+
+    @classmethod
+    def from_context(cls, ctx: BehaviourContext) -> Waypoints:
+        """This robot's list of ``agent.waypoints`` (none: it holds still and reports done)."""
+        agent = ctx.config.agent
+        return cls(
+            nav_cfg=agent.nav,
+            model=ctx.model,
+            waypoints=agent.waypoints.get(ctx.robot, []),
+            team=ctx.team,
+            robot=ctx.robot,
+        )
 
     @property
     def done(self) -> bool:
@@ -221,7 +225,10 @@ class Waypoints:
             return 0.0, 0.0
         return self.driver.step(obs)
 
-    def report(self) -> dict:
+    def status_detail(self) -> dict[str, Any]:
+        return {"route": self.report()}
+
+    def report(self) -> dict[str, Any]:
         return {
             "waypoints": len(self.queue),
             "visited": max(0, min(self.index, len(self.queue))),
@@ -237,7 +244,7 @@ def _leg(result: GoalResult, now: float) -> dict[str, Any]:
     return {
         "goal": [round(result.goal[0], 3), round(result.goal[1], 3)],
         "start": None if start is None else [round(start[0], 3), round(start[1], 3)],
-        "outcome": str(getattr(result.outcome, "value", result.outcome)),
+        "outcome": Outcome(result.outcome).value,
         "time_s": round(result.time_s, 2),
         "distance_m": round(result.distance_m, 3),
         "straight_m": round(result.straight_m, 3),

@@ -29,10 +29,12 @@ from typing import Any
 
 import numpy as np
 
-from robot_agent.behaviours.base import Observation
-from robot_agent.behaviours.explore import Explore, Teammate, TeamView, teammate_claims
+from robot_agent.behaviours.base import BehaviourContext, Observation
+from robot_agent.behaviours.explore import Explore
+from robot_agent.behaviours.team import Teammate, TeamView, teammate_claims
 from robot_agent.frontiers import Goal
 from robot_agent.mapping.grid import UNKNOWN
+from robot_agent.nav.navigator import Outcome
 from robot_agent.policy_obs import (
     Lattice,
     MacroProgress,
@@ -67,7 +69,6 @@ class Policy(Explore):
         world_size: tuple[float, float] = (20.0, 20.0),
         publish: Callable[[PolicyObs], None] | None = None,
         episode: int = 0,
-        **_: object,
     ) -> None:
         super().__init__(
             nav_cfg=nav_cfg, model=model, explore_cfg=explore_cfg, team=team, robot=robot or None
@@ -96,6 +97,22 @@ class Policy(Explore):
         self._index_key: tuple | None = None
         self._index: np.ndarray | None = None
         self._lattice: Lattice | None = None
+
+    @classmethod
+    def from_context(cls, ctx: BehaviourContext) -> Policy:
+        cfg = ctx.config
+        return cls(
+            nav_cfg=cfg.agent.nav,
+            model=ctx.model,
+            explore_cfg=cfg.agent.explore,
+            policy_cfg=cfg.agent.policy,
+            team=ctx.team,
+            robot=ctx.robot,
+            team_names=cfg.robots.robot_names(),
+            world_size=cfg.world.size_m,
+            publish=ctx.publish_obs,
+            episode=ctx.episode,
+        )
 
     # ------------------------------------------------------------------ what the agent calls
 
@@ -198,7 +215,7 @@ class Policy(Explore):
         # Navigator outcomes of our goal
         for result in self.driver.results:
             goal = self._nav_goal.pop(result.goal_id, None)
-            outcome = str(getattr(result.outcome, "value", result.outcome))
+            outcome = Outcome(result.outcome).value
             self.outcomes[outcome] += 1
             if goal is None or result.goal_id != self._nav_id or outcome == "preempted":
                 continue
@@ -394,6 +411,5 @@ class Policy(Explore):
 
 
 def _log_odds(grid: Any) -> np.ndarray:
-    """The grid's log-odds (re-observation is read from its changes); the state as a stand-in."""
-    lo = getattr(grid, "log_odds", None)
-    return np.asarray(lo if lo is not None else grid.state())
+    """The grid's log-odds: re-observation is read from their changes."""
+    return np.asarray(grid.log_odds)

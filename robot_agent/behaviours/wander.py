@@ -8,17 +8,23 @@ from __future__ import annotations
 
 import numpy as np
 
-from robot_agent.behaviours.base import Observation
+from robot_agent.behaviours.base import Behaviour, BehaviourContext, Observation
 from usar_swarm.base.config.models import RobotModelConfig, WanderConfig
 
 
-class Wander:
-    def __init__(self, *, cfg: WanderConfig, model: RobotModelConfig, seed: int, **_: object):
+class Wander(Behaviour):
+    """Toward open space on the near-horizontal rings; ``seed`` drives the slow steering bias."""
+
+    def __init__(self, *, cfg: WanderConfig, model: RobotModelConfig, seed: int) -> None:
         self.cfg = cfg
         self.model = model
         self.rng = np.random.default_rng(seed)
         self.bias = 0.0
         self.turning = 0.0  # committed turn direction while escaping
+
+    @classmethod
+    def from_context(cls, ctx: BehaviourContext) -> Wander:
+        return cls(cfg=ctx.config.agent.wander, model=ctx.model, seed=ctx.seed)
 
     def _horizontal_ranges(self, obs: Observation) -> tuple[np.ndarray, np.ndarray]:
         scan = obs.scan

@@ -7,7 +7,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from robot_agent.behaviours import REGISTRY, Observation
-from robot_agent.behaviours.explore import Explore, Teammate, TeamSnapshot, merge_maps
+from robot_agent.behaviours.explore import Explore, merge_maps
+from robot_agent.behaviours.team import Teammate, TeamSnapshot
 from tests.unit.handmade_maps import ORIGIN, RES, F, U, X
 from tests.unit.handmade_maps import HandMadeGrid as FakeGrid
 from tests.unit.handmade_maps import HandMadePerception as FakePerception

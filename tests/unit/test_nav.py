@@ -486,8 +486,8 @@ def test_a_parked_teammate_on_the_path_is_driven_around(limits: RobotLimits) -> 
 
 
 def test_navdriver_passes_only_fresh_teammates(limits: RobotLimits) -> None:
-    from robot_agent.behaviours.explore import Teammate
     from robot_agent.behaviours.navigate import NavDriver
+    from robot_agent.behaviours.team import Teammate
 
     class Team:
         def teammates(self):
@@ -943,8 +943,8 @@ def test_goal_occupied_by_a_parked_teammate_ends_unreachable(limits: RobotLimits
 
 
 def test_navdriver_extrapolates_teammates_and_gives_right_of_way_by_name(limits) -> None:
-    from robot_agent.behaviours.explore import Teammate
     from robot_agent.behaviours.navigate import NavDriver
+    from robot_agent.behaviours.team import Teammate
 
     beacons = {
         "r1": Teammate(1.0, (1.0, 2.0, 0.0), None, None),

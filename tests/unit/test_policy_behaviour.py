@@ -7,8 +7,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from robot_agent.behaviours import REGISTRY, Observation
-from robot_agent.behaviours.explore import Teammate
 from robot_agent.behaviours.policy import Policy
+from robot_agent.behaviours.team import Teammate
 from tests.unit.handmade_maps import F, U, X
 from tests.unit.handmade_maps import HandMadeGrid as FakeGrid
 from tests.unit.handmade_maps import HandMadePerception as FakePerception

@@ -361,7 +361,8 @@ def simulate(world: BenchWorld, *, sim_s: float, backend: str, record: int = 0) 
     """Step the world as the server does (wander commands each control tick); per physics
     step: drive, ``stepSimulation``, caster refresh, lidar columns, odometry, IMU, contacts.
     Robot ``record``'s odometry, scans and ticks are kept for the perception replay."""
-    from robot_agent.behaviours import Observation, make_behaviour
+    from robot_agent.behaviours import Observation
+    from robot_agent.behaviours.wander import Wander
     from usar_swarm.base.codec import encode
     from usar_swarm.base.messages import Imu
     from world_server.robot import ImuModel, WheelOdometry
@@ -379,17 +380,7 @@ def simulate(world: BenchWorld, *, sim_s: float, backend: str, record: int = 0) 
     lidars = [LidarSweep(cfg.sensors.lidar, rng=rngs[i]) for i in range(n)]
     odoms = [WheelOdometry(cfg.sensors.odom, model, rng=rngs[i]) for i in range(n)]
     imus = [ImuModel(cfg.sensors.imu, rng=rngs[i]) for i in range(n)]
-    behaviours = [
-        make_behaviour(
-            "wander",
-            cfg=cfg.agent.wander,
-            model=model,
-            seed=i,
-            nav_cfg=cfg.agent.nav,
-            waypoints=[],
-        )
-        for i in range(n)
-    ]
+    behaviours = [Wander(cfg=cfg.agent.wander, model=model, seed=i) for i in range(n)]
     scans: list[Scan | None] = [None] * n
     last_odom: list[Odom | None] = [None] * n
     mounts = [list(r.mount(model.lidar_link)) for r in world.robots]

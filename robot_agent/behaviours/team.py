@@ -1,0 +1,81 @@
+"""What a behaviour knows of its teammates: their last beacons and the team map.
+
+Teammate information reaches a behaviour by pull, not by a hook: the radio side (the agent's
+``CommNode``) keeps the latest beacon of each peer and the merged team map, and a behaviour that
+needs them declares a ``team`` dependency (:class:`TeamView`) and reads it when it plans. The
+radio runs on its own exchange period, a behaviour plans on its own period; neither has to
+follow the other's.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Protocol
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from robot_agent.comm_node import CommNode
+
+XY = tuple[float, float]
+
+
+@dataclass(frozen=True)
+class Teammate:
+    """What the last beacon of a teammate said (world frame)."""
+
+    stamp: float
+    pose: tuple[float, float, float]
+    goal: XY | None
+    prev_goal: XY | None
+
+
+@dataclass(frozen=True)
+class TeamSnapshot:
+    """The team map as the radio side holds it: tri-state on a world-aligned lattice."""
+
+    state: np.ndarray  # int8: -1 unknown, 0 free, 1 occupied
+    origin: XY
+    resolution: float
+
+
+class Teammates(Protocol):
+    """The teammates' last beacons, by name: what the local planner needs of the team."""
+
+    def teammates(self) -> Mapping[str, Teammate]: ...
+
+
+class TeamView(Teammates, Protocol):
+    """What exploration reads from the radio side: beacons and the team map."""
+
+    def team_map(self) -> TeamSnapshot | None: ...
+
+
+class CommTeamView:
+    """A :class:`TeamView` over the agent's ``CommNode`` (its exchange's team map and beacons)."""
+
+    def __init__(self, comm: CommNode) -> None:
+        self.exchange = comm.exchange
+
+    def team_map(self) -> TeamSnapshot | None:
+        spec = self.exchange.grid
+        return TeamSnapshot(self.exchange.team_map(), tuple(spec.origin_xy), spec.resolution_m)
+
+    def teammates(self) -> Mapping[str, Teammate]:
+        return {
+            name: Teammate(info.stamp, info.pose, info.goal, info.prev_goal)
+            for name, info in self.exchange.exchange.peers.items()
+        }
+
+
+def teammate_claims(mates: Sequence[Teammate]) -> list[tuple[float, float, float]]:
+    """(x, y, distance from the teammate) of each teammate's goal (its last one if it has none
+    now), for the explorer's rule that the nearer robot keeps a contested frontier."""
+    claims = []
+    for m in mates:
+        g = m.goal if m.goal is not None else m.prev_goal
+        if g is not None:
+            claims.append((g[0], g[1], math.hypot(g[0] - m.pose[0], g[1] - m.pose[1])))
+    return claims
