@@ -1,4 +1,4 @@
-"""CPU-ms of the planning side on a 60 x 60 m map (issues 8 and 9): traversability requests and
+"""CPU-ms of the planning side on a 60 x 60 m map: traversability requests and
 explore plans, the two costs that grow with the world rather than with the lidar.
 
 Two robots map a 60 x 60 m synthetic world (walls, crates, a rolling ground; analytic scans of

@@ -13,8 +13,8 @@ shared machine inflate them as little as they can. Each backend is timed on
 
 ``embree`` runs once per scene API (``direct``: Embree's C API called from numba, and
 ``embreex``: the binding's ``EmbreeScene.run``), both with the caster's default scenes, and
-once more as it was before the direct path (``embreex`` with robust, medium-quality scenes), so
-one run compares them.
+once more with the binding as it comes (``embreex`` with robust, medium-quality scenes) as a
+reference, so one run compares them.
 
     .venv/bin/python bench/bench_lidar.py                    # every backend and API
     .venv/bin/python bench/bench_lidar.py --only embree      # skip the slow reference
@@ -198,7 +198,7 @@ def rays_per_cpu_s(casts: list[Cast], rays: int, *, repeats: int) -> float:
 
 def variants(only: str | None) -> list[tuple[str, str, dict]]:
     """(label, backend, options) of every backend, of ``embree`` once per scene API, and of
-    ``embreex`` with its own robust medium-quality scenes (the embree caster until issue 8)."""
+    ``embreex`` with its own robust medium-quality scenes (the binding as is, a reference)."""
     out = []
     for name in sorted(CASTERS):
         if name == "embree":

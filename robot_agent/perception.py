@@ -201,7 +201,7 @@ class Perception:
                 self.config.agent.slam, start_pose=self.start_pose, mount=self.mount
             )
             self.grid = OccupancyGrid(mapping_config(self.config, self.model, scan.mount[2]))
-            if self.grid.config.prior_map is not None:  # known-map mode (issue 4)
+            if self.grid.config.prior_map is not None:  # known-map mode
                 apply_prior_map(self.grid, self.grid.config.prior_map)
             self.last_ref_time = 0.0  # the start pose is the pose at sim time 0
 

@@ -22,9 +22,9 @@ def warm_up_kernels(config: Config, model: RobotModelConfig) -> float:
 
     The mapper's, explorer's and planner's numba kernels compile on their first call (tens of
     seconds on a fresh install under load). Done here, before the agent joins its world, that
-    is start-up time; done in the first scans of a lockstep run, it outlasted the world's wait
-    for an answer and the agent skipped scans, so the first run of a fresh install differed
-    from every later one.
+    is start-up time; left to the first scans of a lockstep run, it could outlast the world's
+    wait for an answer and make the agent skip scans, so that the first run of a fresh install
+    would differ from every later one.
     """
     c0 = time.process_time()
     cfg = mapping_config(config, model, 0.3).model_copy(

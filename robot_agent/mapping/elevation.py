@@ -11,7 +11,7 @@ Two layers are fused from the votes:
 **Edges** (what traversability uses). For every pair of 4-neighbour cells that both got a vote in
 the same scan, the height difference and the offset between their centroids. Differences within
 one scan come from one sensor pose, so the slow drift of the SLAM estimate in z, roll and pitch
-(lidar odometry has little to hold them: 15 cm and 1 degree over 40 s were measured in clutter)
+(lidar odometry has little to hold them: some 15 cm and 1 degree over 40 s in clutter)
 cancels out, whereas heights fused from different scans disagree by that drift: cells seen
 from 8 m at one moment and from 1 m a little later form phantom steps wherever they meet. Edges
 are fused by a running mean capped at ``max_count`` scans, with the vote count kept so that the

@@ -147,7 +147,7 @@ def classify_points(
 
     After the sort every sector's range, height and no-return flag are copied into arrays in
     sorted order, so the stack test and the chain walk read memory in sequence rather than
-    through the permutation (a third of the cost of the first version, same results).
+    through the permutation (about a third of the cost of reading through it, same results).
     """
     n = pts.shape[0]
     per_point = origins.shape[0] > 1

@@ -36,7 +36,7 @@ TRAVERSABLE = 1
 
 # Wider fit windows (factors of the half width) tried, in turn, where the narrow fit is rejected:
 # with a 0.2 m half width, 0.3 to 0.8 m (the 5 m mounds of the slopes world are smooth at that
-# scale). (2.0, 4.0) alone marked the same share of steep cells offline for half the extra time.
+# scale). (2.0, 4.0) alone marks the same share of steep cells offline in half the extra time.
 WIDEN = (1.5, 2.0, 3.0, 4.0)
 
 
@@ -70,8 +70,8 @@ def edge_gradient(
     A cell whose fit is rejected tries wider windows, ``half_window`` times each factor of
     ``widen`` in turn, and takes the first fit accepted. Ground seen from afar is crossed by
     one or two rings per cell, too few edges or all along the ring for the narrow window; left
-    without a slope, such a cell counted as traversable, which is how half of the seen steep
-    cells went unmarked. The narrow window still decides wherever it can (the robot's
+    without a slope, such a cell would count as traversable, and about half of the seen steep
+    cells would go unmarked. The narrow window still decides wherever it can (the robot's
     surroundings), so the wide ones smooth only what would otherwise have no slope at all.
     """
     shape = use.shape[1:]

@@ -13,8 +13,8 @@ since gravity says nothing about it.
 
 The mean over a sweep describes the middle of the sweep, the pose its end: on a ridge taken
 at 1 m/s the pitch turns 0.3 rad/s, 0.9 degrees in those 50 ms, so the mean up is carried to
-the end of the window with the gyro. (Using the gyro's rotation as the ICP prior instead of the
-wheels' yaw-only one was tried: no better on three sloped scenes, so it is not done.)
+the end of the window with the gyro. (The ICP prior stays the wheels' yaw-only motion: the
+gyro's rotation as the prior does no better on sloped scenes.)
 
 The IMU frame is the base frame (the world's ``ImuModel`` measures in it).
 """

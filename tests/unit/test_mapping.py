@@ -296,7 +296,7 @@ def drive_flat_floor(
     """A Jackal-height lidar driving 8 m over a flat floor with 3 cm noise, turning as it goes.
 
     With ``drift`` the pose estimate creeps up 0.15 m and pitches 1.2 degrees over the run, as
-    the agent's lidar odometry was measured to in clutter (x, y stay right).
+    the agent's lidar odometry drifts in clutter (x, y stay right).
     """
     scene = Scene(boxes=boxes)
     grid = OccupancyGrid(
@@ -317,7 +317,8 @@ def drive_flat_floor(
 def test_noisy_flat_floor_is_traversable_everywhere(drift: bool) -> None:
     # 100 scans, 3 cm range noise: no single noisy cell, and no drift between scans, may flag a
     # step or a slope anywhere on the floor. The far ground is used too (the -1 degree ring at
-    # 8.6 m, where the drifting tilt is 18 cm): heights fused across scans had 141 phantoms here
+    # 8.6 m, where the drifting tilt is 18 cm): heights fused across scans would show phantom
+    # steps here
     grid = drive_flat_floor(scans=100, drift=drift, elevation_max_range_m=10.0)
     free = grid.state() == FREE
     assert free.sum() > 20000

@@ -1,9 +1,9 @@
-"""The mapper's rewritten kernels against their first versions, and the scan's classes reused.
+"""The mapper's fast kernels against plain reference versions, and the scan's classes reused.
 
 ``ground.classify_points`` (sorted-order copies, polynomial azimuth sector) and
 ``raytrace.trace_free`` (seed beams, then jumps over the covered stretch; a border count-down
-instead of a bounds test per cell) were rewritten for speed (issue 8). The first versions are
-kept here verbatim as references: the new ones must give bit-identical classes and free
+instead of a bounds test per cell) are written for speed. Straightforward versions of both are
+kept here as references: the fast ones must give bit-identical classes and free
 fractions, the same set of traced cells and the same maps, on noisy scans of a cluttered scene
 with ramps, for one origin and per-point origins, on grids that cover the scan, cut it off or
 lie beside the sensor. The local planner reads the mapper's classes of the last scan instead of
@@ -35,7 +35,7 @@ from usar_swarm.base.config.nav import NavConfig
 JACKAL_YAML = Path(__file__).resolve().parents[2] / "usar_swarm/assets/robots/jackal/jackal.yaml"
 
 # fmt: off
-# ----------------------------------------------------------------- first versions (references)
+# ----------------------------------------------------------------- reference versions
 
 
 @njit(cache=True)

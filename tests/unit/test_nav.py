@@ -271,7 +271,7 @@ def test_dwa_turns_in_place_when_path_is_behind(limits: RobotLimits) -> None:
 def test_dwa_turns_on_the_spot_right_beside_a_wall(limits: RobotLimits) -> None:
     # The robot stands inside its padding from a wall ahead and the path lies behind it: a turn
     # on the spot sweeps only the bare circumscribed circle, so it must stay allowed (a fixed
-    # swept-arc margin on every arc made this a dead end that recoveries could not leave)
+    # swept-arc margin on every arc would make this a dead end that recoveries cannot leave)
     cfg = NavConfig()
     dwa = DWAPlanner(cfg, limits)
     assert dwa.radius > dwa.turn_radius == limits.radius_m

@@ -75,7 +75,7 @@ def test_sparsely_seen_steep_ramp_is_marked(angle: float) -> None:
     assert marked > 0.95
     use, dz, sx, sy = long_edges(angle, measured_share=0.2)
     narrow = slope_deg(*edge_gradient(use, dz, sx, sy, **FIT, widen=()))
-    assert np.isnan(narrow[10:-10, 10:-10]).mean() > 0.5  # what the old fit left open
+    assert np.isnan(narrow[10:-10, 10:-10]).mean() > 0.5  # the narrow window alone
 
 
 @pytest.mark.parametrize("angle", [0.0, 10.0, 16.0])

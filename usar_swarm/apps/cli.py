@@ -172,7 +172,7 @@ def run(
 
 
 def _run_worlds(cfg: Config, worlds: int) -> None:
-    """``run --worlds K`` (issue 7): launch, show every world's progress, tear all down."""
+    """``run --worlds K``: launch, show every world's progress, tear all down."""
     from usar_swarm.apps.launcher import StatsWatcher, launch_worlds, progress_bar, teardown_worlds
 
     handle = launch_worlds(cfg, worlds=worlds)
@@ -323,7 +323,7 @@ def eval_nav(
     print(report.last_line(), flush=True)
 
 
-# --------------------------------------------------------------------------- inject (issue 5)
+# --------------------------------------------------------------------------- inject
 
 
 def _ask_world(
@@ -476,7 +476,7 @@ def inject(
     print(json.dumps(reply.args))
 
 
-# --------------------------------------------------------------------------- reset (issue 7)
+# --------------------------------------------------------------------------- reset
 
 
 @app.command()
@@ -523,7 +523,7 @@ def reset(
     print(json.dumps(reply.args))
 
 
-# --------------------------------------------------------------------------- bench (issue 8)
+# --------------------------------------------------------------------------- bench
 
 
 @app.command()
@@ -563,7 +563,7 @@ def bench(
     print(report.last_line(), flush=True)
 
 
-# --------------------------------------------------------------------------- experiment (issue 9)
+# --------------------------------------------------------------------------- experiment
 
 
 @app.command()

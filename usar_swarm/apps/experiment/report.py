@@ -129,8 +129,8 @@ def pair_cells(ours: Sequence[Cell], theirs: Sequence[Cell]) -> list[Pair]:
 
 
 def profile_comparisons(table: Sequence[Cell]) -> list[Comparison]:
-    """Every later profile against the first one, on the rows both ran (the training profile
-    against the full one: issue 8 asks for exploration times within 15 %)."""
+    """Every later profile against the first one, on the rows both ran: the training profile
+    against the full one, whose exploration times it should match within 15 %."""
     profiles = list(dict.fromkeys(c.profile for c in table))
     out = []
     for first, other in ((profiles[0], p) for p in profiles[1:]):

@@ -1,6 +1,6 @@
 # Profile `training`: what deep-RL training runs use; coarser and slower everywhere the policy
 # does not look, so that a team runs many times faster than real time while coverage and
-# exploration time stay close to the `full` profile's (issue 8: within 15 %).
+# exploration time stay within 15 % of the `full` profile's.
 # `usar-swarm bench` runs (b) 4 robots in the 30 x 30 m world with it.
 run:
   # One decision every 0.2 s: MADE-Net's policy acts far slower than that, the DWA copes
@@ -34,10 +34,10 @@ sensors:
 agent:
   pose_rate_hz: 5.0  # one estimate per scan
   # The local map for the world's coverage, as often as in `full`: at 0.5 Hz the times to 95 %
-  # came in whole pairs of seconds (the team exchange has its own rate)
+  # would come in whole pairs of seconds (the team exchange has its own rate)
   map_rate_hz: 1.0
   slam:
-    # 0.75 m voxels were as accurate as 0.5 m in the SLAM bench's 30 m world and faster;
+    # 0.75 m voxels are as accurate as 0.5 m in the SLAM bench's 30 m world, and faster;
     # the scan period follows the 5 Hz lidar.
     voxel_size_m: 0.75
     scan_period_s: 0.2
@@ -45,7 +45,7 @@ agent:
     sectors: 225  # ground chain: two columns per sector, as in the full profile
     # Free space between the 450 columns, at the full profile's 0.2-degree spacing
     # (robot_agent/mapping/gapfill.py): beyond 7 m the columns leave unknown wedges between
-    # them; filled, 20x20 with 3 robots took 11.9 s instead of 13.1 (4 worlds x 3 starts)
+    # them; filled, 3 robots explore a 20x20 world about 10 % sooner (4 worlds x 3 starts)
     gap_fill_deg: 0.2
   nav:
     control_dt_s: 0.2  # the DWA's command period follows the control tick

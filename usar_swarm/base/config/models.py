@@ -364,7 +364,7 @@ class AgentConfig(Strict):
     mapping: MappingConfig = Field(default_factory=MappingConfig)
     nav: NavConfig = Field(default_factory=NavConfig)
     explore: ExploreConfig = Field(default_factory=ExploreConfig)
-    policy: PolicyConfig = Field(default_factory=PolicyConfig)  # issue 7: external policy
+    policy: PolicyConfig = Field(default_factory=PolicyConfig)  # behaviour "policy"
     waypoints_file: Path | None = Field(
         None, description="waypoint file in the seed's format (behaviour 'waypoints')"
     )

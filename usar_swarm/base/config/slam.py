@@ -3,7 +3,7 @@
 Defaults are tuned for an indoor VLP-16 (16 rings, 10 Hz) on a ground robot in 20-60 m worlds:
 a 50 m range covers the walls of a 60 m world from its middle; 0.5 m voxels give an ATE near
 0.2 % of distance in a cluttered 30 m world. 0.3 m voxels cost 2.5x the time for no gain and
-0.75 m voxels were faster and as accurate there, but keep fewer points in tight rubble (see
+0.75 m voxels are faster and as accurate there, but keep fewer points in tight rubble (see
 ``bench/bench_slam.py``). The wheel-odometry seed is good, hence a 1 m initial threshold
 instead of KISS-ICP's 2 m.
 """

@@ -21,7 +21,7 @@ at which the tests hold this backend to ``rayTestBatch``. Convex shapes are mirr
 GJK sees them: a convex mesh (a URDF cylinder is one in PyBullet: the 32-gon hull that
 ``getMeshData`` reports, unless loaded with ``URDF_USE_IMPLICIT_CYLINDER``) is its hull plus a
 ball of the link's collision margin (1 mm from URDFs) with rounded edges, not face planes pushed
-out, whose sharp corners caught rays Bullet lets pass. Bullet's ray test against a convex shape
+out, whose sharp corners would catch rays Bullet lets pass. Bullet's ray test against a convex shape
 is a conservative-advancement GJK cast (``btGjkConvexCast``) that stops once within 1 mm of the
 surface: it hits rays passing up to 1 mm outside a shape, and reports hits up to 1 mm (times
 1/sin of the grazing angle) early. Checked against the analytic shapes on the bench world, both
