@@ -212,7 +212,7 @@ class Agent:
             self._heard_world = True
             while not self.inbox.empty():  # take what is queued: a lagging agent skips ahead
                 batch.append(self.inbox.get_nowait())
-            clocks = []
+            clocks: list[Clock] = []
             for key, payload in batch:
                 clock = self._dispatch(key, payload)
                 if clock is not None:

@@ -198,7 +198,7 @@ class Explore(Behaviour):
             return
         self.done_at = None
         same = self.goal is not None and goal.id == self.goal.id
-        if same and goal.xy == self.goal.xy and nav.active:
+        if same and self.goal is not None and goal.xy == self.goal.xy and nav.active:
             self.goal = goal  # re-scored, same point: let the navigator carry on
             return
         # A new goal, or the kept goal's point moved with its cluster

@@ -61,7 +61,8 @@ class CommTeamView:
 
     def team_map(self) -> TeamSnapshot | None:
         spec = self.exchange.grid
-        return TeamSnapshot(self.exchange.team_map(), tuple(spec.origin_xy), spec.resolution_m)
+        origin = (spec.origin_xy[0], spec.origin_xy[1])
+        return TeamSnapshot(self.exchange.team_map(), origin, spec.resolution_m)
 
     def teammates(self) -> Mapping[str, Teammate]:
         return {
