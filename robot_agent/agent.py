@@ -237,11 +237,11 @@ class Agent:
         different keys can reach the inbox out of publishing order; the clock carries the
         sequence numbers that make the tick's data complete.
         """
-        want_scan = clock.scan_seq.get(self.name, 0) if isinstance(clock.scan_seq, dict) else 0
-        want_odom = clock.odom_seq.get(self.name, 0) if isinstance(clock.odom_seq, dict) else 0
+        want_scan = clock.scan_seq.get(self.name, 0)
+        want_odom = clock.odom_seq.get(self.name, 0)
         want_imu = (
             clock.imu_seq.get(self.name, 0)
-            if self._imu_subscribed and isinstance(clock.imu_seq, dict)
+            if self._imu_subscribed and clock.imu_seq is not None
             else 0
         )
         deadline = time.monotonic() + timeout_s
@@ -257,7 +257,7 @@ class Agent:
             if self._reset_while_waiting(key, payload):
                 return
         # The peers' packets sent before this tick, and the link table it runs on
-        sent = clock.radio_seq.get(self.name) if isinstance(clock.radio_seq, dict) else None
+        sent = clock.radio_seq.get(self.name) if clock.radio_seq is not None else None
         links = int(clock.links_seq or 0)
         if (sent or links) and not self.comm.radio.await_sent(
             sent or {}, links, now=clock.stamp, timeout_s=max(0.0, deadline - time.monotonic())
