@@ -1,4 +1,4 @@
-"""CPU-ms of the planning side on a 60 x 60 m map (issues 8 and 9): traversability requests and
+"""CPU-ms of the planning side on a 60 x 60 m map: traversability requests and
 explore plans, the two costs that grow with the world rather than with the lidar.
 
 Two robots map a 60 x 60 m synthetic world (walls, crates, a rolling ground; analytic scans of
@@ -24,7 +24,8 @@ from types import SimpleNamespace
 import numpy as np
 
 from robot_agent.behaviours import Observation
-from robot_agent.behaviours.explore import Explore, TeamSnapshot
+from robot_agent.behaviours.explore import Explore
+from robot_agent.behaviours.team import TeamSnapshot
 from robot_agent.mapping import MappingConfig, OccupancyGrid, world_bounds
 from robot_agent.mapping.synthetic import Box, GroundProfile, Scene, room, scan
 from usar_swarm.base.config import Config, robot_model

@@ -271,7 +271,7 @@ def test_dwa_turns_in_place_when_path_is_behind(limits: RobotLimits) -> None:
 def test_dwa_turns_on_the_spot_right_beside_a_wall(limits: RobotLimits) -> None:
     # The robot stands inside its padding from a wall ahead and the path lies behind it: a turn
     # on the spot sweeps only the bare circumscribed circle, so it must stay allowed (a fixed
-    # swept-arc margin on every arc made this a dead end that recoveries could not leave)
+    # swept-arc margin on every arc would make this a dead end that recoveries cannot leave)
     cfg = NavConfig()
     dwa = DWAPlanner(cfg, limits)
     assert dwa.radius > dwa.turn_radius == limits.radius_m
@@ -486,8 +486,8 @@ def test_a_parked_teammate_on_the_path_is_driven_around(limits: RobotLimits) -> 
 
 
 def test_navdriver_passes_only_fresh_teammates(limits: RobotLimits) -> None:
-    from robot_agent.behaviours.explore import Teammate
     from robot_agent.behaviours.navigate import NavDriver
+    from robot_agent.behaviours.team import Teammate
 
     class Team:
         def teammates(self):
@@ -943,8 +943,8 @@ def test_goal_occupied_by_a_parked_teammate_ends_unreachable(limits: RobotLimits
 
 
 def test_navdriver_extrapolates_teammates_and_gives_right_of_way_by_name(limits) -> None:
-    from robot_agent.behaviours.explore import Teammate
     from robot_agent.behaviours.navigate import NavDriver
+    from robot_agent.behaviours.team import Teammate
 
     beacons = {
         "r1": Teammate(1.0, (1.0, 2.0, 0.0), None, None),
