@@ -178,7 +178,7 @@ class FrontierExplorer:
                 return self._finish(self._refresh(fs, current, cur_u, cost), False, reason)
         return self._finish(self._new_goal(fs, best, float(utility[best]), cost), False, reason)
 
-    def report_outcome(self, goal: Goal, outcome: Outcome, *, now: float | None = None) -> None:
+    def report_outcome(self, goal: Goal, outcome: str, *, now: float | None = None) -> None:
         """Tell the explorer how a goal ended. ``unreachable`` and ``aborted`` blacklist it (for
         ``blacklist_s``, longer on each repeat); ``reached`` blacklists it only if its frontier is
         still there at the next ``select``; ``preempted`` just drops it."""
