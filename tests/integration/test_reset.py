@@ -27,7 +27,7 @@ from usar_swarm.base.config import load_config, robot_model
 from usar_swarm.base.eventlog import read_events
 from usar_swarm.base.messages import Clock, Control, LocalMap, StartPose, TruthPoses, unpack_layer
 from usar_swarm.base.transport import ZenohOptions, free_port, open_session
-from world_server.server import episode_world_seed
+from world_server.episodes import episode_world_seed
 from world_server.world import generate_world, start_poses
 
 pytestmark = pytest.mark.integration
