@@ -5,8 +5,9 @@ Three parts, each on realistic data:
 1. **lidar**: rays/s per core of every caster backend in a generated 30 x 30 m world with 6
    robots, cast in per-physics-step batches (as the world server casts them) and as full
    sweeps, and the share of rays on which all backends agree within 1 cm;
-2. **stages**: milliseconds per stage in this process. A world-server-like loop (the server's
-   physics, lidar, odometry and IMU code, no Zenoh) drives 6 wandering robots; one robot's
+2. **stages**: milliseconds per stage in this process. The world server's own simulation core
+   (``world_server.sim.Sim``, no Zenoh) steps 6 wandering robots, timed by the stages the
+   server's own clock books (drive, physics, caster sync, lidar, sensors, contacts); one robot's
    scans and odometry then go through the agent's own ``Perception`` (ICP, mapping), its map
    through the team exchange (a delta merge), the truth grid through the planner (A*), and a
    full ``Scan`` through the codec;
@@ -28,16 +29,16 @@ import shutil
 import statistics
 import tempfile
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 from rich.console import Console
 from rich.table import Table
 
-from usar_swarm.base.config import Config, robot_model
+from usar_swarm.base.config import Config
 from usar_swarm.base.config.models import LidarConfig
 from usar_swarm.base.config.profiles import load_config_with_profile
 from usar_swarm.base.messages import Odom, Scan
@@ -46,6 +47,7 @@ if TYPE_CHECKING:
     from robot_agent.perception import Perception
     from world_server.sensors.casters import RayCaster
 
+Array = np.ndarray
 Batch = tuple[np.ndarray, np.ndarray, int]  # origins, unit directions, the casting robot
 
 AGREE_TOLERANCE_M = 0.01
@@ -126,88 +128,51 @@ def bench_config(profile: str | None, *, size_m: float, robots: int, seed: int) 
 
 
 class BenchWorld:
-    """The world server's scene, robots and casters in one PyBullet client, without Zenoh.
-
-    Built from the same modules the server uses (``world_from_config``, ``build_scene``,
-    ``Robot.spawn``, ``make_caster``), so the timings are the server's own code paths.
-    """
+    """The world server's simulation core (``world_server.sim.Sim``, no Zenoh) and a caster of
+    every backend over its scene, so the timings are the server's own code paths."""
 
     def __init__(self, config: Config, *, backends: Sequence[str]) -> None:
-        import pybullet as p
+        from world_server.sim import Sim
 
-        from world_server.robot import Robot
-        from world_server.sensors.casters import make_caster
-        from world_server.world import height_at, start_poses, world_from_config
-        from world_server.world.scene import build_scene
-
-        self.p = p
         self.cfg = config
-        self.model = robot_model(config)
-        self.client = p.connect(p.DIRECT)
-        p.setGravity(0, 0, -9.81, physicsClientId=self.client)
-        p.setPhysicsEngineParameter(
-            fixedTimeStep=config.run.physics_dt_s, physicsClientId=self.client
-        )
-        self.spec = world_from_config(
-            config.world, seed=config.run.seed, robot_radius_m=self.model.radius_m
-        )
-        self.scene = build_scene(self.client, self.spec)
-        self.names = config.robots.robot_names()
-        poses = start_poses(config.robots, self.spec, robot_radius_m=self.model.radius_m)
-        self.robots = [
-            Robot.spawn(
-                self.client,
-                self.model,
-                name=name,
-                x=x,
-                y=y,
-                yaw=yaw,
-                ground_z=height_at(self.spec, x, y),
-            )
-            for name, (x, y, yaw) in zip(self.names, poses, strict=True)
-        ]
-        for robot in self.robots:  # as the server: no IMU, no acceleration to track
-            robot.track_acceleration = config.sensors.imu.enabled
-        self.starts = [r.pose() for r in self.robots]
-        self.casters = {}
+        self.laps = StepLaps()
+        self.sim = Sim.from_config(config, publish=_discard, laps=self.laps)
+        self.model = self.sim.model
+        self.spec = self.sim.spec
+        self.names = list(self.sim.robots)
+        self.robots = [r.robot for r in self.sim.robots.values()]
+        self.starts = [r.start for r in self.sim.robots.values()]
+        self.casters: dict[str, RayCaster] = {}
         self.sync_ms: dict[str, float] = {}
         for name in backends:
             t0 = time.perf_counter()
-            self.casters[name] = make_caster(
-                name, self.client, robots=self.robots, **self._caster_options(name)
-            )
+            self.casters[name] = self.sim.make_caster(name)
             self.sync_ms[name] = (time.perf_counter() - t0) * 1e3
         # What a world reset pays: the static scene re-read, the robots' meshes kept
         self.resync_ms: dict[str, float] = {}
         for name, caster in self.casters.items():
             t0 = time.perf_counter()
-            caster.sync_static(**self._caster_options(name))
+            caster.sync_static(**self.sim.caster_options(name))
             self.resync_ms[name] = (time.perf_counter() - t0) * 1e3
-
-    def _caster_options(self, backend: str) -> dict[str, Any]:
-        """As the world server: Embree cannot read heightfields back from PyBullet."""
-        terrain = self.spec.terrain
-        if backend != "embree" or terrain is None:
-            return {}
-        from world_server.sensors.casters.bullet_scene import Heightfield
-
-        ny, nx = terrain.heights.shape
-        dx, dy = terrain.spacing
-        heights = terrain.heights.astype(np.float64).ravel()
-        return {"heightfields": [Heightfield(self.scene.ground_id, heights, nx, ny, (dx, dy, 1.0))]}
 
     def settle(self, steps: int = 50) -> None:
         """Let the robots come to rest on the ground before anything is measured."""
+        import pybullet as p
+
         for _ in range(steps):
-            self.p.stepSimulation(physicsClientId=self.client)
-        for caster in self.casters.values():
+            p.stepSimulation(physicsClientId=self.sim.client)
+        for caster in [*self.casters.values(), self.sim.caster]:
             caster.update_dynamic()
 
     def sensor_poses(self) -> list[tuple[np.ndarray, np.ndarray]]:
         return [r.link_pose(self.model.lidar_link) for r in self.robots]
 
     def close(self) -> None:
-        self.p.disconnect(physicsClientId=self.client)
+        self.sim.close()
+
+
+def _discard(robot: str, topic: str, msg: object) -> None:
+    """Where the sim's messages go while no loop listens."""
 
 
 # --------------------------------------------------------------------------- 1. lidar
@@ -320,9 +285,35 @@ def lidar_throughput(
 # --------------------------------------------------------------------------- 2. stages
 
 
+class StepLaps:
+    """The sim's stage laps (``Sim.step`` calls ``lap``) of one step: wall and CPU ms by stage."""
+
+    def __init__(self) -> None:
+        self.ms: dict[str, tuple[float, float]] = {}
+        self.restart()
+
+    def restart(self) -> None:
+        """A new step: forget the laps so far, count from now."""
+        self.ms = {}
+        self._wall, self._cpu = time.perf_counter(), time.thread_time()
+
+    def lap(self, stage: str) -> None:
+        wall, cpu = time.perf_counter(), time.thread_time()
+        w, c = self.ms.get(stage, (0.0, 0.0))
+        self.ms[stage] = (w + (wall - self._wall) * 1e3, c + (cpu - self._cpu) * 1e3)
+        self._wall, self._cpu = wall, cpu
+
+    def book(self, timing: Timing, *stages: str) -> bool:
+        """Add the sum of ``stages`` of this step to ``timing``; False if none of them ran."""
+        ran = [self.ms[s] for s in stages if s in self.ms]
+        if ran:
+            timing.add(sum(w for w, _ in ran), sum(c for _, c in ran))
+        return bool(ran)
+
+
 @dataclass
 class SimTrace:
-    """What the world-like loop measured, and one robot's messages in arrival order."""
+    """What the stepping measured, and one robot's messages in arrival order."""
 
     physics: Timing = field(default_factory=Timing)
     sync: Timing = field(default_factory=Timing)
@@ -335,8 +326,10 @@ class SimTrace:
     last_scan: Scan | None = None
 
 
-class _TimedFans:
-    """The caster's ``cast_fans`` with its wall and CPU time and rays counted."""
+class TimedCaster:
+    """A caster whose ``cast_fans`` (the lidars' cast) is timed and its rays counted."""
+
+    name: ClassVar[str] = "timed"
 
     def __init__(self, caster: RayCaster) -> None:
         self.caster = caster
@@ -346,39 +339,40 @@ class _TimedFans:
         self.wall_s = self.cpu_s = 0.0
         self.rays = 0
 
-    def cast_fans(self, origins, directions, counts, max_range, *, exclude_robots):
+    def sync(self, client_id: int, *, robots: Iterable[Any] | None = None) -> None:
+        self.caster.sync(client_id, robots=robots)
+
+    def sync_static(
+        self, *, heightfields: Sequence[Any] = (), triangles: Sequence[Any] = ()
+    ) -> None:
+        self.caster.sync_static(heightfields=heightfields, triangles=triangles)
+
+    def update_dynamic(self) -> None:
+        self.caster.update_dynamic()
+
+    def cast(self, origins: Array, directions: Array, max_range: float, **kw: Any) -> Array:
+        return self.caster.cast(origins, directions, max_range, **kw)
+
+    def cast_fans(
+        self, origins: Array, directions: Array, counts: Any, max_range: float, **kw: Any
+    ) -> Array:
         w0, c0 = time.perf_counter(), time.thread_time()
-        out = self.caster.cast_fans(
-            origins, directions, counts, max_range, exclude_robots=exclude_robots
-        )
+        out = self.caster.cast_fans(origins, directions, counts, max_range, **kw)
         self.cpu_s += time.thread_time() - c0
         self.wall_s += time.perf_counter() - w0
         self.rays += len(directions)
         return out
 
 
-def simulate(world: BenchWorld, *, sim_s: float, backend: str, record: int = 0) -> SimTrace:
-    """Step the world as the server does (wander commands each control tick); per physics
-    step: drive, ``stepSimulation``, caster refresh, lidar columns, odometry, IMU, contacts.
-    Robot ``record``'s odometry, scans and ticks are kept for the perception replay."""
+def simulate(world: BenchWorld, *, sim_s: float, record: int = 0) -> SimTrace:
+    """Step the world server's ``Sim`` with wander commands each control tick, and time its
+    stages per step. Its messages are encoded as the server encodes them, not published;
+    robot ``record``'s odometry, scans and ticks are kept for the perception replay."""
     from robot_agent.behaviours import Observation, make_behaviour
     from usar_swarm.base.codec import encode
-    from usar_swarm.base.messages import Imu
-    from world_server.robot import ImuModel, WheelOdometry
-    from world_server.sensors.lidar import LidarSweep
-    from world_server.sensors.lidar_batch import fire_lidars
 
-    cfg, model, p = world.cfg, world.model, world.p
-    caster = world.casters[backend]
-    dt = cfg.run.physics_dt_s
-    steps_per_tick = round(cfg.run.control_dt_s / dt)
-    odom_every = max(1, round(1.0 / (cfg.sensors.odom.rate_hz * dt)))
-    imu_every = max(1, round(1.0 / (cfg.sensors.imu.rate_hz * dt)))
-    n = len(world.robots)
-    rngs = [np.random.default_rng(cfg.run.seed * 1009 + i) for i in range(n)]
-    lidars = [LidarSweep(cfg.sensors.lidar, rng=rngs[i]) for i in range(n)]
-    odoms = [WheelOdometry(cfg.sensors.odom, model, rng=rngs[i]) for i in range(n)]
-    imus = [ImuModel(cfg.sensors.imu, rng=rngs[i]) for i in range(n)]
+    cfg, model, sim, laps = world.cfg, world.model, world.sim, world.laps
+    steps_per_tick = round(cfg.run.control_dt_s / cfg.run.physics_dt_s)
     behaviours = [
         make_behaviour(
             "wander",
@@ -388,77 +382,50 @@ def simulate(world: BenchWorld, *, sim_s: float, backend: str, record: int = 0) 
             nav_cfg=cfg.agent.nav,
             waypoints=[],
         )
-        for i in range(n)
+        for i in range(len(world.names))
     ]
-    scans: list[Scan | None] = [None] * n
-    last_odom: list[Odom | None] = [None] * n
-    mounts = [list(r.mount(model.lidar_link)) for r in world.robots]
     trace = SimTrace()
-    timed = _TimedFans(caster)
-    t = 0.0
-    every = cfg.sensors.lidar.cast_every_steps  # the columns due, cast every N steps
-    previous = None
-    for k in range(round(sim_s / dt)):
-        # Control tick: each robot's behaviour answers from its newest scan
-        if k % steps_per_tick == 0:
-            for i, (robot, beh) in enumerate(zip(world.robots, behaviours, strict=True)):
-                v, w = beh.step(Observation(t, scans[i], last_odom[i]))
-                robot.set_command(v, w, t)
-            trace.events.append(("tick", t))
-        # Physics
-        with trace.physics.time():
-            for robot in world.robots:
-                robot.step(dt, now=t, watchdog_s=cfg.run.watchdog_s)
-            p.stepSimulation(physicsClientId=world.client)
-        t += dt
-        if (k + 1) % every == 0:  # the cast, and the contact check, every N steps
-            with trace.sync.time():
-                caster.update_dynamic()
-            # Lidar columns due since the last cast, from the sensor pose now: one cast for all
-            w0, c0 = time.perf_counter(), time.thread_time()
-            poses = [robot.link_pose(model.lidar_link) for robot in world.robots]
-            done = fire_lidars(
-                lidars,
-                poses,
-                timed,
-                t_start=t - every * dt,
-                dt=every * dt,
-                exclude_robots=[robot.body_id for robot in world.robots],
-                previous_poses=(previous or poses) if every > 1 else None,
-                substeps=every,
-            )
-            previous = poses
-            for i, scan in enumerate(done):
-                if scan is not None:
-                    trace.sweeps += 1
-                    scans[i] = scan.to_message(robot=world.names[i], mount=mounts[i])
-                    if i == record:
-                        trace.events.append(("scan", scans[i]))
-                        trace.last_scan = scans[i]
-            trace.lidar.add((time.perf_counter() - w0) * 1e3, (time.thread_time() - c0) * 1e3)
-            trace.cast.add(timed.wall_s * 1e3, timed.cpu_s * 1e3)
-            trace.rays += timed.rays
+    recorded = world.names[record]
+    scans: dict[str, Scan] = {}
+    odoms: dict[str, Odom] = {}
+
+    def publish(robot: str, topic: str, msg: Any) -> None:
+        encode(msg)
+        if topic == "scan":
+            trace.sweeps += 1
+            scans[robot] = msg
+            if robot == recorded:
+                trace.events.append(("scan", msg))
+                trace.last_scan = msg
+        elif topic == "odom":
+            odoms[robot] = msg
+            if robot == recorded:
+                trace.events.append(("odom", msg))
+
+    timed = TimedCaster(sim.caster)
+    sim.publish, sim.caster = publish, timed
+    try:
+        sim.warm_up_caster()
+        for k in range(round(sim_s / cfg.run.physics_dt_s)):
+            # Control tick: each robot's behaviour answers from its newest scan
+            if k % steps_per_tick == 0:
+                for name, beh in zip(world.names, behaviours, strict=True):
+                    obs = Observation(now=sim.t, scan=scans.get(name), odom=odoms.get(name))
+                    v, w = beh.step(obs)
+                    sim.command(name, v=v, w=w, tick=k // steps_per_tick)
+                trace.events.append(("tick", sim.t))
+            # One physics step, its stages timed
+            laps.restart()
             timed.reset()
-        # Odometry, IMU and contacts, encoded as the server encodes them (no publishing)
-        with trace.other.time():
-            for i, robot in enumerate(world.robots):
-                if (k + 1) % odom_every == 0:
-                    x, y, yaw, v, w = odoms[i].update(*robot.wheel_speeds(), odom_every * dt)
-                    last_odom[i] = Odom(
-                        robot=world.names[i], stamp=t, seq=k, x=x, y=y, yaw=yaw, v=v, w=w
-                    )
-                    encode(last_odom[i])
-                    if i == record:
-                        trace.events.append(("odom", last_odom[i]))
-                if cfg.sensors.imu.enabled and (k + 1) % imu_every == 0:
-                    gyro, accel = imus[i].measure(
-                        rotation=robot.rotation(),
-                        angular_velocity_world=robot.body_twist()[1],
-                        linear_acceleration_world=robot.linear_acceleration(),
-                    )
-                    encode(Imu(robot=world.names[i], stamp=t, seq=k, gyro=gyro, accel=accel))
-                if (k + 1) % cfg.run.contact_every_steps == 0:
-                    robot.contacts(exclude_body_ids=(world.scene.ground_id,))
+            sim.step()
+            laps.book(trace.physics, "drive", "physics")
+            laps.book(trace.sync, "caster_sync")
+            if laps.book(trace.lidar, "lidar"):
+                trace.cast.add(timed.wall_s * 1e3, timed.cpu_s * 1e3)
+                trace.rays += timed.rays
+            laps.book(trace.other, "sensors", "contacts")
+    finally:
+        sim.publish, sim.caster = _discard, timed.caster
     return trace
 
 
@@ -505,7 +472,7 @@ def stage_timings(
     cfg = world.cfg
     backend = cfg.sensors.lidar.backend
     console.log(f"stages: {sim_s:.0f} s of sim with {LIDAR_ROBOTS} robots ({backend} lidar)")
-    trace = simulate(world, sim_s=sim_s, backend=backend)
+    trace = simulate(world, sim_s=sim_s)
     lid = cfg.sensors.lidar
     per_sweep = lid.rings * lid.horizontal_resolution
     steps_per_tick = round(cfg.run.control_dt_s / cfg.run.physics_dt_s)
@@ -534,7 +501,7 @@ def stage_timings(
             f"lidar per {cast_label} ({LIDAR_ROBOTS} robots)",
             trace.lidar,
             skip=10,
-            note="due columns + rotate + cast + record",
+            note="due columns + rotate + cast + encode",
         ),
         cast_sweep,
         Stage.of(
