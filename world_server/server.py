@@ -84,7 +84,7 @@ class WorldServer:
         self.stages = StageClock()
         self.stage_sim_s = 0.0
 
-        # The simulation core: physics, robots and sensors; what it senses is published
+        # The session, and each robot's sensor keys
         self.session = open_session(
             zenoh_opts
             or ZenohOptions(mode="router", listen=config.zenoh.listen, connect=config.zenoh.connect)
@@ -97,6 +97,7 @@ class WorldServer:
             }
             for name in names
         }
+        # The simulation core: physics, robots and sensors; what it senses goes out on Zenoh
         self.sim = Sim.from_config(
             config, publish=self._publish, laps=self.stages, events=self.events
         )
