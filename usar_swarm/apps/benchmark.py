@@ -487,7 +487,8 @@ def stage_timings(
         math.nan,
         sum(trace.cast.cpu_ms) / sweeps_cast,
         trace.sweeps,
-        f"{lid.rings}x{lid.horizontal_resolution} in per-step batches, mean",
+        f"{lid.rings}x{lid.horizontal_resolution} in per-step batches, mean; "
+        f"{lid.caster_thread_count()} caster threads, cpu ms of the calling one",
     )
     stages = [
         Stage.of(
