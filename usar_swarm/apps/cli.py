@@ -11,9 +11,11 @@ Examples::
 
 from __future__ import annotations
 
+import contextlib
 import json
 import signal
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -46,16 +48,24 @@ def _parse_sets(sets: list[str]) -> dict[str, Any]:
     return out
 
 
-def load_or_exit(
-    config: Path | None, overrides: dict[str, Any], *, profile: str | None = None
-) -> Config:
-    """Load a config (with a profile laid over it); on any error print it and exit 2 before
-    anything starts."""
+@contextlib.contextmanager
+def config_errors_exit() -> Iterator[None]:
+    """The one exit for a config that cannot be used: a ``ConfigError`` raised in the block is
+    printed under "config error" and exits 2. Load every config inside it, before anything
+    starts."""
     try:
-        return load_config_with_profile(config, profile=profile, overrides=overrides)
+        yield
     except ConfigError as exc:
         typer.echo(f"config error\n{exc}", err=True)
         raise typer.Exit(2) from exc
+
+
+def load_or_exit(
+    config: Path | None, overrides: dict[str, Any], *, profile: str | None = None
+) -> Config:
+    """Load a config (with a profile laid over it), or exit 2 (``config_errors_exit``)."""
+    with config_errors_exit():
+        return load_config_with_profile(config, profile=profile, overrides=overrides)
 
 
 @app.command()
@@ -94,7 +104,8 @@ def run(
     usar/w<k>/), each in its own sub-folder of the run folder."""
     from usar_swarm.apps.launcher import StatsWatcher, launch, progress_bar, teardown
 
-    overrides = _parse_sets(sets)
+    with config_errors_exit():
+        overrides = _parse_sets(sets)
     for key, value in (
         ("robots.count", robots),
         ("run.seed", seed),
@@ -547,7 +558,7 @@ def bench(
 
     from usar_swarm.apps.benchmark import render, run_bench
 
-    try:
+    with config_errors_exit():
         report = run_bench(
             quick=quick,
             skip_team=skip_team,
@@ -556,9 +567,6 @@ def bench(
             out_dir=out,
             console=console,
         )
-    except ConfigError as exc:
-        typer.echo(f"config error\n{exc}", err=True)
-        raise typer.Exit(2) from exc
     render(report, RichConsole(width=160))
     print(report.last_line(), flush=True)
 
@@ -597,16 +605,13 @@ def experiment(
     from usar_swarm.apps.experiment.results import load_curves, plan, read_results
     from usar_swarm.apps.experiment.runner import check_configs, read_sessions, run_experiment
 
-    try:
+    with config_errors_exit():
         exp = load_experiment(config)
         trials = expand(exp)
         chosen = select_any(trials, only)
         base = load_experiment(exp.baseline) if exp.baseline is not None else None
         if not report_only and not dry_run:
             check_configs(exp, chosen)
-    except ConfigError as exc:
-        typer.echo(f"config error\n{exc}", err=True)
-        raise typer.Exit(2) from exc
     if dry_run:
         state = plan(chosen, exp.out_dir)
         done = {t.id for t in state.done} | {t.id for t, _ in state.recovered}
