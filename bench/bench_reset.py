@@ -21,13 +21,13 @@ import tempfile
 import time
 from pathlib import Path
 
-from usar_swarm.apps.launcher import launch, teardown
+from usar_swarm.apps.launcher import launch
+from usar_swarm.apps.watcher import ChildExited, RunWatcher
 from usar_swarm.base import keys
 from usar_swarm.base.codec import decode, decode_strict, encode
 from usar_swarm.base.config import load_config
 from usar_swarm.base.eventlog import read_events
 from usar_swarm.base.messages import Clock, Control
-from usar_swarm.base.transport import ZenohOptions, open_session
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -54,64 +54,66 @@ def main() -> int:
             "zenoh.listen": ["tcp/127.0.0.1:0"],
         },
     )
-    handle = launch(cfg)
-    session = open_session(ZenohOptions(mode="peer", connect=[handle.endpoint]))
-    sim = {"episode": -1, "t": 0.0}
+    with RunWatcher(launch(cfg)) as watch:
+        handle = watch.run.handle
+        assert watch.run.stats is not None
+        session = watch.run.stats.session
+        sim = {"episode": -1, "t": 0.0}
 
-    def on_clock(sample) -> None:
-        msg = decode(sample.payload.to_bytes(), Clock)
-        if msg is not None and msg.running:
-            sim["episode"], sim["t"] = msg.episode, msg.stamp
+        def on_clock(sample) -> None:
+            msg = decode(sample.payload.to_bytes(), Clock)
+            if msg is not None and msg.running:
+                sim["episode"], sim["t"] = msg.episode, msg.stamp
 
-    sub = session.declare_subscriber(keys.clock(handle.world), on_clock)
-    walls: list[float] = []
-    try:
-        print(
-            f"world {handle.world}: {cfg.world.size_m} m, {cfg.robots.count} robots, "
-            f"{args.mode}, run folder {handle.run_dir}",
-            flush=True,
-        )
-        for k in range(args.resets + 1):
-            # Let the episode run a little (the next world is prefetched meanwhile)
-            deadline = time.monotonic() + 300
-            while not (sim["episode"] == k and sim["t"] >= args.run_s):
-                if time.monotonic() > deadline or handle.server.proc.poll() is not None:
-                    print("the world stopped or stalled; see", handle.run_dir / "logs")
-                    return 1
-                time.sleep(0.05)
-            if k == args.resets:
-                break
-            seed = 1000 + k if args.explicit_seeds else None
-            t0 = time.monotonic()
-            reply = None
-            while reply is None:
-                for r in session.get(
-                    keys.ctl(handle.world, "reset"),
-                    payload=encode(Control(command="reset", args={"seed": seed})),
-                    timeout=120.0,
-                ):
-                    if r.ok is not None:
-                        reply = decode_strict(r.ok.payload.to_bytes(), Control)
-            wall = time.monotonic() - t0
-            if reply.command != "reset_done":
-                print("rejected:", reply.args)
-                return 1
-            walls.append(wall)
+        sub = session.declare_subscriber(keys.clock(handle.world), on_clock)
+        walls: list[float] = []
+        try:
             print(
-                f"reset {k + 1}: episode {reply.args['episode']}, world seed "
-                f"{reply.args['world_seed']}, {wall:.3f} s (world says "
-                f"{reply.args['wall_s']:.3f} s)",
+                f"world {handle.world}: {cfg.world.size_m} m, {cfg.robots.count} robots, "
+                f"{args.mode}, run folder {handle.run_dir}",
                 flush=True,
             )
-        session.put(
-            keys.ctl(handle.world, "stop"),
-            encode(Control(command="stop", args={"reason": "bench"})),
-        )
-        handle.server.proc.wait(timeout=120)
-    finally:
-        sub.undeclare()
-        session.close()
-        teardown(handle)
+            for k in range(args.resets + 1):
+                # Let the episode run a little (the next world is prefetched meanwhile)
+                deadline = time.monotonic() + 300
+                while not (sim["episode"] == k and sim["t"] >= args.run_s):
+                    try:
+                        watch.check()
+                    except ChildExited as exc:
+                        print(exc)
+                        return 1
+                    if time.monotonic() > deadline:
+                        print("the world stalled; see", handle.run_dir / "logs")
+                        return 1
+                    time.sleep(0.05)
+                if k == args.resets:
+                    break
+                seed = 1000 + k if args.explicit_seeds else None
+                t0 = time.monotonic()
+                reply = None
+                while reply is None:
+                    for r in session.get(
+                        keys.ctl(handle.world, "reset"),
+                        payload=encode(Control(command="reset", args={"seed": seed})),
+                        timeout=120.0,
+                    ):
+                        if r.ok is not None:
+                            reply = decode_strict(r.ok.payload.to_bytes(), Control)
+                wall = time.monotonic() - t0
+                if reply.command != "reset_done":
+                    print("rejected:", reply.args)
+                    return 1
+                walls.append(wall)
+                print(
+                    f"reset {k + 1}: episode {reply.args['episode']}, world seed "
+                    f"{reply.args['world_seed']}, {wall:.3f} s (world says "
+                    f"{reply.args['wall_s']:.3f} s)",
+                    flush=True,
+                )
+            watch.request_stop("bench")
+            watch.wait(timeout_s=120)
+        finally:
+            sub.undeclare()
 
     # The world's breakdown of each reset
     parts = ("world_s", "scene_s", "caster_s", "metrics_s", "handshake_s")

@@ -762,7 +762,8 @@ def team_run(
     console: Console,
 ) -> TeamRun:
     """Launch a world and its agents, follow the 1 Hz stats, and measure after start-up."""
-    from usar_swarm.apps.launcher import StatsWatcher, launch, teardown
+    from usar_swarm.apps.launcher import launch
+    from usar_swarm.apps.watcher import RunWatcher
 
     cfg = bench_config(profile, size_m=size_m, robots=robots, seed=seed)
     cfg.run.mode = mode
@@ -771,36 +772,33 @@ def team_run(
     cfg.run.out_dir = out_dir
     cfg.run.stop_when_done = False  # a team that explored everything must not cut the window
     res = TeamRun(label, profile, mode, robots, size_m)
-    handle = launch(cfg)
-    watcher = StatsWatcher(handle.endpoint, handle.world)
     samples: list[tuple[float, float]] = []  # (sim stamp, wall) of each stats message
     cpu0: dict[str, float] = {}
     cpu1: dict[str, float] = {}
     mach0 = mach1 = None
     win0 = win1 = sim0 = sim1 = 0.0
-    wall_limit = time.monotonic() + 120.0 + duration_s / 0.1
-    stop_sent = False
-    try:
-        while handle.server.proc.poll() is None:
-            s = watcher.latest
-            fresh = s is not None and (not samples or s.wall_s > samples[-1][1])
-            if fresh and s.state == "running":
-                samples.append((s.stamp, s.wall_s))
-                # The measured window opens at the first stats after the warm-up
-                snap = {c.name: process_cpu_s(c.proc.pid) for c in handle.children}
-                if not cpu0 and s.wall_s >= warmup_wall_s:
-                    cpu0 = {k: v for k, v in snap.items() if v is not None}
-                    mach0, win0, sim0 = machine_busy_s(), time.monotonic(), s.stamp
-                elif cpu0:
-                    cpu1 = {k: v for k, v in snap.items() if v is not None}
-                    mach1, win1, sim1 = machine_busy_s(), time.monotonic(), s.stamp
-            if not stop_sent and time.monotonic() > wall_limit:
-                watcher.request_stop("bench wall-time limit")
-                stop_sent = True
-            time.sleep(0.05)
-    finally:
-        watcher.close()
-        res.codes = teardown(handle)
+
+    def measure(watch: RunWatcher) -> None:
+        nonlocal cpu0, cpu1, mach0, mach1, win0, win1, sim0, sim1
+        s = watch.run.latest
+        fresh = s is not None and (not samples or s.wall_s > samples[-1][1])
+        if s is not None and fresh and s.state == "running":
+            samples.append((s.stamp, s.wall_s))
+            # The measured window opens at the first stats after the warm-up
+            snap = {c.name: process_cpu_s(c.proc.pid) for c in watch.run.handle.children}
+            if not cpu0 and s.wall_s >= warmup_wall_s:
+                cpu0 = {k: v for k, v in snap.items() if v is not None}
+                mach0, win0, sim0 = machine_busy_s(), time.monotonic(), s.stamp
+            elif cpu0:
+                cpu1 = {k: v for k, v in snap.items() if v is not None}
+                mach1, win1, sim1 = machine_busy_s(), time.monotonic(), s.stamp
+
+    with RunWatcher(launch(cfg), poll_s=0.05) as watch:
+        handle = watch.run.handle
+        outcome = watch.wait(timeout_s=120.0 + duration_s / 0.1, on_poll=measure)
+        res.codes = watch.close()
+    if outcome.interrupted:
+        raise KeyboardInterrupt
 
     # RTF per stats interval inside the window, and its median
     window = [(t, w) for t, w in samples if w >= warmup_wall_s]

@@ -17,7 +17,7 @@ import signal
 import time
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 import yaml
@@ -25,6 +25,10 @@ from rich.console import Console
 
 from usar_swarm.base.config import Config, ConfigError
 from usar_swarm.base.config.profiles import load_config_with_profile
+
+if TYPE_CHECKING:
+    from usar_swarm.apps.watcher import RunWatcher, WatchedRun
+    from usar_swarm.base.messages import WorldStats
 
 app = typer.Typer(
     help="usar-swarm: multi-robot USAR exploration simulator (PyBullet + KISS-ICP + Zenoh).",
@@ -68,6 +72,22 @@ def load_or_exit(
         return load_config_with_profile(config, profile=profile, overrides=overrides)
 
 
+def _progress_info(run: WatchedRun, stats: WorldStats, *, episode: bool = False) -> str:
+    """A run's progress line from its latest stats."""
+    info = (
+        (f"ep {stats.episode}  " if episode else "")
+        + f"sim {stats.stamp:6.1f}s  rtf {stats.rtf:5.2f}  "
+        + f"alive {len(stats.alive)}/{len(stats.expected)}"
+    )
+    if run.dead_agents:
+        info += f"  [red]exited: {', '.join(run.dead_agents)}[/red]"
+    return info
+
+
+def _say_stopping() -> None:
+    console.print("stopping (Ctrl-C)...")
+
+
 @app.command()
 def run(
     config: Annotated[Path, typer.Argument(help="run config YAML")] = Path("configs/demo.yaml"),
@@ -102,7 +122,8 @@ def run(
 
     With `--worlds K` K worlds run side by side on one Zenoh network (one router, keys under
     usar/w<k>/), each in its own sub-folder of the run folder."""
-    from usar_swarm.apps.launcher import StatsWatcher, launch, progress_bar, teardown
+    from usar_swarm.apps.launcher import launch, progress_bar
+    from usar_swarm.apps.watcher import RunWatcher
 
     with config_errors_exit():
         overrides = _parse_sets(sets)
@@ -125,36 +146,20 @@ def run(
         _run_worlds(cfg, worlds)
         return
 
-    handle = launch(cfg)
-    console.print(f"run folder [bold]{handle.run_dir}[/bold], router {handle.endpoint}")
-    watcher = StatsWatcher(handle.endpoint, handle.world)
-    reason = "end"
-    try:
+    with RunWatcher(launch(cfg)) as watch:
+        handle = watch.run.handle
+        console.print(f"run folder [bold]{handle.run_dir}[/bold], router {handle.endpoint}")
         with progress_bar(console) as progress:
             task = progress.add_task("starting", total=cfg.run.duration_s, info="")
-            while handle.server.proc.poll() is None:
-                dead = [c.name for c in handle.children[1:] if c.proc.poll() not in (None, 0)]
-                stats = watcher.latest
+
+            def show(w: RunWatcher) -> None:
+                stats = w.run.latest
                 if stats is not None:
-                    info = (
-                        f"sim {stats.stamp:6.1f}s  rtf {stats.rtf:5.2f}  "
-                        f"alive {len(stats.alive)}/{len(stats.expected)}"
-                    )
-                    if dead:
-                        info += f"  [red]exited: {', '.join(dead)}[/red]"
+                    info = _progress_info(w.run, stats)
                     progress.update(task, completed=stats.stamp, description=stats.state, info=info)
-                time.sleep(0.25)
-    except KeyboardInterrupt:
-        reason = "interrupted"
-        console.print("stopping (Ctrl-C)...")
-        watcher.request_stop("ctrl-c")
-    finally:
-        if reason == "interrupted":
-            deadline = time.monotonic() + 15
-            while handle.server.proc.poll() is None and time.monotonic() < deadline:
-                time.sleep(0.1)
-        watcher.close()
-        codes = teardown(handle)
+
+            watch.wait(on_poll=show, on_interrupt=_say_stopping)
+        codes = watch.close()
     summary_path = handle.run_dir / "summary.json"
     if not summary_path.is_file():
         console.print(f"[red]the world server wrote no summary[/red]; see {handle.run_dir}/logs")
@@ -184,54 +189,36 @@ def run(
 
 def _run_worlds(cfg: Config, worlds: int) -> None:
     """``run --worlds K`` (issue 7): launch, show every world's progress, tear all down."""
-    from usar_swarm.apps.launcher import StatsWatcher, launch_worlds, progress_bar, teardown_worlds
+    from usar_swarm.apps.launcher import launch_worlds, progress_bar
+    from usar_swarm.apps.watcher import RunWatcher
 
     handle = launch_worlds(cfg, worlds=worlds)
-    console.print(
-        f"run folder [bold]{handle.run_dir}[/bold], router {handle.endpoint}, "
-        f"worlds {', '.join(r.world for r in handle.runs)}"
-    )
-    watchers = [StatsWatcher(handle.endpoint, r.world, session=handle.router) for r in handle.runs]
-    interrupted = False
-    try:
+    with RunWatcher(handle) as watch:
+        console.print(
+            f"run folder [bold]{handle.run_dir}[/bold], router {handle.endpoint}, "
+            f"worlds {', '.join(r.world for r in handle.runs)}"
+        )
         with progress_bar(console) as progress:
             tasks = [
                 progress.add_task(f"{r.world} starting", total=cfg.run.duration_s, info="")
                 for r in handle.runs
             ]
-            while any(r.server.proc.poll() is None for r in handle.runs):
-                for run, watcher, task in zip(handle.runs, watchers, tasks, strict=True):
-                    stats = watcher.latest
+
+            def show(w: RunWatcher) -> None:
+                for run, task in zip(w.runs, tasks, strict=True):
+                    stats = run.latest
                     if stats is None:
                         continue
-                    dead = [c.name for c in run.children[1:] if c.proc.poll() not in (None, 0)]
-                    info = (
-                        f"ep {stats.episode}  sim {stats.stamp:6.1f}s  rtf {stats.rtf:5.2f}  "
-                        f"alive {len(stats.alive)}/{len(stats.expected)}"
-                    )
-                    if dead:
-                        info += f"  [red]exited: {', '.join(dead)}[/red]"
-                    state = "done" if run.server.proc.poll() is not None else stats.state
+                    state = "done" if run.server_exited else stats.state
                     progress.update(
-                        task, completed=stats.stamp, description=f"{run.world} {state}", info=info
+                        task,
+                        completed=stats.stamp,
+                        description=f"{run.world} {state}",
+                        info=_progress_info(run, stats, episode=True),
                     )
-                time.sleep(0.25)
-    except KeyboardInterrupt:
-        interrupted = True
-        console.print("stopping (Ctrl-C)...")
-        for watcher in watchers:
-            watcher.request_stop("ctrl-c")
-    finally:
-        if interrupted:
-            deadline = time.monotonic() + 15
-            while (
-                any(r.server.proc.poll() is None for r in handle.runs)
-                and time.monotonic() < deadline
-            ):
-                time.sleep(0.1)
-        for watcher in watchers:
-            watcher.close()
-        codes = teardown_worlds(handle)
+
+            watch.wait(on_poll=show, on_interrupt=_say_stopping)
+        codes = watch.close()
     missing = []
     for run in handle.runs:
         path = run.run_dir / "summary.json"

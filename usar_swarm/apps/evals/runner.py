@@ -4,14 +4,14 @@ from __future__ import annotations
 
 import json
 import threading
-import time
 from collections.abc import Callable
 from pathlib import Path
 
 import zenoh
 from rich.console import Console
 
-from usar_swarm.apps.launcher import StatsWatcher, launch, progress_bar, teardown
+from usar_swarm.apps.launcher import launch, progress_bar
+from usar_swarm.apps.watcher import RunWatcher
 from usar_swarm.base import keys
 from usar_swarm.base.codec import decode
 from usar_swarm.base.config import Config
@@ -49,36 +49,34 @@ def run_watched(
     describe: Callable[[dict[str, Status]], str] = lambda _: "",
     wall_limit_s: float = 3600.0,
 ) -> tuple[dict, dict[str, int | None]]:
-    """Launch, show progress, stop when ``finished(statuses)`` or at the end; the summary."""
-    handle = launch(config, run_dir=run_dir)
-    stats = StatsWatcher(handle.endpoint, handle.world)
-    statuses = StatusWatcher(stats.session, handle.world)
-    stop_sent = False
-    deadline = time.monotonic() + wall_limit_s
-    try:
-        with progress_bar(console) as progress:
-            task = progress.add_task("starting", total=config.run.duration_s, info="")
-            while handle.server.proc.poll() is None:
-                snap = statuses.snapshot()
-                if not stop_sent and snap and finished(snap):
-                    stats.request_stop("evaluation complete")
-                    stop_sent = True
-                if not stop_sent and time.monotonic() > deadline:
-                    stats.request_stop("wall-time limit")
-                    stop_sent = True
-                s = stats.latest
-                if s is not None:
-                    progress.update(
-                        task,
-                        completed=s.stamp,
-                        description=s.state,
-                        info=f"sim {s.stamp:6.1f}s rtf {s.rtf:4.2f} {describe(snap)}",
-                    )
-                time.sleep(0.25)
-    finally:
-        statuses.close()
-        stats.close()
-        codes = teardown(handle)
+    """Launch, show progress, stop when ``finished(statuses)``, at the end or after
+    ``wall_limit_s``; the summary and the exit codes."""
+    with RunWatcher(launch(config, run_dir=run_dir)) as watch:
+        run = watch.run
+        assert run.stats is not None
+        statuses = StatusWatcher(run.stats.session, run.world)
+        try:
+            with progress_bar(console) as progress:
+                task = progress.add_task("starting", total=config.run.duration_s, info="")
+
+                def follow(w: RunWatcher) -> str | None:
+                    snap = statuses.snapshot()
+                    s = run.latest
+                    if s is not None:
+                        progress.update(
+                            task,
+                            completed=s.stamp,
+                            description=s.state,
+                            info=f"sim {s.stamp:6.1f}s rtf {s.rtf:4.2f} {describe(snap)}",
+                        )
+                    return "evaluation complete" if snap and finished(snap) else None
+
+                outcome = watch.wait(timeout_s=wall_limit_s, on_poll=follow)
+        finally:
+            statuses.close()
+        codes = watch.close()
+    if outcome.interrupted:
+        raise KeyboardInterrupt
     summary_path = run_dir / "summary.json"
     summary = json.loads(summary_path.read_text()) if summary_path.is_file() else {}
     return summary, codes

@@ -9,7 +9,6 @@ the experiment folder, so a rerun is the same command.
 
 from __future__ import annotations
 
-import contextlib
 import datetime as dt
 import json
 import signal
@@ -35,7 +34,8 @@ from usar_swarm.apps.experiment.results import (
     trial_dir,
 )
 from usar_swarm.apps.experiment.trials import Trial, trial_config
-from usar_swarm.apps.launcher import RunHandle, StatsWatcher, launch, teardown
+from usar_swarm.apps.launcher import launch
+from usar_swarm.apps.watcher import RunWatcher
 
 POLL_S = 0.5
 CRASH_GRACE_S = 20.0  # wall seconds a world may take to stop after one of its agents crashed
@@ -45,12 +45,13 @@ ATTEMPTS = 2  # a trial that fails to run to its end is tried once more (start-u
 @dataclass
 class _Active:
     trial: Trial
-    handle: RunHandle
-    watcher: StatsWatcher
+    watch: RunWatcher
     started: float
     attempt: int
-    crashed: list[str] = field(default_factory=list)
-    crashed_at: float | None = None
+
+    @property
+    def run_dir(self) -> Path:
+        return self.watch.run.run_dir
 
 
 @dataclass
@@ -125,44 +126,19 @@ def check_configs(exp: ExperimentConfig, trials: list[Trial]) -> None:
 def _start(exp: ExperimentConfig, trial: Trial, attempt: int) -> _Active:
     run_dir = clear_trial_dir(exp.out_dir, trial)
     cfg = trial_config(exp, trial, run_dir=run_dir)
-    handle = launch(cfg, run_dir=run_dir)
-    try:
-        watcher = StatsWatcher(handle.endpoint, handle.world)
-    except BaseException:
-        teardown(handle)
-        raise
-    return _Active(trial, handle, watcher, time.monotonic(), attempt)
-
-
-def _watch_agents(active: _Active) -> None:
-    """An agent that exits with an error leaves a lockstep world waiting for its answers: ask
-    the world to stop (its run can no longer be a result)."""
-    if active.crashed_at is None:
-        active.crashed = [
-            c.name for c in active.handle.children[1:] if c.proc.poll() not in (None, 0)
-        ]
-        if active.crashed:
-            active.crashed_at = time.monotonic()
-            active.watcher.request_stop(f"agent {active.crashed[0]} exited")
-
-
-def _ended(active: _Active) -> bool:
-    """The world has exited, or has not obeyed the stop asked after a crash."""
-    if active.handle.server.proc.poll() is not None:
-        return True
-    return active.crashed_at is not None and time.monotonic() - active.crashed_at > CRASH_GRACE_S
+    # An agent that exits with an error leaves a lockstep world waiting for its answers: the
+    # watcher asks the world to stop (its run can no longer be a result)
+    watch = RunWatcher(
+        launch(cfg, run_dir=run_dir), stop_on_crash=True, crash_grace_s=CRASH_GRACE_S
+    )
+    return _Active(trial, watch, time.monotonic(), attempt)
 
 
 def _why(active: _Active, summary: dict | None) -> str:
-    if active.crashed:
-        return f"{', '.join(active.crashed)} exited with an error"
+    dead = active.watch.run.dead_agents
+    if dead:
+        return f"{', '.join(dead)} exited with an error"
     return str(summary.get("stop_reason")) if summary else "no summary"
-
-
-def _stop(active: _Active) -> dict[str, int | None]:
-    with contextlib.suppress(Exception):
-        active.watcher.close()
-    return teardown(active.handle)
 
 
 def run_experiment(
@@ -219,15 +195,13 @@ def run_experiment(
 
                 # Collect trials whose world has ended, or that lost an agent (a crashed agent
                 # leaves a lockstep world waiting; its run can no longer be a result)
-                for a in active:
-                    _watch_agents(a)
-                for a in [a for a in active if _ended(a)]:
+                for a in [a for a in active if a.watch.poll()]:
                     active.remove(a)
-                    _stop(a)
+                    a.watch.close()
                     wall = time.monotonic() - a.started
-                    summary = read_summary(a.handle.run_dir)
+                    summary = read_summary(a.run_dir)
                     if summary is not None and ended_by_itself(summary):
-                        row = result_row(a.trial, summary, run_dir=a.handle.run_dir, wall_s=wall)
+                        row = result_row(a.trial, summary, run_dir=a.run_dir, wall_s=wall)
                         append_result(out_dir, row)
                         result.ran += 1
                         progress.advance(task)
@@ -249,12 +223,12 @@ def run_experiment(
                         result.failed.append(a.trial.id)
                         console.print(
                             f"{a.trial.id}: [red]failed[/red] ({_why(a, summary)}); "
-                            f"see {a.handle.run_dir}/logs"
+                            f"see {a.run_dir}/logs"
                         )
                         progress.advance(task)
 
                 running = [
-                    Running(a.trial, a.watcher.latest.stamp if a.watcher.latest else 0.0)
+                    Running(a.trial, a.watch.run.latest.stamp if a.watch.run.latest else 0.0)
                     for a in active
                 ]
                 eta = remaining_wall_s(
@@ -275,7 +249,7 @@ def run_experiment(
             console.print("stopping (Ctrl-C): tearing the running trials down...")
         try:
             for a in active:
-                _stop(a)
+                a.watch.close()
         finally:
             ctrl_c.restore()
         result.wall_s = time.monotonic() - t0

@@ -34,9 +34,11 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
+from usar_swarm.apps.launcher import RunHandle, launch
 from usar_swarm.apps.policy.client import PolicyClient
 from usar_swarm.apps.policy.rewards import RewardWeights, macro_reward
 from usar_swarm.apps.policy.spaces import lattice_shape, observation_space, to_observation
+from usar_swarm.apps.watcher import RunWatcher
 from usar_swarm.base.config import Config, load_config
 from usar_swarm.base.messages import PolicyGoal, PolicyObs
 
@@ -104,7 +106,7 @@ class UsarParallelEnv(ParallelEnv):
         self._act_spaces = {a: spaces.Discrete(self.k) for a in self.possible_agents}
 
         self.client: PolicyClient | None = None
-        self.handle = None  # launcher.RunHandle of a world we launched
+        self.watch: RunWatcher | None = None  # the processes of a world we launched
         self.episode = -1  # the world's episode number
         self.episodes = 0  # resets done by this env
         self.relaunches = 0
@@ -148,12 +150,11 @@ class UsarParallelEnv(ParallelEnv):
         if self.connect is not None:
             self.client = PolicyClient(self.connect, self.world, self.possible_agents)
             return
-        from usar_swarm.apps.launcher import launch
-
         cfg = self.cfg.model_copy(deep=True)
         cfg.run.seed = self.seed_value
-        self.handle = launch(cfg)
-        self.client = PolicyClient(self.handle.endpoint, self.world, self.possible_agents)
+        self.watch = RunWatcher(launch(cfg), stats=False)
+        endpoint = self.watch.run.handle.endpoint
+        self.client = PolicyClient(endpoint, self.world, self.possible_agents)
 
     def _reset_world(self, seed: int | None) -> int | None:
         """A new episode in the running world; the episode number to wait for.
@@ -357,12 +358,16 @@ class UsarParallelEnv(ParallelEnv):
             "done": msg.done,
         }
 
+    @property
+    def handle(self) -> RunHandle | None:
+        """The launched world and agents (None when attached with ``connect=``)."""
+        return self.watch.run.handle if self.watch is not None else None
+
     def _check_alive(self) -> None:
-        if self.handle is not None and self.handle.server.proc.poll() is not None:
-            raise RuntimeError(
-                f"the world server exited ({self.handle.server.proc.returncode}); "
-                f"see {self.handle.run_dir}/logs"
-            )
+        """Raise ``ChildExited`` (a RuntimeError) once the world or an agent we launched is
+        gone: no decision request would come."""
+        if self.watch is not None:
+            self.watch.check()
 
     # ------------------------------------------------------------------ teardown
 
@@ -373,12 +378,10 @@ class UsarParallelEnv(ParallelEnv):
         if self.client is not None:
             self.client.close()
             self.client = None
-        if self.handle is not None:
-            from usar_swarm.apps.launcher import teardown
-
+        if self.watch is not None:
             with contextlib.suppress(Exception):
-                teardown(self.handle, grace_s=5.0)
-            self.handle = None
+                self.watch.close(grace_s=5.0)
+            self.watch = None
 
     def close(self) -> None:
         """Detach, and stop the processes this env launched (their process groups)."""
