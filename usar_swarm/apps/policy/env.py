@@ -31,8 +31,14 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from gymnasium import spaces
-from pettingzoo import ParallelEnv
+
+from usar_swarm.apps.policy.spaces import RL_EXTRA_HINT
+
+try:
+    from gymnasium import spaces
+    from pettingzoo import ParallelEnv
+except ImportError as exc:
+    raise ImportError(f"usar_swarm.apps.policy.env: {RL_EXTRA_HINT} ({exc})") from exc
 
 from usar_swarm.apps.launcher import RunHandle, launch
 from usar_swarm.apps.policy.client import PolicyClient

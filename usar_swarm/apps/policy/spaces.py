@@ -1,13 +1,24 @@
-"""Gymnasium spaces of the policy interface and the conversion of a request into them."""
+"""Gymnasium spaces of the policy interface and the conversion of a request into them.
+
+Only :func:`observation_space` needs Gymnasium (the ``rl`` extra); the conversion and the
+lattice are plain numpy, so a client without the extra can use them."""
 
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
-from gymnasium import spaces
 
 from usar_swarm.base.messages import PolicyObs
+
+if TYPE_CHECKING:
+    from gymnasium import spaces
+
+RL_EXTRA_HINT = (
+    "the PettingZoo env and its Gymnasium spaces need PettingZoo and Gymnasium: "
+    "pip install 'usar-swarm[rl]'"
+)
 
 TEAMMATE_FIELDS = (
     "known", "x", "y", "yaw", "age_s", "detected", "goal_known", "goal_x", "goal_y",
@@ -22,6 +33,10 @@ def lattice_shape(size_m: tuple[float, float], cell_m: float) -> tuple[int, int]
 
 
 def observation_space(*, shape: tuple[int, int], k: int, teammates: int) -> spaces.Dict:
+    try:
+        from gymnasium import spaces
+    except ImportError as exc:
+        raise ImportError(f"observation_space: {RL_EXTRA_HINT} ({exc})") from exc
     inf = np.inf
     return spaces.Dict({
         "map": spaces.Box(0.0, 1.0, (4, *shape), np.float32),
