@@ -11,11 +11,13 @@ Examples::
 
 from __future__ import annotations
 
+import contextlib
 import json
 import signal
 import time
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 import yaml
@@ -23,6 +25,10 @@ from rich.console import Console
 
 from usar_swarm.base.config import Config, ConfigError
 from usar_swarm.base.config.profiles import load_config_with_profile
+
+if TYPE_CHECKING:
+    from usar_swarm.apps.watcher import RunWatcher, WatchedRun
+    from usar_swarm.base.messages import WorldStats
 
 app = typer.Typer(
     help="usar-swarm: multi-robot USAR exploration simulator (PyBullet + KISS-ICP + Zenoh).",
@@ -46,16 +52,40 @@ def _parse_sets(sets: list[str]) -> dict[str, Any]:
     return out
 
 
-def load_or_exit(
-    config: Path | None, overrides: dict[str, Any], *, profile: str | None = None
-) -> Config:
-    """Load a config (with a profile laid over it); on any error print it and exit 2 before
-    anything starts."""
+@contextlib.contextmanager
+def config_errors_exit() -> Iterator[None]:
+    """The one exit for a config that cannot be used: a ``ConfigError`` raised in the block is
+    printed under "config error" and exits 2. Load every config inside it, before anything
+    starts."""
     try:
-        return load_config_with_profile(config, profile=profile, overrides=overrides)
+        yield
     except ConfigError as exc:
         typer.echo(f"config error\n{exc}", err=True)
         raise typer.Exit(2) from exc
+
+
+def load_or_exit(
+    config: Path | None, overrides: dict[str, Any], *, profile: str | None = None
+) -> Config:
+    """Load a config (with a profile laid over it), or exit 2 (``config_errors_exit``)."""
+    with config_errors_exit():
+        return load_config_with_profile(config, profile=profile, overrides=overrides)
+
+
+def _progress_info(run: WatchedRun, stats: WorldStats, *, episode: bool = False) -> str:
+    """A run's progress line from its latest stats."""
+    info = (
+        (f"ep {stats.episode}  " if episode else "")
+        + f"sim {stats.stamp:6.1f}s  rtf {stats.rtf:5.2f}  "
+        + f"alive {len(stats.alive)}/{len(stats.expected)}"
+    )
+    if run.dead_agents:
+        info += f"  [red]exited: {', '.join(run.dead_agents)}[/red]"
+    return info
+
+
+def _say_stopping() -> None:
+    console.print("stopping (Ctrl-C)...")
 
 
 @app.command()
@@ -92,9 +122,11 @@ def run(
 
     With `--worlds K` K worlds run side by side on one Zenoh network (one router, keys under
     usar/w<k>/), each in its own sub-folder of the run folder."""
-    from usar_swarm.apps.launcher import StatsWatcher, launch, progress_bar, teardown
+    from usar_swarm.apps.launcher import launch, progress_bar
+    from usar_swarm.apps.watcher import RunWatcher
 
-    overrides = _parse_sets(sets)
+    with config_errors_exit():
+        overrides = _parse_sets(sets)
     for key, value in (
         ("robots.count", robots),
         ("run.seed", seed),
@@ -114,36 +146,20 @@ def run(
         _run_worlds(cfg, worlds)
         return
 
-    handle = launch(cfg)
-    console.print(f"run folder [bold]{handle.run_dir}[/bold], router {handle.endpoint}")
-    watcher = StatsWatcher(handle.endpoint, handle.world)
-    reason = "end"
-    try:
+    with RunWatcher(launch(cfg)) as watch:
+        handle = watch.run.handle
+        console.print(f"run folder [bold]{handle.run_dir}[/bold], router {handle.endpoint}")
         with progress_bar(console) as progress:
             task = progress.add_task("starting", total=cfg.run.duration_s, info="")
-            while handle.server.proc.poll() is None:
-                dead = [c.name for c in handle.children[1:] if c.proc.poll() not in (None, 0)]
-                stats = watcher.latest
+
+            def show(w: RunWatcher) -> None:
+                stats = w.run.latest
                 if stats is not None:
-                    info = (
-                        f"sim {stats.stamp:6.1f}s  rtf {stats.rtf:5.2f}  "
-                        f"alive {len(stats.alive)}/{len(stats.expected)}"
-                    )
-                    if dead:
-                        info += f"  [red]exited: {', '.join(dead)}[/red]"
+                    info = _progress_info(w.run, stats)
                     progress.update(task, completed=stats.stamp, description=stats.state, info=info)
-                time.sleep(0.25)
-    except KeyboardInterrupt:
-        reason = "interrupted"
-        console.print("stopping (Ctrl-C)...")
-        watcher.request_stop("ctrl-c")
-    finally:
-        if reason == "interrupted":
-            deadline = time.monotonic() + 15
-            while handle.server.proc.poll() is None and time.monotonic() < deadline:
-                time.sleep(0.1)
-        watcher.close()
-        codes = teardown(handle)
+
+            watch.wait(on_poll=show, on_interrupt=_say_stopping)
+        codes = watch.close()
     summary_path = handle.run_dir / "summary.json"
     if not summary_path.is_file():
         console.print(f"[red]the world server wrote no summary[/red]; see {handle.run_dir}/logs")
@@ -173,54 +189,36 @@ def run(
 
 def _run_worlds(cfg: Config, worlds: int) -> None:
     """``run --worlds K``: launch, show every world's progress, tear all down."""
-    from usar_swarm.apps.launcher import StatsWatcher, launch_worlds, progress_bar, teardown_worlds
+    from usar_swarm.apps.launcher import launch_worlds, progress_bar
+    from usar_swarm.apps.watcher import RunWatcher
 
     handle = launch_worlds(cfg, worlds=worlds)
-    console.print(
-        f"run folder [bold]{handle.run_dir}[/bold], router {handle.endpoint}, "
-        f"worlds {', '.join(r.world for r in handle.runs)}"
-    )
-    watchers = [StatsWatcher(handle.endpoint, r.world, session=handle.router) for r in handle.runs]
-    interrupted = False
-    try:
+    with RunWatcher(handle) as watch:
+        console.print(
+            f"run folder [bold]{handle.run_dir}[/bold], router {handle.endpoint}, "
+            f"worlds {', '.join(r.world for r in handle.runs)}"
+        )
         with progress_bar(console) as progress:
             tasks = [
                 progress.add_task(f"{r.world} starting", total=cfg.run.duration_s, info="")
                 for r in handle.runs
             ]
-            while any(r.server.proc.poll() is None for r in handle.runs):
-                for run, watcher, task in zip(handle.runs, watchers, tasks, strict=True):
-                    stats = watcher.latest
+
+            def show(w: RunWatcher) -> None:
+                for run, task in zip(w.runs, tasks, strict=True):
+                    stats = run.latest
                     if stats is None:
                         continue
-                    dead = [c.name for c in run.children[1:] if c.proc.poll() not in (None, 0)]
-                    info = (
-                        f"ep {stats.episode}  sim {stats.stamp:6.1f}s  rtf {stats.rtf:5.2f}  "
-                        f"alive {len(stats.alive)}/{len(stats.expected)}"
-                    )
-                    if dead:
-                        info += f"  [red]exited: {', '.join(dead)}[/red]"
-                    state = "done" if run.server.proc.poll() is not None else stats.state
+                    state = "done" if run.server_exited else stats.state
                     progress.update(
-                        task, completed=stats.stamp, description=f"{run.world} {state}", info=info
+                        task,
+                        completed=stats.stamp,
+                        description=f"{run.world} {state}",
+                        info=_progress_info(run, stats, episode=True),
                     )
-                time.sleep(0.25)
-    except KeyboardInterrupt:
-        interrupted = True
-        console.print("stopping (Ctrl-C)...")
-        for watcher in watchers:
-            watcher.request_stop("ctrl-c")
-    finally:
-        if interrupted:
-            deadline = time.monotonic() + 15
-            while (
-                any(r.server.proc.poll() is None for r in handle.runs)
-                and time.monotonic() < deadline
-            ):
-                time.sleep(0.1)
-        for watcher in watchers:
-            watcher.close()
-        codes = teardown_worlds(handle)
+
+            watch.wait(on_poll=show, on_interrupt=_say_stopping)
+        codes = watch.close()
     missing = []
     for run in handle.runs:
         path = run.run_dir / "summary.json"
@@ -547,7 +545,7 @@ def bench(
 
     from usar_swarm.apps.benchmark import render, run_bench
 
-    try:
+    with config_errors_exit():
         report = run_bench(
             quick=quick,
             skip_team=skip_team,
@@ -556,9 +554,6 @@ def bench(
             out_dir=out,
             console=console,
         )
-    except ConfigError as exc:
-        typer.echo(f"config error\n{exc}", err=True)
-        raise typer.Exit(2) from exc
     render(report, RichConsole(width=160))
     print(report.last_line(), flush=True)
 
@@ -597,16 +592,13 @@ def experiment(
     from usar_swarm.apps.experiment.results import load_curves, plan, read_results
     from usar_swarm.apps.experiment.runner import check_configs, read_sessions, run_experiment
 
-    try:
+    with config_errors_exit():
         exp = load_experiment(config)
         trials = expand(exp)
         chosen = select_any(trials, only)
         base = load_experiment(exp.baseline) if exp.baseline is not None else None
         if not report_only and not dry_run:
             check_configs(exp, chosen)
-    except ConfigError as exc:
-        typer.echo(f"config error\n{exc}", err=True)
-        raise typer.Exit(2) from exc
     if dry_run:
         state = plan(chosen, exp.out_dir)
         done = {t.id for t in state.done} | {t.id for t, _ in state.recovered}
