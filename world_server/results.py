@@ -34,10 +34,9 @@ def write_tracks(run_dir: Path, robots: Mapping[str, SimRobot]) -> dict[str, np.
     """``trajectories.npz`` and ``commands.npz``; the trajectories, (t, x, y, yaw, z, roll,
     pitch) rows per robot."""
     trajectories = {n: np.asarray(r.trajectory) for n, r in robots.items()}
-    np.savez_compressed(run_dir / "trajectories.npz", **trajectories)
-    np.savez_compressed(
-        run_dir / "commands.npz", **{n: np.asarray(r.commands) for n, r in robots.items()}
-    )
+    commands = {n: np.asarray(r.commands) for n, r in robots.items()}
+    np.savez_compressed(run_dir / "trajectories.npz", allow_pickle=False, **trajectories)
+    np.savez_compressed(run_dir / "commands.npz", allow_pickle=False, **commands)
     return trajectories
 
 

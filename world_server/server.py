@@ -179,7 +179,7 @@ class WorldServer:
             traversable=cover.traversable,
             origin=cover.origin,
             resolution=cover.resolution,
-            starts_xy=[r.start[:2] for r in self.sim.robots.values()],
+            starts_xy=[(r.start[0], r.start[1]) for r in self.sim.robots.values()],
             robot_radius_m=self.model.radius_m,
             robots=list(self.sim.robots),
             target=self.cfg.run.until_coverage,

@@ -69,7 +69,9 @@ class SimRobot:
     cam_seq: int = 0
     distance_m: float = 0.0
     last_xy: tuple[float, float] | None = None
-    trajectory: list[tuple[float, float, float, float]] = field(default_factory=list)
+    trajectory: list[tuple[float, ...]] = field(
+        default_factory=list
+    )  # t, x, y, yaw, z, roll, pitch
     touching: set[int] = field(default_factory=set)
     collisions: dict[str, int] = field(default_factory=lambda: {"obstacle": 0, "robot": 0})
     collision_xy: list[tuple[float, float]] = field(default_factory=list)
@@ -120,7 +122,7 @@ class Sim:
                 x=x,
                 y=y,
                 yaw=yaw,
-                ground_z=height_at(spec, x, y),
+                ground_z=float(height_at(spec, x, y)),
             )
             robot.track_acceleration = config.sensors.imu.enabled
             self.robots[name] = self._fresh_robot(i, name, robot)
@@ -209,7 +211,7 @@ class Sim:
         self.episode = episode
         for i, (name, (x, y, yaw)) in enumerate(zip(list(self.robots), poses, strict=True)):
             robot = self.robots[name].robot
-            robot.reset_pose(x, y, yaw, ground_z=height_at(self.spec, x, y))
+            robot.reset_pose(x, y, yaw, ground_z=float(height_at(self.spec, x, y)))
             self.robots[name] = self._fresh_robot(i, name, robot)
         self._note_starts()
 
@@ -228,7 +230,7 @@ class Sim:
         poses = [r.robot.link_pose(self.model.lidar_link) for r in lidars]
         origins = np.array([pos for pos, _ in poses], dtype=np.float64)
         dirs = np.array([rot[:, 0] for _, rot in poses], dtype=np.float64)
-        max_range = lidars[0].lidar.cfg.max_range_m
+        max_range = self.cfg.sensors.lidar.max_range_m
         bodies = [r.robot.body_id for r in lidars]
         self.caster.update_dynamic()
         self.caster.cast_fans(origins, dirs, [1] * len(lidars), max_range, exclude_robots=bodies)
@@ -289,7 +291,7 @@ class Sim:
             for r, pose in zip(lidars, poses, strict=True):
                 r.lidar_pose = pose
         done = fire_lidars(
-            [r.lidar for r in lidars],
+            [r.lidar for r in lidars if r.lidar is not None],
             poses,
             self.caster,
             t_start=t0,
@@ -352,8 +354,14 @@ class Sim:
                 episode=self.episode,
             )
             self.publish(r.name, "imu", imu)
-        if r.camera is not None and r.camera_rate is not None and r.camera_rate.due(self.t):
-            pos, rot = robot.link_pose(self.model.camera_link)
+        camera_link = self.model.camera_link
+        if (
+            r.camera is not None
+            and camera_link is not None
+            and r.camera_rate is not None
+            and r.camera_rate.due(self.t)
+        ):
+            pos, rot = robot.link_pose(camera_link)
             left, right, depth = r.camera.capture(pos, rot)
             r.cam_seq += 1
             cam = self.cfg.sensors.camera

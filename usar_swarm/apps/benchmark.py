@@ -39,7 +39,7 @@ from rich.console import Console
 from rich.table import Table
 
 from usar_swarm.base.config import Config
-from usar_swarm.base.config.models import LidarConfig
+from usar_swarm.base.config.models import ClockMode, LidarConfig
 from usar_swarm.base.config.profiles import load_config_with_profile
 from usar_swarm.base.messages import Odom, Scan
 
@@ -581,18 +581,19 @@ def stage_timings(
     )
     sx, sy = world.starts[0][:2]
     half = LIDAR_WORLD_M / 2 - 1.5
-    plan_kw = dict(origin=truth.origin, resolution=res, start_xy=(sx, sy), goal_xy=(half, half))
-    plan = planner.plan(cost, **plan_kw)  # also the numba warm-up
+
+    def plan_once() -> Any:
+        return planner.plan(
+            cost, origin=truth.origin, resolution=res, start_xy=(sx, sy), goal_xy=(half, half)
+        )
+
+    plan = plan_once()  # also the numba warm-up
     note = (
         "no path found"
         if plan is None
         else (f"start to far corner: {plan.length_m:.0f} m, {plan.expanded} cells expanded")
     )
-    stages.append(
-        Stage.of(
-            "A* across the world", repeat(lambda: planner.plan(cost, **plan_kw), repeats), note=note
-        )
-    )
+    stages.append(Stage.of("A* across the world", repeat(plan_once, repeats), note=note))
 
     # Merge: one robot's whole map as a delta, applied by a teammate
     spec = GridSpec.for_world(cfg.world.size_m, resolution_m=res)
@@ -715,7 +716,7 @@ def team_run(
     profile: str,
     robots: int,
     size_m: float,
-    mode: str,
+    mode: ClockMode,
     duration_s: float,
     warmup_wall_s: float,
     seed: int,
@@ -854,7 +855,7 @@ def run_bench(
     skip_team: bool = False,
     profile: str = "full",
     seed: int = 1,
-    modes: Sequence[str] = ("fast", "lockstep"),
+    modes: Sequence[ClockMode] = ("fast", "lockstep"),
     out_dir: Path | None = None,
     console: Console,
 ) -> BenchReport:
@@ -889,7 +890,8 @@ def run_bench(
     parent = out_dir or Path(tempfile.mkdtemp(prefix="usar-bench-"))
     try:
         for case in TEAM_CASES:
-            for mode in ("fast",) if quick else modes:
+            run_modes: Sequence[ClockMode] = ("fast",) if quick else modes
+            for mode in run_modes:
                 duration = (
                     case.quick_s if quick else (case.fast_s if mode == "fast" else case.duration_s)
                 )

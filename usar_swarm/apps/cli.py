@@ -17,6 +17,7 @@ import signal
 import time
 from collections.abc import Iterator
 from pathlib import Path
+from types import FrameType
 from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
@@ -642,7 +643,7 @@ def experiment(
         raise typer.Exit(1)
 
 
-def _terminate_like_interrupt(signum: int, frame: object) -> None:
+def _terminate_like_interrupt(signum: int, frame: FrameType | None) -> None:
     """SIGTERM (``kill``, a job scheduler, CI) stops a command the way Ctrl-C does, so its
     processes are torn down rather than orphaned in their own process groups."""
     handler = signal.getsignal(signal.SIGINT)

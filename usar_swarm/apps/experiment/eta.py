@@ -10,7 +10,7 @@ else its time limit.
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -43,7 +43,7 @@ def wall_per_robot_sim_s(rows: Iterable[Mapping[str, Any]], *, profile: str | No
 
 def expected_sim_s(
     trial: Trial,
-    rows: list[Mapping[str, Any]],
+    rows: Sequence[Mapping[str, Any]],
     *,
     reference: Mapping[str, Mapping[int, float]],
 ) -> float:
@@ -71,7 +71,7 @@ def remaining_wall_s(
     *,
     pending: list[Trial],
     running: list[Running],
-    rows: list[Mapping[str, Any]],
+    rows: Sequence[Mapping[str, Any]],
     reference: Mapping[str, Mapping[int, float]],
     jobs: int,
 ) -> float | None:

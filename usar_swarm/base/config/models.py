@@ -19,6 +19,8 @@ from usar_swarm.base.config.nav import NavConfig
 from usar_swarm.base.config.policy import PolicyConfig
 from usar_swarm.base.config.slam import SlamConfig
 
+ClockMode = Literal["realtime", "fast", "lockstep"]
+
 
 class Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", validate_assignment=True)
@@ -30,7 +32,7 @@ class Strict(BaseModel):
 class RunConfig(Strict):
     name: str = "run"
     seed: int = 0
-    mode: Literal["realtime", "fast", "lockstep"] = "fast"
+    mode: ClockMode = "fast"
     duration_s: float = Field(60.0, gt=0, description="simulated seconds before the run ends")
     physics_dt_s: float = Field(0.005, gt=0, le=0.05)
     control_dt_s: float = Field(0.1, gt=0, description="control tick: agents answer each one")
