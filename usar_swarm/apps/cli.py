@@ -7,6 +7,10 @@ Examples::
     usar-swarm run configs/demo.yaml --set sensors.lidar.backend=embree
     usar-swarm run configs/world_20x20.yaml --mode lockstep --until-coverage 0.95 --time-limit 600
     usar-swarm world save configs/world_20x20.yaml world20.json
+
+The base is imported at the top; each command imports its application (launcher, evals,
+experiment, benchmark: PyBullet, numba kernels, matplotlib) in its own body, so that
+``--help``, ``inject`` and ``reset`` answer without loading a simulator.
 """
 
 from __future__ import annotations
@@ -24,12 +28,15 @@ import typer
 import yaml
 from rich.console import Console
 
-from usar_swarm.base.config import Config, ConfigError
+from usar_swarm.base import keys
+from usar_swarm.base.codec import decode, encode
+from usar_swarm.base.config import Config, ConfigError, robot_model
 from usar_swarm.base.config.profiles import load_config_with_profile
+from usar_swarm.base.messages import Control, WorldStats
+from usar_swarm.base.transport import ZenohOptions, open_session
 
 if TYPE_CHECKING:
     from usar_swarm.apps.watcher import RunWatcher, WatchedRun
-    from usar_swarm.base.messages import WorldStats
 
 app = typer.Typer(
     help="usar-swarm: multi-robot USAR exploration simulator (PyBullet + KISS-ICP + Zenoh).",
@@ -252,7 +259,6 @@ def world_save(
     png: Annotated[Path | None, typer.Option("--png", help="also draw it")] = None,
 ) -> None:
     """Generate the config's world and save it; `world.file: OUT` in a config loads it back."""
-    from usar_swarm.base.config import robot_model
     from world_server.world import generate_world
 
     cfg = load_or_exit(config, {"run.seed": seed} if seed is not None else {})
@@ -332,9 +338,6 @@ def _ask_world(
 
     Asks again while there is no answer: routes take a moment on a fresh session.
     ``per_try_s`` bounds one try (None: a try may take all the time left)."""
-    from usar_swarm.base.codec import decode
-    from usar_swarm.base.messages import Control
-    from usar_swarm.base.transport import ZenohOptions, open_session
 
     session = open_session(ZenohOptions(mode="peer", connect=[connect]))
     try:
@@ -439,9 +442,6 @@ def inject(
     `usar-swarm inject jam --circle 2,3,4 --duration 10`,
     `usar-swarm inject loss_ramp --from 0 --to 0.8 --duration 20`.
     """
-    from usar_swarm.base import keys
-    from usar_swarm.base.codec import encode
-    from usar_swarm.base.messages import Control
 
     args = inject_args(
         event,
@@ -497,9 +497,6 @@ def reset(
     --connect tcp/127.0.0.1:7447`. Last line: the reply's args as JSON (episode, world_seed,
     wall_s).
     """
-    from usar_swarm.base import keys
-    from usar_swarm.base.codec import encode
-    from usar_swarm.base.messages import Control
 
     # One answer may take a while: it comes once the new episode is ready
     reply = _ask_world(
