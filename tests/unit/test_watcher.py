@@ -4,32 +4,22 @@ bounded, and close leaves no process of any group behind."""
 
 from __future__ import annotations
 
-import os
 import sys
 import time
 from pathlib import Path
 
 import pytest
 
+from tests.integration.conftest import group_alive
 from usar_swarm.apps.launcher import RunHandle, _spawn
 from usar_swarm.apps.watcher import ChildExited, RunWatcher
-
-
-def _group_alive(pgid: int) -> bool:
-    try:
-        os.killpg(pgid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
 
 
 def _groups_gone(handle: RunHandle, timeout_s: float = 5.0) -> bool:
     """Every child's process group is empty (a killed grandchild stays a zombie until init
     reaps it, so this waits a little)."""
     deadline = time.monotonic() + timeout_s
-    while any(_group_alive(c.proc.pid) for c in handle.children):
+    while any(group_alive(c.proc.pid) for c in handle.children):
         if time.monotonic() > deadline:
             return False
         time.sleep(0.05)

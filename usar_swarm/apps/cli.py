@@ -331,9 +331,36 @@ def eval_nav(
 # --------------------------------------------------------------------------- inject
 
 
+def _control(
+    connect: str,
+    world: str,
+    request: Control,
+    *,
+    accepted: str,
+    timeout_s: float,
+    per_try_s: float | None,
+) -> Control:
+    """Send ``request`` to the world's ``ctl/<command>`` and return its ``accepted`` reply;
+    exit 3 when the world does not answer, 1 when it rejects the request."""
+    reply = _ask_world(
+        connect,
+        keys.ctl(world, request.command),
+        encode(request),
+        timeout_s=timeout_s,
+        per_try_s=per_try_s,
+    )
+    if reply is None:
+        console.print(f"[red]world {world!r} did not answer at {connect}[/red]")
+        raise typer.Exit(3)
+    if reply.command != accepted:
+        console.print(f"[red]rejected[/red]: {reply.args.get('error')}", highlight=False)
+        raise typer.Exit(1)
+    return reply
+
+
 def _ask_world(
     connect: str, key: str, payload: bytes, *, timeout_s: float, per_try_s: float | None
-) -> Any:
+) -> Control | None:
     """Query a world's control queryable until it answers; its ``Control`` reply, or None.
 
     Asks again while there is no answer: routes take a moment on a fresh session.
@@ -455,19 +482,14 @@ def inject(
         until=until,
         at=at,
     )
-    reply = _ask_world(
+    reply = _control(
         connect,
-        keys.ctl(world, "inject"),
-        encode(Control(command="inject", args=args)),
+        world,
+        Control(command="inject", args=args),
+        accepted="inject_accepted",
         timeout_s=timeout,
         per_try_s=2.0,
     )
-    if reply is None:
-        console.print(f"[red]world {world!r} did not answer at {connect}[/red]")
-        raise typer.Exit(3)
-    if reply.command != "inject_accepted":
-        console.print(f"[red]rejected[/red]: {reply.args.get('error')}", highlight=False)
-        raise typer.Exit(1)
     console.print(
         f"injected {event} (received at sim {reply.args.get('received_t')} s; "
         f"starts within {reply.args.get('period_s')} s)"
@@ -499,19 +521,14 @@ def reset(
     """
 
     # One answer may take a while: it comes once the new episode is ready
-    reply = _ask_world(
+    reply = _control(
         connect,
-        keys.ctl(world, "reset"),
-        encode(Control(command="reset", args={"seed": seed})),
+        world,
+        Control(command="reset", args={"seed": seed}),
+        accepted="reset_done",
         timeout_s=timeout,
         per_try_s=None,
     )
-    if reply is None:
-        console.print(f"[red]world {world!r} did not answer at {connect}[/red]")
-        raise typer.Exit(3)
-    if reply.command != "reset_done":
-        console.print(f"[red]rejected[/red]: {reply.args.get('error')}", highlight=False)
-        raise typer.Exit(1)
     console.print(
         f"episode {reply.args.get('episode')} of {world}: world seed "
         f"{reply.args.get('world_seed')}, ready in {reply.args.get('wall_s', 0):.2f} s"
