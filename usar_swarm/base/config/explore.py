@@ -11,6 +11,8 @@ from pydantic import BaseModel, ConfigDict, Field
 
 
 class ExploreConfig(BaseModel):
+    """The built-in frontier explorer (utilities in metres of path, see the module doc)."""
+
     model_config = ConfigDict(extra="forbid", validate_assignment=True)
 
     # Frontier extraction
@@ -35,11 +37,15 @@ class ExploreConfig(BaseModel):
     # Utility
     gain_weight: float = Field(1.0, ge=0, description="per m^2 of unknown area")
     cost_weight: float = Field(1.0, ge=0, description="per metre of path")
-    teammate_goal_radius_m: float = Field(4.0, ge=0)
+    teammate_goal_radius_m: float = Field(
+        4.0, ge=0, description="reach of the penalty around a teammate's announced goal"
+    )
     teammate_goal_weight: float = Field(
         30.0, ge=0, description="penalty at a teammate's announced goal, fading to 0 at radius"
     )
-    teammate_pose_radius_m: float = Field(2.0, ge=0)
+    teammate_pose_radius_m: float = Field(
+        2.0, ge=0, description="reach of the penalty around a teammate's position"
+    )
     teammate_pose_weight: float = Field(5.0, ge=0, description="penalty at a teammate's position")
 
     # Hysteresis
@@ -58,7 +64,9 @@ class ExploreConfig(BaseModel):
     )
 
     # Blacklist
-    blacklist_radius_m: float = Field(0.75, gt=0)
+    blacklist_radius_m: float = Field(
+        0.75, gt=0, description="frontier cells this close to a failed goal are avoided"
+    )
     blacklist_s: float = Field(30.0, gt=0, description="sim seconds a failed goal is avoided")
     blacklist_backoff: float = Field(2.0, ge=1, description="expiry factor per further failure")
     max_attempts: int | None = Field(
@@ -84,4 +92,6 @@ class ExploreConfig(BaseModel):
         description="a goal still running after this, plus goal_timeout_per_m "
         "per metre of its path, is aborted (and so blacklisted)",
     )
-    goal_timeout_per_m: float = Field(3.0, ge=0)
+    goal_timeout_per_m: float = Field(
+        3.0, ge=0, description="seconds per metre of path added to goal_timeout_s"
+    )

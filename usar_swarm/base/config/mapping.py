@@ -37,12 +37,14 @@ class MappingConfig(BaseModel):
     model_config = ConfigDict(extra="forbid", validate_assignment=True)
 
     # --- grid geometry
-    resolution_m: float = Field(0.1, gt=0)
+    resolution_m: float = Field(0.1, gt=0, description="grid cell size")
     bounds: Bounds | None = Field(
         None, description="(x_min, y_min, x_max, y_max): fixed grid; None: grow in chunks"
     )
     initial_size_m: float = Field(20.0, gt=0, description="side of a growing grid at the start")
-    initial_center: tuple[float, float] = (0.0, 0.0)
+    initial_center: tuple[float, float] = Field(
+        (0.0, 0.0), description="(x, y) centre of a growing grid at the start"
+    )
     chunk_m: float = Field(8.0, gt=0, description="a growing grid grows by whole chunks")
     prior_map: Path | None = Field(
         None,
@@ -51,16 +53,18 @@ class MappingConfig(BaseModel):
     )
 
     # --- log-odds
-    l_hit: float = Field(0.85, gt=0)
-    l_miss: float = Field(-0.4, lt=0)
-    l_min: float = Field(-2.0, lt=0)
-    l_max: float = Field(3.5, gt=0)
+    l_hit: float = Field(0.85, gt=0, description="log-odds added by a hit (p 0.7)")
+    l_miss: float = Field(-0.4, lt=0, description="log-odds added by a pass-through (p 0.4)")
+    l_min: float = Field(-2.0, lt=0, description="lower clamp of a cell's log-odds (p 0.12)")
+    l_max: float = Field(3.5, gt=0, description="upper clamp of a cell's log-odds (p 0.97)")
     occupied_prob: float = Field(0.55, gt=0, lt=1, description="occupied above this")
     free_prob: float = Field(0.45, gt=0, lt=1, description="free below this")
 
     # --- robot and sensor
     sensor_height_m: float = Field(0.3, gt=0, description="lidar origin above the ground")
-    robot_height_m: float = Field(0.25, gt=0)
+    robot_height_m: float = Field(
+        0.25, gt=0, description="robot height (filled from robots.model at load)"
+    )
     height_margin_m: float = Field(
         0.25, ge=0, description="obstacle band top = robot height + this, above the ground"
     )

@@ -30,18 +30,28 @@ class Strict(BaseModel):
 
 
 class RunConfig(Strict):
-    name: str = "run"
-    seed: int = 0
-    mode: ClockMode = "fast"
+    """The run: clock mode, duration, seeds, time steps, when to stop, where results go."""
+
+    name: str = Field("run", description="run folder name: <out_dir>/<name>-<date>-<time>")
+    seed: int = Field(
+        0, description="seeds the world, the sensor noise and the link model; a seed gives one run"
+    )
+    mode: ClockMode = Field(
+        "fast",
+        description="clock: fast (as fast as the machine goes), realtime (paced to the wall "
+        "clock), lockstep (each tick waits for every agent: reproducible from the seed)",
+    )
     duration_s: float = Field(60.0, gt=0, description="simulated seconds before the run ends")
-    physics_dt_s: float = Field(0.005, gt=0, le=0.05)
+    physics_dt_s: float = Field(0.005, gt=0, le=0.05, description="physics step (sim s)")
     control_dt_s: float = Field(0.1, gt=0, description="control tick: agents answer each one")
     watchdog_s: float = Field(0.5, gt=0, description="a command older than this stops the robot")
     lockstep_timeout_s: float = Field(
         20.0, gt=0, description="wall seconds an agent may take to answer a lockstep tick"
     )
-    world_name: str = Field("w0", pattern=r"^[A-Za-z0-9_-]+$")
-    out_dir: Path = Path("runs")
+    world_name: str = Field(
+        "w0", pattern=r"^[A-Za-z0-9_-]+$", description="Zenoh key prefix: usar/<world_name>/..."
+    )
+    out_dir: Path = Field(Path("runs"), description="parent folder of the run folders")
     startup_timeout_s: float = Field(
         300.0,
         gt=0,
@@ -119,7 +129,7 @@ class ObstaclesConfig(Strict):
 
 class TerrainConfig(Strict):
     max_slope_deg: float = Field(0.0, ge=0.0, lt=60.0, description="0 gives a flat floor")
-    resolution_m: float = Field(0.25, gt=0)
+    resolution_m: float = Field(0.25, gt=0, description="cell size of the terrain heightfield")
     feature_size_m: float = Field(4.0, gt=0, description="length scale of hills")
     steep_share: float = Field(
         0.15, ge=0.0, le=1.0, description="share of hills steeper than the robot can climb"
@@ -127,9 +137,11 @@ class TerrainConfig(Strict):
 
 
 class WorldConfig(Strict):
-    size_m: tuple[float, float] = (20.0, 20.0)
-    wall_height_m: float = Field(1.5, gt=0)
-    wall_thickness_m: float = Field(0.2, gt=0)
+    size_m: tuple[float, float] = Field(
+        (20.0, 20.0), description="(W, H): the floor runs from -W/2 to W/2 and -H/2 to H/2"
+    )
+    wall_height_m: float = Field(1.5, gt=0, description="height of the boundary walls")
+    wall_thickness_m: float = Field(0.2, gt=0, description="thickness of the boundary walls")
     obstacles: ObstaclesConfig = Field(default_factory=ObstaclesConfig)
     terrain: TerrainConfig = Field(default_factory=TerrainConfig)
     seed: int | None = Field(None, description="world seed; defaults to run.seed")
@@ -148,28 +160,28 @@ class WorldConfig(Strict):
 class RobotModelConfig(Strict):
     """A robot model: URDF plus what the simulator needs to drive and sense with it."""
 
-    name: str
+    name: str = Field(description="model name (the built-in one's folder name)")
     urdf: str = Field(
         description="path relative to the model file, or 'pybullet_data:<path>' for the "
         "PyBullet data package"
     )
-    left_wheels: list[str] = Field(min_length=1)
-    right_wheels: list[str] = Field(min_length=1)
-    wheel_radius_m: float = Field(gt=0)
+    left_wheels: list[str] = Field(min_length=1, description="URDF joints of the left wheels")
+    right_wheels: list[str] = Field(min_length=1, description="URDF joints of the right wheels")
+    wheel_radius_m: float = Field(gt=0, description="wheel radius (odometry, drive)")
     track_m: float = Field(gt=0, description="distance between left and right wheel centres")
-    wheelbase_m: float = Field(gt=0)
-    length_m: float = Field(gt=0)
-    width_m: float = Field(gt=0)
-    height_m: float = Field(gt=0)
-    mass_kg: float = Field(gt=0)
-    lidar_link: str
-    camera_link: str | None = None
-    max_speed_mps: float = Field(2.0, gt=0)
-    max_yaw_rate_rps: float = Field(4.0, gt=0)
-    max_accel_mps2: float = Field(2.0, gt=0)
-    max_yaw_accel_rps2: float = Field(6.0, gt=0)
-    max_wheel_torque_nm: float = Field(20.0, gt=0)
-    wheel_friction: float = Field(1.0, gt=0)
+    wheelbase_m: float = Field(gt=0, description="distance between front and rear axles")
+    length_m: float = Field(gt=0, description="footprint length (planners use its circle)")
+    width_m: float = Field(gt=0, description="footprint width")
+    height_m: float = Field(gt=0, description="body height (the mapper's obstacle band)")
+    mass_kg: float = Field(gt=0, description="total mass")
+    lidar_link: str = Field(description="URDF link the VLP-16 is mounted on")
+    camera_link: str | None = Field(None, description="URDF link of the ZED2; None: no camera")
+    max_speed_mps: float = Field(2.0, gt=0, description="top forward speed")
+    max_yaw_rate_rps: float = Field(4.0, gt=0, description="top yaw rate")
+    max_accel_mps2: float = Field(2.0, gt=0, description="the world ramps commands within this")
+    max_yaw_accel_rps2: float = Field(6.0, gt=0, description="yaw acceleration limit")
+    max_wheel_torque_nm: float = Field(20.0, gt=0, description="motor torque limit per wheel")
+    wheel_friction: float = Field(1.0, gt=0, description="PyBullet lateral friction of the wheels")
     skid_factor: float = Field(
         1.5, ge=1.0, description="effective over geometric track for skid-steer turning"
     )
@@ -184,12 +196,18 @@ class RobotModelConfig(Strict):
 
 
 class TeamConfig(Strict):
-    count: int = Field(3, ge=1, le=64)
+    """The robot team: how many, which model, their names and start layout."""
+
+    count: int = Field(3, ge=1, le=64, description="team size")
     model: str | RobotModelConfig = Field(
         "jackal", description="built-in model name, a model YAML path, or an inline model"
     )
-    names: list[str] | None = None
-    start: Literal["bottom_left", "top_right", "middle", "explicit"] = "bottom_left"
+    names: list[str] | None = Field(
+        None, description="robot names, at least count of them; None: r1, r2, ..."
+    )
+    start: Literal["bottom_left", "top_right", "middle", "explicit"] = Field(
+        "bottom_left", description="start layout: a corner, the middle, or poses"
+    )
     poses: list[tuple[float, float, float]] = Field(
         default_factory=list, description="explicit (x, y, yaw) per robot"
     )
@@ -213,15 +231,17 @@ class TeamConfig(Strict):
 
 
 class LidarConfig(Strict):
-    enabled: bool = True
-    rings: int = Field(16, ge=1, le=128)
-    fov_up_deg: float = 15.0
-    fov_down_deg: float = -15.0
+    """The VLP-16 lidar of every robot (16 rings over ±15°, 10 Hz by default)."""
+
+    enabled: bool = Field(True, description="publish scans")
+    rings: int = Field(16, ge=1, le=128, description="beams stacked vertically")
+    fov_up_deg: float = Field(15.0, description="elevation of the top ring")
+    fov_down_deg: float = Field(-15.0, description="elevation of the bottom ring")
     horizontal_resolution: int = Field(1800, ge=8, description="columns per revolution")
-    rate_hz: float = Field(10.0, gt=0)
-    min_range_m: float = Field(0.4, ge=0)
-    max_range_m: float = Field(100.0, gt=0)
-    range_noise_std_m: float = Field(0.03, ge=0)
+    rate_hz: float = Field(10.0, gt=0, description="revolutions per sim second")
+    min_range_m: float = Field(0.4, ge=0, description="closer returns read 0 (no return)")
+    max_range_m: float = Field(100.0, gt=0, description="further returns read 0 (no return)")
+    range_noise_std_m: float = Field(0.03, ge=0, description="Gaussian range noise")
     dropout_prob: float = Field(0.0, ge=0, lt=1, description="share of returns randomly lost")
     backend: Literal["bullet", "embree"] = Field(
         "embree",
@@ -257,32 +277,42 @@ class LidarConfig(Strict):
 
 
 class OdomConfig(Strict):
-    rate_hz: float = Field(50.0, gt=0)
+    """Wheel odometry: integrated wheel speeds with slip noise (it drifts)."""
+
+    rate_hz: float = Field(50.0, gt=0, description="wheel odometry messages per sim second")
     slip_std: float = Field(0.02, ge=0, description="multiplicative wheel-speed noise")
-    yaw_rate_noise_std_rps: float = Field(0.01, ge=0)
+    yaw_rate_noise_std_rps: float = Field(0.01, ge=0, description="noise on the measured yaw rate")
 
 
 class ImuConfig(Strict):
-    enabled: bool = True
-    rate_hz: float = Field(100.0, gt=0)
-    gyro_noise_std_rps: float = Field(0.005, ge=0)
-    gyro_bias_std_rps: float = Field(0.002, ge=0)
-    accel_noise_std_mps2: float = Field(0.05, ge=0)
-    accel_bias_std_mps2: float = Field(0.02, ge=0)
+    """The IMU: gyro and accelerometer with white noise and a constant bias."""
+
+    enabled: bool = Field(True, description="publish IMU messages")
+    rate_hz: float = Field(100.0, gt=0, description="IMU messages per sim second")
+    gyro_noise_std_rps: float = Field(0.005, ge=0, description="white noise per gyro sample")
+    gyro_bias_std_rps: float = Field(0.002, ge=0, description="spread of the constant gyro bias")
+    accel_noise_std_mps2: float = Field(0.05, ge=0, description="white noise per accel sample")
+    accel_bias_std_mps2: float = Field(
+        0.02, ge=0, description="spread of the constant accelerometer bias"
+    )
 
 
 class CameraConfig(Strict):
-    enabled: bool = False
-    rate_hz: float = Field(2.0, gt=0)
-    width: int = Field(320, ge=8)
-    height: int = Field(180, ge=8)
-    hfov_deg: float = Field(110.0, gt=0, lt=180)
+    """The ZED2 stereo camera (off by default)."""
+
+    enabled: bool = Field(False, description="publish stereo images (needs camera_link)")
+    rate_hz: float = Field(2.0, gt=0, description="image pairs per sim second")
+    width: int = Field(320, ge=8, description="image width in pixels")
+    height: int = Field(180, ge=8, description="image height in pixels")
+    hfov_deg: float = Field(110.0, gt=0, lt=180, description="horizontal field of view")
     baseline_m: float = Field(0.12, gt=0, description="ZED2 stereo baseline")
-    depth: bool = False
-    far_m: float = Field(20.0, gt=0)
+    depth: bool = Field(False, description="add a float32 depth image (metres)")
+    far_m: float = Field(20.0, gt=0, description="far clipping plane; depth beyond reads far_m")
 
 
 class SensorsConfig(Strict):
+    """The simulated sensors, the same on every robot."""
+
     lidar: LidarConfig = Field(default_factory=LidarConfig)
     odom: OdomConfig = Field(default_factory=OdomConfig)
     imu: ImuConfig = Field(default_factory=ImuConfig)
@@ -293,26 +323,38 @@ class SensorsConfig(Strict):
 
 
 class MadeNetCommConfig(Strict):
+    """MADE-Net's exchange model (comm.model made_net)."""
+
     success_prob: float = Field(0.9, ge=0, le=1, description="chance an exchange succeeds")
     dropout_steps: int = Field(7, ge=0, description="steps a failed exchange blocks the link")
 
 
 class PathLossCommConfig(Strict):
-    tx_power_dbm: float = 20.0
+    """Log-distance path loss with obstacle loss and shadowing (comm.model path_loss)."""
+
+    tx_power_dbm: float = Field(20.0, description="transmit power")
     ref_loss_db: float = Field(40.0, description="loss at 1 m")
-    exponent: float = Field(2.5, gt=0)
+    exponent: float = Field(2.5, gt=0, description="path-loss exponent (2: free space)")
     obstacle_loss_db: float = Field(12.0, ge=0, description="extra loss per obstacle crossed")
-    shadowing_std_db: float = Field(4.0, ge=0)
-    rx_threshold_dbm: float = -75.0
+    shadowing_std_db: float = Field(4.0, ge=0, description="log-normal shadowing spread")
+    rx_threshold_dbm: float = Field(-75.0, description="a link is up at this received power")
 
 
 class CommConfig(Strict):
-    model: Literal["disk_los", "made_net", "path_loss"] = "disk_los"
-    range_m: float = Field(5.0, gt=0)
+    """The radio link model the world evaluates into link tables, and the links' capacity."""
+
+    model: Literal["disk_los", "made_net", "path_loss"] = Field(
+        "disk_los",
+        description="link model: disk_los (the seed: range and line of sight), made_net "
+        "(plus a success chance per exchange), path_loss (log-distance with obstacle loss)",
+    )
+    range_m: float = Field(5.0, gt=0, description="radio range (disk_los, made_net)")
     rate_hz: float = Field(10.0, gt=0, description="link-table rate")
     capacity_bytes_per_s: float = Field(125_000.0, gt=0, description="1 Mbit/s by default")
-    latency_s: float = Field(0.01, ge=0)
-    antenna_height_m: float = Field(0.3, ge=0)
+    latency_s: float = Field(0.01, ge=0, description="added to every packet's delivery time")
+    antenna_height_m: float = Field(
+        0.3, ge=0, description="antenna above the base (line-of-sight rays start there)"
+    )
     relay: bool = Field(False, description="pass on what was learned from other robots")
     exchange_rate_hz: float = Field(
         1.0, gt=0, description="beacon and map-delta rate (MADE-Net's exchange)"
@@ -322,45 +364,68 @@ class CommConfig(Strict):
 
 
 class Zone(Strict):
-    shape: Literal["circle", "rect"]
-    center: tuple[float, float] | None = None
-    radius_m: float | None = None
-    min_xy: tuple[float, float] | None = None
-    max_xy: tuple[float, float] | None = None
+    """An area of the floor (a jam event's zone): a circle or an axis-aligned rectangle."""
+
+    shape: Literal["circle", "rect"] = Field(description="circle (center, radius_m) or rect")
+    center: tuple[float, float] | None = Field(None, description="(x, y) of a circle")
+    radius_m: float | None = Field(None, description="radius of a circle")
+    min_xy: tuple[float, float] | None = Field(None, description="(x, y) lower corner of a rect")
+    max_xy: tuple[float, float] | None = Field(None, description="(x, y) upper corner of a rect")
 
 
 class ScenarioEvent(Strict):
-    kind: Literal["blackout", "radio_down", "partition", "jam", "loss_ramp"]
-    t_start_s: float = Field(ge=0)
+    """One injected communication event, active from t_start_s up to (not at) t_end_s."""
+
+    kind: Literal["blackout", "radio_down", "partition", "jam", "loss_ramp"] = Field(
+        description="blackout: every link; radio_down: the robots' radios; partition: links "
+        "between groups; jam: robots inside the zone; loss_ramp: extra loss from loss_from to "
+        "loss_to"
+    )
+    t_start_s: float = Field(ge=0, description="start (sim time)")
     t_end_s: float | None = Field(None, description="open-ended when omitted")
-    robots: list[str] = Field(default_factory=list)
-    groups: list[list[str]] = Field(default_factory=list)
-    zone: Zone | None = None
-    loss_from: float = Field(0.0, ge=0, le=1)
-    loss_to: float = Field(1.0, ge=0, le=1)
+    robots: list[str] = Field(default_factory=list, description="radio_down: robots silenced")
+    groups: list[list[str]] = Field(
+        default_factory=list,
+        description="partition: groups of robot names; the robots no group lists form one more",
+    )
+    zone: Zone | None = Field(None, description="jam: the area where radios are silent")
+    loss_from: float = Field(0.0, ge=0, le=1, description="loss_ramp: loss chance at the start")
+    loss_to: float = Field(1.0, ge=0, le=1, description="loss_ramp: loss chance at the end")
 
 
 class ScenarioConfig(Strict):
-    file: Path | None = None
-    events: list[ScenarioEvent] = Field(default_factory=list)
+    """Scheduled communication events; more can be injected at run time (usar-swarm inject)."""
+
+    file: Path | None = Field(
+        None,
+        description="scenario YAML (an events: list); read at load time into events, so a run "
+        "folder's config.yaml holds the events themselves",
+    )
+    events: list[ScenarioEvent] = Field(
+        default_factory=list, description="the events, after those of file"
+    )
 
 
 # --------------------------------------------------------------------------- agents and zenoh
 
 
 class WanderConfig(Strict):
-    speed_mps: float = Field(0.8, gt=0)
-    turn_rate_rps: float = Field(1.2, gt=0)
+    """The wander behaviour: drive ahead, turn away from anything near."""
+
+    speed_mps: float = Field(0.8, gt=0, description="forward speed when the way is clear")
+    turn_rate_rps: float = Field(1.2, gt=0, description="yaw rate when turning away")
     clearance_m: float = Field(1.0, gt=0, description="turn away from anything nearer")
     sector_deg: float = Field(60.0, gt=0, le=180, description="forward sector watched")
 
 
 class AgentConfig(Strict):
+    """The robot agents: behaviour, publishing rates, SLAM, mapping, navigation, policy."""
+
     behaviour: Literal["explore", "wander", "teleop", "waypoints", "policy"] = Field(
         "explore", description="explore: the built-in decentralized frontier explorer"
     )
     wander: WanderConfig = Field(default_factory=WanderConfig)
-    status_rate_hz: float = Field(1.0, gt=0)
+    status_rate_hz: float = Field(1.0, gt=0, description="status and comm_stats rate (sim)")
     pose_rate_hz: float = Field(10.0, gt=0, description="pose estimate publishing rate")
     map_rate_hz: float = Field(1.0, gt=0, description="local map publishing rate")
     slam: SlamConfig = Field(default_factory=SlamConfig)
@@ -378,17 +443,23 @@ class AgentConfig(Strict):
 
 
 class ZenohConfig(Strict):
+    """The world's Zenoh router (agents and clients connect to it)."""
+
     listen: list[str] = Field(
         default_factory=lambda: ["tcp/127.0.0.1:0"],
         description="router endpoints; port 0 picks a free port at launch",
     )
-    connect: list[str] = Field(default_factory=list)
+    connect: list[str] = Field(
+        default_factory=list, description="endpoints of routers to join (multi-host runs)"
+    )
 
 
 # --------------------------------------------------------------------------- whole file
 
 
 class Config(Strict):
+    """A whole run config file."""
+
     run: RunConfig = Field(default_factory=RunConfig)
     world: WorldConfig = Field(default_factory=WorldConfig)
     robots: TeamConfig = Field(default_factory=TeamConfig)

@@ -45,7 +45,9 @@ class NavConfig(BaseModel):
     )
 
     # --- global planner
-    global_planner: Literal["astar"] = "astar"
+    global_planner: Literal["astar"] = Field(
+        "astar", description="global planner (A* on the costmap)"
+    )
     cost_weight: float = Field(
         3.0, ge=0, description="step cost = length * (1 + cost_weight * cost / 252)"
     )
@@ -57,7 +59,7 @@ class NavConfig(BaseModel):
     )
 
     # --- local planner (dwa_local_planner)
-    local_planner: Literal["dwa"] = "dwa"
+    local_planner: Literal["dwa"] = Field("dwa", description="local planner (dynamic window)")
     max_speed_mps: float | None = Field(
         1.2, gt=0, description="cap below the robot's own top speed; None uses the robot's"
     )
@@ -65,8 +67,8 @@ class NavConfig(BaseModel):
     control_dt_s: float = Field(0.1, gt=0, description="period between two commands")
     sim_time_s: float = Field(1.5, gt=0, description="forward-simulation horizon")
     sim_dt_s: float = Field(0.1, gt=0, description="forward-simulation step")
-    v_samples: int = Field(9, ge=2)
-    w_samples: int = Field(21, ge=3)
+    v_samples: int = Field(9, ge=2, description="forward speeds DWA samples in its window")
+    w_samples: int = Field(21, ge=3, description="yaw rates DWA samples in its window")
     path_weight: float = Field(1.0, ge=0, description="distance of trajectory end to global path")
     goal_weight: float = Field(1.2, ge=0, description="distance of trajectory end to lookahead")
     heading_weight: float = Field(0.4, ge=0, description="heading error to the lookahead (rad)")
@@ -103,7 +105,9 @@ class NavConfig(BaseModel):
         "teammate_slow_speed_mps: DWA's obstacles stand still over its horizon, a teammate "
         "does not, and two robots closing at full speed outrun the check",
     )
-    teammate_slow_speed_mps: float = Field(0.4, gt=0)
+    teammate_slow_speed_mps: float = Field(
+        0.4, gt=0, description="speed cap within teammate_slow_radius_m of a teammate"
+    )
     teammate_timeout_s: float = Field(
         2.0,
         gt=0,
@@ -143,11 +147,13 @@ class NavConfig(BaseModel):
     give_way_after_s: float = Field(
         2.0, gt=0, description="no give_way_progress_m within this near it counts as deadlock"
     )
-    give_way_progress_m: float = Field(0.1, gt=0)
+    give_way_progress_m: float = Field(
+        0.1, gt=0, description="progress that rules a deadlock out (see give_way_after_s)"
+    )
     give_way_clear_m: float = Field(
         1.6, gt=0, description="the yielding robot moves off until the teammate is this far"
     )
-    give_way_speed_mps: float = Field(0.3, gt=0)
+    give_way_speed_mps: float = Field(0.3, gt=0, description="speed of the yielding robot")
     give_way_timeout_s: float = Field(6.0, gt=0, description="moving off ends after this")
     give_way_wait_s: float = Field(
         2.0, ge=0, description="then it stands still this long to let the teammate pass"
@@ -162,7 +168,9 @@ class NavConfig(BaseModel):
         "take an arc dipping this much below its current clearance, if the arc ends clear of it "
         "by escape_gain_m: side by side, driving on is tangential and never gains at first",
     )
-    escape_gain_m: float = Field(0.03, gt=0)
+    escape_gain_m: float = Field(
+        0.03, gt=0, description="clearance gain an escape arc must end with"
+    )
     goal_occupied_near_m: float = Field(
         2.5, gt=0, description="within this of a goal a teammate stands on, the robot waits"
     )
@@ -174,8 +182,10 @@ class NavConfig(BaseModel):
     )
 
     # --- goal
-    goal_tolerance_m: float = Field(0.25, gt=0)
-    yaw_tolerance_rad: float = Field(0.2, gt=0)
+    goal_tolerance_m: float = Field(0.25, gt=0, description="a goal this close is reached")
+    yaw_tolerance_rad: float = Field(
+        0.2, gt=0, description="heading error allowed at a goal that asks for a yaw"
+    )
     hold_s_default: float = Field(0.0, ge=0, description="seconds to hold at a reached goal")
     replan_period_s: float = Field(2.0, gt=0, description="replan at least this often")
     planner_patience_s: float = Field(
@@ -208,6 +218,7 @@ class NavConfig(BaseModel):
     recovery_sequence: list[RecoveryName] = Field(
         default_factory=lambda: list(_DEFAULT_RECOVERY),
         min_length=1,
+        description="recoveries tried in turn while a robot is stuck",
     )
     max_recoveries: int = Field(
         4, ge=0, description="failed recoveries in a row after which a goal is unreachable"
@@ -217,7 +228,7 @@ class NavConfig(BaseModel):
     )
     rotate_recovery_rad: float = Field(6.283, gt=0, description="angle of a rotate recovery")
     back_off_m: float = Field(0.4, gt=0, description="distance of a back-off recovery")
-    back_off_speed_mps: float = Field(0.25, gt=0)
+    back_off_speed_mps: float = Field(0.25, gt=0, description="reverse speed of a back-off")
     recovery_timeout_s: float = Field(10.0, gt=0, description="a behaviour ends after this")
 
     @model_validator(mode="after")

@@ -11,6 +11,8 @@ from pydantic import BaseModel, ConfigDict, Field
 
 
 class PolicyConfig(BaseModel):
+    """The policy behaviour: an external policy picks each robot's goals (docs/policy.md)."""
+
     model_config = ConfigDict(extra="forbid", validate_assignment=True)
 
     # Observation
@@ -38,7 +40,9 @@ class PolicyConfig(BaseModel):
         description="a goal still running after this, plus macro_timeout_per_m "
         "per metre of its path cost, ends with 'timeout'",
     )
-    macro_timeout_per_m: float = Field(3.0, ge=0)
+    macro_timeout_per_m: float = Field(
+        3.0, ge=0, description="seconds per metre of path cost added to macro_timeout_s"
+    )
     idle_hold_s: float = Field(
         2.0, gt=0, description="a goal naming no valid candidate holds still this long"
     )

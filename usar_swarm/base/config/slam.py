@@ -27,7 +27,7 @@ class SlamConfig(BaseModel):
     )
     # --- KISS-ICP: mapping
     voxel_size_m: float = Field(0.5, gt=0, description="local map voxel; ICP uses 1.5x this")
-    max_points_per_voxel: int = Field(20, ge=1)
+    max_points_per_voxel: int = Field(20, ge=1, description="points kept per local-map voxel")
     # --- KISS-ICP: adaptive threshold
     initial_threshold_m: float = Field(
         1.0, gt=0, description="ICP sigma before any deviation sample; wheel seeding is good"
@@ -36,8 +36,10 @@ class SlamConfig(BaseModel):
         0.1, ge=0, description="prediction deviations below this do not tune the threshold"
     )
     # --- KISS-ICP: registration
-    convergence_criterion: float = Field(1e-4, gt=0)
-    max_iterations: int = Field(500, ge=1)
+    convergence_criterion: float = Field(
+        1e-4, gt=0, description="ICP stops when its pose update is smaller than this"
+    )
+    max_iterations: int = Field(500, ge=1, description="ICP iterations at most per scan")
     threads: int = Field(1, ge=0, description="0 = all cores; one core per agent by default")
 
     # --- degeneracy and fallback on wheel odometry
@@ -56,7 +58,9 @@ class SlamConfig(BaseModel):
     max_wheel_disagreement_m: float = Field(
         0.5, gt=0, description="ICP and wheel deltas further apart than this: ICP failed"
     )
-    max_wheel_disagreement_rad: float = Field(0.3, gt=0)
+    max_wheel_disagreement_rad: float = Field(
+        0.3, gt=0, description="the same for the yaw of the two deltas"
+    )
     map_on_fallback: bool = Field(
         True, description="insert fallback scans at the wheel pose so the map keeps up"
     )

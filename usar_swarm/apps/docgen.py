@@ -1,0 +1,385 @@
+"""Generated reference documents: ``docs/config.md`` from the pydantic config models.
+
+The reference is written from the models themselves (type, default, bounds, description) and
+the shipped profiles, so it cannot drift from the code; a unit test regenerates it and fails
+when the checked-in file differs.
+
+Examples::
+
+    python -m usar_swarm.apps.docgen config             # rewrite docs/config.md
+    python -m usar_swarm.apps.docgen config --check     # exit 1 when docs/config.md is stale
+    python -m usar_swarm.apps.docgen config --out -     # print to stdout
+"""
+
+from __future__ import annotations
+
+import argparse
+import enum
+import json
+import sys
+import types
+import typing
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+import annotated_types
+from pydantic import BaseModel
+from pydantic.fields import FieldInfo
+from pydantic_core import PydanticUndefined
+
+from usar_swarm.base.config.models import Config
+from usar_swarm.base.config.profiles import builtin_profiles, load_profile
+
+REPO = Path(__file__).resolve().parents[2]
+CONFIG_DOC = REPO / "docs" / "config.md"
+COMMAND = "python -m usar_swarm.apps.docgen config"
+
+# Unit by key suffix, longest suffix first; a key without one says its unit in its meaning.
+_UNIT_SUFFIXES: tuple[tuple[str, str], ...] = (
+    ("_bytes_per_s", "B/s"),
+    ("timeout_per_m", "s/m"),
+    ("_mps2", "m/s²"),
+    ("_rps2", "rad/s²"),
+    ("_mps", "m/s"),
+    ("_rps", "rad/s"),
+    ("_dbm", "dBm"),
+    ("_db", "dB"),
+    ("_deg", "deg"),
+    ("_rad", "rad"),
+    ("_hz", "Hz"),
+    ("_kg", "kg"),
+    ("_nm", "N·m"),
+    ("_m2", "m²"),
+    ("_m", "m"),
+    ("_s", "s"),
+)
+_UNIT_OF_KEY: dict[str, str] = {
+    "bounds": "m",
+    "initial_center": "m",
+    "center": "m",
+    "min_xy": "m",
+    "max_xy": "m",
+    "poses": "m, m, rad",
+    "waypoints": "m, m, rad, s",
+    "hold_s_default": "s",
+    "cost_scaling_factor": "1/m",
+}
+
+
+def unit_of(key: str) -> str:
+    """The unit a key's name carries (``duration_s`` -> ``s``), or '' when it has none."""
+    if key in _UNIT_OF_KEY:
+        return _UNIT_OF_KEY[key]
+    for suffix, unit in _UNIT_SUFFIXES:
+        if key.endswith(suffix):
+            return unit
+    return ""
+
+
+# --------------------------------------------------------------------------- introspection
+
+
+def _strip_optional(annotation: Any) -> tuple[Any, bool]:
+    origin = typing.get_origin(annotation)
+    if origin in (typing.Union, types.UnionType):
+        args = [a for a in typing.get_args(annotation) if a is not type(None)]
+        optional = len(args) < len(typing.get_args(annotation))
+        if len(args) == 1:
+            return args[0], optional
+    return annotation, False
+
+
+def type_name(annotation: Any) -> str:
+    """A short, reader-facing name of a field's type."""
+    if annotation is type(None):
+        return "null"
+    if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+        return "section"
+    origin = typing.get_origin(annotation)
+    args = typing.get_args(annotation)
+    if origin is Literal:
+        return " | ".join(json.dumps(a) for a in args)
+    if origin in (typing.Union, types.UnionType):
+        return " | ".join(type_name(a) for a in args)
+    if origin in (list, tuple, dict):
+        if origin is tuple and len(args) == 2 and args[1] is Ellipsis:
+            args = (args[0],)
+        inner = ", ".join(type_name(a) for a in args)
+        return f"{origin.__name__}[{inner}]"
+    if isinstance(annotation, type):
+        if issubclass(annotation, Path):
+            return "path"
+        if issubclass(annotation, enum.Enum):
+            return " | ".join(json.dumps(m.value) for m in annotation)
+        return annotation.__name__
+    return str(annotation)
+
+
+def bounds_of(info: FieldInfo) -> str:
+    """The allowed range pydantic enforces: ``> 0``, ``0 ≤ x ≤ 1``, ``≥ 1 items``."""
+    lower = upper = ""
+    extra = []
+    for meta in info.metadata:
+        if isinstance(meta, annotated_types.Gt):
+            lower = f"> {meta.gt}"
+        elif isinstance(meta, annotated_types.Ge):
+            lower = f"≥ {meta.ge}"
+        elif isinstance(meta, annotated_types.Lt):
+            upper = f"< {meta.lt}"
+        elif isinstance(meta, annotated_types.Le):
+            upper = f"≤ {meta.le}"
+        elif isinstance(meta, annotated_types.MinLen):
+            extra.append(f"≥ {meta.min_length} items")
+        elif isinstance(meta, annotated_types.MaxLen):
+            extra.append(f"≤ {meta.max_length} items")
+        elif hasattr(meta, "pattern") and getattr(meta, "pattern", None):
+            extra.append(f"matches `{meta.pattern}`")
+    parts = [p for p in (lower, upper) if p]
+    return ", ".join(parts + extra)
+
+
+def default_of(info: FieldInfo) -> str:
+    if info.default is PydanticUndefined and info.default_factory is None:
+        return "required"
+    if info.default_factory is not None:
+        value = info.default_factory()  # type: ignore[call-arg]
+    else:
+        value = info.default
+    if isinstance(value, BaseModel):
+        return "see section"
+    return _literal(value)
+
+
+def _literal(value: Any) -> str:
+    if isinstance(value, Path):
+        value = str(value)
+    if isinstance(value, tuple):
+        value = list(value)
+    text = json.dumps(value, ensure_ascii=False, default=str)
+    return f"`{text}`"
+
+
+def _model_of(annotation: Any) -> tuple[type[BaseModel] | None, str]:
+    """The model a field holds and how: ('', a section), ('[]', a list of them), ('|', one of a
+    union with a plain reference)."""
+    annotation, _ = _strip_optional(annotation)
+    if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+        return annotation, ""
+    origin = typing.get_origin(annotation)
+    args = typing.get_args(annotation)
+    if origin is list and args and isinstance(args[0], type) and issubclass(args[0], BaseModel):
+        return args[0], "[]"
+    if origin in (typing.Union, types.UnionType):
+        for arg in args:
+            if isinstance(arg, type) and issubclass(arg, BaseModel):
+                return arg, "|"
+    return None, ""
+
+
+@dataclass(frozen=True)
+class Section:
+    path: str
+    model: type[BaseModel]
+    note: str = ""
+
+
+def sections(root: type[BaseModel] = Config) -> Iterator[Section]:
+    """Every model of the config tree, depth first in field order, with its dotted path."""
+
+    def walk(path: str, model: type[BaseModel], note: str) -> Iterator[Section]:
+        yield Section(path, model, note)
+        for key, info in model.model_fields.items():
+            inner, how = _model_of(info.annotation)
+            if inner is None:
+                continue
+            child = f"{path}.{key}" if path else key
+            if how == "[]":
+                yield from walk(f"{child}[]", inner, "each item of the list")
+            elif how == "|":
+                yield from walk(child, inner, "the inline form (a mapping instead of a name)")
+            else:
+                yield from walk(child, inner, "")
+
+    for key, info in root.model_fields.items():
+        inner, _ = _model_of(info.annotation)
+        if inner is not None:
+            yield from walk(key, inner, "")
+
+
+def undocumented_fields(root: type[BaseModel] = Config) -> list[str]:
+    """Dotted keys whose field has no description (the reference would leave them blank).
+
+    A field holding a section needs none: its own section's table describes it.
+    """
+    return [
+        f"{s.path}.{key}"
+        for s in sections(root)
+        for key, info in s.model.model_fields.items()
+        if not (info.description or "").strip() and _model_of(info.annotation) == (None, "")
+    ]
+
+
+# --------------------------------------------------------------------------- rendering
+
+
+def _anchor(path: str) -> str:
+    return path.replace(".", "-").replace("[]", "-item")
+
+
+def _cell(text: str) -> str:
+    text = text.replace("|", "\\|").replace("<", "&lt;").replace(">", "&gt;")
+    return " ".join(text.split())
+
+
+def _sentences(first: str, then: str) -> str:
+    first = first.strip()
+    if first and first[-1] not in ".:;)":
+        first += "."
+    return f"{first} {then}".strip()
+
+
+def _profile_values() -> dict[str, dict[str, Any]]:
+    """Dotted key -> {profile: value} over the shipped profiles."""
+    out: dict[str, dict[str, Any]] = {}
+    for name in builtin_profiles():
+        for dotted, value in load_profile(name).items():
+            out.setdefault(dotted, {})[name] = value
+    return out
+
+
+def _doc_of(model: type[BaseModel]) -> str:
+    doc = model.__doc__ or ""
+    if model.__doc__ == BaseModel.__doc__ or doc.startswith("!!! abstract"):
+        return ""
+    return " ".join(doc.strip().split("\n\n")[0].split())
+
+
+_INTRO = """\
+# Configuration reference
+
+Generated from the pydantic models in `usar_swarm/base/config/` by `{command}`; do not edit by
+hand (`tests/unit/test_docs_current.py` fails when this file is not current).
+
+A run config is one YAML file whose top-level keys are the sections below; every key is
+optional and takes the default shown. Unknown keys are errors with a suggestion
+(`configs/demo.yaml: robots.cuont: unknown key (did you mean 'count'?)`). Relative paths are
+relative to the config file. The effective config, with every default filled in, is saved as
+`config.yaml` in each run folder.
+
+Precedence, lowest first: the defaults here, the run config file, the profile
+(`usar-swarm run --profile NAME`, files in `usar_swarm/assets/profiles/`), then explicit
+overrides (`--set KEY.PATH=VALUE`, `--robots`, `--seed`, …). The **profiles** column shows the
+value each shipped profile sets; a blank cell means the profile leaves the key alone.
+
+Units: a key's suffix names its unit (`_m` metres, `_s` seconds — simulated unless the meaning
+says wall —, `_hz` per second, `_deg` degrees, `_rad` radians, `_mps` m/s, `_rps` rad/s,
+`_mps2` m/s², `_dbm` dBm, `_db` dB); the **unit** column repeats it. `null` is YAML's empty
+value (`~` or `null`).
+"""
+
+
+def render_config_reference() -> str:
+    """The whole ``docs/config.md`` text."""
+    profiles = _profile_values()
+    names = builtin_profiles()
+    all_sections = list(sections())
+    lines = [_INTRO.format(command=COMMAND), "## Sections", ""]
+    for s in all_sections:
+        indent = "  " * s.path.count(".")
+        lines.append(f"{indent}- [`{s.path}`](#{_anchor(s.path)})")
+    lines.append("")
+    for s in all_sections:
+        lines += _render_section(s, profiles, names)
+    return "\n".join(lines).rstrip() + "\n"
+
+
+def _render_section(s: Section, profiles: dict[str, dict[str, Any]], names: list[str]) -> list[str]:
+    out = [f'<a id="{_anchor(s.path)}"></a>', "", f"## `{s.path}`", ""]
+    doc = _doc_of(s.model)
+    if s.note:
+        out += [f"*{s.note[0].upper()}{s.note[1:]}.*", ""]
+    if doc:
+        out += [doc, ""]
+    key_prefix = s.path.replace("[]", "")
+    out += [
+        "| key | type | unit | default | allowed | profiles | meaning |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for key, info in s.model.model_fields.items():
+        dotted = f"{key_prefix}.{key}"
+        inner, how = _model_of(info.annotation)
+        kind = type_name(info.annotation)
+        default = default_of(info)
+        meaning = info.description or ""
+        if inner is not None:
+            target = f"{s.path}.{key}" + ("[]" if how == "[]" else "")
+            link = f"[`{target}`](#{_anchor(target)})"
+            if how == "[]":
+                kind, meaning = "list", _sentences(meaning, f"Items: see {link}.")
+            elif how == "|":
+                kind = kind.replace("section", "mapping")
+                meaning = _sentences(meaning, f"Inline form: see {link}.")
+            else:
+                kind, default, meaning = "section", "", _sentences(meaning, f"See {link}.")
+        set_by = profiles.get(dotted, {})
+        prof = "; ".join(f"{n}: {_literal(set_by[n])}" for n in names if n in set_by)
+        out.append(
+            "| "
+            + " | ".join(
+                _cell(c)
+                for c in (
+                    f"`{key}`",
+                    kind,
+                    unit_of(key),
+                    default,
+                    bounds_of(info),
+                    prof,
+                    meaning,
+                )
+            )
+            + " |"
+        )
+    out.append("")
+    return out
+
+
+# --------------------------------------------------------------------------- command
+
+
+def write_or_check(text: str, *, out: Path, check: bool) -> int:
+    """0 when ``out`` holds ``text`` (check) or was written; 1 when a check finds it stale."""
+    if check:
+        current = out.read_text() if out.is_file() else ""
+        if current != text:
+            print(f"{out} is not current: run `{COMMAND}`", file=sys.stderr)
+            return 1
+        return 0
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(text)
+    print(f"wrote {out}")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="python -m usar_swarm.apps.docgen",
+        description="Write the generated reference documents.",
+        epilog=__doc__.split("Examples::", 1)[1] if __doc__ else None,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    sub = parser.add_subparsers(dest="doc", required=True)
+    cfg = sub.add_parser("config", help="docs/config.md from the config models")
+    cfg.add_argument("--out", default=str(CONFIG_DOC), help="file to write, '-' for stdout")
+    cfg.add_argument("--check", action="store_true", help="exit 1 when the file is not current")
+    args = parser.parse_args(argv)
+    text = render_config_reference()
+    if args.out == "-":
+        sys.stdout.write(text)
+        return 0
+    return write_or_check(text, out=Path(args.out), check=args.check)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
