@@ -65,6 +65,8 @@ class RxCounters:
     delivered_bytes: int = 0
     dropped_packets: Counter[str] = field(default_factory=Counter)
     dropped_bytes: Counter[str] = field(default_factory=Counter)
+    scenario_dropped_packets: int = 0
+    scenario_dropped_bytes: int = 0
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -74,6 +76,8 @@ class RxCounters:
             "delivered_bytes": self.delivered_bytes,
             "dropped_packets": {c: self.dropped_packets[c] for c in DROP_CAUSES},
             "dropped_bytes": {c: self.dropped_bytes[c] for c in DROP_CAUSES},
+            "scenario_dropped_packets": self.scenario_dropped_packets,
+            "scenario_dropped_bytes": self.scenario_dropped_bytes,
         }
 
 
@@ -117,7 +121,10 @@ def table_from_msg(msg: LinkTableMsg) -> LinkTable:
     if list(msg.causes) != list(CAUSES):
         raise ValueError(f"cause names {msg.causes} differ from {list(CAUSES)}")
     table = LinkTable(
-        names=tuple(str(n) for n in msg.names), cause=np.asarray(msg.cause), stamp=float(msg.stamp)
+        names=tuple(str(n) for n in msg.names),
+        cause=np.asarray(msg.cause),
+        stamp=float(msg.stamp),
+        injected=None if msg.injected is None else np.asarray(msg.injected, dtype=bool),
     )
     if not np.array_equal(np.asarray(msg.up, dtype=bool), table.up):
         raise ValueError("up matrix disagrees with the cause codes")
@@ -251,10 +258,13 @@ class RadioNode:
         out: list[Received] = []
         while self._pending and self._pending[0][0] <= now + TABLE_EPS_S:
             *_, pkt = heapq.heappop(self._pending)
-            cause = self._check(pkt)
+            cause, by_scenario = self._check(pkt)
             if cause != "ok":
                 self.rx.dropped_packets[cause] += 1
                 self.rx.dropped_bytes[cause] += pkt.size
+                if by_scenario:
+                    self.rx.scenario_dropped_packets += 1
+                    self.rx.scenario_dropped_bytes += pkt.size
                 self._write(
                     ev="drop",
                     side="rx",
@@ -361,16 +371,18 @@ class RadioNode:
             self._pending, (float(pkt.deliver_at), pkt.src, int(pkt.seq), self._arrivals, pkt)
         )
 
-    def _check(self, pkt: RadioPacket) -> str:
-        """``ok``, or the cause the receiver's own tables give for refusing the packet."""
+    def _check(self, pkt: RadioPacket) -> tuple[str, bool]:
+        """(``ok`` or the cause the receiver's own tables give for refusing the packet, whether
+        a scenario event held the link down then)."""
         for t in (pkt.sent, pkt.deliver_at):
             table = self.history.at(t)
             if table is None:
-                return "unknown"
+                return "unknown", False
             if table.open_link(pkt.src, self.name) is None:
                 cause = table.cause_of(pkt.src, self.name)
-                return cause if cause in DROP_CAUSES else "unknown"
-        return "ok"
+                by_scenario = table.injected_on(pkt.src, self.name)
+                return (cause if cause in DROP_CAUSES else "unknown"), by_scenario
+        return "ok", False
 
     # ------------------------------------------------------------------ reporting
 
@@ -379,6 +391,7 @@ class RadioNode:
             "tx": self.radio.counters.as_dict(),
             "rx": self.rx.as_dict(),
             "in_flight": len(self._pending),
+            "in_flight_bytes": sum(int(item[-1].size) for item in self._pending),
             "late_packets": self.late_packets,
             "lost_in_transport": sum(self.lost_in_transport.values()),
             "table_seq": self.history.latest_seq,

@@ -83,12 +83,18 @@ def count_obstacles(
 
 @dataclass
 class PairRecord:
-    """What the summary reports per unordered pair: time connected and link changes."""
+    """What the summary reports per unordered pair: time connected and link changes.
+
+    ``down_s`` splits the down time by the table's cause (one per table, so it sums to the
+    down time); ``scenario_down_s`` is the time a scenario event held the pair down, whatever
+    cause came first.
+    """
 
     connected_s: float = 0.0
     up_events: int = 0
     down_events: int = 0
     down_s: defaultdict[str, float] = field(default_factory=lambda: defaultdict(float))
+    scenario_down_s: float = 0.0
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -96,6 +102,7 @@ class PairRecord:
             "up_events": self.up_events,
             "down_events": self.down_events,
             "down_s_by_cause": {c: round(v, 4) for c, v in sorted(self.down_s.items())},
+            "scenario_down_s": round(self.scenario_down_s, 4),
         }
 
 
@@ -224,6 +231,7 @@ class CommService:
                     up=table.up,
                     cause=table.cause,
                     causes=list(CAUSES),
+                    injected=table.injected,
                 )
             )
         )
@@ -265,6 +273,8 @@ class CommService:
                 rec.connected_s += dt
             else:
                 rec.down_s[cause] += dt
+            if table.injected_on(a, b) or table.injected_on(b, a):
+                rec.scenario_down_s += dt
 
     # ------------------------------------------------------------------ zenoh callbacks
 
@@ -343,25 +353,7 @@ class CommService:
                     break
                 self._stats_arrived.wait(timeout=min(left, 0.2))
             stats = dict(self._agent_stats)
-        totals: dict[str, Any] = {
-            "sent_packets": 0,
-            "sent_bytes": 0,
-            "delivered_packets": 0,
-            "delivered_bytes": 0,
-            "dropped_packets": Counter(),
-            "dropped_bytes": Counter(),
-        }
-        for st in stats.values():
-            tx, rx = st.radio.get("tx", {}), st.radio.get("rx", {})
-            totals["sent_packets"] += int(tx.get("sent_packets", 0))
-            totals["sent_bytes"] += int(tx.get("sent_bytes", 0))
-            totals["delivered_packets"] += int(rx.get("delivered_packets", 0))
-            totals["delivered_bytes"] += int(rx.get("delivered_bytes", 0))
-            for side in (tx, rx):
-                totals["dropped_packets"].update(side.get("dropped_packets", {}))
-                totals["dropped_bytes"].update(side.get("dropped_bytes", {}))
-        for k in ("dropped_packets", "dropped_bytes"):
-            totals[k] = {c: int(totals[k][c]) for c in DROP_CAUSES}
+        totals = radio_totals({name: st.radio for name, st in stats.items()})
         return {
             "model": self.cfg.model,
             "rate_hz": self.cfg.rate_hz,
@@ -378,6 +370,39 @@ class CommService:
     def close(self) -> None:
         self._sub.undeclare()
         self._queryable.undeclare()
+
+
+def radio_totals(radios: Mapping[str, Mapping[str, Any]]) -> dict[str, Any]:
+    """The team's packet and byte totals from every agent's radio counters.
+
+    They add up: ``sent = delivered + sum(dropped) + in_flight``, where ``in_flight`` is what
+    had left a sender but was neither handed on nor refused by its receiver when the counters
+    were taken: ``in_transport`` (published, not yet arrived) plus ``held`` (arrived, waiting
+    for its delivery time). ``scenario_dropped`` is the part of the drops on links a scenario
+    event held down, whatever cause the link table gave first.
+    """
+    totals: dict[str, Any] = {}
+    for unit in ("packets", "bytes"):
+        sent = published = received = delivered = held = scenario = 0
+        dropped: Counter[str] = Counter()
+        for radio in radios.values():
+            tx, rx = radio.get("tx", {}), radio.get("rx", {})
+            sent += int(tx.get(f"sent_{unit}", 0))
+            published += int(tx.get(f"delivered_{unit}", 0))
+            received += int(rx.get(f"received_{unit}", 0))
+            delivered += int(rx.get(f"delivered_{unit}", 0))
+            held += int(radio.get("in_flight" if unit == "packets" else "in_flight_bytes", 0))
+            for side in (tx, rx):
+                dropped.update(side.get(f"dropped_{unit}", {}))
+                scenario += int(side.get(f"scenario_dropped_{unit}", 0))
+        totals[f"sent_{unit}"] = sent
+        totals[f"delivered_{unit}"] = delivered
+        totals[f"dropped_{unit}"] = {c: int(dropped[c]) for c in DROP_CAUSES}
+        totals[f"in_flight_{unit}"] = (published - received) + held
+        totals[f"in_transport_{unit}"] = published - received
+        totals[f"held_{unit}"] = held
+        totals[f"scenario_dropped_{unit}"] = scenario
+    return totals
 
 
 def _pair_state(table: LinkTable, a: str, b: str) -> tuple[bool, str]:

@@ -424,3 +424,46 @@ def test_radio_capacity_latency_and_counters():
         "injected": 0,
         "unknown": 1,
     }
+
+
+# --------------------------------------------------------------------------- scenario counts
+
+
+def test_a_scenarios_own_drop_count_is_the_packets_it_stopped():
+    """A partition {a} | rest over a team where c is out of everyone's range: the table gives
+    a->c cause 'range' (physics first), yet the scenario stopped it too. Per cause the drops
+    add up to the drops; the scenario's own count is every packet across the partition."""
+    positions = line(0.0, 1.0, 30.0, 2.0)  # a, b, c (far off), d
+    events = [ScenarioEvent(kind="partition", t_start_s=0.0, t_end_s=5.0, groups=[["a"]])]
+    model = make_link_model(CommConfig(model="disk_los"), seed=0)
+    radio = Radio(capacity_bytes_per_s=1e9, latency_s=0.0)
+    rounds, sent = 10, 0
+    for k in range(rounds):
+        t = 0.1 * k
+        tab = table(model, positions, t=t, effects=effects_at(events, t), names=NAMES)
+        assert tab.cause_of("a", "c") == "range" and tab.injected_on("a", "c")
+        assert tab.cause_of("a", "b") == "injected" and not tab.injected_on("b", "d")
+        radio.update(tab)
+        for src in NAMES:
+            for dst in NAMES:
+                if src != dst:
+                    radio.send(Packet(src, dst, 100, t))
+                    sent += 1
+    counters = radio.counters
+    across = 6  # a<->b, a<->c, a<->d
+    assert counters.scenario_dropped_packets == across * rounds
+    assert counters.scenario_dropped_bytes == across * rounds * 100
+    assert counters.dropped_packets["injected"] == 4 * rounds  # a<->b, a<->d
+    assert counters.dropped_packets["range"] == 6 * rounds  # every link to or from c
+    assert counters.delivered_packets + sum(counters.dropped_packets.values()) == sent
+    # After the event the mask is gone and nothing more counts as the scenario's
+    tab = table(model, positions, t=6.0, effects=effects_at(events, 6.0), names=NAMES)
+    assert tab.injected is None and not tab.injected_on("a", "b")
+
+
+def test_a_table_cannot_say_injected_without_the_mask():
+    cause = np.array([[OK, INJECTED], [INJECTED, OK]], dtype=np.int8)
+    with pytest.raises(ValueError, match="missing from the injected mask"):
+        LinkTable(names=("a", "b"), cause=cause, stamp=0.0, injected=np.zeros((2, 2), bool))
+    tab = LinkTable(names=("a", "b"), cause=cause, stamp=0.0, injected=np.ones((2, 2), bool))
+    assert tab.injected_on("a", "b") and not tab.injected[0, 0]

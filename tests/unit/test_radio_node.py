@@ -194,3 +194,45 @@ def test_inject_requests_become_events():
     assert (ev.t_start_s, ev.t_end_s) == (0.0, None)
     with pytest.raises(ValueError, match="give duration_s or until_s, not both"):
         event_from_args({"kind": "blackout", "duration_s": 1.0, "until_s": 2.0}, now=0.0)
+
+
+def test_team_totals_add_up_with_the_packets_in_flight(session):
+    """sent = delivered + dropped + in flight, where in flight is what had left a sender but
+    was neither handed on nor refused: one packet still in transport (the receiver's counters
+    were taken before it was published), one held for its delivery time."""
+    from world_server.comm_service import radio_totals
+
+    comm = CommConfig(latency_s=0.5)
+    r1 = RadioNode(session=session, world=WORLD, name="r1", comm=comm)
+    r2 = RadioNode(session=session, world=WORLD, name="r2", comm=comm)
+    links = session.declare_publisher(keys.comm_links(WORLD))
+    try:
+        links.put(table_msg(table(0.0, OK), 1))
+        wait_for(lambda: (r1.poll(0.0), r2.poll(0.0)) and r1.table and r2.table is not None)
+        assert r1.send("r2", "map", b"a" * 100, now=0.0)  # delivered at 0.5
+        assert r1.send("r2", "map", b"b" * 100, now=0.6)  # held: due at 1.1
+        links.put(table_msg(table(0.7, RANGE), 2))
+        wait_for(lambda: (r1.poll(0.7), r1.table.stamp == 0.7)[1])
+        assert not r1.send("r2", "map", b"c" * 100, now=0.7)  # dropped by the sender
+        wait_for(lambda: r2._inbox.qsize() >= 3)
+        got = r2.poll(0.8)
+        assert [g.body[:1] for g in got] == [b"a"]
+        r2_stats = r2.stats()
+        links.put(table_msg(table(0.9, OK), 3))
+        wait_for(lambda: (r1.poll(0.9), r1.table.stamp == 0.9)[1])
+        assert r1.send("r2", "beacon", b"d" * 10, now=0.9)  # after r2's counters: in transport
+        totals = radio_totals({"r1": r1.stats(), "r2": r2_stats})
+        for unit in ("packets", "bytes"):
+            assert totals[f"sent_{unit}"] == (
+                totals[f"delivered_{unit}"]
+                + sum(totals[f"dropped_{unit}"].values())
+                + totals[f"in_flight_{unit}"]
+            )
+        assert totals["sent_packets"] == 4 and totals["delivered_packets"] == 1
+        assert totals["dropped_packets"]["range"] == 1
+        assert (totals["held_packets"], totals["in_transport_packets"]) == (1, 1)
+        assert totals["in_flight_packets"] == 2
+        assert totals["held_bytes"] == 100 + 64 and totals["in_transport_bytes"] == 10 + 64
+    finally:
+        r1.close()
+        r2.close()

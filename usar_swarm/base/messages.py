@@ -210,8 +210,9 @@ class LinkTableMsg:
     """The world's link table (``usar/<w>/comm/links``): which radio links i→j are up.
 
     ``cause[i, j]`` indexes ``causes`` (``ok``, ``range``, ``occlusion``, ``loss``,
-    ``injected``); ``up[i, j]`` is ``cause == ok`` off the diagonal. A table holds from its
-    ``stamp`` until the next one.
+    ``injected``); ``up[i, j]`` is ``cause == ok`` off the diagonal. ``injected[i, j]`` (None
+    when no scenario event is active) marks the links a scenario event held down, whatever
+    their cause. A table holds from its ``stamp`` until the next one.
     """
 
     stamp: float
@@ -220,6 +221,7 @@ class LinkTableMsg:
     up: np.ndarray
     cause: np.ndarray
     causes: list
+    injected: np.ndarray | None = None
 
 
 @message("radio_packet")

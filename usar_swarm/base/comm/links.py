@@ -15,6 +15,9 @@ obstacles the segment i–j crosses, found with ray tests. The model answers wit
 A down link carries one cause, the first that holds in this order: ``range`` (too far even in
 free space), ``occlusion`` (the obstacles in the way), ``injected`` (a scenario event; only
 counted when physics would have let the packet through), ``loss`` (the model's random loss).
+So the causes of a table split its down links without double counting. What a scenario itself
+took down is in the table's ``injected`` mask, whatever cause comes first: a partition between
+two robots out of range anyway has cause ``range`` and is still in the mask.
 Links are directed, but every model is symmetric unless built with ``symmetric=False``.
 """
 
@@ -66,6 +69,9 @@ class LinkTable:
     stamp: float
     rssi_dbm: np.ndarray | None = None
     distance_m: np.ndarray | None = None
+    injected: np.ndarray | None = None
+    """(N,N) bool: links an active scenario event held down, whatever their cause (None: no
+    event was active)."""
     _index: dict[str, int] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -88,6 +94,15 @@ class LinkTable:
                 value = np.array(value, dtype=float)
                 value.setflags(write=False)
                 object.__setattr__(self, extra, value)
+        if self.injected is not None:
+            injected = np.array(self.injected, dtype=bool)
+            if injected.shape != (n, n):
+                raise ValueError(f"injected has shape {injected.shape}, expected {(n, n)}")
+            np.fill_diagonal(injected, False)
+            if np.any((cause == INJECTED) & ~injected):
+                raise ValueError("a link with cause 'injected' is missing from the injected mask")
+            injected.setflags(write=False)
+            object.__setattr__(self, "injected", injected)
 
     @property
     def up(self) -> np.ndarray:
@@ -105,6 +120,13 @@ class LinkTable:
         if i is None or j is None or i == j:
             return "unknown"
         return CAUSES[self.cause[i, j]]
+
+    def injected_on(self, src: str, dst: str) -> bool:
+        """True when a scenario event held src→dst down in this table (whatever its cause)."""
+        i, j = self._index.get(src), self._index.get(dst)
+        if self.injected is None or i is None or j is None:
+            return False
+        return bool(self.injected[i, j])
 
     def open_link(self, src: str, dst: str) -> OpenLink | None:
         """An :class:`OpenLink` when src→dst is up, else ``None``."""
@@ -208,17 +230,21 @@ class LinkModel(ABC):
         # Physical link budget: range and occlusion
         d = distances(positions)
         cause, rssi = self._physical(t=t, d=d, occ=occ, names=names)
-        # Injected effects on links physics would allow
+        # Injected effects: the cause on links physics would allow, the mask on all
+        injected = None
         if effects is not None and effects.active:
             blocked = effects.blocked(names, positions)
             if effects.extra_loss > 0.0:
                 blocked |= self._draw(n) < effects.extra_loss
             cause[((cause == OK) | (cause == LOSS)) & blocked] = INJECTED
+            injected = blocked
         # The model's own random loss
         self._loss(cause=cause, names=names)
         self._evaluations += 1
         np.fill_diagonal(cause, OK)
-        return LinkTable(names=tuple(names), cause=cause, stamp=t, rssi_dbm=rssi, distance_m=d)
+        return LinkTable(
+            names=tuple(names), cause=cause, stamp=t, rssi_dbm=rssi, distance_m=d, injected=injected
+        )
 
     @abstractmethod
     def _physical(

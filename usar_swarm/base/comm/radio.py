@@ -8,6 +8,10 @@ comm model, not queued); delivery time is send time + latency + serialization ti
 
 A link that goes down while a packet is in flight does not drop it: the link state is sampled
 at send time, at the link-table rate.
+
+Every drop has one cause, the table's (so drops by cause add up to the drops); a drop on a
+link a scenario event held down also counts in ``scenario_dropped_*``, whatever its cause,
+which is the packets the scenario stopped.
 """
 
 from __future__ import annotations
@@ -39,6 +43,7 @@ class Delivery:
     cause: str
     deliver_time: float | None = None
     link: OpenLink | None = None
+    scenario: bool = False  # dropped on a link a scenario event held down
 
     def __post_init__(self) -> None:
         if self.link is None:
@@ -65,6 +70,8 @@ class RadioCounters:
     delivered_bytes: int = 0
     dropped_packets: Counter[str] = field(default_factory=Counter)
     dropped_bytes: Counter[str] = field(default_factory=Counter)
+    scenario_dropped_packets: int = 0
+    scenario_dropped_bytes: int = 0
 
     def as_dict(self) -> dict[str, object]:
         return {
@@ -74,6 +81,8 @@ class RadioCounters:
             "delivered_bytes": self.delivered_bytes,
             "dropped_packets": {c: self.dropped_packets[c] for c in DROP_CAUSES},
             "dropped_bytes": {c: self.dropped_bytes[c] for c in DROP_CAUSES},
+            "scenario_dropped_packets": self.scenario_dropped_packets,
+            "scenario_dropped_bytes": self.scenario_dropped_bytes,
         }
 
 
@@ -134,6 +143,9 @@ class Radio:
         else:
             self.counters.dropped_packets[delivery.cause] += 1
             self.counters.dropped_bytes[delivery.cause] += packet.size_bytes
+            if delivery.scenario:
+                self.counters.scenario_dropped_packets += 1
+                self.counters.scenario_dropped_bytes += packet.size_bytes
         return delivery
 
     def _shape(self, packet: Packet) -> Delivery:
@@ -142,7 +154,11 @@ class Radio:
             return Delivery(packet, "unknown")
         link = self.table.open_link(packet.src, packet.dst)
         if link is None:
-            return Delivery(packet, self.table.cause_of(packet.src, packet.dst))
+            return Delivery(
+                packet,
+                self.table.cause_of(packet.src, packet.dst),
+                scenario=self.table.injected_on(packet.src, packet.dst),
+            )
         # The link's capacity must hold the whole packet
         key = (packet.src, packet.dst)
         bucket = self._buckets.get(key)
