@@ -129,3 +129,34 @@ def test_prior_map_path_is_relative_to_the_config(tmp_path: Path) -> None:
     cfg_file.write_text("agent:\n  mapping:\n    prior_map: maps/missing.yaml\n")
     with pytest.raises(ConfigError, match=r"run\.yaml: agent\.mapping\.prior_map"):
         load_config(cfg_file)
+
+
+def test_a_scenario_file_is_stored_as_its_events_so_a_copied_run_folder_replays(tmp_path):
+    src = tmp_path / "src"
+    src.mkdir()
+    (src / "cuts.yaml").write_text(
+        "events:\n  - {kind: partition, t_start_s: 3, t_end_s: 8, groups: [[r1]]}\n"
+    )
+    (src / "run.yaml").write_text(
+        "scenario:\n  file: cuts.yaml\n  events:\n    - {kind: blackout, t_start_s: 10}\n"
+    )
+    config = load_config(src / "run.yaml")
+    assert config.scenario.file is None
+    assert [e.kind for e in config.scenario.events] == ["partition", "blackout"]
+    # The effective config names no file; it loads from anywhere once the scenario is gone
+    saved = dump_config(config)
+    assert "cuts.yaml" not in saved and str(src) not in saved
+    (src / "cuts.yaml").unlink()
+    copy = tmp_path / "copied_run" / "config.yaml"
+    copy.parent.mkdir()
+    copy.write_text(saved)
+    again = load_config(copy)
+    assert again.scenario.events == config.scenario.events
+    assert dump_config(again) == saved
+
+
+def test_a_bad_scenario_file_is_reported_against_that_file(tmp_path):
+    (tmp_path / "cuts.yaml").write_text("events:\n  - {kind: partition, t_start_s: 1}\n")
+    (tmp_path / "run.yaml").write_text("scenario:\n  file: cuts.yaml\n")
+    with pytest.raises(ConfigError, match=r"cuts\.yaml: events\.0\.groups: a partition needs"):
+        load_config(tmp_path / "run.yaml")

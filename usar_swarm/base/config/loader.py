@@ -170,8 +170,8 @@ def load_config(
     # Relative paths in a config are relative to that config file.
     if config.world.file is not None and not config.world.file.is_absolute():
         config.world.file = (base / config.world.file).resolve()
-    if config.scenario.file is not None and not config.scenario.file.is_absolute():
-        config.scenario.file = (base / config.scenario.file).resolve()
+    if config.scenario.file is not None:
+        _load_scenario_into(config, base)
     prior = config.agent.mapping.prior_map
     if prior is not None:
         prior = prior if prior.is_absolute() else (base / prior).resolve()
@@ -183,8 +183,22 @@ def load_config(
     return config
 
 
+def _load_scenario_into(config: Config, base: Path) -> None:
+    """Read the scenario file's events into ``scenario.events`` (before the inline ones), so
+    the effective config holds the events and a copied run folder replays without the file."""
+    from usar_swarm.base.comm.scenario import load_scenario
+
+    path = config.scenario.file
+    assert path is not None
+    path = path if path.is_absolute() else (base / path).resolve()
+    events = load_scenario(path, robots=config.robots.robot_names())
+    config.scenario.events = [*events, *config.scenario.events]
+    config.scenario.file = None
+
+
 def _load_waypoints_into(config: Config, base: Path, label: Path | str) -> None:
-    """Read the waypoint file into ``agent.waypoints`` so agents on any host receive them."""
+    """Read the waypoint file into ``agent.waypoints`` so agents on any host receive them;
+    the effective config keeps the routes, not the file's path."""
     from usar_swarm.base.waypoints import WaypointError, load_waypoints
 
     path = config.agent.waypoints_file
@@ -204,6 +218,7 @@ def _load_waypoints_into(config: Config, base: Path, label: Path | str) -> None:
     config.agent.waypoints = {
         r: [(w.x, w.y, w.yaw, w.hold_s) for w in wps] for r, wps in routes.items()
     }
+    config.agent.waypoints_file = None
 
 
 def robot_model(config: Config) -> RobotModelConfig:

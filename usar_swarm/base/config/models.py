@@ -434,7 +434,9 @@ class AgentConfig(Strict):
     explore: ExploreConfig = Field(default_factory=ExploreConfig)
     policy: PolicyConfig = Field(default_factory=PolicyConfig)  # behaviour "policy"
     waypoints_file: Path | None = Field(
-        None, description="waypoint file in the seed's format (behaviour 'waypoints')"
+        None,
+        description="waypoint file in the seed's format (behaviour 'waypoints'); read at load "
+        "time into waypoints, so a run folder's config.yaml holds the routes themselves",
     )
     waypoints: dict[str, list[tuple[float, float, float, float]]] = Field(
         default_factory=dict,
