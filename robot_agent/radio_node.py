@@ -13,7 +13,9 @@ neither relays nor sees them). The node follows the world's link tables
   across a down link.
 
 Every delivery and drop is counted, and written to ``<run_dir>/radio/<robot>.jsonl`` (one JSON
-object per line: ``ev`` = ``send``/``deliver``/``drop``, sim times, src, dst, kind, bytes).
+object per line: ``ev`` = ``send``/``deliver``/``drop``, sim times, src, dst, kind, bytes; a
+drop also has its ``side``, ``cause`` and ``scenario``: whether a scenario event held the link
+down).
 """
 
 from __future__ import annotations
@@ -205,6 +207,7 @@ class RadioNode:
                 kind=kind,
                 bytes=size,
                 cause=delivery.cause,
+                scenario=delivery.scenario,
             )
             return False
         assert delivery.deliver_time is not None
@@ -274,6 +277,7 @@ class RadioNode:
                     kind=pkt.kind,
                     bytes=pkt.size,
                     cause=cause,
+                    scenario=by_scenario,
                     sent=pkt.sent,
                     seq=pkt.seq,
                 )

@@ -475,3 +475,60 @@ def test_inject_at_run_time(procs: Procs, tmp_path: Path) -> None:
     delivered = run.deliveries()
     assert not [r for r in delivered if t_start - EPS <= r["sent"] < t_start + 3.0 - EPS]
     assert any(r["sent"] >= t_start + 3.0 - EPS for r in delivered)
+
+
+def test_a_partition_counts_every_packet_it_stopped(procs: Procs, tmp_path: Path) -> None:
+    """r3 is out of everyone's range while {r1} is partitioned from the rest: packets r1<->r3
+    are dropped with cause 'range' (physics first) yet the scenario stopped them too. The
+    scenario's own count is every crossing packet dropped inside its window, and the team's
+    totals add up with the packets in flight."""
+    port = free_port()
+    t0, t1 = 2.0, 6.0
+    cfg = base_config(
+        tmp_path,
+        name="comm_own",
+        port=port,
+        duration=8.0,
+        poses=[[-5.0, 0.0, 0.0], [-3.5, 0.0, 0.0], [5.5, 0.0, math.pi]],
+        comm={"exchange_rate_hz": 5.0},
+        scenario={
+            "events": [{"kind": "partition", "t_start_s": t0, "t_end_s": t1, "groups": [["r1"]]}]
+        },
+    )
+    run = Run(procs, tmp_path, cfg)
+    run.drive()
+    summary = run.finish()
+    comm = summary["comm"]
+    totals = comm["totals"]
+
+    def inside(t: float) -> bool:
+        return t0 - EPS <= t < t1 - EPS
+
+    drops = [r for n in run.names for r in run.radio_log(n) if r["ev"] == "drop"]
+    # A receiver drops a packet whose link was down when it was sent or when it arrives
+    crossing = [
+        r
+        for r in drops
+        if cross(r, {"r1"}, {"r2", "r3"}) and (inside(r["t"]) or inside(r.get("sent", r["t"])))
+    ]
+    flagged = [r for r in drops if r["scenario"]]
+    assert crossing and sorted(map(json.dumps, flagged)) == sorted(map(json.dumps, crossing))
+    assert totals["scenario_dropped_packets"] == len(crossing)
+    assert totals["scenario_dropped_bytes"] == sum(r["bytes"] for r in crossing)
+    # Cause by precedence: r1<->r3 stays 'range', so summing 'injected' alone under-reports
+    assert {r["cause"] for r in crossing} == {"range", "injected"}
+    assert totals["dropped_packets"]["injected"] < totals["scenario_dropped_packets"]
+    # The pair out of range shows the partition's time too
+    pairs = comm["pairs"]
+    assert pairs["r1-r3"]["down_s_by_cause"] == {"range": pytest.approx(8.0, abs=0.15)}
+    for pair in ("r1-r2", "r1-r3"):
+        assert pairs[pair]["scenario_down_s"] == pytest.approx(t1 - t0, abs=0.15), pair
+    assert pairs["r2-r3"]["scenario_down_s"] == 0.0
+    # sent = delivered + dropped + in flight, in packets and bytes
+    for unit in ("packets", "bytes"):
+        assert (
+            totals[f"sent_{unit}"]
+            == totals[f"delivered_{unit}"]
+            + sum(totals[f"dropped_{unit}"].values())
+            + totals[f"in_flight_{unit}"]
+        ), unit

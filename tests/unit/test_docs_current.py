@@ -5,10 +5,18 @@ from __future__ import annotations
 import subprocess
 import sys
 
+import pytest
+from pydantic import ValidationError
+
 from usar_swarm.apps.docgen import (
     COMMAND,
     CONFIG_DOC,
+    RESULTS_COMMAND,
+    RESULTS_DOC,
+    _models_in,
     render_config_reference,
+    render_results_reference,
+    result_sections,
     sections,
     undocumented_fields,
     unit_of,
@@ -16,6 +24,7 @@ from usar_swarm.apps.docgen import (
 )
 from usar_swarm.base.config import Config
 from usar_swarm.base.config.profiles import flatten
+from usar_swarm.base.run_files import CommTotals
 
 
 def test_docs_config_md_is_current():
@@ -87,11 +96,54 @@ def test_check_fails_on_a_stale_file_and_passes_on_a_current_one(tmp_path):
     assert write_or_check("new\n", out=out, check=True) == 0
 
 
-def test_the_command_checks_the_checked_in_file():
+@pytest.mark.parametrize("doc", ["config", "results"])
+def test_the_command_checks_the_checked_in_file(doc):
     done = subprocess.run(
-        [sys.executable, "-m", "usar_swarm.apps.docgen", "config", "--check"],
+        [sys.executable, "-m", "usar_swarm.apps.docgen", doc, "--check"],
         capture_output=True,
         text=True,
         timeout=120,
     )
     assert done.returncode == 0, done.stderr
+
+
+def test_docs_results_md_is_current():
+    current = RESULTS_DOC.read_text() if RESULTS_DOC.is_file() else ""
+    assert current == render_results_reference(), (
+        f"docs/results.md is stale: run `{RESULTS_COMMAND}`"
+    )
+
+
+def test_every_summary_key_has_a_meaning_and_a_row():
+    text = render_results_reference()
+    for section in result_sections():
+        for key, info in section.model.model_fields.items():
+            models, how = _models_in(info.annotation)
+            # A field holding one section needs no words of its own: that section has them
+            assert (models and how == "") or (info.description or "").strip(), key
+            assert f"| `{key}` |" in text, f"{section.path}.{key}"
+
+
+def test_comm_totals_that_do_not_add_up_are_refused():
+    causes = {"range": 2, "injected": 1}
+    fine = dict(
+        sent_packets=10,
+        delivered_packets=6,
+        dropped_packets=causes,
+        in_flight_packets=1,
+        in_transport_packets=1,
+        held_packets=0,
+        scenario_dropped_packets=2,
+        sent_bytes=0,
+        delivered_bytes=0,
+        dropped_bytes={},
+        in_flight_bytes=0,
+        in_transport_bytes=0,
+        held_bytes=0,
+        scenario_dropped_bytes=0,
+    )
+    assert CommTotals(**fine).sent_packets == 10
+    with pytest.raises(
+        ValidationError, match=r"sent_packets 10 != delivered \+ dropped \+ in flight 9"
+    ):
+        CommTotals(**{**fine, "in_flight_packets": 0})

@@ -1,4 +1,5 @@
-"""Generated reference documents: ``docs/config.md`` from the pydantic config models.
+"""Generated reference documents: ``docs/config.md`` from the pydantic config models,
+``docs/results.md`` from the run folder's schema (``usar_swarm.base.run_files``).
 
 The reference is written from the models themselves (type, default, bounds, description) and
 the shipped profiles, so it cannot drift from the code; a unit test regenerates it and fails
@@ -9,6 +10,7 @@ Examples::
     python -m usar_swarm.apps.docgen config             # rewrite docs/config.md
     python -m usar_swarm.apps.docgen config --check     # exit 1 when docs/config.md is stale
     python -m usar_swarm.apps.docgen config --out -     # print to stdout
+    python -m usar_swarm.apps.docgen results            # rewrite docs/results.md
 """
 
 from __future__ import annotations
@@ -29,12 +31,15 @@ from pydantic import BaseModel
 from pydantic.fields import FieldInfo
 from pydantic_core import PydanticUndefined
 
+from usar_swarm.base import run_files
 from usar_swarm.base.config.models import Config
 from usar_swarm.base.config.profiles import builtin_profiles, load_profile
 
 REPO = Path(__file__).resolve().parents[2]
 CONFIG_DOC = REPO / "docs" / "config.md"
+RESULTS_DOC = REPO / "docs" / "results.md"
 COMMAND = "python -m usar_swarm.apps.docgen config"
+RESULTS_COMMAND = "python -m usar_swarm.apps.docgen results"
 
 # Unit by key suffix, longest suffix first; a key without one says its unit in its meaning.
 _UNIT_SUFFIXES: tuple[tuple[str, str], ...] = (
@@ -65,6 +70,7 @@ _UNIT_OF_KEY: dict[str, str] = {
     "waypoints": "m, m, rad, s",
     "hold_s_default": "s",
     "cost_scaling_factor": "1/m",
+    "world_cpu_ms_per_sim_s": "ms/s",
 }
 
 
@@ -229,8 +235,11 @@ def _anchor(path: str) -> str:
 
 
 def _cell(text: str) -> str:
-    text = text.replace("|", "\\|").replace("<", "&lt;").replace(">", "&gt;")
-    return " ".join(text.split())
+    # Outside code spans < and > would start HTML; inside them an entity shows as typed
+    parts = text.replace("|", "\\|").split("`")
+    for k in range(0, len(parts), 2):
+        parts[k] = parts[k].replace("<", "&lt;").replace(">", "&gt;")
+    return " ".join("`".join(parts).split())
 
 
 def _sentences(first: str, then: str) -> str:
@@ -345,15 +354,213 @@ def _render_section(s: Section, profiles: dict[str, dict[str, Any]], names: list
     return out
 
 
+# --------------------------------------------------------------------------- results.md
+
+_PLACEHOLDER = {"robots": "<robot>", "pairs": "<a-b>"}
+_RESULT_UNITS = {"poses": "", "stamp": "s"}
+
+
+def _models_in(annotation: Any) -> tuple[list[type[BaseModel]], str]:
+    """The models a result field holds and how: '' (a section, or one of a union), '[]' (a
+    list of them), '{}' (a map from names to them)."""
+    annotation, _ = _strip_optional(annotation)
+    origin = typing.get_origin(annotation)
+    args = typing.get_args(annotation)
+
+    def models(items: tuple[Any, ...]) -> list[type[BaseModel]]:
+        return [a for a in items if isinstance(a, type) and issubclass(a, BaseModel)]
+
+    if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+        return [annotation], ""
+    if origin is list:
+        return models(args), "[]"
+    if origin is dict and len(args) == 2:
+        return models(args[1:]), "{}"
+    if origin in (typing.Union, types.UnionType):
+        return models(args), ""
+    return [], ""
+
+
+def result_sections() -> list[Section]:
+    """summary.json's models, depth first, with their paths (``robots.<robot>.slam``)."""
+    out: list[Section] = []
+
+    def walk(path: str, model: type[BaseModel]) -> None:
+        out.append(Section(path, model))
+        for key, info in model.model_fields.items():
+            inner, how = _models_in(info.annotation)
+            child = f"{path}.{key}" if path else key
+            if how == "[]":
+                child += "[]"
+            elif how == "{}":
+                child += "." + _PLACEHOLDER.get(key, "<name>")
+            for k, m in enumerate(inner):
+                walk(child if k == 0 else f"{child} ({m.__name__})", m)
+
+    walk("", run_files.Summary)
+    return out
+
+
+def _result_type(info: FieldInfo) -> str:
+    inner, how = _models_in(info.annotation)
+    if not inner:
+        return type_name(info.annotation)
+    _, optional = _strip_optional(info.annotation)
+    kind = {"[]": "list", "{}": "map", "": "section"}[how]
+    if len(inner) > 1:
+        kind = " | ".join("section" for _ in inner)
+    return kind + (" | null" if optional or info.default is None else "")
+
+
+_RESULTS_INTRO = """# Result files of a run
+
+Generated from `usar_swarm/base/run_files.py` by `{command}`; do not edit by hand
+(`tests/unit/test_docs_current.py` fails when this file is not current). A run folder can be
+checked against this schema with `python -m usar_swarm.base.run_files RUN_DIR` (exit code 1
+and one line per difference when it does not match); `tests/integration/test_results_schema.py`
+does so on real runs.
+
+Times are simulated seconds unless a key says wall; units follow the key's suffix as in
+[config.md](config.md) (`_m` metres, `_s` seconds, `_m2` square metres, `_hz` per second).
+A folder holds the last episode's files; `summary.json`'s `episodes` has every episode.
+"""
+
+
+def _rows(model: type[BaseModel], path: str) -> list[str]:
+    lines = ["| key | type | unit | meaning |", "|---|---|---|---|"]
+    for key, info in model.model_fields.items():
+        inner, how = _models_in(info.annotation)
+        meaning = info.description or ""
+        if inner:
+            child = f"{path}.{key}" if path else key
+            child += {"[]": "[]", "{}": "." + _PLACEHOLDER.get(key, "<name>"), "": ""}[how]
+            links = ", ".join(
+                f"[`{child if k == 0 else f'{child} ({m.__name__})'}`](#{_anchor_r(child, k, m)})"
+                for k, m in enumerate(inner)
+            )
+            meaning = _sentences(meaning, f"See {links}.")
+        unit = _RESULT_UNITS.get(key, unit_of(key))
+        cells = (f"`{key}`", _result_type(info), unit, meaning)
+        lines.append("| " + " | ".join(_cell(c) for c in cells) + " |")
+    return lines
+
+
+def _anchor_r(path: str, k: int = 0, model: type[BaseModel] | None = None) -> str:
+    base = "summary" + ("-" + path if path else "")
+    if k and model is not None:
+        base += "-" + model.__name__
+    return base.replace(".", "-").replace("[]", "-item").replace("<", "").replace(">", "")
+
+
+def _table(header: tuple[str, ...], rows: Any) -> list[str]:
+    out = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    out += ["| " + " | ".join(_cell(str(c)) for c in row) + " |" for row in rows]
+    return out + [""]
+
+
+def render_results_reference() -> str:
+    """The whole ``docs/results.md`` text."""
+    rf = run_files
+    lines = [_RESULTS_INTRO.format(command=RESULTS_COMMAND), "## Files", ""]
+    lines += _table(("file", "what"), ((f"`{f}`", w) for f, w in rf.RUN_FILES))
+    lines += ["## `summary.json`", ""]
+    for s in result_sections():
+        if s.path:
+            name = s.path if "(" not in s.path else s.path
+            k = 1 if "(" in s.path else 0
+            plain = s.path.split(" (")[0]
+            lines += [f'<a id="{_anchor_r(plain, k, s.model)}"></a>', "", f"### `{name}`", ""]
+        else:
+            lines += [f'<a id="{_anchor_r("")}"></a>', ""]
+        doc = _doc_of(s.model)
+        if doc:
+            lines += [doc, ""]
+        lines += _rows(s.model, s.path.split(" (")[0]) + [""]
+    lines += [
+        "## `trajectories.npz`",
+        "",
+        "One float64 array per robot name, one row per ground-truth sample"
+        " (`run.trajectory_rate_hz`, 10 Hz), columns:",
+        "",
+    ]
+    lines += _table(
+        ("column", "name", "meaning"),
+        ((k, f"`{n}`", m) for k, (n, m) in enumerate(rf.TRAJECTORY_COLUMNS)),
+    )
+    lines += [
+        "## `commands.npz`",
+        "",
+        "One float64 array per robot name, one row per command the world applied, columns:",
+        "",
+    ]
+    lines += _table(
+        ("column", "name", "meaning"),
+        ((k, f"`{n}`", m) for k, (n, m) in enumerate(rf.COMMAND_COLUMNS)),
+    )
+    lines += [
+        "## `maps/<robot>_layers.npz`",
+        "",
+        "The robot's final grid on its own lattice (row = y index, column = x index: cell (r, c)"
+        " covers x = origin[0] + c·resolution, y = origin[1] + r·resolution):",
+        "",
+    ]
+    lines += _table(
+        ("array", "dtype [shape]", "meaning"), ((f"`{a}`", t, m) for a, t, m in rf.LAYERS)
+    )
+    lines += [
+        "## `maps/<robot>.pgm`, `maps/<robot>.yaml`",
+        "",
+        "ROS map_server files as `map_saver` writes them: a binary PGM (P5) with 254 free,"
+        " 0 occupied, 205 unknown, first image row = largest y; the YAML has `image`,"
+        " `resolution` (m), `origin` [x, y, yaw] of the lower-left pixel, `negate: 0`,"
+        " `occupied_thresh: 0.65`, `free_thresh: 0.196`, `mode: trinary`.",
+        "",
+        "## `events.jsonl`",
+        "",
+        "One JSON object per line, in the order written; every record has:",
+        "",
+    ]
+    lines += _table(("field", "meaning"), ((f"`{f}`", m) for f, m in rf.EVENT_FIELDS))
+    lines += ["Event kinds and their further fields:", ""]
+    lines += _table(
+        ("event", "meaning and fields"), ((f"`{k}`", m) for k, m in rf.EVENT_KINDS.items())
+    )
+    lines += [
+        "## `radio/<robot>.jsonl`",
+        "",
+        "The robot's radio log, one JSON object per line, `ev` one of (sim times in s, sizes in"
+        " bytes):",
+        "",
+    ]
+    lines += _table(("ev", "fields"), ((f"`{k}`", m) for k, m in rf.RADIO_RECORDS.items()))
+    lines += [
+        "## `world.json`",
+        "",
+        "The world as built: `format` (`usar-swarm-world`), `version`, `seed`, `size` [W, H] m,"
+        " `wall_height_m`, `wall_thickness_m`, `walls` and `obstacles` (each with `kind` and its"
+        " box `parts`: `shape`, `half_extents`, `offset`, `yaw`, m and rad), `terrain` (the"
+        " heightfield, base64 little-endian float32, or null) and `info` (what generation"
+        " achieved: `density_requested`, `density_achieved`, `obstacles`, …). `world.file:"
+        " <run>/world.json` runs the same world again.",
+        "",
+        "## `logs/`",
+        "",
+        "`logs/world.log` and `logs/<robot>.log`: each process's stdout and stderr, as the"
+        " launcher started them (a robot agent started by hand with `--run-dir` writes its maps"
+        " and radio log there, its output wherever its shell sends it).",
+    ]
+    return "\n".join(lines).rstrip() + "\n"
+
+
 # --------------------------------------------------------------------------- command
 
 
-def write_or_check(text: str, *, out: Path, check: bool) -> int:
+def write_or_check(text: str, *, out: Path, check: bool, command: str = COMMAND) -> int:
     """0 when ``out`` holds ``text`` (check) or was written; 1 when a check finds it stale."""
     if check:
         current = out.read_text() if out.is_file() else ""
         if current != text:
-            print(f"{out} is not current: run `{COMMAND}`", file=sys.stderr)
+            print(f"{out} is not current: run `{command}`", file=sys.stderr)
             return 1
         return 0
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -373,12 +580,18 @@ def main(argv: list[str] | None = None) -> int:
     cfg = sub.add_parser("config", help="docs/config.md from the config models")
     cfg.add_argument("--out", default=str(CONFIG_DOC), help="file to write, '-' for stdout")
     cfg.add_argument("--check", action="store_true", help="exit 1 when the file is not current")
+    res = sub.add_parser("results", help="docs/results.md from usar_swarm/base/run_files.py")
+    res.add_argument("--out", default=str(RESULTS_DOC), help="file to write, '-' for stdout")
+    res.add_argument("--check", action="store_true", help="exit 1 when the file is not current")
     args = parser.parse_args(argv)
-    text = render_config_reference()
+    if args.doc == "results":
+        text, command = render_results_reference(), RESULTS_COMMAND
+    else:
+        text, command = render_config_reference(), COMMAND
     if args.out == "-":
         sys.stdout.write(text)
         return 0
-    return write_or_check(text, out=Path(args.out), check=args.check)
+    return write_or_check(text, out=Path(args.out), check=args.check, command=command)
 
 
 if __name__ == "__main__":
