@@ -29,7 +29,7 @@ from usar_swarm.base.metrics.coverage import (
     reachable_free,
     resample_nearest,
 )
-from usar_swarm.base.reports import plot_trajectories
+from usar_swarm.base.reports import cluster_points, legend_beside, plot_trajectories
 
 DEFAULT_TARGET = 0.95  # the seed's end of a trial (§5.1.4)
 
@@ -239,28 +239,30 @@ def draw_team_map(
     plot_trajectories(
         ax, {n: np.asarray(t)[:, 1:3] for n, t in trajectories.items() if np.size(t)}, lw=1.4
     )
+    # Link changes: one marker per 0.5 m spot, its area growing with the events there
     for kind, label, marker, color in (
         ("link_up", "link up", "^", "tab:green"),
         ("link_down", "link down", "v", "tab:red"),
     ):
-        pts = np.array([(x, y) for k, _, x, y in link_events if k == kind]).reshape(-1, 2)
-        if len(pts):
-            ax.plot(
-                pts[:, 0],
-                pts[:, 1],
-                marker,
+        spots = cluster_points([(x, y) for k, _, x, y in link_events if k == kind], cell_m=0.5)
+        if len(spots):
+            ax.scatter(
+                spots[:, 0],
+                spots[:, 1],
+                s=30.0 * np.sqrt(spots[:, 2]),
+                marker=marker,
                 color=color,
-                ms=6,
-                mec="k",
-                mew=0.5,
-                ls="none",
-                label=f"{label} ({len(pts)})",
+                edgecolors="k",
+                linewidths=0.5,
+                alpha=0.8,
+                zorder=3,
+                label=f"{label}: {int(spots[:, 2].sum())} at {len(spots)} "
+                + ("place" if len(spots) == 1 else "places"),
             )
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.set_title(title)
     ax.set_aspect("equal")
-    ax.legend(loc="upper right", fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path)
+    legend_beside(ax)
+    fig.savefig(path, bbox_inches="tight")
     plt.close(fig)

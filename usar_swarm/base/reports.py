@@ -1,33 +1,98 @@
-"""Pictures of a run: the world from above with each robot's trajectory."""
+"""Pictures of a run: the world from above with each robot's trajectory.
+
+Many-robot pictures stay readable: every robot has its own colour (tab10 up to 10 robots,
+tab20's twenty distinct colours up to 20, evenly spaced hues with alternating line styles
+beyond), legends list robots in natural order (r1, r2, …, r10) beside the map rather than on
+it, and event markers that fall on one spot are drawn once, sized by their count.
+"""
 
 from __future__ import annotations
 
+import re
+from collections.abc import Iterable, Sequence
 from pathlib import Path
+from typing import Any
 
 import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.collections import PathCollection  # noqa: E402
 
 COLORS = plt.get_cmap("tab10")(range(10))
+# tab20's dark shades first, then the light ones: twenty colours, no two alike
+_TAB20 = plt.get_cmap("tab20")([*range(0, 20, 2), *range(1, 20, 2)])
+
+
+def natural_key(name: str) -> tuple[Any, ...]:
+    """Sort key that orders embedded numbers by value: r1, r2, …, r10 (not r1, r10, r2)."""
+    return tuple(int(p) if p.isdigit() else p for p in re.split(r"(\d+)", name))
+
+
+def robot_styles(names: Iterable[str]) -> dict[str, tuple[np.ndarray, str]]:
+    """(colour, line style) per robot, distinct for every robot of the team."""
+    ordered = sorted(names, key=natural_key)
+    n = len(ordered)
+    if n <= len(COLORS):
+        return {name: (COLORS[i], "-") for i, name in enumerate(ordered)}
+    if n <= len(_TAB20):
+        return {name: (_TAB20[i], "-") for i, name in enumerate(ordered)}
+    hues = plt.get_cmap("turbo")(np.linspace(0.05, 0.95, n))
+    return {name: (hues[i], ("-", "--", ":")[i % 3]) for i, name in enumerate(ordered)}
+
+
+def legend_beside(ax: Any, *, fontsize: int = 8) -> Any:
+    """A legend right of the axes (never over the map); more columns for long lists."""
+    handles, labels = ax.get_legend_handles_labels()
+    if not handles:
+        return None
+    legend = ax.legend(
+        handles,
+        labels,
+        loc="upper left",
+        bbox_to_anchor=(1.02, 1.0),
+        borderaxespad=0.0,
+        fontsize=fontsize,
+        ncol=1 + (len(labels) - 1) // 18,
+        frameon=False,
+    )
+    # Markers sized by a count show at one size in the legend
+    for handle in legend.legend_handles:
+        if isinstance(handle, PathCollection):
+            handle.set_sizes([30.0])
+    return legend
+
+
+def cluster_points(points: Sequence[tuple[float, float]], *, cell_m: float) -> np.ndarray:
+    """(K, 3) rows (x, y, count): points binned on a ``cell_m`` grid, each bin at its mean."""
+    pts = np.asarray(points, dtype=float).reshape(-1, 2)
+    if not len(pts):
+        return np.zeros((0, 3))
+    cells = np.floor(pts / cell_m).astype(np.int64)
+    _, inverse, counts = np.unique(cells, axis=0, return_inverse=True, return_counts=True)
+    inverse = inverse.reshape(-1)
+    sums = np.zeros((len(counts), 2))
+    np.add.at(sums, inverse, pts)
+    return np.column_stack([sums / counts[:, None], counts])
 
 
 def plot_trajectories(
-    ax,
+    ax: Any,
     trajectories: dict[str, np.ndarray],
     *,
     collisions: dict[str, list[tuple[float, float]]] | None = None,
     lw: float = 1.6,
 ) -> None:
     """Each robot's path [T, 2+] (x, y first) with a circle at the start, a square at the end
-    and a red cross at each collision."""
-    for i, (name, traj) in enumerate(sorted(trajectories.items())):
-        traj = np.asarray(traj)
+    and a red cross at each collision, robots in natural order."""
+    styles = robot_styles(trajectories)
+    for name in sorted(trajectories, key=natural_key):
+        traj = np.asarray(trajectories[name])
         if traj.size == 0:
             continue
-        c = COLORS[i % len(COLORS)]
-        ax.plot(traj[:, 0], traj[:, 1], "-", color=c, lw=lw, label=name)
+        c, ls = styles[name]
+        ax.plot(traj[:, 0], traj[:, 1], ls, color=c, lw=lw, label=name)
         ax.plot(traj[0, 0], traj[0, 1], "o", color=c, ms=6)
         ax.plot(traj[-1, 0], traj[-1, 1], "s", color=c, ms=6, mec="k")
         for x, y in (collisions or {}).get(name, []):
@@ -59,8 +124,6 @@ def draw_world(
     ax.set_ylabel("y [m]")
     ax.set_title(title)
     ax.set_aspect("equal")
-    if trajectories:
-        ax.legend(loc="upper right", fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path)
+    legend_beside(ax)
+    fig.savefig(path, bbox_inches="tight")
     plt.close(fig)
