@@ -239,12 +239,24 @@ def draw_team_map(
     plot_trajectories(
         ax, {n: np.asarray(t)[:, 1:3] for n, t in trajectories.items() if np.size(t)}, lw=1.4
     )
-    # Link changes: one marker per 0.5 m spot, its area growing with the events there
+    # Link changes: one marker per metre-square spot, its area growing with the events there.
+    # The first link table's ups say only that the team starts together: counted, not drawn.
+    first_t = min((t for _, t, _, _ in link_events), default=0.0)
+    initial = sum(1 for k, t, _, _ in link_events if k == "link_up" and t <= first_t)
     for kind, label, marker, color in (
         ("link_up", "link up", "^", "tab:green"),
         ("link_down", "link down", "v", "tab:red"),
     ):
-        spots = cluster_points([(x, y) for k, _, x, y in link_events if k == kind], cell_m=0.5)
+        spots = cluster_points(
+            [
+                (x, y)
+                for k, t, x, y in link_events
+                if k == kind and not (k == "link_up" and t <= first_t)
+            ],
+            cell_m=1.0,
+        )
+        if kind == "link_up" and initial:
+            label = f"link up ({initial} at the start not drawn)"
         if len(spots):
             ax.scatter(
                 spots[:, 0],
