@@ -3,7 +3,8 @@
 ``trajectories.npz`` and ``commands.npz`` (per robot: true poses and the commands it drove),
 ``summary.json`` (the run's figures, each robot's distance, collisions, SLAM and map accuracy,
 coverage, the episodes), ``coverage.png``, ``team_map.png`` and ``world.png``. The files are
-the last episode's; every episode has its record in ``summary.json``.
+the last episode's; every episode has its record in ``summary.json``. Their schema is
+``usar_swarm.base.run_files`` (docs/results.md).
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from usar_swarm.base.messages import LocalMap, Status, unpack_layer
 from usar_swarm.base.metrics.maps import score_map
 from usar_swarm.base.metrics.slam_eval import slam_metrics
 from usar_swarm.base.reports import draw_world
+from usar_swarm.base.run_files import RESET_COUNTS, SUMMARY_VERSION
 from world_server.coverage import CoverageMonitor, draw_coverage, draw_team_map, link_event_points
 from world_server.sim import SimRobot
 from world_server.world import WorldSpec, truth_grid
@@ -145,7 +147,15 @@ def add_coverage(
 
 
 def write_summary(run_dir: Path, summary: dict) -> None:
-    (run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
+    """``summary.json`` as ``usar_swarm.base.run_files.Summary`` describes it: the schema
+    version first, and every reset count named (0 when none happened)."""
+    resets = summary.get("resets") or {}
+    out = {
+        "summary_version": SUMMARY_VERSION,
+        **summary,
+        "resets": {k: int(resets.get(k, 0)) for k in RESET_COUNTS},
+    }
+    (run_dir / "summary.json").write_text(json.dumps(out, indent=2))
 
 
 def draw_world_png(

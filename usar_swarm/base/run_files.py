@@ -21,6 +21,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 SUMMARY_VERSION = 1
+RESET_COUNTS = ("accepted", "done", "rejected")
 DROP_CAUSES = ("range", "occlusion", "loss", "capacity", "injected", "unknown")
 
 
