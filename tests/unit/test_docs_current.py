@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 
@@ -13,9 +14,12 @@ from usar_swarm.apps.docgen import (
     CONFIG_DOC,
     RESULTS_COMMAND,
     RESULTS_DOC,
+    SCHEMA_COMMAND,
+    SUMMARY_SCHEMA,
     _models_in,
     render_config_reference,
     render_results_reference,
+    render_summary_schema,
     result_sections,
     sections,
     undocumented_fields,
@@ -24,7 +28,7 @@ from usar_swarm.apps.docgen import (
 )
 from usar_swarm.base.config import Config
 from usar_swarm.base.config.profiles import flatten
-from usar_swarm.base.run_files import CommTotals
+from usar_swarm.base.run_files import SUMMARY_VERSION, CommTotals
 
 
 def test_docs_config_md_is_current():
@@ -96,7 +100,7 @@ def test_check_fails_on_a_stale_file_and_passes_on_a_current_one(tmp_path):
     assert write_or_check("new\n", out=out, check=True) == 0
 
 
-@pytest.mark.parametrize("doc", ["config", "results"])
+@pytest.mark.parametrize("doc", ["config", "results", "summary-schema"])
 def test_the_command_checks_the_checked_in_file(doc):
     done = subprocess.run(
         [sys.executable, "-m", "usar_swarm.apps.docgen", doc, "--check"],
@@ -122,6 +126,14 @@ def test_every_summary_key_has_a_meaning_and_a_row():
             # A field holding one section needs no words of its own: that section has them
             assert (models and how == "") or (info.description or "").strip(), key
             assert f"| `{key}` |" in text, f"{section.path}.{key}"
+
+
+def test_docs_summary_schema_is_current_and_requires_the_version():
+    current = SUMMARY_SCHEMA.read_text() if SUMMARY_SCHEMA.is_file() else ""
+    assert current == render_summary_schema(), f"stale: run `{SCHEMA_COMMAND}`"
+    schema = json.loads(current)
+    assert "summary_version" in schema["required"]
+    assert schema["properties"]["summary_version"]["const"] == SUMMARY_VERSION
 
 
 def test_comm_totals_that_do_not_add_up_are_refused():
