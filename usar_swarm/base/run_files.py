@@ -81,6 +81,41 @@ class MapSummary(_Schema):
     stamp: float = Field(description="sim time (s) of the map scored")
 
 
+class AgentDetail(_Open):
+    """The agent's last ``status`` detail (``robots.<name>.agent``); a behaviour adds its own
+    counters (``explore``, ``policy``, ``route``)."""
+
+    behaviour: str = Field(description="agent.behaviour")
+    ticks: int = Field(description="control ticks the agent answered")
+    scans: int = Field(description="scans that arrived")
+    late_scans: int = Field(
+        description="lockstep ticks answered before that tick's scan, odometry and IMU had "
+        "all arrived (after run.lockstep_timeout_s)"
+    )
+    skipped_scans: int = Field(
+        description="scans replaced by a newer one before they were processed (fast, realtime)"
+    )
+    late_radio: int = Field(
+        description="lockstep ticks served before every peer packet sent before them had arrived"
+    )
+    dropped: dict[str, int] = Field(description="messages the agent dropped, by reason")
+    slam: dict[str, float] = Field(
+        description="scans, fallbacks (wheel odometry used), icp_ms_per_scan, "
+        "mapping_ms_per_scan (wall ms), icp_cpu_ms_per_scan, mapping_cpu_ms_per_scan (CPU ms)"
+    )
+    slam_status: str = Field(description="the last pose's status: init, icp, wheel_fallback")
+    explore: dict[str, Any] | None = Field(
+        None,
+        description="behaviour explore (and policy): done, done_at (sim s), reason, goal [x, y], "
+        "goals_issued, outcomes (navigator outcome -> count), frontiers, plans, plan_ms",
+    )
+    policy: dict[str, Any] | None = Field(
+        None,
+        description="behaviour policy, of the last episode: episode, decisions, awaiting, "
+        "reasons, stale_goals, invalid_goals, holds, decision_timeouts (protocol.md)",
+    )
+
+
 class MapError(_Schema):
     error: str = Field(description="why the map could not be scored")
 
@@ -101,12 +136,8 @@ class RobotSummary(_Schema):
         None, description="absent when the agent sent fewer than two pose estimates"
     )
     map: MapSummary | MapError | None = Field(None, description="absent when the agent sent no map")
-    agent: dict[str, Any] | None = Field(
-        None,
-        description="the agent's last status detail (protocol.md, status): behaviour, ticks, "
-        "scans, late_scans (scans processed after their tick was answered), skipped_scans, "
-        "late_radio, dropped (messages dropped by reason), slam (times per scan, ms), "
-        "slam_status, and the behaviour's counters (explore, policy: of the last episode)",
+    agent: AgentDetail | None = Field(
+        None, description="absent when no status of the agent arrived"
     )
     explored_share: float = Field(
         description="share of the reachable area this robot's own maps knew"
