@@ -26,6 +26,7 @@ from usar_swarm.base.codec import decode, decode_strict, encode
 from usar_swarm.base.config import load_config, robot_model
 from usar_swarm.base.eventlog import read_events
 from usar_swarm.base.messages import Clock, Control, LocalMap, StartPose, TruthPoses, unpack_layer
+from usar_swarm.base.run_files import check_run_folder
 from usar_swarm.base.transport import ZenohOptions, free_port, open_session
 from world_server.episodes import episode_world_seed
 from world_server.world import generate_world, start_poses
@@ -279,7 +280,8 @@ def test_reset_twice_keeps_the_processes(procs: Procs, tmp_path: Path) -> None:
             assert 0 < len(new) < len(last_old) and not far_new.any(), figures
             assert far_old.sum() > 50, figures  # so the old map would have shown
 
-    # Per-episode records, the files of the last episode, the events
+    # Per-episode records, the files of the last episode, the events; all as documented
+    assert check_run_folder(run_dir) == []
     summary = json.loads((run_dir / "summary.json").read_text())
     assert [e["episode"] for e in summary["episodes"]] == [0, 1, 2]
     assert [e["world_seed"] for e in summary["episodes"]] == [

@@ -390,7 +390,7 @@ RUN_FILES: tuple[tuple[str, str], ...] = (
     ("maps/<robot>.pgm, maps/<robot>.yaml", "the robot's final map as map_server files"),
     ("maps/<robot>_layers.npz", "the robot's final grid layers (below)"),
     ("radio/<robot>.jsonl", "the robot's radio log (below)"),
-    ("logs/world.log, logs/<robot>.log", "each process's output"),
+    ("logs/world.log, logs/<robot>.log", "each process's output (written by the launcher)"),
 )
 
 
@@ -440,8 +440,10 @@ def check_run_folder(run_dir: Path | str) -> list[str]:
     if world.get("format") != "usar-swarm-world" or "version" not in world:
         problems.append("world.json: not a usar-swarm-world file")
     # Per robot: maps, radio log, process log
+    # logs/ is the launcher's: processes started by hand log wherever their shell sends it
+    logs = (run / "logs").is_dir()
     for name in names:
-        for rel in (f"maps/{name}.pgm", f"maps/{name}.yaml", f"logs/{name}.log"):
+        for rel in (f"maps/{name}.pgm", f"maps/{name}.yaml", *([f"logs/{name}.log"] * logs)):
             if not (run / rel).is_file():
                 problems.append(f"{rel}: missing")
         layers = run / "maps" / f"{name}_layers.npz"
@@ -460,7 +462,7 @@ def check_run_folder(run_dir: Path | str) -> list[str]:
                     problems.append(f"radio/{name}.jsonl:{k + 1}: unknown record {line}")
         elif summary.comm.agents_reporting:
             problems.append(f"radio/{name}.jsonl: missing")
-    if not (run / "logs" / "world.log").is_file():
+    if logs and not (run / "logs" / "world.log").is_file():
         problems.append("logs/world.log: missing")
     return problems
 
