@@ -15,6 +15,7 @@ import pytest
 import yaml
 
 from tests.integration.conftest import REPO, Procs
+from usar_swarm.base.run_files import check_run_folder
 from usar_swarm.base.transport import free_port
 
 pytestmark = pytest.mark.integration
@@ -56,6 +57,7 @@ def test_greedy_example_explores_a_world_it_attached_to(procs: Procs, tmp_path: 
     assert run.returncode == 0 and policy.returncode == 0
 
     run_dir = Path(procs.log("run").strip().splitlines()[-1])
+    assert check_run_folder(run_dir) == []
     summary = json.loads((run_dir / "summary.json").read_text())
     assert summary["coverage"] >= TARGET and summary["stop_reason"].startswith("coverage")
     decisions = 0
