@@ -177,22 +177,40 @@ def run(
         f"sim {summary['sim_time_s']:.1f} s in {summary['wall_time_s']:.1f} s wall "
         f"(rtf {summary['rtf']:.2f}); exit codes {codes}"
     )
-    if "coverage" in summary:
-        reached = summary.get("exploration_time_s")
-        console.print(
-            f"coverage {summary['coverage']:.1%} (target {summary['coverage_target']:.0%} "
-            + (f"reached at {reached:.1f} s" if reached is not None else "not reached")
-            + f"); stop: {summary['stop_reason']}"
-        )
-    for name, r in summary["robots"].items():
-        share = f", explored {r['explored_share']:.1%}" if "explored_share" in r else ""
-        console.print(f"  {name}: {r['distance_m']:.1f} m, collisions {r['collisions']}{share}")
+    _print_outcome(summary, target=cfg.run.until_coverage is not None)
     console.print(f"picture: {handle.run_dir / 'world.png'}")
     print(handle.run_dir)
     failed = {n: c for n, c in codes.items() if c not in (0, None)}
     if failed:
         console.print(f"[red]processes failed[/red]: {failed}; see {handle.run_dir}/logs")
         raise typer.Exit(1)
+
+
+def _print_outcome(summary: dict[str, Any], *, target: bool, indent: str = "") -> None:
+    """Coverage (against the target only when the run had one), the stop reason, and each
+    robot's distance, collisions and explored share."""
+    if "coverage" in summary:
+        line = f"coverage {summary['coverage']:.1%}"
+        if target:
+            reached = summary.get("exploration_time_s")
+            line += f" (target {summary['coverage_target']:.0%} " + (
+                f"reached at {reached:.1f} s)" if reached is not None else "not reached)"
+            )
+        console.print(f"{indent}{line}; stop: {summary['stop_reason']}")
+    else:
+        console.print(f"{indent}stop: {summary['stop_reason']}")
+    for name, r in sorted(summary["robots"].items(), key=lambda kv: _natural(kv[0])):
+        share = f", explored {r['explored_share']:.1%}" if "explored_share" in r else ""
+        console.print(
+            f"{indent}  {name}: {r['distance_m']:.1f} m, collisions {r['collisions']}{share}"
+        )
+
+
+def _natural(name: str) -> tuple[str, int]:
+    """r2 before r10."""
+    stem = name.rstrip("0123456789")
+    digits = name[len(stem) :]
+    return (stem, int(digits) if digits else -1)
 
 
 def _run_worlds(cfg: Config, worlds: int) -> None:
@@ -234,13 +252,12 @@ def _run_worlds(cfg: Config, worlds: int) -> None:
             missing.append(run.world)
             continue
         summary = json.loads(path.read_text())
-        cov = f", coverage {summary['coverage']:.1%}" if "coverage" in summary else ""
         console.print(
             f"{run.world}: sim {summary['sim_time_s']:.1f} s in "
-            f"{summary['wall_time_s']:.1f} s wall (rtf {summary['rtf']}){cov}, "
-            f"episodes {len(summary.get('episodes', [1]))}; stop: "
-            f"{summary['stop_reason']}"
+            f"{summary['wall_time_s']:.1f} s wall (rtf {summary['rtf']}), "
+            f"episodes {len(summary.get('episodes', [1]))}"
         )
+        _print_outcome(summary, target=cfg.run.until_coverage is not None, indent="  ")
     print(handle.run_dir)
     failed = {n: c for n, c in codes.items() if c not in (0, None)}
     if missing or failed:
