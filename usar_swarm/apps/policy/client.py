@@ -83,7 +83,7 @@ class PolicyClient:
         if msg is not None:
             with self.cond:
                 self.sim_time = msg.stamp
-                self.episode_clock = int(getattr(msg, "episode", 0))
+                self.episode_clock = msg.episode
                 self.cond.notify_all()
 
     def _on_stats(self, sample: zenoh.Sample) -> None:
@@ -122,7 +122,7 @@ class PolicyClient:
     def world_coverage(self) -> float | None:
         """The world's own coverage figure, once its stats carry one."""
         stats = self.stats
-        value = getattr(stats, "coverage", None) if stats is not None else None
+        value = stats.coverage if stats is not None else None
         return None if value is None else float(value)
 
     def known_area_m2(self, size_m: tuple[float, float]) -> float:
