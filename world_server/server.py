@@ -89,6 +89,16 @@ class WorldServer:
             zenoh_opts
             or ZenohOptions(mode="router", listen=config.zenoh.listen, connect=config.zenoh.connect)
         )
+        try:
+            self._set_up(config, run_dir)
+        except BaseException:
+            # A world that cannot be built exits with its error instead of hanging on the
+            # session's threads
+            self.session.close()
+            raise
+
+    def _set_up(self, config: Config, run_dir: Path) -> None:
+        """The sim core, episodes, Zenoh entities, comm model and coverage of the world."""
         names = config.robots.robot_names()
         self.pubs = {
             name: {
