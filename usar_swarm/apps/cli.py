@@ -18,6 +18,7 @@ from __future__ import annotations
 import contextlib
 import json
 import signal
+import tempfile
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -56,7 +57,11 @@ def _parse_sets(sets: list[str]) -> dict[str, Any]:
         key, sep, value = item.partition("=")
         if not sep or not key:
             raise ConfigError(f"--set {item!r}: expected KEY.PATH=VALUE")
-        out[key.strip()] = yaml.safe_load(value)
+        try:
+            out[key.strip()] = yaml.safe_load(value)
+        except yaml.YAMLError as exc:
+            reason = str(exc).splitlines()[0]
+            raise ConfigError(f"--set {item!r}: the value is not YAML ({reason})") from exc
     return out
 
 
@@ -78,6 +83,16 @@ def load_or_exit(
     """Load a config (with a profile laid over it), or exit 2 (``config_errors_exit``)."""
     with config_errors_exit():
         return load_config_with_profile(config, profile=profile, overrides=overrides)
+
+
+def _check_writable(folder: Path, key: str) -> None:
+    """The results folder can be made and written to, before any process starts."""
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=folder):
+            pass
+    except OSError as exc:
+        raise ConfigError(f"{key}: cannot write to {folder} ({exc.strerror or exc})") from exc
 
 
 def _progress_info(run: WatchedRun, stats: WorldStats, *, episode: bool = False) -> str:
@@ -150,6 +165,8 @@ def run(
     if waypoints is not None:
         overrides["agent.behaviour"] = "waypoints"
     cfg = load_or_exit(config, overrides, profile=profile)
+    with config_errors_exit():
+        _check_writable(cfg.run.out_dir, "run.out_dir (--out)")
     if worlds > 1:
         _run_worlds(cfg, worlds)
         return

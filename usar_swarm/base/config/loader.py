@@ -168,8 +168,12 @@ def load_config(
         raise ConfigError(_format_errors(label, exc, Config)) from exc
 
     # Relative paths in a config are relative to that config file.
-    if config.world.file is not None and not config.world.file.is_absolute():
-        config.world.file = (base / config.world.file).resolve()
+    if config.world.file is not None:
+        world_file = config.world.file
+        world_file = world_file if world_file.is_absolute() else (base / world_file).resolve()
+        if not world_file.is_file():
+            raise ConfigError(f"{label}: world.file: no such file {world_file}")
+        config.world.file = world_file
     if config.scenario.file is not None:
         _load_scenario_into(config, base)
     prior = config.agent.mapping.prior_map

@@ -8,10 +8,11 @@ setup: a Clearpath Jackal with a VLP-16 at 10 Hz and 5 m line-of-sight communica
 from __future__ import annotations
 
 import os
+import re
 from pathlib import Path
-from typing import Literal
+from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, model_validator
 
 from usar_swarm.base.config.explore import ExploreConfig
 from usar_swarm.base.config.mapping import MappingConfig
@@ -23,7 +24,9 @@ ClockMode = Literal["realtime", "fast", "lockstep"]
 
 
 class Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", validate_assignment=True)
+    """Unknown keys are errors, assignments are validated, and no number is NaN or infinite."""
+
+    model_config = ConfigDict(extra="forbid", validate_assignment=True, allow_inf_nan=False)
 
 
 # --------------------------------------------------------------------------- run and clock
@@ -34,7 +37,9 @@ class RunConfig(Strict):
 
     name: str = Field("run", description="run folder name: <out_dir>/<name>-<date>-<time>")
     seed: int = Field(
-        0, description="seeds the world, the sensor noise and the link model; a seed gives one run"
+        0,
+        ge=0,
+        description="seeds the world, the sensor noise and the link model; a seed gives one run",
     )
     mode: ClockMode = Field(
         "fast",
@@ -444,14 +449,28 @@ class AgentConfig(Strict):
     )
 
 
+_ENDPOINT = re.compile(r"^(tcp|udp|tls|quic|ws)/(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_.-]+):(\d{1,5})$")
+
+
+def _endpoint(value: str) -> str:
+    match = _ENDPOINT.match(value)
+    if match is None or int(match.group(3)) > 65535:
+        raise ValueError("expected a Zenoh endpoint like tcp/127.0.0.1:7447")
+    return value
+
+
+Endpoint = Annotated[str, AfterValidator(_endpoint)]
+"""A Zenoh locator with a host and a port, e.g. ``tcp/127.0.0.1:7447``."""
+
+
 class ZenohConfig(Strict):
     """The world's Zenoh router (agents and clients connect to it)."""
 
-    listen: list[str] = Field(
+    listen: list[Endpoint] = Field(
         default_factory=lambda: ["tcp/127.0.0.1:0"],
-        description="router endpoints; port 0 picks a free port at launch",
+        description="router endpoints (proto/host:port); port 0 picks a free port at launch",
     )
-    connect: list[str] = Field(
+    connect: list[Endpoint] = Field(
         default_factory=list, description="endpoints of routers to join (multi-host runs)"
     )
 
