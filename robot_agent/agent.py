@@ -22,7 +22,7 @@ from robot_agent.comm_node import CommNode
 from robot_agent.perception import Perception
 from robot_agent.radio_node import radio_log_path
 from robot_agent.warmup import warm_up_kernels
-from usar_swarm.base import keys
+from usar_swarm.base import atomic, keys
 from usar_swarm.base.codec import DropCounter, decode, decode_strict, encode
 from usar_swarm.base.config import Config, robot_model
 from usar_swarm.base.geometry import pose_matrix
@@ -431,14 +431,15 @@ class Agent:
 
             (self.run_dir / "maps").mkdir(parents=True, exist_ok=True)
             save_map_server(grid, self.run_dir / "maps" / self.name)
-            np.savez_compressed(
-                self.run_dir / "maps" / f"{self.name}_layers.npz",
-                log_odds=grid.log_odds,
-                state=grid.state(),
-                traversability=grid.traversability(),
-                origin=np.asarray(grid.origin),
-                resolution=grid.resolution,
-            )
+            with atomic.replacing(self.run_dir / "maps" / f"{self.name}_layers.npz") as tmp:
+                np.savez_compressed(
+                    tmp,
+                    log_odds=grid.log_odds,
+                    state=grid.state(),
+                    traversability=grid.traversability(),
+                    origin=np.asarray(grid.origin),
+                    resolution=grid.resolution,
+                )
         self.comm.finish(stamp)  # final radio counters
         self._publish_status("done")
 

@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from usar_swarm.base import atomic
 from usar_swarm.base.messages import LocalMap, unpack_layer
 from usar_swarm.base.metrics.coverage import (
     CoverageTracker,
@@ -180,7 +181,8 @@ def draw_coverage(
     ax.legend(loc="lower right")
     ax.set_title(title)
     fig.tight_layout()
-    fig.savefig(path)
+    with atomic.replacing(path) as tmp:
+        fig.savefig(tmp)
     plt.close(fig)
 
 
@@ -276,5 +278,6 @@ def draw_team_map(
     ax.set_title(title)
     ax.set_aspect("equal")
     legend_beside(ax)
-    fig.savefig(path, bbox_inches="tight")
+    with atomic.replacing(path) as tmp:
+        fig.savefig(tmp, bbox_inches="tight")
     plt.close(fig)

@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from usar_swarm.base import atomic
 from usar_swarm.base.codec import DropCounter
 from usar_swarm.base.config import RobotModelConfig
 from usar_swarm.base.eventlog import read_events
@@ -37,8 +38,10 @@ def write_tracks(run_dir: Path, robots: Mapping[str, SimRobot]) -> dict[str, np.
     pitch) rows per robot."""
     trajectories = {n: np.asarray(r.trajectory) for n, r in robots.items()}
     commands = {n: np.asarray(r.commands) for n, r in robots.items()}
-    np.savez_compressed(run_dir / "trajectories.npz", allow_pickle=False, **trajectories)
-    np.savez_compressed(run_dir / "commands.npz", allow_pickle=False, **commands)
+    with atomic.replacing(run_dir / "trajectories.npz") as tmp:
+        np.savez_compressed(tmp, allow_pickle=False, **trajectories)
+    with atomic.replacing(run_dir / "commands.npz") as tmp:
+        np.savez_compressed(tmp, allow_pickle=False, **commands)
     return trajectories
 
 
@@ -155,7 +158,7 @@ def write_summary(run_dir: Path, summary: dict) -> None:
         **summary,
         "resets": {k: int(resets.get(k, 0)) for k in RESET_COUNTS},
     }
-    (run_dir / "summary.json").write_text(json.dumps(out, indent=2))
+    atomic.write_text(run_dir / "summary.json", json.dumps(out, indent=2))
 
 
 def draw_world_png(

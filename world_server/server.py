@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 import zenoh
 
-from usar_swarm.base import keys
+from usar_swarm.base import atomic, keys
 from usar_swarm.base.codec import DropCounter, decode, encode
 from usar_swarm.base.config import Config, dump_config
 from usar_swarm.base.eventlog import EventLog
@@ -797,7 +797,7 @@ def main(config: Config, *, run_dir: Path, zenoh_mode: str = "router") -> int:
     of ``zenoh.connect``: several worlds on one network)."""
     run_dir.mkdir(parents=True, exist_ok=True)
     if not (run_dir / "config.yaml").exists():
-        (run_dir / "config.yaml").write_text(dump_config(config))
+        atomic.write_text(run_dir / "config.yaml", dump_config(config))
     signal.signal(signal.SIGTERM, _raise_interrupt)
     opts = ZenohOptions(mode=zenoh_mode, listen=config.zenoh.listen, connect=config.zenoh.connect)
     server = WorldServer(config, run_dir=run_dir, zenoh_opts=opts)

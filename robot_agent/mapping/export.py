@@ -18,6 +18,7 @@ import yaml
 
 from robot_agent.mapping.grid import GridGeometry
 from robot_agent.mapping.ros import FREE_THRESH, OCCUPIED_THRESH, RosOccupancyGrid
+from usar_swarm.base import atomic
 
 FREE_PIXEL = 254
 OCCUPIED_PIXEL = 0
@@ -55,7 +56,7 @@ def save_map_server(source: TrinaryMap | RosOccupancyGrid, stem: Path) -> tuple[
     pgm = stem.with_suffix(".pgm")
     yml = stem.with_suffix(".yaml")
     pgm.parent.mkdir(parents=True, exist_ok=True)
-    pgm.write_bytes(f"P5\n{cols} {rows}\n255\n".encode("ascii") + image.tobytes())
+    atomic.write_bytes(pgm, f"P5\n{cols} {rows}\n255\n".encode("ascii") + image.tobytes())
     meta = {
         "image": pgm.name,
         "resolution": float(resolution),
@@ -65,7 +66,7 @@ def save_map_server(source: TrinaryMap | RosOccupancyGrid, stem: Path) -> tuple[
         "free_thresh": FREE_THRESH,
         "mode": "trinary",
     }
-    yml.write_text(yaml.safe_dump(meta, sort_keys=False, default_flow_style=None))
+    atomic.write_text(yml, yaml.safe_dump(meta, sort_keys=False, default_flow_style=None))
     return pgm, yml
 
 

@@ -25,7 +25,7 @@ from pathlib import Path
 import zenoh
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-from usar_swarm.base import keys
+from usar_swarm.base import atomic, keys
 from usar_swarm.base.codec import decode, encode
 from usar_swarm.base.config import Config, dump_config
 from usar_swarm.base.messages import Control, WorldStats
@@ -107,7 +107,7 @@ def launch(
         config.zenoh.connect = [router]
     run_dir = run_dir or new_run_dir(config)
     (run_dir / "logs").mkdir(parents=True, exist_ok=True)
-    (run_dir / "config.yaml").write_text(dump_config(config))
+    atomic.write_text(run_dir / "config.yaml", dump_config(config))
     endpoint = router or listen[0]
     handle = RunHandle(run_dir=run_dir, world=config.run.world_name, endpoint=endpoint)
     py = sys.executable

@@ -20,6 +20,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.collections import PathCollection  # noqa: E402
 
+from usar_swarm.base import atomic
+
 COLORS = plt.get_cmap("tab10")(range(10))
 # tab20's dark shades first, then the light ones: twenty colours, no two alike
 _TAB20 = plt.get_cmap("tab20")([*range(0, 20, 2), *range(1, 20, 2)])
@@ -125,5 +127,6 @@ def draw_world(
     ax.set_title(title)
     ax.set_aspect("equal")
     legend_beside(ax)
-    fig.savefig(path, bbox_inches="tight")
+    with atomic.replacing(path) as tmp:
+        fig.savefig(tmp, bbox_inches="tight")
     plt.close(fig)

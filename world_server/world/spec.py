@@ -21,6 +21,8 @@ from typing import Any, Literal
 
 import numpy as np
 
+from usar_swarm.base import atomic
+
 FORMAT_NAME = "usar-swarm-world"
 FORMAT_VERSION = 1
 
@@ -269,7 +271,7 @@ class WorldSpec:
     def save(self, path: str | Path) -> Path:
         """Write the world as JSON; the same world always gives the same bytes."""
         path = Path(path)
-        path.write_bytes(self.to_json().encode("utf-8"))
+        atomic.write_bytes(path, self.to_json().encode("utf-8"))
         return path
 
     @staticmethod

@@ -32,6 +32,7 @@ from scipy import ndimage
 
 from usar_swarm.apps.evals.runner import run_watched
 from usar_swarm.apps.launcher import new_run_dir
+from usar_swarm.base import atomic
 from usar_swarm.base.config import Config, robot_model
 from usar_swarm.base.messages import Status
 
@@ -573,7 +574,7 @@ def run_nav_eval(
         for mode in opts.modes
     ]
     report = NavEvalReport(root, cells, done)
-    (root / "nav_eval.json").write_text(json.dumps(report.as_dict(), indent=1, default=str))
+    atomic.write_text(root / "nav_eval.json", json.dumps(report.as_dict(), indent=1, default=str))
     return report
 
 

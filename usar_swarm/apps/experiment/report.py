@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from usar_swarm.apps.experiment.trials import Trial
+from usar_swarm.base import atomic
 
 
 @dataclass(frozen=True)
@@ -370,7 +371,8 @@ def plot_figure21(
         ax.grid(alpha=0.3, which="both")
         ax.legend(fontsize=7, ncol=2)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    with atomic.replacing(path) as tmp:
+        fig.savefig(tmp, dpi=110)
     plt.close(fig)
 
 
@@ -409,7 +411,8 @@ def plot_coverage_curves(
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    with atomic.replacing(path) as tmp:
+        fig.savefig(tmp, dpi=110)
     plt.close(fig)
 
 
@@ -470,7 +473,7 @@ def write_report(
         coverage_target=coverage_target,
         comparisons=comparisons,
     )
-    (out_dir / "report.md").write_text(text)
+    atomic.write_text(out_dir / "report.md", text)
     plot_figure21(
         table,
         out_dir / "figure21.png",
