@@ -183,7 +183,7 @@ def run(
                     info = _progress_info(w.run, stats)
                     progress.update(task, completed=stats.stamp, description=stats.state, info=info)
 
-            watch.wait(on_poll=show, on_interrupt=_say_stopping)
+            outcome = watch.wait(on_poll=show, on_interrupt=_say_stopping)
         codes = watch.close()
     summary_path = handle.run_dir / "summary.json"
     if not summary_path.is_file():
@@ -201,6 +201,8 @@ def run(
     if failed:
         console.print(f"[red]processes failed[/red]: {failed}; see {handle.run_dir}/logs")
         raise typer.Exit(1)
+    if outcome.interrupted:
+        raise typer.Exit(130)
 
 
 def _print_outcome(summary: dict[str, Any], *, target: bool, indent: str = "") -> None:
@@ -260,7 +262,7 @@ def _run_worlds(cfg: Config, worlds: int) -> None:
                         info=_progress_info(run, stats, episode=True),
                     )
 
-            watch.wait(on_poll=show, on_interrupt=_say_stopping)
+            outcome = watch.wait(on_poll=show, on_interrupt=_say_stopping)
         codes = watch.close()
     missing = []
     for run in handle.runs:
@@ -283,6 +285,8 @@ def _run_worlds(cfg: Config, worlds: int) -> None:
             f"{failed or 'ok'}; see {handle.run_dir}/<world>/logs"
         )
         raise typer.Exit(1)
+    if outcome.interrupted:
+        raise typer.Exit(130)
 
 
 @world_app.command("save")

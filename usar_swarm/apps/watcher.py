@@ -25,11 +25,14 @@ Contract:
 
 from __future__ import annotations
 
+import contextlib
+import signal
+import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from types import TracebackType
+from types import FrameType, TracebackType
 
 import zenoh
 
@@ -232,8 +235,9 @@ class RunWatcher:
         except KeyboardInterrupt:
             if on_interrupt is not None:
                 on_interrupt()
-            self.request_stop("ctrl-c")
-            self._wait_servers(interrupt_grace_s)
+            with _interrupts_shielded(on_interrupt):
+                self.request_stop("ctrl-c")
+                self._wait_servers(interrupt_grace_s)
             return WatchOutcome(interrupted=True, timed_out=give_up is not None)
         return WatchOutcome(timed_out=give_up is not None)
 
@@ -249,13 +253,34 @@ class RunWatcher:
         (``<world>/<process>`` for K worlds). Idempotent."""
         if self.codes is not None:
             return self.codes
-        try:
-            for run in self.runs:
-                if run.stats is not None:
-                    run.stats.close()
-        finally:
-            if isinstance(self.handle, WorldsHandle):
-                self.codes = teardown_worlds(self.handle, grace_s=grace_s)
-            else:
-                self.codes = teardown(self.handle, grace_s=grace_s)
+        with _interrupts_shielded(None):
+            try:
+                for run in self.runs:
+                    if run.stats is not None:
+                        run.stats.close()
+            finally:
+                if isinstance(self.handle, WorldsHandle):
+                    self.codes = teardown_worlds(self.handle, grace_s=grace_s)
+                else:
+                    self.codes = teardown(self.handle, grace_s=grace_s)
         return self.codes
+
+
+@contextlib.contextmanager
+def _interrupts_shielded(on_interrupt: Callable[[], None] | None) -> Iterator[None]:
+    """Ctrl-C within the block does not cut it short: the stop already under way (worlds
+    writing their results, a bounded wait, the teardown) is what every further Ctrl-C asks
+    for too, so it only says so again. The main thread's handler is restored after."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def again(signum: int, frame: FrameType | None) -> None:
+        if on_interrupt is not None:
+            on_interrupt()
+
+    previous = signal.signal(signal.SIGINT, again)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
