@@ -707,7 +707,12 @@ def _terminate_like_interrupt(signum: int, frame: FrameType | None) -> None:
 
 def main() -> None:
     signal.signal(signal.SIGTERM, _terminate_like_interrupt)
-    app()
+    try:
+        app()
+    except KeyboardInterrupt:
+        # Before any process started (a run's own Ctrl-C is handled by its watcher)
+        console.print("interrupted")
+        raise SystemExit(130) from None
 
 
 if __name__ == "__main__":
