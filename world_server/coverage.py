@@ -29,7 +29,7 @@ from usar_swarm.base.metrics.coverage import (
     reachable_free,
     resample_nearest,
 )
-from usar_swarm.base.reports import plot_trajectories
+from usar_swarm.base.reports import draw_features, plot_trajectories
 
 DEFAULT_TARGET = 0.95  # the seed's end of a trial (§5.1.4)
 
@@ -220,9 +220,13 @@ def draw_team_map(
     trajectories: Mapping[str, np.ndarray],
     link_events: Sequence[tuple[str, float, float, float]] = (),
     title: str = "",
+    features: Mapping[str, np.ndarray] | None = None,
 ) -> None:
     """The merged known map (free light, occupied dark, unknown grey, reachable-but-unknown
-    tinted) with each robot's trajectory and the places links came up / went down."""
+    tinted) with each robot's trajectory and the places links came up / went down.
+
+    ``features`` (truth body masks on the same grid) outline where closed doors and debris
+    stand, faintly, so a reader sees why the team went round."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -236,6 +240,10 @@ def draw_team_map(
     img[state == 1] = (0.1, 0.1, 0.1)
     fig, ax = plt.subplots(figsize=(7, 7 * rows / max(cols, 1) + 0.4), dpi=110)
     ax.imshow(img, origin="lower", extent=extent, interpolation="nearest")
+    if features:
+        draw_features(
+            ax, {k: v for k, v in features.items() if k in ("door", "debris")}, extent, alpha=0.6
+        )
     plot_trajectories(
         ax, {n: np.asarray(t)[:, 1:3] for n, t in trajectories.items() if np.size(t)}, lw=1.4
     )

@@ -69,6 +69,7 @@ from world_server.stages import StageClock
 from world_server.world import (
     TruthGrid,
     WorldSpec,
+    feature_masks,
     generate_world,
     height_at,
     start_poses,
@@ -1105,6 +1106,12 @@ class WorldServer:
             trajectories=trajectories,
             link_events=link_event_points(events, trajectories),
             title=title,
+            features=feature_masks(
+                self.spec,
+                shape=self.coverage.reachable.shape,
+                origin=self.coverage.origin,
+                resolution=self.coverage.resolution,
+            ),
         )
 
     def _links_seq(self) -> int:
@@ -1197,6 +1204,9 @@ class WorldServer:
             steep=~grid.traversable & ~grid.occupied,
             trajectories={n: t[:, 1:3] for n, t in trajectories.items() if t.size},
             collisions={n: s.collision_xy for n, s in self.slots.items()},
+            features=feature_masks(
+                self.spec, shape=grid.occupied.shape, origin=grid.origin, resolution=grid.resolution
+            ),
             title=f"{self.world}: {len(self.slots)} robots, {self.t:.0f} s sim "
             f"({self.cfg.run.mode}, world seed {self.world_seed}, episode {self.episode})",
         )

@@ -110,6 +110,7 @@ def run(
     if waypoints is not None:
         overrides["agent.behaviour"] = "waypoints"
     cfg = load_or_exit(config, overrides, profile=profile)
+    _preflight_worlds(cfg, worlds)
     if worlds > 1:
         _run_worlds(cfg, worlds)
         return
@@ -169,6 +170,24 @@ def run(
     if failed:
         console.print(f"[red]processes failed[/red]: {failed}; see {handle.run_dir}/logs")
         raise typer.Exit(1)
+
+
+def _preflight_worlds(cfg: Config, worlds: int) -> None:
+    """Make each world once before anything starts: a setting its generator cannot meet is a
+    config error (exit 2, naming the key), and the printout says what each world holds."""
+    if cfg.world.file is not None:
+        return
+    from usar_swarm.base.config import robot_model
+    from world_server.world import describe_world, generate_world
+
+    radius = robot_model(cfg).radius_m
+    for k in range(worlds):
+        try:
+            spec = generate_world(cfg.world, seed=cfg.world_seed + k, robot_radius_m=radius)
+        except ConfigError as exc:
+            typer.echo(f"config error\n{exc}", err=True)
+            raise typer.Exit(2) from exc
+        console.print(describe_world(spec))
 
 
 def _run_worlds(cfg: Config, worlds: int) -> None:
@@ -254,12 +273,18 @@ def world_save(
 ) -> None:
     """Generate the config's world and save it; `world.file: OUT` in a config loads it back."""
     from usar_swarm.base.config import robot_model
-    from world_server.world import generate_world
+    from world_server.world import describe_world, generate_world
 
     cfg = load_or_exit(config, {"run.seed": seed} if seed is not None else {})
-    spec = generate_world(cfg.world, seed=cfg.world_seed, robot_radius_m=robot_model(cfg).radius_m)
+    try:
+        spec = generate_world(
+            cfg.world, seed=cfg.world_seed, robot_radius_m=robot_model(cfg).radius_m
+        )
+    except ConfigError as exc:
+        typer.echo(f"config error\n{exc}", err=True)
+        raise typer.Exit(2) from exc
     spec.save(out)
-    console.print(f"saved {out}: {len(spec.obstacles)} obstacles")
+    console.print(f"saved {out}: {describe_world(spec)}")
     if png is not None:
         from usar_swarm.base.reports import draw_world
         from world_server.world import truth_grid

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from pathlib import Path
 
 import matplotlib
@@ -11,6 +12,34 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 COLORS = plt.get_cmap("tab10").colors
+FEATURE_COLORS = {  # body kinds in world pictures, drawn in this order
+    "furniture": (0.35, 0.45, 0.62),
+    "debris": (0.55, 0.47, 0.38),
+    "wall": (0.1, 0.1, 0.1),
+    "door": (0.80, 0.42, 0.10),
+}
+FEATURE_LABELS = {
+    "furniture": "furniture",
+    "debris": "debris",
+    "wall": "walls",
+    "door": "closed doors",
+}
+
+
+def draw_features(
+    ax, features: Mapping[str, np.ndarray] | None, extent, *, alpha: float = 1.0
+) -> None:
+    """Body kinds (``world_server.world.feature_masks``) over a picture, with legend entries."""
+    if not features:
+        return
+    rows, cols = next(iter(features.values())).shape
+    rgba = np.zeros((rows, cols, 4))
+    for name, color in FEATURE_COLORS.items():
+        mask = features.get(name)
+        if mask is not None and mask.any():
+            rgba[mask] = (*color, alpha)
+            ax.plot([], [], "s", color=color, ms=7, ls="none", label=FEATURE_LABELS[name])
+    ax.imshow(rgba, origin="lower", extent=extent, interpolation="nearest")
 
 
 def plot_trajectories(
@@ -44,8 +73,10 @@ def draw_world(
     steep: np.ndarray | None = None,
     title: str = "",
     collisions: dict[str, list[tuple[float, float]]] | None = None,
+    features: Mapping[str, np.ndarray] | None = None,
 ) -> None:
-    """Occupancy (black), steep ground (orange), trajectories [T, 2+] with start/end markers."""
+    """Occupancy (black), steep ground (orange), trajectories [T, 2+] with start/end markers;
+    ``features`` colours walls, closed doors, debris and furniture apart."""
     rows, cols = occupied.shape
     extent = (origin[0], origin[0] + cols * resolution, origin[1], origin[1] + rows * resolution)
     img = np.ones((rows, cols, 3))
@@ -54,12 +85,13 @@ def draw_world(
     img[occupied] = (0.1, 0.1, 0.1)
     fig, ax = plt.subplots(figsize=(7, 7 * rows / max(cols, 1) + 0.4), dpi=110)
     ax.imshow(img, origin="lower", extent=extent, interpolation="nearest")
+    draw_features(ax, features, extent)
     plot_trajectories(ax, trajectories, collisions=collisions)
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.set_title(title)
     ax.set_aspect("equal")
-    if trajectories:
+    if trajectories or features:
         ax.legend(loc="upper right", fontsize=8)
     fig.tight_layout()
     fig.savefig(path)

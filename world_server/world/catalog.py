@@ -101,6 +101,55 @@ def _rubble(rng: np.random.Generator) -> tuple[Part, ...]:
     return tuple(parts)
 
 
+def _desk(rng: np.random.Generator) -> tuple[Part, ...]:
+    # Office desk as a solid block (a lidar sees the top and the modesty panel): 1.4 x 0.7 x 0.75
+    w, d, h = _jitter(rng, 1.4, 0.1), _jitter(rng, 0.7, 0.1), _jitter(rng, 0.75, 0.05)
+    return (Part.box(w / 2, d / 2, h / 2),)
+
+
+def _cabinet(rng: np.random.Generator) -> tuple[Part, ...]:
+    # Filing cabinet or wardrobe: 0.5-1.0 wide, 0.5 deep, 1.3-2.0 high
+    w, d, h = rng.uniform(0.5, 1.0), _jitter(rng, 0.5, 0.1), rng.uniform(1.3, 2.0)
+    return (Part.box(w / 2, d / 2, h / 2),)
+
+
+def _slab(rng: np.random.Generator) -> tuple[Part, ...]:
+    # A broken floor or wall slab resting on a block of debris: 1-2.5 m across, 0.15-0.25 m
+    # thick, its top 0.4-0.9 m up (a robot cannot pass under it)
+    sx, sy = rng.uniform(1.0, 2.5), rng.uniform(0.8, 1.8)
+    t = rng.uniform(0.15, 0.25)
+    base = rng.uniform(0.25, 0.65)
+    bx, by = rng.uniform(0.3, 0.45, size=2)
+    return (
+        Part.box(bx, by, base / 2),
+        Part.box(sx / 2, sy / 2, t / 2, z=base + t / 2, yaw=float(rng.uniform(0, np.pi))),
+    )
+
+
+def _beam(rng: np.random.Generator) -> tuple[Part, ...]:
+    # A fallen beam or column, 2-4 m long, 0.25-0.35 m square, lying across a smaller one
+    length, side = rng.uniform(2.0, 4.0), rng.uniform(0.25, 0.35)
+    low = rng.uniform(0.15, 0.3)
+    cross = (Part.box(0.5 * rng.uniform(0.8, 1.4), low / 2, low / 2, yaw=float(np.pi / 2)),)
+    return (
+        *cross,
+        Part.box(
+            length / 2, side / 2, side / 2, z=low + side / 2, yaw=float(rng.uniform(-0.6, 0.6))
+        ),
+    )
+
+
+def _block(rng: np.random.Generator) -> tuple[Part, ...]:
+    # A chunk of masonry or concrete: 0.4-1.0 m, 0.3-0.8 m high
+    sx, sy = rng.uniform(0.4, 1.0, size=2)
+    return (Part.box(sx / 2, sy / 2, rng.uniform(0.3, 0.8) / 2),)
+
+
+def _door(rng: np.random.Generator) -> tuple[Part, ...]:
+    # Placed by the building generator with its exact size; this is the standard leaf
+    return (Part.box(0.5, 0.025, 1.0),)
+
+
 CATALOG: dict[str, ObstacleKind] = {
     k.name: k
     for k in (
@@ -129,6 +178,18 @@ CATALOG: dict[str, ObstacleKind] = {
             _rubble,
             (0.50, 0.48, 0.45, 1.0),
         ),
+        ObstacleKind("desk", "office desk, 1.4 x 0.7 x 0.75 m", _desk, (0.62, 0.50, 0.35, 1.0)),
+        ObstacleKind(
+            "cabinet", "cabinet, 0.5-1.0 x 0.5 x 1.3-2.0 m", _cabinet, (0.40, 0.42, 0.48, 1.0)
+        ),
+        ObstacleKind(
+            "slab", "broken slab on debris, 1-2.5 m, top 0.4-0.9 m", _slab, (0.62, 0.60, 0.56, 1.0)
+        ),
+        ObstacleKind(
+            "beam", "fallen beam across a smaller one, 2-4 m", _beam, (0.45, 0.36, 0.30, 1.0)
+        ),
+        ObstacleKind("block", "masonry chunk, 0.4-1.0 m", _block, (0.58, 0.52, 0.48, 1.0)),
+        ObstacleKind("door", "closed door leaf in a doorway", _door, (0.55, 0.30, 0.12, 1.0)),
     )
 }
 

@@ -35,6 +35,12 @@ def layout_centres(
     }
 
 
+def spec_centres(spec: WorldSpec) -> dict[str, tuple[float, float]]:
+    """The layout centres of a world: its own (a floor plan moves them into the rooms) or the
+    defaults for its size."""
+    return dict(spec.starts) if spec.starts is not None else layout_centres(spec.size)
+
+
 def _layout_yaw(name: str, centre: tuple[float, float]) -> float:
     """Heading into the world: corners face the middle, the middle faces +x."""
     if name == "middle":
@@ -121,7 +127,7 @@ def start_poses(
         return _explicit(team, spec, robot_radius_m, footprints)
 
     # Lattice around the layout centre, nearest first
-    centre = layout_centres(spec.size)[team.start]
+    centre = spec_centres(spec)[team.start]
     yaw = _layout_yaw(team.start, centre)
     tie = (
         (-math.sin(yaw), math.cos(yaw))

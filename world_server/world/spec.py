@@ -200,6 +200,7 @@ class WorldSpec:
     seed: int | None = None
     info: dict[str, Any] = field(default_factory=dict)
     version: int = FORMAT_VERSION
+    starts: dict[str, tuple[float, float]] | None = None  # layout centres, None: the defaults
 
     @staticmethod
     def empty(
@@ -235,6 +236,9 @@ class WorldSpec:
             "terrain": None if self.terrain is None else self.terrain.to_dict(),
             "seed": self.seed,
             "info": self.info,
+            "starts": None
+            if self.starts is None
+            else {k: [float(v[0]), float(v[1])] for k, v in sorted(self.starts.items())},
         }
 
     def to_json(self) -> str:
@@ -260,6 +264,9 @@ class WorldSpec:
             seed=None if d["seed"] is None else int(d["seed"]),
             info=dict(d.get("info", {})),
             version=int(d["version"]),
+            starts=None
+            if d.get("starts") is None
+            else {str(k): (float(v[0]), float(v[1])) for k, v in d["starts"].items()},
         )
 
     @staticmethod

@@ -16,7 +16,7 @@ import numpy as np
 
 from usar_swarm.base.config.models import RobotModelConfig
 
-from .footprint import all_footprints, rasterize
+from .footprint import all_footprints, obstacle_footprints, rasterize, wall_footprints
 from .spec import WorldSpec
 from .terrain import CLIMBABLE_SLOPE_DEG, slope_deg_at
 
@@ -74,3 +74,28 @@ def truth_grid(
     slope = slope_deg_at(spec, xs[None, :], ys[:, None]).astype(np.float32)
     traversable = ~occupied & (slope <= max_slope)
     return TruthGrid(occupied, traversable, slope, origin, float(resolution))
+
+
+DEBRIS_KINDS = frozenset({"rubble", "slab", "beam", "block"})
+
+
+def feature_masks(
+    spec: WorldSpec, *, shape: tuple[int, int], origin: tuple[float, float], resolution: float
+) -> dict[str, np.ndarray]:
+    """Cells of a grid under each kind of body, for pictures: ``wall`` (boundary and
+    interior), ``door`` (closed doors), ``debris`` (rubble, slabs, beams, blocks) and
+    ``furniture`` (everything else)."""
+
+    def raster(fps) -> np.ndarray:
+        return rasterize(fps, shape=tuple(shape), origin=origin, resolution=resolution)
+
+    groups: dict[str, list] = {
+        "wall": wall_footprints(spec),
+        "door": [],
+        "debris": [],
+        "furniture": [],
+    }
+    for o in spec.obstacles:
+        group = "door" if o.kind == "door" else "debris" if o.kind in DEBRIS_KINDS else "furniture"
+        groups[group].extend(obstacle_footprints(o))
+    return {name: raster(fps) for name, fps in groups.items()}

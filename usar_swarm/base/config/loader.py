@@ -170,6 +170,12 @@ def load_config(
     # Relative paths in a config are relative to that config file.
     if config.world.file is not None and not config.world.file.is_absolute():
         config.world.file = (base / config.world.file).resolve()
+    image = config.world.plan.image
+    if image is not None:
+        image = image if image.is_absolute() else (base / image).resolve()
+        if not image.is_file():
+            raise ConfigError(f"{label}: world.plan.image: no such file {image}")
+        config.world.plan.image = image
     if config.scenario.file is not None and not config.scenario.file.is_absolute():
         config.scenario.file = (base / config.scenario.file).resolve()
     prior = config.agent.mapping.prior_map

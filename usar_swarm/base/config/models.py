@@ -89,8 +89,9 @@ class ObstaclesConfig(Strict):
         0.06,
         ge=0.0,
         le=0.35,
-        description="share of the floor covered; with real object sizes and robot-wide gaps "
-        "random placement saturates near 0.075 (world.json's info says what was placed)",
+        description="share of the floor covered; past what spaced placement holds (about "
+        "0.075) obstacles gather into piles with robot-wide passages between them; a request "
+        "that cannot be met is a config error naming what can",
     )
     kinds: dict[ObstacleKind, float] = Field(
         default_factory=lambda: {
@@ -123,12 +124,130 @@ class TerrainConfig(Strict):
     )
 
 
+class BuildingConfig(Strict):
+    """A floor of rooms and corridors (``world.kind: building``)."""
+
+    room_size_m: tuple[float, float] = Field(
+        (3.5, 7.0), description="smallest and largest side of a room, metres"
+    )
+    corridor_width_m: float = Field(
+        1.8,
+        gt=0,
+        description="clear width between corridor walls; at least the robot's "
+        "diameter plus a margin (checked when the world is made)",
+    )
+    corridor_spacing_m: float = Field(
+        14.0, gt=0, description="a block of rooms longer than this is split by a corridor"
+    )
+    door_width_m: float = Field(
+        1.1, gt=0, description="clear width of a doorway (robot diameter plus a margin at least)"
+    )
+    wall_thickness_m: float = Field(0.15, gt=0, description="interior walls, metres")
+    door_closed_share: float = Field(
+        0.2,
+        ge=0.0,
+        lt=1.0,
+        description="share of doors that are closed; a closed door never "
+        "seals a room off (the rooms keep another way in)",
+    )
+    collapse_share: float = Field(
+        0.15,
+        ge=0.0,
+        le=1.0,
+        description="share of room-to-room walls with a collapsed "
+        "section, its debris lying on both sides",
+    )
+    clutter: float = Field(
+        0.08,
+        ge=0.0,
+        le=0.3,
+        description="share of the rooms' floor covered by furniture and debris",
+    )
+
+    @model_validator(mode="after")
+    def _room_sizes(self) -> BuildingConfig:
+        lo, hi = self.room_size_m
+        if not 1.5 <= lo <= hi:
+            raise ValueError(
+                f"room_size_m {self.room_size_m}: needs 1.5 <= smallest <= largest (metres)"
+            )
+        return self
+
+
+RubbleKind = Literal["slab", "beam", "block", "rubble"]
+
+
+class RubbleConfig(Strict):
+    """A dense debris field with narrow passages (``world.kind: rubble``)."""
+
+    density: float = Field(
+        0.25,
+        ge=0.0,
+        le=0.6,
+        description="share of the floor covered by debris; a request the "
+        "field cannot hold with passages open is a config error",
+    )
+    passage_width_m: float = Field(
+        0.85,
+        gt=0,
+        description="narrowest gap kept between separate piles (robot diameter "
+        "plus a margin at least)",
+    )
+    kinds: dict[RubbleKind, float] = Field(
+        default_factory=lambda: {"slab": 1.0, "beam": 1.0, "block": 0.8, "rubble": 1.0},
+        description="relative frequency of each debris kind",
+    )
+
+
+class PlanConfig(Strict):
+    """Walls extruded from a floor-plan image (``world.kind: plan``)."""
+
+    image: Path | None = Field(
+        None,
+        description="a ROS map_server .yaml (with its .pgm/.png) or a .png/.pgm image; "
+        "relative to the config file",
+    )
+    resolution_m: float | None = Field(
+        None,
+        gt=0,
+        description="metres per pixel: required for a bare image, read from a "
+        "map_server .yaml otherwise",
+    )
+    occupied_thresh: float = Field(
+        0.65,
+        gt=0,
+        lt=1,
+        description="occupancy probability above which a pixel is a wall "
+        "(a .yaml's own value wins)",
+    )
+    free_thresh: float = Field(
+        0.196,
+        gt=0,
+        lt=1,
+        description="below it a pixel is free; between the two it is "
+        "unknown, and unknown is solid (a .yaml's own value wins)",
+    )
+
+
+WorldKind = Literal["scatter", "building", "rubble", "plan"]
+
+
 class WorldConfig(Strict):
-    size_m: tuple[float, float] = (20.0, 20.0)
+    kind: WorldKind = Field(
+        "scatter",
+        description="scatter: open floor with obstacles; building: rooms and "
+        "corridors; rubble: dense debris field; plan: walls from a floor-plan image",
+    )
+    size_m: tuple[float, float] = Field(
+        (20.0, 20.0), description="(W, H) metres; a plan world takes its size from the image"
+    )
     wall_height_m: float = Field(1.5, gt=0)
     wall_thickness_m: float = Field(0.2, gt=0)
     obstacles: ObstaclesConfig = Field(default_factory=ObstaclesConfig)
     terrain: TerrainConfig = Field(default_factory=TerrainConfig)
+    building: BuildingConfig = Field(default_factory=BuildingConfig)
+    rubble: RubbleConfig = Field(default_factory=RubbleConfig)
+    plan: PlanConfig = Field(default_factory=PlanConfig)
     seed: int | None = Field(None, description="world seed; defaults to run.seed")
     file: Path | None = Field(None, description="load this saved world instead of generating")
 
@@ -136,6 +255,8 @@ class WorldConfig(Strict):
     def _positive_size(self) -> WorldConfig:
         if min(self.size_m) < 4.0:
             raise ValueError(f"size_m {self.size_m}: each side must be at least 4 m")
+        if self.kind == "plan" and self.plan.image is None and self.file is None:
+            raise ValueError("kind 'plan' needs plan.image (a map_server .yaml or an image)")
         return self
 
 

@@ -1,0 +1,31 @@
+"""World kinds: one generator per ``world.kind``, looked up in ``GENERATORS``."""
+
+from .base import Built, Request, Site, WorldGenerator, WorldRequestError
+from .building import BuildingGenerator
+from .plan import PlanGenerator, load_floor_plan, merge_boxes
+from .rubble import RubbleGenerator
+from .scatter import ScatterGenerator
+
+GENERATORS: dict[str, WorldGenerator] = {
+    g.kind: g for g in (ScatterGenerator(), BuildingGenerator(), RubbleGenerator(), PlanGenerator())
+}
+
+
+def get_generator(kind: str) -> WorldGenerator:
+    try:
+        return GENERATORS[kind]
+    except KeyError:
+        raise ValueError(f"unknown world kind {kind!r}; known: {sorted(GENERATORS)}") from None
+
+
+__all__ = [
+    "GENERATORS",
+    "get_generator",
+    "Built",
+    "Request",
+    "Site",
+    "WorldGenerator",
+    "WorldRequestError",
+    "load_floor_plan",
+    "merge_boxes",
+]
