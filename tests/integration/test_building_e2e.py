@@ -1,7 +1,8 @@
 """Three robots explore the 30 x 30 m building to 95 % through the CLI, with and without radio.
 
 Real processes (the world server, three robot agents with KISS-ICP, mapping, navigation, the
-frontier explorer and the radio) on Zenoh, in lockstep, on ``configs/building_30x30.yaml``.
+frontier explorer and the radio) on Zenoh, in lockstep, on ``configs/building_30x30.yaml`` with
+the ``training`` profile.
 The second run blacks the radio out for the whole run (a scenario event from t = 0). Both must
 reach the target with no collision; the test prints both exploration times, each robot's goal
 decisions and the share of link time the blackout cost, for the closing note.
@@ -43,6 +44,8 @@ def _run(config: Path, tmp_path: Path) -> dict:
             str(TIME_LIMIT_S),
             "--out",
             str(tmp_path),
+            "--profile",
+            "training",
         ],
         cwd=REPO,
         capture_output=True,
@@ -82,7 +85,7 @@ def test_three_robots_explore_the_building_with_and_without_radio(tmp_path: Path
         f"(ratio {dark['exploration_time_s'] / radio['exploration_time_s']:.2f})"
     )
     for label, summary in (("radio", radio), ("blackout", dark)):
-        goals = {n: r.get("goals_issued") for n, r in summary["robots"].items()}
+        goals = {n: r["agent"]["explore"]["goals_issued"] for n, r in summary["robots"].items()}
         print(f"goal decisions ({label}): {goals}")
 
 

@@ -38,6 +38,7 @@ MAX_CONSECUTIVE_FAILS = 400  # placement stops after this many rejections in a r
 PROPOSAL_RES_M = 0.2  # cell size of the grid that proposes candidate centres
 AREA_RES_M = 0.05  # cell size of the raster that counts covered area
 PILE_SHARE = 0.7  # with piles allowed, this share of candidates is drawn next to a placed one
+MIN_NEW_SHARE = 0.4  # a body must add this share of its own footprint to the covered area
 NEAR_STRAY_M = 3.0  # an obstacle farther than this from a stray region did not wall it off
 
 Sampler = Callable[[np.random.Generator], tuple[str, tuple[Part, ...]]]
@@ -199,7 +200,8 @@ def place(
     reach = np.array([p.reach for p in out], dtype=float)
 
     fails = 0
-    while counter.area < target_m2 and fails < MAX_CONSECUTIVE_FAILS:
+    max_fails = MAX_CONSECUTIVE_FAILS * (3 if touch else 1)
+    while counter.area < target_m2 and fails < max_fails:
         fails += 1
         # Draw a candidate: kind, shape, pose
         if touch and len(out) and rng.random() < PILE_SHARE:
@@ -232,7 +234,9 @@ def place(
             continue
         # Do not overshoot the requested area by more than half this obstacle
         area, mask = counter.added(fps)
-        if area <= 0.0 or counter.area + 0.5 * area > target_m2:
+        if area < MIN_NEW_SHARE * mask[2].sum() * counter.res**2:
+            continue  # mostly inside a pile already: adds bodies, not cover
+        if counter.area + 0.5 * area > target_m2:
             continue
 
         out.append(Placed(Obstacle(kind, x, y, yaw, parts), hull, r, fps))

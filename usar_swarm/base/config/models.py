@@ -113,6 +113,12 @@ class ObstaclesConfig(Strict):
     start_clearance_m: float = Field(
         2.5, ge=0, description="obstacle-free radius around each start layout's centre"
     )
+    pile_gap_m: float = Field(
+        0.9,
+        gt=0,
+        description="passage kept between separate piles once obstacles gather into piles "
+        "(above the spaced density); at least the robot's diameter plus 0.1 m",
+    )
 
 
 class TerrainConfig(Strict):

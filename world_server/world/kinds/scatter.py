@@ -13,7 +13,9 @@ import numpy as np
 from ..catalog import get_kind
 from ..footprint import wall_footprints
 from ..placement import AreaCounter, KeepOut, Placed, Region, Sampler, connect, place
-from .base import Built, Request, Site, WorldGenerator, density_tolerance
+from .base import Built, Request, Site, WorldGenerator, density_tolerance, require_passable
+
+PILE_EDGE_M = 0.05  # piles may lean on the walls
 
 
 def catalog_sampler(weights: dict[str, float]) -> Sampler:
@@ -48,10 +50,17 @@ def covered_share(placed: list[Placed], bounds: tuple[float, float, float, float
 
 
 def scatter_field(
-    site: Site, *, density: float, sample: Sampler, gap: float, spaced_first: bool
+    site: Site,
+    *,
+    density: float,
+    sample: Sampler,
+    gap: float,
+    spaced_first: bool,
+    pile_gap: float | None = None,
 ) -> tuple[list[Placed], int]:
     """Obstacles over the whole floor up to ``density``, then connected; returns them and how
-    many the connectivity pass dropped."""
+    many the connectivity pass dropped. Spaced obstacles keep ``gap``; piles keep ``pile_gap``
+    (default ``gap``) from each other."""
     spec = site.spec
     region = Region(spec.interior, edge_gap=gap, keep_out=start_keep_outs(site))
     target = density * spec.floor_area_m2
@@ -62,10 +71,10 @@ def scatter_field(
     short = (density - 0.5 * density_tolerance(density)) * spec.floor_area_m2
     if counter is None or counter.area < short:
         placed, counter = place(
-            region,
+            Region(spec.interior, edge_gap=PILE_EDGE_M, keep_out=region.keep_out),
             sample=sample,
             target_m2=target,
-            gap=gap,
+            gap=gap if pile_gap is None else pile_gap,
             rng=site.rng,
             touch=True,
             placed=placed,
@@ -84,6 +93,11 @@ def scatter_field(
 class ScatterGenerator(WorldGenerator):
     kind = "scatter"
 
+    def check(self, cfg, *, robot_radius_m: float) -> None:
+        require_passable(
+            "obstacles.pile_gap_m", cfg.obstacles.pile_gap_m, robot_radius_m=robot_radius_m
+        )
+
     def build(self, site: Site) -> Built:
         ocfg = site.cfg.obstacles
         if ocfg.density <= 0 or not any(w > 0 for w in ocfg.kinds.values()):
@@ -94,6 +108,7 @@ class ScatterGenerator(WorldGenerator):
             sample=catalog_sampler(dict(ocfg.kinds)),
             gap=site.gap_m,
             spaced_first=True,
+            pile_gap=ocfg.pile_gap_m,
         )
         achieved = covered_share(placed, site.spec.interior)
         return Built(
@@ -106,7 +121,7 @@ class ScatterGenerator(WorldGenerator):
                     achieved=achieved,
                     tolerance=density_tolerance(ocfg.density),
                     at_least=True,
-                    detail=f"{len(placed)} obstacles with {site.gap_m:.2f} m passages on "
+                    detail=f"{len(placed)} obstacles, {ocfg.pile_gap_m:.2f} m between piles, on "
                     f"{site.spec.size[0]:g} x {site.spec.size[1]:g} m",
                 )
             ],
