@@ -45,14 +45,22 @@ def _cfg(size=(20.0, 20.0), *, density=0.06, slope=0.0, **kw) -> WorldConfig:
 @pytest.fixture(scope="module")
 def hilly() -> WorldSpec:
     return generate_world(
-        _cfg((30.0, 20.0), slope=30.0, steep_share=0.4), seed=11, robot_radius_m=ROBOT_R
+        _cfg((30.0, 20.0), density=0.045, slope=30.0, steep_share=0.4),
+        seed=11,
+        robot_radius_m=ROBOT_R,
     )
 
 
 @pytest.fixture(scope="module")
 def dense() -> WorldSpec:
-    # Asks for more than the gap rule allows, so placement runs to saturation
-    return generate_world(_cfg((24.0, 24.0), density=0.3), seed=4, robot_radius_m=ROBOT_R)
+    # Asks for more than spaced placement holds, so obstacles gather into piles
+    return generate_world(_cfg((24.0, 24.0), density=0.15), seed=4, robot_radius_m=ROBOT_R)
+
+
+@pytest.fixture(scope="module")
+def spaced() -> WorldSpec:
+    # Below spaced placement's saturation: every obstacle keeps the gap
+    return generate_world(_cfg((24.0, 24.0), density=0.05), seed=4, robot_radius_m=ROBOT_R)
 
 
 # ----------------------------------------------------------------------------- helpers
@@ -185,11 +193,11 @@ def test_walls_at_half_size_in_a_non_square_world(client: int) -> None:
         assert pos[1] == pytest.approx(want[1], abs=1e-3)
 
 
-def test_gap_rule_holds_between_all_obstacles_and_walls(dense: WorldSpec) -> None:
+def test_gap_rule_holds_between_all_obstacles_and_walls(spaced: WorldSpec) -> None:
     gap = gap_m(_cfg(), ROBOT_R)
-    obs = dense.obstacles
+    obs = spaced.obstacles
     assert len(obs) > 20
-    x0, y0, x1, y1 = dense.interior
+    x0, y0, x1, y1 = spaced.interior
     outlines = [np.concatenate([_boundary(pt, o) for pt in o.parts]) for o in obs]
     for pts in outlines:
         assert pts[:, 0].min() >= x0 + gap - 1e-6 and pts[:, 0].max() <= x1 - gap + 1e-6

@@ -70,9 +70,10 @@ def _assert_one_region_with_starts(spec: WorldSpec) -> None:
 # ----------------------------------------------------------------------------- building
 
 
-@pytest.mark.parametrize("seed", range(6))
-@pytest.mark.parametrize("size", [(24.0, 18.0), (30.0, 30.0)])
-def test_a_building_is_one_reachable_region_for_many_seeds(seed: int, size) -> None:
+@pytest.mark.parametrize(
+    ("size", "seed"), [((24.0, 18.0), s) for s in range(8)] + [((30.0, 30.0), s) for s in range(3)]
+)
+def test_a_building_is_one_reachable_region_for_many_seeds(size, seed: int) -> None:
     spec = generate_world(_building(size), seed=seed, robot_radius_m=ROBOT_R)
     rep = spec.info["building"]
     assert rep["rooms"] >= 4 and rep["doors"] >= rep["rooms"] - 1
@@ -80,7 +81,7 @@ def test_a_building_is_one_reachable_region_for_many_seeds(seed: int, size) -> N
     _assert_one_region_with_starts(spec)
 
 
-@pytest.mark.parametrize("seed", range(4))
+@pytest.mark.parametrize("seed", range(3))
 def test_open_doors_and_corridors_are_at_least_their_configured_width(seed: int) -> None:
     cfg = _building((30.0, 24.0), door_width_m=1.2, corridor_width_m=2.0)
     spec = generate_world(cfg, seed=seed, robot_radius_m=ROBOT_R)

@@ -16,6 +16,7 @@ from ..placement import AreaCounter, KeepOut, Placed, Region, Sampler, connect, 
 from .base import Built, Request, Site, WorldGenerator, density_tolerance, require_passable
 
 PILE_EDGE_M = 0.05  # piles may lean on the walls
+REFILL_ROUNDS = 4  # rounds of placing and dropping pocket-making obstacles
 
 
 def catalog_sampler(weights: dict[str, float]) -> Sampler:
@@ -68,26 +69,36 @@ def scatter_field(
     counter = None
     if spaced_first:
         placed, counter = place(region, sample=sample, target_m2=target, gap=gap, rng=site.rng)
-    short = (density - 0.5 * density_tolerance(density)) * spec.floor_area_m2
-    if counter is None or counter.area < short:
-        placed, counter = place(
-            Region(spec.interior, edge_gap=PILE_EDGE_M, keep_out=region.keep_out),
-            sample=sample,
-            target_m2=target,
-            gap=gap if pile_gap is None else pile_gap,
-            rng=site.rng,
-            touch=True,
-            placed=placed,
-            counter=counter,
-        )
+    short = (density - density_tolerance(density)) * spec.floor_area_m2  # what passes honesty
     resolution = float(np.clip((gap - 2 * site.robot_radius_m) / 4, 0.02, 0.1))
-    return connect(
-        spec,
-        wall_footprints(spec),
-        placed,
-        robot_radius_m=site.robot_radius_m,
-        resolution=resolution,
-    )
+    dropped = 0
+    for _ in range(REFILL_ROUNDS):
+        # Piles up to the target, then drop what walls a pocket off; refill what was dropped
+        if counter is None or counter.area < short:
+            placed, counter = place(
+                Region(spec.interior, edge_gap=PILE_EDGE_M, keep_out=region.keep_out),
+                sample=sample,
+                target_m2=target,
+                gap=gap if pile_gap is None else pile_gap,
+                rng=site.rng,
+                touch=True,
+                placed=placed,
+                counter=counter,
+            )
+        placed, n = connect(
+            spec,
+            wall_footprints(spec),
+            placed,
+            robot_radius_m=site.robot_radius_m,
+            resolution=resolution,
+        )
+        dropped += n
+        if n == 0:
+            break
+        counter = AreaCounter(spec.interior)
+        for p in placed:
+            counter.commit(counter.added(p.footprints)[1])
+    return placed, dropped
 
 
 class ScatterGenerator(WorldGenerator):
