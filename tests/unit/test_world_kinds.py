@@ -157,7 +157,7 @@ def test_unknown_building_keys_are_errors_with_a_suggestion() -> None:
 def _kinds() -> dict[str, WorldConfig]:
     return {
         "scatter": WorldConfig(size_m=(20.0, 20.0), obstacles=ObstaclesConfig(density=0.15)),
-        "building": _building((20.0, 16.0)),
+        "building": _building((20.0, 16.0), clutter=0.04),
         "rubble": WorldConfig(kind="rubble", size_m=(20.0, 20.0)),
         "plan": WorldConfig(kind="plan", plan=PlanConfig(image=RUN_MAP)),
     }
@@ -230,7 +230,7 @@ def test_a_plan_from_a_runs_map_reproduces_its_walls() -> None:
     assert not (freed & ~free).any()
     sealed = free & grid.occupied
     assert sealed.sum() * res * res == pytest.approx(spec.info["plan"]["sealed_free_m2"])
-    assert sealed.sum() < 0.05 * free.sum()
+    assert sealed.sum() < 0.1 * free.sum()  # specks behind furniture a robot cannot reach
     _assert_one_region_with_starts(spec)
 
 

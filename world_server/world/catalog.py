@@ -146,8 +146,8 @@ def _block(rng: np.random.Generator) -> tuple[Part, ...]:
 
 
 def _door(rng: np.random.Generator) -> tuple[Part, ...]:
-    # Placed by the building generator with its exact size; this is the standard leaf
-    return (Part.box(0.5, 0.025, 1.0),)
+    # Placed by the building generator filling its doorway; this is a standard door
+    return (Part.box(0.45, 0.075, 1.0),)
 
 
 CATALOG: dict[str, ObstacleKind] = {

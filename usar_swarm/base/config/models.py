@@ -164,7 +164,7 @@ class BuildingConfig(Strict):
         "section, its debris lying on both sides",
     )
     clutter: float = Field(
-        0.08,
+        0.06,
         ge=0.0,
         le=0.3,
         description="share of the rooms' floor covered by furniture and debris",

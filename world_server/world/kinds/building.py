@@ -52,7 +52,6 @@ from .scatter import catalog_sampler
 
 EPS = 1e-6
 DOOR_CORNER_M = 0.3  # a doorway keeps this far from the ends of its wall run
-DOOR_LEAF_M = 0.05  # thickness of a closed door leaf
 EXTRA_OPEN_SHARE = 0.25  # of the links off the spanning tree, this share gets an open door
 SPLIT_TRIES = 40
 FURNITURE = {"desk": 1.0, "bookshelf": 1.0, "cabinet": 1.0, "crate": 0.6}
@@ -334,7 +333,7 @@ class BuildingGenerator(WorldGenerator):
                 door_keep.append(KeepOut(box, 0.05))
                 if state == "closed":
                     yaw = math.pi / 2 if link.wall.vertical else 0.0
-                    leaf = Part.box(b.door_width_m / 2, DOOR_LEAF_M / 2, height / 2)
+                    leaf = Part.box(b.door_width_m / 2, plan.t / 2, height / 2)
                     fixed.append(Obstacle("door", cx, cy, yaw, (leaf,)))
         unreached = len({forest.find(k) for k in range(len(regions))}) - 1
 

@@ -16,6 +16,7 @@ from ..placement import AreaCounter, KeepOut, Placed, Region, Sampler, connect, 
 from .base import Built, Request, Site, WorldGenerator, density_tolerance, require_passable
 
 PILE_EDGE_M = 0.05  # piles may lean on the walls
+CONNECT_RES_M = 0.05  # the connectivity pass sees the truth grid's lattice at this size
 REFILL_ROUNDS = 4  # rounds of placing and dropping pocket-making obstacles
 
 
@@ -70,7 +71,7 @@ def scatter_field(
     if spaced_first:
         placed, counter = place(region, sample=sample, target_m2=target, gap=gap, rng=site.rng)
     short = (density - density_tolerance(density)) * spec.floor_area_m2  # what passes honesty
-    resolution = float(np.clip((gap - 2 * site.robot_radius_m) / 4, 0.02, 0.1))
+    resolution = CONNECT_RES_M
     dropped = 0
     for _ in range(REFILL_ROUNDS):
         # Piles up to the target, then drop what walls a pocket off; refill what was dropped
