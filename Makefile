@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: run test lint bench clean
+.PHONY: run test test-slow lint bench clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -19,6 +19,10 @@ test: $(STAMP)
 	$(BIN)/pytest -q
 
 # Format, lint, types and the layer rule (base <- world_server, robot_agent <- apps)
+# Acceptance runs of many sim minutes each (not in CI)
+test-slow: $(STAMP)
+	$(BIN)/pytest -q -m slow
+
 lint: $(STAMP)
 	$(BIN)/ruff format --check .
 	$(BIN)/ruff check .

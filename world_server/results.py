@@ -28,7 +28,7 @@ from usar_swarm.base.reports import draw_world
 from usar_swarm.base.run_files import RESET_COUNTS, SUMMARY_VERSION
 from world_server.coverage import CoverageMonitor, draw_coverage, draw_team_map, link_event_points
 from world_server.sim import SimRobot
-from world_server.world import WorldSpec, truth_grid
+from world_server.world import WorldSpec, feature_masks, truth_grid
 
 Estimates = Mapping[str, list[tuple[float, np.ndarray, str]]]
 
@@ -113,6 +113,7 @@ def add_coverage(
     trajectories: dict[str, np.ndarray],
     *,
     coverage: CoverageMonitor,
+    spec: WorldSpec,
     run_dir: Path,
     events_path: Path,
     label: str,
@@ -146,6 +147,12 @@ def add_coverage(
         trajectories=trajectories,
         link_events=link_event_points(events, trajectories),
         title=title,
+        features=feature_masks(
+            spec,
+            shape=coverage.reachable.shape,
+            origin=coverage.origin,
+            resolution=coverage.resolution,
+        ),
     )
 
 
@@ -180,5 +187,8 @@ def draw_world_png(
         steep=~grid.traversable & ~grid.occupied,
         trajectories={n: t[:, 1:3] for n, t in trajectories.items() if t.size},
         collisions={n: r.collision_xy for n, r in robots.items()},
+        features=feature_masks(
+            spec, shape=grid.occupied.shape, origin=grid.origin, resolution=grid.resolution
+        ),
         title=title,
     )

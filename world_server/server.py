@@ -749,6 +749,7 @@ class WorldServer:
             summary,
             trajectories,
             coverage=self.coverage,
+            spec=self.sim.spec,
             run_dir=self.run_dir,
             events_path=self.events.path,
             label=label,

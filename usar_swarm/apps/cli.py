@@ -167,6 +167,7 @@ def run(
     cfg = load_or_exit(config, overrides, profile=profile)
     with config_errors_exit():
         _check_writable(cfg.run.out_dir, "run.out_dir (--out)")
+    _preflight_worlds(cfg, worlds)
     if worlds > 1:
         _run_worlds(cfg, worlds)
         return
@@ -230,6 +231,20 @@ def _natural(name: str) -> tuple[str, int]:
     stem = name.rstrip("0123456789")
     digits = name[len(stem) :]
     return (stem, int(digits) if digits else -1)
+
+
+def _preflight_worlds(cfg: Config, worlds: int) -> None:
+    """Make each world once before anything starts: a setting its generator cannot meet is a
+    config error (exit 2, naming the key), and the printout says what each world holds."""
+    if cfg.world.file is not None:
+        return
+    from world_server.world import describe_world, generate_world
+
+    radius = robot_model(cfg).radius_m
+    for k in range(worlds):
+        with config_errors_exit():
+            spec = generate_world(cfg.world, seed=cfg.world_seed + k, robot_radius_m=radius)
+        console.print(describe_world(spec))
 
 
 def _run_worlds(cfg: Config, worlds: int) -> None:
@@ -297,12 +312,15 @@ def world_save(
     png: Annotated[Path | None, typer.Option("--png", help="also draw it")] = None,
 ) -> None:
     """Generate the config's world and save it; `world.file: OUT` in a config loads it back."""
-    from world_server.world import generate_world
+    from world_server.world import describe_world, generate_world
 
     cfg = load_or_exit(config, {"run.seed": seed} if seed is not None else {})
-    spec = generate_world(cfg.world, seed=cfg.world_seed, robot_radius_m=robot_model(cfg).radius_m)
+    with config_errors_exit():
+        spec = generate_world(
+            cfg.world, seed=cfg.world_seed, robot_radius_m=robot_model(cfg).radius_m
+        )
     spec.save(out)
-    console.print(f"saved {out}: {len(spec.obstacles)} obstacles")
+    console.print(f"saved {out}: {describe_world(spec)}")
     if png is not None:
         from usar_swarm.base.reports import draw_world
         from world_server.world import truth_grid

@@ -9,7 +9,7 @@ it, and event markers that fall on one spot are drawn once, sized by their count
 from __future__ import annotations
 
 import re
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -79,6 +79,36 @@ def cluster_points(points: Sequence[tuple[float, float]], *, cell_m: float) -> n
     return np.column_stack([sums / counts[:, None], counts])
 
 
+FEATURE_COLORS = {  # body kinds in world pictures, drawn in this order
+    "furniture": (0.35, 0.45, 0.62),
+    "debris": (0.55, 0.47, 0.38),
+    "wall": (0.1, 0.1, 0.1),
+    "door": (0.80, 0.42, 0.10),
+}
+FEATURE_LABELS = {
+    "furniture": "furniture",
+    "debris": "debris",
+    "wall": "walls",
+    "door": "closed doors",
+}
+
+
+def draw_features(
+    ax, features: Mapping[str, np.ndarray] | None, extent, *, alpha: float = 1.0
+) -> None:
+    """Body kinds (``world_server.world.feature_masks``) over a picture, with legend entries."""
+    if not features:
+        return
+    rows, cols = next(iter(features.values())).shape
+    rgba = np.zeros((rows, cols, 4))
+    for name, color in FEATURE_COLORS.items():
+        mask = features.get(name)
+        if mask is not None and mask.any():
+            rgba[mask] = (*color, alpha)
+            ax.plot([], [], "s", color=color, ms=7, ls="none", label=FEATURE_LABELS[name])
+    ax.imshow(rgba, origin="lower", extent=extent, interpolation="nearest")
+
+
 def plot_trajectories(
     ax: Any,
     trajectories: dict[str, np.ndarray],
@@ -111,8 +141,10 @@ def draw_world(
     steep: np.ndarray | None = None,
     title: str = "",
     collisions: dict[str, list[tuple[float, float]]] | None = None,
+    features: Mapping[str, np.ndarray] | None = None,
 ) -> None:
-    """Occupancy (black), steep ground (orange), trajectories [T, 2+] with start/end markers."""
+    """Occupancy (black), steep ground (orange), trajectories [T, 2+] with start/end markers;
+    ``features`` colours walls, closed doors, debris and furniture apart."""
     rows, cols = occupied.shape
     extent = (origin[0], origin[0] + cols * resolution, origin[1], origin[1] + rows * resolution)
     img = np.ones((rows, cols, 3))
@@ -121,6 +153,7 @@ def draw_world(
     img[occupied] = (0.1, 0.1, 0.1)
     fig, ax = plt.subplots(figsize=(7, 7 * rows / max(cols, 1) + 0.4), dpi=110)
     ax.imshow(img, origin="lower", extent=extent, interpolation="nearest")
+    draw_features(ax, features, extent)
     plot_trajectories(ax, trajectories, collisions=collisions)
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")

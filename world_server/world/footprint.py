@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .spec import Obstacle, Part, WorldSpec
+from world_server.world.spec import Obstacle, Part, WorldSpec
 
 CIRCLE_SIDES = 16
 

@@ -13,9 +13,13 @@ import math
 import numpy as np
 
 from usar_swarm.base.config.models import TeamConfig
-
-from .footprint import Footprint, all_footprints, obstacle_footprints, wall_footprints
-from .spec import WorldSpec
+from world_server.world.footprint import (
+    Footprint,
+    all_footprints,
+    obstacle_footprints,
+    wall_footprints,
+)
+from world_server.world.spec import WorldSpec
 
 CORNER_INSET_M = 2.5  # corner centres sit this far from the world's edges (walls included)
 SPAWN_MARGIN_M = 0.1  # extra clearance between a robot's circle and anything else
@@ -33,6 +37,12 @@ def layout_centres(
         "top_right": (w / 2 - ix, h / 2 - iy),
         "middle": (0.0, 0.0),
     }
+
+
+def spec_centres(spec: WorldSpec) -> dict[str, tuple[float, float]]:
+    """The layout centres of a world: its own (a floor plan moves them into the rooms) or the
+    defaults for its size."""
+    return dict(spec.starts) if spec.starts is not None else layout_centres(spec.size)
 
 
 def _layout_yaw(name: str, centre: tuple[float, float]) -> float:
@@ -121,7 +131,7 @@ def start_poses(
         return _explicit(team, spec, robot_radius_m, footprints)
 
     # Lattice around the layout centre, nearest first
-    centre = layout_centres(spec.size)[team.start]
+    centre = spec_centres(spec)[team.start]
     yaw = _layout_yaw(team.start, centre)
     tie = (
         (-math.sin(yaw), math.cos(yaw))

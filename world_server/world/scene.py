@@ -14,8 +14,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import pybullet as p
 
-from .catalog import CATALOG
-from .spec import Part, WorldSpec
+from world_server.world.catalog import CATALOG
+from world_server.world.spec import Part, WorldSpec
 
 WALL_COLOR = (0.70, 0.70, 0.72, 1.0)
 GROUND_COLOR = (0.42, 0.40, 0.36, 1.0)

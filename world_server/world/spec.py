@@ -202,6 +202,7 @@ class WorldSpec:
     seed: int | None = None
     info: dict[str, Any] = field(default_factory=dict)
     version: int = FORMAT_VERSION
+    starts: dict[str, tuple[float, float]] | None = None  # layout centres, None: the defaults
 
     @staticmethod
     def empty(
@@ -237,6 +238,9 @@ class WorldSpec:
             "terrain": None if self.terrain is None else self.terrain.to_dict(),
             "seed": self.seed,
             "info": self.info,
+            "starts": None
+            if self.starts is None
+            else {k: [float(v[0]), float(v[1])] for k, v in sorted(self.starts.items())},
         }
 
     def to_json(self) -> str:
@@ -262,6 +266,9 @@ class WorldSpec:
             seed=None if d["seed"] is None else int(d["seed"]),
             info=dict(d.get("info", {})),
             version=int(d["version"]),
+            starts=None
+            if d.get("starts") is None
+            else {str(k): (float(v[0]), float(v[1])) for k, v in d["starts"].items()},
         )
 
     @staticmethod

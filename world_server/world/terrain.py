@@ -15,8 +15,7 @@ import math
 import numpy as np
 
 from usar_swarm.base.config.models import RobotModelConfig, TerrainConfig
-
-from .spec import Terrain, WorldSpec
+from world_server.world.spec import Terrain, WorldSpec
 
 CLIMBABLE_SLOPE_DEG: float = RobotModelConfig.model_fields["max_slope_deg"].default
 WALL_FLAT_M = 1.0  # flat band along the walls so walls stand on level ground

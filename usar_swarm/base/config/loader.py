@@ -174,6 +174,12 @@ def load_config(
         if not world_file.is_file():
             raise ConfigError(f"{label}: world.file: no such file {world_file}")
         config.world.file = world_file
+    image = config.world.plan.image
+    if image is not None:
+        image = image if image.is_absolute() else (base / image).resolve()
+        if not image.is_file():
+            raise ConfigError(f"{label}: world.plan.image: no such file {image}")
+        config.world.plan.image = image
     if config.scenario.file is not None:
         _load_scenario_into(config, base)
     prior = config.agent.mapping.prior_map
