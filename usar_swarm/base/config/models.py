@@ -21,6 +21,8 @@ from usar_swarm.base.config.policy import PolicyConfig
 from usar_swarm.base.config.slam import SlamConfig
 
 ClockMode = Literal["realtime", "fast", "lockstep"]
+WaypointYaw = Annotated[float, Field(allow_inf_nan=True)]
+"""A waypoint's heading in radians; NaN (the only non-finite value a config takes) means any."""
 
 
 class Strict(BaseModel):
@@ -576,9 +578,10 @@ class AgentConfig(Strict):
         description="waypoint file in the seed's format (behaviour 'waypoints'); read at load "
         "time into waypoints, so a run folder's config.yaml holds the routes themselves",
     )
-    waypoints: dict[str, list[tuple[float, float, float, float]]] = Field(
+    waypoints: dict[str, list[tuple[float, float, WaypointYaw, float]]] = Field(
         default_factory=dict,
-        description="per robot (x, y, yaw, hold_s); filled from waypoints_file at load time",
+        description="per robot (x, y, yaw, hold_s); yaw NaN: arrive with any heading; filled "
+        "from waypoints_file at load time",
     )
 
 
