@@ -10,6 +10,7 @@ from __future__ import annotations
 import queue
 import time
 import zlib
+from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -41,7 +42,11 @@ from usar_swarm.base.messages import (
     pack_layer,
 )
 from usar_swarm.base.rates import SimRate
-from usar_swarm.base.transport import reliable
+from usar_swarm.base.schema import SeqWindow
+from usar_swarm.base.transport import guard, reliable
+
+SEQ_AHEAD = 1000  # a sensor message's seq at most this far beyond the last one taken
+STAMP_AHEAD_S = 2.0  # sensor stamps at most this far beyond the newest clock seen (sim s)
 
 
 @dataclass
@@ -78,7 +83,7 @@ class Agent:
         self.startup_timeout_s = startup_timeout_s
         self._heard_world = False
         self.run_dir = run_dir
-        self.drops = DropCounter()
+        self.drops = DropCounter(label=name)
         self.episode = 0  # the world's reset count; a new one rebuilds the state below
         self.perception = self._make_perception(start)
         # Peer radio and map exchange; the beacons carry the behaviour's goals
@@ -99,6 +104,7 @@ class Agent:
         self._odom_seq = 0
         self._imu_seq = 0
         self._map_seq = 0
+        self._windows()
         self._map_rate = SimRate(config.agent.map_rate_hz)  # on its period's grid
         self.stats = AgentStats()
         self.scan: Scan | None = None
@@ -113,19 +119,28 @@ class Agent:
         self.pub_pose = session.declare_publisher(keys.robot(world, name, "pose"))
         self.pub_map = reliable(session, keys.robot(world, name, "map"))
         self.pub_obs = reliable(session, keys.policy_obs(world, name))  # decision requests
+        enqueue = guard("enqueue", self._enqueue, self.drops)
         self._subs = [
-            session.declare_subscriber(keys.robot(world, name, topic), self._enqueue)
+            session.declare_subscriber(keys.robot(world, name, topic), enqueue)
             for topic in ("scan", "odom", "teleop", "goal")
-        ] + [session.declare_subscriber(keys.clock(world), self._enqueue)]
+        ] + [session.declare_subscriber(keys.clock(world), enqueue)]
         self._imu_subscribed = config.sensors.imu.enabled and config.agent.slam.gravity_gain > 0
         if self._imu_subscribed:  # gravity levels SLAM on slopes
             imu_key = keys.robot(world, name, "imu")
-            self._subs.append(session.declare_subscriber(imu_key, self._enqueue))
+            self._subs.append(session.declare_subscriber(imu_key, enqueue))
         # Compile the kernels before joining, so that the first ticks run as every later one
         warm_s = warm_up_kernels(config, self.model)
         print(f"{name}: kernels warmed up in {warm_s:.2f} CPU-s", flush=True)
         self._token = session.liveliness().declare_token(keys.alive(world, name))
         self._next_status = 0.0
+
+    def _windows(self) -> None:
+        """Sequence and stamp windows of the sensor streams (they restart with an episode)."""
+        self._scan_window = SeqWindow(ahead=SEQ_AHEAD)
+        self._odom_window = SeqWindow(ahead=SEQ_AHEAD)
+        self._imu_window = SeqWindow(ahead=SEQ_AHEAD)
+        self._last_stamp = {"scan": -1.0, "odom": -1.0, "imu": -1.0}
+        self._clock_seen = 0.0  # the newest clock stamp dispatched
 
     def _make_perception(self, start: StartPose) -> Perception:
         pose = pose_matrix(start.x, start.y, start.z, start.roll, start.pitch, start.yaw)
@@ -164,6 +179,7 @@ class Agent:
         self.behaviour = self._make_behaviour()
         self._pending_scan = None
         self._scan_seq = self._odom_seq = self._imu_seq = self._map_seq = 0  # world's restart too
+        self._windows()
         self._map_rate = SimRate(self.cfg.agent.map_rate_hz)
         self._next_status = 0.0
         self.stats = AgentStats()
@@ -295,37 +311,76 @@ class Agent:
         self.pub_obs.put(encode(msg))
 
     def _dispatch(self, key: str, payload: bytes) -> Clock | None:
+        """Take one message off the inbox; a handler's exception is counted, never fatal."""
+        try:
+            return self._handle(key, payload)
+        except Exception as exc:  # a bug or a bad message the checks let through
+            self.drops.add_error(key.rsplit("/", 1)[-1], exc)
+            return None
+
+    def _sensor_ok(self, key: str, topic: str, msg: Scan | Odom | Imu, window: SeqWindow) -> bool:
+        """A sensor message of this robot and episode, its seq within the window of the last
+        one taken and its stamp after the last one and not beyond the newest clock."""
+        if msg.robot != self.name:
+            self.drops.add("unknown_robot", key=key)
+            return False
+        if self._stale(msg.episode):
+            return False
+        if not window.accepts(msg.seq):
+            self.drops.add("seq_window", key=key)
+            return False
+        if not self._last_stamp[topic] < msg.stamp <= self._clock_seen + STAMP_AHEAD_S:
+            self.drops.add("stamp_window", key=key)
+            return False
+        window.take(msg.seq)
+        self._last_stamp[topic] = msg.stamp
+        return True
+
+    def _handle(self, key: str, payload: bytes) -> Clock | None:
         topic = key.rsplit("/", 1)[-1]
         if topic == "scan":
-            msg = decode(payload, Scan, self.drops)
-            if msg is not None and msg.robot == self.name and not self._stale(msg.episode):
+            msg = decode(payload, Scan, self.drops, key=key)
+            if msg is not None and self._sensor_ok(key, "scan", msg, self._scan_window):
                 if self._pending_scan is not None:
                     self.stats.skipped_scans += 1
                 self._pending_scan = msg
                 self._scan_seq = max(self._scan_seq, msg.seq)
                 self.stats.scans += 1
         elif topic == "odom":
-            odom = decode(payload, Odom, self.drops)
-            if odom is not None and not self._stale(odom.episode):
+            odom = decode(payload, Odom, self.drops, key=key)
+            if odom is not None and self._sensor_ok(key, "odom", odom, self._odom_window):
                 self.odom = odom
                 self._odom_seq = max(self._odom_seq, odom.seq)
                 self.perception.add_odom(odom)
         elif topic == "imu":  # gravity levels SLAM on slopes
-            imu = decode(payload, Imu, self.drops)
-            if imu is not None and not self._stale(imu.episode):
+            imu = decode(payload, Imu, self.drops, key=key)
+            if imu is not None and self._sensor_ok(key, "imu", imu, self._imu_window):
                 self.perception.add_imu(imu)
                 self._imu_seq = max(self._imu_seq, imu.seq)
         elif topic == "teleop":
-            self.teleop = decode(payload, CmdVel, self.drops) or self.teleop
+            teleop = decode(payload, CmdVel, self.drops, key=key)
+            if teleop is not None and teleop.robot != self.name:
+                self.drops.add("unknown_robot", key=key)
+            elif teleop is not None:
+                self.teleop = teleop
         elif topic == "goal":  # an external policy's answer
-            goal = decode(payload, PolicyGoal, self.drops)
-            if goal is not None:
+            goal = decode(payload, PolicyGoal, self.drops, key=key)
+            if goal is not None and goal.robot != self.name:
+                self.drops.add("unknown_robot", key=key)
+            elif goal is not None:
                 self.behaviour.on_goal(goal)
         elif topic == "clock":
-            clock = decode(payload, Clock, self.drops)
-            if clock is not None and clock.episode < self.episode:
-                self.drops.add("stale_episode")
+            clock = decode(payload, Clock, self.drops, key=key)
+            if clock is None:
                 return None
+            if clock.episode < self.episode:
+                self.drops.add("stale_episode", key=key)
+                return None
+            if clock.episode > self.episode + 1:  # a reset moves one episode at a time
+                self.drops.add("episode_window", key=key)
+                return None
+            if clock.episode == self.episode:
+                self._clock_seen = max(self._clock_seen, clock.stamp)
             return clock
         return None
 
@@ -450,7 +505,9 @@ class Agent:
             "late_scans": self.stats.late_scans,
             "skipped_scans": self.stats.skipped_scans,
             "late_radio": self.stats.late_radio,
-            "dropped": self.drops.as_dict(),
+            "dropped": self._all_drops(),
+            "dropped_by_key": self._drops_by_key(),
+            "handler_errors": self._handler_errors(),
             "slam": self.perception.times.as_dict(),
             **self.behaviour.status_detail(),
             "slam_status": self.perception.last_result.status
@@ -468,6 +525,29 @@ class Agent:
                 )
             )
         )
+
+    def _counters(self) -> list[DropCounter]:
+        """The agent's own drop counter and its radio's and exchange's."""
+        return [self.drops, self.comm.radio.drops, self.comm.exchange.drops]
+
+    def _all_drops(self) -> dict[str, int]:
+        total: Counter[str] = Counter()
+        for drops in self._counters():
+            total.update(drops.counts)
+        return dict(total)
+
+    def _drops_by_key(self) -> dict[str, dict[str, int]]:
+        out: dict[str, Counter[str]] = {}
+        for drops in self._counters():
+            for key, counts in drops.by_key.items():
+                out.setdefault(key, Counter()).update(counts)
+        return {k: dict(c) for k, c in sorted(out.items())}
+
+    def _handler_errors(self) -> dict[str, int]:
+        total: Counter[str] = Counter()
+        for drops in self._counters():
+            total.update(drops.handler_errors)
+        return dict(total)
 
     def close(self) -> None:
         self._token.undeclare()

@@ -109,7 +109,8 @@ class ExchangeNode:
         self.delta_budget = max(
             1024, int(BUDGET_SHARE * per_period) - BEACON_RESERVE_BYTES - HEADER_BYTES
         )
-        self.drops = DropCounter()
+        self.drops = DropCounter(label=f"{robot} exchange")
+        self.rate_hz = rate_hz
         self.counts: Counter[str] = Counter()
         self.last_delta_bytes = 0
         self.max_delta_bytes = 0
@@ -149,20 +150,31 @@ class ExchangeNode:
     def merge_arrivals(self, now: float) -> None:
         """Merge the beacons and deltas the radio delivered by ``now``."""
         for rx in self.radio.poll(now):
-            self._receive(rx.src, rx.kind, rx.body)
+            try:
+                self._receive(rx.src, rx.kind, rx.body, now=now)
+            except Exception as exc:  # a bug or a bad payload the checks let through
+                self.drops.add_error(rx.kind, exc)
 
-    def _receive(self, src: str, kind: str, body: bytes) -> None:
+    def max_version(self, now: float) -> int:
+        """The highest tile version any robot can have given by ``now``: a source versions
+        its tiles at most once per exchange period, from the period at sim time 0."""
+        return int(math.floor(now * self.rate_hz + 1e-6)) + 2
+
+    def _receive(self, src: str, kind: str, body: bytes, *, now: float) -> None:
+        key = f"{src}/{kind}"  # the packet's sender and kind (the radio checked its key)
         if kind == "beacon":
-            beacon = decode(body, PeerBeacon, self.drops)
+            beacon = decode(body, PeerBeacon, self.drops, key=key)
             if beacon is not None and beacon.robot == src:
                 self.counts["beacons_received"] += self.exchange.receive_beacon(beacon) is not None
         elif kind == "map":
-            delta = decode(body, MapDelta, self.drops)
+            delta = decode(body, MapDelta, self.drops, key=key)
             if delta is not None and delta.sender == src:
                 self.counts["deltas_received"] += 1
-                self.counts["tiles_merged"] += self.exchange.receive_delta(delta)
+                self.counts["tiles_merged"] += self.exchange.receive_delta(
+                    delta, max_version=self.max_version(now)
+                )
         else:
-            self.drops.add("unknown_kind")
+            self.drops.add("unknown_kind", key=key)
 
     # ------------------------------------------------------------------ views
 

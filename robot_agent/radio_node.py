@@ -38,11 +38,12 @@ from usar_swarm.base.codec import DropCounter, decode, encode
 from usar_swarm.base.comm import CAUSES, DROP_CAUSES, LinkTable, Packet, Radio
 from usar_swarm.base.config.models import CommConfig
 from usar_swarm.base.messages import LinkTableMsg, RadioPacket
-from usar_swarm.base.transport import reliable
+from usar_swarm.base.transport import guard, reliable
 
 HEADER_BYTES = 64  # what a packet costs on the link beyond its body
 TABLE_EPS_S = 1e-6  # sim times and table stamps are sums of steps; compare with slack
 TABLE_HISTORY_S = 30.0  # tables kept for checking packets in flight
+TABLE_SEQ_AHEAD = 100  # a link table's seq at most this far beyond the last one taken
 
 
 @dataclass(frozen=True)
@@ -153,7 +154,7 @@ class RadioNode:
         self.radio = Radio(capacity_bytes_per_s=comm.capacity_bytes_per_s, latency_s=comm.latency_s)
         self.history = TableHistory()
         self.rx = RxCounters()
-        self.drops = DropCounter()
+        self.drops = DropCounter(label=f"{name} radio")
         self.late_packets = 0  # arrived after a poll that should have delivered them
         # Lockstep: packets a peer said it sent that had not come by the tick's timeout
         self.lost_in_transport: Counter[str] = Counter()
@@ -171,11 +172,19 @@ class RadioNode:
             log_path.parent.mkdir(parents=True, exist_ok=True)
             self._log = log_path.open("a", buffering=1)
         self._subs = [
-            session.declare_subscriber(keys.comm_links(world), lambda s: self._put("links", s)),
             session.declare_subscriber(
-                keys.radio(world, "*", f"*/{name}"), lambda s: self._put("packet", s)
+                keys.comm_links(world), guard("links", self._put_table, self.drops)
+            ),
+            session.declare_subscriber(
+                keys.radio(world, "*", f"*/{name}"), guard("packet", self._put_packet, self.drops)
             ),
         ]
+
+    def _put_table(self, sample: zenoh.Sample) -> None:
+        self._put("links", sample)
+
+    def _put_packet(self, sample: zenoh.Sample) -> None:
+        self._put("packet", sample)
 
     def _put(self, what: str, sample: zenoh.Sample) -> None:
         self._inbox.put((what, str(sample.key_expr), sample.payload.to_bytes()))
@@ -299,6 +308,13 @@ class RadioNode:
         return out
 
     def _take(self, item: tuple[str, str, bytes], now: float) -> None:
+        """One table or packet off the inbox; a handler's exception is counted, never fatal."""
+        try:
+            self._take_one(item, now)
+        except Exception as exc:  # a bug or a bad message the checks let through
+            self.drops.add_error(item[0], exc)
+
+    def _take_one(self, item: tuple[str, str, bytes], now: float) -> None:
         what, key, payload = item
         if what == "links":
             self._on_table(payload)
@@ -342,28 +358,32 @@ class RadioNode:
         return True
 
     def _on_table(self, payload: bytes) -> None:
-        msg = decode(payload, LinkTableMsg, self.drops)
+        key = keys.comm_links(self.world)
+        msg = decode(payload, LinkTableMsg, self.drops, key=key)
         if msg is None:
+            return
+        if msg.seq > self.history.latest_seq + TABLE_SEQ_AHEAD:  # would shadow the real ones
+            self.drops.add("seq_window", key=key)
             return
         try:
             table = table_from_msg(msg)
-        except ValueError:
-            self.drops.add("malformed")
+        except ValueError as exc:
+            self.drops.add("malformed", key=key, detail=str(exc))
             return
         if self.history.add(table, int(msg.seq)):
             self.radio.update(table)
 
     def _on_packet(self, key: str, payload: bytes, now: float) -> None:
-        pkt = decode(payload, RadioPacket, self.drops)
+        pkt = decode(payload, RadioPacket, self.drops, key=key)
         if pkt is None:
             return
         if pkt.episode != self.episode:  # sent before a world reset: never merged
-            self.drops.add("stale_episode")
+            self.drops.add("stale_episode", key=key)
             return
         # The key names the sender and the receiver: the payload must agree
         parts = key.split("/")
         if len(parts) != 6 or parts[3] != pkt.src or parts[5] != self.name or pkt.dst != self.name:
-            self.drops.add("misaddressed")
+            self.drops.add("misaddressed", key=key)
             return
         self.rx.received_packets += 1
         self.rx.received_bytes += pkt.size

@@ -13,6 +13,7 @@ period. Every event start and end and every link change goes to the run's event 
 
 from __future__ import annotations
 
+import math
 import threading
 import time
 from collections import Counter, defaultdict
@@ -34,7 +35,7 @@ from usar_swarm.base.config import Config, ConfigError
 from usar_swarm.base.config.models import ScenarioEvent
 from usar_swarm.base.eventlog import EventLog
 from usar_swarm.base.messages import CommStats, Control, LinkTableMsg
-from usar_swarm.base.transport import reliable
+from usar_swarm.base.transport import guard, reliable
 
 FINAL_WAIT_S = 3.0  # wall seconds the summary waits for the agents' final counters
 MAX_HITS = 32  # obstacles counted along one line of sight (more is "very blocked" anyway)
@@ -120,6 +121,9 @@ def event_from_args(args: Mapping[str, Any], *, now: float) -> ScenarioEvent:
     start = args.pop("t_start_s", None)
     start = float(now if start is None else start)
     end = start + float(duration) if duration is not None else until
+    for name, value in (("t_start_s", start), ("t_end_s", end)):
+        if value is not None and not math.isfinite(float(value)):
+            raise ValueError(f"{name} must be finite, got {value}")
     return ScenarioEvent(t_start_s=start, t_end_s=end, **args)
 
 
@@ -161,12 +165,15 @@ class CommService:
         self._pending: list[tuple[dict[str, Any], float]] = []
         self._last_t = 0.0
         self._agent_stats: dict[str, CommStats] = {}
-        self.drops = DropCounter()
+        self.drops = DropCounter(label="world comm")
         self.pub = reliable(session, keys.comm_links(self.world))
         self._sub = session.declare_subscriber(
-            keys.robot_any(self.world, "comm_stats"), self._on_stats
+            keys.robot_any(self.world, "comm_stats"),
+            guard("comm_stats", self._on_stats, self.drops),
         )
-        self._queryable = session.declare_queryable(keys.ctl(self.world, "inject"), self._on_inject)
+        self._queryable = session.declare_queryable(
+            keys.ctl(self.world, "inject"), guard("inject", self._on_inject, self.drops)
+        )
         for k, event in enumerate(self.scenario.events):
             self.events.add(0.0, "comm_event_scheduled", index=k, **_event_fields(event))
 
@@ -298,7 +305,7 @@ class CommService:
     def _on_inject(self, query: zenoh.Query) -> None:
         key = keys.ctl(self.world, "inject")
         payload = query.payload.to_bytes() if query.payload is not None else b""
-        msg = decode(payload, Control, self.drops)
+        msg = decode(payload, Control, self.drops, key=key)
         if msg is None or msg.command != "inject":
             error = {"error": "expected a ctl message with command 'inject'"}
             query.reply(key, encode(Control(command="inject_rejected", args=error)))
@@ -324,11 +331,12 @@ class CommService:
         )
 
     def _on_stats(self, sample: zenoh.Sample) -> None:
-        msg = decode(sample.payload.to_bytes(), CommStats, self.drops)
-        if msg is None or msg.robot not in self.names:
+        key = str(sample.key_expr)
+        msg = decode(sample.payload.to_bytes(), CommStats, self.drops, key=key)
+        if msg is None:
             return
-        if keys.robot_name_of(str(sample.key_expr)) != msg.robot:
-            self.drops.add("unknown_robot")
+        if msg.robot not in self.names or keys.robot_name_of(key) != msg.robot:
+            self.drops.add("unknown_robot", key=key)
             return
         with self._lock:
             self._agent_stats[msg.robot] = msg
@@ -365,6 +373,8 @@ class CommService:
             "agents_final": sorted(n for n, s in stats.items() if s.final),
             "robots": {n: {"radio": s.radio, "exchange": s.exchange} for n, s in stats.items()},
             "dropped_messages": self.drops.as_dict(),
+            "dropped_by_key": self.drops.by_key_dict(),
+            "handler_errors": self.drops.errors_dict(),
         }
 
     def close(self) -> None:

@@ -42,7 +42,7 @@ from usar_swarm.base.messages import (
     WorldStats,
 )
 from usar_swarm.base.rates import SimRate
-from usar_swarm.base.transport import ZenohOptions, open_session, reliable
+from usar_swarm.base.transport import ZenohOptions, guard, open_session, reliable
 from world_server import results
 from world_server.comm_service import CommService, antenna_positions
 from world_server.coverage import CoverageMonitor
@@ -69,7 +69,7 @@ class WorldServer:
         self.run_dir = run_dir
         self.world = config.run.world_name
         self.events = EventLog(run_dir / "events.jsonl")
-        self.drops = DropCounter()
+        self.drops = DropCounter(label="world")
         self.stop_reason: str | None = None
         self._lock = threading.Lock()
         self._tick_answered = threading.Condition(self._lock)
@@ -129,25 +129,27 @@ class WorldServer:
         self.pub_truth = reliable(self.session, keys.truth(self.world, "poses"))
         self.pub_stats = self.session.declare_publisher(keys.metrics(self.world))
         self._config_yaml = dump_config(config).encode()
+        # Every callback guarded: a handler's exception is counted, never fatal
+        sub, query = self._subscribe, self._queryable
         self._subs = [
-            self.session.declare_subscriber(keys.robot_any(self.world, "cmd_vel"), self._on_cmd),
-            self.session.declare_subscriber(keys.ctl(self.world, "*"), self._on_ctl),
+            sub(keys.robot_any(self.world, "cmd_vel"), "cmd_vel", self._on_cmd),
+            sub(keys.ctl(self.world, "*"), "ctl", self._on_ctl),
             self.session.liveliness().declare_subscriber(
-                keys.alive_any(self.world), self._on_alive, history=True
+                keys.alive_any(self.world), guard("alive", self._on_alive, self.drops), history=True
             ),
         ]
         self._queryables = [
-            self.session.declare_queryable(keys.config(self.world), self._on_query),
-            self.session.declare_queryable(keys.robot_any(self.world, "start"), self._on_start),
-            self.session.declare_queryable(keys.ctl(self.world, "reset"), self._on_reset),
+            query(keys.config(self.world), "config", self._on_query),
+            query(keys.robot_any(self.world, "start"), "start", self._on_start),
+            query(keys.ctl(self.world, "reset"), "reset", self._on_reset),
         ]
         self.estimates: dict[str, list[tuple[float, np.ndarray, str]]] = {n: [] for n in names}
         self.maps: dict[str, LocalMap] = {}
         self.final_status: dict[str, Status] = {}
         self._subs += [
-            self.session.declare_subscriber(keys.robot_any(self.world, "pose"), self._on_pose),
-            self.session.declare_subscriber(keys.robot_any(self.world, "map"), self._on_map),
-            self.session.declare_subscriber(keys.robot_any(self.world, "status"), self._on_status),
+            sub(keys.robot_any(self.world, "pose"), "pose", self._on_pose),
+            sub(keys.robot_any(self.world, "map"), "map", self._on_map),
+            sub(keys.robot_any(self.world, "status"), "status", self._on_status),
         ]
         # Communication model: link tables, scenario and run-time injection
         self.comm = self._make_comm()
@@ -168,6 +170,20 @@ class WorldServer:
         return self.episodes.number
 
     # ------------------------------------------------------------------ setup helpers
+
+    def _subscribe(self, key: str, name: str, handler: object) -> zenoh.Subscriber:
+        return self.session.declare_subscriber(key, guard(name, handler, self.drops))  # type: ignore[arg-type]
+
+    def _queryable(self, key: str, name: str, handler: object) -> zenoh.Queryable:
+        return self.session.declare_queryable(key, guard(name, handler, self.drops))  # type: ignore[arg-type]
+
+    def _own_robot(self, sample: zenoh.Sample, robot: str) -> bool:
+        """A robot's message on its own key, of a robot of this world; else counted."""
+        key = str(sample.key_expr)
+        if robot in self.sim.robots and keys.robot_name_of(key) == robot:
+            return True
+        self.drops.add("unknown_robot", key=key)
+        return False
 
     def _publish(self, robot: str, topic: str, msg: object) -> None:
         """The sim's readings go out on the robot's own keys."""
@@ -198,21 +214,16 @@ class WorldServer:
     # ------------------------------------------------------------------ zenoh callbacks
 
     def _on_cmd(self, sample: zenoh.Sample) -> None:
-        msg = decode(sample.payload.to_bytes(), CmdVel, self.drops)
-        if msg is None:
-            return
-        if (
-            msg.robot not in self.sim.robots
-            or keys.robot_name_of(str(sample.key_expr)) != msg.robot
-        ):
-            self.drops.add("unknown_robot")
-            return
-        if not (math.isfinite(msg.v) and math.isfinite(msg.w)):
-            self.drops.add("malformed")
+        key = str(sample.key_expr)
+        msg = decode(sample.payload.to_bytes(), CmdVel, self.drops, key=key)
+        if msg is None or not self._own_robot(sample, msg.robot):
             return
         with self._lock:
             if msg.episode != self.episode:  # an answer to the previous episode's clock
-                self.drops.add("stale_episode")
+                self.drops.add("stale_episode", key=key)
+                return
+            if msg.tick > self.tick:  # answers a tick that was never published
+                self.drops.add("seq_window", key=key)
                 return
             self._pending_cmds[msg.robot] = msg
             if isinstance(msg.radio_sent, dict):  # lockstep: peers' packets, for the next clock
@@ -220,7 +231,8 @@ class WorldServer:
             self._tick_answered.notify_all()
 
     def _on_ctl(self, sample: zenoh.Sample) -> None:
-        msg = decode(sample.payload.to_bytes(), Control, self.drops)
+        key = str(sample.key_expr)
+        msg = decode(sample.payload.to_bytes(), Control, self.drops, key=key)
         if msg is None:
             return
         if msg.command == "stop":
@@ -228,7 +240,7 @@ class WorldServer:
                 self.stop_reason = str(msg.args.get("reason", "stop requested"))
                 self._tick_answered.notify_all()
         else:
-            self.drops.add("unknown_command")
+            self.drops.add("unknown_command", key=key)
 
     def _on_alive(self, sample: zenoh.Sample) -> None:
         name = str(sample.key_expr).rsplit("/", 1)[-1]
@@ -260,7 +272,7 @@ class WorldServer:
     def _on_reset(self, query: zenoh.Query) -> None:
         """Queue a reset for the loop; the reply waits until the new episode is ready."""
         payload = query.payload.to_bytes() if query.payload is not None else b""
-        msg = decode(payload, Control, self.drops)
+        msg = decode(payload, Control, self.drops, key=keys.ctl(self.world, "reset"))
         error = None
         seed = None
         if msg is None or msg.command != "reset":
@@ -293,19 +305,16 @@ class WorldServer:
         query.drop()
 
     def _on_pose(self, sample: zenoh.Sample) -> None:
-        msg = decode(sample.payload.to_bytes(), PoseEstimate, self.drops)
-        if msg is None or msg.robot not in self.estimates:
-            return
-        if msg.matrix.shape != (4, 4) or not np.all(np.isfinite(msg.matrix)):
-            self.drops.add("malformed")
+        msg = decode(sample.payload.to_bytes(), PoseEstimate, self.drops, key=str(sample.key_expr))
+        if msg is None or not self._own_robot(sample, msg.robot):
             return
         with self._lock:
             if not self._stale(msg.episode):
                 self.estimates[msg.robot].append((msg.stamp, msg.matrix.copy(), msg.status))
 
     def _on_map(self, sample: zenoh.Sample) -> None:
-        msg = decode(sample.payload.to_bytes(), LocalMap, self.drops)
-        if msg is None or msg.robot not in self.sim.robots:
+        msg = decode(sample.payload.to_bytes(), LocalMap, self.drops, key=str(sample.key_expr))
+        if msg is None or not self._own_robot(sample, msg.robot):
             return
         with self._lock:
             if self._stale(msg.episode):
@@ -320,8 +329,8 @@ class WorldServer:
                 self._tick_answered.notify_all()  # coverage may be waiting for it
 
     def _on_status(self, sample: zenoh.Sample) -> None:
-        msg = decode(sample.payload.to_bytes(), Status, self.drops)
-        if msg is not None and msg.robot in self.sim.robots:
+        msg = decode(sample.payload.to_bytes(), Status, self.drops, key=str(sample.key_expr))
+        if msg is not None and self._own_robot(sample, msg.robot):
             with self._lock:
                 if self._stale(msg.episode):
                     return
@@ -727,6 +736,8 @@ class WorldServer:
             "ticks": self.tick,
             "robots": results.robot_entries(robots),
             "dropped_messages": self.drops.as_dict(),
+            "dropped_by_key": self.drops.by_key_dict(),
+            "handler_errors": self.drops.errors_dict(),
             "comm": self.comm.summary(self.t),
             "world_cpu_ms_per_sim_s": self.stages.per_sim_s(self.stage_sim_s),
         }

@@ -14,8 +14,10 @@ from collections.abc import Sequence
 import numpy as np
 
 from robot_agent.exchange.team_map import TileUpdate
+from usar_swarm.base import schema as sc
 from usar_swarm.base.codec import message
 
+MAX_TILE_BYTES = 2**20  # one compressed tile
 _ENTRY_OVERHEAD = 16  # bytes per tile entry besides its data: index, version, source
 
 
@@ -34,6 +36,25 @@ class MapDelta:
     tiles: np.ndarray
     versions: np.ndarray
     data: list
+
+    def validate(self) -> None:
+        """The columns line up, sources are names, versions are positive; the receiver checks
+        the tile indices against its grid and the versions against its clock."""
+        sc.text("sender", self.sender)
+        sc.stamp("stamp", self.stamp)
+        sc.text("grid_id", self.grid_id, max_len=256)
+        sources = sc.names("sources", self.sources)
+        if not isinstance(self.data, list):
+            raise sc.fail("value", "data: not a list")
+        k = len(self.data)
+        if k and not sources:
+            raise sc.fail("shape", "tiles without sources")
+        hi = max(len(sources) - 1, 0)
+        sc.array("source_index", self.source_index, kind="iu", shape=(k,), lo=0, hi=hi)
+        sc.array("tiles", self.tiles, kind="iu", shape=(k,), lo=0, hi=2**31 - 1)
+        sc.array("versions", self.versions, kind="iu", shape=(k,), lo=1, hi=sc.MAX_SEQ)
+        for d in self.data:
+            sc.blob("data[]", d, max_bytes=MAX_TILE_BYTES)
 
     @classmethod
     def from_updates(
@@ -93,6 +114,18 @@ class PeerBeacon:
     grid_id: str
     have_sources: list
     have: bytes
+
+    def validate(self) -> None:
+        sc.text("robot", self.robot)
+        sc.stamp("stamp", self.stamp)
+        sc.numbers("pose", self.pose, length=3)
+        if self.goal is not None:
+            sc.numbers("goal", self.goal, length=2)
+        if self.prev_goal is not None:
+            sc.numbers("prev_goal", self.prev_goal, length=2)
+        sc.text("grid_id", self.grid_id, max_len=256)
+        sc.names("have_sources", self.have_sources)
+        sc.blob("have", self.have)
 
 
 def pack_versions(versions: dict[str, np.ndarray]) -> tuple[list[str], bytes]:

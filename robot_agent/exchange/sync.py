@@ -137,10 +137,19 @@ class MapExchange:
 
     # ----------------------------------------------------------------------- receiving
 
-    def receive_delta(self, delta: MapDelta) -> int:
-        """Merge a peer's delta; returns the tiles that replaced held ones."""
+    def receive_delta(self, delta: MapDelta, *, max_version: int | None = None) -> int:
+        """Merge a peer's delta; returns the tiles that replaced held ones. A delta with a tile
+        outside the grid, or (given ``max_version``) a version beyond what any source can
+        have reached yet, is rejected whole (``range``): a version from the future would never
+        be replaced."""
         if delta.grid_id != self.grid.grid_id:
             self.rejected["grid"] += 1
+            return 0
+        tiles, versions = np.asarray(delta.tiles), np.asarray(delta.versions)
+        if (tiles.size and (tiles.min() < 0 or tiles.max() >= self.grid.n_tiles)) or (
+            max_version is not None and versions.size and versions.max() > max_version
+        ):
+            self.rejected["range"] += 1
             return 0
         try:
             updates = delta.updates()

@@ -6,11 +6,16 @@ A message is a dataclass registered with :func:`message`. On the wire it is the 
 
 :func:`decode` never raises on bad input: it returns ``None`` and counts the reason in a
 :class:`DropCounter`, because a malformed network message must be dropped, never crash a process.
+Beyond the basic types of its fields, a message class may declare a ``validate()`` method (the
+schema's shapes, dtypes, sizes and ranges, with the helpers of ``usar_swarm.base.schema``); it
+runs on every decode, so no subscriber sees a message that breaks its schema.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import sys
+import time
 from collections import Counter
 from collections.abc import Callable
 from typing import Any, TypeVar
@@ -78,17 +83,53 @@ def encode(msg: Any) -> bytes:
 
 
 class DecodeError(ValueError):
-    pass
+    """``args[0]`` is the drop reason (``malformed``, ``shape``, ``range``, ...), ``args[1]`` the
+    detail."""
+
+
+MAX_KEYS = 256  # distinct keys a DropCounter tells apart; more go under OTHER_KEY
+OTHER_KEY = "<other>"
+LOG_EVERY_S = 10.0  # at most one log line per reason (and per handler error) this often
 
 
 class DropCounter:
-    """Counts dropped messages by reason (``malformed``, ``version``, ``type``)."""
+    """Counts dropped messages by reason (``malformed``, ``version``, ``type``, ``shape``, ...),
+    by key and reason where the receiver knows the key, and the exceptions handlers raised
+    (by handler name). Logs to stderr at a rate limit: one line per reason per
+    :data:`LOG_EVERY_S`, so a flood of bad messages cannot flood the log."""
 
-    def __init__(self) -> None:
+    def __init__(self, *, label: str = "", log_every_s: float = LOG_EVERY_S) -> None:
         self.counts: Counter[str] = Counter()
+        self.by_key: dict[str, Counter[str]] = {}
+        self.handler_errors: Counter[str] = Counter()
+        self.label = label
+        self.log_every_s = log_every_s
+        self._logged: dict[str, float] = {}
 
-    def add(self, reason: str) -> None:
+    def add(self, reason: str, *, key: str | None = None, detail: str = "") -> None:
         self.counts[reason] += 1
+        if key is not None:
+            if key not in self.by_key and len(self.by_key) >= MAX_KEYS:
+                key = OTHER_KEY
+            self.by_key.setdefault(key, Counter())[reason] += 1
+        if detail or key is not None:
+            where = f" on {key}" if key is not None else ""
+            self._log(reason, f"dropped a message{where}: {reason} {detail}".rstrip())
+
+    def add_error(self, handler: str, exc: BaseException) -> None:
+        """A handler raised ``exc``: counted by handler name, logged at the rate limit."""
+        self.handler_errors[handler] += 1
+        self._log(f"error:{handler}", f"handler {handler} raised {type(exc).__name__}: {exc}")
+
+    def _log(self, topic: str, line: str) -> None:
+        now = time.monotonic()
+        last = self._logged.get(topic)
+        if last is not None and now - last < self.log_every_s:
+            return
+        self._logged[topic] = now
+        n = self.handler_errors[topic[6:]] if topic.startswith("error:") else self.counts[topic]
+        prefix = f"{self.label}: " if self.label else ""
+        print(f"{prefix}{line[:300]} ({n} so far)", file=sys.stderr, flush=True)
 
     @property
     def total(self) -> int:
@@ -96,6 +137,12 @@ class DropCounter:
 
     def as_dict(self) -> dict[str, int]:
         return dict(self.counts)
+
+    def by_key_dict(self) -> dict[str, dict[str, int]]:
+        return {k: dict(c) for k, c in sorted(self.by_key.items())}
+
+    def errors_dict(self) -> dict[str, int]:
+        return dict(self.handler_errors)
 
 
 def decode_strict(data: bytes | memoryview, expected: type[T] | None = None) -> T:
@@ -117,6 +164,14 @@ def decode_strict(data: bytes | memoryview, expected: type[T] | None = None) -> 
     except TypeError as exc:
         raise DecodeError("malformed", str(exc)) from exc
     _check_types(cls, msg)
+    validate = getattr(msg, "validate", None)
+    if validate is not None:
+        try:
+            validate()
+        except DecodeError:
+            raise
+        except (TypeError, ValueError, KeyError, IndexError, AttributeError) as exc:
+            raise DecodeError("malformed", f"{type(exc).__name__}: {exc}") from exc
     return msg
 
 
@@ -162,12 +217,18 @@ def _check_types(cls: type, msg: Any) -> None:
 
 
 def decode(
-    data: bytes | memoryview, expected: type[T] | None = None, drops: DropCounter | None = None
+    data: bytes | memoryview,
+    expected: type[T] | None = None,
+    drops: DropCounter | None = None,
+    *,
+    key: str | None = None,
 ) -> T | None:
-    """Decode a message, or count the reason in ``drops`` and return ``None``."""
+    """Decode and validate a message, or count the reason in ``drops`` (under ``key``, the
+    Zenoh key it came on, when given) and return ``None``."""
     try:
         return decode_strict(data, expected)
     except DecodeError as exc:
         if drops is not None:
-            drops.add(exc.args[0])
+            detail = str(exc.args[1]) if len(exc.args) > 1 else ""
+            drops.add(str(exc.args[0]), key=key, detail=detail)
         return None

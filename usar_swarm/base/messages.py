@@ -1,4 +1,10 @@
-"""Wire messages. Each is a dataclass with a stable type tag; see docs/protocol.md."""
+"""Wire messages. Each is a dataclass with a stable type tag; see docs/protocol.md.
+
+Each message's ``validate()`` is its schema beyond the basic field types (shapes, dtypes,
+sizes, ranges, finite numbers); the codec runs it on every decode and drops, by reason, what
+fails (``usar_swarm.base.schema``). What only a receiver knows (the robot names of its world,
+its sender's last sequence number, the current sim time) it checks itself.
+"""
 
 from __future__ import annotations
 
@@ -6,7 +12,19 @@ import zlib
 
 import numpy as np
 
+from usar_swarm.base import schema as sc
 from usar_swarm.base.codec import message
+
+MODES = ("realtime", "fast", "lockstep")
+MAX_RINGS = 256  # lidar rings of a scan
+MAX_COLUMNS = 2**16  # lidar columns of a scan
+MAX_IMAGE_SIDE = 8192  # pixels
+MAX_GRID_SIDE = 2**15  # cells of a map side
+MAX_GRID_CELLS = 2**26  # cells of a map
+MAX_DURATION_S = 1e6  # a period, a hold, a timeout
+MAX_PACKET_BYTES = 16 * 2**20  # body of one radio packet
+MAX_HEADER_BYTES = 4096  # what a packet's size may add to its body
+COUNTER_PREFIXES = ("sent_", "delivered_", "received_", "dropped_", "scenario_dropped_")
 
 
 @message("clock")
@@ -24,6 +42,24 @@ class Clock:
     imu_seq: dict | None = None  # robot -> last IMU seq sent before this clock (None: no IMU)
     radio_seq: dict | None = None  # receiver -> {sender: packets sent to it}, from the cmd_vel
     links_seq: int | None = None  # seq of the last link table published before this clock
+
+    def validate(self) -> None:
+        sc.stamp("stamp", self.stamp)
+        sc.integer("tick", self.tick)
+        sc.number("control_dt", self.control_dt, lo=1e-6, hi=MAX_DURATION_S)
+        sc.text("mode", self.mode, choices=MODES)
+        sc.counts("scan_seq", self.scan_seq)
+        sc.counts("odom_seq", self.odom_seq)
+        sc.integer("episode", self.episode)
+        sc.counts("imu_seq", self.imu_seq, nullable=True)
+        if self.radio_seq is not None:
+            if not isinstance(self.radio_seq, dict) or len(self.radio_seq) > sc.MAX_ITEMS:
+                raise sc.fail("value", "radio_seq: not a map of maps")
+            for dst, sent in self.radio_seq.items():
+                sc.text("radio_seq key", dst)
+                sc.counts(f"radio_seq[{dst}]", sent)
+        if self.links_seq is not None:
+            sc.integer("links_seq", self.links_seq)
 
 
 @message("scan")
@@ -46,6 +82,29 @@ class Scan:
     max_range: float
     episode: int = 0
 
+    def validate(self) -> None:
+        sc.text("robot", self.robot)
+        sc.stamp("stamp", self.stamp)
+        sc.integer("seq", self.seq)
+        sc.integer("episode", self.episode)
+        max_range = sc.number("max_range", self.max_range, lo=1e-3, hi=1e4)
+        ranges = sc.array(
+            "ranges",
+            self.ranges,
+            kind="f",
+            shape=(None, None),
+            max_size=MAX_RINGS * MAX_COLUMNS,
+            lo=0.0,
+            hi=2.0 * max_range,
+        )
+        rings, cols = ranges.shape
+        if rings > MAX_RINGS or cols > MAX_COLUMNS:
+            raise sc.fail("size", f"ranges: {rings} x {cols}")
+        sc.array("elevation", self.elevation, kind="f", shape=(rings,), lo=-1.6, hi=1.6)
+        sc.array("azimuth", self.azimuth, kind="f", shape=(cols,), lo=-13.0, hi=13.0)
+        sc.array("col_time", self.col_time, kind="f", shape=(cols,), lo=0.0, hi=10.0)
+        sc.numbers("mount", self.mount, length=6, bound=100.0)
+
 
 @message("odom")
 class Odom:
@@ -61,6 +120,14 @@ class Odom:
     w: float
     episode: int = 0
 
+    def validate(self) -> None:
+        sc.text("robot", self.robot)
+        sc.stamp("stamp", self.stamp)
+        sc.integer("seq", self.seq)
+        sc.integer("episode", self.episode)
+        for name in ("x", "y", "yaw", "v", "w"):
+            sc.number(name, getattr(self, name), lo=-sc.MAX_COORD_M, hi=sc.MAX_COORD_M)
+
 
 @message("imu")
 class Imu:
@@ -70,6 +137,14 @@ class Imu:
     gyro: np.ndarray
     accel: np.ndarray
     episode: int = 0
+
+    def validate(self) -> None:
+        sc.text("robot", self.robot)
+        sc.stamp("stamp", self.stamp)
+        sc.integer("seq", self.seq)
+        sc.integer("episode", self.episode)
+        sc.array("gyro", self.gyro, kind="f", shape=(3,), lo=-1e4, hi=1e4)
+        sc.array("accel", self.accel, kind="f", shape=(3,), lo=-1e5, hi=1e5)
 
 
 @message("image")
@@ -86,6 +161,22 @@ class Image:
     baseline_m: float
     episode: int = 0
 
+    def validate(self) -> None:
+        sc.text("robot", self.robot)
+        sc.stamp("stamp", self.stamp)
+        sc.integer("seq", self.seq)
+        sc.integer("episode", self.episode)
+        side = MAX_IMAGE_SIDE
+        left = sc.array("left", self.left, kind="u", shape=(None, None, 3), max_size=side * side)
+        h, w, _ = left.shape
+        sc.array("right", self.right, kind="u", shape=(h, w, 3), max_size=side * side)
+        if self.depth is not None:
+            sc.array(
+                "depth", self.depth, kind="f", shape=(h, w), max_size=side * side, finite=False
+            )
+        sc.number("hfov_deg", self.hfov_deg, lo=1e-3, hi=360.0)
+        sc.number("baseline_m", self.baseline_m, lo=0.0, hi=100.0)
+
 
 @message("cmd_vel")
 class CmdVel:
@@ -99,6 +190,15 @@ class CmdVel:
     episode: int = 0
     radio_sent: dict | None = None  # receiver -> packets this robot's radio published to it
 
+    def validate(self) -> None:
+        sc.text("robot", self.robot)
+        sc.stamp("stamp", self.stamp)
+        sc.integer("tick", self.tick)
+        sc.integer("episode", self.episode)
+        sc.number("v", self.v, lo=-1e3, hi=1e3)
+        sc.number("w", self.w, lo=-1e3, hi=1e3)
+        sc.counts("radio_sent", self.radio_sent, nullable=True)
+
 
 @message("status")
 class Status:
@@ -107,6 +207,19 @@ class Status:
     state: str
     detail: dict
     episode: int = 0
+
+    def validate(self) -> None:
+        sc.text("robot", self.robot)
+        sc.stamp("stamp", self.stamp)
+        sc.text("state", self.state)
+        sc.integer("episode", self.episode)
+        sc.tree("detail", self.detail)
+        explore = self.detail.get("explore")
+        if explore is not None:
+            if not isinstance(explore, dict):
+                raise sc.fail("value", f"detail.explore: {type(explore).__name__}, not a map")
+            if not isinstance(explore.get("done", False), bool):
+                raise sc.fail("value", "detail.explore.done: not a bool")
 
 
 @message("truth_poses")
@@ -118,6 +231,19 @@ class TruthPoses:
     poses: np.ndarray
     episode: int = 0
 
+    def validate(self) -> None:
+        sc.stamp("stamp", self.stamp)
+        sc.integer("episode", self.episode)
+        sc.names("names", self.names)
+        sc.array(
+            "poses",
+            self.poses,
+            kind="f",
+            shape=(len(self.names), 4),
+            lo=-sc.MAX_COORD_M,
+            hi=sc.MAX_COORD_M,
+        )
+
 
 @message("ctl")
 class Control:
@@ -125,6 +251,10 @@ class Control:
 
     command: str
     args: dict
+
+    def validate(self) -> None:
+        sc.text("command", self.command)
+        sc.tree("args", self.args)
 
 
 @message("world_stats")
@@ -142,6 +272,18 @@ class WorldStats:
     coverage: float | None = None
     """The team's latest coverage sample (share of the reachable free area), if measured."""
 
+    def validate(self) -> None:
+        sc.stamp("stamp", self.stamp)
+        sc.number("wall_s", self.wall_s, lo=0.0)
+        sc.number("rtf", self.rtf, lo=0.0)
+        sc.text("state", self.state)
+        sc.names("alive", self.alive)
+        sc.names("expected", self.expected)
+        sc.number("duration_s", self.duration_s, lo=0.0)
+        sc.integer("episode", self.episode)
+        if self.coverage is not None:
+            sc.number("coverage", self.coverage, lo=0.0, hi=1.0)
+
 
 @message("start_pose")
 class StartPose:
@@ -154,6 +296,11 @@ class StartPose:
     roll: float
     pitch: float
     yaw: float
+
+    def validate(self) -> None:
+        sc.text("robot", self.robot)
+        for name in ("x", "y", "z", "roll", "pitch", "yaw"):
+            sc.number(name, getattr(self, name), lo=-sc.MAX_COORD_M, hi=sc.MAX_COORD_M)
 
 
 @message("pose")
@@ -169,6 +316,17 @@ class PoseEstimate:
     matrix: np.ndarray
     status: str
     episode: int = 0
+
+    def validate(self) -> None:
+        sc.text("robot", self.robot)
+        sc.stamp("stamp", self.stamp)
+        sc.integer("episode", self.episode)
+        for name in ("x", "y", "z", "yaw"):
+            sc.number(name, getattr(self, name), lo=-sc.MAX_COORD_M, hi=sc.MAX_COORD_M)
+        sc.array(
+            "matrix", self.matrix, kind="f", shape=(4, 4), lo=-sc.MAX_COORD_M, hi=sc.MAX_COORD_M
+        )
+        sc.text("status", self.status)
 
 
 @message("local_map")
@@ -189,6 +347,22 @@ class LocalMap:
     traversable: bytes
     episode: int = 0
 
+    def validate(self) -> None:
+        sc.text("robot", self.robot)
+        sc.stamp("stamp", self.stamp)
+        sc.integer("seq", self.seq)
+        sc.integer("episode", self.episode)
+        sc.numbers("origin", self.origin, length=2)
+        sc.number("resolution", self.resolution, lo=1e-3, hi=100.0)
+        if not isinstance(self.shape, list) or len(self.shape) != 2:
+            raise sc.fail("shape", "shape: not [rows, cols]")
+        rows = sc.integer("shape[0]", self.shape[0], lo=1, hi=MAX_GRID_SIDE)
+        cols = sc.integer("shape[1]", self.shape[1], lo=1, hi=MAX_GRID_SIDE)
+        if rows * cols > MAX_GRID_CELLS:
+            raise sc.fail("size", f"shape: {rows} x {cols} cells")
+        sc.blob("state", self.state)
+        sc.blob("traversable", self.traversable)
+
 
 def pack_layer(layer: np.ndarray) -> bytes:
     return zlib.compress(np.ascontiguousarray(layer, dtype=np.int8).tobytes(), 1)
@@ -196,8 +370,10 @@ def pack_layer(layer: np.ndarray) -> bytes:
 
 def unpack_layer(data: bytes, shape: list | tuple) -> np.ndarray:
     rows, cols = (int(v) for v in shape)
-    raw = zlib.decompress(data, bufsize=rows * cols)
-    if len(raw) != rows * cols:
+    # At most the cells the shape holds: a small blob cannot inflate to gigabytes
+    inflate = zlib.decompressobj()
+    raw = inflate.decompress(data, rows * cols)
+    if len(raw) != rows * cols or inflate.unconsumed_tail or not inflate.eof:
         raise ValueError(f"layer holds {len(raw)} cells, shape says {rows}x{cols}")
     return np.frombuffer(raw, dtype=np.int8).reshape(rows, cols)
 
@@ -223,6 +399,16 @@ class LinkTableMsg:
     causes: list
     injected: np.ndarray | None = None
 
+    def validate(self) -> None:
+        sc.stamp("stamp", self.stamp)
+        sc.integer("seq", self.seq)
+        n = len(sc.names("names", self.names))
+        causes = sc.names("causes", self.causes, max_items=64)
+        sc.array("up", self.up, kind="b", shape=(n, n))
+        sc.array("cause", self.cause, kind="iu", shape=(n, n), lo=0, hi=len(causes) - 1)
+        if self.injected is not None:
+            sc.array("injected", self.injected, kind="b", shape=(n, n))
+
 
 @message("radio_packet")
 class RadioPacket:
@@ -244,6 +430,18 @@ class RadioPacket:
     body: bytes
     episode: int = 0
 
+    def validate(self) -> None:
+        sc.text("src", self.src)
+        sc.text("dst", self.dst)
+        sc.text("kind", self.kind)
+        sc.integer("seq", self.seq)
+        sent = sc.stamp("sent", self.sent)
+        sc.number("deliver_at", self.deliver_at, lo=sent, hi=sc.MAX_TIME_S)
+        sc.integer("table_seq", self.table_seq)
+        body = sc.blob("body", self.body, max_bytes=MAX_PACKET_BYTES)
+        sc.integer("size", self.size, lo=len(body), hi=len(body) + MAX_HEADER_BYTES)
+        sc.integer("episode", self.episode)
+
 
 @message("comm_stats")
 class CommStats:
@@ -254,6 +452,25 @@ class CommStats:
     final: bool
     radio: dict
     exchange: dict
+
+    def validate(self) -> None:
+        sc.text("robot", self.robot)
+        sc.stamp("stamp", self.stamp)
+        sc.tree("radio", self.radio)
+        sc.tree("exchange", self.exchange)
+        for side in ("tx", "rx"):
+            counters = self.radio.get(side, {})
+            if not isinstance(counters, dict):
+                raise sc.fail("value", f"radio.{side}: not a map")
+            for name, value in counters.items():
+                if name.startswith(COUNTER_PREFIXES):
+                    if isinstance(value, dict):
+                        sc.counts(f"radio.{side}.{name}", value)
+                    else:
+                        sc.integer(f"radio.{side}.{name}", value)
+        for name in ("in_flight", "in_flight_bytes"):
+            if name in self.radio:
+                sc.integer(f"radio.{name}", self.radio[name])
 
 
 # --------------------------------------------------------------------------- external policy
@@ -288,6 +505,31 @@ class PolicyObs:
     reward: dict
     done: bool
 
+    def validate(self) -> None:
+        sc.text("robot", self.robot)
+        sc.stamp("stamp", self.stamp)
+        sc.integer("episode", self.episode)
+        sc.integer("decision", self.decision)
+        sc.text("reason", self.reason)
+        sc.numbers("pose", self.pose, length=3)
+        sc.number("cell_m", self.cell_m, lo=1e-3, hi=100.0)
+        sc.numbers("origin", self.origin, length=2)
+        sc.array("channels", self.channels, kind="u", shape=(4, None, None), max_size=2**26)
+        sc.tree("teammates", self.teammates)
+        sc.number("explored_m2", self.explored_m2, lo=0.0)
+        candidates = sc.array(
+            "candidates",
+            self.candidates,
+            kind="f",
+            shape=(None, 4),
+            max_size=2**16,
+            lo=-sc.MAX_COORD_M,
+            hi=sc.MAX_COORD_M,
+        )
+        k = len(candidates)
+        sc.integer("n_candidates", self.n_candidates, hi=k)
+        sc.tree("reward", self.reward)
+
 
 @message("policy_goal")
 class PolicyGoal:
@@ -305,3 +547,14 @@ class PolicyGoal:
     y: float
     yaw: float | None
     hold_s: float
+
+    def validate(self) -> None:
+        sc.text("robot", self.robot)
+        sc.integer("episode", self.episode)
+        sc.integer("decision", self.decision)
+        sc.integer("candidate", self.candidate, lo=-2, hi=2**16)
+        sc.number("x", self.x, lo=-sc.MAX_COORD_M, hi=sc.MAX_COORD_M)
+        sc.number("y", self.y, lo=-sc.MAX_COORD_M, hi=sc.MAX_COORD_M)
+        if self.yaw is not None:
+            sc.number("yaw", self.yaw, lo=-sc.MAX_COORD_M, hi=sc.MAX_COORD_M)
+        sc.number("hold_s", self.hold_s, lo=0.0, hi=MAX_DURATION_S)

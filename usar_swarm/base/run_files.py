@@ -98,7 +98,16 @@ class AgentDetail(_Open):
     late_radio: int = Field(
         description="lockstep ticks served before every peer packet sent before them had arrived"
     )
-    dropped: dict[str, int] = Field(description="messages the agent dropped, by reason")
+    dropped: dict[str, int] = Field(
+        description="messages the agent (its inbox, radio and map exchange) dropped, by reason"
+    )
+    dropped_by_key: dict[str, dict[str, int]] = Field(
+        description="the same by Zenoh key (peer payloads: 'src/kind'), then reason"
+    )
+    handler_errors: dict[str, int] = Field(
+        description="exceptions the agent's message handlers raised (counted, the agent went "
+        "on), by handler"
+    )
     slam: dict[str, float] = Field(
         description="scans, fallbacks (wheel odometry used), icp_ms_per_scan, "
         "mapping_ms_per_scan (wall ms), icp_cpu_ms_per_scan, mapping_cpu_ms_per_scan (CPU ms)"
@@ -237,6 +246,12 @@ class CommSummary(_Schema):
     dropped_messages: dict[str, int] = Field(
         description="comm_stats and inject messages the world dropped, by reason"
     )
+    dropped_by_key: dict[str, dict[str, int]] = Field(
+        description="the same by Zenoh key, then reason"
+    )
+    handler_errors: dict[str, int] = Field(
+        description="exceptions the comm_stats and inject handlers raised, by handler"
+    )
 
 
 # --------------------------------------------------------------------------- episodes
@@ -282,6 +297,13 @@ class Summary(_Schema):
     dropped_messages: dict[str, int] = Field(
         description="messages the world counted and dropped, by reason (malformed, version, "
         "type, stale_episode, unknown_robot, …)"
+    )
+    dropped_by_key: dict[str, dict[str, int]] = Field(
+        description="the same by Zenoh key, then reason (see docs/protocol.md, Validation)"
+    )
+    handler_errors: dict[str, int] = Field(
+        description="exceptions the world's message handlers raised (counted, the world went "
+        "on), by handler"
     )
     comm: CommSummary
     world_cpu_ms_per_sim_s: dict[str, float] = Field(

@@ -9,9 +9,15 @@ from __future__ import annotations
 
 import json
 import socket
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any, TypeVar
 
 import zenoh
+
+from usar_swarm.base.codec import DropCounter
+
+A = TypeVar("A")
 
 
 @dataclass
@@ -65,3 +71,18 @@ def reliable(session: zenoh.Session, key: str) -> zenoh.Publisher:
         congestion_control=zenoh.CongestionControl.BLOCK,
         reliability=zenoh.Reliability.RELIABLE,
     )
+
+
+def guard(name: str, handler: Callable[[A], Any], drops: DropCounter) -> Callable[[A], None]:
+    """``handler`` as a Zenoh callback that cannot take its process down: an exception it
+    raises is counted under ``name`` (``drops.handler_errors``), logged at a rate limit, and
+    the process goes on with the next message."""
+
+    def call(arg: A) -> None:
+        try:
+            handler(arg)
+        except Exception as exc:  # any handler bug or bad input: counted, never fatal
+            drops.add_error(name, exc)
+
+    call.__name__ = f"guarded_{name}"
+    return call

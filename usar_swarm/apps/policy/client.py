@@ -29,7 +29,7 @@ from usar_swarm.base.messages import (
     WorldStats,
     unpack_layer,
 )
-from usar_swarm.base.transport import ZenohOptions, open_session, reliable
+from usar_swarm.base.transport import ZenohOptions, guard, open_session, reliable
 
 
 class PolicyClient:
@@ -39,7 +39,7 @@ class PolicyClient:
         self.world = world
         self.robots = list(robots)
         self.session = open_session(ZenohOptions(mode="peer", connect=[endpoint]))
-        self.drops = DropCounter()
+        self.drops = DropCounter(label="policy client")
         self.cond = threading.Condition()
         self.requests: deque[PolicyObs] = deque()
         self.sim_time = 0.0
@@ -48,38 +48,42 @@ class PolicyClient:
         self.stats: WorldStats | None = None
         self.maps: dict[str, LocalMap] = {}
         self._pub_goal = {r: reliable(self.session, keys.policy_goal(world, r)) for r in robots}
+        subscribe = [
+            (keys.robot_any(world, "obs"), "obs", self._on_obs),
+            (keys.robot_any(world, "cmd_vel"), "cmd_vel", self._on_cmd),
+            (keys.robot_any(world, "map"), "map", self._on_map),
+            (keys.clock(world), "clock", self._on_clock),
+            (keys.metrics(world), "stats", self._on_stats),
+        ]
         self._subs = [
-            self.session.declare_subscriber(keys.robot_any(world, "obs"), self._on_obs),
-            self.session.declare_subscriber(keys.robot_any(world, "cmd_vel"), self._on_cmd),
-            self.session.declare_subscriber(keys.robot_any(world, "map"), self._on_map),
-            self.session.declare_subscriber(keys.clock(world), self._on_clock),
-            self.session.declare_subscriber(keys.metrics(world), self._on_stats),
+            self.session.declare_subscriber(key, guard(name, handler, self.drops))
+            for key, name, handler in subscribe
         ]
 
     # ------------------------------------------------------------------ callbacks
 
     def _on_obs(self, sample: zenoh.Sample) -> None:
-        msg = decode(sample.payload.to_bytes(), PolicyObs, self.drops)
+        msg = decode(sample.payload.to_bytes(), PolicyObs, self.drops, key=str(sample.key_expr))
         if msg is not None and msg.robot == keys.robot_name_of(str(sample.key_expr)):
             with self.cond:
                 self.requests.append(msg)
                 self.cond.notify_all()
 
     def _on_cmd(self, sample: zenoh.Sample) -> None:
-        msg = decode(sample.payload.to_bytes(), CmdVel, self.drops)
+        msg = decode(sample.payload.to_bytes(), CmdVel, self.drops, key=str(sample.key_expr))
         if msg is not None:
             with self.cond:
                 self.last_cmd[msg.robot] = max(self.last_cmd.get(msg.robot, 0.0), msg.stamp)
                 self.cond.notify_all()
 
     def _on_map(self, sample: zenoh.Sample) -> None:
-        msg = decode(sample.payload.to_bytes(), LocalMap, self.drops)
+        msg = decode(sample.payload.to_bytes(), LocalMap, self.drops, key=str(sample.key_expr))
         if msg is not None:
             with self.cond:
                 self.maps[msg.robot] = msg
 
     def _on_clock(self, sample: zenoh.Sample) -> None:
-        msg = decode(sample.payload.to_bytes(), Clock, self.drops)
+        msg = decode(sample.payload.to_bytes(), Clock, self.drops, key=str(sample.key_expr))
         if msg is not None:
             with self.cond:
                 self.sim_time = msg.stamp
@@ -87,7 +91,7 @@ class PolicyClient:
                 self.cond.notify_all()
 
     def _on_stats(self, sample: zenoh.Sample) -> None:
-        msg = decode(sample.payload.to_bytes(), WorldStats, self.drops)
+        msg = decode(sample.payload.to_bytes(), WorldStats, self.drops, key=str(sample.key_expr))
         if msg is not None:
             with self.cond:
                 self.stats = msg
