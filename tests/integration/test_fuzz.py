@@ -105,7 +105,9 @@ def test_hostile_messages_on_every_key_kill_nobody(procs: Procs, tmp_path: Path)
     assert stats, procs.log("world")
     agents = {
         name: procs.start(
-            name, ["-m", "robot_agent", "--world", WORLD, "--robot", name, "--connect", endpoint]
+            name,
+            ["-m", "robot_agent", "--world", WORLD, "--robot", name, "--connect", endpoint]
+            + ["--run-dir", str(run_dir)],
         )
         for name in ROBOTS
     }
@@ -174,10 +176,13 @@ def test_hostile_messages_on_every_key_kill_nobody(procs: Procs, tmp_path: Path)
                     time.sleep(0.01)  # bounded rate: the run must go on meanwhile
         # Content the schemas allow but the receivers' windows do not
         scan = samples["scan"]
-        seq = now.scan_seq.get("r1", 0)
+        with lock:
+            now = clocks[-1]
+        # Within the seq window (1000) beyond any real scan by now, but from the future
+        seq = now.scan_seq.get("r1", 0) + 500
         window_cases = [
             (keys.robot(WORLD, "r1", "scan"), dataclasses.replace(scan, seq=10**9)),
-            (keys.robot(WORLD, "r1", "scan"), dataclasses.replace(scan, seq=seq + 1, stamp=1e6)),
+            (keys.robot(WORLD, "r1", "scan"), dataclasses.replace(scan, seq=seq, stamp=1e6)),
             (keys.robot(WORLD, "r1", "odom"), dataclasses.replace(samples["odom"], seq=10**9)),
             (keys.comm_links(WORLD), dataclasses.replace(samples["link_table"], seq=10**7)),
             (
