@@ -47,6 +47,7 @@ from usar_swarm.base.transport import guard, reliable
 
 SEQ_AHEAD = 1000  # a sensor message's seq at most this far beyond the last one taken
 STAMP_AHEAD_S = 2.0  # sensor stamps at most this far beyond the newest clock seen (sim s)
+STAMP_SLACK_S = 1e-3  # sim times are sums of steps
 
 
 @dataclass
@@ -141,6 +142,12 @@ class Agent:
         self._imu_window = SeqWindow(ahead=SEQ_AHEAD)
         self._last_stamp = {"scan": -1.0, "odom": -1.0, "imu": -1.0}
         self._clock_seen = 0.0  # the newest clock stamp dispatched
+        # In lockstep a tick's sensor data is published after the agent took the previous
+        # tick's clock, so it is never more than one tick ahead of it; otherwise clocks and
+        # data race on their own threads, and a lagging agent sees data further ahead
+        run = self.cfg.run
+        lockstep = run.mode == "lockstep"
+        self._stamp_ahead = run.control_dt_s + STAMP_SLACK_S if lockstep else STAMP_AHEAD_S
 
     def _make_perception(self, start: StartPose) -> Perception:
         pose = pose_matrix(start.x, start.y, start.z, start.roll, start.pitch, start.yaw)
@@ -329,7 +336,7 @@ class Agent:
         if not window.accepts(msg.seq):
             self.drops.add("seq_window", key=key)
             return False
-        if not self._last_stamp[topic] < msg.stamp <= self._clock_seen + STAMP_AHEAD_S:
+        if not self._last_stamp[topic] < msg.stamp <= self._clock_seen + self._stamp_ahead:
             self.drops.add("stamp_window", key=key)
             return False
         window.take(msg.seq)
