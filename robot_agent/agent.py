@@ -20,6 +20,7 @@ import zenoh
 from robot_agent.behaviours import Behaviour, BehaviourContext, Observation, make_behaviour
 from robot_agent.behaviours.team import CommTeamView
 from robot_agent.comm_node import CommNode
+from robot_agent.gate import SensorGate, stamp_ahead_s
 from robot_agent.perception import Perception
 from robot_agent.radio_node import radio_log_path
 from robot_agent.warmup import warm_up_kernels
@@ -42,12 +43,7 @@ from usar_swarm.base.messages import (
     pack_layer,
 )
 from usar_swarm.base.rates import SimRate
-from usar_swarm.base.schema import SeqWindow
 from usar_swarm.base.transport import guard, reliable
-
-SEQ_AHEAD = 1000  # a sensor message's seq at most this far beyond the last one taken
-STAMP_AHEAD_S = 2.0  # sensor stamps at most this far beyond the newest clock seen (sim s)
-STAMP_SLACK_S = 1e-3  # sim times are sums of steps
 
 
 @dataclass
@@ -137,17 +133,12 @@ class Agent:
 
     def _windows(self) -> None:
         """Sequence and stamp windows of the sensor streams (they restart with an episode)."""
-        self._scan_window = SeqWindow(ahead=SEQ_AHEAD)
-        self._odom_window = SeqWindow(ahead=SEQ_AHEAD)
-        self._imu_window = SeqWindow(ahead=SEQ_AHEAD)
-        self._last_stamp = {"scan": -1.0, "odom": -1.0, "imu": -1.0}
-        self._clock_seen = 0.0  # the newest clock stamp dispatched
-        # In lockstep a tick's sensor data is published after the agent took the previous
-        # tick's clock, so it is never more than one tick ahead of it; otherwise clocks and
-        # data race on their own threads, and a lagging agent sees data further ahead
         run = self.cfg.run
-        lockstep = run.mode == "lockstep"
-        self._stamp_ahead = run.control_dt_s + STAMP_SLACK_S if lockstep else STAMP_AHEAD_S
+        self.gate = SensorGate(
+            robot=self.name,
+            drops=self.drops,
+            stamp_ahead_s=stamp_ahead_s(mode=run.mode, control_dt_s=run.control_dt_s),
+        )
 
     def _make_perception(self, start: StartPose) -> Perception:
         pose = pose_matrix(start.x, start.y, start.z, start.roll, start.pitch, start.yaw)
@@ -325,29 +316,15 @@ class Agent:
             self.drops.add_error(key.rsplit("/", 1)[-1], exc)
             return None
 
-    def _sensor_ok(self, key: str, topic: str, msg: Scan | Odom | Imu, window: SeqWindow) -> bool:
-        """A sensor message of this robot and episode, its seq within the window of the last
-        one taken and its stamp after the last one and not beyond the newest clock."""
-        if msg.robot != self.name:
-            self.drops.add("unknown_robot", key=key)
-            return False
-        if self._stale(msg.episode):
-            return False
-        if not window.accepts(msg.seq):
-            self.drops.add("seq_window", key=key)
-            return False
-        if not self._last_stamp[topic] < msg.stamp <= self._clock_seen + self._stamp_ahead:
-            self.drops.add("stamp_window", key=key)
-            return False
-        window.take(msg.seq)
-        self._last_stamp[topic] = msg.stamp
-        return True
-
     def _handle(self, key: str, payload: bytes) -> Clock | None:
         topic = key.rsplit("/", 1)[-1]
         if topic == "scan":
             msg = decode(payload, Scan, self.drops, key=key)
-            if msg is not None and self._sensor_ok(key, "scan", msg, self._scan_window):
+            if (
+                msg is not None
+                and not self._stale(msg.episode)
+                and self.gate.take("scan", msg, key=key)
+            ):
                 if self._pending_scan is not None:
                     self.stats.skipped_scans += 1
                 self._pending_scan = msg
@@ -355,13 +332,21 @@ class Agent:
                 self.stats.scans += 1
         elif topic == "odom":
             odom = decode(payload, Odom, self.drops, key=key)
-            if odom is not None and self._sensor_ok(key, "odom", odom, self._odom_window):
+            if (
+                odom is not None
+                and not self._stale(odom.episode)
+                and self.gate.take("odom", odom, key=key)
+            ):
                 self.odom = odom
                 self._odom_seq = max(self._odom_seq, odom.seq)
                 self.perception.add_odom(odom)
         elif topic == "imu":  # gravity levels SLAM on slopes
             imu = decode(payload, Imu, self.drops, key=key)
-            if imu is not None and self._sensor_ok(key, "imu", imu, self._imu_window):
+            if (
+                imu is not None
+                and not self._stale(imu.episode)
+                and self.gate.take("imu", imu, key=key)
+            ):
                 self.perception.add_imu(imu)
                 self._imu_seq = max(self._imu_seq, imu.seq)
         elif topic == "teleop":
@@ -387,7 +372,7 @@ class Agent:
                 self.drops.add("episode_window", key=key)
                 return None
             if clock.episode == self.episode:
-                self._clock_seen = max(self._clock_seen, clock.stamp)
+                self.gate.clock(clock.stamp)
             return clock
         return None
 

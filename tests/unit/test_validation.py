@@ -14,6 +14,7 @@ import zenoh
 from robot_agent.exchange import GridSpec, MapExchange
 from robot_agent.exchange.payloads import MapDelta
 from robot_agent.exchange.tiles import encode_tile
+from robot_agent.gate import SensorGate, stamp_ahead_s
 from robot_agent.radio_node import RadioNode
 from tests.fuzzing import SCHEMA_REASONS, mutants, valid_samples
 from usar_swarm.base import keys
@@ -206,3 +207,30 @@ def test_a_link_table_with_a_huge_seq_does_not_shadow_the_worlds(session: zenoh.
         assert node.drops.by_key_dict() == {keys.comm_links("wv"): {"seq_window": 1}}
     finally:
         node.close()
+
+
+def test_the_sensor_gate_takes_own_data_in_sequence_and_not_from_the_future():
+    drops = DropCounter()
+    gate = SensorGate(robot="r1", drops=drops, stamp_ahead_s=0.1 + 1e-3)
+    scan = SAMPLES["scan"]
+    key = "usar/w0/robot/r1/scan"
+
+    def take(**fields: object) -> bool:
+        return gate.take("scan", dataclasses.replace(scan, **fields), key=key)
+
+    gate.clock(1.0)
+    assert take(seq=1, stamp=1.0)
+    assert not take(seq=2, stamp=2.0)  # beyond the clock's next tick: from the future
+    assert not take(seq=10**6, stamp=1.05)  # beyond the seq window
+    assert not take(seq=1, stamp=1.05)  # not newer
+    assert not take(seq=2, stamp=1.0)  # not after the last stamp taken
+    assert not take(robot="r2", seq=2, stamp=1.05)
+    assert take(seq=2, stamp=1.1)  # the real next one still gets in
+    assert drops.as_dict() == {"stamp_window": 2, "seq_window": 2, "unknown_robot": 1}
+    # Streams are independent
+    assert gate.take("odom", dataclasses.replace(SAMPLES["odom"], seq=1, stamp=1.02), key=key)
+
+
+def test_the_stamp_horizon_is_one_tick_in_lockstep_only():
+    assert stamp_ahead_s(mode="lockstep", control_dt_s=0.1) == pytest.approx(0.101)
+    assert stamp_ahead_s(mode="fast", control_dt_s=0.1) == 2.0

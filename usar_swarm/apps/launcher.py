@@ -26,10 +26,10 @@ import zenoh
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
 from usar_swarm.base import keys
-from usar_swarm.base.codec import decode, encode
+from usar_swarm.base.codec import DropCounter, decode, encode
 from usar_swarm.base.config import Config, dump_config
 from usar_swarm.base.messages import Control, WorldStats
-from usar_swarm.base.transport import ZenohOptions, open_session, resolve_endpoints
+from usar_swarm.base.transport import ZenohOptions, guard, open_session, resolve_endpoints
 
 
 @dataclass
@@ -224,10 +224,13 @@ class StatsWatcher:
         self.world = world
         self.latest: WorldStats | None = None
         self._lock = threading.Lock()
-        self._sub = self.session.declare_subscriber(keys.metrics(world), self._on_stats)
+        self.drops = DropCounter(label="launcher")
+        self._sub = self.session.declare_subscriber(
+            keys.metrics(world), guard("stats", self._on_stats, self.drops)
+        )
 
     def _on_stats(self, sample: zenoh.Sample) -> None:
-        msg = decode(sample.payload.to_bytes(), WorldStats)
+        msg = decode(sample.payload.to_bytes(), WorldStats, self.drops, key=str(sample.key_expr))
         if msg is not None:
             with self._lock:
                 self.latest = msg

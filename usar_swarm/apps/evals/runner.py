@@ -13,9 +13,10 @@ from rich.console import Console
 from usar_swarm.apps.launcher import launch, progress_bar
 from usar_swarm.apps.watcher import RunWatcher
 from usar_swarm.base import keys
-from usar_swarm.base.codec import decode
+from usar_swarm.base.codec import DropCounter, decode
 from usar_swarm.base.config import Config
 from usar_swarm.base.messages import Status
+from usar_swarm.base.transport import guard
 
 
 class StatusWatcher:
@@ -24,10 +25,13 @@ class StatusWatcher:
     def __init__(self, session: zenoh.Session, world: str) -> None:
         self.latest: dict[str, Status] = {}
         self._lock = threading.Lock()
-        self._sub = session.declare_subscriber(keys.robot_any(world, "status"), self._on)
+        self.drops = DropCounter(label="status watcher")
+        self._sub = session.declare_subscriber(
+            keys.robot_any(world, "status"), guard("status", self._on, self.drops)
+        )
 
     def _on(self, sample: zenoh.Sample) -> None:
-        msg = decode(sample.payload.to_bytes(), Status)
+        msg = decode(sample.payload.to_bytes(), Status, self.drops, key=str(sample.key_expr))
         if msg is not None:
             with self._lock:
                 self.latest[msg.robot] = msg
