@@ -552,7 +552,8 @@ class PolicyGoal:
         sc.text("robot", self.robot)
         sc.integer("episode", self.episode)
         sc.integer("decision", self.decision)
-        sc.integer("candidate", self.candidate, lo=-2, hi=2**16)
+        # Any other index is the behaviour's to count (invalid_goals) and hold on
+        sc.integer("candidate", self.candidate, lo=-sc.MAX_SEQ)
         sc.number("x", self.x, lo=-sc.MAX_COORD_M, hi=sc.MAX_COORD_M)
         sc.number("y", self.y, lo=-sc.MAX_COORD_M, hi=sc.MAX_COORD_M)
         if self.yaw is not None:
