@@ -116,6 +116,7 @@ class Agent:
         self.pub_pose = session.declare_publisher(keys.robot(world, name, "pose"))
         self.pub_map = reliable(session, keys.robot(world, name, "map"))
         self.pub_obs = reliable(session, keys.policy_obs(world, name))  # decision requests
+        self._unheard_request: bytes | None = None
         enqueue = guard("enqueue", self._enqueue, self.drops)
         self._subs = [
             session.declare_subscriber(keys.robot(world, name, topic), enqueue)
@@ -291,8 +292,9 @@ class Agent:
             if left <= 0:
                 behaviour.decision_timed_out()
                 return
+            self._resend_unheard_request()
             try:
-                key, payload = self.inbox.get(timeout=left)
+                key, payload = self.inbox.get(timeout=min(left, 0.2))
             except queue.Empty:
                 continue
             if self._dispatch(key, payload) is not None:
@@ -306,7 +308,20 @@ class Agent:
                 return
 
     def _publish_policy_obs(self, msg: PolicyObs) -> None:
-        self.pub_obs.put(encode(msg))
+        self._unheard_request = None
+        payload = encode(msg)
+        if not self.pub_obs.matching_status.matching:  # type: ignore[attr-defined]  # stubs: bool
+            self._unheard_request = payload  # no policy reachable yet: sent again once one is
+        self.pub_obs.put(payload)
+
+    def _resend_unheard_request(self) -> None:
+        """A request that went out before any policy's subscription had reached this robot is
+        sent again once one has (Zenoh drops a put that no known subscriber matches), so a
+        policy attached a moment late still gets the decision it is asked for."""
+        status = self.pub_obs.matching_status  # a MatchingStatus (the stubs say bool)
+        if self._unheard_request is not None and status.matching:  # type: ignore[attr-defined]
+            self.pub_obs.put(self._unheard_request)
+            self._unheard_request = None
 
     def _dispatch(self, key: str, payload: bytes) -> Clock | None:
         """Take one message off the inbox; a handler's exception is counted, never fatal."""
