@@ -10,6 +10,7 @@ from __future__ import annotations
 import queue
 import time
 import zlib
+from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -19,6 +20,7 @@ import zenoh
 from robot_agent.behaviours import Behaviour, BehaviourContext, Observation, make_behaviour
 from robot_agent.behaviours.team import CommTeamView
 from robot_agent.comm_node import CommNode
+from robot_agent.gate import SensorGate, stamp_ahead_s
 from robot_agent.perception import Perception
 from robot_agent.radio_node import radio_log_path
 from robot_agent.warmup import warm_up_kernels
@@ -41,7 +43,7 @@ from usar_swarm.base.messages import (
     pack_layer,
 )
 from usar_swarm.base.rates import SimRate
-from usar_swarm.base.transport import reliable
+from usar_swarm.base.transport import guard, reliable
 
 
 @dataclass
@@ -78,7 +80,7 @@ class Agent:
         self.startup_timeout_s = startup_timeout_s
         self._heard_world = False
         self.run_dir = run_dir
-        self.drops = DropCounter()
+        self.drops = DropCounter(label=name)
         self.episode = 0  # the world's reset count; a new one rebuilds the state below
         self.perception = self._make_perception(start)
         # Peer radio and map exchange; the beacons carry the behaviour's goals
@@ -99,6 +101,7 @@ class Agent:
         self._odom_seq = 0
         self._imu_seq = 0
         self._map_seq = 0
+        self._windows()
         self._map_rate = SimRate(config.agent.map_rate_hz)  # on its period's grid
         self.stats = AgentStats()
         self.scan: Scan | None = None
@@ -113,19 +116,30 @@ class Agent:
         self.pub_pose = session.declare_publisher(keys.robot(world, name, "pose"))
         self.pub_map = reliable(session, keys.robot(world, name, "map"))
         self.pub_obs = reliable(session, keys.policy_obs(world, name))  # decision requests
+        self._unheard_request: bytes | None = None
+        enqueue = guard("enqueue", self._enqueue, self.drops)
         self._subs = [
-            session.declare_subscriber(keys.robot(world, name, topic), self._enqueue)
+            session.declare_subscriber(keys.robot(world, name, topic), enqueue)
             for topic in ("scan", "odom", "teleop", "goal")
-        ] + [session.declare_subscriber(keys.clock(world), self._enqueue)]
+        ] + [session.declare_subscriber(keys.clock(world), enqueue)]
         self._imu_subscribed = config.sensors.imu.enabled and config.agent.slam.gravity_gain > 0
         if self._imu_subscribed:  # gravity levels SLAM on slopes
             imu_key = keys.robot(world, name, "imu")
-            self._subs.append(session.declare_subscriber(imu_key, self._enqueue))
+            self._subs.append(session.declare_subscriber(imu_key, enqueue))
         # Compile the kernels before joining, so that the first ticks run as every later one
         warm_s = warm_up_kernels(config, self.model)
         print(f"{name}: kernels warmed up in {warm_s:.2f} CPU-s", flush=True)
         self._token = session.liveliness().declare_token(keys.alive(world, name))
         self._next_status = 0.0
+
+    def _windows(self) -> None:
+        """Sequence and stamp windows of the sensor streams (they restart with an episode)."""
+        run = self.cfg.run
+        self.gate = SensorGate(
+            robot=self.name,
+            drops=self.drops,
+            stamp_ahead_s=stamp_ahead_s(mode=run.mode, control_dt_s=run.control_dt_s),
+        )
 
     def _make_perception(self, start: StartPose) -> Perception:
         pose = pose_matrix(start.x, start.y, start.z, start.roll, start.pitch, start.yaw)
@@ -164,6 +178,7 @@ class Agent:
         self.behaviour = self._make_behaviour()
         self._pending_scan = None
         self._scan_seq = self._odom_seq = self._imu_seq = self._map_seq = 0  # world's restart too
+        self._windows()
         self._map_rate = SimRate(self.cfg.agent.map_rate_hz)
         self._next_status = 0.0
         self.stats = AgentStats()
@@ -277,8 +292,9 @@ class Agent:
             if left <= 0:
                 behaviour.decision_timed_out()
                 return
+            self._resend_unheard_request()
             try:
-                key, payload = self.inbox.get(timeout=left)
+                key, payload = self.inbox.get(timeout=min(left, 0.2))
             except queue.Empty:
                 continue
             if self._dispatch(key, payload) is not None:
@@ -292,40 +308,86 @@ class Agent:
                 return
 
     def _publish_policy_obs(self, msg: PolicyObs) -> None:
-        self.pub_obs.put(encode(msg))
+        self._unheard_request = None
+        payload = encode(msg)
+        if not self.pub_obs.matching_status.matching:  # type: ignore[attr-defined]  # stubs: bool
+            self._unheard_request = payload  # no policy reachable yet: sent again once one is
+        self.pub_obs.put(payload)
+
+    def _resend_unheard_request(self) -> None:
+        """A request that went out before any policy's subscription had reached this robot is
+        sent again once one has (Zenoh drops a put that no known subscriber matches), so a
+        policy attached a moment late still gets the decision it is asked for."""
+        status = self.pub_obs.matching_status  # a MatchingStatus (the stubs say bool)
+        if self._unheard_request is not None and status.matching:  # type: ignore[attr-defined]
+            self.pub_obs.put(self._unheard_request)
+            self._unheard_request = None
 
     def _dispatch(self, key: str, payload: bytes) -> Clock | None:
+        """Take one message off the inbox; a handler's exception is counted, never fatal."""
+        try:
+            return self._handle(key, payload)
+        except Exception as exc:  # a bug or a bad message the checks let through
+            self.drops.add_error(key.rsplit("/", 1)[-1], exc)
+            return None
+
+    def _handle(self, key: str, payload: bytes) -> Clock | None:
         topic = key.rsplit("/", 1)[-1]
         if topic == "scan":
-            msg = decode(payload, Scan, self.drops)
-            if msg is not None and msg.robot == self.name and not self._stale(msg.episode):
+            msg = decode(payload, Scan, self.drops, key=key)
+            if (
+                msg is not None
+                and not self._stale(msg.episode)
+                and self.gate.take("scan", msg, key=key)
+            ):
                 if self._pending_scan is not None:
                     self.stats.skipped_scans += 1
                 self._pending_scan = msg
                 self._scan_seq = max(self._scan_seq, msg.seq)
                 self.stats.scans += 1
         elif topic == "odom":
-            odom = decode(payload, Odom, self.drops)
-            if odom is not None and not self._stale(odom.episode):
+            odom = decode(payload, Odom, self.drops, key=key)
+            if (
+                odom is not None
+                and not self._stale(odom.episode)
+                and self.gate.take("odom", odom, key=key)
+            ):
                 self.odom = odom
                 self._odom_seq = max(self._odom_seq, odom.seq)
                 self.perception.add_odom(odom)
         elif topic == "imu":  # gravity levels SLAM on slopes
-            imu = decode(payload, Imu, self.drops)
-            if imu is not None and not self._stale(imu.episode):
+            imu = decode(payload, Imu, self.drops, key=key)
+            if (
+                imu is not None
+                and not self._stale(imu.episode)
+                and self.gate.take("imu", imu, key=key)
+            ):
                 self.perception.add_imu(imu)
                 self._imu_seq = max(self._imu_seq, imu.seq)
         elif topic == "teleop":
-            self.teleop = decode(payload, CmdVel, self.drops) or self.teleop
+            teleop = decode(payload, CmdVel, self.drops, key=key)
+            if teleop is not None and teleop.robot != self.name:
+                self.drops.add("unknown_robot", key=key)
+            elif teleop is not None:
+                self.teleop = teleop
         elif topic == "goal":  # an external policy's answer
-            goal = decode(payload, PolicyGoal, self.drops)
-            if goal is not None:
+            goal = decode(payload, PolicyGoal, self.drops, key=key)
+            if goal is not None and goal.robot != self.name:
+                self.drops.add("unknown_robot", key=key)
+            elif goal is not None:
                 self.behaviour.on_goal(goal)
         elif topic == "clock":
-            clock = decode(payload, Clock, self.drops)
-            if clock is not None and clock.episode < self.episode:
-                self.drops.add("stale_episode")
+            clock = decode(payload, Clock, self.drops, key=key)
+            if clock is None:
                 return None
+            if clock.episode < self.episode:
+                self.drops.add("stale_episode", key=key)
+                return None
+            if clock.episode > self.episode + 1:  # a reset moves one episode at a time
+                self.drops.add("episode_window", key=key)
+                return None
+            if clock.episode == self.episode:
+                self.gate.clock(clock.stamp)
             return clock
         return None
 
@@ -451,7 +513,9 @@ class Agent:
             "late_scans": self.stats.late_scans,
             "skipped_scans": self.stats.skipped_scans,
             "late_radio": self.stats.late_radio,
-            "dropped": self.drops.as_dict(),
+            "dropped": self._all_drops(),
+            "dropped_by_key": self._drops_by_key(),
+            "handler_errors": self._handler_errors(),
             "slam": self.perception.times.as_dict(),
             **self.behaviour.status_detail(),
             "slam_status": self.perception.last_result.status
@@ -469,6 +533,29 @@ class Agent:
                 )
             )
         )
+
+    def _counters(self) -> list[DropCounter]:
+        """The agent's own drop counter and its radio's and exchange's."""
+        return [self.drops, self.comm.radio.drops, self.comm.exchange.drops]
+
+    def _all_drops(self) -> dict[str, int]:
+        total: Counter[str] = Counter()
+        for drops in self._counters():
+            total.update(drops.counts)
+        return dict(total)
+
+    def _drops_by_key(self) -> dict[str, dict[str, int]]:
+        out: dict[str, Counter[str]] = {}
+        for drops in self._counters():
+            for key, counts in drops.by_key.items():
+                out.setdefault(key, Counter()).update(counts)
+        return {k: dict(c) for k, c in sorted(out.items())}
+
+    def _handler_errors(self) -> dict[str, int]:
+        total: Counter[str] = Counter()
+        for drops in self._counters():
+            total.update(drops.handler_errors)
+        return dict(total)
 
     def close(self) -> None:
         self._token.undeclare()
