@@ -19,6 +19,7 @@ import yaml
 from robot_agent.mapping.grid import GridGeometry
 from robot_agent.mapping.ros import FREE_THRESH, OCCUPIED_THRESH, RosOccupancyGrid
 from usar_swarm.base import atomic
+from usar_swarm.base.images import read_grey_image
 
 FREE_PIXEL = 254
 OCCUPIED_PIXEL = 0
@@ -70,51 +71,6 @@ def save_map_server(source: TrinaryMap | RosOccupancyGrid, stem: Path) -> tuple[
     return pgm, yml
 
 
-def _read_pgm(path: Path) -> np.ndarray:
-    """Binary (P5) or ASCII (P2) PGM with maxval <= 255 -> (rows, cols) uint8."""
-    data = path.read_bytes()
-    tokens: list[bytes] = []
-    pos = 0
-    # Header: magic, width, height, maxval; '#' starts a comment to the end of the line
-    while len(tokens) < 4:
-        while pos < len(data) and data[pos : pos + 1].isspace():
-            pos += 1
-        if data[pos : pos + 1] == b"#":
-            pos = data.index(b"\n", pos) + 1
-            continue
-        end = pos
-        while end < len(data) and not data[end : end + 1].isspace():
-            end += 1
-        tokens.append(data[pos:end])
-        pos = end
-    magic, width, height, maxval = tokens[0], int(tokens[1]), int(tokens[2]), int(tokens[3])
-    if maxval > 255:
-        raise ValueError(f"{path}: 16-bit PGM (maxval {maxval}) is not supported")
-    if magic == b"P5":
-        pixels = np.frombuffer(data, dtype=np.uint8, count=width * height, offset=pos + 1)
-    elif magic == b"P2":
-        pixels = np.array(data[pos:].split()[: width * height], dtype=np.int64)
-    else:
-        raise ValueError(f"{path}: not a PGM file (magic {magic!r})")
-    image = pixels.reshape(height, width).astype(np.float64)
-    if maxval != 255:
-        image = np.rint(image * 255.0 / maxval)
-    return image.astype(np.uint8)
-
-
-def _read_image(path: Path) -> np.ndarray:
-    if path.suffix.lower() == ".pgm":
-        return _read_pgm(path)
-    import cv2  # other formats map_server reads (PNG, ...), through OpenCV
-
-    image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
-    if image is None:
-        raise ValueError(f"{path}: cannot read the image")
-    if image.ndim == 3:  # map_server averages the colour channels
-        image = np.rint(image[..., :3].mean(axis=2))
-    return image.astype(np.uint8)
-
-
 def load_map_server(yaml_path: Path) -> RosOccupancyGrid:
     """Read a map_server YAML and its image -> values (-1, 0..100), origin, resolution.
 
@@ -129,7 +85,7 @@ def load_map_server(yaml_path: Path) -> RosOccupancyGrid:
     mode = meta.get("mode", "trinary")
     occ = float(meta.get("occupied_thresh", OCCUPIED_THRESH))
     free = float(meta.get("free_thresh", FREE_THRESH))
-    image = _read_image(yaml_path.parent / meta["image"])
+    image = read_grey_image(yaml_path.parent / meta["image"])
     # Pixels -> occupancy probability, image rows back to row = y
     grey = image[::-1].astype(np.float64)
     if mode == "raw":

@@ -216,7 +216,7 @@ def test_a_density_that_cannot_be_met_names_the_key_and_what_can() -> None:
 
 
 def test_a_plan_from_a_runs_map_reproduces_its_walls() -> None:
-    from world_server.world.kinds.plan import read_pgm
+    from usar_swarm.base.images import read_pgm
 
     spec = generate_world(_kinds()["plan"], seed=0, robot_radius_m=ROBOT_R)
     image = read_pgm(RUN_MAP.with_suffix(".pgm"))[::-1]  # row 0 at the smallest y

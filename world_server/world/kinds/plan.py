@@ -23,6 +23,7 @@ import yaml
 from scipy import ndimage
 
 from usar_swarm.base.config.models import WorldConfig
+from usar_swarm.base.images import read_grey_image
 from world_server.world.kinds.base import Built, Site, WorldGenerator, WorldRequestError
 from world_server.world.layout import layout_centres
 from world_server.world.spec import Part
@@ -43,51 +44,6 @@ class FloorPlan:
         return (cols * self.resolution, rows * self.resolution)
 
 
-def read_pgm(path: Path) -> np.ndarray:
-    """Binary (P5) or ASCII (P2) PGM with maxval <= 255 -> (rows, cols) uint8."""
-    data = path.read_bytes()
-    tokens: list[bytes] = []
-    pos = 0
-    while len(tokens) < 4:
-        while pos < len(data) and data[pos : pos + 1].isspace():
-            pos += 1
-        if data[pos : pos + 1] == b"#":
-            pos = data.index(b"\n", pos) + 1
-            continue
-        end = pos
-        while end < len(data) and not data[end : end + 1].isspace():
-            end += 1
-        tokens.append(data[pos:end])
-        pos = end
-    magic, width, height, maxval = tokens[0], int(tokens[1]), int(tokens[2]), int(tokens[3])
-    if maxval > 255:
-        raise ValueError(f"{path}: 16-bit PGM (maxval {maxval}) is not supported")
-    if magic == b"P5":
-        pixels = np.frombuffer(data, dtype=np.uint8, count=width * height, offset=pos + 1)
-    elif magic == b"P2":
-        pixels = np.array(data[pos:].split()[: width * height], dtype=np.int64)
-    else:
-        raise ValueError(f"{path}: not a PGM file (magic {magic!r})")
-    image = pixels.reshape(height, width).astype(np.float64)
-    if maxval != 255:
-        image = np.rint(image * 255.0 / maxval)
-    return image.astype(np.uint8)
-
-
-def read_image(path: Path) -> np.ndarray:
-    """A grey image (rows, cols) uint8; colour images are averaged, as map_server does."""
-    if path.suffix.lower() == ".pgm":
-        return read_pgm(path)
-    import cv2
-
-    image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
-    if image is None:
-        raise ValueError(f"{path}: cannot read the image")
-    if image.ndim == 3:
-        image = np.rint(image[..., :3].mean(axis=2))
-    return image.astype(np.uint8)
-
-
 def load_floor_plan(cfg: WorldConfig) -> FloorPlan:
     """Read ``cfg.plan.image`` into solid cells; errors name the key."""
     pcfg = cfg.plan
@@ -106,14 +62,14 @@ def load_floor_plan(cfg: WorldConfig) -> FloorPlan:
         free = float(meta.get("free_thresh", free))
         negate = int(meta.get("negate", 0))
         origin = tuple(float(v) for v in meta.get("origin", (0.0, 0.0, 0.0))[:2])  # type: ignore[assignment]
-        image = read_image(path.parent / meta["image"])
+        image = read_grey_image(path.parent / meta["image"])
     else:
         if pcfg.resolution_m is None:
             raise ValueError(
                 f"world.plan.resolution_m: a bare image ({path.name}) needs its metres per pixel"
             )
         resolution = float(pcfg.resolution_m)
-        image = read_image(path)
+        image = read_grey_image(path)
     grey = image[::-1].astype(np.float64)  # first image row is the top of the map
     p = grey / 255.0 if negate else (255.0 - grey) / 255.0
     solid = ~(p < free)  # occupied and unknown alike
