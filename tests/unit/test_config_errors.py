@@ -27,6 +27,8 @@ DEMO = Path(__file__).resolve().parents[2] / "configs" / "demo.yaml"
             r"zenoh\.listen\.0: Value error, expected a Zenoh endpoint like tcp/127\.0\.0\.1:7447",
         ),
         ("zenoh.connect", ["localhost"], r"zenoh\.connect\.0: .*expected a Zenoh endpoint"),
+        ("world.size_m", [1e6, 1e6], r"world\.size_m: .*each side must be at most 300 m"),
+        ("world.size_m", [3, 30], r"world\.size_m: .*each side must be at least 4 m"),
     ],
 )
 def test_a_bad_value_names_its_key(key, value, message):
@@ -48,6 +50,17 @@ def test_good_endpoints_pass():
         (["--set", "=3"], "expected KEY.PATH=VALUE"),
         (["--out", "/proc/no-such-dir/runs"], "run.out_dir (--out): cannot write to"),
         (["--seed", "-1"], "run.seed"),
+        (
+            [
+                "--set",
+                "robots.count=30",
+                "--set",
+                "world.size_m=[6,6]",
+                "--set",
+                "world.obstacles.density=0",
+            ],
+            "robots.count: no room for 30 robots",
+        ),
     ],
 )
 def test_the_cli_exits_2_before_anything_starts(args, message, tmp_path):

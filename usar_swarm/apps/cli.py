@@ -236,15 +236,17 @@ def _natural(name: str) -> tuple[str, int]:
 def _preflight_worlds(cfg: Config, worlds: int) -> None:
     """Make each world once before anything starts: a setting its generator cannot meet is a
     config error (exit 2, naming the key), and the printout says what each world holds."""
-    if cfg.world.file is not None:
-        return
-    from world_server.world import describe_world, generate_world
+    from world_server.world import WorldSpec, describe_world, generate_world, start_poses
 
     radius = robot_model(cfg).radius_m
     for k in range(worlds):
         with config_errors_exit():
-            spec = generate_world(cfg.world, seed=cfg.world_seed + k, robot_radius_m=radius)
-        console.print(describe_world(spec))
+            if cfg.world.file is not None:
+                spec = WorldSpec.load(cfg.world.file)
+            else:
+                spec = generate_world(cfg.world, seed=cfg.world_seed + k, robot_radius_m=radius)
+                console.print(describe_world(spec))
+            start_poses(cfg.robots, spec, robot_radius_m=radius)  # the team fits
 
 
 def _run_worlds(cfg: Config, worlds: int) -> None:

@@ -12,6 +12,7 @@ import math
 
 import numpy as np
 
+from usar_swarm.base.config.loader import ConfigError
 from usar_swarm.base.config.models import TeamConfig
 from world_server.world.footprint import (
     Footprint,
@@ -107,16 +108,16 @@ def _explicit(
     clear = _clearance(spec, footprints, xy[:, 0], xy[:, 1])
     for k, (x, y, _) in enumerate(poses):
         if clear[k] < robot_radius_m:
-            raise ValueError(
-                f"robot {names[k]!r} at ({x:.2f}, {y:.2f}) collides with "
+            raise ConfigError(
+                f"robots.poses: robot {names[k]!r} at ({x:.2f}, {y:.2f}) collides with "
                 f"{_nearest_body(spec, x, y)}: clearance {clear[k]:.2f} m < robot radius "
                 f"{robot_radius_m:.2f} m"
             )
         for m in range(k):
             d = math.hypot(x - poses[m][0], y - poses[m][1])
             if d < 2 * robot_radius_m:
-                raise ValueError(
-                    f"robot {names[k]!r} at ({x:.2f}, {y:.2f}) collides with robot "
+                raise ConfigError(
+                    f"robots.poses: robot {names[k]!r} at ({x:.2f}, {y:.2f}) collides with robot "
                     f"{names[m]!r}: {d:.2f} m apart < {2 * robot_radius_m:.2f} m"
                 )
     return poses
@@ -125,7 +126,10 @@ def _explicit(
 def start_poses(
     team: TeamConfig, spec: WorldSpec, *, robot_radius_m: float
 ) -> list[tuple[float, float, float]]:
-    """(x, y, yaw) for each robot of ``team`` in ``spec``, collision-free, in name order."""
+    """(x, y, yaw) for each robot of ``team`` in ``spec``, collision-free, in name order.
+
+    A team the world cannot hold raises ``ConfigError`` naming ``robots.count`` or
+    ``robots.poses``."""
     footprints = all_footprints(spec)
     if team.start == "explicit":
         return _explicit(team, spec, robot_radius_m, footprints)
@@ -151,9 +155,9 @@ def start_poses(
         chosen = chosen[: team.count]
         if len(chosen) < team.count:
             if grow > 64 * team.count:
-                raise ValueError(
-                    f"no room for {team.count} robots near the {team.start!r} start at "
-                    f"({centre[0]:.1f}, {centre[1]:.1f}); found {len(chosen)}"
+                raise ConfigError(
+                    f"robots.count: no room for {team.count} robots near the {team.start!r} "
+                    f"start at ({centre[0]:.1f}, {centre[1]:.1f}); found {len(chosen)}"
                 )
             grow = 2 * grow + 8
     return [(x, y, float(yaw)) for x, y in chosen]

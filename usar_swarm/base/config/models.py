@@ -12,7 +12,14 @@ import re
 from pathlib import Path
 from typing import Annotated, Literal
 
-from pydantic import AfterValidator, BaseModel, ConfigDict, Field, model_validator
+from pydantic import (
+    AfterValidator,
+    BaseModel,
+    ConfigDict,
+    Field,
+    field_validator,
+    model_validator,
+)
 
 from usar_swarm.base.config.explore import ExploreConfig
 from usar_swarm.base.config.mapping import MappingConfig
@@ -264,6 +271,9 @@ class PlanConfig(Strict):
 WorldKind = Literal["scatter", "building", "rubble", "plan"]
 
 
+MAX_WORLD_SIDE_M = 300.0
+
+
 class WorldConfig(Strict):
     kind: WorldKind = Field(
         "scatter",
@@ -285,10 +295,20 @@ class WorldConfig(Strict):
     seed: int | None = Field(None, description="world seed; defaults to run.seed")
     file: Path | None = Field(None, description="load this saved world instead of generating")
 
+    @field_validator("size_m")
+    @classmethod
+    def _sane_size(cls, size_m: tuple[float, float]) -> tuple[float, float]:
+        if min(size_m) < 4.0:
+            raise ValueError(f"{size_m}: each side must be at least 4 m")
+        if max(size_m) > MAX_WORLD_SIDE_M:
+            raise ValueError(
+                f"{size_m}: each side must be at most {MAX_WORLD_SIDE_M:g} m "
+                "(the world's and the agents' grids grow with the area)"
+            )
+        return size_m
+
     @model_validator(mode="after")
-    def _positive_size(self) -> WorldConfig:
-        if min(self.size_m) < 4.0:
-            raise ValueError(f"size_m {self.size_m}: each side must be at least 4 m")
+    def _plan_has_image(self) -> WorldConfig:
         if self.kind == "plan" and self.plan.image is None and self.file is None:
             raise ValueError("kind 'plan' needs plan.image (a map_server .yaml or an image)")
         return self
