@@ -26,7 +26,7 @@ import json
 import queue
 import time
 from collections import Counter
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any
 
@@ -36,6 +36,7 @@ import zenoh
 from usar_swarm.base import keys
 from usar_swarm.base.codec import DropCounter, decode, encode
 from usar_swarm.base.comm import CAUSES, DROP_CAUSES, LinkTable, Packet, Radio
+from usar_swarm.base.comm.radio import DeliveryCounters
 from usar_swarm.base.config.models import CommConfig
 from usar_swarm.base.messages import LinkTableMsg, RadioPacket
 from usar_swarm.base.transport import guard, reliable
@@ -59,29 +60,16 @@ class Received:
 
 
 @dataclass
-class RxCounters:
+class RxCounters(DeliveryCounters):
     """Receiving side: what arrived, what was handed on, and what the checks dropped."""
 
     received_packets: int = 0
     received_bytes: int = 0
-    delivered_packets: int = 0
-    delivered_bytes: int = 0
-    dropped_packets: Counter[str] = field(default_factory=Counter)
-    dropped_bytes: Counter[str] = field(default_factory=Counter)
-    scenario_dropped_packets: int = 0
-    scenario_dropped_bytes: int = 0
 
     def as_dict(self) -> dict[str, Any]:
-        return {
-            "received_packets": self.received_packets,
-            "received_bytes": self.received_bytes,
-            "delivered_packets": self.delivered_packets,
-            "delivered_bytes": self.delivered_bytes,
-            "dropped_packets": {c: self.dropped_packets[c] for c in DROP_CAUSES},
-            "dropped_bytes": {c: self.dropped_bytes[c] for c in DROP_CAUSES},
-            "scenario_dropped_packets": self.scenario_dropped_packets,
-            "scenario_dropped_bytes": self.scenario_dropped_bytes,
-        }
+        return self._with(
+            {"received_packets": self.received_packets, "received_bytes": self.received_bytes}
+        )
 
 
 class TableHistory:

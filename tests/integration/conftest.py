@@ -7,11 +7,16 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any, Generic, TypeVar
 
 import pytest
+import zenoh
+
+from usar_swarm.base.codec import decode
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -56,6 +61,40 @@ class Procs:
             for _, proc in self.procs:
                 with contextlib.suppress(subprocess.TimeoutExpired):
                     proc.wait(timeout=5)
+
+
+M = TypeVar("M")
+
+
+class Inbox(Generic[M]):
+    """The messages of one type arriving on a key (a wildcard too), decoded and kept in order
+    on the subscriber's thread; read them under ``lock`` or through ``snapshot``."""
+
+    def __init__(self, session: zenoh.Session, key: str, cls: type[M]) -> None:
+        self.cls = cls
+        self.lock = threading.Lock()
+        self.items: list[M] = []
+        self._sub: Any = session.declare_subscriber(key, self._on)
+
+    def _on(self, sample: zenoh.Sample) -> None:
+        msg = decode(sample.payload.to_bytes(), self.cls)
+        if msg is not None:
+            with self.lock:
+                self.items.append(msg)
+
+    def snapshot(self) -> list[M]:
+        with self.lock:
+            return list(self.items)
+
+    def wait(self, proc: subprocess.Popen, timeout_s: float = 60.0) -> list[M]:
+        """Wait until a message arrives, ``proc`` exits or the time is up; what arrived."""
+        deadline = time.monotonic() + timeout_s
+        while not self.items and time.monotonic() < deadline and proc.poll() is None:
+            time.sleep(0.05)
+        return self.snapshot()
+
+    def close(self) -> None:
+        self._sub.undeclare()
 
 
 def group_alive(pgid: int) -> bool:

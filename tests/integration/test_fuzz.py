@@ -13,7 +13,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import threading
 import time
 from pathlib import Path
 
@@ -21,7 +20,7 @@ import pytest
 import yaml
 
 from tests.fuzzing import mutants, valid_samples
-from tests.integration.conftest import Procs, group_alive
+from tests.integration.conftest import Inbox, Procs, group_alive
 from usar_swarm.base import keys
 from usar_swarm.base.codec import DecodeError, decode, decode_strict, encode
 from usar_swarm.base.messages import Clock, Control, WorldStats
@@ -79,30 +78,10 @@ def test_hostile_messages_on_every_key_kill_nobody(procs: Procs, tmp_path: Path)
         "world", ["-m", "world_server", "--config", str(config), "--run-dir", str(run_dir)]
     )
     session = open_session(ZenohOptions(mode="peer", connect=[endpoint]))
-    lock = threading.Lock()
-    clocks: list[Clock] = []
-    stats: list[WorldStats] = []
-
-    def on_clock(sample) -> None:
-        msg = decode(sample.payload.to_bytes(), Clock)
-        if msg is not None:
-            with lock:
-                clocks.append(msg)
-
-    def on_stats(sample) -> None:
-        msg = decode(sample.payload.to_bytes(), WorldStats)
-        if msg is not None:
-            with lock:
-                stats.append(msg)
-
-    subs = [
-        session.declare_subscriber(keys.clock(WORLD), on_clock),
-        session.declare_subscriber(keys.metrics(WORLD), on_stats),
-    ]
-    deadline = time.monotonic() + 60
-    while not stats and time.monotonic() < deadline and world.poll() is None:
-        time.sleep(0.05)
-    assert stats, procs.log("world")
+    clocks = Inbox(session, keys.clock(WORLD), Clock)
+    stats = Inbox(session, keys.metrics(WORLD), WorldStats)
+    subs = [clocks, stats]
+    assert stats.wait(world), procs.log("world")
     agents = {
         name: procs.start(
             name,
@@ -160,13 +139,12 @@ def test_hostile_messages_on_every_key_kill_nobody(procs: Procs, tmp_path: Path)
         # Wait until the clock runs, then fuzz while the agents work
         deadline = time.monotonic() + 180
         while time.monotonic() < deadline and world.poll() is None:
-            with lock:
-                if clocks and clocks[-1].running and clocks[-1].tick >= 5:
-                    break
+            got = clocks.snapshot()
+            if got and got[-1].running and got[-1].tick >= 5:
+                break
             time.sleep(0.05)
-        with lock:
-            assert clocks and clocks[-1].tick >= 5, procs.log("world")
-            now = clocks[-1]
+        got = clocks.snapshot()
+        assert got and got[-1].tick >= 5, procs.log("world")
         pubs = {key: session.declare_publisher(key) for key, _ in plan}
         for key, msgs in plan:
             for data in msgs:
@@ -176,8 +154,7 @@ def test_hostile_messages_on_every_key_kill_nobody(procs: Procs, tmp_path: Path)
                     time.sleep(0.01)  # bounded rate: the run must go on meanwhile
         # Content the schemas allow but the receivers' windows do not
         scan = samples["scan"]
-        with lock:
-            now = clocks[-1]
+        now = clocks.snapshot()[-1]
         # Within the seq window (1000) beyond any real scan by now, but from the future
         seq = now.scan_seq.get("r1", 0) + 500
         window_cases = [
@@ -219,7 +196,7 @@ def test_hostile_messages_on_every_key_kill_nobody(procs: Procs, tmp_path: Path)
         codes = procs.wait_all(timeout_s=150)
     finally:
         for s in subs:
-            s.undeclare()
+            s.close()
         session.close()
 
     logs = {name: procs.log(name)[-3000:] for name in ("world", *ROBOTS)}

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import math
-import threading
 import time
 from pathlib import Path
 
@@ -12,9 +11,9 @@ import numpy as np
 import pytest
 import yaml
 
-from tests.integration.conftest import REPO, Procs, group_alive
+from tests.integration.conftest import REPO, Inbox, Procs, group_alive
 from usar_swarm.base import keys
-from usar_swarm.base.codec import decode, encode
+from usar_swarm.base.codec import encode
 from usar_swarm.base.messages import CmdVel, Scan, TruthPoses, WorldStats
 from usar_swarm.base.transport import ZenohOptions, free_port, open_session
 
@@ -66,41 +65,15 @@ def test_world_and_three_agents(procs: Procs, tmp_path: Path) -> None:
         "world", ["-m", "world_server", "--config", str(config), "--run-dir", str(run_dir)]
     )
     session = open_session(ZenohOptions(mode="peer", connect=[endpoint]))
-    lock = threading.Lock()
-    scans: dict[str, list[tuple[float, int, tuple[int, int]]]] = {"r1": [], "r2": [], "r3": []}
-    truth: list[TruthPoses] = []
-    stats: list[WorldStats] = []
-
-    def on_scan(sample) -> None:
-        msg = decode(sample.payload.to_bytes(), Scan)
-        if msg is not None:
-            with lock:
-                scans[msg.robot].append((msg.stamp, msg.seq, msg.ranges.shape))
-
-    def on_truth(sample) -> None:
-        msg = decode(sample.payload.to_bytes(), TruthPoses)
-        if msg is not None:
-            with lock:
-                truth.append(msg)
-
-    def on_stats(sample) -> None:
-        msg = decode(sample.payload.to_bytes(), WorldStats)
-        if msg is not None:
-            with lock:
-                stats.append(msg)
-
-    subs = [
-        session.declare_subscriber(keys.robot_any(WORLD, "scan"), on_scan),
-        session.declare_subscriber(keys.truth(WORLD, "poses"), on_truth),
-        session.declare_subscriber(keys.metrics(WORLD), on_stats),
-    ]
+    scan_box = Inbox(session, keys.robot_any(WORLD, "scan"), Scan)
+    truth_box = Inbox(session, keys.truth(WORLD, "poses"), TruthPoses)
+    stats_box = Inbox(session, keys.metrics(WORLD), WorldStats)
+    subs = [scan_box, truth_box, stats_box]
     teleop = session.declare_publisher(keys.robot(WORLD, "r1", "teleop"))
     # The world starts its clock once every agent has joined: listen before they start, and
     # start them only once the world's "waiting" stats reach us (the route is in place).
-    deadline = time.monotonic() + 60
-    while not stats and time.monotonic() < deadline and world.poll() is None:
-        time.sleep(0.05)
-    assert stats and stats[0].state == "waiting", procs.log("world")
+    first = stats_box.wait(world)
+    assert first and first[0].state == "waiting", procs.log("world")
     agents = [
         procs.start(
             name,
@@ -119,8 +92,12 @@ def test_world_and_three_agents(procs: Procs, tmp_path: Path) -> None:
         codes = procs.wait_all(timeout_s=30)
     finally:
         for s in subs:
-            s.undeclare()
+            s.close()
         session.close()
+    scans: dict[str, list[tuple[float, int, tuple[int, ...]]]] = {"r1": [], "r2": [], "r3": []}
+    for msg in scan_box.snapshot():
+        scans[msg.robot].append((msg.stamp, msg.seq, msg.ranges.shape))
+    truth, stats = truth_box.snapshot(), stats_box.snapshot()
 
     assert codes["world"] == 0, procs.log("world")
     assert all(codes[n] == 0 for n in ("r1", "r2", "r3")), {n: procs.log(n) for n in codes}

@@ -322,7 +322,7 @@ def cell_figures(trials: list[Trial]) -> CellFigures:
         path_ratio=float(np.mean([(leg.distance_m or 0.0) / leg.straight_m for leg in done]))
         if done
         else math.nan,
-        mean_leg_s=float(np.mean([leg.time_s for leg in done])) if done else math.nan,
+        mean_leg_s=float(np.mean([leg.time_s or 0.0 for leg in done])) if done else math.nan,
         plan_ms=_weighted(trials, "plan_ms", "plans"),
         dwa_ms=_weighted(trials, "local_ms", "local_steps"),
         costmap_ms=_weighted(trials, "costmap_ms", "costmaps"),

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 from collections import Counter
 from dataclasses import dataclass, field
+from typing import Any
 
 from usar_swarm.base.comm.links import LinkTable, OpenLink
 
@@ -63,9 +64,9 @@ class Delivery:
 
 
 @dataclass
-class RadioCounters:
-    sent_packets: int = 0
-    sent_bytes: int = 0
+class DeliveryCounters:
+    """Packets and bytes handed on, dropped by cause, and dropped by an injected scenario."""
+
     delivered_packets: int = 0
     delivered_bytes: int = 0
     dropped_packets: Counter[str] = field(default_factory=Counter)
@@ -73,10 +74,10 @@ class RadioCounters:
     scenario_dropped_packets: int = 0
     scenario_dropped_bytes: int = 0
 
-    def as_dict(self) -> dict[str, object]:
+    def _with(self, head: dict[str, int]) -> dict[str, Any]:
+        """``head`` (what came in) followed by what was delivered and dropped."""
         return {
-            "sent_packets": self.sent_packets,
-            "sent_bytes": self.sent_bytes,
+            **head,
             "delivered_packets": self.delivered_packets,
             "delivered_bytes": self.delivered_bytes,
             "dropped_packets": {c: self.dropped_packets[c] for c in DROP_CAUSES},
@@ -84,6 +85,17 @@ class RadioCounters:
             "scenario_dropped_packets": self.scenario_dropped_packets,
             "scenario_dropped_bytes": self.scenario_dropped_bytes,
         }
+
+
+@dataclass
+class RadioCounters(DeliveryCounters):
+    """The world's side: every packet sent and what became of it."""
+
+    sent_packets: int = 0
+    sent_bytes: int = 0
+
+    def as_dict(self) -> dict[str, Any]:
+        return self._with({"sent_packets": self.sent_packets, "sent_bytes": self.sent_bytes})
 
 
 class TokenBucket:
