@@ -137,6 +137,10 @@ def run(
         str | None,
         typer.Option("--profile", help="full | training | a profile YAML, over the config"),
     ] = None,
+    record: Annotated[
+        bool, typer.Option("--record", help="record every message to <run>/record.mcap")
+    ] = False,
+    view: Annotated[bool, typer.Option("--view", help="watch the run in the Rerun viewer")] = False,
 ) -> None:
     """Launch a world server plus one robot-agent process per robot and run to the end.
 
@@ -144,8 +148,13 @@ def run(
     `--set` and options still win), as `usar-swarm experiment` and `bench` do.
 
     With `--worlds K` K worlds run side by side on one Zenoh network (one router, keys under
-    usar/w<k>/), each in its own sub-folder of the run folder."""
+    usar/w<k>/), each in its own sub-folder of the run folder.
+
+    `--record` writes every message of the world (the radio's included) to
+    <run>/record.mcap (`usar-swarm replay`, `usar-swarm export ros2`); `--view` starts
+    `usar-swarm view` on the run."""
     from usar_swarm.apps.launcher import launch, progress_bar
+    from usar_swarm.apps.record.attach import attach
     from usar_swarm.apps.watcher import RunWatcher
 
     with config_errors_exit():
@@ -169,13 +178,24 @@ def run(
         _check_writable(cfg.run.out_dir, "run.out_dir (--out)")
     _preflight_worlds(cfg, worlds)
     if worlds > 1:
+        if record or view:
+            console.print("--record and --view watch one world: run without --worlds")
+            raise typer.Exit(2)
         _run_worlds(cfg, worlds)
         return
 
     with RunWatcher(launch(cfg)) as watch:
         handle = watch.run.handle
         console.print(f"run folder [bold]{handle.run_dir}[/bold], router {handle.endpoint}")
-        with progress_bar(console) as progress:
+        clients = attach(
+            endpoint=handle.endpoint,
+            world=handle.world,
+            run_dir=handle.run_dir,
+            record=record,
+            view=view,
+            console=console,
+        )
+        with clients, progress_bar(console) as progress:
             task = progress.add_task("starting", total=cfg.run.duration_s, info="")
 
             def show(w: RunWatcher) -> None:
@@ -185,7 +205,7 @@ def run(
                     progress.update(task, completed=stats.stamp, description=stats.state, info=info)
 
             outcome = watch.wait(on_poll=show, on_interrupt=_say_stopping)
-        codes = watch.close()
+            codes = watch.close()  # the agents' last maps are recorded before the file ends
     summary_path = handle.run_dir / "summary.json"
     if not summary_path.is_file():
         console.print(f"[red]the world server wrote no summary[/red]; see {handle.run_dir}/logs")
