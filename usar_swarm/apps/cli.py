@@ -29,6 +29,7 @@ import typer
 import yaml
 from rich.console import Console
 
+from usar_swarm.apps.record.commands import register as register_record_commands
 from usar_swarm.base import keys
 from usar_swarm.base.codec import decode, encode
 from usar_swarm.base.config import Config, ConfigError, robot_model
@@ -731,6 +732,9 @@ def experiment(
         raise typer.Exit(130)
     if result is not None and result.failed:
         raise typer.Exit(1)
+
+
+register_record_commands(app)  # replay, view, export ros2
 
 
 def _terminate_like_interrupt(signum: int, frame: FrameType | None) -> None:
