@@ -19,8 +19,7 @@ export_app = typer.Typer(help="Convert a recording for other tools.", no_args_is
 
 VIEW_INSTALL = "the viewer needs Rerun: pip install 'usar-swarm[view]' (or pip install rerun-sdk)"
 ROS2_INSTALL = (
-    "the ROS 2 export needs rosbags: pip install 'usar-swarm[record]' "
-    "(or pip install rosbags)"
+    "the ROS 2 export needs rosbags: pip install 'usar-swarm[record]' (or pip install rosbags)"
 )
 
 

@@ -13,7 +13,7 @@ world frame) → ``<r>/odom`` (from each SLAM estimate: map←base · (odom←ba
 | ``/<r>/pose`` (SLAM), ``/<r>/truth_pose`` | ``geometry_msgs/msg/PoseStamped`` | ``map`` |
 | ``/<r>/scan`` | ``sensor_msgs/msg/PointCloud2`` (x, y, z, ring, time) | ``<r>/lidar`` |
 | ``/<r>/map`` | ``nav_msgs/msg/OccupancyGrid`` (-1, 0, 100) | ``map`` |
-| ``/<r>/camera/{left,right}/image_raw``, ``/<r>/camera/depth/image_raw`` | ``sensor_msgs/msg/Image`` | ``<r>/camera_{left,right}_optical`` |
+| ``/<r>/camera/{left,right,depth}/image_raw`` | ``sensor_msgs/msg/Image`` | ``<r>/camera_*`` |
 
 Header stamps and log times are sim time, on one time line across resets.
 """
