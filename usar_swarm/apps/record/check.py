@@ -12,6 +12,7 @@ from __future__ import annotations
 from collections import defaultdict
 from collections.abc import Iterable
 from dataclasses import dataclass, field
+from typing import Any
 
 from usar_swarm.apps.record.mcapfile import Record
 from usar_swarm.base.codec import decode
@@ -26,7 +27,12 @@ from usar_swarm.base.messages import (
     Scan,
 )
 
-_SEQ_TYPES = {"scan": Scan, "odom": Odom, "imu": Imu, "local_map": LocalMap}
+_SEQ_TYPES: dict[str, type[Any]] = {  # each has robot, seq, episode
+    "scan": Scan,
+    "odom": Odom,
+    "imu": Imu,
+    "local_map": LocalMap,
+}
 
 
 @dataclass
@@ -82,9 +88,9 @@ def check_records(records: Iterable[Record]) -> RecordingCheck:
     for rec in records:
         out.messages += 1
         out.by_type[rec.type or "unknown"] = out.by_type.get(rec.type or "unknown", 0) + 1
-        kind = _SEQ_TYPES.get(rec.type)
-        if kind is not None:
-            msg = decode(rec.data, kind)
+        seq_type = _SEQ_TYPES.get(rec.type)
+        if seq_type is not None:
+            msg = decode(rec.data, seq_type)
             if msg is not None:
                 seqs[f"ep{msg.episode}/{rec.type}/{msg.robot}"].add(msg.seq)
         elif rec.type == "clock":

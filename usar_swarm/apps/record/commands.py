@@ -6,6 +6,7 @@ command that needs them).
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Annotated
 
@@ -133,6 +134,7 @@ def view(
         session.close()
     console.print(f"viewer: {stats.logged} messages shown, {stats.dropped} dropped (slow)")
     print(f"shown={stats.logged} dropped={stats.dropped}")
+    print(f"dropped_by_type={json.dumps(stats.dropped_by_type)}")
 
 
 def register(app: typer.Typer) -> None:

@@ -73,10 +73,11 @@ def json_schema(type_name: str) -> dict[str, Any]:
     for f in dataclasses.fields(cls):
         ann = f.type if isinstance(f.type, str) else getattr(f.type, "__name__", "")
         base = ann.split("[", 1)[0].split(" | ")[0]
-        prop = dict(_JSON_TYPES.get(base, {}))
+        prop: dict[str, Any] = dict(_JSON_TYPES.get(base, {}))
         if "None" in ann:
-            prop = {"anyOf": [prop, {"type": "null"}]} if prop else {}
-        props[f.name] = prop
+            props[f.name] = {"anyOf": [prop, {"type": "null"}]} if prop else {}
+        else:
+            props[f.name] = prop
         if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
             required.append(f.name)
     return {

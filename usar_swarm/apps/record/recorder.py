@@ -24,8 +24,6 @@ from usar_swarm.base.codec import SCHEMA_VERSION, DropCounter, decode
 from usar_swarm.base.messages import Clock
 from usar_swarm.base.transport import ZenohOptions, guard, open_session
 
-_STOP = object()
-
 
 class Recorder:
     """Records world ``world`` on ``session`` into ``path`` until :meth:`close`."""
@@ -37,7 +35,7 @@ class Recorder:
         self.received = 0
         self.drops = DropCounter(label="recorder")
         self._sim_ns = 0
-        self._queue: queue.SimpleQueue[object] = queue.SimpleQueue()
+        self._queue: queue.SimpleQueue[tuple[str, bytes, int, int] | None] = queue.SimpleQueue()
         self._config: str | None = None
         self._sub = session.declare_subscriber(
             f"{keys.world(world)}/**", guard("record", self._on_sample, self.drops)
@@ -89,9 +87,9 @@ class Recorder:
         assert self._writer is not None
         while True:
             item = self._queue.get()
-            if item is _STOP:
+            if item is None:  # close() asked to stop
                 return
-            key, payload, sim_ns, wall_ns = item  # type: ignore[misc]
+            key, payload, sim_ns, wall_ns = item
             self._writer.write(key, payload, sim_ns=sim_ns, wall_ns=wall_ns)
 
     @property
@@ -107,7 +105,7 @@ class Recorder:
         if self._writer is None:
             self.wait_ready(timeout_s=0.0)
         assert self._writer is not None
-        self._queue.put(_STOP)
+        self._queue.put(None)
         self._thread.join()
         stats = {
             "received": str(self.received),

@@ -34,7 +34,8 @@ class ReplayStats:
 def _wait_matching(pub: zenoh.Publisher, timeout_s: float) -> bool:
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
-        if pub.matching_status.matching:
+        # zenoh's stub says bool; the object has ``matching``
+        if pub.matching_status.matching:  # type: ignore[attr-defined]
             return True
         time.sleep(0.02)
     return False

@@ -32,6 +32,7 @@ from mcap.writer import CompressionType, Writer
 from rosbags.typesys import Stores, get_typestore
 
 from usar_swarm.apps.record.mcapfile import META, Record, read_metadata, read_records
+from usar_swarm.apps.record.scene import mount_matrix
 from usar_swarm.apps.record.timeline import MonotonicSim
 from usar_swarm.base import atomic
 from usar_swarm.base.codec import decode
@@ -89,13 +90,6 @@ def quaternion_of(rot: np.ndarray) -> tuple[float, float, float, float]:
     return x, y, z, w
 
 
-def planar(x: float, y: float, yaw: float) -> np.ndarray:
-    m = np.eye(4)
-    m[:2, :2] = [[math.cos(yaw), -math.sin(yaw)], [math.sin(yaw), math.cos(yaw)]]
-    m[:2, 3] = [x, y]
-    return m
-
-
 def scan_points(scan: Scan) -> np.ndarray:
     """The organized cloud [rings, cols] of (x, y, z, ring, time); NaN where no return."""
     r = scan.ranges.astype(np.float32)
@@ -120,46 +114,26 @@ def scan_points(scan: Scan) -> np.ndarray:
 
 def urdf_mount(urdf: Path, base: str, link: str) -> tuple[float, ...] | None:
     """(x, y, z, roll, pitch, yaw) of ``link`` in ``base`` along the URDF's fixed joints."""
-    joints = {}
-    for j in ET.parse(urdf).getroot().iter("joint"):
-        child, parent = j.find("child"), j.find("parent")
+    joints: dict[str, tuple[str, tuple[float, ...]]] = {}  # child -> (parent, its mount)
+    for joint in ET.parse(urdf).getroot().iter("joint"):
+        child, parent = joint.find("child"), joint.find("parent")
         if child is None or parent is None:
             continue
-        origin = j.find("origin")
-        xyz = [
-            float(v)
-            for v in (origin.get("xyz", "0 0 0") if origin is not None else "0 0 0").split()
-        ]
-        rpy = [
-            float(v)
-            for v in (origin.get("rpy", "0 0 0") if origin is not None else "0 0 0").split()
-        ]
-        joints[child.get("link")] = (parent.get("link"), xyz, rpy)
+        origin = joint.find("origin")
+        xyz = origin.get("xyz", "0 0 0") if origin is not None else "0 0 0"
+        rpy = origin.get("rpy", "0 0 0") if origin is not None else "0 0 0"
+        mount = tuple(float(v) for v in f"{xyz} {rpy}".split())
+        joints[child.get("link", "")] = (parent.get("link", ""), mount)
     m, name = np.eye(4), link
     while name != base:
         if name not in joints:
             return None
-        parent, xyz, rpy = joints[name]
-        step = np.eye(4)
-        step[:3, :3] = _rot(*rpy)
-        step[:3, 3] = xyz
-        m, name = step @ m, parent
+        name, mount = joints[name]
+        m = mount_matrix(mount) @ m
     roll = math.atan2(m[2, 1], m[2, 2])
     pitch = -math.asin(max(-1.0, min(1.0, m[2, 0])))
     yaw = math.atan2(m[1, 0], m[0, 0])
     return (*m[:3, 3].tolist(), roll, pitch, yaw)
-
-
-def _rot(roll: float, pitch: float, yaw: float) -> np.ndarray:
-    cr, sr, cp, sp = math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch)
-    cy, sy = math.cos(yaw), math.sin(yaw)
-    return np.array(
-        [
-            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-            [-sp, cp * sr, cp * cr],
-        ]
-    )
 
 
 # --------------------------------------------------------------------------- messages
@@ -230,12 +204,13 @@ def point_cloud(t: float, frame: str, scan: Scan) -> Any:
     cloud = scan_points(scan)
     rings, cols = cloud.shape
     PF = T["sensor_msgs/msg/PointField"]
+    uint16, float32 = 4, 7  # sensor_msgs/PointField's datatype constants
     fields = [
-        PF(name="x", offset=0, datatype=PF.FLOAT32, count=1),
-        PF(name="y", offset=4, datatype=PF.FLOAT32, count=1),
-        PF(name="z", offset=8, datatype=PF.FLOAT32, count=1),
-        PF(name="ring", offset=12, datatype=PF.UINT16, count=1),
-        PF(name="time", offset=14, datatype=PF.FLOAT32, count=1),
+        PF(name="x", offset=0, datatype=float32, count=1),
+        PF(name="y", offset=4, datatype=float32, count=1),
+        PF(name="z", offset=8, datatype=float32, count=1),
+        PF(name="ring", offset=12, datatype=uint16, count=1),
+        PF(name="time", offset=14, datatype=float32, count=1),
     ]
     step = cloud.dtype.itemsize
     return T["sensor_msgs/msg/PointCloud2"](
@@ -325,7 +300,9 @@ class Ros2Converter:
             o = decode(rec.data, Odom)
             if o is not None:
                 t = o.stamp + shift
-                self.robots.setdefault(o.robot, _Robot()).odom = planar(o.x, o.y, o.yaw)
+                self.robots.setdefault(o.robot, _Robot()).odom = mount_matrix(
+                    (o.x, o.y, 0.0, 0.0, 0.0, o.yaw)
+                )
                 out.append(
                     (f"/{o.robot}/odom", "nav_msgs/msg/Odometry", odometry(t, o.robot, o), t_log)
                 )

@@ -27,7 +27,7 @@ import os
 import queue
 import time
 from collections import Counter, defaultdict, deque
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -74,6 +74,7 @@ class ViewOptions:
 class ViewStats:
     logged: int = 0
     dropped: int = 0
+    dropped_by_type: dict[str, int] = field(default_factory=dict)
 
 
 class WorldView:
@@ -420,6 +421,7 @@ def run_viewer(session: zenoh.Session, opts: ViewOptions, *, console: Console) -
     finally:
         sub.undeclare()
         stats.dropped = sum(dropped.values())
+        stats.dropped_by_type = dict(dropped)
         rr.log("stats/viewer_dropped", rr.TextLog(f"dropped (slow viewer): {dict(dropped)}"))
         rr.disconnect()
     return stats
