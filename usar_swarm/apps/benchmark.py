@@ -703,6 +703,10 @@ class TeamRun:
     agent_icp_ms: float = math.nan
     agent_mapping_ms: float = math.nan
     codes: dict[str, int | None] = field(default_factory=dict)
+    record: bool = False  # with ``run --record``'s recorder attached
+    recorded: int = 0  # messages in the recording
+    record_missing: int = 0  # of the senders' counted streams
+    record_mb: float = math.nan
 
     @property
     def rtf(self) -> float:
@@ -722,9 +726,12 @@ def team_run(
     seed: int,
     out_dir: Path,
     console: Console,
+    record: bool = False,
 ) -> TeamRun:
-    """Launch a world and its agents, follow the 1 Hz stats, and measure after start-up."""
+    """Launch a world and its agents, follow the 1 Hz stats, and measure after start-up;
+    with ``record`` the recorder of ``run --record`` runs in this process meanwhile."""
     from usar_swarm.apps.launcher import launch
+    from usar_swarm.apps.record.attach import attach
     from usar_swarm.apps.watcher import RunWatcher
 
     cfg = bench_config(profile, size_m=size_m, robots=robots, seed=seed)
@@ -733,7 +740,7 @@ def team_run(
     cfg.run.name = f"bench-{label}-{mode}"
     cfg.run.out_dir = out_dir
     cfg.run.stop_when_done = False  # a team that explored everything must not cut the window
-    res = TeamRun(label, profile, mode, robots, size_m)
+    res = TeamRun(label, profile, mode, robots, size_m, record=record)
     samples: list[tuple[float, float]] = []  # (sim stamp, wall) of each stats message
     cpu0: dict[str, float] = {}
     cpu1: dict[str, float] = {}
@@ -757,8 +764,21 @@ def team_run(
 
     with RunWatcher(launch(cfg), poll_s=0.05) as watch:
         handle = watch.run.handle
-        outcome = watch.wait(timeout_s=120.0 + duration_s / 0.1, on_poll=measure)
-        res.codes = watch.close()
+        clients = attach(
+            endpoint=handle.endpoint,
+            world=handle.world,
+            run_dir=handle.run_dir,
+            record=record,
+            view=False,
+            console=console,
+        )
+        with clients as attached:
+            outcome = watch.wait(timeout_s=120.0 + duration_s / 0.1, on_poll=measure)
+            res.codes = watch.close()
+    if attached.check is not None and attached.record_path is not None:
+        res.recorded = attached.check.messages
+        res.record_missing = attached.check.missing
+        res.record_mb = attached.record_path.stat().st_size / 1e6
     if outcome.interrupted:
         raise KeyboardInterrupt
 
@@ -838,7 +858,7 @@ class BenchReport:
 
     def team_rtf(self, label: str, mode: str = "fast") -> float:
         for t in self.teams:
-            if t.label == label and t.mode == mode:
+            if t.label == label and t.mode == mode and not t.record:
                 return t.rtf
         return math.nan
 
@@ -913,6 +933,28 @@ def run_bench(
                 )
                 report.teams.append(run)
                 console.log(f"  rtf {run.rtf:.3g} (whole run {run.rtf_overall:.3g})")
+        if not quick:
+            # The cost of `run --record` on the heaviest case, right after the same run bare
+            case = TEAM_CASES[0]
+            console.log(f"team {case.label}: fast, with the recorder of run --record")
+            run = team_run(
+                label=case.label,
+                profile=case.profile,
+                robots=case.robots,
+                size_m=case.size_m,
+                mode="fast",
+                duration_s=case.fast_s,
+                warmup_wall_s=5.0,
+                seed=seed,
+                out_dir=parent,
+                console=console,
+                record=True,
+            )
+            report.teams.append(run)
+            console.log(
+                f"  rtf {run.rtf:.3g} (whole run {run.rtf_overall:.3g}); recorded "
+                f"{run.recorded} messages, {run.record_mb:.0f} MB, {run.record_missing} missing"
+            )
     finally:
         if not keep:
             shutil.rmtree(parent, ignore_errors=True)
@@ -994,7 +1036,8 @@ def render(report: BenchReport, out: Console) -> None:
     for r in report.teams:
         failed = {k: v for k, v in r.codes.items() if v not in (0, None)}
         t.add_row(
-            f"{r.label} ({r.robots} x {r.size_m:.0f} m, {r.profile})",
+            f"{r.label} ({r.robots} x {r.size_m:.0f} m, {r.profile})"
+            + (f" +record: {r.recorded} msgs, {r.record_missing} missing" if r.record else ""),
             r.mode,
             _f(r.rtf_window, ".3g"),
             _f(r.rtf_overall, ".3g"),
@@ -1030,7 +1073,7 @@ def render(report: BenchReport, out: Console) -> None:
         others = r.machine_cores - ours if not math.isnan(r.machine_cores) else math.nan
         per_sim = [v for k, v in r.cpu_per_sim_s.items() if k != "world"]
         t.add_row(
-            r.label,
+            r.label + (" +record" if r.record else ""),
             r.mode,
             _f(r.cpu_cores.get("world", math.nan)),
             " ".join(f"{v:.2f}" for v in agents) or "-",

@@ -413,6 +413,12 @@ RUN_FILES: tuple[tuple[str, str], ...] = (
     ("maps/<robot>_layers.npz", "the robot's final grid layers (below)"),
     ("radio/<robot>.jsonl", "the robot's radio log (below)"),
     ("logs/world.log, logs/<robot>.log", "each process's output (written by the launcher)"),
+    (
+        "record.mcap",
+        "with `run --record`: every message of the world in MCAP (docs/protocol.md#recordings); "
+        "`usar-swarm replay`, `usar-swarm export ros2`",
+    ),
+    ("logs/viewer.log", "with `run --view`: the viewer's output"),
 )
 
 
