@@ -99,7 +99,7 @@ def check_records(records: Iterable[Record]) -> RecordingCheck:
                 episode = clock.episode
             if clock is not None and clock.tick > 0:
                 ticks[clock.episode].add(clock.tick)
-                if clock.scan_seq:  # the final clock (running false) counts nothing
+                if clock.running:  # the final clock (running false) counts nothing
                     last_clock[clock.episode] = clock
         elif rec.type == "link_table":
             table = decode(rec.data, LinkTableMsg)

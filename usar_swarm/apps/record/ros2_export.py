@@ -21,7 +21,6 @@ Header stamps and log times are sim time, on one time line across resets.
 from __future__ import annotations
 
 import math
-import xml.etree.ElementTree as ET
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -32,7 +31,7 @@ from mcap.writer import CompressionType, Writer
 from rosbags.typesys import Stores, get_typestore
 
 from usar_swarm.apps.record.mcapfile import META, Record, read_metadata, read_records
-from usar_swarm.apps.record.scene import mount_matrix
+from usar_swarm.apps.record.mounts import camera_mounts, mount_matrix
 from usar_swarm.apps.record.timeline import MonotonicSim
 from usar_swarm.base import atomic
 from usar_swarm.base.codec import decode
@@ -110,30 +109,6 @@ def scan_points(scan: Scan) -> np.ndarray:
     cloud["ring"] = np.arange(rings, dtype=np.uint16)[:, None]
     cloud["time"] = scan.col_time.astype(np.float32)[None, :]
     return cloud
-
-
-def urdf_mount(urdf: Path, base: str, link: str) -> tuple[float, ...] | None:
-    """(x, y, z, roll, pitch, yaw) of ``link`` in ``base`` along the URDF's fixed joints."""
-    joints: dict[str, tuple[str, tuple[float, ...]]] = {}  # child -> (parent, its mount)
-    for joint in ET.parse(urdf).getroot().iter("joint"):
-        child, parent = joint.find("child"), joint.find("parent")
-        if child is None or parent is None:
-            continue
-        origin = joint.find("origin")
-        xyz = origin.get("xyz", "0 0 0") if origin is not None else "0 0 0"
-        rpy = origin.get("rpy", "0 0 0") if origin is not None else "0 0 0"
-        mount = tuple(float(v) for v in f"{xyz} {rpy}".split())
-        joints[child.get("link", "")] = (parent.get("link", ""), mount)
-    m, name = np.eye(4), link
-    while name != base:
-        if name not in joints:
-            return None
-        name, mount = joints[name]
-        m = mount_matrix(mount) @ m
-    roll = math.atan2(m[2, 1], m[2, 2])
-    pitch = -math.asin(max(-1.0, min(1.0, m[2, 0])))
-    yaw = math.atan2(m[1, 0], m[0, 0])
-    return (*m[:3, 3].tolist(), roll, pitch, yaw)
 
 
 # --------------------------------------------------------------------------- messages
@@ -405,26 +380,18 @@ def static_frames(path: Path) -> dict[str, dict[str, tuple[float, ...]]]:
 
 
 def _camera_mounts(path: Path, robots: list[str]) -> dict[str, dict[str, tuple[float, ...]]]:
-    from usar_swarm.base.config import robot_model
     from usar_swarm.base.config.loader import config_from_yaml_text
-    from world_server.robot.urdf import resolve_urdf
 
     text = read_metadata(path).get(META, {}).get("config", "")
     if not text:
         return {}
-    model = robot_model(config_from_yaml_text(text))
-    if model.camera_link is None:
-        return {}
-    urdf = resolve_urdf(model.urdf)
+    sides = camera_mounts(config_from_yaml_text(text))
     out: dict[str, dict[str, tuple[float, ...]]] = {}
-    right_link = model.camera_link.replace("left", "right")
     for robot in robots:
         frames: dict[str, tuple[float, ...]] = {}
-        for side, link in (("left", model.camera_link), ("right", right_link)):
-            mount = urdf_mount(urdf, "base_link", link)
-            if mount is not None:
-                frames[f"{robot}/camera_{side}"] = mount
-                frames[f"{robot}/camera_{side}_optical"] = (0.0, 0.0, 0.0, *OPTICAL_RPY)
+        for side, mount in sides.items():
+            frames[f"{robot}/camera_{side}"] = mount
+            frames[f"{robot}/camera_{side}_optical"] = (0.0, 0.0, 0.0, *OPTICAL_RPY)
         out[robot] = frames
     return out
 

@@ -8,6 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from usar_swarm.apps.record.mounts import mount_matrix
 from usar_swarm.base.messages import LocalMap, Scan, unpack_layer
 from world_server.world.spec import WorldSpec
 
@@ -105,20 +106,6 @@ def frontier_points(grid: Grid) -> np.ndarray:
     return np.stack([xs, ys], axis=1).astype(np.float32)
 
 
-def mount_matrix(mount: list | tuple) -> np.ndarray:
-    x, y, z, roll, pitch, yaw = (float(v) for v in mount)
-    cr, sr, cp, sp = math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch)
-    cy, sy = math.cos(yaw), math.sin(yaw)
-    m = np.eye(4)
-    m[:3, :3] = [
-        [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-        [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-        [-sp, cp * sr, cp * cr],
-    ]
-    m[:3, 3] = [x, y, z]
-    return m
-
-
 def scan_world(scan: Scan, base_in_world: np.ndarray, *, stride: int = 1) -> np.ndarray:
     """The scan's returns [K, 3] in the world frame, seen from ``base_in_world``."""
     r = scan.ranges[:, ::stride]
@@ -138,14 +125,20 @@ def scan_world(scan: Scan, base_in_world: np.ndarray, *, stride: int = 1) -> np.
 
 
 def depth_world(
-    depth: np.ndarray, hfov_deg: float, camera_in_world: np.ndarray, *, stride: int = 4
+    depth: np.ndarray,
+    hfov_deg: float,
+    camera_in_world: np.ndarray,
+    *,
+    far_m: float = float("inf"),
+    stride: int = 4,
 ) -> np.ndarray:
-    """Depth pixels [K, 3] in the world frame; the camera frame is x forward, y left, z up."""
+    """Depth pixels [K, 3] in the world frame, those at the far plane (no hit) left out; the
+    camera frame is x forward, y left, z up."""
     d = depth[::stride, ::stride].astype(np.float32)
     h, w = depth.shape
     f = (w / 2.0) / math.tan(math.radians(hfov_deg) / 2.0)
     v, u = np.mgrid[0:h:stride, 0:w:stride].astype(np.float32)
-    valid = np.isfinite(d) & (d > 0)
+    valid = np.isfinite(d) & (d > 0) & (d < 0.999 * far_m)
     x = d[valid]
     y = -(u[valid] - w / 2.0) / f * x
     z = -(v[valid] - h / 2.0) / f * x

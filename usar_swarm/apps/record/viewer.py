@@ -26,6 +26,7 @@ from __future__ import annotations
 import os
 import queue
 import time
+import urllib.parse
 from collections import Counter, defaultdict, deque
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -37,8 +38,10 @@ import zenoh
 from rich.console import Console
 
 from usar_swarm.apps.record import scene
+from usar_swarm.apps.record.mounts import camera_mounts, mount_matrix
 from usar_swarm.base import keys
 from usar_swarm.base.codec import DropCounter, decode
+from usar_swarm.base.config import Config, robot_model
 from usar_swarm.base.messages import (
     Clock,
     Image,
@@ -58,6 +61,7 @@ QUEUE_SIZE = 512  # samples waiting for the logging thread; beyond, dropped and 
 TRAIL = 2000  # points of a trail kept
 MAP_EVERY_S = 1.0  # the team map and frontiers, at most this often (sim s)
 APP_ID = "usar-swarm"
+WEB_PORT = 9090
 LINGER_S = 3.0  # wall s the viewer stays after the run's final clock
 
 
@@ -90,8 +94,20 @@ class WorldView:
         self.links: tuple[np.ndarray, np.ndarray, list[str]] | None = None
         self.bytes: Counter[str] = Counter()
         self.bytes_second = -1
-        self.camera_mounts: dict[str, np.ndarray] = {}
+        self.camera_mount = mount_matrix((0.25, 0.06, 0.132, 0.0, 0.0, 0.0))  # the Jackal's
+        self.depth_far_m = float("inf")  # depth at the far plane is no hit
         self.now = 0.0
+
+    def configure(self, cfg: Config) -> None:
+        """The ground-truth world (rebuilt from the config's seed or file), camera mounts."""
+        from world_server.world import world_from_config
+
+        radius = robot_model(cfg).radius_m
+        self.world(world_from_config(cfg.world, seed=cfg.world_seed, robot_radius_m=radius))
+        self.depth_far_m = cfg.sensors.camera.far_m
+        left = camera_mounts(cfg).get("left")
+        if left is not None:
+            self.camera_mount = mount_matrix(left)
 
     def world(self, spec: Any) -> None:
         shapes = scene.world_shapes(spec)
@@ -163,7 +179,7 @@ class WorldView:
                 f"robots/{name}/truth_trail", rr.LineStrips3D([list(trail)], colors=(40, 180, 255))
             )
             if name not in self.base:
-                self.base[name] = scene.mount_matrix((x, y, z, 0.0, 0.0, yaw))
+                self.base[name] = mount_matrix((x, y, z, 0.0, 0.0, yaw))
         self._log_links()
 
     def _on_pose(self, m: PoseEstimate) -> None:
@@ -192,8 +208,9 @@ class WorldView:
         if base is None or m.depth is None:
             return
         self._time(m.stamp)
-        mount = self.camera_mounts.get(m.robot, scene.mount_matrix((0.25, 0.06, 0.13, 0, 0, 0)))
-        pts = scene.depth_world(m.depth, m.hfov_deg, base @ mount)
+        pts = scene.depth_world(
+            m.depth, m.hfov_deg, base @ self.camera_mount, far_m=self.depth_far_m
+        )
         rr.log(f"robots/{m.robot}/depth", rr.Points3D(pts, radii=0.03, colors=(80, 220, 200)))
 
     def _on_local_map(self, m: LocalMap) -> None:
@@ -326,32 +343,53 @@ def message_type(world: str, key: str) -> type | None:
     return _TYPES.get(rest)
 
 
-def _start_sink(opts: ViewOptions, console: Console) -> None:
+def blueprint() -> Any:
+    """The layout: the 3D world beside the team map, the time series and the event log."""
+    import rerun.blueprint as rrb
+
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Spatial3DView(
+                name="world", origin="/", contents=["world/**", "robots/**", "links"]
+            ),
+            rrb.Vertical(
+                rrb.Spatial2DView(name="team map", origin="maps/team"),
+                rrb.TimeSeriesView(name="coverage, RTF, bytes", origin="stats"),
+                rrb.TextLogView(name="events", origin="events"),
+            ),
+            column_shares=[3, 2],
+        ),
+        collapse_panels=True,
+    )
+
+
+def _start_sink(opts: ViewOptions, console: Console) -> bool:
+    """Where the stream goes; True when this process serves it (the web viewer)."""
+    layout = blueprint()
     if opts.save is not None:
-        rr.save(opts.save)
+        rr.save(opts.save, default_blueprint=layout)
         console.print(f"viewer: writing {opts.save}")
-    elif not opts.web and (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
-        rr.spawn()
-    else:
-        uri = rr.serve_grpc()
-        rr.serve_web_viewer(connect_to=uri, open_browser=False)
-        console.print(f"viewer: open http://127.0.0.1:9090/?url={uri}")
-        print(f"web viewer http://127.0.0.1:9090/?url={uri}", flush=True)
+        return False
+    if not opts.web and (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        rr.spawn(default_blueprint=layout)
+        return False
+    uri = rr.serve_grpc(default_blueprint=layout)
+    rr.serve_web_viewer(web_port=WEB_PORT, connect_to=uri, open_browser=False)
+    url = f"http://127.0.0.1:{WEB_PORT}/?url={urllib.parse.quote(uri, safe='')}"
+    console.print(f"viewer: open {url}")
+    print(f"web viewer {url}", flush=True)
+    return True
 
 
-def _world_spec(session: zenoh.Session, world: str, timeout_s: float) -> Any:
-    """The world's ground truth, rebuilt from the config it answers (None if it does not)."""
-    from usar_swarm.base.config import robot_model
+def _world_config(session: zenoh.Session, world: str, timeout_s: float) -> Config | None:
+    """The config the world answers on ``usar/<w>/config`` (None if it does not)."""
     from usar_swarm.base.config.loader import config_from_yaml_text
-    from world_server.world import world_from_config
 
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         for reply in session.get(keys.config(world), timeout=1.0):
             if reply.ok is not None:
-                cfg = config_from_yaml_text(reply.ok.payload.to_bytes().decode())
-                radius = robot_model(cfg).radius_m
-                return world_from_config(cfg.world, seed=cfg.world_seed, robot_radius_m=radius)
+                return config_from_yaml_text(reply.ok.payload.to_bytes().decode())
         time.sleep(0.2)
     return None
 
@@ -360,7 +398,7 @@ def run_viewer(session: zenoh.Session, opts: ViewOptions, *, console: Console) -
     """Show world ``opts.world`` until its run ends (a clock with ``running`` false, or
     ``idle_s`` without messages), ``duration_s`` passes, or Ctrl-C."""
     rr.init(APP_ID)
-    _start_sink(opts, console)
+    serving = _start_sink(opts, console)
     stats = ViewStats()
     drops = DropCounter(label="viewer")
     dropped: Counter[str] = Counter()
@@ -380,9 +418,9 @@ def run_viewer(session: zenoh.Session, opts: ViewOptions, *, console: Console) -
         f"{keys.world(opts.world)}/**", guard("view", on_sample, drops)
     )
     view = WorldView()
-    spec = _world_spec(session, opts.world, timeout_s=10.0)
-    if spec is not None:
-        view.world(spec)
+    cfg = _world_config(session, opts.world, timeout_s=10.0)
+    if cfg is not None:
+        view.configure(cfg)
     else:
         console.print(
             f"[yellow]viewer: world {opts.world!r} gave no config; no ground truth[/yellow]"
@@ -416,6 +454,10 @@ def run_viewer(session: zenoh.Session, opts: ViewOptions, *, console: Console) -
                 ends = now + LINGER_S if ends is None else ends
             if ends is not None and now > ends:
                 break
+        if serving:  # the web viewer's data lives in this process: serve on
+            console.print("viewer: the run is over; serving until Ctrl-C")
+            while opts.duration_s is None or time.monotonic() - started < opts.duration_s:
+                time.sleep(0.5)
     except KeyboardInterrupt:
         pass
     finally:
