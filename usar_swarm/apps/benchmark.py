@@ -764,14 +764,7 @@ def team_run(
 
     with RunWatcher(launch(cfg), poll_s=0.05) as watch:
         handle = watch.run.handle
-        clients = attach(
-            endpoint=handle.endpoint,
-            world=handle.world,
-            run_dir=handle.run_dir,
-            record=record,
-            view=False,
-            console=console,
-        )
+        clients = attach(handle, record=record, view=False, console=console)
         with clients as attached:
             outcome = watch.wait(timeout_s=120.0 + duration_s / 0.1, on_poll=measure)
             res.codes = watch.close()

@@ -188,14 +188,7 @@ def run(
     with RunWatcher(launch(cfg)) as watch:
         handle = watch.run.handle
         console.print(f"run folder [bold]{handle.run_dir}[/bold], router {handle.endpoint}")
-        clients = attach(
-            endpoint=handle.endpoint,
-            world=handle.world,
-            run_dir=handle.run_dir,
-            record=record,
-            view=view,
-            console=console,
-        )
+        clients = attach(handle, record=record, view=view, console=console)
         with clients, progress_bar(console) as progress:
             task = progress.add_task("starting", total=cfg.run.duration_s, info="")
 

@@ -14,6 +14,7 @@ from pathlib import Path
 
 from rich.console import Console
 
+from usar_swarm.apps.launcher import RunHandle
 from usar_swarm.apps.record.check import RecordingCheck, check_records
 from usar_swarm.apps.record.mcapfile import read_records
 
@@ -28,17 +29,11 @@ class Attached:
 
 
 @contextlib.contextmanager
-def attach(
-    *,
-    endpoint: str,
-    world: str,
-    run_dir: Path,
-    record: bool,
-    view: bool,
-    console: Console,
-) -> Iterator[Attached]:
-    """Record into ``run_dir/record.mcap`` and/or start a viewer while the block runs; the
-    recording is finished and checked against the senders' counters when it ends."""
+def attach(handle: RunHandle, *, record: bool, view: bool, console: Console) -> Iterator[Attached]:
+    """Record ``handle``'s world into its ``record.mcap`` and/or start a viewer on it while the
+    block runs; the recording is finished and checked against the senders' counters when it
+    ends."""
+    endpoint, world, run_dir = handle.endpoint, handle.world, handle.run_dir
     out = Attached()
     viewer = _start_viewer(endpoint, world, run_dir) if view else None
     session = recorder = None
