@@ -251,3 +251,19 @@ def test_view_save_writes_the_listed_entities(recorded: Path, procs: Procs, tmp_
     # A scan is drawn from its robot's pose: none before the robot's first pose or truth
     drawn = sum(rows[f"robots/{r}/scan"] for r in ROBOTS)
     assert scans - 2 * len(ROBOTS) <= drawn + dropped.get("scan", 0) <= scans
+
+
+@pytest.mark.slow
+def test_the_recorder_keeps_up_with_six_robots(tmp_path: Path) -> None:
+    """The bench's full6 case (full profile, 6 robots, 40 m world, fast mode) recorded:
+    nothing the senders counted is missing."""
+    argv = [sys.executable, "-m", "usar_swarm.apps.cli", "run", "configs/world_40x40.yaml"]
+    argv += ["--profile", "full", "--robots", "6", "--mode", "fast", "--duration", "20"]
+    argv += ["--out", str(tmp_path), "--record"]
+    proc = subprocess.run(argv, cwd=REPO, capture_output=True, text=True, timeout=1500)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    run_dir = Path(proc.stdout.strip().splitlines()[-1])
+    check = check_records(read_records(run_dir / "record.mcap"))
+    assert check.ok, [s for s in check.streams if not s.ok]
+    assert check.sent > 10_000
+    assert {s.stream.split("/")[1] for s in check.streams} >= {"scan", "odom", "imu", "radio"}

@@ -63,6 +63,7 @@ MAP_EVERY_S = 1.0  # the team map and frontiers, at most this often (sim s)
 APP_ID = "usar-swarm"
 WEB_PORT = 9090
 LINGER_S = 3.0  # wall s the viewer stays after the run's final clock
+CONFIG_RETRY_S = 2.0  # wall s between asks for the world's config while it gives none
 
 
 @dataclass
@@ -418,13 +419,8 @@ def run_viewer(session: zenoh.Session, opts: ViewOptions, *, console: Console) -
         f"{keys.world(opts.world)}/**", guard("view", on_sample, drops)
     )
     view = WorldView()
-    cfg = _world_config(session, opts.world, timeout_s=10.0)
-    if cfg is not None:
-        view.configure(cfg)
-    else:
-        console.print(
-            f"[yellow]viewer: world {opts.world!r} gave no config; no ground truth[/yellow]"
-        )
+    configured = False
+    ask_at = 0.0  # when to ask the world for its config (again)
     started = time.monotonic()
     last = time.monotonic()
     seen = False
@@ -432,6 +428,13 @@ def run_viewer(session: zenoh.Session, opts: ViewOptions, *, console: Console) -
     try:
         while True:
             now = time.monotonic()
+            if not configured and now >= ask_at:
+                # The world may still be starting: ask again until it answers
+                cfg = _world_config(session, opts.world, timeout_s=1.0)
+                if cfg is not None:
+                    view.configure(cfg)
+                    configured = True
+                ask_at = now + CONFIG_RETRY_S
             if opts.duration_s is not None and now - started > opts.duration_s:
                 break
             if seen and now - last > opts.idle_s or ends is not None and now > ends:
@@ -454,6 +457,8 @@ def run_viewer(session: zenoh.Session, opts: ViewOptions, *, console: Console) -
                 ends = now + LINGER_S if ends is None else ends
             if ends is not None and now > ends:
                 break
+        if not configured:
+            console.print(f"[yellow]viewer: world {opts.world!r} gave no config[/yellow]")
         if serving:  # the web viewer's data lives in this process: serve on
             console.print("viewer: the run is over; serving until Ctrl-C")
             while opts.duration_s is None or time.monotonic() - started < opts.duration_s:
