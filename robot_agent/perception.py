@@ -9,7 +9,7 @@ from __future__ import annotations
 import bisect
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -80,12 +80,14 @@ class StageTimes:
     mapping_cpu_ms: float = 0.0
     scans: int = 0
     fallbacks: int = 0
+    fallback_causes: dict[str, int] = field(default_factory=dict)
 
     def as_dict(self) -> dict[str, float]:
         n = max(self.scans, 1)
         return {
             "scans": self.scans,
             "fallbacks": self.fallbacks,
+            **{f"fallbacks_{k}": v for k, v in sorted(self.fallback_causes.items())},
             "icp_ms_per_scan": round(self.icp_ms / n, 3),
             "mapping_ms_per_scan": round(self.mapping_ms / n, 3),
             "icp_cpu_ms_per_scan": round(self.icp_cpu_ms / n, 3),
@@ -239,6 +241,9 @@ class Perception:
         self.times.mapping_cpu_ms += (c2 - c1) * 1e3
         self.times.scans += 1
         self.times.fallbacks += result.status == "wheel_fallback"
+        if result.cause:
+            causes = self.times.fallback_causes
+            causes[result.cause] = causes.get(result.cause, 0) + 1
         self.last_ref_time = ref_time
         self.last_result = result
         return result

@@ -70,3 +70,30 @@ def describe_direction(direction: np.ndarray) -> str:
     names = np.array(["x", "y", "yaw"])
     share = np.abs(direction) ** 2
     return "+".join(names[share > 0.2][np.argsort(-share[share > 0.2])])
+
+
+def weak_directions(info: PlanarInformation, min_eigenvalue: float) -> np.ndarray:
+    """[3, K] unit eigenvectors of the (x, y, yaw) information below ``min_eigenvalue``."""
+    evals, evecs = np.linalg.eigh(info.matrix)
+    return evecs[:, evals < min_eigenvalue]
+
+
+def hold_weak(delta_base: np.ndarray, weak: np.ndarray) -> np.ndarray:
+    """The 4x4 correction ``delta_base`` without its planar part along ``weak`` [3, K].
+
+    Solution remapping (Zhang, Kaess and Singh 2016): ICP's correction of the prediction is
+    kept in the directions the scan constrains and dropped in the others, where the
+    prediction (wheel odometry) stands. The planar part is (x, y, yaw) of the correction in
+    the base frame, the space the information matrix is in; height, roll and pitch stay ICP's.
+    """
+    if weak.shape[1] == 0:
+        return delta_base
+    yaw = float(np.arctan2(delta_base[1, 0], delta_base[0, 0]))
+    planar = np.array([delta_base[0, 3], delta_base[1, 3], yaw])
+    kept = planar - weak @ (weak.T @ planar)
+    turn = kept[2] - yaw
+    c, s = np.cos(turn), np.sin(turn)
+    out = delta_base.copy()
+    out[:3, :3] = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]) @ delta_base[:3, :3]
+    out[0, 3], out[1, 3] = kept[0], kept[1]
+    return out

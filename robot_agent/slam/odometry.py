@@ -30,14 +30,17 @@ from kiss_icp.kiss_icp import KissICP
 from robot_agent.slam.degeneracy import (
     describe_direction,
     estimate_normals,
+    hold_weak,
     planar_information,
+    weak_directions,
 )
 from robot_agent.slam.gravity import GravityObservation, level_toward, tilt_error
 from robot_agent.slam.kiss_config import to_kiss_config
-from robot_agent.slam.se3 import is_rigid, se3_inv, se3_log, se3_scale
+from robot_agent.slam.se3 import is_rigid, se3_inv, se3_log, se3_orthonormalize, se3_scale
 from usar_swarm.base.config.slam import SlamConfig
 
 Status = Literal["init", "icp", "wheel_fallback"]
+FallbackCause = Literal["", "few_points", "degenerate", "disagreement"]
 
 
 @dataclass(frozen=True)
@@ -62,6 +65,10 @@ class OdometryResult:
     """KISS-ICP's adaptive threshold used for this scan (None if ICP did not run)."""
     tilt_error_rad: float | None = None
     """Angle between the scan's pose and gravity before levelling; None if not levelled."""
+    cause: FallbackCause = ""
+    """Why ICP was not used (a wheel fallback), in one word; empty otherwise."""
+    held: int = 0
+    """Directions of (x, y, yaw) the scan left free, kept at the wheels' prediction (ICP)."""
 
 
 class LidarOdometry:
@@ -125,6 +132,9 @@ class LidarOdometry:
 
         # Voxelize
         source, frame_down = self._kiss.voxelize(frame)
+        if source.shape[0] < self.cfg.min_points and self.cfg.fine_source_on_few_points:
+            # Few points at ICP's voxel (a small room): register the map's finer ones instead
+            source = frame_down
         n_points = int(source.shape[0])
         points_base = self._to_base(frame)
 
@@ -144,9 +154,13 @@ class LidarOdometry:
             )
             return base @ self._mount
 
-        def result(status: Status, reason: str, **kw: float) -> OdometryResult:
+        def result(
+            status: Status, reason: str, cause: FallbackCause = "", held: int = 0, **kw: float
+        ) -> OdometryResult:
             kw = {**tilt, **kw}
             return OdometryResult(
+                cause=cause,
+                held=held,
                 pose_base_map=self.pose,
                 status=status,
                 n_points=n_points,
@@ -166,18 +180,24 @@ class LidarOdometry:
         # Degeneracy before ICP: too few points, or geometry that leaves a direction free
         if n_points < self.cfg.min_points:
             self._fallback(level(prediction), frame_down)
-            return result("wheel_fallback", f"too few points: {n_points} < {self.cfg.min_points}")
+            return result(
+                "wheel_fallback",
+                f"too few points: {n_points} < {self.cfg.min_points}",
+                "few_points",
+            )
         normals, planar = estimate_normals(
             source, frame_down, k=self.cfg.normal_neighbors, max_planarity=self.cfg.max_planarity
         )
         info = planar_information(self._to_base(source), normals @ self._mount[:3, :3].T, planar)
-        if info.min_eigenvalue < self.cfg.min_planar_information:
+        weak = weak_directions(info, self.cfg.min_planar_information)
+        if weak.shape[1] == 3 or (weak.shape[1] and self.cfg.degenerate_policy == "fallback"):
             self._fallback(level(prediction), frame_down)
             return result(
                 "wheel_fallback",
                 f"degenerate geometry: {describe_direction(info.weakest_direction)} "
                 f"unconstrained (information {info.min_eigenvalue:.4f} < "
                 f"{self.cfg.min_planar_information})",
+                "degenerate",
                 planar_information=info.min_eigenvalue,
             )
 
@@ -197,12 +217,34 @@ class LidarOdometry:
         if bad:
             self._fallback(level(prediction), frame_down)
             return result(
-                "wheel_fallback", bad, planar_information=info.min_eigenvalue, sigma_m=sigma
+                "wheel_fallback",
+                bad,
+                "disagreement",
+                planar_information=info.min_eigenvalue,
+                sigma_m=sigma,
+            )
+
+        # Hold what the scan cannot see to the wheels: ICP's correction only where it is fixed
+        reason = "registered"
+        if weak.shape[1]:
+            deviation = self._mount_inv @ hold_weak(self._mount @ deviation @ self._mount_inv, weak)
+            deviation = deviation @ self._mount
+            new_pose = se3_orthonormalize(prediction @ deviation)
+            reason = (
+                f"registered; {describe_direction(info.weakest_direction)} held to wheel "
+                f"odometry (information {info.min_eigenvalue:.4f} < "
+                f"{self.cfg.min_planar_information})"
             )
 
         # Level with gravity, then update: threshold, local map, delta, and the last pose
         self._commit(level(new_pose), frame_down, deviation=deviation, insert=True)
-        return result("icp", "registered", planar_information=info.min_eigenvalue, sigma_m=sigma)
+        return result(
+            "icp",
+            reason,
+            held=weak.shape[1],
+            planar_information=info.min_eigenvalue,
+            sigma_m=sigma,
+        )
 
     # ------------------------------------------------------------------ steps
 

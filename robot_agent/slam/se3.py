@@ -98,3 +98,19 @@ def is_rigid(t: np.ndarray, *, atol: float = 1e-6) -> bool:
         and np.linalg.det(r) > 0.0
         and np.allclose(t[3], [0.0, 0.0, 0.0, 1.0], atol=atol)
     )
+
+
+def se3_orthonormalize(t: np.ndarray) -> np.ndarray:
+    """``t`` with its rotation replaced by the nearest rotation matrix (SVD).
+
+    Products of rotations drift off orthogonality by rounding; Sophus (inside KISS-ICP)
+    aborts the process on a pose whose rotation is off by more than about 1e-10.
+    """
+    u, _, vt = np.linalg.svd(t[:3, :3])
+    r = u @ vt
+    if np.linalg.det(r) < 0.0:
+        u[:, -1] = -u[:, -1]
+        r = u @ vt
+    out = np.array(t, dtype=np.float64, copy=True)
+    out[:3, :3] = r
+    return out

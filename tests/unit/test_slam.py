@@ -18,6 +18,7 @@ import pybullet as p
 import pytest
 
 from robot_agent.slam import LidarOdometry, SlamConfig
+from robot_agent.slam.degeneracy import PlanarInformation, hold_weak, weak_directions
 from robot_agent.slam.kiss_config import to_kiss_config
 from robot_agent.slam.metrics import ate, drift, kiss_ate, path_length, rpe
 from robot_agent.slam.se3 import se3_exp, se3_inv, se3_log, se3_scale, so3_log
@@ -314,22 +315,74 @@ def test_cluttered_loop_beats_wheel_odometry() -> None:
     assert end_err < 0.01 * lidar.distance_m
 
 
-@pytest.mark.parametrize(
-    ("scene", "n_scans", "expect"),
-    [("corridor", 30, "degenerate geometry: x"), ("plane", 12, "degenerate geometry")],
-)
-def test_blind_scenes_fall_back_on_wheel_odometry(scene: str, n_scans: int, expect: str) -> None:
-    """A featureless corridor leaves x free, an empty floor x, y and yaw: use the wheels."""
+@pytest.mark.parametrize("policy", ["fallback", "hold"])
+def test_an_empty_floor_falls_back_on_wheel_odometry(policy: str) -> None:
+    """An empty floor leaves x, y and yaw free: the wheels' pose whatever the policy."""
     line = np.stack([np.linspace(0.0, 10.0, 1001), np.zeros(1001)], axis=1)
     traj = Trajectory.from_polyline(line, speed=1.0)
     with bullet() as cid:
-        corridor_world(cid) if scene == "corridor" else add_floor(cid)
-        run = drive(cid, traj, SlamConfig(), n_scans=n_scans)
+        add_floor(cid)
+        run = drive(cid, traj, SlamConfig(degenerate_policy=policy), n_scans=12)
     assert run.statuses[0] == "init"
     assert set(run.statuses[1:]) == {"wheel_fallback"}, run.reasons
-    assert all(r.startswith(expect) for r in run.reasons[1:]), set(run.reasons)
+    assert all(r.startswith("degenerate geometry") for r in run.reasons[1:]), set(run.reasons)
     for est, wheel in zip(run.estimate, run.wheel, strict=True):
         np.testing.assert_allclose(est, wheel, atol=1e-9)
+
+
+def test_a_featureless_corridor_falls_back_on_wheel_odometry_with_fallback_policy() -> None:
+    line = np.stack([np.linspace(0.0, 10.0, 1001), np.zeros(1001)], axis=1)
+    traj = Trajectory.from_polyline(line, speed=1.0)
+    with bullet() as cid:
+        corridor_world(cid)
+        run = drive(cid, traj, SlamConfig(degenerate_policy="fallback"), n_scans=30)
+    assert set(run.statuses[1:]) == {"wheel_fallback"}, run.reasons
+    assert all(r.startswith("degenerate geometry: x") for r in run.reasons[1:]), set(run.reasons)
+    for est, wheel in zip(run.estimate, run.wheel, strict=True):
+        np.testing.assert_allclose(est, wheel, atol=1e-9)
+
+
+def test_a_featureless_corridor_holds_only_its_length_to_the_wheels() -> None:
+    """In a corridor the walls fix y and yaw, nothing fixes x: ICP's y and yaw, the wheels' x.
+
+    The wheels' yaw-rate bias turns their path into the wall over 6 m; the held estimate
+    stays on the corridor's axis and pointing along it, and advances as the wheels do.
+    """
+    line = np.stack([np.linspace(0.0, 10.0, 1001), np.zeros(1001)], axis=1)
+    traj = Trajectory.from_polyline(line, speed=1.0)
+    with bullet() as cid:
+        corridor_world(cid)
+        run = drive(cid, traj, SlamConfig(), n_scans=60)
+    assert set(run.statuses[1:]) == {"icp"}, set(run.reasons)
+    assert all(r.startswith("registered; x held to wheel odometry") for r in run.reasons[1:])
+
+    def yaw(t: np.ndarray) -> float:
+        return float(np.arctan2(t[1, 0], t[0, 0]))
+
+    est, wheel, truth = run.estimate[-1], run.wheel[-1], run.truth[-1]
+    assert abs(est[1, 3] - truth[1, 3]) < 0.3 * abs(wheel[1, 3] - truth[1, 3])
+    assert abs(yaw(est) - yaw(truth)) < 0.3 * abs(yaw(wheel) - yaw(truth))
+    steps = [
+        np.linalg.norm(se3_inv(a) @ b - np.eye(4)) for a, b in zip(run.estimate, run.estimate[1:])
+    ]
+    wheel_steps = [
+        np.linalg.norm(se3_inv(a) @ b - np.eye(4)) for a, b in zip(run.wheel, run.wheel[1:])
+    ]
+    # Along the corridor the estimate moves with the wheels' deltas (1 m/s, 0.1 m a sweep)
+    np.testing.assert_allclose(steps, wheel_steps, atol=0.02)
+
+
+def test_holding_a_direction_keeps_the_correction_in_the_others() -> None:
+    delta = planar_pose_matrix(0.3, -0.2, 0.1)
+    along_x = np.array([[1.0], [0.0], [0.0]])
+    held = hold_weak(delta, along_x)
+    np.testing.assert_allclose(held, planar_pose_matrix(0.0, -0.2, 0.1), atol=1e-12)
+    yaw_only = hold_weak(delta, np.array([[0.0], [0.0], [1.0]]))
+    np.testing.assert_allclose(yaw_only, planar_pose_matrix(0.3, -0.2, 0.0), atol=1e-12)
+    np.testing.assert_allclose(hold_weak(delta, np.zeros((3, 0))), delta)
+    info = PlanarInformation(np.diag([0.01, 0.4, 0.3]), 0.01, np.array([1.0, 0, 0]), 100)
+    weak = weak_directions(info, 0.05)
+    assert weak.shape == (3, 1) and abs(weak[0, 0]) == pytest.approx(1.0)
 
 
 def test_too_few_points_falls_back_and_keeps_the_pose_sane() -> None:

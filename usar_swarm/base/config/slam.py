@@ -10,6 +10,8 @@ instead of KISS-ICP's 2 m.
 
 from __future__ import annotations
 
+from typing import Literal
+
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 
@@ -46,6 +48,12 @@ class SlamConfig(BaseModel):
     min_points: int = Field(
         100, ge=3, description="fewer ICP points than this after voxelization: fall back"
     )
+    fine_source_on_few_points: bool = Field(
+        True,
+        description="a scan with fewer than min_points at ICP's voxel (1.5 x voxel_size_m) "
+        "registers its points at the map's finer voxel (0.5 x voxel_size_m) instead; the "
+        "fallback comes only when those are too few as well",
+    )
     normal_neighbors: int = Field(10, ge=4, description="k nearest points for a surface normal")
     max_planarity: float = Field(
         0.05, gt=0, lt=1 / 3, description="smallest/total covariance eigenvalue of a plane"
@@ -54,6 +62,12 @@ class SlamConfig(BaseModel):
         0.05,
         ge=0,
         description="smallest eigenvalue of the mean (x, y, yaw) point-to-plane information",
+    )
+    degenerate_policy: Literal["hold", "fallback"] = Field(
+        "hold",
+        description="a scan that leaves some of (x, y, yaw) free: 'hold' keeps ICP's correction "
+        "in the directions it fixes and the wheels' in the free ones (a corridor: along it); "
+        "'fallback' takes the wheels' pose for all three",
     )
     max_wheel_disagreement_m: float = Field(
         0.5, gt=0, description="ICP and wheel deltas further apart than this: ICP failed"
