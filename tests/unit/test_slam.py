@@ -362,14 +362,12 @@ def test_a_featureless_corridor_holds_only_its_length_to_the_wheels() -> None:
     est, wheel, truth = run.estimate[-1], run.wheel[-1], run.truth[-1]
     assert abs(est[1, 3] - truth[1, 3]) < 0.3 * abs(wheel[1, 3] - truth[1, 3])
     assert abs(yaw(est) - yaw(truth)) < 0.3 * abs(yaw(wheel) - yaw(truth))
-    steps = [
-        np.linalg.norm(se3_inv(a) @ b - np.eye(4)) for a, b in zip(run.estimate, run.estimate[1:])
-    ]
-    wheel_steps = [
-        np.linalg.norm(se3_inv(a) @ b - np.eye(4)) for a, b in zip(run.wheel, run.wheel[1:])
-    ]
-    # Along the corridor the estimate moves with the wheels' deltas (1 m/s, 0.1 m a sweep)
-    np.testing.assert_allclose(steps, wheel_steps, atol=0.02)
+
+    def steps(poses: list[np.ndarray]) -> np.ndarray:
+        return np.array([(se3_inv(a) @ b)[0, 3] for a, b in zip(poses, poses[1:], strict=False)])
+
+    # Along the corridor the estimate advances by the wheels' deltas (0.1 m a sweep)
+    np.testing.assert_allclose(steps(run.estimate), steps(run.wheel), atol=0.01)
 
 
 def test_holding_a_direction_keeps_the_correction_in_the_others() -> None:
