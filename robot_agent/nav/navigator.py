@@ -28,16 +28,24 @@ from typing import NamedTuple
 import numpy as np
 
 from robot_agent.nav.astar import GLOBAL_PLANNERS, PlanResult
-from robot_agent.nav.costmap import LETHAL, build_costmap, stamp_discs
+from robot_agent.nav.costmap import (
+    LETHAL,
+    build_costmap,
+    lethal_mask,
+    obstacle_distance,
+    stamp_discs,
+)
 from robot_agent.nav.dwa import LOCAL_PLANNERS, LocalField
 from robot_agent.nav.recovery import RecoveryBehaviour, RecoveryManager, StuckDetector
 from robot_agent.nav.social import (
     GiveWay,
+    Passage,
     TeamState,
     as_team_state,
     blocking_mate,
     goal_occupied,
     keep_right_cost,
+    next_passage,
     oncoming,
 )
 from usar_swarm.base.config.nav import NavConfig, RobotLimits
@@ -192,6 +200,7 @@ class Navigator:
         self._now: float | None = None
         self._last_xy: np.ndarray | None = None
         self._cost: np.ndarray | None = None
+        self._clear: np.ndarray | None = None  # static obstacle distance (m) of each cell
         self._cost_key: tuple[int, int | None] | None = None
         self._state = NavState.IDLE
         self.times = NavTimes()
@@ -345,13 +354,18 @@ class Navigator:
             self._state = NavState.DRIVING
         path = goal.plan.xy
         goal.path_index = self._advance(path, goal.path_index, xy, grid.resolution)
+
+        # Slow down in and just before narrow passages (doorways)
+        passage = self._passage_ahead(goal, xy)
+        caps = [self._teammate_speed_cap(pose, field.teammates), self._passage_cap(passage)]
+        v_cap = min((c for c in caps if c is not None), default=None)
         t0 = time.perf_counter()
         res = self.local.plan(
             pose=pose,
             velocity=velocity,
             path_xy=path[goal.path_index :],
             field=field,
-            v_cap=self._teammate_speed_cap(pose, field.teammates),
+            v_cap=v_cap,
         )
         self.times.local_ms += (time.perf_counter() - t0) * 1e3
         self.times.local_steps += 1
@@ -372,6 +386,10 @@ class Navigator:
                 cost_scaling=self.cfg.cost_scaling_factor,
                 unknown_cost=self.cfg.unknown_cost if self.cfg.allow_unknown else None,
             )
+            if self.cfg.passage_half_width_m > 0.0:
+                self._clear = obstacle_distance(
+                    lethal_mask(grid.state, grid.traversable), resolution=grid.resolution
+                )
             self._cost_key = key
             self.times.costmap_ms += (time.perf_counter() - t0) * 1e3
             self.times.costmaps += 1
@@ -499,6 +517,29 @@ class Navigator:
         ahead = rel @ np.array([np.cos(pose[2]), np.sin(pose[2])]) > 0.0
         near = np.hypot(*rel.T) <= self.cfg.teammate_slow_radius_m
         return self.cfg.teammate_slow_speed_mps if (ahead & near).any() else None
+
+    def _passage_ahead(self, goal: _Goal, xy: np.ndarray) -> Passage | None:
+        """The next narrow stretch of the path within ``passage_lookahead_m``, or None."""
+        if goal.plan is None or self._clear is None or self.cfg.passage_half_width_m <= 0.0:
+            return None
+        cells = goal.plan.cells[goal.path_index :]
+        rows, cols = self._clear.shape
+        ok = (cells[:, 0] >= 0) & (cells[:, 0] < rows) & (cells[:, 1] >= 0) & (cells[:, 1] < cols)
+        clear = np.full(len(cells), np.inf)
+        clear[ok] = self._clear[cells[ok, 0], cells[ok, 1]]
+        path = np.vstack([xy[None], goal.plan.xy[goal.path_index :]])
+        return next_passage(
+            path,
+            np.r_[np.inf, clear],
+            half_width_m=self.cfg.passage_half_width_m,
+            lookahead_m=self.cfg.passage_lookahead_m,
+        )
+
+    def _passage_cap(self, passage: Passage | None) -> float | None:
+        """The speed cap in and just before a narrow passage."""
+        if passage is None or passage.distance_m > self.cfg.passage_slow_m:
+            return None
+        return self.cfg.passage_speed_mps
 
     def _timed_out(self, goal: _Goal, now: float) -> bool:
         limit = self.cfg.goal_timeout_s

@@ -196,3 +196,26 @@ class GiveWay:
         score = gain + 0.5 * ((end - pose[:2]) @ right)
         best = int(np.argmax(np.where(ok, score, -np.inf)))
         return float(vv[best]), float(ww[best])
+
+
+class Passage(NamedTuple):
+    """The next narrow stretch of the path: where it starts and how far along the path."""
+
+    xy: np.ndarray  # (2,) first path point of the stretch
+    distance_m: float  # arc length from the robot to it (0: the robot is in it)
+
+
+def next_passage(
+    path_xy: np.ndarray, clearance_m: np.ndarray, *, half_width_m: float, lookahead_m: float
+) -> Passage | None:
+    """The first point of ``path_xy`` (the path ahead, from the robot) within ``lookahead_m``
+    of arc length whose static clearance ``clearance_m`` is at most ``half_width_m``."""
+    if half_width_m <= 0.0 or len(path_xy) == 0:
+        return None
+    seg = np.hypot(*np.diff(path_xy, axis=0).T) if len(path_xy) > 1 else np.zeros(0)
+    along = np.r_[0.0, np.cumsum(seg)]
+    narrow = np.nonzero((clearance_m <= half_width_m) & (along <= lookahead_m))[0]
+    if len(narrow) == 0:
+        return None
+    k = int(narrow[0])
+    return Passage(np.asarray(path_xy[k], float), float(along[k]))

@@ -812,17 +812,25 @@ def test_robot_turning_away_from_a_teammate_beside_it_drives_off_uncapped(
 
 
 def _team_run(
-    cfg: NavConfig, limits: RobotLimits, starts, goals, *, t_max: float = 40.0, parked=()
+    cfg: NavConfig,
+    limits: RobotLimits,
+    starts,
+    goals,
+    *,
+    t_max: float = 40.0,
+    parked=(),
+    state: np.ndarray | None = None,
 ):
     """Robots r1, r2, ... each with its own real Navigator in an open 12 x 8 m room, stepped
     together on exact unicycles. Each sees the others as a TeamState (pose, velocity, right of
     way by name: r1 first) and in its 'lidar' as a ring of body points; ``parked`` robots
     stand still without a goal. Returns (outcomes with messages, closest centre distance, the
-    modes each navigating robot used)."""
+    modes each navigating robot used). ``state``: another 12 x 8 m grid."""
     from robot_agent.nav import TeamState
 
-    state = np.zeros((80, 120), np.int8)
-    state[0, :] = state[-1, :] = state[:, 0] = state[:, -1] = 1
+    if state is None:
+        state = np.zeros((80, 120), np.int8)
+        state[0, :] = state[-1, :] = state[:, 0] = state[:, -1] = 1
     grid = NavGrid(state, np.ones_like(state, bool), (0.0, 0.0), RES, version=0)
     walls = _occupied_centres(state)
     ring = 0.25 * np.c_[np.cos(np.linspace(0, 6.28, 24)), np.sin(np.linspace(0, 6.28, 24))]
@@ -905,6 +913,41 @@ def test_head_on_robots_keep_right(limits: RobotLimits) -> None:
     assert [o[0] for o in outcomes] == [Outcome.REACHED, Outcome.REACHED], outcomes
     _, closest_off, _ = _team_run(NavConfig(keep_right=False), limits, starts, goals)
     assert closest > closest_off + 0.05  # swerving apart early leaves more room
+
+
+def _doorway() -> np.ndarray:
+    """12 x 8 m, split at x = 6 m by a 0.2 m wall with a 1.4 m doorway at y = 3.3..4.7 m."""
+    state = np.zeros((80, 120), np.int8)
+    state[0, :] = state[-1, :] = state[:, 0] = state[:, -1] = 1
+    state[:, 59:61] = 1
+    state[33:47, 59:61] = 0
+    return state
+
+
+def test_a_path_through_a_doorway_finds_the_passage() -> None:
+    from robot_agent.nav.social import next_passage
+
+    path = np.stack([np.linspace(3.0, 9.0, 61), np.full(61, 4.0)], axis=1)
+    clear = np.minimum(np.abs(path[:, 0] - 6.0), 1.0) + 0.6  # 0.6 m at the door, 1.6 m away
+    door = next_passage(path, clear, half_width_m=0.8, lookahead_m=4.0)
+    assert door is not None and door.distance_m == pytest.approx(2.8) and door.xy[0] > 5.7
+    assert next_passage(path, clear, half_width_m=0.8, lookahead_m=2.0) is None
+    assert next_passage(path, clear, half_width_m=0.0, lookahead_m=4.0) is None
+
+
+def test_passage_rules_slow_a_robot_through_a_doorway(limits: RobotLimits) -> None:
+    """Through a doorway at most passage_speed_mps; off (the default), at full speed."""
+    speeds = {}
+    for cfg in (NavConfig(passage_half_width_m=0.8), NavConfig()):
+        nav = Navigator(cfg, limits)
+        nav.set_goal(10.0, 4.0)
+        state = _doorway()
+        status, results, track, min_clear, _ = _simulate(nav, state, (3.0, 4.0, 0.0), t_max=30)
+        assert results and results[-1].outcome == Outcome.REACHED
+        at_door = np.abs(track[:, 0] - 6.0) < 0.2
+        step = np.hypot(*np.diff(track, axis=0)[:, :2].T) / cfg.control_dt_s
+        speeds[cfg.passage_half_width_m] = float(step[at_door[1:]].max())
+    assert speeds[0.8] <= NavConfig().passage_speed_mps + 1e-6 < speeds[0.0]
 
 
 def test_keep_right_band_is_on_the_left_of_an_oncoming_teammate() -> None:

@@ -171,6 +171,23 @@ class NavConfig(BaseModel):
     escape_gain_m: float = Field(
         0.03, gt=0, description="clearance gain an escape arc must end with"
     )
+    passage_half_width_m: float = Field(
+        0.0,
+        ge=0,
+        description="a path point this close to a static obstacle lies in a narrow passage (a "
+        "doorway: 0.8 m for 1.4 m doors); 0 turns the passage slow-down off",
+    )
+    passage_slow_m: float = Field(
+        1.0,
+        ge=0,
+        description="within this distance of a narrow passage on its path, and inside one, "
+        "the robot drives no faster than passage_speed_mps: it cannot see round a door "
+        "frame, and a teammate behind one is seen (lidar, radio) only when both are close",
+    )
+    passage_speed_mps: float = Field(0.5, gt=0, description="speed cap in and near a passage")
+    passage_lookahead_m: float = Field(
+        3.0, gt=0, description="path length ahead searched for the next narrow passage"
+    )
     goal_occupied_near_m: float = Field(
         2.5, gt=0, description="within this of a goal a teammate stands on, the robot waits"
     )
