@@ -81,6 +81,7 @@ class StageTimes:
     scans: int = 0
     fallbacks: int = 0
     fallback_causes: dict[str, int] = field(default_factory=dict)
+    held: int = 0  # ICP scans with a direction held to the wheels (a corridor)
 
     def as_dict(self) -> dict[str, float]:
         n = max(self.scans, 1)
@@ -88,6 +89,7 @@ class StageTimes:
             "scans": self.scans,
             "fallbacks": self.fallbacks,
             **{f"fallbacks_{k}": v for k, v in sorted(self.fallback_causes.items())},
+            "icp_held": self.held,
             "icp_ms_per_scan": round(self.icp_ms / n, 3),
             "mapping_ms_per_scan": round(self.mapping_ms / n, 3),
             "icp_cpu_ms_per_scan": round(self.icp_cpu_ms / n, 3),
@@ -241,6 +243,7 @@ class Perception:
         self.times.mapping_cpu_ms += (c2 - c1) * 1e3
         self.times.scans += 1
         self.times.fallbacks += result.status == "wheel_fallback"
+        self.times.held += result.held > 0
         if result.cause:
             causes = self.times.fallback_causes
             causes[result.cause] = causes.get(result.cause, 0) + 1

@@ -111,7 +111,8 @@ class AgentDetail(_Open):
     slam: dict[str, float] = Field(
         description="scans, fallbacks (wheel odometry used), icp_ms_per_scan, "
         "mapping_ms_per_scan (wall ms), icp_cpu_ms_per_scan, mapping_cpu_ms_per_scan (CPU ms), "
-        "fallbacks_<cause> (few_points, degenerate, disagreement)"
+        "fallbacks_<cause> (few_points, degenerate, disagreement), icp_held (ICP scans with a "
+        "direction held to the wheels)"
     )
     slam_status: str = Field(description="the last pose's status: init, icp, wheel_fallback")
     explore: dict[str, Any] | None = Field(
