@@ -126,13 +126,11 @@ def _turned(out, local, rings, rot0, rot1, first, interval, t_start, dt) -> bool
     for a in range(3):
         for b in range(3):
             rel[a, b] = rot0[0, a] * rot1[0, b] + rot0[1, a] * rot1[1, b] + rot0[2, a] * rot1[2, b]
-    cos = min(1.0, max(-1.0, (rel[0, 0] + rel[1, 1] + rel[2, 2] - 1.0) / 2.0))
-    angle = math.acos(cos)
-    if angle < 1e-9:
-        return False
     kx, ky, kz = rel[2, 1] - rel[1, 2], rel[0, 2] - rel[2, 0], rel[1, 0] - rel[0, 1]
-    norm = math.sqrt(kx * kx + ky * ky + kz * kz)  # angle < pi: a robot turns far less
-    if norm < 1e-12:
+    norm = math.sqrt(kx * kx + ky * ky + kz * kz)  # 2 sin(angle); angle < pi: a robot turns less
+    # atan2 of sine and cosine keeps a tiny angle exact, where acos of a cosine near 1 does not
+    angle = math.atan2(0.5 * norm, (rel[0, 0] + rel[1, 1] + rel[2, 2] - 1.0) / 2.0)
+    if angle < 1e-9 or norm < 1e-12:
         return False
     kx, ky, kz = kx / norm, ky / norm, kz / norm
     m = np.empty((3, 3))
