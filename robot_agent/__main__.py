@@ -47,7 +47,34 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--startup-timeout", type=float, default=60.0)
     args = parser.parse_args(argv)
     signal.signal(signal.SIGTERM, _interrupt)
+    try:
+        return _run(args)
+    except KeyboardInterrupt:  # stopped before the agent ran (it saves its own map after)
+        _save_empty_map(args.run_dir, args.robot)
+        return 0
 
+
+def _save_empty_map(run_dir: Path | None, name: str) -> None:
+    """A robot stopped while its agent was starting leaves an all-unknown map, on the lattice
+    of the run's config, unless a map of it is there already."""
+    if run_dir is None or (run_dir / "maps" / f"{name}.pgm").is_file():
+        return
+    if not (run_dir / "config.yaml").is_file():
+        return
+    try:
+        from robot_agent.agent import empty_grid, save_maps
+        from usar_swarm.base.config import ConfigError, load_config
+
+        try:
+            config = load_config(run_dir / "config.yaml")
+        except ConfigError:
+            return
+        save_maps(run_dir, name, empty_grid(config))
+    except KeyboardInterrupt:  # a second stop: leave now
+        return
+
+
+def _run(args: argparse.Namespace) -> int:
     from robot_agent.agent import main as run_agent
     from usar_swarm.base.config import ConfigError, load_config
     from usar_swarm.base.transport import ZenohOptions, open_session

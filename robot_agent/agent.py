@@ -7,6 +7,7 @@ before that tick's clock, which is what makes lockstep runs reproducible.
 
 from __future__ import annotations
 
+import contextlib
 import queue
 import time
 import zlib
@@ -21,7 +22,9 @@ from robot_agent.behaviours import Behaviour, BehaviourContext, Observation, mak
 from robot_agent.behaviours.team import CommTeamView
 from robot_agent.comm_node import CommNode
 from robot_agent.gate import SensorGate, stamp_ahead_s
-from robot_agent.perception import Perception
+from robot_agent.mapping import OccupancyGrid
+from robot_agent.mapping.export import save_map_server
+from robot_agent.perception import Perception, mapping_config
 from robot_agent.radio_node import radio_log_path
 from robot_agent.warmup import warm_up_kernels
 from usar_swarm.base import atomic, keys
@@ -44,6 +47,10 @@ from usar_swarm.base.messages import (
 )
 from usar_swarm.base.rates import SimRate
 from usar_swarm.base.transport import guard, reliable
+
+WORLD_LOST = "<world lost>"  # the inbox's key for the world's liveliness token going away
+EXIT_WORLD_SILENT = 4  # no message from the world for silence_timeout_s
+EXIT_WORLD_LOST = 5  # the world's process went away before it ended the run
 
 
 @dataclass
@@ -68,7 +75,11 @@ class Agent:
         silence_timeout_s: float = 30.0,
         startup_timeout_s: float = 300.0,
         run_dir: Path | None = None,
+        resume: LocalMap | None = None,
     ) -> None:
+        """``start``: from the world; with ``start.rejoin`` the run is under way (this robot's
+        previous process died) and the agent rejoins it at ``start.episode``, from ``resume``
+        (its last published map) when given."""
         self.cfg = config
         self.world = world
         self.name = name
@@ -81,8 +92,10 @@ class Agent:
         self._heard_world = False
         self.run_dir = run_dir
         self.drops = DropCounter(label=name)
-        self.episode = 0  # the world's reset count; a new one rebuilds the state below
-        self.perception = self._make_perception(start)
+        self.episode = start.episode  # the world's reset count; a new one rebuilds the state
+        self._rejoining = start.rejoin  # the first clock taken sets the streams' baselines
+        self.world_lost = False
+        self.perception = self._make_perception(start, resume=resume)
         # Peer radio and map exchange; the beacons carry the behaviour's goals
         self._make_comm = lambda episode: CommNode(
             config,
@@ -95,7 +108,7 @@ class Agent:
             pose=lambda: self.perception.pose,
             goals=self._announced_goals,
         )
-        self.comm = self._make_comm(0)
+        self.comm = self._make_comm(self.episode)
         self._pending_scan: Scan | None = None
         self._scan_seq = 0
         self._odom_seq = 0
@@ -130,6 +143,14 @@ class Agent:
         warm_s = warm_up_kernels(config, self.model)
         print(f"{name}: kernels warmed up in {warm_s:.2f} CPU-s", flush=True)
         self._token = session.liveliness().declare_token(keys.alive(world, name))
+        # The world's own token: its end without a last clock (the process died) is noticed
+        self._subs.append(
+            session.liveliness().declare_subscriber(
+                keys.world_alive(world),
+                guard("world_alive", self._on_world_alive, self.drops),
+                history=True,
+            )
+        )
         self._next_status = 0.0
 
     def _windows(self) -> None:
@@ -141,9 +162,9 @@ class Agent:
             stamp_ahead_s=stamp_ahead_s(mode=run.mode, control_dt_s=run.control_dt_s),
         )
 
-    def _make_perception(self, start: StartPose) -> Perception:
+    def _make_perception(self, start: StartPose, *, resume: LocalMap | None = None) -> Perception:
         pose = pose_matrix(start.x, start.y, start.z, start.roll, start.pitch, start.yaw)
-        return Perception(self.cfg, self.model, pose)
+        return Perception(self.cfg, self.model, pose, resume=resume)
 
     def _behaviour_seed(self) -> int:
         base = self.cfg.run.seed * 7919 + zlib.crc32(self.name.encode())
@@ -215,6 +236,10 @@ class Agent:
     def _enqueue(self, sample: zenoh.Sample) -> None:
         self.inbox.put((str(sample.key_expr), sample.payload.to_bytes()))
 
+    def _on_world_alive(self, sample: zenoh.Sample) -> None:
+        if sample.kind == zenoh.SampleKind.DELETE:
+            self.inbox.put((WORLD_LOST, b""))
+
     def run(self) -> int:
         """Serve ticks until the world says the run is over; 0 on a clean end."""
         while True:
@@ -222,8 +247,9 @@ class Agent:
             try:
                 batch = [self.inbox.get(timeout=timeout)]
             except queue.Empty:
-                print(f"{self.name}: world silent for {timeout} s, exiting")
-                return 4
+                print(f"{self.name}: world silent for {timeout} s; saving the map, exiting")
+                self._save_maps()
+                return EXIT_WORLD_SILENT
             self._heard_world = True
             while not self.inbox.empty():  # take what is queued: a lagging agent skips ahead
                 batch.append(self.inbox.get_nowait())
@@ -235,14 +261,18 @@ class Agent:
                         self._begin_episode(clock.episode)
                         clocks.clear()
                     clocks.append(clock)
+            if clocks and not clocks[-1].running:  # the run is over
+                self._finish(clocks[-1].stamp)
+                return 0
+            if self.world_lost:  # the world went away without ending the run
+                print(f"{self.name}: the world went away; saving the map, exiting", flush=True)
+                self._save_maps()
+                return EXIT_WORLD_LOST
             if not clocks:
                 continue
             clock = clocks[-1]  # answer only the newest tick
-            if clock.mode == "lockstep" and clock.running:
+            if clock.mode == "lockstep":
                 self._await_tick_data(clock)
-            if not clock.running:
-                self._finish(clock.stamp)
-                return 0
             self._on_tick(clock)
 
     def _await_tick_data(self, clock: Clock, timeout_s: float = 5.0) -> None:
@@ -278,6 +308,22 @@ class Agent:
             sent or {}, links, now=clock.stamp, timeout_s=max(0.0, deadline - time.monotonic())
         ):
             self.stats.late_radio += 1
+
+    def _rejoin(self, clock: Clock) -> None:
+        """The first clock of an agent that rejoins a run under way: the world's sequence
+        numbers and the peers' packet counts up to this clock are this process's past (the
+        streams' windows start there), so no lockstep wait is for data sent before it
+        subscribed."""
+        self._rejoining = False
+        seqs = {"scan": clock.scan_seq, "odom": clock.odom_seq, "imu": clock.imu_seq or {}}
+        for stream, sent in seqs.items():
+            window = self.gate.windows[stream]
+            window.last = max(window.last, int(sent.get(self.name, 0)) - 1)
+        self._scan_seq = max(self._scan_seq, clock.scan_seq.get(self.name, 0))
+        self._odom_seq = max(self._odom_seq, clock.odom_seq.get(self.name, 0))
+        self._imu_seq = max(self._imu_seq, (clock.imu_seq or {}).get(self.name, 0))
+        self.comm.radio.rejoin(clock.radio_seq or {}, int(clock.links_seq or 0))
+        print(f"{self.name}: rejoined the run at tick {clock.tick} ({clock.stamp:.1f} s)")
 
     def _await_decision(self) -> None:
         """Lockstep with an external policy: hold this tick's answer while the behaviour
@@ -332,6 +378,9 @@ class Agent:
             return None
 
     def _handle(self, key: str, payload: bytes) -> Clock | None:
+        if key == WORLD_LOST:
+            self.world_lost = True
+            return None
         topic = key.rsplit("/", 1)[-1]
         if topic == "scan":
             msg = decode(payload, Scan, self.drops, key=key)
@@ -387,6 +436,8 @@ class Agent:
                 self.drops.add("episode_window", key=key)
                 return None
             if clock.episode == self.episode:
+                if self._rejoining:  # what was sent before this process subscribed never comes
+                    self._rejoin(clock)
                 self.gate.clock(clock.stamp)
             return clock
         return None
@@ -487,23 +538,20 @@ class Agent:
             self._perceive(self._pending_scan)
             self._pending_scan = None
         self._publish_map()
-        grid = self.perception.grid
-        if self.run_dir is not None and grid is not None:
-            from robot_agent.mapping.export import save_map_server
-
-            (self.run_dir / "maps").mkdir(parents=True, exist_ok=True)
-            save_map_server(grid, self.run_dir / "maps" / self.name)
-            with atomic.replacing(self.run_dir / "maps" / f"{self.name}_layers.npz") as tmp:
-                np.savez_compressed(
-                    tmp,
-                    log_odds=grid.log_odds,
-                    state=grid.state(),
-                    traversability=grid.traversability(),
-                    origin=np.asarray(grid.origin),
-                    resolution=grid.resolution,
-                )
+        self._save_maps()
         self.comm.finish(stamp)  # final radio counters
         self._publish_status("done")
+
+    def save_maps_on_stop(self) -> None:
+        """The map files, when the process is stopped from outside (SIGINT, SIGTERM); a
+        further signal while they are written is let through."""
+        with contextlib.suppress(KeyboardInterrupt):
+            self._save_maps()
+
+    def _save_maps(self) -> None:
+        """``maps/<robot>.pgm|yaml`` and ``maps/<robot>_layers.npz`` of the run folder."""
+        if self.run_dir is not None:
+            save_maps(self.run_dir, self.name, self.perception.grid or empty_grid(self.cfg))
 
     def _publish_status(self, state: str) -> None:
         detail = {
@@ -565,6 +613,26 @@ class Agent:
         self.comm.close()
 
 
+def empty_grid(config: Config) -> OccupancyGrid:
+    """An all-unknown map on the world's lattice: the map of a robot that never scanned."""
+    return OccupancyGrid(mapping_config(config, robot_model(config), 0.0))
+
+
+def save_maps(run_dir: Path, name: str, grid: OccupancyGrid) -> None:
+    """``maps/<robot>.pgm|yaml`` and ``maps/<robot>_layers.npz`` of the run folder."""
+    (run_dir / "maps").mkdir(parents=True, exist_ok=True)
+    save_map_server(grid, run_dir / "maps" / name)
+    with atomic.replacing(run_dir / "maps" / f"{name}_layers.npz") as tmp:
+        np.savez_compressed(
+            tmp,
+            log_odds=grid.log_odds,
+            state=grid.state(),
+            traversability=grid.traversability(),
+            origin=np.asarray(grid.origin),
+            resolution=grid.resolution,
+        )
+
+
 def fetch_config(session: zenoh.Session, world: str, *, timeout_s: float) -> Config:
     """Ask the world server for its effective config (it answers on ``usar/<w>/config``)."""
     from usar_swarm.base.config import config_from_yaml_text
@@ -593,6 +661,20 @@ def fetch_start_pose(
     raise TimeoutError(f"world {world!r} did not tell robot {name!r} its start pose")
 
 
+def fetch_last_map(
+    session: zenoh.Session, world: str, name: str, *, timeout_s: float
+) -> LocalMap | None:
+    """The robot's last published map, as the world holds it (``usar/<w>/robot/<r>/last_map``);
+    None when the world has none (the robot never sent one) or does not answer in time."""
+    drops = DropCounter(label=name)
+    for reply in session.get(keys.robot(world, name, "last_map"), timeout=timeout_s):
+        if reply.ok is not None:
+            msg = decode(reply.ok.payload.to_bytes(), LocalMap, drops, key="last_map")
+            if msg is not None and msg.robot == name:
+                return msg
+    return None
+
+
 def main(
     *,
     world: str,
@@ -611,6 +693,9 @@ def main(
         )
         return 2
     start = fetch_start_pose(session, world, name, timeout_s=startup_timeout_s)
+    resume = None
+    if start.rejoin and config.run.restart.resume == "map":
+        resume = fetch_last_map(session, world, name, timeout_s=10.0)
     agent = Agent(
         config,
         world=world,
@@ -619,10 +704,12 @@ def main(
         start=start,
         behaviour=behaviour,
         run_dir=run_dir,
+        resume=resume,
     )
     try:
         return agent.run()
-    except KeyboardInterrupt:
+    except KeyboardInterrupt:  # stopped by the launcher: keep what this agent holds
+        agent.save_maps_on_stop()
         return 0
     finally:
         agent.close()

@@ -22,7 +22,7 @@ from usar_swarm.base.config import Config
 from usar_swarm.base.config.mapping import MappingConfig
 from usar_swarm.base.config.models import RobotModelConfig
 from usar_swarm.base.geometry import planar_pose_matrix, pose_matrix, scan_to_points
-from usar_swarm.base.messages import Imu, Odom, Scan
+from usar_swarm.base.messages import Imu, LocalMap, Odom, Scan, unpack_layer
 
 
 class OdomBuffer:
@@ -115,14 +115,29 @@ def apply_prior_map(grid: OccupancyGrid, yaml_path: Path | str) -> int:
     appears. The map is resampled onto the grid's lattice (nearest cell).
     """
     from robot_agent.mapping.export import load_map_server
+
+    ros = load_map_server(Path(yaml_path))
+    return apply_map_state(grid, ros.state(), origin=ros.origin[:2], resolution=ros.resolution)
+
+
+def apply_map_state(
+    grid: OccupancyGrid,
+    state: np.ndarray,
+    *,
+    origin: tuple[float, float] | np.ndarray,
+    resolution: float,
+) -> int:
+    """Take a tri-state map (-1 unknown, 0 free, 1 occupied) into ``grid`` as evidence, as
+    :func:`apply_prior_map` does; returns the number of known cells taken. An agent that
+    rejoins a run resumes from its last published map this way (``run.restart.resume``)."""
     from robot_agent.mapping.grid import GridGeometry
     from usar_swarm.base.metrics.coverage import resample_nearest
 
-    ros = load_map_server(Path(yaml_path))
-    src = GridGeometry(ros.origin[:2], ros.resolution, (ros.height, ros.width))
+    x0, y0 = (float(v) for v in origin)
+    src = GridGeometry((x0, y0), float(resolution), (state.shape[0], state.shape[1]))
     grid.ensure_covers(src.bounds)
     state = resample_nearest(
-        ros.state(),
+        state,
         src_origin=src.origin,
         src_resolution=src.resolution,
         dst_shape=grid.shape,
@@ -158,7 +173,17 @@ class MappedScan:
 class Perception:
     """SLAM and mapping for one robot, anchored at its known start pose."""
 
-    def __init__(self, config: Config, model: RobotModelConfig, start_pose: np.ndarray) -> None:
+    def __init__(
+        self,
+        config: Config,
+        model: RobotModelConfig,
+        start_pose: np.ndarray,
+        *,
+        resume: LocalMap | None = None,
+    ) -> None:
+        """``resume``: a map this robot published before (its agent rejoins a run), taken
+        into the grid as evidence when the grid is made."""
+        self.resume = resume
         self.config = config
         self.model = model
         self.start_pose = np.asarray(start_pose, dtype=np.float64)
@@ -203,6 +228,14 @@ class Perception:
             self.grid = OccupancyGrid(mapping_config(self.config, self.model, scan.mount[2]))
             if self.grid.config.prior_map is not None:  # known-map mode
                 apply_prior_map(self.grid, self.grid.config.prior_map)
+            if self.resume is not None:  # a rejoining agent's last published map
+                apply_map_state(
+                    self.grid,
+                    unpack_layer(self.resume.state, self.resume.shape),
+                    origin=np.asarray(self.resume.origin, dtype=float),
+                    resolution=self.resume.resolution,
+                )
+                self.resume = None
             self.last_ref_time = 0.0  # the start pose is the pose at sim time 0
 
         # Wheel motion since the previous scan's reference time

@@ -92,6 +92,7 @@ class TableHistory:
         self.stamps: list[float] = []
         self.tables: list[LinkTable] = []
         self.seqs: list[int] = []
+        self.floor = 0  # tables up to this seq are past (an agent that rejoined a run)
 
     @property
     def latest(self) -> LinkTable | None:
@@ -99,11 +100,11 @@ class TableHistory:
 
     @property
     def latest_seq(self) -> int:
-        return self.seqs[-1] if self.seqs else 0
+        return self.seqs[-1] if self.seqs else self.floor
 
     def add(self, table: LinkTable, seq: int) -> bool:
         """Keep a table; stale or repeated ones (not newer than the latest) are refused."""
-        if self.seqs and seq <= self.seqs[-1]:
+        if seq <= self.latest_seq:
             return False
         self.stamps.append(table.stamp)
         self.tables.append(table)
@@ -323,6 +324,18 @@ class RadioNode:
         if len(parts) == 6:
             self.arrived_from[parts[3]] += 1
         self._on_packet(key, payload, now)
+
+    def rejoin(self, radio_seq: dict[str, dict[str, int]], links_seq: int) -> None:
+        """An agent that rejoins a run under way takes the first clock's counts as its own
+        past: the packets its peers had sent it (lost with its previous process), the packets
+        its previous process had sent each peer (so the peers' counts go on), and the link
+        tables up to the clock's (the next one is the first it takes)."""
+        for src, n in radio_seq.get(self.name, {}).items():
+            self.arrived_from[src] = max(self.arrived_from[src], int(n))
+        for dst, sent in radio_seq.items():
+            if dst != self.name:
+                self.sent_to[dst] = max(self.sent_to[dst], int(sent.get(self.name, 0)))
+        self.history.floor = max(self.history.floor, links_seq)
 
     def await_sent(
         self, sent: dict[str, int], links_seq: int, *, now: float, timeout_s: float

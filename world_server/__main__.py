@@ -3,13 +3,19 @@
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 from pathlib import Path
 
-from usar_swarm.base.config import ConfigError, load_config
-
 
 def main(argv: list[str] | None = None) -> int:
+    # Until the world installs its own handlers, a SIGINT or SIGTERM (the launcher stopping a
+    # run that is still starting) is kept, and the world stops as soon as it is built
+    early: list[int] = []
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda signum, frame: early.append(signum))
+    from usar_swarm.base.config import ConfigError, load_config
+
     parser = argparse.ArgumentParser(
         prog="python -m world_server",
         description="Run one world: PyBullet physics, sensors, clock; a Zenoh router.",
@@ -52,7 +58,7 @@ def main(argv: list[str] | None = None) -> int:
         f"world {config.run.world_name}: {args.zenoh_mode} on {', '.join(config.zenoh.listen)}",
         flush=True,
     )
-    return run_world(config, run_dir=args.run_dir, zenoh_mode=args.zenoh_mode)
+    return run_world(config, run_dir=args.run_dir, zenoh_mode=args.zenoh_mode, early=early)
 
 
 if __name__ == "__main__":

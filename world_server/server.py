@@ -47,6 +47,7 @@ from world_server import results
 from world_server.comm_service import CommService, antenna_positions
 from world_server.coverage import CoverageMonitor
 from world_server.episodes import Episodes
+from world_server.processes import ProcessLog
 from world_server.sim import Sim
 from world_server.stages import StageClock
 from world_server.world import TruthGrid, truth_grid
@@ -80,6 +81,9 @@ class WorldServer:
         self._radio_sent: dict[str, dict] = {}  # robot -> its radio's packets per receiver
         self.alive: set[str] = set()
         self.tick = 0
+        # Each robot's agent process: joins, leaves, and the deaths and restarts the launcher
+        # reports (summary.json's processes)
+        self.processes = ProcessLog(config.robots.robot_names(), events=self.events)
         # The main thread's CPU by stage, over every episode's sim time (summary.json)
         self.stages = StageClock()
         self.stage_sim_s = 0.0
@@ -138,10 +142,12 @@ class WorldServer:
                 keys.alive_any(self.world), guard("alive", self._on_alive, self.drops), history=True
             ),
         ]
+        self._token = self.session.liveliness().declare_token(keys.world_alive(self.world))
         self._queryables = [
             query(keys.config(self.world), "config", self._on_query),
             query(keys.robot_any(self.world, "start"), "start", self._on_start),
             query(keys.ctl(self.world, "reset"), "reset", self._on_reset),
+            query(keys.robot_any(self.world, "last_map"), "last_map", self._on_last_map),
         ]
         self.estimates: dict[str, list[tuple[float, np.ndarray, str]]] = {n: [] for n in names}
         self.maps: dict[str, LocalMap] = {}
@@ -237,8 +243,13 @@ class WorldServer:
             return
         if msg.command == "stop":
             with self._lock:
-                self.stop_reason = str(msg.args.get("reason", "stop requested"))
+                self.stop_reason = self.stop_reason or str(msg.args.get("reason", "stop requested"))
                 self._tick_answered.notify_all()
+        elif msg.command == "process":  # the launcher saw an agent's process die or restart
+            with self._lock:
+                error = self.processes.report(self.t, msg.args)
+            if error is not None:
+                self.drops.add("bad_process_report", key=key)
         else:
             self.drops.add("unknown_command", key=key)
 
@@ -250,24 +261,53 @@ class WorldServer:
             if sample.kind == zenoh.SampleKind.PUT:
                 self.alive.add(name)
                 self.events.add(self.t, "agent_joined", robot=name)
+                self.processes.joined(name)
             else:
+                # Not waited for from now on: lockstep goes on without it (its robot stops on
+                # the command watchdog) until it rejoins
                 self.alive.discard(name)
                 self.events.add(self.t, "agent_left", robot=name)
+                self.processes.left(name)
             self._tick_answered.notify_all()
 
     def _on_query(self, query: zenoh.Query) -> None:
         query.reply(keys.config(self.world), self._config_yaml)
 
     def _on_start(self, query: zenoh.Query) -> None:
+        """The robot's start pose; once the clock runs (an agent that rejoins after its process
+        was restarted), the robot's true pose at the last trajectory sample."""
         name = keys.robot_name_of(str(query.key_expr))
         robot = self.sim.robots.get(name)
         if robot is None or not robot.start:
             return
-        x, y, z, roll, pitch, yaw = robot.start
-        query.reply(
-            keys.robot(self.world, name, "start"),
-            encode(StartPose(robot=name, x=x, y=y, z=z, roll=roll, pitch=pitch, yaw=yaw)),
+        with self._lock:
+            rejoin = self.tick > 0 and bool(robot.trajectory)
+            if rejoin:
+                _, x, y, yaw, z, roll, pitch = robot.trajectory[-1]
+            else:
+                x, y, z, roll, pitch, yaw = robot.start
+            episode = self.episode
+        msg = StartPose(
+            robot=name,
+            x=x,
+            y=y,
+            z=z,
+            roll=roll,
+            pitch=pitch,
+            yaw=yaw,
+            episode=episode,
+            rejoin=rejoin,
         )
+        query.reply(keys.robot(self.world, name, "start"), encode(msg))
+
+    def _on_last_map(self, query: zenoh.Query) -> None:
+        """The robot's last map of this episode, for an agent that resumes from it; no reply
+        when it sent none."""
+        name = keys.robot_name_of(str(query.key_expr))
+        with self._lock:
+            last = self.maps.get(name)
+        if last is not None:
+            query.reply(keys.robot(self.world, name, "last_map"), encode(last))
 
     def _on_reset(self, query: zenoh.Query) -> None:
         """Queue a reset for the loop; the reply waits until the new episode is ready."""
@@ -401,12 +441,13 @@ class WorldServer:
         joined = self.wait_for_agents()
         self.events.add(0.0, "start", mode=cfg.mode, robots=sorted(self.sim.robots), joined=joined)
         if not joined:
-            self.stop_reason = "agents did not join"
+            self.stop_reason = self.stop_reason or "agents did not join"
         # No prefetch yet: most runs are one episode, and building a world in a thread costs
         # seconds of CPU and the GIL while the robots start; every reset starts the next one
         wall0 = last_stats = time.monotonic()
         traj_rate = SimRate(cfg.trajectory_rate_hz)
         coverage_rate = SimRate(1.0)  # one coverage sample per sim second
+        flush_rate = SimRate(1.0 / cfg.flush_interval_s, start=cfg.flush_interval_s)
         self._record(traj_rate)
         self.stages.restart()
         try:
@@ -417,6 +458,7 @@ class WorldServer:
                     wall0 = last_stats = time.monotonic()
                     traj_rate = SimRate(cfg.trajectory_rate_hz)
                     coverage_rate = SimRate(1.0)
+                    flush_rate = SimRate(1.0 / cfg.flush_interval_s, start=cfg.flush_interval_s)
                     self._record(traj_rate)
                     self.stages.restart()
                     continue
@@ -450,6 +492,10 @@ class WorldServer:
                     self._publish_stats("running", now - wall0)
                     last_stats = now
                 self.stages.lap("stats")
+                # What was recorded so far, on disk: a world that dies leaves it behind
+                if flush_rate.due(self.t):
+                    results.write_tracks(self.run_dir, self.sim.robots)
+                    self.stages.lap("flush")
         except KeyboardInterrupt:
             self.stop_reason = "interrupted"
         wall = time.monotonic() - wall0
@@ -740,6 +786,7 @@ class WorldServer:
             "handler_errors": self.drops.errors_dict(),
             "comm": self.comm.summary(self.t),
             "world_cpu_ms_per_sim_s": self.stages.per_sim_s(self.stage_sim_s),
+            "processes": self.processes.summary(),
         }
         with self._lock:
             estimates = {n: list(v) for n, v in self.estimates.items()}
@@ -788,6 +835,7 @@ class WorldServer:
         return summary
 
     def close(self) -> None:
+        self._token.undeclare()
         for sub in self._subs:
             sub.undeclare()
         for q in self._queryables:
@@ -798,23 +846,48 @@ class WorldServer:
         self.events.close()
 
 
-def _raise_interrupt(signum: int, frame: object) -> None:
-    raise KeyboardInterrupt
+class _StopOnSignal:
+    """SIGINT and SIGTERM, any number of them at any moment, ask the world to stop: the run
+    ends at its next look at ``stop_reason`` and writes every result file. One that arrives
+    while the world is still being built is kept and asked once it is."""
+
+    def __init__(self) -> None:
+        self.server: WorldServer | None = None
+        self.asked = False
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, self._on_signal)
+
+    def _on_signal(self, signum: int, frame: object) -> None:
+        self.asked = True
+        if self.server is not None and self.server.stop_reason is None:
+            self.server.stop_reason = "interrupted"  # one attribute store: safe in a handler
+
+    def attach(self, server: WorldServer) -> None:
+        self.server = server
+        if self.asked:
+            self._on_signal(signal.SIGINT, None)
 
 
-def main(config: Config, *, run_dir: Path, zenoh_mode: str = "router") -> int:
-    """Run one world to its end; the exit code is 0 when every agent joined.
+def main(
+    config: Config, *, run_dir: Path, zenoh_mode: str = "router", early: list[int] | None = None
+) -> int:
+    """Run one world to its end; the exit code is 0 when every agent joined (or the run was
+    stopped before they had).
 
     ``zenoh_mode``: ``router`` (the run's router, the default) or ``peer`` (joins the router
-    of ``zenoh.connect``: several worlds on one network)."""
+    of ``zenoh.connect``: several worlds on one network). ``early``: signals that came before
+    this was called (the world then stops as soon as it is built)."""
     run_dir.mkdir(parents=True, exist_ok=True)
     if not (run_dir / "config.yaml").exists():
         atomic.write_text(run_dir / "config.yaml", dump_config(config))
-    signal.signal(signal.SIGTERM, _raise_interrupt)
+    stops = _StopOnSignal()
+    stops.asked = bool(early)
     opts = ZenohOptions(mode=zenoh_mode, listen=config.zenoh.listen, connect=config.zenoh.connect)
     server = WorldServer(config, run_dir=run_dir, zenoh_opts=opts)
+    stops.attach(server)
     try:
         summary = server.run()
     finally:
         server.close()
-    return 0 if summary["agents_joined"] else 3
+    stopped = server.stop_reason is not None and "did not join" not in server.stop_reason
+    return 0 if summary["agents_joined"] or stopped else 3

@@ -55,7 +55,9 @@ def test_every_key_is_in_the_key_table():
             keys.robot(w, r, t)
             for t in ("scan", "odom", "imu", "camera/stereo", "cmd_vel", "teleop", "status")
         ),
-        *(keys.robot(w, r, t) for t in ("start", "pose", "map", "comm_stats")),
+        *(keys.robot(w, r, t) for t in ("start", "last_map", "pose", "map", "comm_stats")),
+        keys.world_alive(w),
+        keys.ctl(w, "process"),
         keys.policy_obs(w, r),
         keys.policy_goal(w, r),
         keys.alive(w, r),

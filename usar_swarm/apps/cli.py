@@ -49,6 +49,7 @@ app.add_typer(world_app, name="world")
 eval_app = typer.Typer(help="Evaluations that print their figures.", no_args_is_help=True)
 app.add_typer(eval_app, name="eval")
 console = Console(stderr=True)
+EXIT_WORLD_DIED = 4  # the world server died: summary.json says which results are missing
 
 
 def _parse_sets(sets: list[str]) -> dict[str, Any]:
@@ -188,8 +189,15 @@ def run(
         codes = watch.close()
     summary_path = handle.run_dir / "summary.json"
     if not summary_path.is_file():
-        console.print(f"[red]the world server wrote no summary[/red]; see {handle.run_dir}/logs")
-        raise typer.Exit(1)
+        from usar_swarm.apps.salvage import write_incomplete_summary
+
+        lost = write_incomplete_summary(watch.run, cfg, codes)
+        console.print(
+            f"[red]{lost['stop_reason']}[/red]; missing: {', '.join(lost['incomplete']['missing'])}"
+        )
+        console.print(f"see {summary_path} and {handle.run_dir}/logs")
+        print(handle.run_dir)
+        raise typer.Exit(130 if outcome.interrupted else EXIT_WORLD_DIED)
     summary = json.loads(summary_path.read_text())
     console.print(
         f"sim {summary['sim_time_s']:.1f} s in {summary['wall_time_s']:.1f} s wall "
@@ -198,12 +206,15 @@ def run(
     _print_outcome(summary, target=cfg.run.until_coverage is not None)
     console.print(f"picture: {handle.run_dir / 'world.png'}")
     print(handle.run_dir)
+    if watch.run.restarts:
+        restarted = ", ".join(f"{n} (exit {c})" for n, c in watch.run.restarts)
+        console.print(f"agents restarted: {restarted}")
     failed = {n: c for n, c in codes.items() if c not in (0, None)}
+    if outcome.interrupted:  # what Ctrl-C stopped is not a failure
+        raise typer.Exit(130)
     if failed:
         console.print(f"[red]processes failed[/red]: {failed}; see {handle.run_dir}/logs")
         raise typer.Exit(1)
-    if outcome.interrupted:
-        raise typer.Exit(130)
 
 
 def _print_outcome(summary: dict[str, Any], *, target: bool, indent: str = "") -> None:

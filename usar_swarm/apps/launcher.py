@@ -19,6 +19,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -37,6 +38,8 @@ class Child:
     name: str
     proc: subprocess.Popen
     log: Path
+    argv: list[str] = field(default_factory=list)
+    restarts: int = 0  # times this child's process was started again after it died
 
 
 @dataclass
@@ -47,6 +50,9 @@ class RunHandle:
     world: str
     endpoint: str
     children: list[Child] = field(default_factory=list)
+    restart_max: int = 0  # run.restart.max_per_robot: restarts of each agent's process
+    interrupted: bool = False  # a Ctrl-C came while the processes were being started
+    retired: list[Child] = field(default_factory=list)  # processes that died and were replaced
 
     @property
     def server(self) -> Child:
@@ -78,14 +84,26 @@ def new_run_dir(config: Config) -> Path:
     return run_dir
 
 
-def _spawn(name: str, argv: list[str], log: Path) -> Child:
-    fh = log.open("wb")
+def _spawn(name: str, argv: list[str], log: Path, *, append: bool = False) -> Child:
+    fh = log.open("ab" if append else "wb")
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     proc = subprocess.Popen(
         argv, stdout=fh, stderr=subprocess.STDOUT, start_new_session=True, env=env
     )
     fh.close()
-    return Child(name, proc, log)
+    return Child(name, proc, log, argv=list(argv))
+
+
+def restart_child(handle: RunHandle, child: Child) -> Child:
+    """Start a dead child's process again with the same command line, its output appended
+    to the same log; the new child takes the dead one's place (``retired`` keeps it)."""
+    with child.log.open("ab") as fh:
+        fh.write(f"\n--- restarted after exit {child.proc.returncode} ---\n".encode())
+    new = _spawn(child.name, child.argv, child.log, append=True)
+    new.restarts = child.restarts + 1
+    handle.children[handle.children.index(child)] = new
+    handle.retired.append(child)
+    return new
 
 
 def launch(
@@ -109,7 +127,12 @@ def launch(
     (run_dir / "logs").mkdir(parents=True, exist_ok=True)
     atomic.write_text(run_dir / "config.yaml", dump_config(config))
     endpoint = router or listen[0]
-    handle = RunHandle(run_dir=run_dir, world=config.run.world_name, endpoint=endpoint)
+    handle = RunHandle(
+        run_dir=run_dir,
+        world=config.run.world_name,
+        endpoint=endpoint,
+        restart_max=config.run.restart.max_per_robot,
+    )
     py = sys.executable
     server_argv = [
         py,
@@ -122,24 +145,51 @@ def launch(
     ]
     if router is not None:
         server_argv += ["--zenoh-mode", "peer"]
-    handle.children.append(_spawn("world", server_argv, run_dir / "logs" / "world.log"))
-    if agents:
-        for name in config.robots.robot_names():
-            argv = [
-                py,
-                "-m",
-                "robot_agent",
-                "--world",
-                handle.world,
-                "--robot",
-                name,
-                "--connect",
-                endpoint,
-                "--run-dir",
-                str(run_dir),
-            ]
-            handle.children.append(_spawn(name, argv, run_dir / "logs" / f"{name}.log"))
+    # A Ctrl-C between two starts is kept for the watcher, which stops the run the way it
+    # stops one under way (every process started, results written)
+    with sigint_deferred() as asked:
+        try:
+            handle.children.append(_spawn("world", server_argv, run_dir / "logs" / "world.log"))
+            if agents:
+                _spawn_agents(handle, config, run_dir)
+        except BaseException:
+            teardown(handle)
+            raise
+    handle.interrupted = bool(asked)
     return handle
+
+
+@contextlib.contextmanager
+def sigint_deferred() -> Iterator[list[int]]:
+    """SIGINT within the block is noted (in the list it yields), not raised; on the main
+    thread only (elsewhere the block runs as is)."""
+    asked: list[int] = []
+    if threading.current_thread() is not threading.main_thread():
+        yield asked
+        return
+    previous = signal.signal(signal.SIGINT, lambda signum, frame: asked.append(signum))
+    try:
+        yield asked
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+def _spawn_agents(handle: RunHandle, config: Config, run_dir: Path) -> None:
+    for name in config.robots.robot_names():
+        argv = [
+            sys.executable,
+            "-m",
+            "robot_agent",
+            "--world",
+            handle.world,
+            "--robot",
+            name,
+            "--connect",
+            handle.endpoint,
+            "--run-dir",
+            str(run_dir),
+        ]
+        handle.children.append(_spawn(name, argv, run_dir / "logs" / f"{name}.log"))
 
 
 def world_config(config: Config, k: int) -> Config:
@@ -238,6 +288,15 @@ class StatsWatcher:
     def request_stop(self, reason: str) -> None:
         self.session.put(
             keys.ctl(self.world, "stop"), encode(Control(command="stop", args={"reason": reason}))
+        )
+
+    def report_process(self, robot: str, event: str, *, code: int | None) -> None:
+        """Tell the world an agent's process ``died`` (exit ``code``, negative: the signal),
+        was ``restarted`` or ``given_up`` on (its events.jsonl and summary.json keep it)."""
+        sig = signal.Signals(-code).name if code is not None and code < 0 else None
+        args = {"robot": robot, "event": event, "code": code, "signal": sig}
+        self.session.put(
+            keys.ctl(self.world, "process"), encode(Control(command="process", args=args))
         )
 
     def close(self) -> None:

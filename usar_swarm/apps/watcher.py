@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import contextlib
 import signal
+import subprocess
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -37,9 +38,12 @@ from types import FrameType, TracebackType
 import zenoh
 
 from usar_swarm.apps.launcher import (
+    Child,
     RunHandle,
     StatsWatcher,
     WorldsHandle,
+    restart_child,
+    sigint_deferred,
     teardown,
     teardown_worlds,
 )
@@ -61,6 +65,7 @@ class WatchedRun:
     dead: list[str] = field(default_factory=list)  # children that exited with an error
     dead_at: float | None = None  # monotonic time the first of them was seen
     stop_reason: str | None = None  # the stop this watcher asked for, if any
+    restarts: list[tuple[str, int]] = field(default_factory=list)  # (agent, exit code) restarted
 
     @property
     def world(self) -> str:
@@ -83,21 +88,48 @@ class WatchedRun:
     def dead_agents(self) -> list[str]:
         return [name for name in self.dead if name != self.handle.server.name]
 
-    def request_stop(self, reason: str) -> None:
-        """Ask the world to stop (once); the first reason is the one kept."""
-        if self.stop_reason is not None or self.server_exited:
+    def request_stop(self, reason: str, *, again: bool = False) -> None:
+        """Ask the world to stop (once, or ``again``: a world still starting may not have
+        heard the first ask); the first reason is the one kept."""
+        if (self.stop_reason is not None and not again) or self.server_exited:
             return
-        self.stop_reason = reason
+        self.stop_reason = self.stop_reason or reason
         if self.stats is not None:
-            self.stats.request_stop(reason)
+            self.stats.request_stop(self.stop_reason)
 
     def poll(self) -> None:
-        """Note the children that have exited with an error since the last look."""
-        for child in self.handle.children:
-            if child.name not in self.dead and child.proc.poll() not in (None, 0):
-                self.dead.append(child.name)
+        """Restart the agents that died (within ``run.restart.max_per_robot``), and note the
+        children that have exited with an error since the last look."""
+        for child in list(self.handle.children):
+            code = child.proc.poll()
+            if child.name in self.dead or code in (None, 0):
+                continue
+            if self._may_restart(child):
+                self._restart(child, code)
+                continue
+            if self.stats is not None and child is not self.handle.server:
+                self.stats.report_process(child.name, "died", code=code)
+                if self.handle.restart_max and child.restarts >= self.handle.restart_max:
+                    self.stats.report_process(child.name, "given_up", code=code)
+            self.dead.append(child.name)
         if self.dead and self.dead_at is None:
             self.dead_at = time.monotonic()
+
+    def _may_restart(self, child: Child) -> bool:
+        """An agent, within its restarts, while its world runs and no stop was asked."""
+        return (
+            child is not self.handle.server
+            and child.restarts < self.handle.restart_max
+            and not self.server_exited
+            and self.stop_reason is None
+        )
+
+    def _restart(self, child: Child, code: int) -> None:
+        new = restart_child(self.handle, child)
+        self.restarts.append((child.name, code))
+        if self.stats is not None:
+            self.stats.report_process(child.name, "died", code=code)
+            self.stats.report_process(new.name, "restarted", code=None)
 
 
 @dataclass(frozen=True)
@@ -138,13 +170,17 @@ class RunWatcher:
         if session is None and isinstance(handle, WorldsHandle):
             session = handle.router
         self.runs = [WatchedRun(h) for h in handles]
-        try:
-            if stats:
-                for run in self.runs:
-                    run.stats = StatsWatcher(run.handle.endpoint, run.world, session=session)
-        except BaseException:
-            self.close()
-            raise
+        # A Ctrl-C while the stats sessions open is kept for ``wait``, which stops the run as
+        # it stops one under way
+        with sigint_deferred() as asked:
+            try:
+                if stats:
+                    for run in self.runs:
+                        run.stats = StatsWatcher(run.handle.endpoint, run.world, session=session)
+            except BaseException:
+                self.close()
+                raise
+        self.interrupted_early = bool(asked)
 
     def __enter__(self) -> RunWatcher:
         return self
@@ -212,14 +248,18 @@ class RunWatcher:
         on_interrupt: Callable[[], None] | None = None,
         stop_grace_s: float = 30.0,
         interrupt_grace_s: float = 15.0,
+        lost_world_grace_s: float = 10.0,
     ) -> WatchOutcome:
         """Poll every ``poll_s`` until every world has ended (see the module's contract).
 
         ``on_poll(watcher)`` runs after each look (progress, measurements); a string it returns
-        is the reason of a stop to ask. ``on_interrupt`` runs first on Ctrl-C."""
+        is the reason of a stop to ask. ``on_interrupt`` runs first on Ctrl-C. A world server
+        that died gives its agents ``lost_world_grace_s`` to write their maps."""
         deadline = None if timeout_s is None else time.monotonic() + timeout_s
         give_up: float | None = None
         try:
+            if self.interrupted_early or any(run.handle.interrupted for run in self.runs):
+                raise KeyboardInterrupt  # a Ctrl-C came during the launch
             while not self.poll():
                 if on_poll is not None:
                     reason = on_poll(self)
@@ -232,6 +272,7 @@ class RunWatcher:
                 if give_up is not None and now > give_up:
                     return WatchOutcome(timed_out=True)
                 time.sleep(self.poll_s)
+            self._let_agents_save(lost_world_grace_s)
         except KeyboardInterrupt:
             if on_interrupt is not None:
                 on_interrupt()
@@ -241,9 +282,35 @@ class RunWatcher:
             return WatchOutcome(interrupted=True, timed_out=give_up is not None)
         return WatchOutcome(timed_out=give_up is not None)
 
-    def _wait_servers(self, timeout_s: float) -> None:
+    def _let_agents_save(self, timeout_s: float) -> None:
+        """A world server that died leaves its agents to notice (its liveliness token goes)
+        and write their maps: they get ``timeout_s`` to exit by themselves."""
+        lost = [r for r in self.runs if r.server_exited and r.handle.server.proc.returncode != 0]
         deadline = time.monotonic() + timeout_s
-        while not all(run.server_exited for run in self.runs) and time.monotonic() < deadline:
+        for run in lost:
+            for child in run.handle.children:
+                with contextlib.suppress(subprocess.TimeoutExpired):
+                    child.proc.wait(timeout=max(0.0, deadline - time.monotonic()))
+
+    def _wait_servers(self, timeout_s: float) -> None:
+        """Wait for the world servers to exit, asking again each second (a world still being
+        built subscribes to its stops only once it is); while a world has not been heard from
+        yet (it is being built) the wait goes on up to four times as long."""
+        start = time.monotonic()
+        next_ask = start + 1.0
+
+        def waiting() -> bool:
+            if all(run.server_exited for run in self.runs):
+                return False
+            elapsed = time.monotonic() - start
+            building = any(run.latest is None and not run.server_exited for run in self.runs)
+            return elapsed < timeout_s or (building and elapsed < 4 * timeout_s)
+
+        while waiting():
+            if time.monotonic() >= next_ask:
+                next_ask += 1.0
+                for run in self.runs:
+                    run.request_stop("ctrl-c", again=True)
             time.sleep(0.1)
 
     # ------------------------------------------------------------------ teardown

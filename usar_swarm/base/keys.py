@@ -38,6 +38,11 @@ def alive(w: str, name: str) -> str:
     return f"{PREFIX}/{w}/alive/{name}"
 
 
+def world_alive(w: str) -> str:
+    """Liveliness token the world server holds while it runs (agents notice it going)."""
+    return f"{PREFIX}/{w}/world/alive"
+
+
 def alive_any(w: str) -> str:
     return f"{PREFIX}/{w}/alive/*"
 

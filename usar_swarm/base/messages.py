@@ -296,9 +296,16 @@ class StartPose:
     roll: float
     pitch: float
     yaw: float
+    episode: int = 0
+    rejoin: bool = False
+    """True once the world's clock runs: the pose is the robot's pose now, not its start, and
+    the agent rejoins a run under way (``run.restart``)."""
 
     def validate(self) -> None:
         sc.text("robot", self.robot)
+        sc.integer("episode", self.episode)
+        if not isinstance(self.rejoin, bool):
+            raise sc.fail("value", "rejoin: not a bool")
         for name in ("x", "y", "z", "roll", "pitch", "yaw"):
             sc.number(name, getattr(self, name), lo=-sc.MAX_COORD_M, hi=sc.MAX_COORD_M)
 

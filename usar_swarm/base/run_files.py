@@ -272,6 +272,24 @@ class EpisodeRecord(_Schema):
     wall_time_s: float = Field(description="wall seconds the episode ran")
 
 
+class ProcessDeath(_Schema):
+    """One death of an agent's process, as the launcher saw it."""
+
+    t: float | None = Field(description="sim time (s) the world heard of it")
+    code: int | None = Field(description="exit code; negative: killed by a signal")
+    signal: str | None = Field(description="the signal's name (SIGKILL, ...) when killed by one")
+
+
+class ProcessRecord(_Schema):
+    """A robot's agent process over the run (``run.restart``)."""
+
+    joins: int = Field(description="times its liveliness token appeared (1 without a death)")
+    leaves: int = Field(description="times it went away (process ended or died)")
+    deaths: list[ProcessDeath] = Field(description="every death the launcher reported")
+    restarts: int = Field(description="times the launcher started it again")
+    given_up: bool = Field(description="it died once more than run.restart.max_per_robot")
+
+
 class Summary(_Schema):
     """``summary.json``: the figures of a run; per-robot and comm figures are of its last
     episode, ``episodes`` has one record per episode."""
@@ -333,6 +351,36 @@ class Summary(_Schema):
     resets: dict[Literal["accepted", "done", "rejected"], int] = Field(
         description="reset requests accepted, completed and rejected"
     )
+    processes: dict[str, ProcessRecord] = Field(
+        description="per robot name, its agent's process: joins, deaths, restarts"
+    )
+
+
+class Incomplete(_Schema):
+    """What a run that lost its world server could not write, and why."""
+
+    reason: str = Field(description="what ended the run, e.g. 'the world server died (SIGKILL)'")
+    world_exit_code: int | None = Field(
+        description="the world server's exit code (negative: signal)"
+    )
+    missing: list[str] = Field(description="result files of the schema that are not in the folder")
+    present: list[str] = Field(description="result files that are (written during the run)")
+
+
+class IncompleteSummary(_Schema):
+    """``summary.json`` as the launcher writes it when the world server wrote none."""
+
+    summary_version: Literal[1] = Field(description="schema version of this file")
+    world: str = Field(description="run.world_name")
+    seed: int = Field(description="run.seed")
+    mode: Literal["realtime", "fast", "lockstep"] = Field(description="run.mode")
+    stop_reason: str = Field(description="as incomplete.reason")
+    incomplete: Incomplete
+    last_stats: dict[str, Any] | None = Field(
+        description="the world's last 1 Hz stats the launcher had (stamp, coverage, alive)"
+    )
+    exit_codes: dict[str, int | None] = Field(description="every process's exit code, by name")
+    restarts: dict[str, int] = Field(description="per robot, its agent's restarts by the launcher")
 
 
 # --------------------------------------------------------------------------- other files
@@ -382,6 +430,9 @@ EVENT_KINDS: dict[str, str] = {
     "episode_start": "a reset's new episode began (episode, world_seed); sim times restart",
     "reset": "a reset completed (episode, world_seed, wall seconds by part)",
     "stop": "the run stops (reason)",
+    "agent_died": "the launcher saw an agent's process die (robot, code, signal)",
+    "agent_restarted": "the launcher started it again; it rejoins the run (robot)",
+    "agent_given_up": "it died after its last restart (run.restart.max_per_robot) (robot, code)",
 }
 EVENT_FIELDS: tuple[tuple[str, str], ...] = (
     ("t", "sim time, s (rounded to 0.1 ms); restarts at 0 with each episode_start"),
@@ -437,7 +488,10 @@ def check_run_folder(run_dir: Path | str) -> list[str]:
     problems: list[str] = []
     # summary.json
     try:
-        summary = Summary.model_validate_json((run / "summary.json").read_text())
+        text = (run / "summary.json").read_text()
+        if '"incomplete"' in text:
+            return _check_incomplete(run, IncompleteSummary.model_validate_json(text))
+        summary = Summary.model_validate_json(text)
     except (OSError, ValidationError) as exc:
         return [f"summary.json: {exc}"]
     names = list(summary.robots)
@@ -486,6 +540,30 @@ def check_run_folder(run_dir: Path | str) -> list[str]:
             problems.append(f"radio/{name}.jsonl: missing")
     if logs and not (run / "logs" / "world.log").is_file():
         problems.append("logs/world.log: missing")
+    return problems
+
+
+def _check_incomplete(run: Path, summary: IncompleteSummary) -> list[str]:
+    """A run that lost its world server: the files it says are there are there and readable,
+    the ones it says are missing are missing."""
+    problems = []
+    for rel in summary.incomplete.present:
+        if not (run / rel).is_file():
+            problems.append(f"{rel}: listed as present, missing")
+    for rel in summary.incomplete.missing:
+        if (run / rel).is_file():
+            problems.append(f"{rel}: listed as missing, present")
+    robots = sorted(summary.restarts)
+    for name, columns in (
+        ("trajectories.npz", len(TRAJECTORY_COLUMNS)),
+        ("commands.npz", len(COMMAND_COLUMNS)),
+    ):
+        if (run / name).is_file():
+            _npz_columns(run / name, columns, problems, robots)
+    if (run / "events.jsonl").is_file():
+        for k, line in enumerate((run / "events.jsonl").read_text().splitlines()):
+            if json.loads(line).get("event") not in EVENT_KINDS:
+                problems.append(f"events.jsonl:{k + 1}: unknown event: {line}")
     return problems
 
 

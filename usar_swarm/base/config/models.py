@@ -34,6 +34,22 @@ class Strict(BaseModel):
 # --------------------------------------------------------------------------- run and clock
 
 
+class RestartConfig(Strict):
+    """What the launcher does when a robot agent's process dies while its world runs."""
+
+    max_per_robot: int = Field(
+        2,
+        ge=0,
+        le=100,
+        description="restarts of one robot's agent per run; 0: a dead agent stays dead",
+    )
+    resume: Literal["map", "scratch"] = Field(
+        "map",
+        description="a restarted agent starts from its last published map (map) or an empty "
+        "one (scratch); either way from the robot's true pose at the time it rejoins",
+    )
+
+
 class RunConfig(Strict):
     """The run: clock mode, duration, seeds, time steps, when to stop, where results go."""
 
@@ -85,6 +101,14 @@ class RunConfig(Strict):
     stop_when_done: bool = Field(
         True, description="stop once every robot's explorer reports no reachable frontier left"
     )
+    flush_interval_s: float = Field(
+        5.0,
+        gt=0,
+        le=1e6,
+        description="sim seconds between two writes of trajectories.npz and commands.npz "
+        "during the run, so a world that dies leaves what it recorded",
+    )
+    restart: RestartConfig = Field(default_factory=RestartConfig)
 
     @model_validator(mode="after")
     def _tick_is_multiple_of_step(self) -> RunConfig:

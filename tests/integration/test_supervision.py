@@ -1,0 +1,183 @@
+"""Faults as they happen to a running team, with real processes through the CLI: an agent
+killed with SIGKILL is restarted and rejoins the lockstep world, which records its death; a
+world server killed with SIGKILL leaves its trajectories and events up to the kill, every
+agent's map and a summary that says what is missing; two Ctrl-C one second apart during
+start-up leave a complete run folder and exit 130."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from tests.integration.conftest import Procs
+from usar_swarm.base.eventlog import read_events
+from usar_swarm.base.run_files import check_run_folder
+
+pytestmark = pytest.mark.integration
+
+TARGET = 0.9
+
+
+def _config(tmp: Path, name: str, **run: object) -> Path:
+    """Two robots in a small world, lockstep, the training profile laid over it by the CLI."""
+    cfg = {
+        "run": {"name": name, "seed": 3, "mode": "lockstep", "out_dir": str(tmp / "runs"), **run},
+        "world": {"size_m": [10, 10], "obstacles": {"density": 0.05}},
+        "robots": {"count": 2, "start": "bottom_left"},
+        "agent": {"mapping": {"max_range_m": 3.0, "no_return_range_m": 3.0}},
+    }
+    path = tmp / f"{name}.yaml"
+    path.write_text(yaml.safe_dump(cfg))
+    return path
+
+
+def _cli(procs: Procs, path: Path, *args: str) -> subprocess.Popen:
+    return procs.start(
+        "cli", ["-m", "usar_swarm.apps.cli", "run", str(path), "--profile", "training", *args]
+    )
+
+
+def _run_dir(tmp: Path, name: str) -> Path | None:
+    dirs = list((tmp / "runs").glob(f"{name}-*"))
+    return dirs[0] if dirs else None
+
+
+def _events(run_dir: Path | None) -> list[dict]:
+    path = None if run_dir is None else run_dir / "events.jsonl"
+    if path is None or not path.is_file():
+        return []
+    return [json.loads(line) for line in path.read_text().splitlines() if line.endswith("}")]
+
+
+def _wait_for(cli: subprocess.Popen, look, *, timeout_s: float, procs: Procs):
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline and cli.poll() is None:
+        found = look()
+        if found:
+            return found
+        time.sleep(0.2)
+    raise AssertionError(f"timed out or the CLI ended ({cli.poll()}): {procs.log('cli')[-3000:]}")
+
+
+def _pid_of(run_dir: Path, *words: str) -> int:
+    """The process whose command line has the run folder and every word."""
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            cmd = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode()
+        except OSError:
+            continue
+        if str(run_dir) in cmd and all(w in cmd for w in words):
+            return int(entry.name)
+    raise AssertionError(f"no process with {words}")
+
+
+def test_an_agent_killed_in_lockstep_is_restarted_rejoins_and_the_team_reaches_the_target(
+    procs: Procs, tmp_path: Path
+) -> None:
+    path = _config(tmp_path, "restart", duration_s=120)
+    cli = _cli(procs, path, "--until-coverage", str(TARGET))
+
+    # Mid-run: the clock has run for a second of sim time
+    def running() -> Path | None:
+        run_dir = _run_dir(tmp_path, "restart")
+        ticks = [e for e in _events(run_dir) if e["event"] == "start"]
+        return run_dir if ticks and (run_dir / "trajectories.npz").exists() else None
+
+    run_dir = _wait_for(cli, running, timeout_s=240, procs=procs)
+    os.kill(_pid_of(run_dir, "robot_agent", "--robot r2"), signal.SIGKILL)
+    code = cli.wait(timeout=300)
+    assert code == 0, procs.log("cli")[-3000:]
+
+    summary = json.loads((run_dir / "summary.json").read_text())
+    r2 = summary["processes"]["r2"]
+    assert [d["signal"] for d in r2["deaths"]] == ["SIGKILL"]
+    assert r2["restarts"] == 1 and r2["joins"] == 2 and not r2["given_up"]
+    assert summary["processes"]["r1"]["deaths"] == []
+    kinds = [e["event"] for e in read_events(run_dir / "events.jsonl")]
+    assert kinds.count("agent_died") == 1 and kinds.count("agent_restarted") == 1
+    assert kinds.count("agent_joined") == 3
+    assert "rejoined the run" in (run_dir / "logs" / "r2.log").read_text()
+    # The team reached the target with the restarted agent, which answered ticks again
+    assert summary["coverage"] >= TARGET and summary["exploration_time_s"] is not None
+    assert summary["robots"]["r2"]["agent"]["ticks"] > 0
+    assert check_run_folder(run_dir) == []
+
+
+def test_a_world_killed_mid_run_leaves_its_tracks_events_maps_and_says_what_is_missing(
+    procs: Procs, tmp_path: Path
+) -> None:
+    path = _config(tmp_path, "worldkill", duration_s=600, flush_interval_s=1.0)
+    cli = _cli(procs, path)
+
+    # A few sim seconds in: the world has flushed its tracks more than once
+    def flushed() -> float | None:
+        run_dir = _run_dir(tmp_path, "worldkill")
+        if run_dir is None or not (run_dir / "trajectories.npz").exists():
+            return None
+        with np.load(run_dir / "trajectories.npz") as npz:
+            t = float(npz["r1"][-1, 0]) if npz["r1"].size else 0.0
+        return t if t >= 3.0 else None
+
+    _wait_for(cli, flushed, timeout_s=240, procs=procs)
+    run_dir = _run_dir(tmp_path, "worldkill")
+    assert run_dir is not None
+    os.kill(_pid_of(run_dir, "-m world_server"), signal.SIGKILL)
+    code = cli.wait(timeout=120)
+    assert code == 4, procs.log("cli")[-3000:]
+
+    # The world's last stats came at most a second of wall before the kill; the tracks on
+    # disk reach to within a flush interval (and a stats period) of the last stats' sim time
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert "SIGKILL" in summary["incomplete"]["reason"]
+    assert "summary.json" not in summary["incomplete"]["present"]
+    assert "world.png" in summary["incomplete"]["missing"]
+    last_t = summary["last_stats"]["stamp"]
+    with np.load(run_dir / "trajectories.npz") as npz:
+        for name in ("r1", "r2"):
+            track = npz[name]
+            assert track.shape[1] == 7 and track.shape[0] > 10
+            assert track[-1, 0] >= last_t - 1.0 - 1e-6, (track[-1, 0], last_t)
+    events = read_events(run_dir / "events.jsonl")
+    assert [e["event"] for e in events].count("agent_joined") == 2
+    assert max(e["t"] for e in events) > 0
+    # Each agent noticed the world going and wrote its map
+    for name in ("r1", "r2"):
+        assert (run_dir / "maps" / f"{name}.pgm").is_file(), procs.log("cli")[-2000:]
+        assert (run_dir / "maps" / f"{name}_layers.npz").is_file()
+        assert "the world went away" in (run_dir / "logs" / f"{name}.log").read_text()
+    assert summary["exit_codes"]["r1"] == 5 and summary["exit_codes"]["r2"] == 5
+    assert check_run_folder(run_dir) == []
+
+
+def test_two_ctrl_c_a_second_apart_during_start_up_leave_a_complete_run(
+    procs: Procs, tmp_path: Path
+) -> None:
+    path = _config(tmp_path, "startstop", duration_s=60)
+    cli = _cli(procs, path)
+
+    # Start-up: the world server was started; the agents have not all joined
+    def started() -> Path | None:
+        run_dir = _run_dir(tmp_path, "startstop")
+        return (
+            run_dir if run_dir is not None and (run_dir / "logs" / "world.log").exists() else None
+        )
+
+    run_dir = _wait_for(cli, started, timeout_s=120, procs=procs)
+    for _ in range(2):
+        os.killpg(cli.pid, signal.SIGINT)
+        time.sleep(1.0)
+    code = cli.wait(timeout=180)
+    assert code == 130, procs.log("cli")[-3000:]
+    assert check_run_folder(run_dir) == []
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["stop_reason"] in ("ctrl-c", "interrupted")
