@@ -47,6 +47,8 @@ def gap_beams(
     ``back_off`` in metres.
     """
     ox, oy = origin[0], origin[1]
+    if not step > 0.0:  # no angular step: no virtual beam (and no division by it)
+        return np.empty((0, 2))
     n = pts.shape[0]
     ang = np.empty(n)
     free = np.empty(n)

@@ -98,6 +98,9 @@ def _sector(dx: float, dy: float, sectors: int) -> int:
     """
     ax = abs(dx)
     ay = abs(dy)
+    if ax == 0.0 and ay == 0.0:  # no direction: the formula's sector, without a 0 / 0
+        s = int((np.arctan2(dy, dx) + np.pi) / (2.0 * np.pi) * sectors)
+        return s if s < sectors else sectors - 1
     swap = ay > ax
     z = ax / ay if swap else ay / ax
     z2 = z * z

@@ -119,3 +119,44 @@ def test_an_interrupt_asks_a_stop_and_returns_flagged(tmp_path: Path) -> None:
         assert watch.run.stop_reason == "ctrl-c"
         assert watch.run.server_exited  # it was given the grace to end on its own
     assert watch.codes == {"world": 0}
+
+
+def _wait_dead(watch: RunWatcher, timeout_s: float = 30.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not watch.run.dead and time.monotonic() < deadline:
+        watch.poll()
+        time.sleep(0.05)
+
+
+def test_a_dead_agent_is_restarted_up_to_the_limit_then_named(tmp_path: Path) -> None:
+    handle = _run(tmp_path, world=SLEEP, r1=SLEEP, r2="raise SystemExit(3)")
+    handle.restart_max = 2
+    with RunWatcher(handle, stats=False, poll_s=0.05) as watch:
+        _wait_dead(watch)
+        run = watch.run
+        assert run.restarts == [("r2", 3), ("r2", 3)]
+        assert run.dead == ["r2"]
+        assert [c.name for c in handle.retired] == ["r2", "r2"]
+        assert [c.restarts for c in handle.children] == [0, 0, 2]
+    log = (tmp_path / "logs" / "r2.log").read_text()
+    assert log.count("--- restarted after exit 3 ---") == 2
+    assert watch.codes == {"world": -2, "r1": -2, "r2": 3}
+
+
+def test_no_agent_is_restarted_once_a_stop_was_asked(tmp_path: Path) -> None:
+    handle = _run(tmp_path, world=SLEEP, r1="import time; time.sleep(0.3); raise SystemExit(1)")
+    handle.restart_max = 2
+    with RunWatcher(handle, stats=False, poll_s=0.05) as watch:
+        watch.run.request_stop("done")
+        _wait_dead(watch)
+        assert watch.run.restarts == [] and watch.run.dead == ["r1"]
+
+
+def test_a_ctrl_c_during_the_launch_stops_the_run_as_one_under_way(tmp_path: Path) -> None:
+    handle = _run(tmp_path, world="import time; time.sleep(1.0)")
+    handle.interrupted = True  # what launch() notes when a Ctrl-C came between two starts
+    with RunWatcher(handle, stats=False, poll_s=0.05) as watch:
+        outcome = watch.wait()
+        assert outcome.interrupted and watch.run.stop_reason == "ctrl-c"
+        assert watch.run.server_exited
+    assert watch.codes == {"world": 0}

@@ -100,13 +100,18 @@ def _step_fans(
     columns (consecutive, column ``j`` firing at ``first + j * interval``) split by the step
     they fired in, each run from the sensor position at the end of its step, interpolated from
     ``pos0`` (at ``t_start``) to ``pos1``."""
+    substeps = max(1, substeps)
     step = dt / substeps
     fans, done = [], 0
     for k in range(substeps):
         # Columns firing before the end of step k: fire time < t_start + (k + 1) * step
-        end = n_cols if k == substeps - 1 else min(
-            n_cols, max(done, math.ceil((t_start + (k + 1) * step - first) / interval - 1e-9))
-        )  # fmt: skip
+        step_end = t_start + (k + 1) * step
+        if k == substeps - 1:
+            end = n_cols
+        elif interval > 0.0:
+            end = min(n_cols, max(done, math.ceil((step_end - first) / interval - 1e-9)))
+        else:  # every column fires at ``first``
+            end = n_cols if first < step_end else done
         if end > done:
             fans.append((pos0 + (k + 1) / substeps * (pos1 - pos0), end - done))
         done = end
@@ -126,13 +131,12 @@ def _turned(out, local, rings, rot0, rot1, first, interval, t_start, dt) -> bool
     for a in range(3):
         for b in range(3):
             rel[a, b] = rot0[0, a] * rot1[0, b] + rot0[1, a] * rot1[1, b] + rot0[2, a] * rot1[2, b]
-    cos = min(1.0, max(-1.0, (rel[0, 0] + rel[1, 1] + rel[2, 2] - 1.0) / 2.0))
-    angle = math.acos(cos)
-    if angle < 1e-9:
-        return False
+    # The angle from both its cosine and its sine (2 sin = the axis vector's norm): acos
+    # alone is off by 1e-8 rad near no turn, where a tiny turn's axis is noise
     kx, ky, kz = rel[2, 1] - rel[1, 2], rel[0, 2] - rel[2, 0], rel[1, 0] - rel[0, 1]
     norm = math.sqrt(kx * kx + ky * ky + kz * kz)  # angle < pi: a robot turns far less
-    if norm < 1e-12:
+    angle = math.atan2(0.5 * norm, 0.5 * (rel[0, 0] + rel[1, 1] + rel[2, 2] - 1.0))
+    if angle < 1e-9 or norm < 1e-12:
         return False
     kx, ky, kz = kx / norm, ky / norm, kz / norm
     m = np.empty((3, 3))

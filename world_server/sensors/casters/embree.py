@@ -351,7 +351,8 @@ def _quat_matrices(quat):
     rot = np.empty((n, 3, 3))
     for j in range(n):
         x, y, z, w = quat[j, 0], quat[j, 1], quat[j, 2], quat[j, 3]
-        s = 2.0 / (x * x + y * y + z * z + w * w)
+        norm2 = x * x + y * y + z * z + w * w
+        s = 2.0 / norm2 if norm2 > 1e-300 else 0.0  # a zero quaternion: no turn
         xs, ys, zs = x * s, y * s, z * s
         wx, wy, wz = w * xs, w * ys, w * zs
         xx, xy, xz = x * xs, x * ys, x * zs
