@@ -8,6 +8,7 @@ before that tick's clock, which is what makes lockstep runs reproducible.
 from __future__ import annotations
 
 import contextlib
+import math
 import queue
 import time
 import zlib
@@ -116,6 +117,7 @@ class Agent:
         self._map_seq = 0
         self._windows()
         self._map_rate = SimRate(config.agent.map_rate_hz)  # on its period's grid
+        self._last_tick = 0  # the last tick answered (of this episode)
         self.stats = AgentStats()
         self.scan: Scan | None = None
         self.odom: Odom | None = None
@@ -163,8 +165,15 @@ class Agent:
         )
 
     def _make_perception(self, start: StartPose, *, resume: LocalMap | None = None) -> Perception:
-        pose = pose_matrix(start.x, start.y, start.z, start.roll, start.pitch, start.yaw)
-        return Perception(self.cfg, self.model, pose, resume=resume)
+        """Anchored at the start pose, or where the robot is now when the agent rejoins."""
+        x, y, z, roll, pitch, yaw = (
+            start.current
+            if start.current is not None
+            else (start.x, start.y, start.z, start.roll, start.pitch, start.yaw)
+        )
+        return Perception(
+            self.cfg, self.model, pose_matrix(x, y, z, roll, pitch, yaw), resume=resume
+        )
 
     def _behaviour_seed(self) -> int:
         base = self.cfg.run.seed * 7919 + zlib.crc32(self.name.encode())
@@ -201,6 +210,7 @@ class Agent:
         self._scan_seq = self._odom_seq = self._imu_seq = self._map_seq = 0  # world's restart too
         self._windows()
         self._map_rate = SimRate(self.cfg.agent.map_rate_hz)
+        self._last_tick = 0
         self._next_status = 0.0
         self.stats = AgentStats()
         self.scan, self.odom, self.now = None, None, 0.0
@@ -271,6 +281,9 @@ class Agent:
             if not clocks:
                 continue
             clock = clocks[-1]  # answer only the newest tick
+            if 0 < clock.tick == self._last_tick:  # sent again for an agent that rejoined
+                self.drops.add("repeated_tick")
+                continue
             if clock.mode == "lockstep":
                 self._await_tick_data(clock)
             self._on_tick(clock)
@@ -323,6 +336,9 @@ class Agent:
         self._odom_seq = max(self._odom_seq, clock.odom_seq.get(self.name, 0))
         self._imu_seq = max(self._imu_seq, (clock.imu_seq or {}).get(self.name, 0))
         self.comm.radio.rejoin(clock.radio_seq or {}, int(clock.links_seq or 0))
+        # Maps on the world's period grid, as if this process had run from the start
+        hz = self.cfg.agent.map_rate_hz
+        self._map_rate = SimRate(hz, start=math.ceil(clock.stamp * hz - 1e-6) / hz)
         print(f"{self.name}: rejoined the run at tick {clock.tick} ({clock.stamp:.1f} s)")
 
     def _await_decision(self) -> None:
@@ -485,6 +501,7 @@ class Agent:
             )
         )
         self.stats.ticks += 1
+        self._last_tick = clock.tick
         if clock.stamp >= self._next_status:
             self._next_status = clock.stamp + 1.0 / self.cfg.agent.status_rate_hz
             self._publish_status("running")
@@ -696,6 +713,8 @@ def main(
     resume = None
     if start.rejoin and config.run.restart.resume == "map":
         resume = fetch_last_map(session, world, name, timeout_s=10.0)
+        if resume is not None:
+            print(f"{name}: resuming from its map of {resume.stamp:.1f} s", flush=True)
     agent = Agent(
         config,
         world=world,

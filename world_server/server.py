@@ -84,6 +84,10 @@ class WorldServer:
         # Each robot's agent process: joins, leaves, and the deaths and restarts the launcher
         # reports (summary.json's processes)
         self.processes = ProcessLog(config.robots.robot_names(), events=self.events)
+        self._left_since_map: set[str] = set()  # agents gone since their last map (restarts)
+        self._restarting: dict[str, float] = {}  # lockstep: robot -> monotonic time to give up
+        self._joined_since_clock: set[str] = set()  # agents that have not heard this tick's clock
+        self._tick_clock = b""  # this tick's clock, for them
         # The main thread's CPU by stage, over every episode's sim time (summary.json)
         self.stages = StageClock()
         self.stage_sim_s = 0.0
@@ -248,6 +252,13 @@ class WorldServer:
         elif msg.command == "process":  # the launcher saw an agent's process die or restart
             with self._lock:
                 error = self.processes.report(self.t, msg.args)
+                robot, event = msg.args.get("robot"), msg.args.get("event")
+                if error is None and self.cfg.run.mode == "lockstep":
+                    if event == "restarted":  # the clock waits for it to rejoin
+                        self._restarting[robot] = time.monotonic() + self.cfg.run.startup_timeout_s
+                    elif event == "given_up":
+                        self._restarting.pop(robot, None)
+                self._tick_answered.notify_all()
             if error is not None:
                 self.drops.add("bad_process_report", key=key)
         else:
@@ -260,12 +271,15 @@ class WorldServer:
         with self._lock:
             if sample.kind == zenoh.SampleKind.PUT:
                 self.alive.add(name)
+                self._restarting.pop(name, None)
+                self._joined_since_clock.add(name)
                 self.events.add(self.t, "agent_joined", robot=name)
                 self.processes.joined(name)
             else:
                 # Not waited for from now on: lockstep goes on without it (its robot stops on
                 # the command watchdog) until it rejoins
                 self.alive.discard(name)
+                self._left_since_map.add(name)
                 self.events.add(self.t, "agent_left", robot=name)
                 self.processes.left(name)
             self._tick_answered.notify_all()
@@ -275,17 +289,18 @@ class WorldServer:
 
     def _on_start(self, query: zenoh.Query) -> None:
         """The robot's start pose; once the clock runs (an agent that rejoins after its process
-        was restarted), the robot's true pose at the last trajectory sample."""
+        was restarted) also its true pose at the last trajectory sample."""
         name = keys.robot_name_of(str(query.key_expr))
         robot = self.sim.robots.get(name)
         if robot is None or not robot.start:
             return
+        x, y, z, roll, pitch, yaw = robot.start
         with self._lock:
             rejoin = self.tick > 0 and bool(robot.trajectory)
+            current = None
             if rejoin:
-                _, x, y, yaw, z, roll, pitch = robot.trajectory[-1]
-            else:
-                x, y, z, roll, pitch, yaw = robot.start
+                _, cx, cy, cyaw, cz, croll, cpitch = robot.trajectory[-1]
+                current = [cx, cy, cz, croll, cpitch, cyaw]
             episode = self.episode
         msg = StartPose(
             robot=name,
@@ -297,6 +312,7 @@ class WorldServer:
             yaw=yaw,
             episode=episode,
             rejoin=rejoin,
+            current=current,
         )
         query.reply(keys.robot(self.world, name, "start"), encode(msg))
 
@@ -366,6 +382,7 @@ class WorldServer:
         with self._lock:
             if msg.episode == self.episode:
                 self.maps[msg.robot] = msg
+                self._left_since_map.discard(msg.robot)
                 self._tick_answered.notify_all()  # coverage may be waiting for it
 
     def _on_status(self, sample: zenoh.Sample) -> None:
@@ -547,28 +564,32 @@ class WorldServer:
         }
         imu_on = self.cfg.sensors.imu.enabled
         imus = {n: r.imu_seq for n, r in robots.items()} if imu_on else None
-        self.pub_clock.put(
-            encode(
-                Clock(
-                    stamp=self.t,
-                    tick=self.tick,
-                    control_dt=self.cfg.run.control_dt_s,
-                    mode=self.cfg.run.mode,
-                    running=True,
-                    scan_seq=scans,
-                    odom_seq=odoms,
-                    episode=self.episode,
-                    imu_seq=imus,
-                    radio_seq=radio,
-                    links_seq=self.comm.seq,
-                )
+        with self._lock:
+            self._joined_since_clock.clear()
+        self._tick_clock = encode(
+            Clock(
+                stamp=self.t,
+                tick=self.tick,
+                control_dt=self.cfg.run.control_dt_s,
+                mode=self.cfg.run.mode,
+                running=True,
+                scan_seq=scans,
+                odom_seq=odoms,
+                episode=self.episode,
+                imu_seq=imus,
+                radio_seq=radio,
+                links_seq=self.comm.seq,
             )
         )
+        self.pub_clock.put(self._tick_clock)
 
     def _await_answers(self) -> None:
-        """Lockstep: wait until every live agent has answered this tick (or times out); a
-        reset request ends the wait, as the tick's answers no longer matter."""
+        """Lockstep: wait until every live agent has answered this tick (or times out), and
+        every agent the launcher is restarting has rejoined (or its ``run.startup_timeout_s``
+        ran out): the team loses no sim time to a restart. A reset request ends the wait, as
+        the tick's answers no longer matter."""
         deadline = time.monotonic() + self.cfg.run.lockstep_timeout_s
+        next_resend = 0.0
         with self._lock:
             while self.stop_reason is None and self._reset_req is None:
                 waiting = [
@@ -576,13 +597,24 @@ class WorldServer:
                     for n in self.alive
                     if (c := self._pending_cmds.get(n)) is None or c.tick < self.tick
                 ]
-                if not waiting:
+                now = time.monotonic()
+                if self._joined_since_clock & set(waiting) and now >= next_resend:
+                    # An agent that rejoined after this tick's clock went out: it again, as the
+                    # start-up handshake repeats tick 0 (the others drop a tick they answered)
+                    next_resend = now + 0.2
+                    self.pub_clock.put(self._tick_clock)
+                for name, until in list(self._restarting.items()):
+                    if now > until:
+                        self.events.add(self.t, "rejoin_timeout", robot=name)
+                        del self._restarting[name]
+                if not waiting and not self._restarting:
                     return
-                left = deadline - time.monotonic()
-                if left <= 0:
+                left = min(deadline if waiting else math.inf, *self._restarting.values(), math.inf)
+                left -= now
+                if waiting and deadline - now <= 0:
                     self.events.add(self.t, "lockstep_timeout", robots=sorted(waiting))
                     return
-                self._tick_answered.wait(timeout=min(left, 0.5))
+                self._tick_answered.wait(timeout=max(0.0, min(left, 0.5)))
 
     def _sample_coverage(self, rate: SimRate) -> None:
         """Coverage each sim second; stop at the target, or when all robots are done."""
@@ -611,12 +643,16 @@ class WorldServer:
         lock held). An agent publishes its map before it answers the tick, but a map is large
         and its decoding can end after the answer arrived; waiting for it keeps the sample
         independent of the machine's timing. Robots that never sent a map are not waited
-        for."""
+        for, nor a restarted agent before its first map (its scans start again)."""
         period = 1.0 / self.cfg.agent.map_rate_hz
         due = math.floor(self.t / period + 1e-6) * period - 1e-6
         deadline = time.monotonic() + self.cfg.run.lockstep_timeout_s
         while True:
-            late = [n for n in self.alive if n in self.maps and self.maps[n].stamp < due]
+            late = [
+                n
+                for n in self.alive
+                if n in self.maps and n not in self._left_since_map and self.maps[n].stamp < due
+            ]
             left = deadline - time.monotonic()
             if not late or left <= 0:
                 if late:

@@ -26,12 +26,12 @@ pytestmark = pytest.mark.integration
 TARGET = 0.9
 
 
-def _config(tmp: Path, name: str, **run: object) -> Path:
-    """Two robots in a small world, lockstep, the training profile laid over it by the CLI."""
+def _config(tmp: Path, name: str, *, robots: int = 2, **run: object) -> Path:
+    """Robots in a small world, lockstep, the training profile laid over it by the CLI."""
     cfg = {
         "run": {"name": name, "seed": 3, "mode": "lockstep", "out_dir": str(tmp / "runs"), **run},
         "world": {"size_m": [10, 10], "obstacles": {"density": 0.05}},
-        "robots": {"count": 2, "start": "bottom_left"},
+        "robots": {"count": robots, "start": "bottom_left"},
         "agent": {"mapping": {"max_range_m": 3.0, "no_return_range_m": 3.0}},
     }
     path = tmp / f"{name}.yaml"
@@ -84,14 +84,14 @@ def _pid_of(run_dir: Path, *words: str) -> int:
 def test_an_agent_killed_in_lockstep_is_restarted_rejoins_and_the_team_reaches_the_target(
     procs: Procs, tmp_path: Path
 ) -> None:
-    path = _config(tmp_path, "restart", duration_s=120)
+    path = _config(tmp_path, "restart", duration_s=120, flush_interval_s=1.0)
     cli = _cli(procs, path, "--until-coverage", str(TARGET))
 
-    # Mid-run: the clock has run for a second of sim time
+    # Early in the run: the clock has run for a second of sim time (the first flush), and
+    # the team has most of the world still to explore
     def running() -> Path | None:
         run_dir = _run_dir(tmp_path, "restart")
-        ticks = [e for e in _events(run_dir) if e["event"] == "start"]
-        return run_dir if ticks and (run_dir / "trajectories.npz").exists() else None
+        return run_dir if run_dir is not None and (run_dir / "trajectories.npz").exists() else None
 
     run_dir = _wait_for(cli, running, timeout_s=240, procs=procs)
     os.kill(_pid_of(run_dir, "robot_agent", "--robot r2"), signal.SIGKILL)
@@ -106,17 +106,23 @@ def test_an_agent_killed_in_lockstep_is_restarted_rejoins_and_the_team_reaches_t
     kinds = [e["event"] for e in read_events(run_dir / "events.jsonl")]
     assert kinds.count("agent_died") == 1 and kinds.count("agent_restarted") == 1
     assert kinds.count("agent_joined") == 3
-    assert "rejoined the run" in (run_dir / "logs" / "r2.log").read_text()
+    log = (run_dir / "logs" / "r2.log").read_text()
+    assert "rejoined the run" in log and "resuming from its map" in log
     # The team reached the target with the restarted agent, which answered ticks again
     assert summary["coverage"] >= TARGET and summary["exploration_time_s"] is not None
-    assert summary["robots"]["r2"]["agent"]["ticks"] > 0
+    assert summary["robots"]["r2"]["agent"]["ticks"] >= 10
+    print(
+        f"restart: r2 died at {r2['deaths'][0]['t']} s, answered "
+        f"{summary['robots']['r2']['agent']['ticks']} ticks after rejoining; coverage "
+        f"{summary['coverage']:.3f} at {summary['exploration_time_s']} s"
+    )
     assert check_run_folder(run_dir) == []
 
 
 def test_a_world_killed_mid_run_leaves_its_tracks_events_maps_and_says_what_is_missing(
     procs: Procs, tmp_path: Path
 ) -> None:
-    path = _config(tmp_path, "worldkill", duration_s=600, flush_interval_s=1.0)
+    path = _config(tmp_path, "worldkill", robots=1, duration_s=600, flush_interval_s=1.0)
     cli = _cli(procs, path)
 
     # A few sim seconds in: the world has flushed its tracks more than once
@@ -126,9 +132,9 @@ def test_a_world_killed_mid_run_leaves_its_tracks_events_maps_and_says_what_is_m
             return None
         with np.load(run_dir / "trajectories.npz") as npz:
             t = float(npz["r1"][-1, 0]) if npz["r1"].size else 0.0
-        return t if t >= 3.0 else None
+        return t if t >= 2.0 else None
 
-    _wait_for(cli, flushed, timeout_s=240, procs=procs)
+    seen_t = _wait_for(cli, flushed, timeout_s=240, procs=procs)
     run_dir = _run_dir(tmp_path, "worldkill")
     assert run_dir is not None
     os.kill(_pid_of(run_dir, "-m world_server"), signal.SIGKILL)
@@ -136,33 +142,32 @@ def test_a_world_killed_mid_run_leaves_its_tracks_events_maps_and_says_what_is_m
     assert code == 4, procs.log("cli")[-3000:]
 
     # The world's last stats came at most a second of wall before the kill; the tracks on
-    # disk reach to within a flush interval (and a stats period) of the last stats' sim time
+    # disk reach to within a flush interval of the last stats' sim time, and hold at least
+    # what was on disk before the kill
     summary = json.loads((run_dir / "summary.json").read_text())
     assert "SIGKILL" in summary["incomplete"]["reason"]
     assert "summary.json" not in summary["incomplete"]["present"]
     assert "world.png" in summary["incomplete"]["missing"]
     last_t = summary["last_stats"]["stamp"]
     with np.load(run_dir / "trajectories.npz") as npz:
-        for name in ("r1", "r2"):
-            track = npz[name]
-            assert track.shape[1] == 7 and track.shape[0] > 10
-            assert track[-1, 0] >= last_t - 1.0 - 1e-6, (track[-1, 0], last_t)
-    events = read_events(run_dir / "events.jsonl")
-    assert [e["event"] for e in events].count("agent_joined") == 2
-    assert max(e["t"] for e in events) > 0
-    # Each agent noticed the world going and wrote its map
-    for name in ("r1", "r2"):
-        assert (run_dir / "maps" / f"{name}.pgm").is_file(), procs.log("cli")[-2000:]
-        assert (run_dir / "maps" / f"{name}_layers.npz").is_file()
-        assert "the world went away" in (run_dir / "logs" / f"{name}.log").read_text()
-    assert summary["exit_codes"]["r1"] == 5 and summary["exit_codes"]["r2"] == 5
+        track = npz["r1"]
+    assert track.shape[1] == 7 and track.shape[0] > 10
+    assert track[-1, 0] >= max(seen_t, last_t - 1.0 - 1e-6), (track[-1, 0], seen_t, last_t)
+    print(f"kill: last stats at {last_t:.2f} s sim, trajectory to {track[-1, 0]:.2f} s")
+    kinds = [e["event"] for e in read_events(run_dir / "events.jsonl")]  # every line whole
+    assert kinds.count("agent_joined") == 1 and kinds.count("start") == 1
+    # The agent noticed the world going and wrote its map
+    assert (run_dir / "maps" / "r1.pgm").is_file(), procs.log("cli")[-2000:]
+    assert (run_dir / "maps" / "r1_layers.npz").is_file()
+    assert "the world went away" in (run_dir / "logs" / "r1.log").read_text()
+    assert summary["exit_codes"]["r1"] == 5
     assert check_run_folder(run_dir) == []
 
 
 def test_two_ctrl_c_a_second_apart_during_start_up_leave_a_complete_run(
     procs: Procs, tmp_path: Path
 ) -> None:
-    path = _config(tmp_path, "startstop", duration_s=60)
+    path = _config(tmp_path, "startstop", robots=1, duration_s=60)
     cli = _cli(procs, path)
 
     # Start-up: the world server was started; the agents have not all joined

@@ -491,6 +491,19 @@ def render_results_reference() -> str:
             lines += [doc, ""]
         lines += _rows(s.model, s.path.split(" (")[0]) + [""]
     lines += [
+        "## `summary.json` of a run that lost its world server",
+        "",
+        _doc_of(rf.IncompleteSummary) or "",
+        "",
+        "The world writes `trajectories.npz` and `commands.npz` every `run.flush_interval_s`"
+        " and `events.jsonl` line by line, each agent its maps when the world goes; the launcher"
+        " (`usar-swarm run`, exit code 4) then writes this summary:",
+        "",
+    ]
+    lines += _rows(rf.IncompleteSummary, "") + [""]
+    lines += [f'<a id="{_anchor_r("incomplete")}"></a>', "", "### `incomplete`", ""]
+    lines += _rows(rf.Incomplete, "incomplete") + [""]
+    lines += [
         "## `trajectories.npz`",
         "",
         "One float64 array per robot name, one row per ground-truth sample"

@@ -298,14 +298,20 @@ class StartPose:
     yaw: float
     episode: int = 0
     rejoin: bool = False
-    """True once the world's clock runs: the pose is the robot's pose now, not its start, and
-    the agent rejoins a run under way (``run.restart``)."""
+    """True once the world's clock runs: an agent asking now rejoins a run under way
+    (``run.restart``), from ``current``."""
+    current: list | None = None
+    """With ``rejoin``: the robot's latest true pose, [x, y, z, roll, pitch, yaw]."""
 
     def validate(self) -> None:
         sc.text("robot", self.robot)
         sc.integer("episode", self.episode)
         if not isinstance(self.rejoin, bool):
             raise sc.fail("value", "rejoin: not a bool")
+        if self.current is not None:
+            sc.numbers("current", self.current, length=6)
+        if self.rejoin != (self.current is not None):
+            raise sc.fail("value", "rejoin: true exactly when current is given")
         for name in ("x", "y", "z", "roll", "pitch", "yaw"):
             sc.number(name, getattr(self, name), lo=-sc.MAX_COORD_M, hi=sc.MAX_COORD_M)
 

@@ -433,6 +433,7 @@ EVENT_KINDS: dict[str, str] = {
     "agent_died": "the launcher saw an agent's process die (robot, code, signal)",
     "agent_restarted": "the launcher started it again; it rejoins the run (robot)",
     "agent_given_up": "it died after its last restart (run.restart.max_per_robot) (robot, code)",
+    "rejoin_timeout": "lockstep: a restarted agent did not rejoin in run.startup_timeout_s (robot)",
 }
 EVENT_FIELDS: tuple[tuple[str, str], ...] = (
     ("t", "sim time, s (rounded to 0.1 ms); restarts at 0 with each episode_start"),
