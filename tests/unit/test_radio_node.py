@@ -236,3 +236,19 @@ def test_team_totals_add_up_with_the_packets_in_flight(session):
     finally:
         r1.close()
         r2.close()
+
+
+def test_a_rejoining_radio_takes_the_clocks_counts_as_its_past(session):
+    r2 = RadioNode(session=session, world=WORLD, name="r2", comm=CommConfig())
+    try:
+        # r1 had sent 7 packets to r2's previous process, which had sent 4 to r1; 120 link
+        # tables went out before this process subscribed
+        r2.rejoin({"r2": {"r1": 7}, "r1": {"r2": 4, "r3": 1}}, 120)
+        assert r2.arrived_from["r1"] == 7 and r2.sent_to["r1"] == 4
+        # The lockstep wait for what the clock says is satisfied by that past, at once
+        assert r2.await_sent({"r1": 7}, 120, now=0.0, timeout_s=0.0)
+        assert r2.history.latest_seq == 120
+        assert not r2.history.add(table(1.0, OK), 120)  # the past is not taken again
+        assert r2.history.add(table(1.1, OK), 121)
+    finally:
+        r2.close()

@@ -116,12 +116,14 @@ class WatchedRun:
             self.dead_at = time.monotonic()
 
     def _may_restart(self, child: Child) -> bool:
-        """An agent, within its restarts, while its world runs and no stop was asked."""
+        """An agent, within its restarts, while its world runs (not yet done, no stop
+        asked)."""
         return (
             child is not self.handle.server
             and child.restarts < self.handle.restart_max
             and not self.server_exited
             and self.stop_reason is None
+            and (self.latest is None or self.latest.state != "done")
         )
 
     def _restart(self, child: Child, code: int) -> None:
