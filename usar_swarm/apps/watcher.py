@@ -19,8 +19,14 @@ Contract:
 - ``close`` (also on leaving the ``with`` block) stops whatever still runs with the launcher's
   SIGINT, SIGTERM, SIGKILL sequence on each child's process group and reaps the groups, so no
   process outlives it; it is idempotent and returns the exit codes.
+- An agent whose process exits with a non-zero code (or a signal) while its world runs is
+  started again, at most ``RunHandle.restart_max`` (``run.restart.max_per_robot``) times, and
+  the world is told on ``ctl/process``; a Ctrl-C that came while the run was being launched
+  makes ``wait`` stop the run at once, as one under way.
 - A *dead* child is one that exited with a non-zero code while its run was being watched (the
-  world server or an agent); ``RunWatcher.check`` raises :class:`ChildExited` naming it.
+  world server, or an agent past its restarts); ``RunWatcher.check`` raises
+  :class:`ChildExited` naming it. A world server that died gives its agents a moment to
+  write their maps before the teardown.
 """
 
 from __future__ import annotations
