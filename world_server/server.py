@@ -47,6 +47,7 @@ from world_server import results
 from world_server.comm_service import CommService, antenna_positions
 from world_server.coverage import CoverageMonitor
 from world_server.episodes import Episodes
+from world_server.processes import ProcessLog
 from world_server.sim import Sim
 from world_server.stages import StageClock
 from world_server.world import TruthGrid, truth_grid
@@ -80,6 +81,13 @@ class WorldServer:
         self._radio_sent: dict[str, dict] = {}  # robot -> its radio's packets per receiver
         self.alive: set[str] = set()
         self.tick = 0
+        # Each robot's agent process: joins, leaves, and the deaths and restarts the launcher
+        # reports (summary.json's processes)
+        self.processes = ProcessLog(config.robots.robot_names(), events=self.events)
+        self._left_since_map: set[str] = set()  # agents gone since their last map (restarts)
+        self._restarting: dict[str, float] = {}  # lockstep: robot -> monotonic time to give up
+        self._joined_since_clock: set[str] = set()  # agents that have not heard this tick's clock
+        self._tick_clock = b""  # this tick's clock, for them
         # The main thread's CPU by stage, over every episode's sim time (summary.json)
         self.stages = StageClock()
         self.stage_sim_s = 0.0
@@ -138,10 +146,12 @@ class WorldServer:
                 keys.alive_any(self.world), guard("alive", self._on_alive, self.drops), history=True
             ),
         ]
+        self._token = self.session.liveliness().declare_token(keys.world_alive(self.world))
         self._queryables = [
             query(keys.config(self.world), "config", self._on_query),
             query(keys.robot_any(self.world, "start"), "start", self._on_start),
             query(keys.ctl(self.world, "reset"), "reset", self._on_reset),
+            query(keys.robot_any(self.world, "last_map"), "last_map", self._on_last_map),
         ]
         self.estimates: dict[str, list[tuple[float, np.ndarray, str]]] = {n: [] for n in names}
         self.maps: dict[str, LocalMap] = {}
@@ -237,8 +247,20 @@ class WorldServer:
             return
         if msg.command == "stop":
             with self._lock:
-                self.stop_reason = str(msg.args.get("reason", "stop requested"))
+                self.stop_reason = self.stop_reason or str(msg.args.get("reason", "stop requested"))
                 self._tick_answered.notify_all()
+        elif msg.command == "process":  # the launcher saw an agent's process die or restart
+            with self._lock:
+                error = self.processes.report(self.t, msg.args)
+                robot, event = msg.args.get("robot"), msg.args.get("event")
+                if error is None and self.cfg.run.mode == "lockstep":
+                    if event == "restarted":  # the clock waits for it to rejoin
+                        self._restarting[robot] = time.monotonic() + self.cfg.run.startup_timeout_s
+                    elif event == "given_up":
+                        self._restarting.pop(robot, None)
+                self._tick_answered.notify_all()
+            if error is not None:
+                self.drops.add("bad_process_report", key=key)
         else:
             self.drops.add("unknown_command", key=key)
 
@@ -249,25 +271,59 @@ class WorldServer:
         with self._lock:
             if sample.kind == zenoh.SampleKind.PUT:
                 self.alive.add(name)
+                self._restarting.pop(name, None)
+                self._joined_since_clock.add(name)
                 self.events.add(self.t, "agent_joined", robot=name)
+                self.processes.joined(name)
             else:
+                # Not waited for from now on: lockstep goes on without it (its robot stops on
+                # the command watchdog) until it rejoins
                 self.alive.discard(name)
+                self._left_since_map.add(name)
                 self.events.add(self.t, "agent_left", robot=name)
+                self.processes.left(name)
             self._tick_answered.notify_all()
 
     def _on_query(self, query: zenoh.Query) -> None:
         query.reply(keys.config(self.world), self._config_yaml)
 
     def _on_start(self, query: zenoh.Query) -> None:
+        """The robot's start pose; once the clock runs (an agent that rejoins after its process
+        was restarted) also its true pose at the last trajectory sample."""
         name = keys.robot_name_of(str(query.key_expr))
         robot = self.sim.robots.get(name)
         if robot is None or not robot.start:
             return
         x, y, z, roll, pitch, yaw = robot.start
-        query.reply(
-            keys.robot(self.world, name, "start"),
-            encode(StartPose(robot=name, x=x, y=y, z=z, roll=roll, pitch=pitch, yaw=yaw)),
+        with self._lock:
+            rejoin = self.tick > 0 and bool(robot.trajectory)
+            current = None
+            if rejoin:
+                _, cx, cy, cyaw, cz, croll, cpitch = robot.trajectory[-1]
+                current = [cx, cy, cz, croll, cpitch, cyaw]
+            episode = self.episode
+        msg = StartPose(
+            robot=name,
+            x=x,
+            y=y,
+            z=z,
+            roll=roll,
+            pitch=pitch,
+            yaw=yaw,
+            episode=episode,
+            rejoin=rejoin,
+            current=current,
         )
+        query.reply(keys.robot(self.world, name, "start"), encode(msg))
+
+    def _on_last_map(self, query: zenoh.Query) -> None:
+        """The robot's last map of this episode, for an agent that resumes from it; no reply
+        when it sent none."""
+        name = keys.robot_name_of(str(query.key_expr))
+        with self._lock:
+            last = self.maps.get(name)
+        if last is not None:
+            query.reply(keys.robot(self.world, name, "last_map"), encode(last))
 
     def _on_reset(self, query: zenoh.Query) -> None:
         """Queue a reset for the loop; the reply waits until the new episode is ready."""
@@ -326,6 +382,7 @@ class WorldServer:
         with self._lock:
             if msg.episode == self.episode:
                 self.maps[msg.robot] = msg
+                self._left_since_map.discard(msg.robot)
                 self._tick_answered.notify_all()  # coverage may be waiting for it
 
     def _on_status(self, sample: zenoh.Sample) -> None:
@@ -401,12 +458,13 @@ class WorldServer:
         joined = self.wait_for_agents()
         self.events.add(0.0, "start", mode=cfg.mode, robots=sorted(self.sim.robots), joined=joined)
         if not joined:
-            self.stop_reason = "agents did not join"
+            self.stop_reason = self.stop_reason or "agents did not join"
         # No prefetch yet: most runs are one episode, and building a world in a thread costs
         # seconds of CPU and the GIL while the robots start; every reset starts the next one
         wall0 = last_stats = time.monotonic()
         traj_rate = SimRate(cfg.trajectory_rate_hz)
         coverage_rate = SimRate(1.0)  # one coverage sample per sim second
+        flush_rate = SimRate(1.0 / cfg.flush_interval_s, start=cfg.flush_interval_s)
         self._record(traj_rate)
         self.stages.restart()
         try:
@@ -417,6 +475,7 @@ class WorldServer:
                     wall0 = last_stats = time.monotonic()
                     traj_rate = SimRate(cfg.trajectory_rate_hz)
                     coverage_rate = SimRate(1.0)
+                    flush_rate = SimRate(1.0 / cfg.flush_interval_s, start=cfg.flush_interval_s)
                     self._record(traj_rate)
                     self.stages.restart()
                     continue
@@ -450,6 +509,10 @@ class WorldServer:
                     self._publish_stats("running", now - wall0)
                     last_stats = now
                 self.stages.lap("stats")
+                # What was recorded so far, on disk: a world that dies leaves it behind
+                if flush_rate.due(self.t):
+                    results.write_tracks(self.run_dir, self.sim.robots)
+                    self.stages.lap("flush")
         except KeyboardInterrupt:
             self.stop_reason = "interrupted"
         wall = time.monotonic() - wall0
@@ -501,28 +564,32 @@ class WorldServer:
         }
         imu_on = self.cfg.sensors.imu.enabled
         imus = {n: r.imu_seq for n, r in robots.items()} if imu_on else None
-        self.pub_clock.put(
-            encode(
-                Clock(
-                    stamp=self.t,
-                    tick=self.tick,
-                    control_dt=self.cfg.run.control_dt_s,
-                    mode=self.cfg.run.mode,
-                    running=True,
-                    scan_seq=scans,
-                    odom_seq=odoms,
-                    episode=self.episode,
-                    imu_seq=imus,
-                    radio_seq=radio,
-                    links_seq=self.comm.seq,
-                )
+        with self._lock:
+            self._joined_since_clock.clear()
+        self._tick_clock = encode(
+            Clock(
+                stamp=self.t,
+                tick=self.tick,
+                control_dt=self.cfg.run.control_dt_s,
+                mode=self.cfg.run.mode,
+                running=True,
+                scan_seq=scans,
+                odom_seq=odoms,
+                episode=self.episode,
+                imu_seq=imus,
+                radio_seq=radio,
+                links_seq=self.comm.seq,
             )
         )
+        self.pub_clock.put(self._tick_clock)
 
     def _await_answers(self) -> None:
-        """Lockstep: wait until every live agent has answered this tick (or times out); a
-        reset request ends the wait, as the tick's answers no longer matter."""
+        """Lockstep: wait until every live agent has answered this tick (or times out), and
+        every agent the launcher is restarting has rejoined (or its ``run.startup_timeout_s``
+        ran out): the team loses no sim time to a restart. A reset request ends the wait, as
+        the tick's answers no longer matter."""
         deadline = time.monotonic() + self.cfg.run.lockstep_timeout_s
+        next_resend = 0.0
         with self._lock:
             while self.stop_reason is None and self._reset_req is None:
                 waiting = [
@@ -530,13 +597,24 @@ class WorldServer:
                     for n in self.alive
                     if (c := self._pending_cmds.get(n)) is None or c.tick < self.tick
                 ]
-                if not waiting:
+                now = time.monotonic()
+                if self._joined_since_clock & set(waiting) and now >= next_resend:
+                    # An agent that rejoined after this tick's clock went out: it again, as the
+                    # start-up handshake repeats tick 0 (the others drop a tick they answered)
+                    next_resend = now + 0.2
+                    self.pub_clock.put(self._tick_clock)
+                for name, until in list(self._restarting.items()):
+                    if now > until:
+                        self.events.add(self.t, "rejoin_timeout", robot=name)
+                        del self._restarting[name]
+                if not waiting and not self._restarting:
                     return
-                left = deadline - time.monotonic()
-                if left <= 0:
+                left = min(deadline if waiting else math.inf, *self._restarting.values(), math.inf)
+                left -= now
+                if waiting and deadline - now <= 0:
                     self.events.add(self.t, "lockstep_timeout", robots=sorted(waiting))
                     return
-                self._tick_answered.wait(timeout=min(left, 0.5))
+                self._tick_answered.wait(timeout=max(0.0, min(left, 0.5)))
 
     def _sample_coverage(self, rate: SimRate) -> None:
         """Coverage each sim second; stop at the target, or when all robots are done."""
@@ -565,12 +643,16 @@ class WorldServer:
         lock held). An agent publishes its map before it answers the tick, but a map is large
         and its decoding can end after the answer arrived; waiting for it keeps the sample
         independent of the machine's timing. Robots that never sent a map are not waited
-        for."""
+        for, nor a restarted agent before its first map (its scans start again)."""
         period = 1.0 / self.cfg.agent.map_rate_hz
         due = math.floor(self.t / period + 1e-6) * period - 1e-6
         deadline = time.monotonic() + self.cfg.run.lockstep_timeout_s
         while True:
-            late = [n for n in self.alive if n in self.maps and self.maps[n].stamp < due]
+            late = [
+                n
+                for n in self.alive
+                if n in self.maps and n not in self._left_since_map and self.maps[n].stamp < due
+            ]
             left = deadline - time.monotonic()
             if not late or left <= 0:
                 if late:
@@ -740,6 +822,7 @@ class WorldServer:
             "handler_errors": self.drops.errors_dict(),
             "comm": self.comm.summary(self.t),
             "world_cpu_ms_per_sim_s": self.stages.per_sim_s(self.stage_sim_s),
+            "processes": self.processes.summary(),
         }
         with self._lock:
             estimates = {n: list(v) for n, v in self.estimates.items()}
@@ -788,6 +871,7 @@ class WorldServer:
         return summary
 
     def close(self) -> None:
+        self._token.undeclare()
         for sub in self._subs:
             sub.undeclare()
         for q in self._queryables:
@@ -798,23 +882,48 @@ class WorldServer:
         self.events.close()
 
 
-def _raise_interrupt(signum: int, frame: object) -> None:
-    raise KeyboardInterrupt
+class _StopOnSignal:
+    """SIGINT and SIGTERM, any number of them at any moment, ask the world to stop: the run
+    ends at its next look at ``stop_reason`` and writes every result file. One that arrives
+    while the world is still being built is kept and asked once it is."""
+
+    def __init__(self) -> None:
+        self.server: WorldServer | None = None
+        self.asked = False
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, self._on_signal)
+
+    def _on_signal(self, signum: int, frame: object) -> None:
+        self.asked = True
+        if self.server is not None and self.server.stop_reason is None:
+            self.server.stop_reason = "interrupted"  # one attribute store: safe in a handler
+
+    def attach(self, server: WorldServer) -> None:
+        self.server = server
+        if self.asked:
+            self._on_signal(signal.SIGINT, None)
 
 
-def main(config: Config, *, run_dir: Path, zenoh_mode: str = "router") -> int:
-    """Run one world to its end; the exit code is 0 when every agent joined.
+def main(
+    config: Config, *, run_dir: Path, zenoh_mode: str = "router", early: list[int] | None = None
+) -> int:
+    """Run one world to its end; the exit code is 0 when every agent joined (or the run was
+    stopped before they had).
 
     ``zenoh_mode``: ``router`` (the run's router, the default) or ``peer`` (joins the router
-    of ``zenoh.connect``: several worlds on one network)."""
+    of ``zenoh.connect``: several worlds on one network). ``early``: signals that came before
+    this was called (the world then stops as soon as it is built)."""
     run_dir.mkdir(parents=True, exist_ok=True)
     if not (run_dir / "config.yaml").exists():
         atomic.write_text(run_dir / "config.yaml", dump_config(config))
-    signal.signal(signal.SIGTERM, _raise_interrupt)
+    stops = _StopOnSignal()
+    stops.asked = bool(early)
     opts = ZenohOptions(mode=zenoh_mode, listen=config.zenoh.listen, connect=config.zenoh.connect)
     server = WorldServer(config, run_dir=run_dir, zenoh_opts=opts)
+    stops.attach(server)
     try:
         summary = server.run()
     finally:
         server.close()
-    return 0 if summary["agents_joined"] else 3
+    stopped = server.stop_reason is not None and "did not join" not in server.stop_reason
+    return 0 if summary["agents_joined"] or stopped else 3
