@@ -40,6 +40,13 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--zenoh-config", default=None, help="a Zenoh JSON5 config file")
     parser.add_argument(
+        "--credentials",
+        type=Path,
+        default=None,
+        help="this robot's login (RUN_DIR/credentials/robot.<world>.<robot>.json) for a run "
+        "with zenoh.security auth; the agent is then a client of the router",
+    )
+    parser.add_argument(
         "--config", type=Path, default=None, help="run config YAML (default: ask the world for it)"
     )
     parser.add_argument("--behaviour", default=None, help="override agent.behaviour")
@@ -49,7 +56,9 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, _interrupt)
 
     from robot_agent.agent import main as run_agent
+    from usar_swarm.base.access import beyond_loopback
     from usar_swarm.base.config import ConfigError, load_config
+    from usar_swarm.base.credentials import CredentialsError, read_login
     from usar_swarm.base.transport import ZenohOptions, open_session
 
     try:
@@ -57,9 +66,26 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as exc:
         print(f"config error\n{exc}", file=sys.stderr)
         return 2
+    try:
+        login = read_login(args.credentials) if args.credentials else None
+    except CredentialsError as exc:
+        print(f"credentials error\n{exc}", file=sys.stderr)
+        return 2
+    wide = beyond_loopback(args.listen)
+    if wide and login is None:
+        print(
+            f"--listen: {wide[0]} is reachable beyond this host without --credentials "
+            "(anyone could drive this robot)",
+            file=sys.stderr,
+        )
+        return 2
     session = open_session(
         ZenohOptions(
-            mode=args.mode, connect=args.connect, listen=args.listen, config_file=args.zenoh_config
+            mode=args.mode,
+            connect=args.connect,
+            listen=args.listen,
+            config_file=args.zenoh_config,
+            login=login,
         )
     )
     try:

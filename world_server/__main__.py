@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 from usar_swarm.base.config import ConfigError, load_config
+from usar_swarm.base.credentials import CredentialsError
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -33,6 +34,13 @@ def main(argv: list[str] | None = None) -> int:
         default="router",
         help="peer: join the router of --connect (several worlds on one network)",
     )
+    parser.add_argument(
+        "--credentials",
+        type=Path,
+        default=None,
+        help="the run's credentials folder (zenoh.security auth; default RUN_DIR/credentials, "
+        "written by the world when it is the router and the folder has no users.txt)",
+    )
     args = parser.parse_args(argv)
     overrides = {}
     if args.listen:
@@ -52,7 +60,13 @@ def main(argv: list[str] | None = None) -> int:
         f"world {config.run.world_name}: {args.zenoh_mode} on {', '.join(config.zenoh.listen)}",
         flush=True,
     )
-    return run_world(config, run_dir=args.run_dir, zenoh_mode=args.zenoh_mode)
+    try:
+        return run_world(
+            config, run_dir=args.run_dir, zenoh_mode=args.zenoh_mode, credentials=args.credentials
+        )
+    except CredentialsError as exc:
+        print(f"credentials error\n{exc}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

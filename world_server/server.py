@@ -27,7 +27,8 @@ from pathlib import Path
 import numpy as np
 import zenoh
 
-from usar_swarm.base import atomic, keys
+from usar_swarm.base import access, atomic, keys
+from usar_swarm.base import credentials as credentials_mod
 from usar_swarm.base.codec import DropCounter, decode, encode
 from usar_swarm.base.config import Config, dump_config
 from usar_swarm.base.eventlog import EventLog
@@ -802,16 +803,39 @@ def _raise_interrupt(signum: int, frame: object) -> None:
     raise KeyboardInterrupt
 
 
-def main(config: Config, *, run_dir: Path, zenoh_mode: str = "router") -> int:
+def secure(opts: ZenohOptions, config: Config, *, cred_dir: Path) -> None:
+    """``zenoh.security: auth``: as the run's router, check every link's login against
+    ``cred_dir`` (written here, with fresh passwords, unless it already holds the run's
+    dictionary) and enforce the run's access rules; as a peer, log in as this world."""
+    world = config.run.world_name
+    if opts.mode == "router":
+        grants = access.grants({world: config.robots.robot_names()})
+        if not credentials_mod.users_path(cred_dir).is_file():
+            credentials_mod.write_credentials(cred_dir, grants)
+            print(f"world {world}: credentials written to {cred_dir}", flush=True)
+        opts.users_file = str(credentials_mod.users_path(cred_dir))
+        opts.acl = access.acl_config(grants)
+    else:
+        opts.login = credentials_mod.read_login(
+            credentials_mod.login_path(cred_dir, access.world_user(world))
+        )
+
+
+def main(
+    config: Config, *, run_dir: Path, zenoh_mode: str = "router", credentials: Path | None = None
+) -> int:
     """Run one world to its end; the exit code is 0 when every agent joined.
 
     ``zenoh_mode``: ``router`` (the run's router, the default) or ``peer`` (joins the router
-    of ``zenoh.connect``: several worlds on one network)."""
+    of ``zenoh.connect``: several worlds on one network). ``credentials``: the run's
+    credentials folder (default ``<run_dir>/credentials``), used with ``zenoh.security: auth``."""
     run_dir.mkdir(parents=True, exist_ok=True)
     if not (run_dir / "config.yaml").exists():
         atomic.write_text(run_dir / "config.yaml", dump_config(config))
     signal.signal(signal.SIGTERM, _raise_interrupt)
     opts = ZenohOptions(mode=zenoh_mode, listen=config.zenoh.listen, connect=config.zenoh.connect)
+    if config.zenoh.security == "auth":
+        secure(opts, config, cred_dir=credentials or run_dir / credentials_mod.DIR_NAME)
     server = WorldServer(config, run_dir=run_dir, zenoh_opts=opts)
     try:
         summary = server.run()

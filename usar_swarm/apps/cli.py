@@ -30,9 +30,11 @@ import yaml
 from rich.console import Console
 
 from usar_swarm.base import keys
+from usar_swarm.base.access import CONTROL
 from usar_swarm.base.codec import decode, encode
 from usar_swarm.base.config import Config, ConfigError, robot_model
 from usar_swarm.base.config.profiles import load_config_with_profile
+from usar_swarm.base.credentials import CredentialsError, Login, login_path, read_login
 from usar_swarm.base.messages import Control, WorldStats
 from usar_swarm.base.transport import ZenohOptions, open_session
 
@@ -175,6 +177,7 @@ def run(
     with RunWatcher(launch(cfg)) as watch:
         handle = watch.run.handle
         console.print(f"run folder [bold]{handle.run_dir}[/bold], router {handle.endpoint}")
+        _print_login(handle.credentials)
         with progress_bar(console) as progress:
             task = progress.add_task("starting", total=cfg.run.duration_s, info="")
 
@@ -258,6 +261,7 @@ def _run_worlds(cfg: Config, worlds: int) -> None:
             f"run folder [bold]{handle.run_dir}[/bold], router {handle.endpoint}, "
             f"worlds {', '.join(r.world for r in handle.runs)}"
         )
+        _print_login(handle.credentials)
         with progress_bar(console) as progress:
             tasks = [
                 progress.add_task(f"{r.world} starting", total=cfg.run.duration_s, info="")
@@ -395,15 +399,23 @@ def _control(
     accepted: str,
     timeout_s: float,
     per_try_s: float | None,
+    credentials: Path | None = None,
 ) -> Control:
     """Send ``request`` to the world's ``ctl/<command>`` and return its ``accepted`` reply;
-    exit 3 when the world does not answer, 1 when it rejects the request."""
+    exit 3 when the world does not answer, 1 when it rejects the request, 2 when the
+    ``credentials`` file (the run's control login) is unusable."""
+    try:
+        login = read_login(credentials) if credentials is not None else None
+    except CredentialsError as exc:
+        console.print(f"[red]--credentials[/red]: {exc}", highlight=False)
+        raise typer.Exit(2) from exc
     reply = _ask_world(
         connect,
         keys.ctl(world, request.command),
         encode(request),
         timeout_s=timeout_s,
         per_try_s=per_try_s,
+        login=login,
     )
     if reply is None:
         console.print(f"[red]world {world!r} did not answer at {connect}[/red]")
@@ -415,14 +427,20 @@ def _control(
 
 
 def _ask_world(
-    connect: str, key: str, payload: bytes, *, timeout_s: float, per_try_s: float | None
+    connect: str,
+    key: str,
+    payload: bytes,
+    *,
+    timeout_s: float,
+    per_try_s: float | None,
+    login: Login | None = None,
 ) -> Control | None:
     """Query a world's control queryable until it answers; its ``Control`` reply, or None.
 
     Asks again while there is no answer: routes take a moment on a fresh session.
     ``per_try_s`` bounds one try (None: a try may take all the time left)."""
 
-    session = open_session(ZenohOptions(mode="peer", connect=[connect]))
+    session = open_session(ZenohOptions(mode="peer", connect=[connect], login=login))
     try:
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
@@ -437,6 +455,22 @@ def _ask_world(
         session.close()
     return None
 
+
+def _print_login(cred_dir: Path | None) -> None:
+    """Where an outside client finds the run's control login (``--credentials``)."""
+    if cred_dir is not None:
+        console.print(f"control login {login_path(cred_dir, CONTROL)}", highlight=False)
+
+
+CredentialsOption = Annotated[
+    Path | None,
+    typer.Option(
+        "--credentials",
+        envvar="USAR_CREDENTIALS",
+        help="the run's control login, <run folder>/credentials/control.json "
+        "(a run with zenoh.security auth)",
+    ),
+]
 
 INJECT_KINDS = ("blackout", "radio_down", "partition", "jam", "loss_ramp")
 
@@ -517,6 +551,7 @@ def inject(
     until: Annotated[float | None, typer.Option("--until", help="end at this sim time")] = None,
     at: Annotated[float | None, typer.Option("--at", help="start at this sim time")] = None,
     timeout: Annotated[float, typer.Option("--timeout", help="wall seconds to wait")] = 10.0,
+    credentials: CredentialsOption = None,
 ) -> None:
     """Inject a comm-loss event into a running world; it starts at the next link table.
 
@@ -545,6 +580,7 @@ def inject(
         accepted="inject_accepted",
         timeout_s=timeout,
         per_try_s=2.0,
+        credentials=credentials,
     )
     console.print(
         f"injected {event} (received at sim {reply.args.get('received_t')} s; "
@@ -567,6 +603,7 @@ def reset(
         typer.Option("--seed", min=0, help="world seed of the new episode (default: the next one)"),
     ] = None,
     timeout: Annotated[float, typer.Option("--timeout", help="wall seconds to wait")] = 120.0,
+    credentials: CredentialsOption = None,
 ) -> None:
     """Start the next episode of a running world without restarting its processes: a new
     world, robots back at the start layout, maps cleared, clock at 0. Prints the reply.
@@ -584,6 +621,7 @@ def reset(
         accepted="reset_done",
         timeout_s=timeout,
         per_try_s=None,
+        credentials=credentials,
     )
     console.print(
         f"episode {reply.args.get('episode')} of {world}: world seed "

@@ -25,9 +25,17 @@ from pathlib import Path
 import zenoh
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-from usar_swarm.base import atomic, keys
+from usar_swarm.base import access, atomic, keys
 from usar_swarm.base.codec import DropCounter, decode, encode
 from usar_swarm.base.config import Config, dump_config
+from usar_swarm.base.credentials import (
+    DIR_NAME,
+    Login,
+    login_path,
+    read_login,
+    users_path,
+    write_credentials,
+)
 from usar_swarm.base.messages import Control, WorldStats
 from usar_swarm.base.transport import ZenohOptions, guard, open_session, resolve_endpoints
 
@@ -47,10 +55,17 @@ class RunHandle:
     world: str
     endpoint: str
     children: list[Child] = field(default_factory=list)
+    credentials: Path | None = None  # the run's credentials folder (zenoh.security auth)
 
     @property
     def server(self) -> Child:
         return self.children[0]
+
+    def login(self, user: str = access.CONTROL) -> Login | None:
+        """``user``'s login to this run's router (None: the run takes no logins)."""
+        if self.credentials is None:
+            return None
+        return read_login(login_path(self.credentials, user))
 
 
 @dataclass
@@ -61,6 +76,7 @@ class WorldsHandle:
     endpoint: str
     router: zenoh.Session
     runs: list[RunHandle] = field(default_factory=list)
+    credentials: Path | None = None  # every world's logins (zenoh.security auth)
 
     @property
     def children(self) -> list[Child]:
@@ -95,11 +111,14 @@ def launch(
     agents: bool = True,
     quiet_agents: bool = False,
     router: str | None = None,
+    credentials: Path | None = None,
 ) -> RunHandle:
     """Write the run folder, start the world server, then the agents.
 
     Without ``router`` the world server is the run's Zenoh router; with it (an endpoint) the
-    world server is a peer that joins that router, and so are the agents.
+    world server is a peer that joins that router, and so are the agents. With
+    ``zenoh.security: auth`` every child gets its own login: from ``credentials`` (the
+    router's folder, when it is not the world's), or written to ``<run_dir>/credentials``.
     """
     listen = resolve_endpoints(config.zenoh.listen)
     config.zenoh.listen = listen
@@ -110,6 +129,12 @@ def launch(
     atomic.write_text(run_dir / "config.yaml", dump_config(config))
     endpoint = router or listen[0]
     handle = RunHandle(run_dir=run_dir, world=config.run.world_name, endpoint=endpoint)
+    if config.zenoh.security == "auth":
+        handle.credentials = credentials or run_dir / DIR_NAME
+        if credentials is None:
+            write_credentials(
+                handle.credentials, access.grants({handle.world: config.robots.robot_names()})
+            )
     py = sys.executable
     server_argv = [
         py,
@@ -122,6 +147,8 @@ def launch(
     ]
     if router is not None:
         server_argv += ["--zenoh-mode", "peer"]
+    if handle.credentials is not None:
+        server_argv += ["--credentials", str(handle.credentials)]
     handle.children.append(_spawn("world", server_argv, run_dir / "logs" / "world.log"))
     if agents:
         for name in config.robots.robot_names():
@@ -138,6 +165,9 @@ def launch(
                 "--run-dir",
                 str(run_dir),
             ]
+            if handle.credentials is not None:
+                user = access.robot_user(handle.world, name)
+                argv += ["--credentials", str(login_path(handle.credentials, user))]
             handle.children.append(_spawn(name, argv, run_dir / "logs" / f"{name}.log"))
     return handle
 
@@ -159,12 +189,23 @@ def launch_worlds(config: Config, *, worlds: int, run_dir: Path | None = None) -
         raise ValueError(f"worlds must be at least 1, got {worlds}")
     endpoint = resolve_endpoints(config.zenoh.listen)[0]
     run_dir = run_dir or new_run_dir(config)
-    router = open_session(ZenohOptions(mode="router", listen=[endpoint]))
-    handle = WorldsHandle(run_dir=run_dir, endpoint=endpoint, router=router)
+    configs = [world_config(config, k) for k in range(worlds)]
+    opts = ZenohOptions(mode="router", listen=[endpoint])
+    cred_dir = None
+    if config.zenoh.security == "auth":
+        cred_dir = run_dir / DIR_NAME
+        grants = access.grants({c.run.world_name: c.robots.robot_names() for c in configs})
+        write_credentials(cred_dir, grants)
+        opts.users_file, opts.acl = str(users_path(cred_dir)), access.acl_config(grants)
+    router = open_session(opts)
+    handle = WorldsHandle(run_dir=run_dir, endpoint=endpoint, router=router, credentials=cred_dir)
     try:
-        for k in range(worlds):
-            cfg = world_config(config, k)
-            handle.runs.append(launch(cfg, run_dir=run_dir / cfg.run.world_name, router=endpoint))
+        for cfg in configs:
+            handle.runs.append(
+                launch(
+                    cfg, run_dir=run_dir / cfg.run.world_name, router=endpoint, credentials=cred_dir
+                )
+            )
     except BaseException:
         teardown_worlds(handle)
         raise
@@ -217,10 +258,20 @@ def progress_bar(console) -> Progress:
 class StatsWatcher:
     """Follows the world's 1 Hz stats over Zenoh (for progress bars and tests)."""
 
-    def __init__(self, endpoint: str, world: str, *, session: zenoh.Session | None = None) -> None:
-        """``session``: watch on an open session (kept open on close) instead of a new one."""
+    def __init__(
+        self,
+        endpoint: str,
+        world: str,
+        *,
+        session: zenoh.Session | None = None,
+        login: Login | None = None,
+    ) -> None:
+        """``session``: watch on an open session (kept open on close) instead of a new one;
+        ``login``: the control login a new session takes (a run with zenoh.security auth)."""
         self._own = session is None
-        self.session = session or open_session(ZenohOptions(mode="peer", connect=[endpoint]))
+        self.session = session or open_session(
+            ZenohOptions(mode="peer", connect=[endpoint], login=login)
+        )
         self.world = world
         self.latest: WorldStats | None = None
         self._lock = threading.Lock()

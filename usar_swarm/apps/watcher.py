@@ -141,7 +141,9 @@ class RunWatcher:
         try:
             if stats:
                 for run in self.runs:
-                    run.stats = StatsWatcher(run.handle.endpoint, run.world, session=session)
+                    run.stats = StatsWatcher(
+                        run.handle.endpoint, run.world, session=session, login=run.handle.login()
+                    )
         except BaseException:
             self.close()
             raise

@@ -20,16 +20,17 @@ def _umask() -> int:
 
 
 @contextlib.contextmanager
-def replacing(path: Path | str) -> Iterator[Path]:
+def replacing(path: Path | str, *, mode: int | None = None) -> Iterator[Path]:
     """A temporary path beside ``path`` (same suffix, so writers that go by it keep working)
-    that replaces ``path`` when the block ends; removed instead when the block raises."""
+    that replaces ``path`` when the block ends; removed instead when the block raises.
+    ``mode``: the file's permissions (default: as open() would have made it)."""
     path = Path(path)
     fd, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=path.suffix, dir=path.parent)
     os.close(fd)
     tmp = Path(name)
     try:
         yield tmp
-        os.chmod(tmp, 0o666 & ~_umask())  # a result file as open() would have made it
+        os.chmod(tmp, 0o666 & ~_umask() if mode is None else mode)
         os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
@@ -37,8 +38,8 @@ def replacing(path: Path | str) -> Iterator[Path]:
         raise
 
 
-def write_text(path: Path | str, text: str) -> None:
-    with replacing(path) as tmp:
+def write_text(path: Path | str, text: str, *, mode: int | None = None) -> None:
+    with replacing(path, mode=mode) as tmp:
         tmp.write_text(text, encoding="utf-8")
 
 

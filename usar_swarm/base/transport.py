@@ -3,6 +3,11 @@
 Multicast scouting is always off (these machines have no multicast, and a stray peer on the
 LAN must not join a run): peers find each other through the router they connect to, which
 gossips their addresses so that agents then talk directly.
+
+In a secured run (``zenoh.security: auth``, see ``usar_swarm.base.access``) every session
+logs in with its own user name and password and is a *client* of the run's router: it
+listens on nothing and all its traffic passes the router, which checks the user's rights
+(access control) on every message.
 """
 
 from __future__ import annotations
@@ -16,6 +21,7 @@ from typing import Any, TypeVar
 import zenoh
 
 from usar_swarm.base.codec import DropCounter
+from usar_swarm.base.credentials import Login
 
 A = TypeVar("A")
 
@@ -26,6 +32,10 @@ class ZenohOptions:
     connect: list[str] = field(default_factory=list)
     listen: list[str] = field(default_factory=list)
     config_file: str | None = None
+    login: Login | None = None  # log in to the router as this user (the session is a client)
+    users_file: str | None = None  # router: the user dictionary every link must log in with
+    acl: dict[str, Any] | None = None  # router: the ``access_control`` section
+    connect_timeout_s: float = 60.0  # client: how long opening waits for the router
 
 
 def free_port(host: str = "127.0.0.1") -> int:
@@ -47,15 +57,31 @@ def resolve_endpoints(endpoints: list[str]) -> list[str]:
     return out
 
 
+_CLIENT_RETRY = {"period_init_ms": 100, "period_max_ms": 500, "period_increase_factor": 2}
+
+
 def open_session(opts: ZenohOptions) -> zenoh.Session:
     conf = zenoh.Config.from_file(opts.config_file) if opts.config_file else zenoh.Config()
-    conf.insert_json5("mode", json.dumps(opts.mode))
+    mode = "client" if opts.login is not None and opts.mode == "peer" else opts.mode
+    conf.insert_json5("mode", json.dumps(mode))
     conf.insert_json5("scouting/multicast/enabled", "false")
     if opts.connect:
         conf.insert_json5("connect/endpoints", json.dumps(opts.connect))
-    listen = opts.listen or (["tcp/127.0.0.1:0"] if opts.mode == "peer" else [])
-    if listen:
+    listen = opts.listen or (["tcp/127.0.0.1:0"] if mode == "peer" else [])
+    if listen and mode != "client":
         conf.insert_json5("listen/endpoints", json.dumps(listen))
+    if mode == "client":
+        # A client is nothing without its router: opening waits (retrying every 0.1-0.5 s)
+        # until the router is up and has accepted the login, or fails after the timeout
+        conf.insert_json5("connect/timeout_ms", str(int(opts.connect_timeout_s * 1000)))
+        conf.insert_json5("connect/retry", json.dumps(_CLIENT_RETRY))
+    if opts.login is not None:
+        conf.insert_json5("transport/auth/usrpwd/user", json.dumps(opts.login.user))
+        conf.insert_json5("transport/auth/usrpwd/password", json.dumps(opts.login.password))
+    if opts.users_file is not None:
+        conf.insert_json5("transport/auth/usrpwd/dictionary_file", json.dumps(opts.users_file))
+    if opts.acl is not None:
+        conf.insert_json5("access_control", json.dumps(opts.acl))
     return zenoh.open(conf)
 
 

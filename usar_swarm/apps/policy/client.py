@@ -19,6 +19,7 @@ import zenoh
 
 from usar_swarm.base import keys
 from usar_swarm.base.codec import DropCounter, decode, decode_strict, encode
+from usar_swarm.base.credentials import Login
 from usar_swarm.base.messages import (
     Clock,
     CmdVel,
@@ -33,12 +34,15 @@ from usar_swarm.base.transport import ZenohOptions, guard, open_session, reliabl
 
 
 class PolicyClient:
-    """Attach to world ``world`` through the router at ``endpoint``."""
+    """Attach to world ``world`` through the router at ``endpoint``, logged in as ``login``
+    (``policy`` may send goals; ``control`` may also reset) when the run takes logins."""
 
-    def __init__(self, endpoint: str, world: str, robots: Sequence[str]) -> None:
+    def __init__(
+        self, endpoint: str, world: str, robots: Sequence[str], *, login: Login | None = None
+    ) -> None:
         self.world = world
         self.robots = list(robots)
-        self.session = open_session(ZenohOptions(mode="peer", connect=[endpoint]))
+        self.session = open_session(ZenohOptions(mode="peer", connect=[endpoint], login=login))
         self.drops = DropCounter(label="policy client")
         self.cond = threading.Condition()
         self.requests: deque[PolicyObs] = deque()

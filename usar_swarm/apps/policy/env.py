@@ -46,6 +46,7 @@ from usar_swarm.apps.policy.rewards import RewardWeights, macro_reward
 from usar_swarm.apps.policy.spaces import lattice_shape, observation_space, to_observation
 from usar_swarm.apps.watcher import RunWatcher
 from usar_swarm.base.config import Config, load_config
+from usar_swarm.base.credentials import read_login
 from usar_swarm.base.messages import PolicyGoal, PolicyObs
 
 HOLD = -2  # PolicyGoal.candidate: hold still (robot_agent.behaviours.policy.HOLD)
@@ -62,6 +63,7 @@ class UsarParallelEnv(ParallelEnv):
         *,
         overrides: dict[str, Any] | None = None,
         connect: str | None = None,
+        credentials: str | Path | None = None,
         world: str | None = None,
         rewards: RewardWeights | None = None,
         coverage_target: float = 0.95,
@@ -87,6 +89,8 @@ class UsarParallelEnv(ParallelEnv):
         self.cfg = cfg
         self.world = world or cfg.run.world_name
         self.connect = connect
+        # The control login for an attached world that takes logins (zenoh.security auth)
+        self.login = read_login(Path(credentials)) if credentials is not None else None
         self.weights = rewards or RewardWeights()
         self.coverage_target = coverage_target
         self.max_episode_s = max_episode_s
@@ -154,13 +158,17 @@ class UsarParallelEnv(ParallelEnv):
     def _start(self) -> None:
         """First reset: launch our world (or attach to the given one)."""
         if self.connect is not None:
-            self.client = PolicyClient(self.connect, self.world, self.possible_agents)
+            self.client = PolicyClient(
+                self.connect, self.world, self.possible_agents, login=self.login
+            )
             return
         cfg = self.cfg.model_copy(deep=True)
         cfg.run.seed = self.seed_value
         self.watch = RunWatcher(launch(cfg), stats=False)
-        endpoint = self.watch.run.handle.endpoint
-        self.client = PolicyClient(endpoint, self.world, self.possible_agents)
+        handle = self.watch.run.handle
+        self.client = PolicyClient(
+            handle.endpoint, self.world, self.possible_agents, login=handle.login()
+        )
 
     def _reset_world(self, seed: int | None) -> int | None:
         """A new episode in the running world; the episode number to wait for.

@@ -14,6 +14,7 @@ from typing import Annotated, Literal
 
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, model_validator
 
+from usar_swarm.base.access import beyond_loopback
 from usar_swarm.base.config.explore import ExploreConfig
 from usar_swarm.base.config.mapping import MappingConfig
 from usar_swarm.base.config.nav import NavConfig
@@ -609,6 +610,23 @@ class ZenohConfig(Strict):
     connect: list[Endpoint] = Field(
         default_factory=list, description="endpoints of routers to join (multi-host runs)"
     )
+    security: Literal["auth", "off"] = Field(
+        "auth",
+        description="auth: each process logs in with its own password, generated per run, and "
+        "the router lets it publish and subscribe only to its own keys (docs/protocol.md, "
+        "Access control); off: no login, and listening beyond loopback is refused",
+    )
+
+    @model_validator(mode="after")
+    def _no_open_listen(self) -> ZenohConfig:
+        wide = beyond_loopback(self.listen)
+        if self.security == "off" and wide:
+            raise ValueError(
+                f"zenoh.listen {wide[0]} is reachable beyond this host with zenoh.security "
+                "off (anyone could drive the robots): set zenoh.security: auth, or listen on "
+                "127.0.0.1"
+            )
+        return self
 
 
 # --------------------------------------------------------------------------- whole file
