@@ -60,6 +60,9 @@ class Grant:
     serve: tuple[str, ...] = ()  # declare a queryable, receive queries, reply
     token: tuple[str, ...] = ()  # hold a liveliness token
     watch: tuple[str, ...] = ()  # follow liveliness tokens
+    # Learn of the subscribers and queryables declared here (the router's declarations carry
+    # only key expressions; without them a client's declared publisher sends nothing)
+    learn: tuple[str, ...] = ()
 
     def __add__(self, other: Grant) -> Grant:
         return Grant(
@@ -70,7 +73,19 @@ class Grant:
         )
 
     def _fields(self) -> tuple[tuple[str, ...], ...]:
-        return (self.put, self.subscribe, self.query, self.serve, self.token, self.watch)
+        return (
+            self.put,
+            self.subscribe,
+            self.query,
+            self.serve,
+            self.token,
+            self.watch,
+            self.learn,
+        )
+
+
+def _everything(w: str) -> tuple[str, ...]:
+    return (f"{keys.world(w)}/**",)
 
 
 def robot_grant(w: str, r: str) -> Grant:
@@ -84,6 +99,7 @@ def robot_grant(w: str, r: str) -> Grant:
         ),
         query=(keys.config(w), keys.robot(w, r, "start")),
         token=(keys.alive(w, r),),
+        learn=_everything(w),
     )
 
 
@@ -104,6 +120,7 @@ def world_grant(w: str, robots: Sequence[str]) -> Grant:
             keys.ctl(w, "inject"),
         ),
         watch=(keys.alive_any(w),),
+        learn=_everything(w),
     )
 
 
@@ -118,6 +135,7 @@ def policy_grant(w: str) -> Grant:
         ),
         query=(keys.config(w),),
         watch=(keys.alive_any(w),),
+        learn=_everything(w),
     )
 
 
@@ -154,6 +172,7 @@ _RIGHTS: dict[str, tuple[tuple[str, tuple[str, ...]], ...]] = {
         ("ingress", ("declare_liveliness_subscriber", "liveliness_query")),
         ("egress", ("liveliness_token",)),
     ),
+    "learn": (("egress", ("declare_subscriber", "declare_queryable")),),
 }
 
 
