@@ -10,10 +10,11 @@ hold still for a moment and ask again.
 Launch a world first, then attach::
 
     usar-swarm run configs/policy_20x20.yaml --until-coverage 0.95 --time-limit 900
-    python examples/greedy_policy.py --connect tcp/127.0.0.1:<port> --world w0
+    python examples/greedy_policy.py --connect tcp/127.0.0.1:<port> --world w0 \
+        --credentials <run folder>/credentials/policy.json
 
-(``usar-swarm run`` prints the router endpoint: ``router tcp/127.0.0.1:<port>``.) It exits when
-the world's clock says the run is over, or on Ctrl-C.
+(``usar-swarm run`` prints the router endpoint: ``router tcp/127.0.0.1:<port>``, and the run
+folder.) It exits when the world's clock says the run is over, or on Ctrl-C.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ import json
 import queue
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import zenoh
@@ -47,11 +49,19 @@ def choose(req: PolicyObs, taken: dict[str, tuple[float, float]], spread_m: floa
     return int(order[0])  # all near someone else's goal: the nearest anyway
 
 
-def main(*, connect: str, world: str, spread_m: float, idle_s: float) -> int:
+def main(
+    *, connect: str, world: str, spread_m: float, idle_s: float, credentials: str | None
+) -> int:
     conf = zenoh.Config()
     conf.insert_json5("mode", json.dumps("peer"))
     conf.insert_json5("scouting/multicast/enabled", "false")
     conf.insert_json5("connect/endpoints", json.dumps([connect]))
+    if credentials:  # a run that takes logins: log in as the policy, a client of the router
+        login = json.loads(Path(credentials).read_text())
+        conf.insert_json5("mode", json.dumps("client"))
+        conf.insert_json5("connect/timeout_ms", "30000")
+        conf.insert_json5("transport/auth/usrpwd/user", json.dumps(login["user"]))
+        conf.insert_json5("transport/auth/usrpwd/password", json.dumps(login["password"]))
     session = zenoh.open(conf)
     inbox: queue.SimpleQueue[tuple[str, bytes]] = queue.SimpleQueue()
 
@@ -133,9 +143,22 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--world", default="w0", help="world name (key prefix usar/<world>/)")
     p.add_argument("--spread", type=float, default=2.0, help="metres between robots' goals")
     p.add_argument("--idle", type=float, default=2.0, help="hold time when nothing is left")
+    p.add_argument(
+        "--credentials",
+        default=None,
+        help="login file of a run with zenoh.security auth: <run folder>/credentials/policy.json",
+    )
     return p.parse_args(argv)
 
 
 if __name__ == "__main__":
     args = parse()
-    sys.exit(main(connect=args.connect, world=args.world, spread_m=args.spread, idle_s=args.idle))
+    sys.exit(
+        main(
+            connect=args.connect,
+            world=args.world,
+            spread_m=args.spread,
+            idle_s=args.idle,
+            credentials=args.credentials,
+        )
+    )

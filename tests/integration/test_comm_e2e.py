@@ -60,7 +60,7 @@ def base_config(
         "robots": {"count": len(poses), "start": "explicit", "poses": poses},
         "sensors": {"lidar": {"horizontal_resolution": 450}},
         "agent": {"behaviour": "teleop"},
-        "zenoh": {"listen": [f"tcp/127.0.0.1:{port}"]},
+        "zenoh": {"listen": [f"tcp/127.0.0.1:{port}"], "security": "off"},
     }
     for key, value in sections.items():
         cfg.setdefault(key, {}).update(value)

@@ -46,11 +46,14 @@ def test_greedy_example_explores_a_world_it_attached_to(procs: Procs, tmp_path: 
         ],
     )
     deadline = time.monotonic() + 120
-    while "router" not in procs.log("run") and time.monotonic() < deadline:
+    logins: list[Path] = []
+    while not logins and time.monotonic() < deadline:
         time.sleep(0.5)
+        logins = list((tmp_path / "runs").glob("*/credentials/policy.json"))
     policy = procs.start(
         "greedy",
-        [str(REPO / "examples" / "greedy_policy.py"), "--connect", endpoint, "--world", "w0"],
+        [str(REPO / "examples" / "greedy_policy.py"), "--connect", endpoint, "--world", "w0"]
+        + ["--credentials", str(logins[0])],  # the run takes logins: the policy's own
     )
     codes = procs.wait_all(timeout_s=600)
     assert codes == {"run": 0, "greedy": 0}, procs.log("run")[-3000:]

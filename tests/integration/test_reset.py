@@ -53,7 +53,7 @@ def write_config(tmp: Path, port: int) -> Path:
         "robots": {"count": 2, "start": "bottom_left"},
         "sensors": {"lidar": {"horizontal_resolution": 450, "max_range_m": RANGE_M}},
         "agent": {"mapping": {"max_range_m": RANGE_M, "no_return_range_m": RANGE_M}},
-        "zenoh": {"listen": [f"tcp/127.0.0.1:{port}"]},
+        "zenoh": {"listen": [f"tcp/127.0.0.1:{port}"], "security": "off"},
     }
     path = tmp / "config.yaml"
     path.write_text(yaml.safe_dump(cfg))

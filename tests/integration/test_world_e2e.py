@@ -46,7 +46,7 @@ def write_config(
         if poses is None
         else {"count": 3, "start": "explicit", "poses": poses},
         "sensors": {"lidar": {"horizontal_resolution": 900}},
-        "zenoh": {"listen": [f"tcp/127.0.0.1:{port}"]},
+        "zenoh": {"listen": [f"tcp/127.0.0.1:{port}"], "security": "off"},
     }
     path = tmp / "config.yaml"
     path.write_text(yaml.safe_dump(cfg))

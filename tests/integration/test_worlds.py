@@ -43,7 +43,7 @@ def write_config(tmp: Path, port: int) -> Path:
         "world": {"size_m": [10, 10], "obstacles": {"density": 0.04}},
         "robots": {"count": 2, "start": "bottom_left"},
         "sensors": {"lidar": {"horizontal_resolution": 450}},
-        "zenoh": {"listen": [f"tcp/127.0.0.1:{port}"]},
+        "zenoh": {"listen": [f"tcp/127.0.0.1:{port}"], "security": "off"},
     }
     path = tmp / "config.yaml"
     path.write_text(yaml.safe_dump(cfg))

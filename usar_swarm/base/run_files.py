@@ -413,6 +413,10 @@ RUN_FILES: tuple[tuple[str, str], ...] = (
     ("maps/<robot>_layers.npz", "the robot's final grid layers (below)"),
     ("radio/<robot>.jsonl", "the robot's radio log (below)"),
     ("logs/world.log, logs/<robot>.log", "each process's output (written by the launcher)"),
+    (
+        "credentials/users.txt, credentials/<user>.json",
+        "the run's Zenoh logins, 0600 (zenoh.security auth; docs/protocol.md, Access control)",
+    ),
 )
 
 
