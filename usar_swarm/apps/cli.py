@@ -28,6 +28,7 @@ from typing import TYPE_CHECKING, Annotated, Any
 import typer
 import yaml
 from rich.console import Console
+from zenoh import ZError
 
 from usar_swarm.base import keys
 from usar_swarm.base.access import CONTROL
@@ -436,11 +437,16 @@ def _ask_world(
     login: Login | None = None,
 ) -> Control | None:
     """Query a world's control queryable until it answers; its ``Control`` reply, or None.
+    With ``login`` the session is a client that waits up to ``timeout_s`` for its router.
 
     Asks again while there is no answer: routes take a moment on a fresh session.
     ``per_try_s`` bounds one try (None: a try may take all the time left)."""
 
-    session = open_session(ZenohOptions(mode="peer", connect=[connect], login=login))
+    opts = ZenohOptions(mode="peer", connect=[connect], login=login, connect_timeout_s=timeout_s)
+    try:
+        session = open_session(opts)
+    except ZError:  # a client that no router took (none there, or a wrong login)
+        return None
     try:
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:

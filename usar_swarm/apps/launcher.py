@@ -19,6 +19,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -37,7 +38,13 @@ from usar_swarm.base.credentials import (
     write_credentials,
 )
 from usar_swarm.base.messages import Control, WorldStats
-from usar_swarm.base.transport import ZenohOptions, guard, open_session, resolve_endpoints
+from usar_swarm.base.transport import (
+    ZenohOptions,
+    guard,
+    open_session,
+    open_while,
+    resolve_endpoints,
+)
 
 
 @dataclass
@@ -265,12 +272,16 @@ class StatsWatcher:
         *,
         session: zenoh.Session | None = None,
         login: Login | None = None,
+        router_alive: Callable[[], bool] = lambda: True,
     ) -> None:
         """``session``: watch on an open session (kept open on close) instead of a new one;
-        ``login``: the control login a new session takes (a run with zenoh.security auth)."""
+        ``login``: the control login a new session takes (a run with zenoh.security auth),
+        waiting for the router while ``router_alive()``."""
         self._own = session is None
-        self.session = session or open_session(
-            ZenohOptions(mode="peer", connect=[endpoint], login=login)
+        self.session = session or open_while(
+            ZenohOptions(mode="peer", connect=[endpoint], login=login),
+            router_alive,
+            timeout_s=120.0,
         )
         self.world = world
         self.latest: WorldStats | None = None

@@ -79,6 +79,9 @@ class WatchedRun:
     def server_exited(self) -> bool:
         return self.handle.server.proc.poll() is not None
 
+    def server_alive(self) -> bool:
+        return not self.server_exited
+
     @property
     def dead_agents(self) -> list[str]:
         return [name for name in self.dead if name != self.handle.server.name]
@@ -142,7 +145,11 @@ class RunWatcher:
             if stats:
                 for run in self.runs:
                     run.stats = StatsWatcher(
-                        run.handle.endpoint, run.world, session=session, login=run.handle.login()
+                        run.handle.endpoint,
+                        run.world,
+                        session=session,
+                        login=run.handle.login(),
+                        router_alive=run.server_alive,
                     )
         except BaseException:
             self.close()

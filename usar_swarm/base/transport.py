@@ -14,8 +14,9 @@ from __future__ import annotations
 
 import json
 import socket
+import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, TypeVar
 
 import zenoh
@@ -83,6 +84,21 @@ def open_session(opts: ZenohOptions) -> zenoh.Session:
     if opts.acl is not None:
         conf.insert_json5("access_control", json.dumps(opts.acl))
     return zenoh.open(conf)
+
+
+def open_while(opts: ZenohOptions, alive: Callable[[], bool], *, timeout_s: float) -> zenoh.Session:
+    """``open_session`` for a client whose router is a process just started: tries of about
+    a second each while ``alive()`` holds (so a router that died, or Ctrl-C, ends the wait
+    within a second), ``zenoh.ZError`` after ``timeout_s``. Non-clients open at once."""
+    if opts.login is None and opts.mode != "client":
+        return open_session(opts)
+    deadline = time.monotonic() + timeout_s
+    while True:
+        try:
+            return open_session(replace(opts, connect_timeout_s=1.0))
+        except zenoh.ZError:
+            if not alive() or time.monotonic() > deadline:
+                raise
 
 
 def lossy(session: zenoh.Session, key: str) -> zenoh.Publisher:
