@@ -138,7 +138,7 @@ def test_listening_beyond_loopback_needs_auth(tmp_path) -> None:
         ["tcp/127.0.0.1:1", "tcp/localhost:2", "tcp/[::1]:3", "tcp/0.0.0.0:4", "tcp/[::]:5"]
     ) == ["tcp/0.0.0.0:4", "tcp/[::]:5"]
     path = tmp_path / "c.yaml"
-    path.write_text("zenoh: {listen: ['tcp/0.0.0.0:7447'], security: 'off'}\n")
+    path.write_text("zenoh: {listen: ['tcp/0.0.0.0:7447'], security: off}\n")  # YAML: false
     with pytest.raises(ConfigError, match=r"zenoh.listen tcp/0.0.0.0:7447 is reachable beyond"):
         load_config(path)
     path.write_text("zenoh: {listen: ['tcp/0.0.0.0:7447']}\n")

@@ -12,7 +12,14 @@ import re
 from pathlib import Path
 from typing import Annotated, Literal
 
-from pydantic import AfterValidator, BaseModel, ConfigDict, Field, model_validator
+from pydantic import (
+    AfterValidator,
+    BaseModel,
+    ConfigDict,
+    Field,
+    field_validator,
+    model_validator,
+)
 
 from usar_swarm.base.access import beyond_loopback
 from usar_swarm.base.config.explore import ExploreConfig
@@ -616,6 +623,12 @@ class ZenohConfig(Strict):
         "the router lets it publish and subscribe only to its own keys (docs/protocol.md, "
         "Access control); off: no login, and listening beyond loopback is refused",
     )
+
+    @field_validator("security", mode="before")
+    @classmethod
+    def _yaml_off(cls, value: object) -> object:
+        """YAML reads a bare ``off`` (``--set zenoh.security=off``) as false."""
+        return "off" if value is False else value
 
     @model_validator(mode="after")
     def _no_open_listen(self) -> ZenohConfig:
