@@ -17,17 +17,18 @@ from __future__ import annotations
 
 import subprocess
 import sys
-import threading
 import time
+from collections import Counter
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
 import yaml
 import zenoh
 
-from tests.integration.conftest import REPO, Procs
+from tests.integration.conftest import REPO, Inbox, Procs
 from usar_swarm.base import access, keys
-from usar_swarm.base.codec import decode, decode_strict, encode
+from usar_swarm.base.codec import decode_strict, encode
 from usar_swarm.base.credentials import Login, login_path, read_login
 from usar_swarm.base.messages import Clock, CmdVel, Control, WorldStats
 from usar_swarm.base.transport import ZenohOptions, free_port, open_session
@@ -65,59 +66,16 @@ def write_config(tmp: Path, port: int, **zenoh_cfg: object) -> Path:
     return path
 
 
-class Wire:
-    """What a legitimate ``control`` session sees: every robot's cmd_vel and the clock."""
+def wait_for(what: Callable[[], bool], timeout_s: float) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while not what() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    return what()
 
-    def __init__(self, session: zenoh.Session) -> None:
-        self.lock = threading.RLock()
-        self.cmds: list[CmdVel] = []
-        self.clocks: list[Clock] = []
-        self.stats: list[WorldStats] = []
-        self._subs = [
-            session.declare_subscriber(keys.robot_any(WORLD, "cmd_vel"), self._on_cmd),
-            session.declare_subscriber(keys.clock(WORLD), self._on_clock),
-            session.declare_subscriber(keys.metrics(WORLD), self._on_stats),
-        ]
 
-    def _on_cmd(self, sample: zenoh.Sample) -> None:
-        msg = decode(sample.payload.to_bytes(), CmdVel)
-        if msg is not None:
-            with self.lock:
-                self.cmds.append(msg)
-
-    def _on_clock(self, sample: zenoh.Sample) -> None:
-        msg = decode(sample.payload.to_bytes(), Clock)
-        if msg is not None:
-            with self.lock:
-                self.clocks.append(msg)
-
-    def _on_stats(self, sample: zenoh.Sample) -> None:
-        msg = decode(sample.payload.to_bytes(), WorldStats)
-        if msg is not None:
-            with self.lock:
-                self.stats.append(msg)
-
-    def marked(self) -> dict[str, int]:
-        """Forged commands seen, per robot key name."""
-        with self.lock:
-            out: dict[str, int] = {}
-            for c in self.cmds:
-                if c.v == MARK_V:
-                    out[c.robot] = out.get(c.robot, 0) + 1
-            return out
-
-    def forged_clocks(self) -> int:
-        with self.lock:
-            return sum(c.tick == MARK_TICK for c in self.clocks)
-
-    def wait(self, what, timeout_s: float) -> bool:
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            with self.lock:
-                if what():
-                    return True
-            time.sleep(0.05)
-        return False
+def marked(cmds: Inbox[CmdVel]) -> dict[str, int]:
+    """Forged commands seen, per robot."""
+    return dict(Counter(c.robot for c in cmds.snapshot() if c.v == MARK_V))
 
 
 def forged_cmd(robot: str, n: int) -> bytes:
@@ -149,8 +107,11 @@ def test_only_logged_in_identities_reach_the_world(procs: Procs, tmp_path: Path)
             connect=[endpoint], login=read_login_when_written(cred_dir, access.CONTROL, world)
         )
     )
-    wire = Wire(control)
-    assert wire.wait(lambda: wire.stats, 120), procs.log("world")
+    # The wire as a legitimate session sees it: every robot's commands, the clock, the stats
+    cmds = Inbox(control, keys.robot_any(WORLD, "cmd_vel"), CmdVel)
+    clocks = Inbox(control, keys.clock(WORLD), Clock)
+    stats = Inbox(control, keys.metrics(WORLD), WorldStats)
+    assert stats.wait(world, 120), procs.log("world")
     # The agents, started by hand, take their logins from the run folder
     for name in ROBOTS:
         cred = login_path(cred_dir, access.robot_user(WORLD, name))
@@ -162,7 +123,7 @@ def test_only_logged_in_identities_reach_the_world(procs: Procs, tmp_path: Path)
     opened: list[zenoh.Session] = []
     try:
         # The world runs once both agents joined through the router's access control
-        assert wire.wait(lambda: len(wire.clocks) >= 20, 240), {
+        assert wait_for(lambda: len(clocks.snapshot()) >= 20, 240), {
             n: procs.log(n) for n in ("world", *ROBOTS)
         }
 
@@ -201,11 +162,11 @@ def test_only_logged_in_identities_reach_the_world(procs: Procs, tmp_path: Path)
         # ... while its puts on its own key arrive (the wire above would see forgeries)
         for n in range(50):
             r1.put(keys.robot(WORLD, "r1", "cmd_vel"), forged_cmd("r1", n))
-        assert wire.wait(lambda: wire.marked().get("r1", 0) >= 50, 30), wire.marked()
-        ticks_then = len(wire.clocks)
-        assert wire.wait(lambda: len(wire.clocks) >= ticks_then + 10, 120)  # more ticks passed
-        assert wire.marked() == {"r1": 50}
-        assert wire.forged_clocks() == 0
+        assert wait_for(lambda: marked(cmds).get("r1", 0) >= 50, 30), marked(cmds)
+        ticks_then = len(clocks.snapshot())
+        assert wait_for(lambda: len(clocks.snapshot()) >= ticks_then + 10, 120)  # ticks passed
+        assert marked(cmds) == {"r1": 50}
+        assert [c for c in clocks.snapshot() if c.tick == MARK_TICK] == []
 
         # control may inject (the CLI, logged in from the file) and reset; policy may not
         done = cli(
@@ -240,8 +201,10 @@ def test_only_logged_in_identities_reach_the_world(procs: Procs, tmp_path: Path)
         assert [r.command for r in replies] == ["reset_done"], replies
         assert world.poll() is None and all(p.poll() is None for _, p in procs.procs)
     finally:
-        for s in opened:
-            s.close()
+        for inbox in (cmds, clocks, stats):
+            inbox.close()
+        for session in opened:
+            session.close()
         control.close()
 
 
