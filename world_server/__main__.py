@@ -15,6 +15,7 @@ def main(argv: list[str] | None = None) -> int:
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda signum, frame: early.append(signum))
     from usar_swarm.base.config import ConfigError, load_config
+    from usar_swarm.base.credentials import CredentialsError
 
     parser = argparse.ArgumentParser(
         prog="python -m world_server",
@@ -39,6 +40,13 @@ def main(argv: list[str] | None = None) -> int:
         default="router",
         help="peer: join the router of --connect (several worlds on one network)",
     )
+    parser.add_argument(
+        "--credentials",
+        type=Path,
+        default=None,
+        help="the run's credentials folder (zenoh.security auth; default RUN_DIR/credentials, "
+        "written by the world when it is the router and the folder has no users.txt)",
+    )
     args = parser.parse_args(argv)
     overrides = {}
     if args.listen:
@@ -58,7 +66,17 @@ def main(argv: list[str] | None = None) -> int:
         f"world {config.run.world_name}: {args.zenoh_mode} on {', '.join(config.zenoh.listen)}",
         flush=True,
     )
-    return run_world(config, run_dir=args.run_dir, zenoh_mode=args.zenoh_mode, early=early)
+    try:
+        return run_world(
+            config,
+            run_dir=args.run_dir,
+            zenoh_mode=args.zenoh_mode,
+            early=early,
+            credentials=args.credentials,
+        )
+    except CredentialsError as exc:
+        print(f"credentials error\n{exc}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

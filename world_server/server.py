@@ -27,7 +27,8 @@ from pathlib import Path
 import numpy as np
 import zenoh
 
-from usar_swarm.base import atomic, keys
+from usar_swarm.base import access, atomic, keys
+from usar_swarm.base import credentials as credentials_mod
 from usar_swarm.base.codec import DropCounter, decode, encode
 from usar_swarm.base.config import Config, dump_config
 from usar_swarm.base.eventlog import EventLog
@@ -252,7 +253,7 @@ class WorldServer:
         elif msg.command == "process":  # the launcher saw an agent's process die or restart
             with self._lock:
                 error = self.processes.report(self.t, msg.args)
-                robot, event = msg.args.get("robot"), msg.args.get("event")
+                robot, event = str(msg.args.get("robot", "")), msg.args.get("event")
                 if error is None and self.cfg.run.mode == "lockstep":
                     if event == "restarted":  # the clock waits for it to rejoin
                         self._restarting[robot] = time.monotonic() + self.cfg.run.startup_timeout_s
@@ -904,21 +905,47 @@ class _StopOnSignal:
             self._on_signal(signal.SIGINT, None)
 
 
+def secure(opts: ZenohOptions, config: Config, *, cred_dir: Path) -> None:
+    """``zenoh.security: auth``: as the run's router, check every link's login against
+    ``cred_dir`` (written here, with fresh passwords, unless it already holds the run's
+    dictionary) and enforce the run's access rules; as a peer, log in as this world."""
+    world = config.run.world_name
+    if opts.mode == "router":
+        grants = access.grants({world: config.robots.robot_names()})
+        if not credentials_mod.users_path(cred_dir).is_file():
+            credentials_mod.write_credentials(cred_dir, grants)
+            print(f"world {world}: credentials written to {cred_dir}", flush=True)
+        opts.users_file = str(credentials_mod.users_path(cred_dir))
+        opts.acl = access.acl_config(grants)
+    else:
+        opts.login = credentials_mod.read_login(
+            credentials_mod.login_path(cred_dir, access.world_user(world))
+        )
+
+
 def main(
-    config: Config, *, run_dir: Path, zenoh_mode: str = "router", early: list[int] | None = None
+    config: Config,
+    *,
+    run_dir: Path,
+    zenoh_mode: str = "router",
+    early: list[int] | None = None,
+    credentials: Path | None = None,
 ) -> int:
     """Run one world to its end; the exit code is 0 when every agent joined (or the run was
     stopped before they had).
 
     ``zenoh_mode``: ``router`` (the run's router, the default) or ``peer`` (joins the router
     of ``zenoh.connect``: several worlds on one network). ``early``: signals that came before
-    this was called (the world then stops as soon as it is built)."""
+    this was called (the world then stops as soon as it is built). ``credentials``: the run's
+    credentials folder (default ``<run_dir>/credentials``), used with ``zenoh.security: auth``."""
     run_dir.mkdir(parents=True, exist_ok=True)
     if not (run_dir / "config.yaml").exists():
         atomic.write_text(run_dir / "config.yaml", dump_config(config))
     stops = _StopOnSignal()
     stops.asked = bool(early)
     opts = ZenohOptions(mode=zenoh_mode, listen=config.zenoh.listen, connect=config.zenoh.connect)
+    if config.zenoh.security == "auth":
+        secure(opts, config, cred_dir=credentials or run_dir / credentials_mod.DIR_NAME)
     server = WorldServer(config, run_dir=run_dir, zenoh_opts=opts)
     stops.attach(server)
     try:

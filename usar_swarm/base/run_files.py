@@ -473,6 +473,10 @@ RUN_FILES: tuple[tuple[str, str], ...] = (
         "`usar-swarm replay`, `usar-swarm export ros2`",
     ),
     ("logs/viewer.log", "with `run --view`: the viewer's output"),
+    (
+        "credentials/users.txt, credentials/<user>.json",
+        "the run's Zenoh logins, 0600 (zenoh.security auth; docs/protocol.md, Access control)",
+    ),
 )
 
 

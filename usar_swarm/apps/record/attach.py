@@ -17,6 +17,8 @@ from rich.console import Console
 from usar_swarm.apps.launcher import RunHandle
 from usar_swarm.apps.record.check import RecordingCheck, check_records
 from usar_swarm.apps.record.mcapfile import read_records
+from usar_swarm.base.access import CONTROL
+from usar_swarm.base.credentials import login_path
 
 READY_TIMEOUT_S = 60.0  # the world answers its config within its start-up
 
@@ -35,13 +37,13 @@ def attach(handle: RunHandle, *, record: bool, view: bool, console: Console) -> 
     ends."""
     endpoint, world, run_dir = handle.endpoint, handle.world, handle.run_dir
     out = Attached()
-    viewer = _start_viewer(endpoint, world, run_dir) if view else None
+    viewer = _start_viewer(handle) if view else None
     session = recorder = None
     if record:
         from usar_swarm.apps.record.recorder import open_recorder
 
         out.record_path = run_dir / "record.mcap"
-        session, recorder = open_recorder(endpoint, world, out.record_path)
+        session, recorder = open_recorder(endpoint, world, out.record_path, login=handle.login())
         if not recorder.wait_ready(READY_TIMEOUT_S):
             console.print(f"[yellow]recorder: world {world!r} gave no config[/yellow]")
     try:
@@ -61,9 +63,12 @@ def attach(handle: RunHandle, *, record: bool, view: bool, console: Console) -> 
         )
 
 
-def _start_viewer(endpoint: str, world: str, run_dir: Path) -> subprocess.Popen:
-    argv = [sys.executable, "-m", "usar_swarm.apps.cli", "view", "--connect", endpoint]
-    argv += ["--world", world]
+def _start_viewer(handle: RunHandle) -> subprocess.Popen:
+    run_dir = handle.run_dir
+    argv = [sys.executable, "-m", "usar_swarm.apps.cli", "view", "--connect", handle.endpoint]
+    argv += ["--world", handle.world]
+    if handle.credentials is not None:
+        argv += ["--credentials", str(login_path(handle.credentials, CONTROL))]
     log = (run_dir / "logs" / "viewer.log").open("wb")
     proc = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
     log.close()

@@ -13,6 +13,7 @@ from typing import Annotated
 import typer
 from rich.console import Console
 
+from usar_swarm.base.credentials import CredentialsError, read_login
 from usar_swarm.base.transport import ZenohOptions, open_session
 
 console = Console(stderr=True)
@@ -110,6 +111,14 @@ def view(
     duration: Annotated[
         float | None, typer.Option("--duration", help="wall s to watch (default: to the end)")
     ] = None,
+    credentials: Annotated[
+        Path | None,
+        typer.Option(
+            "--credentials",
+            envvar="USAR_CREDENTIALS",
+            help="the run's control login, <run folder>/credentials/control.json",
+        ),
+    ] = None,
 ) -> None:
     """Watch a run live in Rerun: the world, true and estimated poses and trails, lidar and
     depth clouds, each robot's map and the team map, frontiers, candidates and goals, the link
@@ -123,7 +132,12 @@ def view(
         raise typer.Exit(2) from None
     from usar_swarm.apps.record.viewer import ViewOptions, run_viewer
 
-    session = open_session(ZenohOptions(mode="peer", connect=[connect]))
+    try:
+        login = read_login(credentials) if credentials is not None else None
+    except CredentialsError as exc:
+        console.print(f"[red]--credentials[/red]: {exc}", highlight=False)
+        raise typer.Exit(2) from exc
+    session = open_session(ZenohOptions(mode="peer", connect=[connect], login=login))
     try:
         stats = run_viewer(
             session,

@@ -21,6 +21,7 @@ import zenoh
 from usar_swarm.apps.record.mcapfile import RecordWriter
 from usar_swarm.base import atomic, keys
 from usar_swarm.base.codec import SCHEMA_VERSION, DropCounter, decode
+from usar_swarm.base.credentials import Login
 from usar_swarm.base.messages import Clock
 from usar_swarm.base.transport import ZenohOptions, guard, open_session
 
@@ -118,7 +119,10 @@ class Recorder:
         return self.written
 
 
-def open_recorder(endpoint: str, world: str, path: Path) -> tuple[zenoh.Session, Recorder]:
-    """A peer session joined to ``endpoint`` with a recorder on it (the caller closes both)."""
-    session = open_session(ZenohOptions(mode="peer", connect=[endpoint]))
+def open_recorder(
+    endpoint: str, world: str, path: Path, *, login: Login | None = None
+) -> tuple[zenoh.Session, Recorder]:
+    """A session joined to ``endpoint`` (logged in as ``login``, the run's control identity,
+    where the run takes logins) with a recorder on it (the caller closes both)."""
+    session = open_session(ZenohOptions(mode="peer", connect=[endpoint], login=login))
     return session, Recorder(session, world, path)
