@@ -51,7 +51,7 @@ from world_server.sim import Sim
 from world_server.stages import StageClock
 from world_server.world import TruthGrid, truth_grid
 
-SENSOR_TOPICS = ("scan", "odom", "imu", "camera/stereo")
+SENSOR_TOPICS = ("scan", "odom", "imu", "camera/stereo", "camera/depth")
 
 
 @dataclass
@@ -501,6 +501,8 @@ class WorldServer:
         }
         imu_on = self.cfg.sensors.imu.enabled
         imus = {n: r.imu_seq for n, r in robots.items()} if imu_on else None
+        depth_on = self.cfg.sensors.depth_camera.enabled
+        depths = {n: r.depth_seq for n, r in robots.items()} if depth_on else None
         self.pub_clock.put(
             encode(
                 Clock(
@@ -515,6 +517,7 @@ class WorldServer:
                     imu_seq=imus,
                     radio_seq=radio,
                     links_seq=self.comm.seq,
+                    depth_seq=depths,
                 )
             )
         )

@@ -24,11 +24,12 @@ import numpy as np
 import pybullet as p
 
 from usar_swarm.base.config import Config, robot_model
-from usar_swarm.base.messages import Image, Imu, Odom, Scan, TruthPoses
+from usar_swarm.base.messages import Depth, Image, Imu, Odom, Scan, TruthPoses
 from usar_swarm.base.rates import SimRate
 from world_server.robot import ImuModel, Robot, WheelOdometry
 from world_server.sensors.camera import StereoCamera
 from world_server.sensors.casters import RayCaster, make_caster
+from world_server.sensors.depth_camera import DepthCamera, fire_depth_cameras
 from world_server.sensors.lidar import LidarSweep, SweepScan
 from world_server.sensors.lidar_batch import fire_lidars
 from world_server.world import WorldSpec, height_at, start_poses, world_from_config
@@ -63,6 +64,9 @@ class SimRobot:
     odom_rate: SimRate
     imu_rate: SimRate
     camera_rate: SimRate | None
+    depth_camera: DepthCamera | None = None
+    depth_rate: SimRate | None = None
+    depth_seq: int = 0
     scan_seq: int = 0
     odom_seq: int = 0
     imu_seq: int = 0
@@ -181,6 +185,11 @@ class Sim:
             if (sensors.camera.enabled and self.model.camera_link)
             else None
         )
+        depth = (
+            DepthCamera(sensors.depth_camera, rng=np.random.default_rng(seed + 4))
+            if (sensors.depth_camera.enabled and self.model.camera_link)
+            else None
+        )
         return SimRobot(
             name=name,
             robot=robot,
@@ -191,6 +200,8 @@ class Sim:
             odom_rate=SimRate(sensors.odom.rate_hz),
             imu_rate=SimRate(sensors.imu.rate_hz),
             camera_rate=SimRate(sensors.camera.rate_hz) if camera else None,
+            depth_camera=depth,
+            depth_rate=SimRate(sensors.depth_camera.rate_hz) if depth else None,
         )
 
     def _note_starts(self) -> None:
@@ -269,6 +280,7 @@ class Sim:
         # Odometry, IMU and camera at their own rates
         for r in self.robots.values():
             self._sense(r)
+        self._fire_depth_cameras(synced=steps % every == 0)
         self.laps.lap("sensors")
         # Contacts
         if steps % self.cfg.run.contact_every_steps == 0:
@@ -303,6 +315,42 @@ class Sim:
         for r, scan in zip(lidars, done, strict=True):
             if scan is not None:
                 self.publish(r.name, "scan", self._scan_message(r, scan))
+
+    def _fire_depth_cameras(self, *, synced: bool) -> None:
+        """The depth images due now, every robot's in one cast (``synced``: the caster has
+        this step's robot poses already)."""
+        due = [
+            r
+            for r in self.robots.values()
+            if r.depth_camera is not None and r.depth_rate is not None and r.depth_rate.due(self.t)
+        ]
+        link = self.model.camera_link
+        if not due or link is None:
+            return
+        if not synced:
+            self.caster.update_dynamic()
+        cameras = [r.depth_camera for r in due if r.depth_camera is not None]
+        poses = [r.robot.link_pose(link) for r in due]
+        images = fire_depth_cameras(
+            cameras, poses, self.caster, exclude_robots=[r.robot.body_id for r in due]
+        )
+        for r, camera, image in zip(due, cameras, images, strict=True):
+            r.depth_seq += 1
+            msg = Depth(
+                robot=r.name,
+                stamp=self.t,
+                seq=r.depth_seq,
+                depth=image,
+                fx=camera.fx,
+                fy=camera.fy,
+                cx=camera.cx,
+                cy=camera.cy,
+                mount=list(r.robot.mount(link)),
+                min_range=camera.cfg.min_range_m,
+                max_range=camera.cfg.max_range_m,
+                episode=self.episode,
+            )
+            self.publish(r.name, "camera/depth", msg)
 
     def _scan_message(self, r: SimRobot, scan: SweepScan) -> Scan:
         assert r.lidar is not None

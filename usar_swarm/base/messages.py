@@ -42,6 +42,7 @@ class Clock:
     imu_seq: dict | None = None  # robot -> last IMU seq sent before this clock (None: no IMU)
     radio_seq: dict | None = None  # receiver -> {sender: packets sent to it}, from the cmd_vel
     links_seq: int | None = None  # seq of the last link table published before this clock
+    depth_seq: dict | None = None  # robot -> last depth image seq sent (None: no depth camera)
 
     def validate(self) -> None:
         sc.stamp("stamp", self.stamp)
@@ -60,6 +61,7 @@ class Clock:
                 sc.counts(f"radio_seq[{dst}]", sent)
         if self.links_seq is not None:
             sc.integer("links_seq", self.links_seq)
+        sc.counts("depth_seq", self.depth_seq, nullable=True)
 
 
 @message("scan")
@@ -176,6 +178,51 @@ class Image:
             )
         sc.number("hfov_deg", self.hfov_deg, lo=1e-3, hi=360.0)
         sc.number("baseline_m", self.baseline_m, lo=0.0, hi=100.0)
+
+
+@message("depth")
+class Depth:
+    """A depth image, float32 [H, W] metres along the optical axis; 0 = invalid.
+
+    Pinhole intrinsics ``fx, fy, cx, cy`` (pixels): pixel ``(u, v)`` (column, row) looks along
+    ``(1, -(u + 0.5 - cx) / fx, -(v + 0.5 - cy) / fy)`` in the camera frame (x forward, y left,
+    z up), so its point is ``depth * that``. ``mount`` is the camera pose in the base frame
+    (x, y, z, roll, pitch, yaw). Invalid: no surface in [min_range, max_range], or too close.
+    """
+
+    robot: str
+    stamp: float
+    seq: int
+    depth: np.ndarray
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    mount: list
+    min_range: float
+    max_range: float
+    episode: int = 0
+
+    def validate(self) -> None:
+        sc.text("robot", self.robot)
+        sc.stamp("stamp", self.stamp)
+        sc.integer("seq", self.seq)
+        sc.integer("episode", self.episode)
+        max_range = sc.number("max_range", self.max_range, lo=1e-3, hi=1e4)
+        sc.number("min_range", self.min_range, lo=0.0, hi=max_range)
+        side = MAX_IMAGE_SIDE
+        depth = sc.array(
+            "depth", self.depth, kind="f", shape=(None, None), max_size=side * side,
+            lo=0.0, hi=2.0 * max_range,
+        )  # fmt: skip
+        h, w = depth.shape
+        if h > side or w > side:
+            raise sc.fail("size", f"depth: {h} x {w}")
+        for name in ("fx", "fy"):
+            sc.number(name, getattr(self, name), lo=1e-3, hi=1e7)
+        sc.number("cx", self.cx, lo=-10.0 * w, hi=10.0 * w)
+        sc.number("cy", self.cy, lo=-10.0 * h, hi=10.0 * h)
+        sc.numbers("mount", self.mount, length=6, bound=100.0)
 
 
 @message("cmd_vel")

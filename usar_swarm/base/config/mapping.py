@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
@@ -101,6 +101,21 @@ class MappingConfig(BaseModel):
     )
     no_return_range_m: float = Field(
         5.0, ge=0, description="no-return beams clear at most this far (0: never)"
+    )
+    sources: list[Literal["lidar", "camera"]] = Field(
+        ["lidar"],
+        min_length=1,
+        description="sensors whose points build the grid: the lidar's sweeps, the depth "
+        "camera's images (sensors.depth_camera), or both; localization is the lidar's either way",
+    )
+    camera_max_range_m: float = Field(
+        5.0,
+        gt=0,
+        description="max_range_m of the camera's points (RTAB-Map's Grid/RangeMax default): "
+        "hits and ground within it, free space up to it",
+    )
+    camera_no_return_range_m: float = Field(
+        5.0, ge=0, description="invalid camera pixels clear at most this far (0: never)"
     )
     gap_fill_deg: float = Field(
         0.0,

@@ -450,6 +450,41 @@ class CameraConfig(Strict):
     far_m: float = Field(20.0, gt=0, description="far clipping plane; depth beyond reads far_m")
 
 
+class DepthCameraConfig(Strict):
+    """The ZED2's depth image, cast with the lidar's ray caster (off by default).
+
+    Defaults from Stereolabs' ZED 2 data sheet: depth field of view 110 x 70 degrees (max),
+    baseline 120 mm, depth range 0.3 to 20 m; depth accuracy < 1 % up to 3 m and < 5 % up to
+    15 m, which the stereo model ``sigma_z = z^2 sigma_d / (f B)`` meets with a disparity
+    error ``sigma_d`` of 0.18 px at HD720 (f = 448 px): 0.6 % at 3 m, 4.7 % at 15 m.
+    """
+
+    enabled: bool = Field(False, description="publish depth images (needs camera_link)")
+    rate_hz: float = Field(2.0, gt=0, description="depth images per sim second")
+    width: int = Field(160, ge=2, le=8192, description="image width in pixels")
+    height: int = Field(90, ge=2, le=8192, description="image height in pixels")
+    hfov_deg: float = Field(110.0, gt=0, lt=180, description="horizontal field of view")
+    vfov_deg: float = Field(70.0, gt=0, lt=180, description="vertical field of view")
+    baseline_m: float = Field(0.12, gt=0, description="stereo baseline (the noise model's B)")
+    min_range_m: float = Field(0.3, ge=0, description="closer depths are invalid (read 0)")
+    max_range_m: float = Field(20.0, gt=0, description="further depths are invalid (read 0)")
+    disparity_noise_px: float = Field(
+        0.18, ge=0, description="disparity error sigma_d, in pixels of disparity_width_px"
+    )
+    disparity_width_px: int = Field(
+        1280,
+        ge=2,
+        description="image width sigma_d is given at (the ZED2's HD720): the depth noise is "
+        "the sensor's, whatever resolution the simulation casts",
+    )
+
+    @model_validator(mode="after")
+    def _range_order(self) -> DepthCameraConfig:
+        if self.min_range_m >= self.max_range_m:
+            raise ValueError("min_range_m must be below max_range_m")
+        return self
+
+
 class SensorsConfig(Strict):
     """The simulated sensors, the same on every robot."""
 
@@ -457,6 +492,7 @@ class SensorsConfig(Strict):
     odom: OdomConfig = Field(default_factory=OdomConfig)
     imu: ImuConfig = Field(default_factory=ImuConfig)
     camera: CameraConfig = Field(default_factory=CameraConfig)
+    depth_camera: DepthCameraConfig = Field(default_factory=DepthCameraConfig)
 
 
 # --------------------------------------------------------------------------- communication
@@ -629,6 +665,14 @@ class Config(Strict):
     @property
     def world_seed(self) -> int:
         return self.run.seed if self.world.seed is None else self.world.seed
+
+    @model_validator(mode="after")
+    def _camera_mapping_needs_depth(self) -> Config:
+        if "camera" in self.agent.mapping.sources and not self.sensors.depth_camera.enabled:
+            raise ValueError(
+                "agent.mapping.sources lists 'camera' but sensors.depth_camera.enabled is false"
+            )
+        return self
 
     @model_validator(mode="after")
     def _lidar_casts_within_a_sweep(self) -> Config:
