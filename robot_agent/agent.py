@@ -31,6 +31,7 @@ from usar_swarm.base.geometry import pose_matrix
 from usar_swarm.base.messages import (
     Clock,
     CmdVel,
+    Depth,
     Imu,
     LocalMap,
     Odom,
@@ -97,9 +98,11 @@ class Agent:
         )
         self.comm = self._make_comm(0)
         self._pending_scan: Scan | None = None
+        self._pending_depth: list[Depth] = []  # mapped after the tick's scan
         self._scan_seq = 0
         self._odom_seq = 0
         self._imu_seq = 0
+        self._depth_seq = 0
         self._map_seq = 0
         self._windows()
         self._map_rate = SimRate(config.agent.map_rate_hz)  # on its period's grid
@@ -126,6 +129,10 @@ class Agent:
         if self._imu_subscribed:  # gravity levels SLAM on slopes
             imu_key = keys.robot(world, name, "imu")
             self._subs.append(session.declare_subscriber(imu_key, enqueue))
+        self._depth_subscribed = "camera" in config.agent.mapping.sources
+        if self._depth_subscribed:  # the depth camera builds the grid
+            depth_key = keys.robot(world, name, "camera/depth")
+            self._subs.append(session.declare_subscriber(depth_key, enqueue))
         # Compile the kernels before joining, so that the first ticks run as every later one
         warm_s = warm_up_kernels(config, self.model)
         print(f"{name}: kernels warmed up in {warm_s:.2f} CPU-s", flush=True)
@@ -177,7 +184,9 @@ class Agent:
         self.behaviour.close()
         self.behaviour = self._make_behaviour()
         self._pending_scan = None
+        self._pending_depth.clear()
         self._scan_seq = self._odom_seq = self._imu_seq = self._map_seq = 0  # world's restart too
+        self._depth_seq = 0
         self._windows()
         self._map_rate = SimRate(self.cfg.agent.map_rate_hz)
         self._next_status = 0.0
@@ -259,8 +268,18 @@ class Agent:
             if self._imu_subscribed and clock.imu_seq is not None
             else 0
         )
+        want_depth = (
+            clock.depth_seq.get(self.name, 0)
+            if self._depth_subscribed and clock.depth_seq is not None
+            else 0
+        )
         deadline = time.monotonic() + timeout_s
-        while self._scan_seq < want_scan or self._odom_seq < want_odom or self._imu_seq < want_imu:
+        while (
+            self._scan_seq < want_scan
+            or self._odom_seq < want_odom
+            or self._imu_seq < want_imu
+            or self._depth_seq < want_depth
+        ):
             left = deadline - time.monotonic()
             if left <= 0:
                 self.stats.late_scans += 1
@@ -364,6 +383,15 @@ class Agent:
             ):
                 self.perception.add_imu(imu)
                 self._imu_seq = max(self._imu_seq, imu.seq)
+        elif topic == "depth":  # camera/depth: the depth camera's images
+            depth = decode(payload, Depth, self.drops, key=key)
+            if (
+                depth is not None
+                and not self._stale(depth.episode)
+                and self.gate.take("depth", depth, key=key)
+            ):
+                self._pending_depth.append(depth)
+                self._depth_seq = max(self._depth_seq, depth.seq)
         elif topic == "teleop":
             teleop = decode(payload, CmdVel, self.drops, key=key)
             if teleop is not None and teleop.robot != self.name:
@@ -411,6 +439,9 @@ class Agent:
         if self._pending_scan is not None:
             self._perceive(self._pending_scan)
             self._pending_scan = None
+        for depth in sorted(self._pending_depth, key=lambda m: m.seq):
+            self.perception.add_depth(depth)
+        self._pending_depth.clear()
         self.comm.step(clock.stamp)  # peer radio and map exchange
         v, w = self.behaviour.step(
             Observation(clock.stamp, self.scan, self.odom, self.teleop, self.perception)

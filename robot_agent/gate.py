@@ -1,7 +1,7 @@
 """Which sensor messages an agent takes: its own, in sequence, and not from the future.
 
 The codec has checked each message against its schema; what is left is what only the
-receiver knows. A ``scan``, ``odom`` or ``imu`` message is taken when it names this robot,
+receiver knows. A ``scan``, ``odom``, ``imu`` or ``depth`` message is taken when it names this robot,
 its ``seq`` is newer than the last one taken of its stream and at most ``seq_ahead`` beyond
 it (one huge number cannot make every later, real message look stale), and its ``stamp`` is
 after the last one taken and at most ``stamp_ahead_s`` beyond the newest clock seen (a scan
@@ -19,7 +19,7 @@ from usar_swarm.base.schema import SeqWindow
 SEQ_AHEAD = 1000  # a sensor message's seq at most this far beyond the last one taken
 STAMP_AHEAD_S = 2.0  # sensor stamps at most this far beyond the newest clock (fast, realtime)
 STAMP_SLACK_S = 1e-3  # sim times are sums of steps
-STREAMS = ("scan", "odom", "imu")
+STREAMS = ("scan", "odom", "imu", "depth")
 
 
 class SensorMessage(Protocol):

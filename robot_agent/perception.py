@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from robot_agent.mapping import OccupancyGrid
+from robot_agent.mapping.camera import integrate_depth
 from robot_agent.slam import LidarOdometry
 from robot_agent.slam.gravity import GravityEstimator
 from robot_agent.slam.odometry import OdometryResult
@@ -22,7 +23,7 @@ from usar_swarm.base.config import Config
 from usar_swarm.base.config.mapping import MappingConfig
 from usar_swarm.base.config.models import RobotModelConfig
 from usar_swarm.base.geometry import planar_pose_matrix, pose_matrix, scan_to_points
-from usar_swarm.base.messages import Imu, Odom, Scan
+from usar_swarm.base.messages import Depth, Imu, Odom, Scan
 
 
 class OdomBuffer:
@@ -80,6 +81,9 @@ class StageTimes:
     mapping_cpu_ms: float = 0.0
     scans: int = 0
     fallbacks: int = 0
+    depth_images: int = 0  # mapped (mapping source camera)
+    depth_ms: float = 0.0
+    depth_cpu_ms: float = 0.0
 
     def as_dict(self) -> dict[str, float]:
         n = max(self.scans, 1)
@@ -90,6 +94,8 @@ class StageTimes:
             "mapping_ms_per_scan": round(self.mapping_ms / n, 3),
             "icp_cpu_ms_per_scan": round(self.icp_cpu_ms / n, 3),
             "mapping_cpu_ms_per_scan": round(self.mapping_cpu_ms / n, 3),
+            "depth_images": self.depth_images,
+            "depth_cpu_ms_per_image": round(self.depth_cpu_ms / max(self.depth_images, 1), 3),
         }
 
 
@@ -172,6 +178,7 @@ class Perception:
         self.times = StageTimes()
         self.map_version = 0
         self.mapped: MappedScan | None = None  # the latest scan, if it was mapped
+        self.sources = set(config.agent.mapping.sources)  # what builds the grid
 
     @property
     def pose(self) -> np.ndarray:
@@ -227,10 +234,14 @@ class Perception:
             pts_map = result.points_base @ pose[:3, :3].T + pose[:3, 3]
             origin = (pose @ self.mount)[:3, 3]
             assert self.grid is not None
-            self.grid.integrate(pts_map, origin)
-            self.map_version += 1
-            assert self.grid.last_classes is not None
-            self.mapped = MappedScan(result.points_base, pts_map, origin, self.grid.last_classes)
+            if "lidar" in self.sources:
+                self.grid.integrate(pts_map, origin)
+                self.map_version += 1
+                assert self.grid.last_classes is not None
+                classes = self.grid.last_classes
+            else:  # the local planner still avoids what the lidar sees
+                classes = self.grid.classify(pts_map, origin)
+            self.mapped = MappedScan(result.points_base, pts_map, origin, classes)
         t2, c2 = time.perf_counter(), time.thread_time()
 
         self.times.icp_ms += (t1 - t0) * 1e3
@@ -242,3 +253,25 @@ class Perception:
         self.last_ref_time = ref_time
         self.last_result = result
         return result
+
+    def add_depth(self, msg: Depth) -> bool:
+        """Map a depth image (mapping source ``camera``) from where the camera was at its
+        stamp: the latest SLAM pose moved on by the wheels since that pose's scan. False when
+        it is not mapped: the camera is no source, or no scan has anchored the map yet."""
+        if "camera" not in self.sources or self.grid is None or self.last_ref_time is None:
+            return False
+        t0, c0 = time.perf_counter(), time.thread_time()
+        # The base at the image's stamp, then the camera on its mount
+        prev = self.odom.pose_at(self.last_ref_time)
+        now = self.odom.pose_at(msg.stamp)
+        base = self.pose if prev is None or now is None else self.pose @ np.linalg.inv(prev) @ now
+        camera = base @ pose_matrix(*msg.mount)
+        integrate_depth(
+            self.grid, msg.depth, fx=msg.fx, fy=msg.fy, cx=msg.cx, cy=msg.cy,
+            camera_map=camera, sensor_height_m=self.model.spawn_z_m + msg.mount[2],
+        )  # fmt: skip
+        self.map_version += 1
+        self.times.depth_images += 1
+        self.times.depth_ms += (time.perf_counter() - t0) * 1e3
+        self.times.depth_cpu_ms += (time.thread_time() - c0) * 1e3
+        return True

@@ -129,6 +129,28 @@ def _apply_log_odds(
 
 
 @dataclass(frozen=True)
+class SourceLimits:
+    """What differs between the sensors a grid takes points from: the range of hits and
+    ground (free space beyond it up to it only), how far a beam without a return clears, and
+    the sensor's height above the ground at rest (the ground chain starts there)."""
+
+    min_range_m: float
+    max_range_m: float
+    no_return_range_m: float
+    sensor_height_m: float
+
+    @classmethod
+    def of(cls, cfg: MappingConfig) -> SourceLimits:
+        """The config's own limits: the lidar's."""
+        return cls(
+            min_range_m=cfg.min_range_m,
+            max_range_m=cfg.max_range_m,
+            no_return_range_m=cfg.no_return_range_m,
+            sensor_height_m=cfg.sensor_height_m,
+        )
+
+
+@dataclass(frozen=True)
 class ScanStats:
     """What one ``integrate`` call did: points per class and cells updated."""
 
@@ -234,12 +256,14 @@ class OccupancyGrid:
         origin_map: np.ndarray,
         *,
         no_return: np.ndarray | None = None,
+        source: SourceLimits | None = None,
     ) -> ScanStats:
         """Add one scan: (N, 3) map-frame points, sensor origin (3,) or per point (N, 3).
 
         ``no_return`` (N,) bool marks virtual points along beams that returned nothing (any
         distance along the beam, e.g. the sensor's max range); they clear a limited stretch of
-        the band when the beam points level or up.
+        the band when the beam points level or up. ``source`` gives another sensor's range
+        limits and height (default: the config's, the lidar's).
         """
         cfg = self.config
         pts = np.ascontiguousarray(points_map, dtype=np.float64).reshape(-1, 3)
@@ -255,7 +279,7 @@ class OccupancyGrid:
                 raise ValueError(f"no_return must have {n} entries, got {nr.shape[0]}")
 
         # Classify points against the local ground
-        cls, t_free = self._classify(pts, origins, nr)
+        cls, t_free = self._classify(pts, origins, nr, source)
 
         # Grow a growing grid to cover the origins and the traced part of every beam
         grew = False
@@ -278,7 +302,7 @@ class OccupancyGrid:
             pts, origins, cls, t_free, ox, oy, inv_res, rows, cols,
             self._miss_stamp, sid, self._free_buf,
         )  # fmt: skip
-        if cfg.gap_fill_deg > 0.0 and origins.shape[0] == 1:
+        if cfg.gap_fill_deg > 0.0 and origins.shape[0] == 1 and source is None:
             # Virtual beams in the gaps between a coarse sweep's columns
             ends = gap_beams(
                 pts, origins[0], cls, t_free, math.radians(cfg.gap_fill_deg),
@@ -326,9 +350,14 @@ class OccupancyGrid:
         )
 
     def _classify(
-        self, pts: np.ndarray, origins: np.ndarray, no_return: np.ndarray
+        self,
+        pts: np.ndarray,
+        origins: np.ndarray,
+        no_return: np.ndarray,
+        source: SourceLimits | None = None,
     ) -> tuple[np.ndarray, np.ndarray]:
         cfg = self.config
+        limits = source or SourceLimits.of(cfg)
         n = pts.shape[0]
         cls = np.empty(n, dtype=np.uint8)
         t_free = np.empty(n, dtype=np.float64)
@@ -336,16 +365,16 @@ class OccupancyGrid:
             pts,
             origins,
             no_return,
-            cfg.sensor_height_m,
+            limits.sensor_height_m,
             math.tan(math.radians(cfg.ground_max_slope_deg)),
             cfg.ground_tolerance_m,
             cfg.ground_stack_tolerance_m,
             cfg.ground_window_m,
             cfg.max_step_m,
             cfg.band_top_m,
-            cfg.min_range_m,
-            cfg.max_range_m,
-            cfg.no_return_range_m,
+            limits.min_range_m,
+            limits.max_range_m,
+            limits.no_return_range_m,
             cfg.sectors,
             cls,
             t_free,

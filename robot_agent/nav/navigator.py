@@ -172,6 +172,7 @@ class Navigator:
 
     def __init__(self, cfg: NavConfig, limits: RobotLimits) -> None:
         self.cfg = cfg
+        limits = limits.capped(cfg)
         self.limits = limits
         self.planner = GLOBAL_PLANNERS[cfg.global_planner](
             lethal_threshold=cfg.lethal_threshold,

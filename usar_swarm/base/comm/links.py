@@ -5,6 +5,7 @@ the pairs the model asks about (:meth:`LinkModel.candidate_pairs`), the number o
 obstacles the segment i–j crosses, found with ray tests. The model answers with a
 :class:`LinkTable`. Models live in a registry keyed by ``CommConfig.model``:
 
+- ``connected``: every link up (the reference for what a radio costs);
 - ``disk_los`` (the seed): distance ≤ range and nothing in the line of sight;
 - ``made_net`` (MADE-Net's communication success probability): disk_los, and each exchange
   succeeds with ``success_prob``; a failed exchange blocks the link for ``dropout_steps``
@@ -307,6 +308,18 @@ class DiskLos(LinkModel):
         cause[occ > 0] = OCCLUSION
         cause[d > self.config.range_m + _EPS_M] = RANGE
         return cause, None
+
+
+@register_link_model("connected")
+class Connected(LinkModel):
+    """Every link up, always: the reference a radio model's cost is measured against."""
+
+    @property
+    def reach_m(self) -> float:
+        return math.inf
+
+    def _physical(self, *, t, d, occ, names):
+        return np.full(d.shape, OK, dtype=np.int8), None
 
 
 @register_link_model("made_net")

@@ -519,9 +519,10 @@ class PathLossCommConfig(Strict):
 class CommConfig(Strict):
     """The radio link model the world evaluates into link tables, and the links' capacity."""
 
-    model: Literal["disk_los", "made_net", "path_loss"] = Field(
+    model: Literal["connected", "disk_los", "made_net", "path_loss"] = Field(
         "disk_los",
-        description="link model: disk_los (the seed: range and line of sight), made_net "
+        description="link model: connected (every link up), disk_los (the seed: range and "
+        "line of sight), made_net "
         "(plus a success chance per exchange), path_loss (log-distance with obstacle loss)",
     )
     range_m: float = Field(5.0, gt=0, description="radio range (disk_los, made_net)")

@@ -6,7 +6,7 @@ reader who knows the ROS stack the seed thesis used (§2.2.1, §4.2.3) can map o
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
@@ -62,6 +62,9 @@ class NavConfig(BaseModel):
     local_planner: Literal["dwa"] = Field("dwa", description="local planner (dynamic window)")
     max_speed_mps: float | None = Field(
         1.2, gt=0, description="cap below the robot's own top speed; None uses the robot's"
+    )
+    max_yaw_rate_rps: float | None = Field(
+        None, gt=0, description="cap below the robot's own top yaw rate; None uses the robot's"
     )
     min_speed_mps: float = Field(0.0, le=0, description="slowest (reverse) speed DWA may pick")
     control_dt_s: float = Field(0.1, gt=0, description="period between two commands")
@@ -252,6 +255,16 @@ class RobotLimits:
     max_yaw_rate_rps: float
     max_accel_mps2: float
     max_yaw_accel_rps2: float
+
+    def capped(self, cfg: NavConfig) -> RobotLimits:
+        """These limits under the navigation config's caps (speed, yaw rate)."""
+        return replace(
+            self,
+            max_speed_mps=min(cfg.max_speed_mps or self.max_speed_mps, self.max_speed_mps),
+            max_yaw_rate_rps=min(
+                cfg.max_yaw_rate_rps or self.max_yaw_rate_rps, self.max_yaw_rate_rps
+            ),
+        )
 
     @classmethod
     def from_model(cls, model: RobotModelConfig) -> RobotLimits:
