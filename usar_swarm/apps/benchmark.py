@@ -282,6 +282,53 @@ def lidar_throughput(
     return figures, float(agree.mean()), len(ref)
 
 
+@dataclass(frozen=True)
+class CameraFigures:
+    """Depth camera throughput: every robot's image of one step in one cast (as the world
+    casts them), per CPU second of the casting thread (= per core) and per wall second."""
+
+    width: int
+    height: int
+    cameras: int
+    images_per_core: float
+    rays_per_core: float
+    images_per_wall: float
+    valid_share: float  # pixels with a depth (the rest: nothing within range)
+
+
+def camera_throughput(world: BenchWorld, *, repeats: int, profile: str = "seed") -> CameraFigures:
+    """The ``profile``'s depth camera on every robot of ``world``, cast with embree through
+    ``fire_depth_cameras``, the world server's own call."""
+    from usar_swarm.base.config.profiles import load_config_with_profile
+    from world_server.sensors.depth_camera import DepthCamera, fire_depth_cameras
+
+    cfg = load_config_with_profile(None, profile=profile).sensors.depth_camera
+    link = world.model.camera_link
+    if link is None:
+        raise ValueError(f"robot model {world.model.name!r} has no camera_link")
+    cameras = [DepthCamera(cfg, rng=np.random.default_rng(k)) for k in range(len(world.robots))]
+    poses = [r.link_pose(link) for r in world.robots]
+    bodies = [r.body_id for r in world.robots]
+    caster = world.casters["embree"]
+
+    def cast() -> list[np.ndarray]:
+        return fire_depth_cameras(cameras, poses, caster, exclude_robots=bodies)
+
+    images = cast()  # warm-up (JIT)
+    n = len(cameras)
+    best_cpu = best_wall = 0.0
+    for _ in range(repeats):
+        w0, c0 = time.perf_counter(), time.process_time()
+        for _ in range(5):
+            images = cast()
+        cpu, wall = time.process_time() - c0, time.perf_counter() - w0
+        best_cpu = max(best_cpu, 5 * n / max(cpu, 1e-9))
+        best_wall = max(best_wall, 5 * n / max(wall, 1e-9))
+    valid = float(np.mean([(im > 0).mean() for im in images]))
+    pixels = cfg.width * cfg.height
+    return CameraFigures(cfg.width, cfg.height, n, best_cpu, best_cpu * pixels, best_wall, valid)
+
+
 # --------------------------------------------------------------------------- 2. stages
 
 
@@ -823,6 +870,7 @@ TEAM_CASES = (
 @dataclass
 class BenchReport:
     lidar: list[LidarFigures] = field(default_factory=list)
+    camera: CameraFigures | None = None
     agreement: float = math.nan
     agreement_rays: int = 0
     stages: list[Stage] = field(default_factory=list)
@@ -877,6 +925,8 @@ def run_bench(
             repeats=2 if quick else 5,
             robots=2 if quick else None,
         )
+        # The depth camera of the seed profile, cast as the lidar is
+        report.camera = camera_throughput(world, repeats=2 if quick else 5)
         # 2. Stages
         report.stages = stage_timings(
             world, sim_s=2.0 if quick else 8.0, repeats=3 if quick else 10, console=console
@@ -961,6 +1011,22 @@ def render(report: BenchReport, out: Console) -> None:
         f"{report.agreement:.5f} of {report.agreement_rays} rays "
         f"(agreement={report.agreement:.5f})"
     )
+
+    if report.camera is not None:
+        c = report.camera
+        t = Table(title="Depth camera (embree, profile seed; per core = per CPU second)")
+        for col in ("image", "cameras a cast", "images/s per core", "M rays/s per core",
+                    "images/s wall", "valid pixels"):  # fmt: skip
+            t.add_column(col, justify="right")
+        t.add_row(
+            f"{c.width} x {c.height}",
+            str(c.cameras),
+            _f(c.images_per_core, ".0f"),
+            _f(c.rays_per_core / 1e6),
+            _f(c.images_per_wall, ".0f"),
+            f"{c.valid_share:.1%}",
+        )
+        out.print(t)
 
     t = Table(title=f"Stages, in this process (profile {report.profile})")
     for col in ("stage", "ms median", "ms p90", "cpu ms", "n", "note"):
