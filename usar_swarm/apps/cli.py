@@ -640,7 +640,7 @@ def experiment(
         typer.Option(
             "--only",
             help="trials matching world=20,robots=3 (keys: world, robots, "
-            "start, profile, seed; a repeated key widens; several --only: any of them)",
+            "start, profile, seed, variant; a repeated key widens; several --only: any of them)",
         ),
     ] = None,
     jobs: Annotated[int | None, typer.Option("--jobs", help="trials at once")] = None,

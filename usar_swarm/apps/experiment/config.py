@@ -95,6 +95,12 @@ class ExperimentConfig(_Strict):
         default_factory=lambda: {"training": ProfileRows()}, min_length=1
     )
     coverage_target: float = Field(0.95, gt=0, le=1)
+    variants: dict[str, dict[str, Any]] = Field(
+        default_factory=dict,
+        description="named sets of dotted run-config overrides crossed with the matrix (radio "
+        "models, say), laid over `overrides`; the first is the one the others are compared "
+        "with. None: one unnamed variant",
+    )
     seed: SeedRule = Field(default_factory=SeedRule)
     overrides: dict[str, Any] = Field(
         default_factory=dict, description="dotted run-config keys, as `usar-swarm run --set`"
@@ -112,6 +118,14 @@ class ExperimentConfig(_Strict):
         "); default runs/experiments/<name>",
     )
     source_file: Path | None = Field(None, exclude=True)
+
+    @field_validator("variants")
+    @classmethod
+    def _variant_names(cls, value: dict[str, dict[str, Any]]) -> dict[str, dict[str, Any]]:
+        for name in value:
+            if not name or not all(ch.isalnum() or ch in "_." for ch in name):
+                raise ValueError(f"variant name {name!r}: letters, digits, '_' and '.' only")
+        return value
 
     @field_validator("worlds", mode="before")
     @classmethod

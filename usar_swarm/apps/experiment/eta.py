@@ -14,7 +14,7 @@ from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from usar_swarm.apps.experiment.trials import Trial
+from usar_swarm.apps.experiment.trials import Trial, cell_label
 
 
 @dataclass(frozen=True)
@@ -51,7 +51,8 @@ def expected_sim_s(
     same_cell = [
         float(r["sim_time_s"])
         for r in rows
-        if (r["profile"], r["world"], int(r["robots"])) == trial.cell and r.get("sim_time_s")
+        if (cell_label(r["profile"], r.get("variant")), r["world"], int(r["robots"])) == trial.cell
+        and r.get("sim_time_s")
     ]
     if same_cell:
         return _mean(same_cell) or trial.time_limit_s

@@ -35,6 +35,9 @@ class Cell:
     reached: int  # trials that reached the coverage target
     mean_time_s: float | None  # mean exploration time of the trials that reached it
     reference_s: float | None
+    distance_m: float | None = None  # mean team distance driven, over the trials run
+    goals_per_robot: float | None = None  # mean explorer goals per robot
+    explored_twice: float | None = None  # mean share of the explored area mapped twice
 
     @property
     def complete(self) -> bool:
@@ -62,6 +65,11 @@ def cells(
     for (profile, world, robots), members in order.items():
         got = [by_id[t.id] for t in members if t.id in by_id]
         times = [float(r["exploration_time_s"]) for r in got if r["reached"]]
+
+        def mean_of(key: str, got: list[Mapping[str, Any]] = got) -> float | None:
+            values = [float(r[key]) for r in got if r.get(key) not in (None, "")]
+            return float(np.mean(values)) if values else None
+
         out.append(
             Cell(
                 profile=profile,
@@ -72,9 +80,17 @@ def cells(
                 reached=len(times),
                 mean_time_s=float(np.mean(times)) if times else None,
                 reference_s=reference.get(world, {}).get(robots),
+                distance_m=mean_of("distance_m"),
+                goals_per_robot=mean_of("goals_per_robot"),
+                explored_twice=mean_of("explored_twice"),
             )
         )
     return out
+
+
+def world_name(world: str) -> str:
+    """``20x20`` for a size label, the label itself for a named world (``building``)."""
+    return f"{world}x{world}" if world.replace(".", "", 1).isdigit() else world
 
 
 def falls_with_team_size(row: Sequence[Cell]) -> bool | None:
@@ -190,7 +206,7 @@ def _render_comparison(comp: Comparison, teams: Sequence[int]) -> list[str]:
                 + ("(-)" if r is None else f"({r:.2f}x)")
             )
         mean = f"{np.mean(ratios):.2f}x" if ratios else "-"
-        lines.append(f"| {world}x{world} | " + " | ".join(parts) + f" | {mean} |")
+        lines.append(f"| {world_name(world)} | " + " | ".join(parts) + f" | {mean} |")
     ratios = comp.ratios()
     if ratios:
         within = sum(1 for r in ratios if abs(r - 1.0) <= 0.15)
@@ -200,6 +216,39 @@ def _render_comparison(comp: Comparison, teams: Sequence[int]) -> list[str]:
             f"(min {min(ratios):.2f}x, max {max(ratios):.2f}x); within 15 %: "
             f"{within} of {len(ratios)}",
         ]
+    lines.append("")
+    return lines
+
+
+def _render_team_figures(table: Sequence[Cell]) -> list[str]:
+    """Per cell what the team did besides the time, when the results have it."""
+    if all(c.distance_m is None and c.goals_per_robot is None for c in table):
+        return []
+    first = {(c.world, c.robots): c for c in reversed(table)}  # the first table's cells
+    lines = [
+        "## Team figures",
+        "",
+        "Per cell, means over its trials: exploration time (s, of the trials that reached the "
+        "target), distance driven by the whole team (m), goals the explorer chose per robot, "
+        "share of the explored area that two or more robots mapped themselves, and the time "
+        f"over the first table's (`{table[0].profile}`) in the same world and team size.",
+        "",
+        "| table | world | robots | time s | distance m | goals / robot | explored twice "
+        "| time / first |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for c in table:
+        ref = first.get((c.world, c.robots))
+        pair = Pair(c.world, c.robots, c, ref) if ref is not None else None
+        ratio = pair.ratio if pair is not None else None
+        twice = "-" if c.explored_twice is None else f"{c.explored_twice:.1%}"
+        goals = "-" if c.goals_per_robot is None else f"{c.goals_per_robot:.1f}"
+        lines.append(
+            f"| `{c.profile}` | {world_name(c.world)} | {c.robots} | {_fmt(c.mean_time_s)}"
+            f"{'' if c.complete else ' !'} | {_fmt(c.distance_m)} | {goals} | {twice} | "
+            + ("-" if ratio is None else f"{ratio:.2f}x")
+            + " |"
+        )
     lines.append("")
     return lines
 
@@ -259,10 +308,11 @@ def render_markdown(
                     f"({c.reached}/{c.expected}){mark}"
                 )
             falls = {True: "yes", False: "no", None: "-"}[falls_with_team_size(row)]
-            lines.append(f"| {world}x{world} | " + " | ".join(parts) + f" | {falls} |")
+            lines.append(f"| {world_name(world)} | " + " | ".join(parts) + f" | {falls} |")
         lines.append("")
     for comp in comparisons:
         lines += _render_comparison(comp, teams)
+    lines += _render_team_figures(table)
 
     expected = sum(c.expected for c in table)
     reached = sum(c.reached for c in table)
@@ -334,7 +384,7 @@ def plot_figure21(
                 continue
             n = [c.robots for c in row]
             ours = [c.mean_time_s if c.mean_time_s is not None else math.nan for c in row]
-            ax.plot(n, ours, "-o", color=colours[world], label=f"{world}x{world} ours")
+            ax.plot(n, ours, "-o", color=colours[world], label=f"{world_name(world)} ours")
             base = sorted(
                 (
                     c
@@ -350,7 +400,7 @@ def plot_figure21(
                     ":x",
                     color=colours[world],
                     alpha=0.8,
-                    label=f"{world}x{world} {baseline_name}",
+                    label=f"{world_name(world)} {baseline_name}",
                 )
             ref = reference.get(world, {})
             if ref:
@@ -361,7 +411,7 @@ def plot_figure21(
                     "--",
                     color=colours[world],
                     alpha=0.7,
-                    label=f"{world}x{world} seed",
+                    label=f"{world_name(world)} seed",
                 )
         ax.set_xticks(sorted({c.robots for c in table}))
         ax.set_title(f"profile {profile}")
@@ -370,6 +420,45 @@ def plot_figure21(
         ax.set_yscale("log")  # ours and the seed's differ by an order of magnitude
         ax.grid(alpha=0.3, which="both")
         ax.legend(fontsize=7, ncol=2)
+    fig.tight_layout()
+    with atomic.replacing(path) as tmp:
+        fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+
+
+def plot_tables(table: Sequence[Cell], path: Path) -> None:
+    """Exploration time per (world, team size), one bar per table (profile and variant), each
+    over the first table's time in the same cell written above it: what a radio model costs
+    against the connected one."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    labels = list(dict.fromkeys(c.profile for c in table))
+    groups = list(dict.fromkeys((c.world, c.robots) for c in table))
+    by = {(c.profile, c.world, c.robots): c for c in table}
+    width = 0.8 / max(1, len(labels))
+    fig, ax = plt.subplots(figsize=(max(6.0, 1.6 * len(groups) * len(labels) / 2), 4.5))
+    for i, label in enumerate(labels):
+        xs, ys = [], []
+        for g, (world, robots) in enumerate(groups):
+            c = by.get((label, world, robots))
+            if c is None or c.mean_time_s is None:
+                continue
+            xs.append(g + (i - (len(labels) - 1) / 2) * width)
+            ys.append(c.mean_time_s)
+            first = by.get((labels[0], world, robots))
+            if first is not None and first.mean_time_s:
+                ax.text(xs[-1], ys[-1], f"{ys[-1] / first.mean_time_s:.2f}", ha="center",
+                        va="bottom", fontsize=7)  # fmt: skip
+        ax.bar(xs, ys, width=width, label=label)
+    ax.set_xticks(range(len(groups)))
+    ax.set_xticklabels([f"{world_name(w)}, {n} robots" for w, n in groups], fontsize=8)
+    ax.set_ylabel("exploration time (sim s)")
+    ax.set_title(f"exploration time; numbers: over {labels[0]}")
+    ax.grid(alpha=0.3, axis="y")
+    ax.legend(fontsize=7)
     fig.tight_layout()
     with atomic.replacing(path) as tmp:
         fig.savefig(tmp, dpi=110)
@@ -386,7 +475,7 @@ def plot_coverage_curves(
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    panels = list(dict.fromkeys((t.profile, t.world) for t in curves))
+    panels = list(dict.fromkeys((t.label, t.world) for t in curves))
     teams = sorted({t.robots for t in curves})
     cmap = plt.get_cmap("viridis")
     colour = {n: cmap(i / max(1, len(teams) - 1)) for i, n in enumerate(teams)}
@@ -398,13 +487,13 @@ def plot_coverage_curves(
     for ax, (profile, world) in zip(axes.flat, panels, strict=False):
         seen: set[int] = set()
         for trial, curve in curves.items():
-            if (trial.profile, trial.world) != (profile, world) or len(curve) == 0:
+            if (trial.label, trial.world) != (profile, world) or len(curve) == 0:
                 continue
             label = f"{trial.robots} robots" if trial.robots not in seen else None
             seen.add(trial.robots)
             ax.plot(curve[:, 0], curve[:, 1], color=colour[trial.robots], lw=1, label=label)
         ax.axhline(target, color="k", ls=":", lw=0.8)
-        ax.set_title(f"{world}x{world}, profile {profile}", fontsize=9)
+        ax.set_title(f"{world_name(world)}, profile {profile}", fontsize=9)
         ax.set_xlabel("sim time (s)")
         ax.set_ylabel("coverage")
         ax.set_ylim(0, 1.02)
@@ -473,6 +562,9 @@ def write_report(
         coverage_target=coverage_target,
         comparisons=comparisons,
     )
+    if any(t.variant for t in trials):
+        text += "\n![exploration time per variant](variants.png)\n"
+        plot_tables(table, out_dir / "variants.png")
     atomic.write_text(out_dir / "report.md", text)
     plot_figure21(
         table,

@@ -35,6 +35,11 @@ COLUMNS = (
     "collisions",
     "stop_reason",
     "run_dir",
+    # Added later, so appended: older results.csv files keep their header
+    "variant",
+    "distance_m",
+    "goals_per_robot",
+    "explored_twice",
 )
 
 # Stop reasons (world_server) of a run that ended by itself; anything else is rerun.
@@ -69,6 +74,7 @@ def result_row(
     """The CSV row of a finished trial. ``wall_s`` is the launcher's wall time (start-up and
     teardown included); without it, the world's own."""
     t = summary.get("exploration_time_s")
+    robots = summary.get("robots", {})
     return {
         "trial_id": trial.id,
         "world": trial.world,
@@ -82,10 +88,33 @@ def result_row(
         "sim_time_s": summary.get("sim_time_s", ""),
         "wall_s": round(wall_s if wall_s is not None else summary.get("wall_time_s", 0.0), 2),
         "rtf": summary.get("rtf", ""),
-        "collisions": sum(int(r.get("collisions", 0)) for r in summary.get("robots", {}).values()),
+        "collisions": sum(int(r.get("collisions", 0)) for r in robots.values()),
         "stop_reason": summary.get("stop_reason", ""),
         "run_dir": str(run_dir),
+        "variant": trial.variant,
+        **team_figures(summary),
     }
+
+
+def team_figures(summary: dict[str, Any]) -> dict[str, Any]:
+    """What the team did beyond the time: distance driven (all robots, m), goals the explorer
+    chose per robot, and the share of the explored area two or more robots mapped themselves
+    (coverage less what only one robot knew, over coverage); empty where the summary lacks
+    them."""
+    robots = summary.get("robots", {}).values()
+    out: dict[str, Any] = {"distance_m": "", "goals_per_robot": "", "explored_twice": ""}
+    if not robots:
+        return out
+    if all("distance_m" in r for r in robots):
+        out["distance_m"] = round(sum(float(r["distance_m"]) for r in robots), 2)
+    goals = [(r.get("agent") or {}).get("explore", {}).get("goals_issued") for r in robots]
+    if all(g is not None for g in goals):
+        out["goals_per_robot"] = round(sum(goals) / len(goals), 2)
+    coverage = summary.get("coverage")
+    if coverage and all("unique_share" in r for r in robots):
+        unique = sum(float(r["unique_share"]) for r in robots)
+        out["explored_twice"] = round(max(0.0, coverage - unique) / coverage, 4)
+    return out
 
 
 def _typed(row: dict[str, str]) -> dict[str, Any]:
@@ -93,9 +122,13 @@ def _typed(row: dict[str, str]) -> dict[str, Any]:
     out: dict[str, Any] = dict(row)
     for key in ("robots", "seed", "collisions"):
         out[key] = int(row[key]) if row.get(key) not in (None, "") else None
-    for key in ("exploration_time_s", "coverage", "sim_time_s", "wall_s", "rtf"):
+    for key in (
+        "exploration_time_s", "coverage", "sim_time_s", "wall_s", "rtf",
+        "distance_m", "goals_per_robot", "explored_twice",
+    ):  # fmt: skip
         out[key] = float(row[key]) if row.get(key) not in (None, "") else None
     out["reached"] = str(row.get("reached")).lower() == "true"
+    out["variant"] = row.get("variant") or ""
     return out
 
 

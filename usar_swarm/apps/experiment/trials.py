@@ -30,19 +30,31 @@ class Trial:
     seed: int
     time_limit_s: float
     base_config: Path
+    variant: str = ""  # one of the experiment's variants ("" without variants)
 
     @property
     def id(self) -> str:
         """Folder name and results key: stable across reruns, so a rerun finds its trials."""
-        return f"{self.profile}-w{self.world}-r{self.robots}-{self.start}-s{self.seed}"
+        tag = f"{self.profile}-{self.variant}" if self.variant else self.profile
+        return f"{tag}-w{self.world}-r{self.robots}-{self.start}-s{self.seed}"
+
+    @property
+    def label(self) -> str:
+        """The table the trial's cell is in: its profile, and variant if any."""
+        return cell_label(self.profile, self.variant)
 
     @property
     def cell(self) -> tuple[str, str, int]:
         """The table cell the trial belongs to (starts are averaged within a cell)."""
-        return (self.profile, self.world, self.robots)
+        return (self.label, self.world, self.robots)
 
     def as_dict(self) -> dict[str, Any]:
         return {**asdict(self), "id": self.id, "base_config": str(self.base_config)}
+
+
+def cell_label(profile: str, variant: str | None) -> str:
+    """``profile`` or ``profile/variant``: the table a cell is in."""
+    return f"{profile}/{variant}" if variant else profile
 
 
 # A seed rule maps (base seed, start index, trial index) to a trial's run.seed.
@@ -59,27 +71,29 @@ def expand(exp: ExperimentConfig) -> list[Trial]:
     rule = SEED_RULES[exp.seed.rule]
     trials: list[Trial] = []
     for profile in exp.profiles:
-        for world in exp.rows_of(profile):
-            entry = exp.worlds[world]
-            for robots in exp.robots:
-                for start_i, start in enumerate(exp.starts):
-                    index = len(trials)
-                    trials.append(
-                        Trial(
-                            index=index,
-                            world=world,
-                            robots=robots,
-                            start=start,
-                            profile=profile,
-                            seed=rule(exp.seed.base, start_i, index),
-                            time_limit_s=entry.time_limit_s,
-                            base_config=entry.config,
+        for variant in list(exp.variants) or [""]:
+            for world in exp.rows_of(profile):
+                entry = exp.worlds[world]
+                for robots in exp.robots:
+                    for start_i, start in enumerate(exp.starts):
+                        index = len(trials)
+                        trials.append(
+                            Trial(
+                                index=index,
+                                world=world,
+                                robots=robots,
+                                start=start,
+                                profile=profile,
+                                seed=rule(exp.seed.base, start_i, index),
+                                time_limit_s=entry.time_limit_s,
+                                base_config=entry.config,
+                                variant=variant,
+                            )
                         )
-                    )
     return trials
 
 
-FILTER_KEYS = ("world", "robots", "start", "profile", "seed")
+FILTER_KEYS = ("world", "robots", "start", "profile", "seed", "variant")
 
 
 def parse_filter(text: str | None) -> dict[str, set[str]]:
@@ -125,6 +139,7 @@ def trial_overrides(exp: ExperimentConfig, trial: Trial, *, run_dir: Path) -> di
     """Dotted overrides of one trial: the experiment's, then what the trial itself fixes."""
     return {
         **exp.overrides,
+        **exp.variants.get(trial.variant, {}),
         "run.name": trial.id,
         "run.seed": trial.seed,
         "run.duration_s": trial.time_limit_s,
