@@ -292,7 +292,7 @@ def test_report_from_synthetic_rows(tmp_path: Path) -> None:
         reference=exp.reference.times_s,
         source="made up",
     )
-    assert "| 12x12 | 70.0 / 100.0 (2/2) | - / 50.0 (0/2) ! | - |" in text
+    assert "| 12x12 | 70.0 / 100.0 = 0.70x (2/2) | - / 50.0 (0/2) ! | - |" in text
     assert "2 of 4 run" not in text and "3 of 4 run; 2 reached 95% (completion rate 50.0%" in text
     assert "cells below the reference, every trial reaching the target: 1 of 2" in text
     assert "wall time of the matrix on this machine: 25 s" in text

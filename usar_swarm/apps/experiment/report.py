@@ -224,18 +224,24 @@ def _render_team_figures(table: Sequence[Cell]) -> list[str]:
     """Per cell what the team did besides the time, when the results have it."""
     if all(c.distance_m is None and c.goals_per_robot is None for c in table):
         return []
+    several = len({c.profile for c in table}) > 1
     first = {(c.world, c.robots): c for c in reversed(table)}  # the first table's cells
     lines = [
         "## Team figures",
         "",
         "Per cell, means over its trials: exploration time (s, of the trials that reached the "
         "target), distance driven by the whole team (m), goals the explorer chose per robot, "
-        "share of the explored area that two or more robots mapped themselves, and the time "
-        f"over the first table's (`{table[0].profile}`) in the same world and team size.",
+        "share of the explored area that two or more robots mapped themselves"
+        + (
+            f", and the time over the first table's (`{table[0].profile}`) in the same world "
+            "and team size."
+            if several
+            else "."
+        ),
         "",
-        "| table | world | robots | time s | distance m | goals / robot | explored twice "
-        "| time / first |",
-        "|---|---|---|---|---|---|---|---|",
+        "| table | world | robots | time s | distance m | goals / robot | explored twice |"
+        + (" time / first |" if several else ""),
+        "|---" * (8 if several else 7) + "|",
     ]
     for c in table:
         ref = first.get((c.world, c.robots))
@@ -245,9 +251,8 @@ def _render_team_figures(table: Sequence[Cell]) -> list[str]:
         goals = "-" if c.goals_per_robot is None else f"{c.goals_per_robot:.1f}"
         lines.append(
             f"| `{c.profile}` | {world_name(c.world)} | {c.robots} | {_fmt(c.mean_time_s)}"
-            f"{'' if c.complete else ' !'} | {_fmt(c.distance_m)} | {goals} | {twice} | "
-            + ("-" if ratio is None else f"{ratio:.2f}x")
-            + " |"
+            f"{'' if c.complete else ' !'} | {_fmt(c.distance_m)} | {goals} | {twice} |"
+            + ((" - |" if ratio is None else f" {ratio:.2f}x |") if several else "")
         )
     lines.append("")
     return lines
@@ -284,7 +289,8 @@ def render_markdown(
         lines += [f"Reference: {source}", ""]
     lines += [
         f"Exploration time to {coverage_target:.0%} coverage, simulated seconds, mean over the "
-        "starts; each cell is *ours / reference*, then trials that reached the target out of "
+        "starts; each cell is *ours / reference = their ratio*, then trials that reached the "
+        "target out of "
         "the trials of the cell. A cell with a missing or failed trial is marked `!`.",
         "",
     ]
@@ -303,8 +309,13 @@ def render_markdown(
                     parts.append("")
                     continue
                 mark = "" if c.complete else " !"
+                ratio = (
+                    f" = {c.mean_time_s / c.reference_s:.2f}x"
+                    if c.mean_time_s is not None and c.reference_s
+                    else ""
+                )
                 parts.append(
-                    f"{_fmt(c.mean_time_s)} / {_fmt(c.reference_s)} "
+                    f"{_fmt(c.mean_time_s)} / {_fmt(c.reference_s)}{ratio} "
                     f"({c.reached}/{c.expected}){mark}"
                 )
             falls = {True: "yes", False: "no", None: "-"}[falls_with_team_size(row)]
