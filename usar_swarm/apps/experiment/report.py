@@ -428,7 +428,8 @@ def plot_figure21(
         ax.set_title(f"profile {profile}")
         ax.set_xlabel("team size (robots)")
         ax.set_ylabel("exploration time (sim s, log scale)")
-        ax.set_yscale("log")  # ours and the seed's differ by an order of magnitude
+        if any(y > 0 for line in ax.get_lines() for y in line.get_ydata() if y == y):
+            ax.set_yscale("log")  # ours and the seed's differ by an order of magnitude
         ax.grid(alpha=0.3, which="both")
         ax.legend(fontsize=7, ncol=2)
     fig.tight_layout()
