@@ -62,8 +62,8 @@ def test_every_default_leaf_of_a_default_config_is_in_the_reference():
 def test_profile_overrides_and_defaults_are_in_the_row():
     rows = [r for r in render_config_reference().splitlines() if r.startswith("| `physics_dt_s`")]
     assert rows == [
-        "| `physics_dt_s` | float | s | `0.005` | &gt; 0, ≤ 0.05 | training: `0.02` "
-        "| physics step (sim s) |"
+        "| `physics_dt_s` | float | s | `0.005` | &gt; 0, ≤ 0.05 | seed: `0.02`; training: "
+        "`0.02` | physics step (sim s) |"
     ]
 
 
