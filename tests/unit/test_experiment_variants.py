@@ -1,0 +1,143 @@
+"""Experiment variants (named override sets crossed with the matrix) and the team figures of
+the report: the comm-matters matrix and the seed matrix on the seed profile, without
+processes."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+import yaml
+
+from usar_swarm.apps.experiment import expand, load_experiment, select_any
+from usar_swarm.apps.experiment.report import cells, write_report
+from usar_swarm.apps.experiment.results import result_row, team_figures
+from usar_swarm.apps.experiment.trials import trial_config
+from usar_swarm.base.config.loader import ConfigError
+
+REPO = Path(__file__).resolve().parents[2]
+EXPERIMENTS = REPO / "configs" / "experiments"
+
+
+def test_comm_matters_is_three_worlds_by_four_radios_by_three_seeds(tmp_path: Path) -> None:
+    exp = load_experiment(EXPERIMENTS / "comm_matters.yaml")
+    trials = expand(exp)
+    assert len(trials) == 36
+    assert [t.variant for t in trials[::9]] == ["connected", "los5", "made_net50", "blackout"]
+    assert {t.world for t in trials} == {"building", "rubble", "scatter"}
+    assert {t.robots for t in trials} == {3} and {t.profile for t in trials} == {"seed"}
+    assert sorted({t.seed for t in trials}) == [1, 2, 3]
+    assert len({t.id for t in trials}) == 36
+    # Each radio runs the same (world, start, seed) triples
+    triples = {v: {(t.world, t.start, t.seed) for t in trials if t.variant == v} for v in
+               ("connected", "blackout")}  # fmt: skip
+    assert triples["connected"] == triples["blackout"]
+    # The variant's overrides reach the run config, over the experiment's and the profile's
+    by_variant = {t.variant: t for t in trials if t.world == "building" and t.seed == 1}
+    run = tmp_path / "run"
+    connected = trial_config(exp, by_variant["connected"], run_dir=run)
+    lossy = trial_config(exp, by_variant["made_net50"], run_dir=run)
+    dark = trial_config(exp, by_variant["blackout"], run_dir=run)
+    assert connected.comm.model == "connected" and connected.scenario.events == []
+    assert (lossy.comm.model, lossy.comm.range_m, lossy.comm.made_net.success_prob) == (
+        "made_net", 5.0, 0.5,
+    )  # fmt: skip
+    assert [(e.kind, e.t_start_s, e.t_end_s) for e in dark.scenario.events] == [
+        ("blackout", 0.0, None)
+    ]
+    assert dark.agent.mapping.sources == ["camera"] and dark.world.kind == "building"
+    # --only picks a variant
+    picked = select_any(trials, ["world=scatter,variant=blackout"])
+    assert [t.id for t in picked] == [
+        "seed-blackout-wscatter-r3-bottom_left-s1",
+        "seed-blackout-wscatter-r3-top_right-s2",
+        "seed-blackout-wscatter-r3-middle-s3",
+    ]
+
+
+def test_seed_profile_matrix_is_the_seed_matrix_on_the_seed_profile() -> None:
+    plain = expand(load_experiment(EXPERIMENTS / "seed_table4.yaml"))
+    trials = expand(load_experiment(EXPERIMENTS / "seed_table4_seed_profile.yaml"))
+    assert len(trials) == 60 and {t.profile for t in trials} == {"seed"}
+    training = [t for t in plain if t.profile == "training"]
+    assert [(t.world, t.robots, t.start, t.seed) for t in trials] == [
+        (t.world, t.robots, t.start, t.seed) for t in training
+    ]
+    assert trials[0].id == "seed-w20-r2-bottom_left-s1"  # no variant, no tag
+
+
+def test_a_bad_variant_name_is_an_error_naming_the_file(tmp_path: Path) -> None:
+    (tmp_path / "w.yaml").write_text(yaml.safe_dump({"world": {"size_m": [12, 12]}}))
+    path = tmp_path / "exp.yaml"
+    path.write_text(
+        yaml.safe_dump(
+            {
+                "name": "x",
+                "worlds": {12: {"config": "w.yaml", "time_limit_s": 10}},
+                "robots": [2],
+                "starts": ["middle"],
+                "variants": {"5 m": {"comm.range_m": 5.0}},
+            }
+        )
+    )
+    with pytest.raises(ConfigError, match=r"exp\.yaml: variants: .*variant name '5 m'"):
+        load_experiment(path)
+
+
+def _summary(time_s: float | None, *, distances, goals, unique, coverage) -> dict:
+    return {
+        "exploration_time_s": time_s,
+        "coverage": coverage,
+        "stop_reason": "coverage reached",
+        "robots": {
+            f"r{i + 1}": {
+                "distance_m": d,
+                "collisions": 0,
+                "unique_share": u,
+                "agent": {"explore": {"goals_issued": g}},
+            }
+            for i, (d, g, u) in enumerate(zip(distances, goals, unique, strict=True))
+        },
+    }
+
+
+def test_team_figures_from_a_summary() -> None:
+    summary = _summary(
+        100.0, distances=[10.0, 20.0, 30.5], goals=[3, 4, 8], unique=[0.2, 0.3, 0.1], coverage=0.8
+    )
+    figures = team_figures(summary)
+    # (0.8 - 0.6) / 0.8 of the explored area was mapped by two or more robots
+    assert figures == {"distance_m": 60.5, "goals_per_robot": 5.0, "explored_twice": 0.25}
+    del summary["robots"]["r2"]["agent"]
+    assert team_figures(summary)["goals_per_robot"] == ""
+
+
+def test_report_puts_each_radio_over_the_connected_one(tmp_path: Path) -> None:
+    exp = load_experiment(EXPERIMENTS / "comm_matters.yaml")
+    trials = [t for t in expand(exp) if t.world == "scatter"]
+    times = {"connected": 100.0, "los5": 150.0, "made_net50": 180.0, "blackout": 250.0}
+    rows = [
+        result_row(
+            t,
+            _summary(
+                times[t.variant] + t.seed,
+                distances=[10.0] * 3,
+                goals=[2] * 3,
+                unique=[0.3] * 3,
+                coverage=0.96,
+            ),  # fmt: skip
+            run_dir=tmp_path / t.id,
+        )
+        for t in trials
+    ]
+    table = cells(trials, rows, reference={})
+    assert [c.profile for c in table] == [
+        "seed/connected", "seed/los5", "seed/made_net50", "seed/blackout",
+    ]  # fmt: skip
+    assert [c.mean_time_s for c in table] == [102.0, 152.0, 182.0, 252.0]
+    text = write_report(
+        tmp_path, title="comm", trials=trials, rows=rows, curves={}, sessions=[], reference={}
+    )
+    assert "| `seed/blackout` | scatter | 3 | 252.0 | 30.0 | 2.0 | 6.2% | 2.47x |" in text
+    assert "| `seed/connected` | scatter | 3 | 102.0 | 30.0 | 2.0 | 6.2% | 1.00x |" in text
+    assert (tmp_path / "variants.png").is_file() and (tmp_path / "figure21.png").is_file()
