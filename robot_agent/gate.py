@@ -1,8 +1,8 @@
 """Which sensor messages an agent takes: its own, in sequence, and not from the future.
 
 The codec has checked each message against its schema; what is left is what only the
-receiver knows. A ``scan``, ``odom``, ``imu`` or ``depth`` message is taken when it names this robot,
-its ``seq`` is newer than the last one taken of its stream and at most ``seq_ahead`` beyond
+receiver knows. A ``scan``, ``odom``, ``imu`` or ``depth`` message is taken when it names this
+robot, its ``seq`` is newer than the last one taken of its stream and at most ``seq_ahead`` beyond
 it (one huge number cannot make every later, real message look stale), and its ``stamp`` is
 after the last one taken and at most ``stamp_ahead_s`` beyond the newest clock seen (a scan
 from the future would stall SLAM until sim time caught up). Anything else is counted under
