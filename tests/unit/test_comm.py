@@ -63,6 +63,15 @@ def test_disk_occlusion_blocks_and_range_takes_precedence():
     assert tab.counts() == {"ok": 0, "range": 4, "occlusion": 2, "loss": 0, "injected": 0}
 
 
+def test_connected_links_are_up_through_walls_and_at_any_distance():
+    model = make_link_model(CommConfig(model="connected", range_m=5.0))
+    positions = line(0.0, 3.0, 900.0)
+    occ = occlusion_matrix(3, np.array([[0, 1], [0, 2]]), np.array([4, 9]))
+    tab = table(model, positions, occ=occ)
+    assert tab.counts() == {"ok": 6, "range": 0, "occlusion": 0, "loss": 0, "injected": 0}
+    assert tab.neighbours("r2") == ["r0", "r1"] and not tab.up.diagonal().any()
+
+
 def test_candidate_pairs_are_the_pairs_in_range():
     model = make_link_model(CommConfig(model="disk_los", range_m=5.0))
     pairs = model.candidate_pairs(line(0.0, 5.0, 10.5, 14.0))
@@ -217,7 +226,9 @@ def test_asymmetric_links_when_asked():
 def test_unknown_model_is_named():
     config = CommConfig()
     object.__setattr__(config, "model", "bogus")
-    with pytest.raises(ValueError, match="unknown link model 'bogus' \\(known: disk_los"):
+    with pytest.raises(
+        ValueError, match="unknown link model 'bogus' \\(known: connected, disk_los"
+    ):
         make_link_model(config)
 
 
