@@ -17,6 +17,7 @@ import numpy as np
 
 from robot_agent.mapping.occupancy import OccupancyGrid, ScanStats, SourceLimits
 from usar_swarm.base.config.mapping import MappingConfig
+from usar_swarm.base.geometry import pinhole_rays
 
 
 def camera_limits(cfg: MappingConfig, *, sensor_height_m: float) -> SourceLimits:
@@ -43,10 +44,7 @@ def depth_points(
     and (N,) bool no-return marks: valid pixels at their depth, invalid ones (0) as virtual
     points ``no_return_m`` along their ray."""
     h, w = depth.shape
-    u = (np.arange(w) + 0.5 - cx) / fx
-    v = (np.arange(h) + 0.5 - cy) / fy
-    vv, uu = np.meshgrid(v, u, indexing="ij")
-    rays = np.stack((np.ones_like(uu), -uu, -vv), axis=-1).reshape(-1, 3)
+    rays = pinhole_rays(w, h, fx=fx, fy=fy, cx=cx, cy=cy)
     z = np.asarray(depth, dtype=np.float64).reshape(-1)
     invalid = z <= 0.0
     # Valid pixels at their depth along x; invalid ones no_return_m along their unit ray

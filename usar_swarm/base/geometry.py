@@ -63,3 +63,16 @@ def scan_to_points(
     pts[:, 1] = r * (ce * sa)[valid]
     pts[:, 2] = r * np.broadcast_to(se, ranges.shape)[valid]
     return pts, ring_idx.astype(np.uint8), col_time[col_idx].astype(np.float64)
+
+
+def pinhole_rays(
+    width: int, height: int, *, fx: float, fy: float, cx: float, cy: float
+) -> np.ndarray:
+    """(H * W, 3) rays through the pixel centres of a pinhole camera, row by row, in its frame
+    (x forward, y left, z up), scaled to x = 1: pixel (u, v) (column, row from the top-left
+    corner) looks along ``(1, -(u + 0.5 - cx) / fx, -(v + 0.5 - cy) / fy)``, so a depth image's
+    point is ``depth * ray``."""
+    u = (np.arange(width) + 0.5 - cx) / fx
+    v = (np.arange(height) + 0.5 - cy) / fy
+    vv, uu = np.meshgrid(v, u, indexing="ij")
+    return np.stack((np.ones_like(uu), -uu, -vv), axis=-1).reshape(-1, 3)

@@ -21,6 +21,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from usar_swarm.base.config.models import DepthCameraConfig
+from usar_swarm.base.geometry import pinhole_rays
 from world_server.sensors.casters.base import RayCaster
 
 
@@ -41,10 +42,7 @@ def pixel_rays(
     """Unit ray directions (H * W, 3) in the camera link frame, row by row, through the pixel
     centres, and the cosine of each ray to the optical axis (H * W,): depth = range * cosine."""
     fx, fy, cx, cy = intrinsics(cfg, principal_point=principal_point)
-    u = (np.arange(cfg.width) + 0.5 - cx) / fx
-    v = (np.arange(cfg.height) + 0.5 - cy) / fy
-    vv, uu = np.meshgrid(v, u, indexing="ij")
-    rays = np.stack((np.ones_like(uu), -uu, -vv), axis=-1).reshape(-1, 3)
+    rays = pinhole_rays(cfg.width, cfg.height, fx=fx, fy=fy, cx=cx, cy=cy)
     norm = np.linalg.norm(rays, axis=1)
     return rays / norm[:, None], 1.0 / norm
 
