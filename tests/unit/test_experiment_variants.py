@@ -11,7 +11,13 @@ import yaml
 
 from usar_swarm.apps.experiment import expand, load_experiment, select_any
 from usar_swarm.apps.experiment.report import cells, write_report
-from usar_swarm.apps.experiment.results import result_row, team_figures
+from usar_swarm.apps.experiment.results import (
+    COLUMNS,
+    append_result,
+    read_results,
+    result_row,
+    team_figures,
+)
 from usar_swarm.apps.experiment.trials import trial_config
 from usar_swarm.base.config.loader import ConfigError
 
@@ -141,3 +147,18 @@ def test_report_puts_each_radio_over_the_connected_one(tmp_path: Path) -> None:
     assert "| `seed/blackout` | scatter | 3 | 252.0 | 30.0 | 2.0 | 6.2% | 2.47x |" in text
     assert "| `seed/connected` | scatter | 3 | 102.0 | 30.0 | 2.0 | 6.2% | 1.00x |" in text
     assert (tmp_path / "variants.png").is_file() and (tmp_path / "figure21.png").is_file()
+
+
+def test_results_written_before_the_team_columns_take_them_on(tmp_path: Path) -> None:
+    old = COLUMNS[: COLUMNS.index("variant")]
+    path = tmp_path / "results.csv"
+    values = {"trial_id": "a", "robots": "2", "seed": "1", "reached": "True"}
+    path.write_text(",".join(old) + "\n" + ",".join(values.get(c, "") for c in old) + "\n")
+    exp = load_experiment(EXPERIMENTS / "comm_matters.yaml")
+    trial = expand(exp)[0]
+    summary = _summary(90.0, distances=[1.0] * 3, goals=[1] * 3, unique=[0.3] * 3, coverage=1.0)
+    append_result(tmp_path, result_row(trial, summary, run_dir=tmp_path))
+    assert path.read_text().splitlines()[0] == ",".join(COLUMNS)
+    rows = {r["trial_id"]: r for r in read_results(tmp_path)}
+    assert rows["a"]["variant"] == "" and rows["a"]["distance_m"] is None
+    assert rows[trial.id]["variant"] == "connected" and rows[trial.id]["distance_m"] == 3.0

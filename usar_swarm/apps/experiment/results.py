@@ -11,6 +11,7 @@ that was interrupted, or whose agents never joined, is run again from an empty f
 from __future__ import annotations
 
 import csv
+import io
 import json
 import shutil
 from dataclasses import dataclass, field
@@ -18,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from usar_swarm.apps.experiment.trials import Trial
+from usar_swarm.base import atomic
 
 COLUMNS = (
     "trial_id",
@@ -143,15 +145,32 @@ def read_results(out_dir: Path) -> list[dict[str, Any]]:
 
 
 def append_result(out_dir: Path, row: dict[str, Any]) -> None:
-    """Append one row (header first in a new file); flushed at once, so a kill loses nothing."""
+    """Append one row (header first in a new file); flushed at once, so a kill loses nothing.
+    A file written with fewer columns (an older version) is first rewritten with them all."""
     path = results_path(out_dir)
     path.parent.mkdir(parents=True, exist_ok=True)
     new = not path.is_file() or path.stat().st_size == 0
+    if not new:
+        _upgrade_header(path)
     with path.open("a", newline="") as fh:
         writer = csv.DictWriter(fh, fieldnames=COLUMNS, extrasaction="ignore")
         if new:
             writer.writeheader()
         writer.writerow(row)
+
+
+def _upgrade_header(path: Path) -> None:
+    """Rewrite ``path`` (atomically) under today's COLUMNS if its header lacks some."""
+    with path.open(newline="") as fh:
+        reader = csv.DictReader(fh)
+        if tuple(reader.fieldnames or ()) == COLUMNS:
+            return
+        rows = list(reader)
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=COLUMNS, extrasaction="ignore", restval="")
+    writer.writeheader()
+    writer.writerows(rows)
+    atomic.write_text(path, buf.getvalue())
 
 
 @dataclass
