@@ -123,7 +123,7 @@ def test_tiny_matrix_runs_resumes_and_reports(tmp_path: Path) -> None:
     for name in ("report.md", "figure21.png", "coverage_curves.png", "experiment.yaml"):
         assert (out / name).is_file(), name
     report = (out / "report.md").read_text()
-    assert "| 12x12 |" in report and "/ 60.0 (" in report
+    assert "| 12x12 |" in report and "/ 60.0 = " in report  # ours / theirs = ratio
     assert "wall time of the matrix on this machine" in report
     assert res.stdout.strip().splitlines()[-1].startswith("trials=2/2 ")
 
