@@ -39,6 +39,10 @@ def test_bench_quick_prints_its_figures(tmp_path: Path) -> None:
     agreement = re.search(r"agreement=([0-9.]+)", res.stdout)
     assert agreement, "no agreement figure printed"
     assert float(agreement.group(1)) >= 0.999
+    # The depth camera row: the seed profile's 320 x 180 image on every robot, finite rates
+    camera = re.search(r"320 x 180 \S\s+6 \S\s+([0-9.]+) \S\s+([0-9.]+) \S", res.stdout)
+    assert camera, "no depth camera row printed"
+    assert float(camera.group(1)) > 0 and float(camera.group(2)) > 0
     # Both real runs left a run folder with a summary (the team part really ran)
     summaries = sorted(tmp_path.glob("bench-*/summary.json"))
     assert [p.parent.name.split("-")[1] for p in summaries] == ["full6", "training4"]
