@@ -556,7 +556,8 @@ def write_report(
     ``baseline`` is (name, trials, result rows) of an experiment to compare with."""
     out_dir.mkdir(parents=True, exist_ok=True)
     table = cells(trials, rows, reference=reference)
-    comparisons = profile_comparisons(table)
+    # Variants are compared in the team figures, each over the first (a radio over connected)
+    comparisons = [] if any(t.variant for t in trials) else profile_comparisons(table)
     base_table: list[Cell] = []
     base_name = "baseline"
     if baseline is not None:
