@@ -464,7 +464,7 @@ def plot_tables(table: Sequence[Cell], path: Path) -> None:
             if first is not None and first.mean_time_s:
                 ax.text(xs[-1], ys[-1], f"{ys[-1] / first.mean_time_s:.2f}", ha="center",
                         va="bottom", fontsize=7)  # fmt: skip
-        ax.bar(xs, ys, width=width, label=label)
+        ax.bar(xs, ys, width=width, label=label, color=f"C{i % 10}")
     ax.set_xticks(range(len(groups)))
     ax.set_xticklabels([f"{world_name(w)}, {n} robots" for w, n in groups], fontsize=8)
     ax.set_ylabel("exploration time (sim s)")
