@@ -29,7 +29,7 @@ from typing import Any
 
 from usar_swarm.base import keys
 
-WORLD_TOPICS = ("scan", "odom", "imu", "camera/stereo")
+WORLD_TOPICS = ("scan", "odom", "imu", "camera/stereo", "camera/depth")
 """Per-robot streams only the world publishes (what the robot senses)."""
 AGENT_TOPICS = ("cmd_vel", "status", "pose", "map", "obs", "comm_stats")
 """Per-robot streams only that robot's agent publishes."""
@@ -97,7 +97,7 @@ def robot_grant(w: str, r: str) -> Grant:
             keys.comm_links(w),
             keys.radio(w, "*", f"*/{r}"),
         ),
-        query=(keys.config(w), keys.robot(w, r, "start")),
+        query=(keys.config(w), keys.robot(w, r, "start"), keys.robot(w, r, "last_map")),
         token=(keys.alive(w, r),),
         learn=_everything(w),
     )
@@ -116,6 +116,7 @@ def world_grant(w: str, robots: Sequence[str]) -> Grant:
         serve=(
             keys.config(w),
             keys.robot_any(w, "start"),
+            keys.robot_any(w, "last_map"),
             keys.ctl(w, "reset"),
             keys.ctl(w, "inject"),
         ),
