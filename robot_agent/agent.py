@@ -23,6 +23,7 @@ from robot_agent.comm_node import CommNode
 from robot_agent.gate import SensorGate, stamp_ahead_s
 from robot_agent.perception import Perception
 from robot_agent.radio_node import radio_log_path
+from robot_agent.victims import VictimBook
 from robot_agent.warmup import warm_up_kernels
 from usar_swarm.base import atomic, keys
 from usar_swarm.base.codec import DropCounter, decode, decode_strict, encode
@@ -40,6 +41,7 @@ from usar_swarm.base.messages import (
     Scan,
     StartPose,
     Status,
+    ThermalDetections,
     pack_layer,
 )
 from usar_swarm.base.rates import SimRate
@@ -83,6 +85,7 @@ class Agent:
         self.drops = DropCounter(label=name)
         self.episode = 0  # the world's reset count; a new one rebuilds the state below
         self.perception = self._make_perception(start)
+        self.victims = self._make_victims()
         # Peer radio and map exchange; the beacons carry the behaviour's goals
         self._make_comm = lambda episode: CommNode(
             config,
@@ -94,6 +97,7 @@ class Agent:
             local_map=lambda: self.perception.grid,
             pose=lambda: self.perception.pose,
             goals=self._announced_goals,
+            victims=self.victims,
         )
         self.comm = self._make_comm(0)
         self._pending_scan: Scan | None = None
@@ -115,12 +119,13 @@ class Agent:
         self.pub_status = reliable(session, keys.robot(world, name, "status"))
         self.pub_pose = session.declare_publisher(keys.robot(world, name, "pose"))
         self.pub_map = reliable(session, keys.robot(world, name, "map"))
+        self.pub_victims = reliable(session, keys.robot(world, name, "victims"))
         self.pub_obs = reliable(session, keys.policy_obs(world, name))  # decision requests
         self._unheard_request: bytes | None = None
         enqueue = guard("enqueue", self._enqueue, self.drops)
         self._subs = [
             session.declare_subscriber(keys.robot(world, name, topic), enqueue)
-            for topic in ("scan", "odom", "teleop", "goal")
+            for topic in ("scan", "odom", "teleop", "goal", "thermal")
         ] + [session.declare_subscriber(keys.clock(world), enqueue)]
         self._imu_subscribed = config.sensors.imu.enabled and config.agent.slam.gravity_gain > 0
         if self._imu_subscribed:  # gravity levels SLAM on slopes
@@ -144,6 +149,10 @@ class Agent:
     def _make_perception(self, start: StartPose) -> Perception:
         pose = pose_matrix(start.x, start.y, start.z, start.roll, start.pitch, start.yaw)
         return Perception(self.cfg, self.model, pose)
+
+    def _make_victims(self) -> VictimBook:
+        v = self.cfg.agent.victims
+        return VictimBook(self.name, merge_radius_m=v.merge_radius_m, confirm_hits=v.confirm_hits)
 
     def _behaviour_seed(self) -> int:
         base = self.cfg.run.seed * 7919 + zlib.crc32(self.name.encode())
@@ -169,6 +178,7 @@ class Agent:
         self.episode = episode
         start = fetch_start_pose(self.session, self.world, self.name, timeout_s=20.0)
         self.perception = self._make_perception(start)
+        self.victims = self._make_victims()
         self.comm.close()
         log = radio_log_path(self.run_dir, self.name)
         if log is not None:  # the run folder keeps the last episode's delivery log
@@ -376,6 +386,12 @@ class Agent:
                 self.drops.add("unknown_robot", key=key)
             elif goal is not None:
                 self.behaviour.on_goal(goal)
+        elif topic == "thermal":
+            frame = decode(payload, ThermalDetections, self.drops, key=key)
+            if frame is not None and frame.robot != self.name:
+                self.drops.add("unknown_robot", key=key)
+            elif frame is not None and not self._stale(frame.episode):
+                self._take_detections(frame)
         elif topic == "clock":
             clock = decode(payload, Clock, self.drops, key=key)
             if clock is None:
@@ -390,6 +406,17 @@ class Agent:
                 self.gate.clock(clock.stamp)
             return clock
         return None
+
+    def _take_detections(self, frame: ThermalDetections) -> None:
+        """Each detection (base frame) into the map frame with the current pose estimate."""
+        pose = np.asarray(self.perception.pose, dtype=np.float64)
+        for fx, fy in np.asarray(frame.xy, dtype=np.float64):
+            p = pose @ np.array([fx, fy, 0.0, 1.0])
+            self.victims.add_detection(float(p[0]), float(p[1]), frame.stamp)
+
+    def _publish_victims(self) -> None:
+        msg = self.victims.message(stamp=self.now, episode=self.episode)
+        self.pub_victims.put(encode(msg))
 
     def _on_tick(self, clock: Clock) -> None:
         if clock.tick == 0:  # the world's start-up handshake: answer, do nothing else
@@ -437,6 +464,7 @@ class Agent:
         if clock.stamp >= self._next_status:
             self._next_status = clock.stamp + 1.0 / self.cfg.agent.status_rate_hz
             self._publish_status("running")
+            self._publish_victims()
 
     def _perceive(self, scan: Scan) -> None:
         """SLAM and mapping on the newest scan, then publish the pose estimate."""
@@ -503,6 +531,7 @@ class Agent:
                     resolution=grid.resolution,
                 )
         self.comm.finish(stamp)  # final radio counters
+        self._publish_victims()  # before "done": the world reads the last list then
         self._publish_status("done")
 
     def _publish_status(self, state: str) -> None:
@@ -517,6 +546,11 @@ class Agent:
             "dropped_by_key": self._drops_by_key(),
             "handler_errors": self._handler_errors(),
             "slam": self.perception.times.as_dict(),
+            "victims": {
+                "detections": self.victims.detections,
+                "reports": len(self.victims.reports),
+                "known": len(self.victims.victims()),
+            },
             **self.behaviour.status_detail(),
             "slam_status": self.perception.last_result.status
             if self.perception.last_result is not None

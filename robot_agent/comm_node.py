@@ -24,10 +24,11 @@ import zenoh
 
 from robot_agent.exchange import GridSpec, MapDelta, MapExchange, PeerBeacon
 from robot_agent.radio_node import HEADER_BYTES, RadioNode, radio_log_path
+from robot_agent.victims import VictimBook, reports_of
 from usar_swarm.base import keys
 from usar_swarm.base.codec import DropCounter, decode, encode
 from usar_swarm.base.config import Config
-from usar_swarm.base.messages import CommStats
+from usar_swarm.base.messages import CommStats, KnownVictims
 from usar_swarm.base.rates import SimRate
 from usar_swarm.base.transport import reliable
 
@@ -95,8 +96,12 @@ class ExchangeNode:
         relay: bool = False,
         capacity_bytes_per_s: float = 125_000.0,
         fusion: str = "sum",
+        victims: VictimBook | None = None,
+        episode: int = 0,
     ) -> None:
         self.radio = radio
+        self.victims = victims  # known victims go to every peer in reach, each period
+        self.episode = episode
         self.robot = robot
         self.team = [n for n in team if n != robot]
         self.grid = grid
@@ -146,6 +151,20 @@ class ExchangeNode:
                 self.exchange.mark_sent(peer, delta)
                 self.counts["deltas_sent"] += 1
                 self.counts["tiles_sent"] += len(delta.data)
+        self._send_victims(now)
+
+    def _send_victims(self, now: float) -> None:
+        """The victim reports to the peers in reach: this robot's own, or with ``relay`` all
+        it holds. Merging is idempotent, so they go every period (a lost packet heals)."""
+        book = self.victims
+        if book is None or not book.reports:
+            return
+        msg = book.message(stamp=now, episode=self.episode, own_only=not self.exchange.relay)
+        if not msg.ids:
+            return
+        body = encode(msg)
+        for peer in self.radio.neighbours():
+            self.counts["victims_sent"] += self.radio.send(peer, "victims", body, now=now)
 
     def merge_arrivals(self, now: float) -> None:
         """Merge the beacons and deltas the radio delivered by ``now``."""
@@ -173,6 +192,11 @@ class ExchangeNode:
                 self.counts["tiles_merged"] += self.exchange.receive_delta(
                     delta, max_version=self.max_version(now)
                 )
+        elif kind == "victims" and self.victims is not None:
+            known = decode(body, KnownVictims, self.drops, key=key)
+            if known is not None and known.robot == src:
+                self.counts["victims_received"] += 1
+                self.counts["victim_reports_merged"] += self.victims.merge(reports_of(known))
         else:
             self.drops.add("unknown_kind", key=key)
 
@@ -243,6 +267,7 @@ class CommNode:
         goals: Callable[[], tuple[Goal, Goal]] | None = None,
         run_dir: Path | None = None,
         episode: int = 0,
+        victims: VictimBook | None = None,
     ) -> None:
         comm = config.comm
         self.name = name
@@ -268,6 +293,8 @@ class CommNode:
             rate_hz=comm.exchange_rate_hz,
             relay=comm.relay,
             capacity_bytes_per_s=comm.capacity_bytes_per_s,
+            victims=victims,
+            episode=episode,
         )
         # Stats half an exchange period after each exchange, when the deltas have landed
         self.stats_rate = SimRate(config.agent.status_rate_hz, start=0.5 / comm.exchange_rate_hz)

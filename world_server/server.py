@@ -51,7 +51,7 @@ from world_server.sim import Sim
 from world_server.stages import StageClock
 from world_server.world import TruthGrid, truth_grid
 
-SENSOR_TOPICS = ("scan", "odom", "imu", "camera/stereo")
+SENSOR_TOPICS = ("scan", "odom", "imu", "camera/stereo", "thermal")
 
 
 @dataclass

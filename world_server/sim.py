@@ -31,8 +31,10 @@ from world_server.sensors.camera import StereoCamera
 from world_server.sensors.casters import RayCaster, make_caster
 from world_server.sensors.lidar import LidarSweep, SweepScan
 from world_server.sensors.lidar_batch import fire_lidars
+from world_server.sensors.thermal import CameraPose, ThermalRig, victim_targets
 from world_server.world import WorldSpec, height_at, start_poses, world_from_config
 from world_server.world.scene import build_scene
+from world_server.world.victims import victims_of
 
 Pose2 = tuple[float, float, float]  # x, y, yaw
 Publish = Callable[[str, str, Any], None]  # robot, topic ("scan", "odom", ...), message
@@ -132,6 +134,7 @@ class Sim:
             num_threads=config.sensors.lidar.caster_thread_count(),
         )
         self._note_starts()
+        self.thermal = self._make_thermal()
 
     @classmethod
     def from_config(
@@ -193,6 +196,30 @@ class Sim:
             camera_rate=SimRate(sensors.camera.rate_hz) if camera else None,
         )
 
+    def _make_thermal(self) -> ThermalRig | None:
+        """The robots' thermal cameras over this episode's victims (None: nothing to see)."""
+        cfg = self.cfg.sensors.thermal
+        victims = victims_of(self.spec)
+        if not cfg.enabled or not victims:
+            return None
+        targets = victim_targets(victims, samples_per_m=cfg.samples_per_m)
+        seed = (self.cfg.run.seed + 7919 * self.episode) * 1009 + 17
+        return ThermalRig(cfg, targets, seed)
+
+    def _sense_thermal(self, rig: ThermalRig) -> None:
+        """Every robot's thermal frame, when one is due."""
+        link = self.model.camera_link or self.model.lidar_link
+        cams = {
+            n: CameraPose(
+                (lambda r=r: r.robot.link_pose(link)),
+                (lambda r=r: _planar(r.robot.pose())),
+                r.robot.body_id,
+            )
+            for n, r in self.robots.items()
+        }
+        for name, msg in rig.step(self.t, cams, self.caster, episode=self.episode):
+            self.publish(name, "thermal", msg)
+
     def _note_starts(self) -> None:
         """Each robot's spawned pose is its known start pose."""
         for name, r in self.robots.items():
@@ -214,6 +241,7 @@ class Sim:
             robot.reset_pose(x, y, yaw, ground_z=float(height_at(self.spec, x, y)))
             self.robots[name] = self._fresh_robot(i, name, robot)
         self._note_starts()
+        self.thermal = self._make_thermal()
 
     def sync_caster(self) -> None:
         """The caster re-reads the static scene (after ``load_scene``); robot meshes are kept."""
@@ -269,6 +297,8 @@ class Sim:
         # Odometry, IMU and camera at their own rates
         for r in self.robots.values():
             self._sense(r)
+        if self.thermal is not None:
+            self._sense_thermal(self.thermal)
         self.laps.lap("sensors")
         # Contacts
         if steps % self.cfg.run.contact_every_steps == 0:
@@ -413,3 +443,8 @@ class Sim:
     def _event(self, event: str, **fields: Any) -> None:
         if self.events is not None:
             self.events.add(self.t, event, **fields)
+
+
+def _planar(pose: Sequence[float]) -> Pose2:
+    """(x, y, yaw) of a (x, y, z, roll, pitch, yaw) pose."""
+    return float(pose[0]), float(pose[1]), float(pose[5])

@@ -559,3 +559,70 @@ class PolicyGoal:
         if self.yaw is not None:
             sc.number("yaw", self.yaw, lo=-sc.MAX_COORD_M, hi=sc.MAX_COORD_M)
         sc.number("hold_s", self.hold_s, lo=0.0, hi=MAX_DURATION_S)
+
+
+MAX_VICTIMS = 4096  # entries of one victim message
+
+
+@message("thermal_detections")
+class ThermalDetections:
+    """One thermal-camera frame (``usar/<w>/robot/<r>/thermal``): the warm bodies it saw.
+
+    ``xy`` is float32 [K, 2]: each detection's position in the robot's base frame (x forward,
+    y left, metres), as measured (noisy range and bearing); ``share`` [K] the share of the
+    body's facing surface in view (0 for a detection no body is behind). Frames without a
+    detection are sent too (K = 0), so ``seq`` counts frames.
+    """
+
+    robot: str
+    stamp: float
+    seq: int
+    xy: np.ndarray
+    share: np.ndarray
+    episode: int = 0
+
+    def validate(self) -> None:
+        sc.text("robot", self.robot)
+        sc.stamp("stamp", self.stamp)
+        sc.integer("seq", self.seq)
+        sc.integer("episode", self.episode)
+        xy = sc.array(
+            "xy", self.xy, kind="f", shape=(None, 2), max_size=2 * MAX_VICTIMS,
+            lo=-sc.MAX_COORD_M, hi=sc.MAX_COORD_M,
+        )  # fmt: skip
+        sc.array("share", self.share, kind="f", shape=(len(xy),), lo=0.0, hi=1.0)
+
+
+@message("known_victims")
+class KnownVictims:
+    """The victims a robot knows (``usar/<w>/robot/<r>/victims``, and over the radio to its
+    teammates): its own confirmed reports and those it received.
+
+    Entry k is report ``ids[k]`` (``<finder>#<n>``, unique per finder) at ``xy[k]`` (float64
+    [K, 2], map frame, metres), first confirmed at sim time ``first_seen[k]``, in version
+    ``versions[k]`` (its finder raises it when it refines the position) from ``hits[k]``
+    detections. Reports closer than ``agent.victims.merge_radius_m`` are one victim
+    (``robot_agent.victims``).
+    """
+
+    robot: str
+    stamp: float
+    ids: list
+    xy: np.ndarray
+    first_seen: np.ndarray
+    versions: np.ndarray
+    hits: np.ndarray
+    episode: int = 0
+
+    def validate(self) -> None:
+        sc.text("robot", self.robot)
+        sc.stamp("stamp", self.stamp)
+        sc.integer("episode", self.episode)
+        ids = sc.names("ids", self.ids, max_items=MAX_VICTIMS)
+        k = len(ids)
+        sc.array(
+            "xy", self.xy, kind="f", shape=(k, 2), lo=-sc.MAX_COORD_M, hi=sc.MAX_COORD_M
+        )
+        sc.array("first_seen", self.first_seen, kind="f", shape=(k,), lo=0.0, hi=sc.MAX_TIME_S)
+        sc.array("versions", self.versions, kind="iu", shape=(k,), lo=1, hi=sc.MAX_SEQ)
+        sc.array("hits", self.hits, kind="iu", shape=(k,), lo=1, hi=sc.MAX_SEQ)

@@ -84,12 +84,14 @@ FEATURE_COLORS = {  # body kinds in world pictures, drawn in this order
     "debris": (0.55, 0.47, 0.38),
     "wall": (0.1, 0.1, 0.1),
     "door": (0.80, 0.42, 0.10),
+    "victim": (0.95, 0.10, 0.55),
 }
 FEATURE_LABELS = {
     "furniture": "furniture",
     "debris": "debris",
     "wall": "walls",
     "door": "closed doors",
+    "victim": "victims",
 }
 
 

@@ -19,11 +19,12 @@ import numpy as np
 
 from usar_swarm.base.config.models import TeamConfig, WorldConfig
 from world_server.world.footprint import all_footprints, hull_of, obstacle_footprints, rasterize
-from world_server.world.kinds import Site, get_generator
+from world_server.world.kinds import Site, WorldRequestError, get_generator
 from world_server.world.kinds.base import PASS_MARGIN_M
 from world_server.world.layout import layout_centres, team_extent_m
 from world_server.world.spec import Obstacle, WorldSpec
 from world_server.world.terrain import generate_terrain, height_at, slope_deg_at
+from world_server.world.victims import Victim, place_victims, victim_notes
 
 __all__ = [
     "generate_world",
@@ -64,7 +65,7 @@ def generate_world(cfg: WorldConfig, *, seed: int, robot_radius_m: float) -> Wor
         raise ValueError(f"seed must be non-negative, got {seed}")
     generator = get_generator(cfg.kind)
     generator.check(cfg, robot_radius_m=robot_radius_m)
-    body_ss, terrain_ss = np.random.SeedSequence(seed).spawn(2)
+    body_ss, terrain_ss, victim_ss = np.random.SeedSequence(seed).spawn(3)
     spec = WorldSpec.empty(
         generator.size(cfg),
         wall_height_m=cfg.wall_height_m,
@@ -106,6 +107,9 @@ def generate_world(cfg: WorldConfig, *, seed: int, robot_radius_m: float) -> Wor
     for request in built.requests:
         request.check()
 
+    # Victims last, on the finished floor, from their own stream
+    victims = _add_victims(spec, cfg, victim_ss, robot_radius_m, clear_r, report=built.report)
+
     spec.info = {
         "kind": cfg.kind,
         "density_requested": float(cfg.obstacles.density if cfg.kind == "scatter" else 0.0),
@@ -124,7 +128,44 @@ def generate_world(cfg: WorldConfig, *, seed: int, robot_radius_m: float) -> Wor
         "max_slope_deg": 0.0 if spec.terrain is None else float(spec.terrain.slope_deg.max()),
         "config": cfg.model_dump(mode="json"),
     }
+    if victims:
+        spec.info["victims"] = victim_notes(victims)
     return spec
+
+
+def _add_victims(
+    spec: WorldSpec,
+    cfg: WorldConfig,
+    seq: np.random.SeedSequence,
+    robot_radius_m: float,
+    clear_r: float,
+    *,
+    report: dict,
+) -> list[Victim]:
+    """``world.victims.count`` victims rested on the ground and added to the obstacles;
+    raises ``WorldRequestError`` when fewer fit."""
+    want = cfg.victims.count
+    if want == 0:
+        return []
+    spec.info[cfg.kind] = report  # the placer reads the building's rooms
+    starts = spec.starts if spec.starts is not None else layout_centres(spec.size)
+    victims = place_victims(
+        spec,
+        cfg.victims,
+        np.random.default_rng(seq),
+        robot_radius_m=robot_radius_m,
+        keep_out=[(x, y, clear_r) for x, y in starts.values()],
+    )
+    if len(victims) < want:
+        raise WorldRequestError(
+            key="victims.count",
+            requested=want,
+            achievable=len(victims),
+            detail="no more room away from the starts, the bodies and each other",
+        )
+    for v in victims:
+        spec.obstacles.append(_rested(spec, v.body))
+    return victims
 
 
 def _rested(spec: WorldSpec, o: Obstacle) -> Obstacle:

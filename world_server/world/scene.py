@@ -24,6 +24,8 @@ GROUND_MARGIN_M = 1.0  # flat ground reaches this far beyond the walls
 
 BodyClass = tuple[str, str]  # ("wall" | "obstacle" | "ground", kind)
 
+OTHER_COLORS = {"victim": (0.95, 0.35, 0.1, 1.0)}  # bodies the catalogue does not hold
+
 
 @dataclass
 class Scene:
@@ -160,7 +162,7 @@ def build_scene(client_id: int, spec: WorldSpec) -> Scene:
     obstacles = []
     for o in spec.obstacles:
         kind = CATALOG.get(o.kind)
-        color = kind.color if kind is not None else (0.5, 0.5, 0.5, 1.0)
+        color = kind.color if kind is not None else OTHER_COLORS.get(o.kind, (0.5, 0.5, 0.5, 1.0))
         col, vis = _part_shapes(o.parts, color, cid)
         body = _static_body(col, vis, (o.x, o.y, o.z), o.yaw, cid)
         obstacles.append(body)

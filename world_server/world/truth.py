@@ -87,8 +87,8 @@ def feature_masks(
     spec: WorldSpec, *, shape: tuple[int, int], origin: tuple[float, float], resolution: float
 ) -> dict[str, np.ndarray]:
     """Cells of a grid under each kind of body, for pictures: ``wall`` (boundary and
-    interior), ``door`` (closed doors), ``debris`` (rubble, slabs, beams, blocks) and
-    ``furniture`` (everything else)."""
+    interior), ``door`` (closed doors), ``debris`` (rubble, slabs, beams, blocks), ``victim``
+    and ``furniture`` (everything else)."""
 
     def raster(fps) -> np.ndarray:
         return rasterize(fps, shape=(shape[0], shape[1]), origin=origin, resolution=resolution)
@@ -98,8 +98,10 @@ def feature_masks(
         "door": [],
         "debris": [],
         "furniture": [],
+        "victim": [],
     }
     for o in spec.obstacles:
         group = "door" if o.kind == "door" else "debris" if o.kind in DEBRIS_KINDS else "furniture"
+        group = "victim" if o.kind == "victim" else group
         groups[group].extend(obstacle_footprints(o))
     return {name: raster(fps) for name, fps in groups.items()}

@@ -26,6 +26,7 @@ from usar_swarm.base.config.mapping import MappingConfig
 from usar_swarm.base.config.nav import NavConfig
 from usar_swarm.base.config.policy import PolicyConfig
 from usar_swarm.base.config.slam import SlamConfig
+from usar_swarm.base.config.victims import ThermalConfig, VictimAgentConfig, VictimsConfig
 
 ClockMode = Literal["realtime", "fast", "lockstep"]
 WaypointYaw = Annotated[float, Field(allow_inf_nan=True)]
@@ -91,6 +92,12 @@ class RunConfig(Strict):
     )
     stop_when_done: bool = Field(
         True, description="stop once every robot's explorer reports no reachable frontier left"
+    )
+    until_victims: int | None = Field(
+        None,
+        ge=1,
+        description="stop once the team has found this many victims (duration_s is then the "
+        "time limit); None: victims do not end the run",
     )
 
     @model_validator(mode="after")
@@ -292,6 +299,7 @@ class WorldConfig(Strict):
     building: BuildingConfig = Field(default_factory=BuildingConfig)
     rubble: RubbleConfig = Field(default_factory=RubbleConfig)
     plan: PlanConfig = Field(default_factory=PlanConfig)
+    victims: VictimsConfig = Field(default_factory=VictimsConfig)
     seed: int | None = Field(None, description="world seed; defaults to run.seed")
     file: Path | None = Field(None, description="load this saved world instead of generating")
 
@@ -477,6 +485,7 @@ class SensorsConfig(Strict):
     odom: OdomConfig = Field(default_factory=OdomConfig)
     imu: ImuConfig = Field(default_factory=ImuConfig)
     camera: CameraConfig = Field(default_factory=CameraConfig)
+    thermal: ThermalConfig = Field(default_factory=ThermalConfig)
 
 
 # --------------------------------------------------------------------------- communication
@@ -593,6 +602,7 @@ class AgentConfig(Strict):
     nav: NavConfig = Field(default_factory=NavConfig)
     explore: ExploreConfig = Field(default_factory=ExploreConfig)
     policy: PolicyConfig = Field(default_factory=PolicyConfig)  # behaviour "policy"
+    victims: VictimAgentConfig = Field(default_factory=VictimAgentConfig)
     waypoints_file: Path | None = Field(
         None,
         description="waypoint file in the seed's format (behaviour 'waypoints'); read at load "

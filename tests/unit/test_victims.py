@@ -1,0 +1,205 @@
+"""Victims: placement in generated worlds, thermal detection geometry on real PyBullet scenes
+cast with the real casters, the position error model, and the agents' deduplication."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from robot_agent.victims import Report, VictimBook, dedupe, reports_of
+from usar_swarm.base.codec import decode_strict, encode
+from usar_swarm.base.config.models import WorldConfig
+from usar_swarm.base.config.victims import ThermalConfig
+from usar_swarm.base.messages import KnownVictims
+from world_server.sensors.casters import make_caster
+from world_server.sensors.thermal import detect, range_noise_std, victim_targets
+from world_server.world import generate_world
+from world_server.world.footprint import obstacle_footprints, polygon_distance, wall_footprints
+from world_server.world.scene import build_scene
+from world_server.world.spec import Obstacle, Part, WorldSpec
+from world_server.world.victims import VICTIM_KIND, lying_parts, victims_of
+
+LEVEL = np.eye(3)  # camera axes = world axes: looking along +x
+EYE = np.array([0.0, 0.0, 0.4])
+
+
+def _world(*, wall: bool, victim_x: float = 4.0) -> WorldSpec:
+    """A 20 x 20 m room with a victim lying across the camera's view at x = victim_x, and
+    optionally a wall (2 m high, 4 m wide) halfway, hiding it."""
+    spec = WorldSpec.empty((20.0, 20.0), wall_height_m=2.0)
+    if wall:
+        spec.walls.append(Part.box(0.1, 2.0, 1.0, x=victim_x / 2, y=0.0))
+    spec.obstacles.append(Obstacle(VICTIM_KIND, victim_x, 0.0, math.pi / 2, lying_parts()))
+    return spec
+
+
+def _detect(client: int, spec: WorldSpec, backend: str, *, seed: int = 0, **cfg_kw):
+    build_scene(client, spec)
+    caster = make_caster(backend, client)
+    cfg = ThermalConfig(false_positive_rate_hz=0.0, **cfg_kw)
+    targets = victim_targets(victims_of(spec), samples_per_m=cfg.samples_per_m)
+    return detect(
+        cfg,
+        targets,
+        position=EYE,
+        rotation=LEVEL,
+        base_pose=(0.0, 0.0, 0.0),
+        caster=caster,
+        exclude_robot=None,
+        rng=np.random.default_rng(seed),
+    )
+
+
+@pytest.mark.parametrize("backend", ["bullet", "embree"])
+def test_a_victim_in_view_within_range_is_seen(client: int, backend: str) -> None:
+    found = _detect(client, _world(wall=False), backend)
+    assert [s.victim for s in found] == ["v1"]
+    assert found[0].share > 0.9  # nothing hides the side facing the camera
+    assert math.hypot(found[0].xy_base[0] - 4.0, found[0].xy_base[1]) < 0.5
+
+
+@pytest.mark.parametrize("backend", ["bullet", "embree"])
+def test_a_victim_fully_behind_a_wall_is_never_seen(client: int, backend: str) -> None:
+    spec = _world(wall=True)
+    for seed in range(20):
+        assert _detect(client, spec, backend, seed=seed) == []
+
+
+def test_a_victim_beyond_range_or_outside_the_field_of_view_is_not_seen(client: int) -> None:
+    spec = _world(wall=False, victim_x=7.0)
+    assert _detect(client, spec, "embree", range_m=6.0) == []
+    # Turned away: the victim lies 90 degrees to the side of a 57-degree camera
+    build_scene(client, spec)
+    caster = make_caster("embree", client)
+    cfg = ThermalConfig(false_positive_rate_hz=0.0)
+    turned = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])  # forward = +y
+    targets = victim_targets(victims_of(spec), samples_per_m=cfg.samples_per_m)
+    kw = dict(base_pose=(0.0, 0.0, 0.0), caster=caster, exclude_robot=None)
+    assert detect(cfg, targets, position=EYE, rotation=turned, rng=np.random.default_rng(0), **kw) == []
+
+
+def test_a_partly_hidden_victim_is_seen_by_its_visible_share(client: int) -> None:
+    """A box hides about half of the victim's long side: seen at a share near one half, not
+    at a threshold above it."""
+    spec = _world(wall=False)
+    spec.obstacles.append(Obstacle("crate", 2.0, -0.45, 0.0, (Part.box(0.2, 0.45, 0.6),)))
+    half = _detect(client, spec, "embree")
+    assert len(half) == 1 and 0.25 < half[0].share < 0.75
+    assert _detect(client, spec, "embree", min_visible_share=0.8) == []
+
+
+def test_range_error_grows_with_distance() -> None:
+    """The error model: std = range_noise_m + range_noise_per_m x range, and the measured
+    positions scatter by it (measured over many draws at 2 m and 8 m)."""
+    from world_server.sensors.thermal import _measured
+
+    cfg = ThermalConfig(bearing_noise_deg=0.0)
+    assert range_noise_std(cfg, 8.0) > range_noise_std(cfg, 2.0)
+    assert range_noise_std(cfg, 0.0) == pytest.approx(cfg.range_noise_m)
+    rng = np.random.default_rng(3)
+    spreads = []
+    for r in (2.0, 8.0):
+        xs = [_measured(cfg, "v", np.array([r, 0.0, 0.0]), 1.0, (0, 0, 0), rng).xy_base[0] for _ in range(4000)]
+        assert np.mean(xs) == pytest.approx(r, abs=0.01)
+        spreads.append(float(np.std(xs)))
+        assert spreads[-1] == pytest.approx(range_noise_std(cfg, r), rel=0.08)
+    assert spreads[1] > 2 * spreads[0]
+
+
+def test_detections_are_relative_to_the_robot_base() -> None:
+    from world_server.sensors.thermal import _measured
+
+    cfg = ThermalConfig(range_noise_m=0.0, range_noise_per_m=0.0, bearing_noise_deg=0.0)
+    s = _measured(cfg, "v", np.array([1.0, 3.0, 0.0]), 1.0, (1.0, 1.0, math.pi / 2), np.random.default_rng(0))
+    assert s.xy_base == pytest.approx((2.0, 0.0), abs=1e-9)
+
+
+def test_a_victim_reported_twice_is_one_victim() -> None:
+    book = VictimBook("r1", merge_radius_m=1.0, confirm_hits=2)
+    report = Report("r2#1", 3.0, 4.0, 10.0, 1, 2)
+    assert book.merge([report]) == 1
+    assert book.merge([report]) == 0  # idempotent
+    assert len(book.victims()) == 1
+    # Another robot's report of the same victim a little off: still one victim
+    book.merge([Report("r3#1", 3.4, 4.2, 12.0, 1, 3)])
+    victims = book.victims()
+    assert len(victims) == 1 and victims[0].reports == ("r2#1", "r3#1")
+    assert victims[0].first_seen == 10.0
+    # A report 3 m away is a second victim
+    book.merge([Report("r3#2", 6.0, 4.0, 13.0, 1, 2)])
+    assert len(book.victims()) == 2
+
+
+def test_own_detections_confirm_refine_and_do_not_duplicate_known_victims() -> None:
+    book = VictimBook("r1", merge_radius_m=1.0, confirm_hits=2)
+    book.add_detection(1.0, 1.0, 1.0)
+    assert book.reports == {}  # one detection is only a candidate
+    book.add_detection(1.2, 1.0, 1.2)
+    assert list(book.reports) == ["r1#1"] and book.reports["r1#1"].first_seen == 1.2
+    book.add_detection(1.4, 1.0, 1.4)
+    r = book.reports["r1#1"]
+    assert (r.version, r.hits) == (2, 3) and r.x == pytest.approx(1.2)
+    # A teammate's victim seen again adds no report of ours
+    book.merge([Report("r2#1", 5.0, 5.0, 2.0, 1, 2)])
+    book.add_detection(5.1, 5.0, 3.0)
+    book.add_detection(5.1, 5.1, 3.1)
+    assert sorted(book.reports) == ["r1#1", "r2#1"]
+
+
+def test_merging_is_order_independent_and_newer_versions_win() -> None:
+    reports = [
+        Report("r2#1", 0.0, 0.0, 1.0, 1, 2),
+        Report("r2#1", 0.2, 0.0, 1.0, 3, 4),
+        Report("r3#1", 0.5, 0.3, 2.0, 1, 2),
+        Report("r3#2", 9.0, 9.0, 4.0, 1, 2),
+    ]
+    views = []
+    for order in ([0, 1, 2, 3], [3, 2, 1, 0], [1, 3, 0, 2]):
+        book = VictimBook("r1")
+        for k in order:
+            book.merge([reports[k]])
+        assert book.reports["r2#1"].version == 3
+        views.append(book.victims())
+    assert views[0] == views[1] == views[2] and len(views[0]) == 2
+    assert dedupe(reports[1:], radius_m=1.0) == views[0]
+
+
+def test_known_victims_round_trip_the_wire() -> None:
+    book = VictimBook("r1")
+    book.merge([Report("r2#1", 1.5, -2.0, 3.0, 2, 5)])
+    msg = decode_strict(encode(book.message(stamp=4.0, episode=0)), KnownVictims)
+    assert reports_of(msg) == [Report("r2#1", 1.5, -2.0, 3.0, 2, 5)]
+
+
+def test_generated_victims_are_placed_apart_without_overlap() -> None:
+    cfg = WorldConfig(size_m=(14.0, 14.0), obstacles={"density": 0.03}, victims={"count": 6})
+    spec = generate_world(cfg, seed=4, robot_radius_m=0.25)
+    victims = victims_of(spec)
+    assert len(victims) == 6
+    assert [n["id"] for n in spec.info["victims"]] == [v.id for v in victims]
+    others = [o for o in spec.obstacles if o.kind != VICTIM_KIND]
+    for v in victims:
+        mine = [f.polygon() for f in obstacle_footprints(v.body)]
+        for o in others:
+            for f in obstacle_footprints(o):
+                assert min(polygon_distance(p, f.polygon()) for p in mine) > 0.005
+        for w in wall_footprints(spec):
+            assert min(polygon_distance(p, w.polygon()) for p in mine) > 0.005
+    xy = np.array([v.xy for v in victims])
+    d = np.hypot(*(xy[:, None, :] - xy[None, :, :]).transpose(2, 0, 1))
+    assert d[np.triu_indices(6, 1)].min() >= cfg.victims.min_separation_m
+    # Same seed, same victims; a world file keeps them
+    again = generate_world(cfg, seed=4, robot_radius_m=0.25)
+    assert [v.xy for v in victims_of(again)] == [v.xy for v in victims]
+    assert victims_of(WorldSpec.from_json(spec.to_json())) == victims
+
+
+def test_victims_leave_the_rest_of_the_world_alone() -> None:
+    plain = generate_world(WorldConfig(size_m=(12.0, 12.0), obstacles={"density": 0.03}), seed=5, robot_radius_m=0.25)
+    with_v = generate_world(
+        WorldConfig(size_m=(12.0, 12.0), obstacles={"density": 0.03}, victims={"count": 3}), seed=5, robot_radius_m=0.25
+    )
+    assert with_v.obstacles[: len(plain.obstacles)] == plain.obstacles
+    assert len(victims_of(with_v)) == 3 and victims_of(plain) == []
