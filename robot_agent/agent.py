@@ -168,6 +168,7 @@ class Agent:
             episode=self.episode,
             team=CommTeamView(self.comm),
             publish_obs=self._publish_policy_obs,
+            victims=lambda: [(v.x, v.y) for v in self.victims.victims()],
         )
         return make_behaviour(self.behaviour_name, ctx)
 

@@ -28,6 +28,7 @@ import numpy as np
 from robot_agent.mapping.grid import OCCUPIED, UNKNOWN
 
 CHANNELS = ("explored", "obstacles", "robots", "candidates")
+VICTIMS_CHANNEL = "victims"  # the optional fifth (agent.policy.victims_channel)
 CANDIDATE_FIELDS = ("x", "y", "gain_m2", "cost_m")
 
 
@@ -84,8 +85,10 @@ def observation_channels(
     index: np.ndarray,
     robots_xy: np.ndarray | Sequence = (),
     candidates_xy: np.ndarray | Sequence = (),
+    victims_xy: np.ndarray | Sequence | None = None,
 ) -> np.ndarray:
-    """MADE-Net's four channels on ``lattice``, uint8 [4, rows, cols] (255 = 1).
+    """MADE-Net's four channels on ``lattice``, uint8 [4, rows, cols] (255 = 1); with
+    ``victims_xy`` (not None) a fifth marks the cells of the victims the robot's team knows.
 
     ``state`` is the tri-state map (-1 unknown, 0 free, 1 occupied) whose cells map to the
     lattice through ``index`` (:func:`coarse_index`). Explored is the share of a lattice
@@ -101,17 +104,21 @@ def observation_channels(
     total = np.bincount(cells, minlength=n)
     known = np.bincount(cells, weights=values != UNKNOWN, minlength=n)
     occupied = np.bincount(cells, weights=values == OCCUPIED, minlength=n)
-    out = np.zeros((len(CHANNELS), n), dtype=np.uint8)
+    extra = victims_xy is not None
+    out = np.zeros((len(CHANNELS) + extra, n), dtype=np.uint8)
     share = np.divide(known, total, out=np.zeros(n), where=total > 0)
     out[0] = np.round(share * 255).astype(np.uint8)
     out[1] = np.where(occupied > 0, 255, 0)
     # Points: robots (self and the teammates it knows of), goal candidates
-    for ch, pts in ((2, robots_xy), (3, candidates_xy)):
-        arr = np.asarray(pts, dtype=np.float64)
+    points = [(2, robots_xy), (3, candidates_xy)]
+    if victims_xy is not None:
+        points.append((4, victims_xy))
+    for ch, pts in points:
+        arr = np.asarray(pts, dtype=np.float64).reshape(-1, 2) if len(pts) else np.zeros((0, 2))
         if arr.size:
             idx, ok = lattice.cells_of(arr[:, :2])
             out[ch, idx[ok]] = 255
-    return out.reshape(len(CHANNELS), *lattice.shape)
+    return out.reshape(len(out), *lattice.shape)
 
 
 def rank_candidates(

@@ -9,9 +9,8 @@ Pure code over plain numbers (no Zenoh, no radio):
 - :meth:`VictimBook.merge` takes reports from teammates. Reports are kept by id with the
   highest version, so merging is idempotent and order-independent: a report received twice,
   or relayed back, changes nothing.
-- :func:`dedupe` turns a set of reports into victims: reports closer than the merge radius are
-  one victim, whoever made them. It is a function of the set alone (sorted first), so two
-  robots holding the same reports see the same victims.
+- :func:`~usar_swarm.base.victims.dedupe` turns the reports into victims (the world scores
+  the agents' lists with the same function).
 """
 
 from __future__ import annotations
@@ -23,54 +22,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from usar_swarm.base.messages import KnownVictims
+from usar_swarm.base.victims import KnownVictim, Report, dedupe, reports_of
+
+__all__ = ["VictimBook", "KnownVictim", "Report", "dedupe", "reports_of"]
 
 MAX_CANDIDATES = 256  # unconfirmed spots kept; the oldest go first
-
-
-@dataclass(frozen=True)
-class Report:
-    """One robot's report of a victim: id ``<finder>#<n>``, position (map frame), the sim time
-    it was confirmed, its version and how many detections it rests on."""
-
-    id: str
-    x: float
-    y: float
-    first_seen: float
-    version: int
-    hits: int
-
-
-@dataclass(frozen=True)
-class KnownVictim:
-    """A victim as the reports say: their hit-weighted mean position, the earliest report's
-    time, and the ids of the reports that describe it."""
-
-    x: float
-    y: float
-    first_seen: float
-    reports: tuple[str, ...]
-
-
-def dedupe(reports: Iterable[Report], *, radius_m: float) -> list[KnownVictim]:
-    """Reports closer than ``radius_m`` to a victim's first report are that victim.
-
-    Reports are taken in (first_seen, id) order; each joins the first victim whose first report
-    lies within the radius, else starts a new one. The result depends on the set only."""
-    groups: list[list[Report]] = []
-    for r in sorted(reports, key=lambda r: (r.first_seen, r.id)):
-        for g in groups:
-            if math.hypot(r.x - g[0].x, r.y - g[0].y) <= radius_m:
-                g.append(r)
-                break
-        else:
-            groups.append([r])
-    out = []
-    for g in groups:
-        w = np.array([r.hits for r in g], dtype=float)
-        xy = np.array([(r.x, r.y) for r in g]) * w[:, None]
-        x, y = xy.sum(axis=0) / w.sum()
-        out.append(KnownVictim(float(x), float(y), g[0].first_seen, tuple(r.id for r in g)))
-    return out
 
 
 @dataclass
@@ -176,13 +132,3 @@ class VictimBook:
             hits=np.array([r.hits for r in reps], dtype=np.int64),
             episode=episode,
         )
-
-
-def reports_of(msg: KnownVictims) -> list[Report]:
-    """The reports a (validated) message carries."""
-    return [
-        Report(str(i), float(xy[0]), float(xy[1]), float(t), int(v), int(h))
-        for i, xy, t, v, h in zip(
-            msg.ids, msg.xy, msg.first_seen, msg.versions, msg.hits, strict=True
-        )
-    ]

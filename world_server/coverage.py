@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import zlib
 from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -228,6 +229,7 @@ def draw_team_map(
     link_events: Sequence[tuple[str, float, float, float]] = (),
     title: str = "",
     features: Mapping[str, np.ndarray] | None = None,
+    victims: VictimMarks | None = None,
 ) -> None:
     """The merged known map (free light, occupied dark, unknown grey, reachable-but-unknown
     tinted) with each robot's trajectory and the places links came up / went down.
@@ -286,6 +288,8 @@ def draw_team_map(
                 label=f"{label}: {int(spots[:, 2].sum())} at {len(spots)} "
                 + ("place" if len(spots) == 1 else "places"),
             )
+    if victims is not None:
+        draw_victims(ax, victims)
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.set_title(title)
@@ -294,3 +298,31 @@ def draw_team_map(
     with atomic.replacing(path) as tmp:
         fig.savefig(tmp, bbox_inches="tight")
     plt.close(fig)
+
+
+@dataclass(frozen=True)
+class VictimMarks:
+    """Victims on the team map: true places found and missed, the team's estimates of the
+    found ones and its false detections."""
+
+    found: Sequence[tuple[float, float]]
+    missed: Sequence[tuple[float, float]]
+    estimates: Sequence[tuple[float, ...]]
+    false: Sequence[tuple[float, ...]]
+
+
+def draw_victims(ax: Any, marks: VictimMarks) -> None:
+    """Stars at the victims (green found, red missed), crosses at the estimates."""
+    for pts, marker, color, label, size in (
+        (marks.found, "*", "tab:green", "victim found", 160),
+        (marks.missed, "*", "tab:red", "victim missed", 160),
+        (marks.estimates, "+", "k", "team's estimate", 60),
+        (marks.false, "x", "tab:purple", "false detection", 60),
+    ):
+        if len(pts):
+            arr = np.asarray(pts, dtype=float).reshape(-1, 2)
+            ax.scatter(
+                arr[:, 0], arr[:, 1], s=size, marker=marker, color=color, zorder=4,
+                edgecolors="k" if marker == "*" else None, linewidths=0.6,
+                label=f"{label} ({len(arr)})",
+            )  # fmt: skip

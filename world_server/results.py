@@ -26,7 +26,13 @@ from usar_swarm.base.metrics.maps import score_map
 from usar_swarm.base.metrics.slam_eval import slam_metrics
 from usar_swarm.base.reports import draw_world
 from usar_swarm.base.run_files import RESET_COUNTS, SUMMARY_VERSION
-from world_server.coverage import CoverageMonitor, draw_coverage, draw_team_map, link_event_points
+from world_server.coverage import (
+    CoverageMonitor,
+    VictimMarks,
+    draw_coverage,
+    draw_team_map,
+    link_event_points,
+)
 from world_server.sim import SimRobot
 from world_server.world import WorldSpec, feature_masks, truth_grid
 
@@ -118,8 +124,10 @@ def add_coverage(
     events_path: Path,
     label: str,
     sim_t: float,
+    victims: dict | None = None,
 ) -> None:
-    """Coverage fields of the summary (and of each robot), ``coverage.png``, ``team_map.png``.
+    """Coverage fields of the summary (and of each robot), ``coverage.png``, ``team_map.png``
+    (with the victims of ``victims``, the summary's section, marked found or missed).
 
     ``coverage`` has taken its last sample, from the final maps."""
     cov = coverage.summary()
@@ -128,6 +136,8 @@ def add_coverage(
     for name, entry in summary["robots"].items():
         entry.update(per_robot.get(name, {}))
     title = f"{label}, coverage {cov['coverage']:.1%} at {sim_t:.0f} s"
+    if victims is not None:
+        title += f", {victims['found']}/{victims['count']} victims found"
     draw_coverage(
         run_dir / "coverage.png",
         coverage.tracker.curve,
@@ -153,6 +163,20 @@ def add_coverage(
             origin=coverage.origin,
             resolution=coverage.resolution,
         ),
+        victims=victim_marks(victims),
+    )
+
+
+def victim_marks(victims: dict | None) -> VictimMarks | None:
+    """What ``team_map.png`` marks of the victims' summary section."""
+    if victims is None:
+        return None
+    per = victims["per_victim"].values()
+    return VictimMarks(
+        found=[(v["x"], v["y"]) for v in per if v["first_known_s"] is not None],
+        missed=[(v["x"], v["y"]) for v in per if v["first_known_s"] is None],
+        estimates=[tuple(v["estimate"]) for v in per if v["estimate"] is not None],
+        false=[tuple(xy) for xy in victims["false_estimates"]],
     )
 
 

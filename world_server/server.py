@@ -35,6 +35,7 @@ from usar_swarm.base.messages import (
     Clock,
     CmdVel,
     Control,
+    KnownVictims,
     LocalMap,
     PoseEstimate,
     StartPose,
@@ -43,13 +44,16 @@ from usar_swarm.base.messages import (
 )
 from usar_swarm.base.rates import SimRate
 from usar_swarm.base.transport import ZenohOptions, guard, open_session, reliable
+from usar_swarm.base.victims import reports_of
 from world_server import results
 from world_server.comm_service import CommService, antenna_positions
 from world_server.coverage import CoverageMonitor
 from world_server.episodes import Episodes
 from world_server.sim import Sim
 from world_server.stages import StageClock
+from world_server.victims import VictimScore
 from world_server.world import TruthGrid, truth_grid
+from world_server.world.victims import victims_of
 
 SENSOR_TOPICS = ("scan", "odom", "imu", "camera/stereo", "thermal")
 
@@ -150,7 +154,9 @@ class WorldServer:
             sub(keys.robot_any(self.world, "pose"), "pose", self._on_pose),
             sub(keys.robot_any(self.world, "map"), "map", self._on_map),
             sub(keys.robot_any(self.world, "status"), "status", self._on_status),
+            sub(keys.robot_any(self.world, "victims"), "victims", self._on_victims),
         ]
+        self.victims = self._make_victim_score()
         # Communication model: link tables, scenario and run-time injection
         self.comm = self._make_comm()
         # Coverage of the reachable free floor, on the agents' map lattice
@@ -198,6 +204,12 @@ class WorldServer:
             positions=antenna_positions(self.sim.robots),
             events=self.events,
         )
+
+    def _make_victim_score(self) -> VictimScore:
+        """This episode's victims, scored from the agents' lists."""
+        truth = {v.id: v.xy for v in victims_of(self.sim.spec)}
+        radius = self.cfg.agent.victims.merge_radius_m
+        return VictimScore(truth, list(self.sim.robots), merge_radius_m=radius)
 
     def _make_coverage(self, cover: TruthGrid) -> CoverageMonitor:
         return CoverageMonitor(
@@ -336,6 +348,15 @@ class WorldServer:
                     return
                 self.final_status[msg.robot] = msg
                 self._tick_answered.notify_all()
+
+    def _on_victims(self, sample: zenoh.Sample) -> None:
+        key = str(sample.key_expr)
+        msg = decode(sample.payload.to_bytes(), KnownVictims, self.drops, key=key)
+        if msg is None or not self._own_robot(sample, msg.robot):
+            return
+        with self._lock:
+            if not self._stale(msg.episode):
+                self.victims.observe(msg.robot, msg.stamp, reports_of(msg))
 
     def _stale(self, episode: int) -> bool:
         """A message of another episode (in flight across a reset): count it and drop it.
@@ -555,8 +576,11 @@ class WorldServer:
         with self._lock:
             if self.stop_reason is not None:
                 return
+            found, want = self.victims.found(), self.cfg.run.until_victims
             if target is not None and value >= target:
                 self.stop_reason = f"coverage {value:.3f} reached the target {target}"
+            elif want is not None and found >= want:
+                self.stop_reason = f"{found} victims found (the target: {want})"
             elif self.cfg.run.stop_when_done and done:
                 self.stop_reason = f"every robot reports exploration done (coverage {value:.3f})"
 
@@ -673,6 +697,8 @@ class WorldServer:
         self.comm = self._make_comm()
         self._radio_sent = {}  # the agents' radios restart their counts
         self.coverage = self._make_coverage(plan.cover)
+        with self._lock:
+            self.victims = self._make_victim_score()
         times["metrics_s"] = time.perf_counter() - t3
 
         # The agents re-join through the tick-0 handshake; then the reply
@@ -756,6 +782,10 @@ class WorldServer:
             drops=self.drops,
         )
         self._sample_final_coverage()
+        with self._lock:
+            victims = self._victim_summary()
+        if victims is not None:
+            summary["victims"] = victims
         results.add_coverage(
             summary,
             trajectories,
@@ -765,6 +795,7 @@ class WorldServer:
             events_path=self.events.path,
             label=label,
             sim_t=self.t,
+            victims=victims,
         )
         record = self._episode_record(reason, summary, wall)
         self.events.add(self.t, "episode_end", **record)
@@ -786,6 +817,16 @@ class WorldServer:
             f"({mode}, world seed {seed}, episode {self.episode})",
         )
         return summary
+
+    def _victim_summary(self) -> dict | None:
+        """The victims' figures (None for a world without victims)."""
+        if not self.victims.truth:
+            return None
+        rig = self.sim.thermal
+        return self.victims.summary(
+            first_detected=rig.first_seen if rig is not None else {},
+            sensor_false_positives=rig.false_positives if rig is not None else 0,
+        )
 
     def close(self) -> None:
         for sub in self._subs:

@@ -27,7 +27,7 @@ dependency (:class:`~robot_agent.behaviours.team.TeamView`).
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -68,6 +68,7 @@ class BehaviourContext:
     episode: int = 0
     team: TeamView | None = None
     publish_obs: Callable[[PolicyObs], None] | None = None
+    victims: Callable[[], Sequence[tuple[float, float]]] | None = None  # the team's, map frame
 
 
 class Behaviour(ABC):

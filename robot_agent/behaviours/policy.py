@@ -69,6 +69,7 @@ class Policy(Explore):
         world_size: tuple[float, float] = (20.0, 20.0),
         publish: Callable[[PolicyObs], None] | None = None,
         episode: int = 0,
+        victims: Callable[[], Sequence[tuple[float, float]]] | None = None,
     ) -> None:
         super().__init__(
             nav_cfg=nav_cfg, model=model, explore_cfg=explore_cfg, team=team, robot=robot or None
@@ -79,6 +80,8 @@ class Policy(Explore):
         self.world_size = (float(world_size[0]), float(world_size[1]))
         self.publish = publish
         self.episode = episode
+        self.victims = victims  # the victims the robot's team knows (map frame)
+        self._victims_known = 0  # how many at the previous decision
         self.decision = 0  # id of the latest request
         self.awaiting = False
         self.reasons: Counter[str] = Counter()
@@ -112,6 +115,7 @@ class Policy(Explore):
             world_size=cfg.world.size_m,
             publish=ctx.publish_obs,
             episode=ctx.episode,
+            victims=ctx.victims,
         )
 
     # ------------------------------------------------------------------ what the agent calls
@@ -281,15 +285,19 @@ class Policy(Explore):
         lattice, index = self._geometry(grid)
         heard = self._heard(now, math.inf)
         robots = [xy] + [m.pose[:2] for m in heard.values()]
+        known = list(self.victims()) if self.victims is not None else []
         channels = observation_channels(
             state, lattice=lattice, index=index, robots_xy=robots,
             candidates_xy=rows[: len(self._candidates), :2],
+            victims_xy=known if self.pcfg.victims_channel else None,
         )  # fmt: skip
 
         # Reward ingredients of the macro action that ended; the next one starts now
         own_known = grid.state() != UNKNOWN
         team_known = state != UNKNOWN
         reward = self._progress.take(now, own_known, team_known)
+        reward["victims_found"] = max(0, len(known) - self._victims_known)
+        self._victims_known = len(known)
         self._progress.start(now, team_known, xy)
 
         self.decision += 1

@@ -77,7 +77,10 @@ def test_a_victim_beyond_range_or_outside_the_field_of_view_is_not_seen(client: 
     turned = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])  # forward = +y
     targets = victim_targets(victims_of(spec), samples_per_m=cfg.samples_per_m)
     kw = dict(base_pose=(0.0, 0.0, 0.0), caster=caster, exclude_robot=None)
-    assert detect(cfg, targets, position=EYE, rotation=turned, rng=np.random.default_rng(0), **kw) == []
+    assert (
+        detect(cfg, targets, position=EYE, rotation=turned, rng=np.random.default_rng(0), **kw)
+        == []
+    )
 
 
 def test_a_partly_hidden_victim_is_seen_by_its_visible_share(client: int) -> None:
@@ -101,7 +104,10 @@ def test_range_error_grows_with_distance() -> None:
     rng = np.random.default_rng(3)
     spreads = []
     for r in (2.0, 8.0):
-        xs = [_measured(cfg, "v", np.array([r, 0.0, 0.0]), 1.0, (0, 0, 0), rng).xy_base[0] for _ in range(4000)]
+        xs = [
+            _measured(cfg, "v", np.array([r, 0.0, 0.0]), 1.0, (0, 0, 0), rng).xy_base[0]
+            for _ in range(4000)
+        ]
         assert np.mean(xs) == pytest.approx(r, abs=0.01)
         spreads.append(float(np.std(xs)))
         assert spreads[-1] == pytest.approx(range_noise_std(cfg, r), rel=0.08)
@@ -112,7 +118,9 @@ def test_detections_are_relative_to_the_robot_base() -> None:
     from world_server.sensors.thermal import _measured
 
     cfg = ThermalConfig(range_noise_m=0.0, range_noise_per_m=0.0, bearing_noise_deg=0.0)
-    s = _measured(cfg, "v", np.array([1.0, 3.0, 0.0]), 1.0, (1.0, 1.0, math.pi / 2), np.random.default_rng(0))
+    s = _measured(
+        cfg, "v", np.array([1.0, 3.0, 0.0]), 1.0, (1.0, 1.0, math.pi / 2), np.random.default_rng(0)
+    )
     assert s.xy_base == pytest.approx((2.0, 0.0), abs=1e-9)
 
 
@@ -197,9 +205,13 @@ def test_generated_victims_are_placed_apart_without_overlap() -> None:
 
 
 def test_victims_leave_the_rest_of_the_world_alone() -> None:
-    plain = generate_world(WorldConfig(size_m=(12.0, 12.0), obstacles={"density": 0.03}), seed=5, robot_radius_m=0.25)
+    plain = generate_world(
+        WorldConfig(size_m=(12.0, 12.0), obstacles={"density": 0.03}), seed=5, robot_radius_m=0.25
+    )
     with_v = generate_world(
-        WorldConfig(size_m=(12.0, 12.0), obstacles={"density": 0.03}, victims={"count": 3}), seed=5, robot_radius_m=0.25
+        WorldConfig(size_m=(12.0, 12.0), obstacles={"density": 0.03}, victims={"count": 3}),
+        seed=5,
+        robot_radius_m=0.25,
     )
     assert with_v.obstacles[: len(plain.obstacles)] == plain.obstacles
     assert len(victims_of(with_v)) == 3 and victims_of(plain) == []

@@ -6,6 +6,7 @@ Examples::
     usar-swarm run configs/world_30x30.yaml --robots 4 --seed 3 --mode lockstep --duration 120
     usar-swarm run configs/demo.yaml --set sensors.lidar.backend=embree
     usar-swarm run configs/world_20x20.yaml --mode lockstep --until-coverage 0.95 --time-limit 600
+    usar-swarm run configs/building_30x30.yaml --set world.victims.count=5 --until-victims 5
     usar-swarm world save configs/world_20x20.yaml world20.json
 
 The base is imported at the top; each command imports its application (launcher, evals,
@@ -130,6 +131,9 @@ def run(
     time_limit: Annotated[
         float | None, typer.Option("--time-limit", help="sim seconds at most (= --duration)")
     ] = None,
+    until_victims: Annotated[
+        int | None, typer.Option("--until-victims", help="stop when the team has found N victims")
+    ] = None,
     worlds: Annotated[
         int, typer.Option("--worlds", min=1, help="K isolated worlds w0..w{K-1}, seeds seed+k")
     ] = 1,
@@ -159,6 +163,7 @@ def run(
         ("agent.waypoints_file", waypoints),
         ("run.until_coverage", until_coverage),
         ("run.duration_s", time_limit),
+        ("run.until_victims", until_victims),
     ):
         if value is not None:
             overrides[key] = str(value.resolve()) if isinstance(value, Path) else value
@@ -224,6 +229,24 @@ def _print_outcome(summary: dict[str, Any], *, target: bool, indent: str = "") -
         console.print(
             f"{indent}  {name}: {r['distance_m']:.1f} m, collisions {r['collisions']}{share}"
         )
+    if summary.get("victims") is not None:
+        console.print(f"{indent}{victims_line(summary['victims'])}")
+
+
+def victims_line(v: dict[str, Any]) -> str:
+    """The victims' figures in one line."""
+
+    def secs(t: float | None) -> str:
+        return "not reached" if t is None else f"{t:.1f} s"
+
+    err = v["localization_error_mean_m"]
+    errs = "n/a" if err is None else f"mean {err:.2f} m, max {v['localization_error_max_m']:.2f} m"
+    return (
+        f"victims found {v['found']}/{v['count']}, all found: {secs(v['time_to_find_all_s'])}, "
+        f"all known to every robot: {secs(v['time_all_known_to_all_s'])}; localization error "
+        f"{errs}; false detections {v['false_detections']} "
+        f"(sensor false positives {v['sensor_false_positives']})"
+    )
 
 
 def _natural(name: str) -> tuple[str, int]:

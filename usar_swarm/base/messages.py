@@ -514,7 +514,11 @@ class PolicyObs:
         sc.numbers("pose", self.pose, length=3)
         sc.number("cell_m", self.cell_m, lo=1e-3, hi=100.0)
         sc.numbers("origin", self.origin, length=2)
-        sc.array("channels", self.channels, kind="u", shape=(4, None, None), max_size=2**26)
+        channels = sc.array(
+            "channels", self.channels, kind="u", shape=(None, None, None), max_size=2**26
+        )
+        if len(channels) not in (4, 5):
+            raise sc.fail("shape", f"channels: {len(channels)} channels, expected 4 or 5")
         sc.tree("teammates", self.teammates)
         sc.number("explored_m2", self.explored_m2, lo=0.0)
         candidates = sc.array(
@@ -620,9 +624,7 @@ class KnownVictims:
         sc.integer("episode", self.episode)
         ids = sc.names("ids", self.ids, max_items=MAX_VICTIMS)
         k = len(ids)
-        sc.array(
-            "xy", self.xy, kind="f", shape=(k, 2), lo=-sc.MAX_COORD_M, hi=sc.MAX_COORD_M
-        )
+        sc.array("xy", self.xy, kind="f", shape=(k, 2), lo=-sc.MAX_COORD_M, hi=sc.MAX_COORD_M)
         sc.array("first_seen", self.first_seen, kind="f", shape=(k,), lo=0.0, hi=sc.MAX_TIME_S)
         sc.array("versions", self.versions, kind="iu", shape=(k,), lo=1, hi=sc.MAX_SEQ)
         sc.array("hits", self.hits, kind="iu", shape=(k,), lo=1, hi=sc.MAX_SEQ)

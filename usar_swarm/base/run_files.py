@@ -272,6 +272,52 @@ class EpisodeRecord(_Schema):
     wall_time_s: float = Field(description="wall seconds the episode ran")
 
 
+class VictimEntry(_Schema):
+    """One victim of the world: where it is, who saw and who knew of it when."""
+
+    x: float = Field(description="centre of its body, world frame (m)")
+    y: float = Field(description="m")
+    first_detected_s: float | None = Field(
+        description="first thermal detection by any robot (sim s; the camera, ground truth)"
+    )
+    first_detected_by: str | None = Field(description="the robot of that detection")
+    first_known_s: float | None = Field(
+        description="first time a robot's known_victims list held it (sim s): found"
+    )
+    known_by: dict[str, float] = Field(
+        description="per robot, the first time its list held it, own report or a teammate's"
+    )
+    estimate: list[float] | None = Field(
+        description="[x, y] of the team's estimate (all robots' reports, deduplicated)"
+    )
+    error_m: float | None = Field(description="distance of the estimate from the victim (m)")
+
+
+class VictimsSummary(_Schema):
+    """The victims of a world with ``world.victims.count`` > 0, and how the team found them."""
+
+    count: int = Field(description="victims in the world")
+    found: int = Field(description="victims some robot knew of at the end")
+    time_to_find_all_s: float | None = Field(
+        description="when the last victim was first known to a robot (sim s); null if not all"
+    )
+    time_all_known_to_all_s: float | None = Field(
+        description="when every robot knew of every victim (sim s); null if never"
+    )
+    localization_error_mean_m: float | None = Field(
+        description="mean distance of the team's estimates from the found victims (m)"
+    )
+    localization_error_max_m: float | None = Field(description="the largest of those (m)")
+    false_detections: int = Field(
+        description="victims the team reports that match no victim (farther than 1.5 m)"
+    )
+    sensor_false_positives: int = Field(
+        description="spurious detections the thermal cameras made (before confirmation)"
+    )
+    per_victim: dict[str, VictimEntry] = Field(description="per victim id (v1, v2, ...)")
+    false_estimates: list[list[float]] = Field(description="[x, y] of each false detection")
+
+
 class Summary(_Schema):
     """``summary.json``: the figures of a run; per-robot and comm figures are of its last
     episode, ``episodes`` has one record per episode."""
@@ -282,7 +328,8 @@ class Summary(_Schema):
     mode: Literal["realtime", "fast", "lockstep"] = Field(description="run.mode")
     stop_reason: str = Field(
         description="why the run ended: 'duration reached', 'coverage C reached the target T', "
-        "'every robot reports exploration done (coverage C)', a ctl/stop reason, 'interrupted', "
+        "'every robot reports exploration done (coverage C)', 'N victims found (the target: M)', "
+        "a ctl/stop reason, 'interrupted', "
         "'agents did not join', 'agents did not re-join after a reset'"
     )
     agents_joined: bool = Field(
@@ -332,6 +379,9 @@ class Summary(_Schema):
     episodes: list[EpisodeRecord] = Field(description="every episode, the last one included")
     resets: dict[Literal["accepted", "done", "rejected"], int] = Field(
         description="reset requests accepted, completed and rejected"
+    )
+    victims: VictimsSummary | None = Field(
+        None, description="the victims and their finding; absent for a world without victims"
     )
 
 

@@ -58,9 +58,7 @@ class Sighting:
     range_m: float
 
 
-def _box_samples(
-    hx: float, hy: float, hz: float, per_m: float
-) -> tuple[np.ndarray, np.ndarray]:
+def _box_samples(hx: float, hy: float, hz: float, per_m: float) -> tuple[np.ndarray, np.ndarray]:
     """Points and normals on the five faces of a box centred at 0 (no bottom face)."""
     pts, nrm = [], []
 

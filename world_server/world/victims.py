@@ -154,7 +154,11 @@ class _Placer:
         # Lying along the wall, its long side to it
         off = LIE_WIDTH_M / 2
         return Obstacle(
-            VICTIM_KIND, px + off * normal[0], py + off * normal[1], yaw + math.pi / 2, lying_parts()
+            VICTIM_KIND,
+            px + off * normal[0],
+            py + off * normal[1],
+            yaw + math.pi / 2,
+            lying_parts(),
         )
 
     def _fits(self, body: Obstacle) -> bool:

@@ -106,7 +106,10 @@ class UsarParallelEnv(ParallelEnv):
         cell = cfg.agent.policy.cell_m or cfg.agent.mapping.resolution_m
         self.map_shape = lattice_shape(size, cell)
         obs_space = observation_space(
-            shape=self.map_shape, k=self.k, teammates=len(self.possible_agents) - 1
+            shape=self.map_shape,
+            k=self.k,
+            teammates=len(self.possible_agents) - 1,
+            channels=5 if cfg.agent.policy.victims_channel else 4,
         )
         self._obs_spaces = {a: obs_space for a in self.possible_agents}
         self._act_spaces = {a: spaces.Discrete(self.k) for a in self.possible_agents}

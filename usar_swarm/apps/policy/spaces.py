@@ -32,14 +32,17 @@ def lattice_shape(size_m: tuple[float, float], cell_m: float) -> tuple[int, int]
     return max(1, math.ceil(h / cell_m - 1e-9)), max(1, math.ceil(w / cell_m - 1e-9))
 
 
-def observation_space(*, shape: tuple[int, int], k: int, teammates: int) -> spaces.Dict:
+def observation_space(
+    *, shape: tuple[int, int], k: int, teammates: int, channels: int = 4
+) -> spaces.Dict:
+    """The observation of one robot; ``channels`` 5 adds the known victims' map channel."""
     try:
         from gymnasium import spaces
     except ImportError as exc:
         raise ImportError(f"observation_space: {RL_EXTRA_HINT} ({exc})") from exc
     inf = np.inf
     return spaces.Dict({
-        "map": spaces.Box(0.0, 1.0, (4, *shape), np.float32),
+        "map": spaces.Box(0.0, 1.0, (channels, *shape), np.float32),
         "pose": spaces.Box(-inf, inf, (3,), np.float32),
         "teammate_detected": spaces.Discrete(2),
         "teammates": spaces.Box(-inf, inf, (teammates, len(TEAMMATE_FIELDS)), np.float32),

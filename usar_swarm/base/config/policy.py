@@ -23,6 +23,11 @@ class PolicyConfig(BaseModel):
         "None: the map resolution",
     )
     candidates: int = Field(4, ge=1, le=64, description="K goal candidates per decision")
+    victims_channel: bool = Field(
+        False,
+        description="add a fifth observation channel: the victims the robot's team knows "
+        "(off: MADE-Net's four channels)",
+    )
 
     # When a macro action ends
     teammate_radius_m: float = Field(
