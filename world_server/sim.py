@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 import time
+from functools import partial
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol
@@ -211,8 +212,8 @@ class Sim:
         link = self.model.camera_link or self.model.lidar_link
         cams = {
             n: CameraPose(
-                (lambda r=r: r.robot.link_pose(link)),
-                (lambda r=r: _planar(r.robot.pose())),
+                partial(r.robot.link_pose, link),
+                partial(_planar_pose, r.robot),
                 r.robot.body_id,
             )
             for n, r in self.robots.items()
@@ -445,6 +446,7 @@ class Sim:
             self.events.add(self.t, event, **fields)
 
 
-def _planar(pose: Sequence[float]) -> Pose2:
-    """(x, y, yaw) of a (x, y, z, roll, pitch, yaw) pose."""
-    return float(pose[0]), float(pose[1]), float(pose[5])
+def _planar_pose(robot: Robot) -> Pose2:
+    """(x, y, yaw) of the robot's base."""
+    x, y, _, _, _, yaw = robot.pose()
+    return float(x), float(y), float(yaw)

@@ -83,8 +83,8 @@ class VictimScore:
         """``summary.json``'s ``victims`` (see ``usar_swarm.base.run_files.VictimsSummary``)."""
         team = self.team_victims()
         matched = match(self.truth, [(v.x, v.y) for v in team], radius_m=self.match_radius_m)
-        per_victim = {}
-        errors = []
+        per_victim: dict[str, dict[str, Any]] = {}
+        errors: list[float] = []
         for vid, (tx, ty) in sorted(self.truth.items()):
             known = self.known_at.get(vid, {})
             k = matched.get(vid)

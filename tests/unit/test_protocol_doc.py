@@ -66,6 +66,8 @@ def test_every_key_is_in_the_key_table():
         keys.ctl(w, "reset"),
         keys.comm_links(w),
         keys.radio(w, "<src>", "<kind>/<dst>"),
+        keys.robot(w, r, "thermal"),
+        keys.robot(w, r, "victims"),
     ]
     missing = [k for k in built if f"| `{k}` |" not in table]
     assert missing == []
