@@ -215,3 +215,14 @@ def test_victims_leave_the_rest_of_the_world_alone() -> None:
     )
     assert with_v.obstacles[: len(plain.obstacles)] == plain.obstacles
     assert len(victims_of(with_v)) == 3 and victims_of(plain) == []
+
+
+def test_frames_and_lists_without_entries_cross_the_wire() -> None:
+    from usar_swarm.base.messages import ThermalDetections
+
+    frame = ThermalDetections(
+        robot="r1", stamp=1.0, seq=1, xy=np.zeros((0, 2), np.float32), share=np.zeros(0, np.float32)
+    )
+    assert decode_strict(encode(frame), ThermalDetections).xy.shape == (0, 2)
+    empty = VictimBook("r1").message(stamp=0.0, episode=0)
+    assert reports_of(decode_strict(encode(empty), KnownVictims)) == []

@@ -54,7 +54,8 @@ def message(name: str) -> Callable[[type[T]], type[T]]:
 def _default(obj: Any) -> Any:
     if isinstance(obj, np.ndarray):
         arr = np.ascontiguousarray(obj)
-        return {"nd": [arr.dtype.str, list(arr.shape), arr.data.cast("B")]}
+        raw = arr.data.cast("B") if arr.size else b""  # a memoryview of no bytes cannot cast
+        return {"nd": [arr.dtype.str, list(arr.shape), raw]}
     if isinstance(obj, np.generic):
         return obj.item()
     if dataclasses.is_dataclass(obj) and hasattr(obj, "_wire_name"):
