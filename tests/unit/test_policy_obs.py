@@ -116,3 +116,18 @@ def test_macro_progress_restarts_when_the_map_changes_shape():
     assert prog.geometry_resets == 1
     out = prog.take(1.0, np.ones((6, 6), bool), np.ones((6, 6), bool))
     assert out["new_m2"] == pytest.approx(36 * 0.01)
+
+
+def test_the_optional_fifth_channel_marks_the_known_victims():
+    state = np.full((100, 100), U, np.int8)
+    lat = Lattice.for_world((10.0, 10.0), 1.0)
+    four = observation_channels(state, lattice=lat, index=_index(lat, state))
+    assert four.shape == (4, 10, 10)  # off: MADE-Net's channels only
+    five = observation_channels(
+        state, lattice=lat, index=_index(lat, state), victims_xy=[(2.5, -3.5), (20.0, 0.0)]
+    )
+    assert five.shape == (5, 10, 10)
+    np.testing.assert_array_equal(five[:4], four)
+    assert np.argwhere(five[4]).tolist() == [[1, 7]]  # the one inside the world
+    none_known = observation_channels(state, lattice=lat, index=_index(lat, state), victims_xy=[])
+    assert none_known.shape == (5, 10, 10) and not none_known[4].any()

@@ -64,3 +64,25 @@ def test_macro_reward_weights_the_terms():
     terms = {"new_m2": 3.0, "reobserved_m2": 10.0, "interaction_s": 1.5, "min_teammate_m": None}
     assert macro_reward(terms, w) == pytest.approx(6.0 - 1.0 - 4.5)
     assert macro_reward({}, w) == 0.0
+
+
+def test_the_victims_channel_and_ingredient_reach_the_client():
+    req = _request()
+    req.channels = np.zeros((5, 12, 12), np.uint8)
+    req.channels[4, 3, 4] = 255
+    req.reward = {**req.reward, "victims_found": 2}
+    drops = DropCounter()
+    msg = decode(encode(req), PolicyObs, drops)
+    assert msg is not None and drops.total == 0
+    space = observation_space(shape=(12, 12), k=4, teammates=2, channels=5)
+    obs = to_observation(msg, k=4)
+    assert space.contains(obs) and obs["map"][4, 3, 4] == 1.0
+    assert not observation_space(shape=(12, 12), k=4, teammates=2).contains(obs)
+    w = RewardWeights(victims=20.0)
+    base = macro_reward({k: v for k, v in msg.reward.items() if k != "victims_found"}, w)
+    assert macro_reward(msg.reward, w) == pytest.approx(base + 40.0)
+    # Neither three nor six channels pass validation
+    for bad in (3, 6):
+        req.channels = np.zeros((bad, 12, 12), np.uint8)
+        assert decode(encode(req), PolicyObs, drops) is None
+    assert drops.counts["shape"] == 2

@@ -226,3 +226,27 @@ def test_frames_and_lists_without_entries_cross_the_wire() -> None:
     assert decode_strict(encode(frame), ThermalDetections).xy.shape == (0, 2)
     empty = VictimBook("r1").message(stamp=0.0, episode=0)
     assert reports_of(decode_strict(encode(empty), KnownVictims)) == []
+
+
+def test_the_world_scores_who_knew_which_victim_when() -> None:
+    from world_server.victims import VictimScore, match
+
+    truth = {"v1": (0.0, 0.0), "v2": (5.0, 0.0)}
+    # One to one, nearest first: one estimate never finds two victims
+    assert match(truth, [(0.3, 0.0), (0.2, 0.1)], radius_m=1.5) == {"v1": 1}
+    score = VictimScore(truth, ["r1", "r2"])
+    score.observe("r1", 10.0, [Report("r1#1", 0.2, 0.1, 9.0, 1, 2)])
+    score.observe("r2", 11.0, [])
+    score.observe("r2", 12.0, [Report("r1#1", 0.2, 0.1, 9.0, 1, 2)])  # heard over the radio
+    score.observe(
+        "r1", 20.0, [Report("r1#1", 0.2, 0.1, 9.0, 2, 3), Report("r1#2", 9, 9, 19.0, 1, 2)]
+    )
+    assert score.found() == 1
+    s = score.summary(first_detected={"v1": (8.5, "r1")}, sensor_false_positives=4)
+    assert (s["count"], s["found"], s["false_detections"]) == (2, 1, 1)
+    assert s["time_to_find_all_s"] is None and s["time_all_known_to_all_s"] is None
+    e = s["per_victim"]["v1"]
+    assert e["known_by"] == {"r1": 10.0, "r2": 12.0} and e["first_known_s"] == 10.0
+    assert e["error_m"] == pytest.approx(math.hypot(0.2, 0.1), abs=1e-4)
+    assert s["per_victim"]["v2"]["first_known_s"] is None
+    assert s["false_estimates"] == [[9.0, 9.0]] and s["sensor_false_positives"] == 4
