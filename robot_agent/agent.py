@@ -104,6 +104,7 @@ class Agent:
         self._scan_seq = 0
         self._odom_seq = 0
         self._imu_seq = 0
+        self._thermal_seq = 0
         self._map_seq = 0
         self._windows()
         self._map_rate = SimRate(config.agent.map_rate_hz)  # on its period's grid
@@ -189,6 +190,7 @@ class Agent:
         self.behaviour = self._make_behaviour()
         self._pending_scan = None
         self._scan_seq = self._odom_seq = self._imu_seq = self._map_seq = 0  # world's restart too
+        self._thermal_seq = 0
         self._windows()
         self._map_rate = SimRate(self.cfg.agent.map_rate_hz)
         self._next_status = 0.0
@@ -270,8 +272,14 @@ class Agent:
             if self._imu_subscribed and clock.imu_seq is not None
             else 0
         )
+        want_thermal = (clock.thermal_seq or {}).get(self.name, 0)
         deadline = time.monotonic() + timeout_s
-        while self._scan_seq < want_scan or self._odom_seq < want_odom or self._imu_seq < want_imu:
+        while (
+            self._scan_seq < want_scan
+            or self._odom_seq < want_odom
+            or self._imu_seq < want_imu
+            or self._thermal_seq < want_thermal
+        ):
             left = deadline - time.monotonic()
             if left <= 0:
                 self.stats.late_scans += 1
@@ -393,6 +401,7 @@ class Agent:
                 self.drops.add("unknown_robot", key=key)
             elif frame is not None and not self._stale(frame.episode):
                 self._take_detections(frame)
+                self._thermal_seq = max(self._thermal_seq, frame.seq)
         elif topic == "clock":
             clock = decode(payload, Clock, self.drops, key=key)
             if clock is None:

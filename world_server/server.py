@@ -536,6 +536,7 @@ class WorldServer:
                     imu_seq=imus,
                     radio_seq=radio,
                     links_seq=self.comm.seq,
+                    thermal_seq=dict(self.sim.thermal.seq) if self.sim.thermal else None,
                 )
             )
         )

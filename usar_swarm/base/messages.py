@@ -42,6 +42,7 @@ class Clock:
     imu_seq: dict | None = None  # robot -> last IMU seq sent before this clock (None: no IMU)
     radio_seq: dict | None = None  # receiver -> {sender: packets sent to it}, from the cmd_vel
     links_seq: int | None = None  # seq of the last link table published before this clock
+    thermal_seq: dict | None = None  # robot -> last thermal frame seq (None: no thermal camera)
 
     def validate(self) -> None:
         sc.stamp("stamp", self.stamp)
@@ -52,6 +53,7 @@ class Clock:
         sc.counts("odom_seq", self.odom_seq)
         sc.integer("episode", self.episode)
         sc.counts("imu_seq", self.imu_seq, nullable=True)
+        sc.counts("thermal_seq", self.thermal_seq, nullable=True)
         if self.radio_seq is not None:
             if not isinstance(self.radio_seq, dict) or len(self.radio_seq) > sc.MAX_ITEMS:
                 raise sc.fail("value", "radio_seq: not a map of maps")

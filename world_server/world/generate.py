@@ -207,7 +207,9 @@ def describe_world(spec: WorldSpec) -> str:
         )
     else:
         body = f"{info.get('obstacles', len(spec.obstacles))} obstacles"
-    return f"{head}: {body}; floor covered {info.get('floor_covered_share', 0.0):.1%}"
+    victims = info.get("victims") or []
+    tail = f"; {len(victims)} victims" if victims else ""
+    return f"{head}: {body}; floor covered {info.get('floor_covered_share', 0.0):.1%}{tail}"
 
 
 def world_from_config(cfg: WorldConfig, *, seed: int, robot_radius_m: float) -> WorldSpec:
