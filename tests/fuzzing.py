@@ -26,6 +26,7 @@ from usar_swarm.base.messages import (
     Control,
     Image,
     Imu,
+    KnownVictims,
     LinkTableMsg,
     LocalMap,
     Odom,
@@ -36,6 +37,7 @@ from usar_swarm.base.messages import (
     Scan,
     StartPose,
     Status,
+    ThermalDetections,
     TruthPoses,
     WorldStats,
     pack_layer,
@@ -183,6 +185,22 @@ def valid_samples(robot: str = "r1", peer: str = "r2") -> dict[str, Any]:
             grid_id="g",
             have_sources=[peer],
             have=b"x",
+        ),
+        ThermalDetections(
+            robot=robot,
+            stamp=1.0,
+            seq=1,
+            xy=np.array([[2.0, 0.5]], np.float32),
+            share=np.array([0.6], np.float32),
+        ),
+        KnownVictims(
+            robot=robot,
+            stamp=1.0,
+            ids=[f"{peer}#1"],
+            xy=np.array([[1.0, 2.0]]),
+            first_seen=np.array([0.5]),
+            versions=np.array([2], np.int64),
+            hits=np.array([3], np.int64),
         ),
     ]
     out = {type(m)._wire_name: m for m in samples}  # type: ignore[attr-defined]
