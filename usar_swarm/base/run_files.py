@@ -458,7 +458,7 @@ RUN_FILES: tuple[tuple[str, str], ...] = (
     ("world.json", "the world as built (format usar-swarm-world; `world.file` loads it)"),
     ("world.png", "the world with the trajectories and collisions"),
     ("coverage.png", "the coverage curve"),
-    ("team_map.png", "the robots' merged map, trajectories and link changes"),
+    ("team_map.png", "the robots' merged map, trajectories, link changes and victims"),
     ("maps/<robot>.pgm, maps/<robot>.yaml", "the robot's final map as map_server files"),
     ("maps/<robot>_layers.npz", "the robot's final grid layers (below)"),
     ("radio/<robot>.jsonl", "the robot's radio log (below)"),
