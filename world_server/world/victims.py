@@ -218,6 +218,7 @@ def place_victims(
     for _ in range(cfg.count):
         place = PLACES[int(rng.choice(len(PLACES), p=weights))]
         posture = "sitting" if rng.random() < cfg.sitting_share else "lying"
+        place = "walls" if posture == "sitting" else place  # one sits with its back to a wall
         if placer.place(place, posture) is None and placer.place("open", "lying") is None:
             break
     return placer.placed
