@@ -105,6 +105,7 @@ class Agent:
         self._odom_seq = 0
         self._imu_seq = 0
         self._thermal_seq = 0
+        self._pending_thermal: list[ThermalDetections] = []
         self._map_seq = 0
         self._windows()
         self._map_rate = SimRate(config.agent.map_rate_hz)  # on its period's grid
@@ -191,6 +192,7 @@ class Agent:
         self._pending_scan = None
         self._scan_seq = self._odom_seq = self._imu_seq = self._map_seq = 0  # world's restart too
         self._thermal_seq = 0
+        self._pending_thermal = []
         self._windows()
         self._map_rate = SimRate(self.cfg.agent.map_rate_hz)
         self._next_status = 0.0
@@ -400,7 +402,7 @@ class Agent:
             if frame is not None and frame.robot != self.name:
                 self.drops.add("unknown_robot", key=key)
             elif frame is not None and not self._stale(frame.episode):
-                self._take_detections(frame)
+                self._pending_thermal.append(frame)  # placed at the tick, with its odometry
                 self._thermal_seq = max(self._thermal_seq, frame.seq)
         elif topic == "clock":
             clock = decode(payload, Clock, self.drops, key=key)
@@ -417,12 +419,15 @@ class Agent:
             return clock
         return None
 
-    def _take_detections(self, frame: ThermalDetections) -> None:
-        """Each detection (base frame) into the map frame with the current pose estimate."""
-        pose = np.asarray(self.perception.pose, dtype=np.float64)
-        for fx, fy in np.asarray(frame.xy, dtype=np.float64):
-            p = pose @ np.array([fx, fy, 0.0, 1.0])
-            self.victims.add_detection(float(p[0]), float(p[1]), frame.stamp)
+    def _take_detections(self) -> None:
+        """The thermal frames that came since the last tick, in order: each detection (base
+        frame) into the map frame with the pose estimate at its frame's time."""
+        for frame in sorted(self._pending_thermal, key=lambda f: f.seq):
+            pose = self.perception.pose_at(frame.stamp)
+            for fx, fy in np.asarray(frame.xy, dtype=np.float64):
+                p = pose @ np.array([fx, fy, 0.0, 1.0])
+                self.victims.add_detection(float(p[0]), float(p[1]), frame.stamp)
+        self._pending_thermal.clear()
 
     def _publish_victims(self) -> None:
         msg = self.victims.message(stamp=self.now, episode=self.episode)
@@ -448,6 +453,7 @@ class Agent:
         if self._pending_scan is not None:
             self._perceive(self._pending_scan)
             self._pending_scan = None
+        self._take_detections()
         self.comm.step(clock.stamp)  # peer radio and map exchange
         v, w = self.behaviour.step(
             Observation(clock.stamp, self.scan, self.odom, self.teleop, self.perception)
@@ -540,6 +546,7 @@ class Agent:
                     origin=np.asarray(grid.origin),
                     resolution=grid.resolution,
                 )
+        self._take_detections()
         self.comm.finish(stamp)  # final radio counters
         self._publish_victims()  # before "done": the world reads the last list then
         self._publish_status("done")

@@ -178,6 +178,16 @@ class Perception:
         """Latest base pose estimate in the map frame (the start pose before any scan)."""
         return self.last_result.pose_base_map if self.last_result is not None else self.start_pose
 
+    def pose_at(self, t: float) -> np.ndarray:
+        """Base pose in the map frame at ``t``: the latest estimate moved on by the wheel
+        odometry since its time (a detection between two scans is placed where the robot
+        was, not where it last scanned)."""
+        t0 = self.last_result.time if self.last_result is not None else 0.0
+        a, b = self.odom.pose_at(t0), self.odom.pose_at(t)
+        if a is None or b is None:
+            return self.pose
+        return self.pose @ np.linalg.inv(a) @ b
+
     def add_odom(self, msg: Odom) -> None:
         self.odom.add(msg)
         self.gravity.add_wheel(msg.stamp, msg.v, msg.w)

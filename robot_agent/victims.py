@@ -41,7 +41,7 @@ class VictimBook:
     """One robot's victims: own candidates and reports, and the reports it received."""
 
     robot: str
-    merge_radius_m: float = 1.0
+    merge_radius_m: float = 1.5
     confirm_hits: int = 2
     reports: dict[str, Report] = field(default_factory=dict)
     candidates: list[_Candidate] = field(default_factory=list)

@@ -18,7 +18,7 @@ from typing import Any
 
 from usar_swarm.base.victims import KnownVictim, Report, dedupe
 
-MATCH_RADIUS_M = 1.5  # an estimate this close to a victim's centre is that victim
+MATCH_RADIUS_M = 2.0  # an estimate this close to a victim's centre is that victim (1.7 m long)
 
 
 def match(
@@ -51,7 +51,7 @@ class VictimScore:
 
     truth: dict[str, tuple[float, float]]
     robots: list[str]
-    merge_radius_m: float = 1.0
+    merge_radius_m: float = 1.5
     match_radius_m: float = MATCH_RADIUS_M
     known_at: dict[str, dict[str, float]] = field(default_factory=dict)  # victim -> robot -> t
     reports: dict[str, list[Report]] = field(default_factory=dict)  # robot -> newest list

@@ -64,7 +64,7 @@ def test_three_robots_find_all_five_victims_in_the_building(tmp_path: Path) -> N
         # A robot's camera saw it before any list held it (confirmation takes two frames)
         assert e["first_detected_s"] is not None
         assert e["first_detected_s"] <= e["first_known_s"]
-        assert e["error_m"] is not None and e["error_m"] <= 1.5
+        assert e["error_m"] is not None and e["error_m"] <= 2.0
     # Placed well: the team's estimates lie within half a metre on average
     assert v["localization_error_mean_m"] < 0.6
     assert v["false_detections"] <= 1

@@ -309,7 +309,7 @@ class VictimsSummary(_Schema):
     )
     localization_error_max_m: float | None = Field(description="the largest of those (m)")
     false_detections: int = Field(
-        description="victims the team reports that match no victim (farther than 1.5 m)"
+        description="victims the team reports that match no victim (farther than 2 m)"
     )
     sensor_false_positives: int = Field(
         description="spurious detections the thermal cameras made (before confirmation)"

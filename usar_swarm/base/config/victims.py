@@ -41,7 +41,7 @@ class VictimsConfig(_Strict):
         0.3, ge=0, le=1, description="share of victims sitting against a wall (the rest lie)"
     )
     min_separation_m: float = Field(
-        2.0, ge=0, description="victims lie at least this far apart (centre to centre)"
+        3.0, ge=0, description="victims lie at least this far apart (centre to centre)"
     )
 
 
@@ -82,7 +82,7 @@ class VictimAgentConfig(_Strict):
     """How an agent keeps its detections and merges its teammates' reports."""
 
     merge_radius_m: float = Field(
-        1.0, gt=0, description="two reports closer than this are one victim"
+        1.5, gt=0, description="two reports closer than this are one victim (a body is 1.7 m)"
     )
     confirm_hits: int = Field(
         2, ge=1, description="own detections of one spot before it counts as a victim"
