@@ -236,3 +236,50 @@ def test_team_totals_add_up_with_the_packets_in_flight(session):
     finally:
         r1.close()
         r2.close()
+
+
+def test_victims_travel_over_the_radio_once_per_victim(session):
+    """Two exchange nodes on real radios: r2's report reaches r1 while the link is up, again
+    every period (idempotent: still one victim), and nothing crosses a down link."""
+    from robot_agent.comm_node import ExchangeNode
+    from robot_agent.exchange import GridSpec
+    from robot_agent.victims import VictimBook
+
+    comm = CommConfig()
+    grid = GridSpec.for_world((10.0, 10.0), resolution_m=0.1)
+    books = {n: VictimBook(n) for n in ("r1", "r2")}
+    radios = {n: RadioNode(session=session, world=WORLD, name=n, comm=comm) for n in books}
+    nodes = {
+        n: ExchangeNode(
+            radio=radios[n], robot=n, team=["r1", "r2"], grid=grid, local_map=lambda: None,
+            pose=lambda: (0.0, 0.0, 0.0), victims=books[n],
+        )
+        for n in books
+    }  # fmt: skip
+    links = session.declare_publisher(keys.comm_links(WORLD))
+    try:
+        books["r2"].add_detection(2.0, 1.0, 0.5)
+        books["r2"].add_detection(2.1, 1.0, 0.6)
+        assert list(books["r2"].reports) == ["r2#1"]
+        links.put(table_msg(table(0.0, OK), 1))
+        wait_for(lambda: all(r.poll(0.0) or r.table is not None for r in radios.values()))
+        for t in (1.0, 2.0):  # two exchange periods: the same report twice
+            for n in nodes.values():
+                n.step(t)
+            wait_for(lambda t=t: radios["r1"]._inbox.qsize() >= 1)
+            time.sleep(0.1)
+            nodes["r1"].merge_arrivals(t + 0.5)
+        assert nodes["r1"].counts["victims_received"] == 2
+        assert nodes["r1"].counts["victim_reports_merged"] == 1
+        assert [v.reports for v in books["r1"].victims()] == [("r2#1",)]
+        # The link goes down: a newer version of the report does not arrive
+        links.put(table_msg(table(2.9, RANGE), 2))
+        wait_for(lambda: radios["r2"].poll(2.9) or radios["r2"].table.stamp == 2.9)
+        books["r2"].add_detection(2.2, 1.0, 2.95)
+        nodes["r2"].step(3.0)
+        time.sleep(0.2)
+        nodes["r1"].merge_arrivals(3.5)
+        assert books["r1"].reports["r2#1"].version == 1 and books["r2"].reports["r2#1"].version == 2
+    finally:
+        for r in radios.values():
+            r.close()
