@@ -29,6 +29,7 @@ CONFIG = REPO / "configs" / "building_30x30.yaml"
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(7200)
 def test_three_robots_find_all_five_victims_in_the_building(tmp_path: Path) -> None:
     res = subprocess.run(
         [
