@@ -827,6 +827,7 @@ class WorldServer:
         return self.victims.summary(
             first_detected=rig.first_seen if rig is not None else {},
             sensor_false_positives=rig.false_positives if rig is not None else 0,
+            sensor_error_m=rig.sensor_error_m() if rig is not None else None,
         )
 
     def close(self) -> None:

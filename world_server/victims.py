@@ -78,7 +78,11 @@ class VictimScore:
         return dedupe(union.values(), radius_m=self.merge_radius_m)
 
     def summary(
-        self, *, first_detected: Mapping[str, tuple[float, str]], sensor_false_positives: int
+        self,
+        *,
+        first_detected: Mapping[str, tuple[float, str]],
+        sensor_false_positives: int,
+        sensor_error_m: Mapping[str, float] | None = None,
     ) -> dict[str, Any]:
         """``summary.json``'s ``victims`` (see ``usar_swarm.base.run_files.VictimsSummary``)."""
         team = self.team_victims()
@@ -102,6 +106,9 @@ class VictimScore:
                 "known_by": {r: round(t, 4) for r, t in sorted(known.items())},
                 "estimate": None if k is None else [round(team[k].x, 4), round(team[k].y, 4)],
                 "error_m": err,
+                "sensor_error_m": None
+                if sensor_error_m is None or vid not in sensor_error_m
+                else round(sensor_error_m[vid], 4),
             }
         firsts = [v["first_known_s"] for v in per_victim.values() if v["first_known_s"] is not None]
         everyone = [

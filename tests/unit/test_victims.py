@@ -242,7 +242,10 @@ def test_the_world_scores_who_knew_which_victim_when() -> None:
         "r1", 20.0, [Report("r1#1", 0.2, 0.1, 9.0, 2, 3), Report("r1#2", 9, 9, 19.0, 1, 2)]
     )
     assert score.found() == 1
-    s = score.summary(first_detected={"v1": (8.5, "r1")}, sensor_false_positives=4)
+    s = score.summary(
+        first_detected={"v1": (8.5, "r1")}, sensor_false_positives=4, sensor_error_m={"v1": 0.3}
+    )
+    assert s["per_victim"]["v1"]["sensor_error_m"] == 0.3
     assert (s["count"], s["found"], s["false_detections"]) == (2, 1, 1)
     assert s["time_to_find_all_s"] is None and s["time_all_known_to_all_s"] is None
     e = s["per_victim"]["v1"]

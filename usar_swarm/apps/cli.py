@@ -241,6 +241,9 @@ def victims_line(v: dict[str, Any]) -> str:
 
     err = v["localization_error_mean_m"]
     errs = "n/a" if err is None else f"mean {err:.2f} m, max {v['localization_error_max_m']:.2f} m"
+    cam = [e["sensor_error_m"] for e in v["per_victim"].values() if e.get("sensor_error_m")]
+    if cam:
+        errs += f" (the camera alone: {sum(cam) / len(cam):.2f} m)"
     return (
         f"victims found {v['found']}/{v['count']}, all found: {secs(v['time_to_find_all_s'])}, "
         f"all known to every robot: {secs(v['time_all_known_to_all_s'])}; localization error "

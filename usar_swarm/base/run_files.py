@@ -291,6 +291,11 @@ class VictimEntry(_Schema):
         description="[x, y] of the team's estimate (all robots' reports, deduplicated)"
     )
     error_m: float | None = Field(description="distance of the estimate from the victim (m)")
+    sensor_error_m: float | None = Field(
+        None,
+        description="mean distance of its detections from it when placed with the robot's true "
+        "pose (m): the camera's own error, without the agents' SLAM error",
+    )
 
 
 class VictimsSummary(_Schema):

@@ -233,6 +233,9 @@ class ThermalRig:
     seed: int
     rate: SimRate = field(init=False)
     first_seen: dict[str, tuple[float, str]] = field(default_factory=dict)
+    # Per victim: sum and count of the distances of its detections, placed with the robot's
+    # true pose, from its centre: the camera's own error, without the agent's SLAM error
+    sensor_error: dict[str, list[float]] = field(default_factory=dict)
     false_positives: int = 0
     seq: dict[str, int] = field(default_factory=dict)
     _rngs: dict[str, np.random.Generator] = field(default_factory=dict)
@@ -263,16 +266,22 @@ class ThermalRig:
                 self.targets,
                 position=pos,
                 rotation=rot,
-                base_pose=robot.base(),
+                base_pose=robot.base(),  # the same instant as the camera's pose
                 caster=caster,
                 exclude_robot=robot.body_id,
                 rng=rng,
             )
+            base = robot.base()
             for s in found:
                 if s.victim is None:
                     self.false_positives += 1
-                elif s.victim not in self.first_seen:
-                    self.first_seen[s.victim] = (t, name)
+                    continue
+                self.first_seen.setdefault(s.victim, (t, name))
+                x, y = _placed(base, s.xy_base)
+                tx, ty = self._xy[s.victim]
+                acc = self.sensor_error.setdefault(s.victim, [0.0, 0.0])
+                acc[0] += math.hypot(x - tx, y - ty)
+                acc[1] += 1
             self.seq[name] = self.seq.get(name, 0) + 1
             xy = np.array([s.xy_base for s in found], dtype=np.float32).reshape(-1, 2)
             out.append(
@@ -289,6 +298,21 @@ class ThermalRig:
                 )
             )
         return out
+
+    @property
+    def _xy(self) -> dict[str, tuple[float, float]]:
+        return {t.id: t.xy for t in self.targets}
+
+    def sensor_error_m(self) -> dict[str, float]:
+        """Per victim, the mean distance of its detections (true pose) from its centre."""
+        return {v: s / n for v, (s, n) in self.sensor_error.items() if n}
+
+
+def _placed(base: tuple[float, float, float], xy: tuple[float, float]) -> tuple[float, float]:
+    """A base-frame point in the world, from the base pose (x, y, yaw)."""
+    bx, by, yaw = base
+    c, s = math.cos(yaw), math.sin(yaw)
+    return bx + c * xy[0] - s * xy[1], by + s * xy[0] + c * xy[1]
 
 
 def _pitch_down(pitch: float) -> np.ndarray:
