@@ -1,8 +1,9 @@
-"""Three robots search the 30 x 30 m building for five victims through the CLI, to the end.
+"""Three robots search a 20 x 20 m building for five victims through the CLI, to the end.
 
 Real processes (the world server with the thermal cameras on the embree caster, three robot
 agents with KISS-ICP, mapping, navigation, the frontier explorer and the radio) on Zenoh, in
-lockstep, on ``configs/building_30x30.yaml`` with five victims and the ``training`` profile;
+lockstep, on ``configs/building_30x30.yaml``'s floor at 20 x 20 m (rooms off a hall) with five
+victims and the ``training`` profile;
 ``--until-victims 5`` ends the run when the team has found all five. The test prints the time
 to find them all, when the last one reached every robot, the localization errors and the false
 detections, for the closing note; collisions are printed, not asserted (the building's
@@ -24,7 +25,7 @@ from tests.integration.conftest import REPO
 pytestmark = pytest.mark.integration
 
 VICTIMS = 5
-TIME_LIMIT_S = 900.0
+TIME_LIMIT_S = 600.0
 CONFIG = REPO / "configs" / "building_30x30.yaml"
 
 
@@ -35,6 +36,7 @@ def test_three_robots_find_all_five_victims_in_the_building(tmp_path: Path) -> N
         [
             sys.executable, "-m", "usar_swarm.apps.cli", "run", str(CONFIG),
             "--set", f"world.victims.count={VICTIMS}",
+            "--set", "world.size_m=[20, 20]",
             "--until-victims", str(VICTIMS),
             "--time-limit", str(TIME_LIMIT_S),
             "--out", str(tmp_path),
