@@ -37,6 +37,7 @@ def test_three_robots_find_all_five_victims_in_the_building(tmp_path: Path) -> N
             sys.executable, "-m", "usar_swarm.apps.cli", "run", str(CONFIG),
             "--set", f"world.victims.count={VICTIMS}",
             "--set", "world.size_m=[20, 20]",
+            "--set", "run.startup_timeout_s=900",  # agents compile their kernels under load
             "--until-victims", str(VICTIMS),
             "--time-limit", str(TIME_LIMIT_S),
             "--out", str(tmp_path),
