@@ -577,7 +577,8 @@ class WorldServer:
         with self._lock:
             if self.stop_reason is not None:
                 return
-            found, want = self.victims.found(), self.cfg.run.until_victims
+            seen = self.sim.thermal.first_seen if self.sim.thermal is not None else {}
+            found, want = self.victims.found(seen), self.cfg.run.until_victims
             if target is not None and value >= target:
                 self.stop_reason = f"coverage {value:.3f} reached the target {target}"
             elif want is not None and found >= want:

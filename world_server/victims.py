@@ -3,16 +3,17 @@
 Pure bookkeeping over the agents' ``known_victims`` lists and the thermal rig's ground truth
 (no Zenoh). A true victim counts as *known* to a robot from the first list of that robot with
 a victim (its reports deduplicated, ``robot_agent.victims.dedupe``) within ``match_radius_m``
-of it; *found* is known to any robot. Matching is one to one, nearest pairs first, so one
-estimate never finds two victims. At the end the reports of all robots together are matched
-once more: the distance of each found victim's team estimate is its localization error, and
-the team's victims that match no true one are its false detections.
+of it; *found* is known to any robot and seen by some camera (ground truth). Matching is one
+to one, nearest pairs first, so one estimate never finds two victims. At the end the reports
+of all robots together are matched once more: the distance of each found victim's team
+estimate is its localization error, and the team's victims that match no true one are its
+false detections.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Container, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -64,9 +65,10 @@ class VictimScore:
         for vid in match(self.truth, [(v.x, v.y) for v in victims], radius_m=self.match_radius_m):
             self.known_at.setdefault(vid, {}).setdefault(robot, stamp)
 
-    def found(self) -> int:
-        """Victims some robot knows."""
-        return len(self.known_at)
+    def found(self, detected: Container[str]) -> int:
+        """Victims some robot knows that a camera did see (an estimate near a victim no
+        camera ever saw is a false detection that happens to lie close)."""
+        return sum(v in detected for v in self.known_at)
 
     def team_victims(self) -> list[KnownVictim]:
         """Every robot's reports together, deduplicated: what the whole team knows."""
@@ -86,11 +88,12 @@ class VictimScore:
     ) -> dict[str, Any]:
         """``summary.json``'s ``victims`` (see ``usar_swarm.base.run_files.VictimsSummary``)."""
         team = self.team_victims()
-        matched = match(self.truth, [(v.x, v.y) for v in team], radius_m=self.match_radius_m)
+        seen_truth = {k: xy for k, xy in self.truth.items() if k in first_detected}
+        matched = match(seen_truth, [(v.x, v.y) for v in team], radius_m=self.match_radius_m)
         per_victim: dict[str, dict[str, Any]] = {}
         errors: list[float] = []
         for vid, (tx, ty) in sorted(self.truth.items()):
-            known = self.known_at.get(vid, {})
+            known = self.known_at.get(vid, {}) if vid in first_detected else {}
             k = matched.get(vid)
             err = None
             if k is not None:

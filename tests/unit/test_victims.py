@@ -241,7 +241,7 @@ def test_the_world_scores_who_knew_which_victim_when() -> None:
     score.observe(
         "r1", 20.0, [Report("r1#1", 0.2, 0.1, 9.0, 2, 3), Report("r1#2", 9, 9, 19.0, 1, 2)]
     )
-    assert score.found() == 1
+    assert score.found(detected={"v1"}) == 1 and score.found(detected=set()) == 0
     s = score.summary(
         first_detected={"v1": (8.5, "r1")}, sensor_false_positives=4, sensor_error_m={"v1": 0.3}
     )
@@ -253,3 +253,6 @@ def test_the_world_scores_who_knew_which_victim_when() -> None:
     assert e["error_m"] == pytest.approx(math.hypot(0.2, 0.1), abs=1e-4)
     assert s["per_victim"]["v2"]["first_known_s"] is None
     assert s["false_estimates"] == [[9.0, 9.0]] and s["sensor_false_positives"] == 4
+    # An estimate near a victim no camera saw is no finding: it is a false detection
+    blind = score.summary(first_detected={}, sensor_false_positives=0)
+    assert blind["found"] == 0 and blind["false_detections"] == 2

@@ -317,8 +317,10 @@ def test_feature_masks_tell_walls_doors_and_debris_apart() -> None:
     spec = generate_world(_building((24.0, 18.0)), seed=1, robot_radius_m=ROBOT_R)
     grid = truth_grid(spec, resolution=0.1)
     masks = feature_masks(spec, shape=grid.shape, origin=grid.origin, resolution=grid.resolution)
-    assert set(masks) == {"wall", "door", "debris", "furniture"}
+    assert set(masks) == {"wall", "door", "debris", "furniture", "victim"}
+    assert not masks["victim"].any()  # none asked for
     union = masks["wall"] | masks["door"] | masks["debris"] | masks["furniture"]
+    union |= masks["victim"]
     assert (union == grid.occupied).mean() > 0.999
     assert masks["door"].any() and masks["debris"].any() and masks["furniture"].any()
     for d in spec.info["building"]["door_list"]:
