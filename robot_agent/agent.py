@@ -27,6 +27,7 @@ from robot_agent.mapping import OccupancyGrid
 from robot_agent.mapping.export import save_map_server
 from robot_agent.perception import Perception, mapping_config
 from robot_agent.radio_node import radio_log_path
+from robot_agent.victims import VictimBook
 from robot_agent.warmup import warm_up_kernels
 from usar_swarm.base import atomic, keys
 from usar_swarm.base.codec import DropCounter, decode, decode_strict, encode
@@ -45,6 +46,7 @@ from usar_swarm.base.messages import (
     Scan,
     StartPose,
     Status,
+    ThermalDetections,
     pack_layer,
 )
 from usar_swarm.base.rates import SimRate
@@ -98,6 +100,7 @@ class Agent:
         self._rejoining = start.rejoin  # the first clock taken sets the streams' baselines
         self.world_lost = False
         self.perception = self._make_perception(start, resume=resume)
+        self.victims = self._make_victims()
         # Peer radio and map exchange; the beacons carry the behaviour's goals
         self._make_comm = lambda episode: CommNode(
             config,
@@ -109,6 +112,7 @@ class Agent:
             local_map=lambda: self.perception.grid,
             pose=lambda: self.perception.pose,
             goals=self._announced_goals,
+            victims=self.victims,
         )
         self.comm = self._make_comm(self.episode)
         self._pending_scan: Scan | None = None
@@ -117,6 +121,8 @@ class Agent:
         self._odom_seq = 0
         self._imu_seq = 0
         self._depth_seq = 0
+        self._thermal_seq = 0
+        self._pending_thermal: list[ThermalDetections] = []
         self._map_seq = 0
         self._windows()
         self._map_rate = SimRate(config.agent.map_rate_hz)  # on its period's grid
@@ -133,12 +139,13 @@ class Agent:
         self.pub_status = reliable(session, keys.robot(world, name, "status"))
         self.pub_pose = session.declare_publisher(keys.robot(world, name, "pose"))
         self.pub_map = reliable(session, keys.robot(world, name, "map"))
+        self.pub_victims = reliable(session, keys.robot(world, name, "victims"))
         self.pub_obs = reliable(session, keys.policy_obs(world, name))  # decision requests
         self._unheard_request: bytes | None = None
         enqueue = guard("enqueue", self._enqueue, self.drops)
         self._subs = [
             session.declare_subscriber(keys.robot(world, name, topic), enqueue)
-            for topic in ("scan", "odom", "teleop", "goal")
+            for topic in ("scan", "odom", "teleop", "goal", "thermal")
         ] + [session.declare_subscriber(keys.clock(world), enqueue)]
         self._imu_subscribed = config.sensors.imu.enabled and config.agent.slam.gravity_gain > 0
         if self._imu_subscribed:  # gravity levels SLAM on slopes
@@ -182,6 +189,10 @@ class Agent:
             self.cfg, self.model, pose_matrix(x, y, z, roll, pitch, yaw), resume=resume
         )
 
+    def _make_victims(self) -> VictimBook:
+        v = self.cfg.agent.victims
+        return VictimBook(self.name, merge_radius_m=v.merge_radius_m, confirm_hits=v.confirm_hits)
+
     def _behaviour_seed(self) -> int:
         base = self.cfg.run.seed * 7919 + zlib.crc32(self.name.encode())
         return (base + 104729 * self.episode) & 0xFFFFFFFF
@@ -196,6 +207,7 @@ class Agent:
             episode=self.episode,
             team=CommTeamView(self.comm),
             publish_obs=self._publish_policy_obs,
+            victims=lambda: [(v.x, v.y) for v in self.victims.victims()],
         )
         return make_behaviour(self.behaviour_name, ctx)
 
@@ -206,6 +218,7 @@ class Agent:
         self.episode = episode
         start = fetch_start_pose(self.session, self.world, self.name, timeout_s=20.0)
         self.perception = self._make_perception(start)
+        self.victims = self._make_victims()
         self.comm.close()
         log = radio_log_path(self.run_dir, self.name)
         if log is not None:  # the run folder keeps the last episode's delivery log
@@ -217,6 +230,8 @@ class Agent:
         self._pending_depth.clear()
         self._scan_seq = self._odom_seq = self._imu_seq = self._map_seq = 0  # world's restart too
         self._depth_seq = 0
+        self._thermal_seq = 0
+        self._pending_thermal = []
         self._windows()
         self._map_rate = SimRate(self.cfg.agent.map_rate_hz)
         self._last_tick = 0
@@ -316,12 +331,14 @@ class Agent:
             if self._depth_subscribed and clock.depth_seq is not None
             else 0
         )
+        want_thermal = (clock.thermal_seq or {}).get(self.name, 0)
         deadline = time.monotonic() + timeout_s
         while (
             self._scan_seq < want_scan
             or self._odom_seq < want_odom
             or self._imu_seq < want_imu
             or self._depth_seq < want_depth
+            or self._thermal_seq < want_thermal
         ):
             left = deadline - time.monotonic()
             if left <= 0:
@@ -469,6 +486,13 @@ class Agent:
                 self.drops.add("unknown_robot", key=key)
             elif goal is not None:
                 self.behaviour.on_goal(goal)
+        elif topic == "thermal":
+            frame = decode(payload, ThermalDetections, self.drops, key=key)
+            if frame is not None and frame.robot != self.name:
+                self.drops.add("unknown_robot", key=key)
+            elif frame is not None and not self._stale(frame.episode):
+                self._pending_thermal.append(frame)  # placed at the tick, with its odometry
+                self._thermal_seq = max(self._thermal_seq, frame.seq)
         elif topic == "clock":
             clock = decode(payload, Clock, self.drops, key=key)
             if clock is None:
@@ -485,6 +509,20 @@ class Agent:
                 self.gate.clock(clock.stamp)
             return clock
         return None
+
+    def _take_detections(self) -> None:
+        """The thermal frames that came since the last tick, in order: each detection (base
+        frame) into the map frame with the pose estimate at its frame's time."""
+        for frame in sorted(self._pending_thermal, key=lambda f: f.seq):
+            pose = self.perception.pose_at(frame.stamp)
+            for fx, fy in np.asarray(frame.xy, dtype=np.float64):
+                p = pose @ np.array([fx, fy, 0.0, 1.0])
+                self.victims.add_detection(float(p[0]), float(p[1]), frame.stamp)
+        self._pending_thermal.clear()
+
+    def _publish_victims(self) -> None:
+        msg = self.victims.message(stamp=self.now, episode=self.episode)
+        self.pub_victims.put(encode(msg))
 
     def _on_tick(self, clock: Clock) -> None:
         if clock.tick == 0:  # the world's start-up handshake: answer, do nothing else
@@ -509,6 +547,7 @@ class Agent:
         for depth in sorted(self._pending_depth, key=lambda m: m.seq):
             self.perception.add_depth(depth)
         self._pending_depth.clear()
+        self._take_detections()
         self.comm.step(clock.stamp)  # peer radio and map exchange
         v, w = self.behaviour.step(
             Observation(clock.stamp, self.scan, self.odom, self.teleop, self.perception)
@@ -536,6 +575,7 @@ class Agent:
         if clock.stamp >= self._next_status:
             self._next_status = clock.stamp + 1.0 / self.cfg.agent.status_rate_hz
             self._publish_status("running")
+            self._publish_victims()
 
     def _perceive(self, scan: Scan) -> None:
         """SLAM and mapping on the newest scan, then publish the pose estimate."""
@@ -587,7 +627,9 @@ class Agent:
             self._pending_scan = None
         self._publish_map()
         self._save_maps()
+        self._take_detections()
         self.comm.finish(stamp)  # final radio counters
+        self._publish_victims()  # before "done": the world reads the last list then
         self._publish_status("done")
 
     def save_maps_on_stop(self) -> None:
@@ -613,6 +655,11 @@ class Agent:
             "dropped_by_key": self._drops_by_key(),
             "handler_errors": self._handler_errors(),
             "slam": self.perception.times.as_dict(),
+            "victims": {
+                "detections": self.victims.detections,
+                "reports": len(self.victims.reports),
+                "known": len(self.victims.victims()),
+            },
             **self.behaviour.status_detail(),
             "slam_status": self.perception.last_result.status
             if self.perception.last_result is not None

@@ -29,9 +29,9 @@ from typing import Any
 
 from usar_swarm.base import keys
 
-WORLD_TOPICS = ("scan", "odom", "imu", "camera/stereo", "camera/depth")
+WORLD_TOPICS = ("scan", "odom", "imu", "camera/stereo", "camera/depth", "thermal")
 """Per-robot streams only the world publishes (what the robot senses)."""
-AGENT_TOPICS = ("cmd_vel", "status", "pose", "map", "obs", "comm_stats")
+AGENT_TOPICS = ("cmd_vel", "status", "pose", "map", "obs", "comm_stats", "victims")
 """Per-robot streams only that robot's agent publishes."""
 AGENT_INPUTS = ("teleop", "goal")
 """Per-robot keys an agent reads that someone else (user, policy) publishes."""

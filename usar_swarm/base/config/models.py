@@ -27,6 +27,7 @@ from usar_swarm.base.config.mapping import MappingConfig
 from usar_swarm.base.config.nav import NavConfig
 from usar_swarm.base.config.policy import PolicyConfig
 from usar_swarm.base.config.slam import SlamConfig
+from usar_swarm.base.config.victims import ThermalConfig, VictimAgentConfig, VictimsConfig
 
 ClockMode = Literal["realtime", "fast", "lockstep"]
 WaypointYaw = Annotated[float, Field(allow_inf_nan=True)]
@@ -117,6 +118,12 @@ class RunConfig(Strict):
         "during the run, so a world that dies leaves what it recorded",
     )
     restart: RestartConfig = Field(default_factory=RestartConfig)
+    until_victims: int | None = Field(
+        None,
+        ge=1,
+        description="stop once the team has found this many victims (duration_s is then the "
+        "time limit); None: victims do not end the run",
+    )
 
     @model_validator(mode="after")
     def _tick_is_multiple_of_step(self) -> RunConfig:
@@ -317,6 +324,7 @@ class WorldConfig(Strict):
     building: BuildingConfig = Field(default_factory=BuildingConfig)
     rubble: RubbleConfig = Field(default_factory=RubbleConfig)
     plan: PlanConfig = Field(default_factory=PlanConfig)
+    victims: VictimsConfig = Field(default_factory=VictimsConfig)
     seed: int | None = Field(None, description="world seed; defaults to run.seed")
     file: Path | None = Field(None, description="load this saved world instead of generating")
 
@@ -538,6 +546,7 @@ class SensorsConfig(Strict):
     imu: ImuConfig = Field(default_factory=ImuConfig)
     camera: CameraConfig = Field(default_factory=CameraConfig)
     depth_camera: DepthCameraConfig = Field(default_factory=DepthCameraConfig)
+    thermal: ThermalConfig = Field(default_factory=ThermalConfig)
 
 
 # --------------------------------------------------------------------------- communication
@@ -655,6 +664,7 @@ class AgentConfig(Strict):
     nav: NavConfig = Field(default_factory=NavConfig)
     explore: ExploreConfig = Field(default_factory=ExploreConfig)
     policy: PolicyConfig = Field(default_factory=PolicyConfig)  # behaviour "policy"
+    victims: VictimAgentConfig = Field(default_factory=VictimAgentConfig)
     waypoints_file: Path | None = Field(
         None,
         description="waypoint file in the seed's format (behaviour 'waypoints'); read at load "
