@@ -23,11 +23,14 @@ import numpy as np
 import zenoh
 
 from robot_agent.exchange import GridSpec, MapDelta, MapExchange, PeerBeacon
+from robot_agent.frames import se2
+from robot_agent.frames.aligner import FrameAligner, fuse_aligned
+from robot_agent.frames.registration import Submap
 from robot_agent.radio_node import HEADER_BYTES, RadioNode, radio_log_path
 from usar_swarm.base import keys
 from usar_swarm.base.codec import DropCounter, decode, encode
 from usar_swarm.base.config import Config
-from usar_swarm.base.messages import CommStats
+from usar_swarm.base.messages import CommStats, FrameReport
 from usar_swarm.base.rates import SimRate
 from usar_swarm.base.transport import reliable
 
@@ -95,8 +98,11 @@ class ExchangeNode:
         relay: bool = False,
         capacity_bytes_per_s: float = 125_000.0,
         fusion: str = "sum",
+        aligner: FrameAligner | None = None,
     ) -> None:
         self.radio = radio
+        self.aligner = aligner  # None: the team shares one frame
+        self._aligned_view: tuple[tuple[int, ...], np.ndarray] | None = None
         self.robot = robot
         self.team = [n for n in team if n != robot]
         self.grid = grid
@@ -134,6 +140,9 @@ class ExchangeNode:
         )
         for peer in self.team:
             self.counts["beacons_sent"] += self.radio.send(peer, "beacon", beacon, now=now)
+        # Without a shared frame: register against a teammate's map, tell neighbours the result
+        if self.aligner is not None:
+            self.align(now)
         # Map deltas to the peers the link table holds up
         for peer in self.radio.neighbours():
             delta = self.exchange.make_delta(peer, stamp=now, max_bytes=self.delta_budget)
@@ -173,14 +182,73 @@ class ExchangeNode:
                 self.counts["tiles_merged"] += self.exchange.receive_delta(
                     delta, max_version=self.max_version(now)
                 )
+        elif kind == "frames" and self.aligner is not None:
+            report = decode(body, FrameReport, self.drops, key=key)
+            if report is not None and report.robot == src:
+                self.counts["frame_reports_received"] += 1
+                self.aligner.take_reported(src, report_edges(report), now)
         else:
             self.drops.add("unknown_kind", key=key)
+
+    # ------------------------------------------------------------------ frames
+
+    def align(self, now: float) -> None:
+        """One registration against the teammate most due, then the accepted transforms to
+        the neighbours (they chain them)."""
+        assert self.aligner is not None
+        team, res = self.exchange.team, self.grid.resolution_m
+        own = self._submap(team.tristate(team.source_q(self.robot)))
+        for peer in team.sources:
+            if peer == self.robot:
+                continue
+            theirs = self._submap(team.tristate(team.source_q(peer)))
+            if self.aligner.due(now, peer, int(np.count_nonzero(theirs.state >= 0)), res):
+                self.aligner.try_align(now, own, peer, theirs)
+                break  # one registration per exchange period
+        report = self.frame_report(now)
+        if report.a:
+            body = encode(report)
+            for peer in self.radio.neighbours():
+                self.counts["frame_reports_sent"] += self.radio.send(peer, "frames", body, now=now)
+
+    def _submap(self, state: np.ndarray) -> Submap:
+        return Submap(state, self.grid.origin_xy, self.grid.resolution_m)
+
+    def frame_report(self, now: float) -> FrameReport:
+        edges = self.aligner.own_edges() if self.aligner is not None else []
+        return FrameReport(
+            robot=self.robot,
+            stamp=now,
+            a=[e[0] for e in edges],
+            b=[e[1] for e in edges],
+            xyyaw=np.array([se2.xyyaw(e[2]) for e in edges], dtype=np.float64).reshape(-1, 3),
+            confidence=np.array([e[3] for e in edges], dtype=np.float64),
+            accepted_at=np.array([e[4] for e in edges], dtype=np.float64),
+        )
 
     # ------------------------------------------------------------------ views
 
     def team_map(self) -> np.ndarray:
-        """(rows, cols) int8 tri-state team map: −1 unknown, 0 free, 1 occupied."""
-        return self.exchange.team.tristate()
+        """(rows, cols) int8 tri-state team map: −1 unknown, 0 free, 1 occupied. Without a
+        shared frame: own map and the aligned teammates' maps, in this robot's frame."""
+        if self.aligner is None:
+            return self.exchange.team.tristate()
+        key = (self.aligner.revision, self.counts["tiles_merged"], self.counts["tiles_published"])
+        if self._aligned_view is None or self._aligned_view[0] != key:
+            team = self.exchange.team
+            others = [
+                (team.source_q(s), t)
+                for s in team.sources
+                if s != self.robot and (t := self.aligner.transform(s)) is not None
+            ]
+            q = fuse_aligned(
+                team.source_q(self.robot),
+                others,
+                origin=self.grid.origin_xy,
+                resolution=self.grid.resolution_m,
+            )
+            self._aligned_view = (key, team.tristate(q))
+        return self._aligned_view[1]
 
     def team_hash(self) -> str:
         """sha256 of the tri-state team map: equal on robots holding the same evidence."""
@@ -217,7 +285,30 @@ class ExchangeNode:
             "counts": dict(self.counts),
             "rejected": dict(self.exchange.rejected + team.rejected),
             "dropped_messages": self.drops.as_dict(),
+            **({} if self.aligner is None else {"frames": self.frame_stats()}),
         }
+
+    def frame_stats(self) -> dict[str, Any]:
+        assert self.aligner is not None
+        return {
+            "aligned": sorted(self.aligner.aligned()),
+            "counts": dict(self.aligner.counts),
+        }
+
+
+def own_frame_extent(config: Config) -> tuple[float, float]:
+    """The (W, H) the team lattice covers: the world's, or twice it when each robot maps in its
+    own frame (its start anywhere in the world, its map reaches a world side either way)."""
+    w, h = config.world.size_m
+    return (2 * w, 2 * h) if config.robots.own_frames else (w, h)
+
+
+def report_edges(report: FrameReport) -> list[tuple[str, str, np.ndarray, float]]:
+    """The (a, b, T_a_b, confidence) edges of a frame report."""
+    return [
+        (str(a), str(b), se2.se2(*(float(v) for v in xyz)), float(c))
+        for a, b, xyz, c in zip(report.a, report.b, report.xyyaw, report.confidence, strict=True)
+    ]
 
 
 def planar(pose: np.ndarray | Sequence[float]) -> tuple[float, float, float]:
@@ -255,7 +346,7 @@ class CommNode:
             episode=episode,
         )
         spec = GridSpec.for_world(
-            config.world.size_m, resolution_m=config.agent.mapping.resolution_m
+            own_frame_extent(config), resolution_m=config.agent.mapping.resolution_m
         )
         self.exchange = ExchangeNode(
             radio=self.radio,
@@ -268,7 +359,10 @@ class CommNode:
             rate_hz=comm.exchange_rate_hz,
             relay=comm.relay,
             capacity_bytes_per_s=comm.capacity_bytes_per_s,
+            aligner=FrameAligner(name) if config.robots.own_frames else None,
         )
+        self.pub_frames = reliable(session, keys.robot(world, name, "frames"))
+        self._frames_sent = -1
         # Stats half an exchange period after each exchange, when the deltas have landed
         self.stats_rate = SimRate(config.agent.status_rate_hz, start=0.5 / comm.exchange_rate_hz)
         self.pub_stats = reliable(session, keys.robot(world, name, "comm_stats"))
@@ -279,6 +373,15 @@ class CommNode:
         self.exchange.step(now)
         if self.stats_rate.due(now):
             self.publish_stats(final=False)
+            self.publish_frames()
+
+    def publish_frames(self) -> None:
+        """The accepted transforms, to the world (which scores them), when they changed."""
+        aligner = self.exchange.aligner
+        if aligner is None or aligner.revision == self._frames_sent:
+            return
+        self._frames_sent = aligner.revision
+        self.pub_frames.put(encode(self.exchange.frame_report(self.now)))
 
     def publish_stats(self, *, final: bool) -> None:
         self.pub_stats.put(
@@ -297,8 +400,10 @@ class CommNode:
         """Last deliveries in, final counters out (before the agent's 'done' status)."""
         self.now = max(self.now, now)
         self.exchange.merge_arrivals(self.now)
+        self.publish_frames()
         self.publish_stats(final=True)
 
     def close(self) -> None:
         self.pub_stats.undeclare()
+        self.pub_frames.undeclare()
         self.radio.close()

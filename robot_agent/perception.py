@@ -101,8 +101,13 @@ def mapping_config(config: Config, model: RobotModelConfig, mount_z: float) -> M
     """
     defaults = MappingConfig().model_dump()
     overrides = {k: v for k, v in config.agent.mapping.model_dump().items() if v != defaults[k]}
+    # In its own frame a robot's map reaches a world side from its start, wherever that is
+    world = config.world
+    if config.robots.own_frames:
+        w, h = world.size_m
+        world = world.model_copy(update={"size_m": (2 * w, 2 * h)})
     return MappingConfig.for_robot(
-        model, world=config.world, sensor_height_m=model.spawn_z_m + mount_z, **overrides
+        model, world=world, sensor_height_m=model.spawn_z_m + mount_z, **overrides
     )
 
 

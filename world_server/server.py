@@ -35,6 +35,7 @@ from usar_swarm.base.messages import (
     Clock,
     CmdVel,
     Control,
+    FrameReport,
     LocalMap,
     PoseEstimate,
     StartPose,
@@ -43,7 +44,7 @@ from usar_swarm.base.messages import (
 )
 from usar_swarm.base.rates import SimRate
 from usar_swarm.base.transport import ZenohOptions, guard, open_session, reliable
-from world_server import results
+from world_server import frames, results
 from world_server.comm_service import CommService, antenna_positions
 from world_server.coverage import CoverageMonitor
 from world_server.episodes import Episodes
@@ -150,7 +151,9 @@ class WorldServer:
             sub(keys.robot_any(self.world, "pose"), "pose", self._on_pose),
             sub(keys.robot_any(self.world, "map"), "map", self._on_map),
             sub(keys.robot_any(self.world, "status"), "status", self._on_status),
+            sub(keys.robot_any(self.world, "frames"), "frames", self._on_frames),
         ]
+        self.frame_scores = self._make_frame_scores()
         # Communication model: link tables, scenario and run-time injection
         self.comm = self._make_comm()
         # Coverage of the reachable free floor, on the agents' map lattice
@@ -198,6 +201,20 @@ class WorldServer:
             positions=antenna_positions(self.sim.robots),
             events=self.events,
         )
+
+    def _believed_start(self, name: str) -> frames.Pose6:
+        start = self.sim.robots[name].start
+        return frames.believed_start(self.cfg, name, start, episode=self.episode)
+
+    def _world_from_frame(self, name: str) -> np.ndarray | None:
+        """``T_world_frame`` of a robot that maps in its own frame (None: the world's)."""
+        if not self.cfg.robots.own_frames:
+            return None
+        return frames.world_from_frame(self.sim.robots[name].start, self._believed_start(name))
+
+    def _make_frame_scores(self) -> frames.FrameScores:
+        found = {n: self._world_from_frame(n) for n in self.sim.robots}
+        return frames.FrameScores({n: t for n, t in found.items() if t is not None})
 
     def _make_coverage(self, cover: TruthGrid) -> CoverageMonitor:
         return CoverageMonitor(
@@ -263,7 +280,7 @@ class WorldServer:
         robot = self.sim.robots.get(name)
         if robot is None or not robot.start:
             return
-        x, y, z, roll, pitch, yaw = robot.start
+        x, y, z, roll, pitch, yaw = self._believed_start(name)
         query.reply(
             keys.robot(self.world, name, "start"),
             encode(StartPose(robot=name, x=x, y=y, z=z, roll=roll, pitch=pitch, yaw=yaw)),
@@ -308,14 +325,30 @@ class WorldServer:
         msg = decode(sample.payload.to_bytes(), PoseEstimate, self.drops, key=str(sample.key_expr))
         if msg is None or not self._own_robot(sample, msg.robot):
             return
+        t_w_f = self._world_from_frame(msg.robot)
+        if t_w_f is not None:  # the robot's own frame, re-expressed in the world's
+            msg = frames.pose_to_world(msg, t_w_f)
         with self._lock:
             if not self._stale(msg.episode):
                 self.estimates[msg.robot].append((msg.stamp, msg.matrix.copy(), msg.status))
+
+    def _on_frames(self, sample: zenoh.Sample) -> None:
+        msg = decode(sample.payload.to_bytes(), FrameReport, self.drops, key=str(sample.key_expr))
+        if msg is None or not self._own_robot(sample, msg.robot):
+            return
+        with self._lock:
+            self.frame_scores.absorb(msg)
 
     def _on_map(self, sample: zenoh.Sample) -> None:
         msg = decode(sample.payload.to_bytes(), LocalMap, self.drops, key=str(sample.key_expr))
         if msg is None or not self._own_robot(sample, msg.robot):
             return
+        t_w_f = self._world_from_frame(msg.robot)
+        if t_w_f is not None:  # the robot's own frame, re-expressed on the world's lattice
+            cov = self.coverage
+            msg = frames.map_to_world(
+                msg, t_w_f, world_origin=cov.origin, world_shape=cov.reachable.shape
+            )
         with self._lock:
             if self._stale(msg.episode):
                 return
@@ -662,6 +695,8 @@ class WorldServer:
             self.estimates = {n: [] for n in self.sim.robots}
         self.events.add(0.0, "episode_start", episode=self.episode, world_seed=plan.seed)
         self.sim.place_robots(plan.poses, episode=self.episode)
+        with self._lock:
+            self.frame_scores = self._make_frame_scores()
         times["scene_s"] = time.perf_counter() - t1
         t2 = time.perf_counter()  # same robots: only the static scene is re-read
         self.sim.sync_caster()
@@ -745,6 +780,9 @@ class WorldServer:
             estimates = {n: list(v) for n, v in self.estimates.items()}
             maps = dict(self.maps)
             statuses = dict(self.final_status)
+        if self.cfg.robots.own_frames:
+            with self._lock:
+                summary["frames"] = self.frame_scores.summary(self.cfg)
         results.add_agent_metrics(
             summary,
             trajectories,

@@ -16,6 +16,8 @@ from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
+from robot_agent.frames.aligner import point_in, pose_in
+
 if TYPE_CHECKING:
     from robot_agent.comm_node import CommNode
 
@@ -24,12 +26,14 @@ XY = tuple[float, float]
 
 @dataclass(frozen=True)
 class Teammate:
-    """What the last beacon of a teammate said (world frame)."""
+    """What the last beacon of a teammate said, in this robot's frame (the world's when the
+    team shares one; else through the accepted transform: ``aligned``)."""
 
     stamp: float
     pose: tuple[float, float, float]
     goal: XY | None
     prev_goal: XY | None
+    aligned: bool = True
 
 
 @dataclass(frozen=True)
@@ -65,10 +69,24 @@ class CommTeamView:
         return TeamSnapshot(self.exchange.team_map(), origin, spec.resolution_m)
 
     def teammates(self) -> Mapping[str, Teammate]:
-        return {
-            name: Teammate(info.stamp, info.pose, info.goal, info.prev_goal)
-            for name, info in self.exchange.exchange.peers.items()
-        }
+        """Every teammate heard, with a shared frame; else only those whose frame is aligned
+        (the others count as out of contact), re-expressed in this robot's frame."""
+        peers = self.exchange.exchange.peers
+        aligner = self.exchange.aligner
+        if aligner is None:
+            return {n: Teammate(i.stamp, i.pose, i.goal, i.prev_goal) for n, i in peers.items()}
+        out = {}
+        for name, info in peers.items():
+            t = aligner.transform(name)
+            if t is not None:
+                out[name] = Teammate(
+                    info.stamp,
+                    pose_in(t, info.pose),
+                    point_in(t, info.goal),
+                    point_in(t, info.prev_goal),
+                    aligned=True,
+                )
+        return out
 
 
 def teammate_claims(mates: Sequence[Teammate]) -> list[tuple[float, float, float]]:

@@ -191,9 +191,16 @@ class TeamMap:
         """(rows, cols) float32 fused log-odds."""
         return (self.fused_q() * self.grid.quant_step).astype(np.float32)
 
-    def tristate(self) -> np.ndarray:
-        """(rows, cols) int8: −1 unknown, 0 free, 1 occupied."""
-        q = self.fused_q()
+    def source_q(self, source: str) -> np.ndarray:
+        """(rows, cols) int8 log-odds steps of one source alone (zeros where it sent none)."""
+        tiles = self._tiles.get(source)
+        if tiles is None:
+            return np.zeros(self.grid.shape, dtype=np.int8)
+        return self.grid.from_tiles(tiles)
+
+    def tristate(self, q: np.ndarray | None = None) -> np.ndarray:
+        """(rows, cols) int8: −1 unknown, 0 free, 1 occupied (of the fused map, or of ``q``)."""
+        q = self.fused_q() if q is None else q
         out = np.full(q.shape, -1, dtype=np.int8)
         out[q < self._free_q] = 0
         out[q > self._occ_q] = 1

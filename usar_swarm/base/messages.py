@@ -473,6 +473,33 @@ class CommStats:
                 sc.integer(f"radio.{name}", self.radio[name])
 
 
+@message("frame_report")
+class FrameReport:
+    """The transforms between robot frames an agent has accepted (``robot/<r>/frames``, and
+    to its teammates over the radio): edge k is ``T_a_b`` = (x, y, yaw) taking frame
+    ``b[k]`` into frame ``a[k]``, with its confidence and when it was first accepted."""
+
+    robot: str
+    stamp: float
+    a: list
+    b: list
+    xyyaw: np.ndarray
+    confidence: np.ndarray
+    accepted_at: np.ndarray
+
+    def validate(self) -> None:
+        sc.text("robot", self.robot)
+        sc.stamp("stamp", self.stamp)
+        a = sc.names("a", self.a, unique=False)
+        b = sc.names("b", self.b, unique=False)
+        k = len(a)
+        if len(b) != k:
+            raise sc.fail("shape", f"a has {k} frames, b has {len(b)}")
+        sc.array("xyyaw", self.xyyaw, kind="f", shape=(k, 3), lo=-sc.MAX_COORD_M, hi=sc.MAX_COORD_M)
+        sc.array("confidence", self.confidence, kind="f", shape=(k,), lo=0.0, hi=1.0)
+        sc.array("accepted_at", self.accepted_at, kind="f", shape=(k,), lo=0.0, hi=sc.MAX_TIME_S)
+
+
 # --------------------------------------------------------------------------- external policy
 
 

@@ -372,6 +372,21 @@ class TeamConfig(Strict):
         default_factory=list, description="explicit (x, y, yaw) per robot"
     )
     spacing_m: float = Field(1.2, gt=0, description="distance between neighbours at the start")
+    shared_frame: bool = Field(
+        True,
+        description="robots know their start poses in one world frame; false: each starts "
+        "at the origin of its own frame and aligns its teammates' maps by registration",
+    )
+    start_pose_error: tuple[float, float] = Field(
+        (0.0, 0.0),
+        description="with a shared frame, the start poses known only roughly: Gaussian error "
+        "(std m, std deg) of x, y and yaw; maps are then aligned by registration as well",
+    )
+
+    @property
+    def own_frames(self) -> bool:
+        """The robots' frames are not the world's: maps are aligned by registration."""
+        return not self.shared_frame or max(self.start_pose_error) > 0
 
     @model_validator(mode="after")
     def _explicit_needs_poses(self) -> TeamConfig:
