@@ -362,7 +362,7 @@ class CommNode:
             aligner=FrameAligner(name) if config.robots.own_frames else None,
         )
         self.pub_frames = reliable(session, keys.robot(world, name, "frames"))
-        self._frames_sent = -1
+        self._frames_sent = 0  # the aligner's revision last reported (0: nothing accepted)
         # Stats half an exchange period after each exchange, when the deltas have landed
         self.stats_rate = SimRate(config.agent.status_rate_hz, start=0.5 / comm.exchange_rate_hz)
         self.pub_stats = reliable(session, keys.robot(world, name, "comm_stats"))
@@ -378,7 +378,7 @@ class CommNode:
     def publish_frames(self) -> None:
         """The accepted transforms, to the world (which scores them), when they changed."""
         aligner = self.exchange.aligner
-        if aligner is None or aligner.revision == self._frames_sent:
+        if aligner is None or aligner.revision == self._frames_sent or not aligner.own_edges():
             return
         self._frames_sent = aligner.revision
         self.pub_frames.put(encode(self.exchange.frame_report(self.now)))

@@ -135,6 +135,14 @@ def add_coverage(
         reached_at=cov["exploration_time_s"],
         title=title,
     )
+    frames = summary.get("frames")
+    map_title = title
+    if frames is not None:  # robots in their own frames: how well their maps were aligned
+        map_title += (
+            f"\nown frames: {frames['accepted']} transforms accepted, max error "
+            f"{frames['max_error_m']:.2f} m / {frames['max_error_deg']:.1f}°, "
+            f"{frames['false_merges']} false merges"
+        )
     events = read_events(events_path) if events_path.exists() else []
     starts = [k for k, ev in enumerate(events) if ev.get("event") == "episode_start"]
     events = events[starts[-1] :] if starts else events  # this episode's only
@@ -146,7 +154,7 @@ def add_coverage(
         resolution=coverage.resolution,
         trajectories=trajectories,
         link_events=link_event_points(events, trajectories),
-        title=title,
+        title=map_title,
         features=feature_masks(
             spec,
             shape=coverage.reachable.shape,

@@ -91,6 +91,7 @@ def test_start_request_candidates_channels_and_hold_still():
         {
             "robot": "r2",
             "known": False,
+            "aligned": False,
             "pose": None,
             "goal": None,
             "prev_goal": None,
@@ -151,7 +152,7 @@ def test_teammate_detection_ends_the_macro_action_with_its_packet():
     beh.step(_obs(3.0, per))
     assert len(sent) == 2 and sent[1].reason == "teammate_detected" and sent[1].teammate_detected
     mate = sent[1].teammates[0]
-    assert mate["known"] and mate["detected"] and mate["goal"] == [1.0, 1.0]
+    assert mate["known"] and mate["aligned"] and mate["detected"] and mate["goal"] == [1.0, 1.0]
     assert mate["prev_goal"] == [0.0, 0.0] and abs(mate["age_s"] - 0.1) < 1e-6
     assert not beh.driver.navigator.active
     assert sent[1].channels[2].sum() == 2 * 255  # self and the teammate

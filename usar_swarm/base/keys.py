@@ -19,7 +19,7 @@ def config(w: str) -> str:
 
 
 def robot(w: str, name: str, topic: str) -> str:
-    """``topic`` is one of scan, odom, imu, camera/stereo, cmd_vel, status, obs, goal."""
+    """``topic`` is one of scan, odom, imu, camera/stereo, cmd_vel, status, obs, goal, frames."""
     return f"{PREFIX}/{w}/robot/{name}/{topic}"
 
 

@@ -257,6 +257,48 @@ class CommSummary(_Schema):
 # --------------------------------------------------------------------------- episodes
 
 
+# --------------------------------------------------------------------------- robot frames
+
+
+class ScoredTransform(_Schema):
+    """One transform between robot frames an agent accepted, against the truth."""
+
+    robot: str = Field(description="the agent that holds it (its own estimate or a teammate's)")
+    a: str = Field(description="the frame it maps into")
+    b: str = Field(description="the frame it maps from: T_a_b")
+    accepted_at_s: float = Field(description="sim time it was first accepted")
+    confidence: float = Field(description="the agent's confidence, 0..1, at its last report")
+    error_m: float = Field(description="translation error at the last report, m")
+    error_deg: float = Field(description="rotation error at the last report, degrees")
+    max_error_m: float = Field(description="largest translation error over its reports, m")
+    max_error_deg: float = Field(description="largest rotation error over its reports, degrees")
+    reports: int = Field(description="frame reports that carried it")
+    false_merge: bool = Field(description="max error beyond false_merge_threshold")
+
+
+class FramesSummary(_Schema):
+    """Robots without a shared frame (``robots.shared_frame: false`` or a start pose error):
+    the transforms between their frames they accepted, scored by the world."""
+
+    shared_frame: bool = Field(description="robots.shared_frame")
+    start_pose_error: tuple[float, float] = Field(description="robots.start_pose_error (m, deg)")
+    false_merge_threshold: tuple[float, float] = Field(
+        description="(m, deg): an accepted transform further off merged maps wrongly"
+    )
+    accepted: int = Field(description="transforms scored (per holding agent and pair)")
+    false_merges: int = Field(description="of them beyond false_merge_threshold")
+    max_error_m: float = Field(description="largest translation error of any, m")
+    max_error_deg: float = Field(description="largest rotation error of any, degrees")
+    first_accepted_s: dict[str, float] = Field(
+        description="'robot-teammate': when the robot first accepted its own estimate of the "
+        "teammate's frame (sim s)"
+    )
+    transforms: list[ScoredTransform] = Field(
+        description="every accepted transform, per agent holding it and frame pair"
+    )
+    rejected_reports: int = Field(description="reported edges naming a robot the world lacks")
+
+
 class EpisodeRecord(_Schema):
     """One episode of the run (``episodes[]``; also the ``episode_end`` event)."""
 
@@ -332,6 +374,9 @@ class Summary(_Schema):
     episodes: list[EpisodeRecord] = Field(description="every episode, the last one included")
     resets: dict[Literal["accepted", "done", "rejected"], int] = Field(
         description="reset requests accepted, completed and rejected"
+    )
+    frames: FramesSummary | None = Field(
+        None, description="robots in their own frames: the accepted transforms, scored"
     )
 
 
