@@ -293,6 +293,7 @@ class ExchangeNode:
         return {
             "aligned": sorted(self.aligner.aligned()),
             "counts": dict(self.aligner.counts),
+            "registration_cpu_s": round(self.aligner.cpu_s, 3),
         }
 
 

@@ -13,6 +13,7 @@ frame exists, nothing of that teammate is merged. Pure code: maps in, transforms
 from __future__ import annotations
 
 import math
+import time
 from collections import Counter
 from dataclasses import dataclass, field
 
@@ -51,6 +52,7 @@ class FrameAligner:
         self.attempts: list[Attempt] = []
         self._tried: dict[str, tuple[float, int]] = {}  # peer → (stamp, its known cells)
         self.revision = 0  # grows whenever a transform this robot uses changes
+        self.cpu_s = 0.0  # spent registering
 
     # ------------------------------------------------------------------ registration
 
@@ -69,7 +71,9 @@ class FrameAligner:
     def try_align(self, now: float, own: Submap, peer: str, theirs: Submap) -> Attempt:
         """Register ``theirs`` (in ``peer``'s frame) against ``own``; accepted → the graph."""
         self._tried[peer] = (now, int(np.count_nonzero(theirs.state >= 0)))
+        cpu0 = time.process_time()
         match = register(own, theirs, self.cfg.registration)
+        self.cpu_s += time.process_time() - cpu0
         self.counts["attempts"] += 1
         if match.accepted:
             outcome = self.add(self.robot, peer, match.transform, match.confidence, now)

@@ -137,7 +137,13 @@ def register(a: Submap, b: Submap, config: RegistrationConfig | None = None) -> 
         refined.append((verify(a, b, t, cfg), t))
     refined.sort(key=lambda vt: -vt[0].score)
     best_v, best_t = refined[0]
-    rivals = [(v, t) for v, t in refined[1:] if not _same(best_t, t, cfg)]
+    # A rival is a distinct transform that would pass on its own (a sliver of overlap along
+    # one wall is no alternative to a well-overlapping match)
+    rivals = [
+        (v, t)
+        for v, t in refined[1:]
+        if not _same(best_t, t, cfg) and _refusal(v, 0.0, a.resolution, cfg) == "ok"
+    ]
     second = rivals[0][0].score if rivals else 0.0
     ambiguity = max(second, 0.0) / best_v.score if best_v.score > 0 else 1.0
     # Accept only a clear, well-overlapping, agreeing match

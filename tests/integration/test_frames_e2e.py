@@ -3,8 +3,8 @@ own frame, aligns its teammates' maps by registration over the radio, and the te
 95 % coverage with every accepted transform close to the truth and no false merge.
 
 Real processes through the CLI (world server, three agents with KISS-ICP, mapping, the
-explorer and the radio), lockstep; the same run with a shared frame gives the exploration
-time to compare with (printed).
+explorer and the radio), lockstep, the robots starting apart and each turned its own way; the
+same run with a shared frame gives the exploration time to compare with (printed).
 """
 
 from __future__ import annotations
@@ -24,6 +24,7 @@ pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
 TARGET = 0.95
 TIME_LIMIT_S = 120.0
+POSES = [[-5.0, -5.0, 0.5], [5.0, -4.0, 2.4], [-1.0, 5.0, -2.0]]  # apart, each turned its way
 
 
 def run(tmp_path: Path, *, shared_frame: bool) -> dict[str, Any]:
@@ -31,7 +32,12 @@ def run(tmp_path: Path, *, shared_frame: bool) -> dict[str, Any]:
     cfg = {
         "run": {"name": name, "seed": 7, "mode": "lockstep", "out_dir": str(tmp_path / name)},
         "world": {"size_m": [16, 16], "obstacles": {"density": 0.06}},
-        "robots": {"count": 3, "start": "bottom_left", "shared_frame": shared_frame},
+        "robots": {
+            "count": 3,
+            "start": "explicit",
+            "poses": POSES,
+            "shared_frame": shared_frame,
+        },
     }
     path = tmp_path / f"{name}.yaml"
     path.write_text(yaml.safe_dump(cfg))

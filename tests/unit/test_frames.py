@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 
 from robot_agent.frames import se2
 from robot_agent.frames.graph import FrameGraph
@@ -129,6 +130,26 @@ def test_two_parts_of_a_recorded_building_map_register_with_no_guess() -> None:
     match = register(a, b)
     assert match.accepted, match.reason
     dt, dr = errors(match.transform, t_a_b)
+    assert dt < 0.2 and dr < 2.0, (dt, dr)
+
+
+def recorded_pair_truth() -> np.ndarray:
+    meta = yaml.safe_load((DATA / "frames_demo_truth.yaml").read_text())
+    return se2.se2(*meta["T_r1_r2"])
+
+
+@pytest.mark.parametrize("turn_deg", [0.0, 143.0])
+def test_two_robots_recorded_maps_in_their_own_frames_register_with_no_guess(
+    turn_deg: float,
+) -> None:
+    a, b = recorded("frames_demo_r1"), recorded("frames_demo_r2")
+    # r2's map as saved, or re-expressed in a frame turned and moved further
+    t_b_c = se2.se2(-2.0, 1.5, math.radians(turn_deg))
+    c = b if turn_deg == 0.0 else rigid_copy(b, t_b_c, b.state >= -1)
+    truth = recorded_pair_truth() if turn_deg == 0.0 else recorded_pair_truth() @ t_b_c
+    match = register(a, c)
+    assert match.accepted, match.reason
+    dt, dr = errors(match.transform, truth)
     assert dt < 0.2 and dr < 2.0, (dt, dr)
 
 

@@ -1,0 +1,7 @@
+image: frames_demo_r2.pgm
+resolution: 0.1
+origin: [-4.6, -10.5, 0.0]
+negate: 0
+occupied_thresh: 0.65
+free_thresh: 0.196
+mode: trinary
