@@ -18,9 +18,9 @@ from pathlib import Path
 
 import numpy as np
 
-from robot_agent.frames import se2
 from robot_agent.frames.registration import Submap, register, warp_into
 from robot_agent.mapping.export import load_map_server
+from usar_swarm.base import se2
 
 
 def load(run: Path, name: str) -> Submap:

@@ -23,11 +23,10 @@ import numpy as np
 import zenoh
 
 from robot_agent.exchange import GridSpec, MapDelta, MapExchange, PeerBeacon
-from robot_agent.frames import se2
 from robot_agent.frames.aligner import FrameAligner, fuse_aligned
 from robot_agent.frames.registration import Submap
 from robot_agent.radio_node import HEADER_BYTES, RadioNode, radio_log_path
-from usar_swarm.base import keys
+from usar_swarm.base import keys, se2
 from usar_swarm.base.codec import DropCounter, decode, encode
 from usar_swarm.base.config import Config
 from usar_swarm.base.messages import CommStats, FrameReport

@@ -19,6 +19,7 @@ from typing import Any
 import cv2
 import numpy as np
 
+from usar_swarm.base import se2
 from usar_swarm.base.config import Config
 from usar_swarm.base.messages import FrameReport, LocalMap, PoseEstimate, pack_layer, unpack_layer
 
@@ -26,11 +27,6 @@ FALSE_MERGE_M = 0.5  # an accepted transform further off than this (or the angle
 FALSE_MERGE_DEG = 5.0
 
 Pose6 = tuple[float, ...]  # x, y, z, roll, pitch, yaw
-
-
-def se2(x: float, y: float, yaw: float) -> np.ndarray:
-    c, s = math.cos(yaw), math.sin(yaw)
-    return np.array([[c, -s, x], [s, c, y], [0.0, 0.0, 1.0]])
 
 
 def lift(t: np.ndarray) -> np.ndarray:
@@ -58,9 +54,9 @@ def believed_start(config: Config, name: str, start: Pose6, *, episode: int) -> 
 
 def world_from_frame(true_start: Pose6, believed: Pose6) -> np.ndarray:
     """3x3 ``T_world_frame`` of a robot's frame."""
-    t_true = se2(true_start[0], true_start[1], true_start[5])
-    t_belief = se2(believed[0], believed[1], believed[5])
-    return t_true @ np.linalg.inv(t_belief)
+    t_true = se2.se2(true_start[0], true_start[1], true_start[5])
+    t_belief = se2.se2(believed[0], believed[1], believed[5])
+    return t_true @ se2.inverse(t_belief)
 
 
 def pose_to_world(msg: PoseEstimate, t_w_f: np.ndarray) -> PoseEstimate:
@@ -137,10 +133,9 @@ class FrameScores:
             if a not in self.frames or b not in self.frames:
                 self.rejected += 1
                 continue
-            truth = np.linalg.inv(self.frames[a]) @ self.frames[b]
-            d = np.linalg.inv(truth) @ se2(*(float(v) for v in xyz))
-            err_m = math.hypot(d[0, 2], d[1, 2])
-            err_deg = abs(math.degrees(math.atan2(d[1, 0], d[0, 0])))
+            truth = se2.inverse(self.frames[a]) @ self.frames[b]
+            err_m, err_rad = se2.difference(truth, se2.se2(*(float(v) for v in xyz)))
+            err_deg = math.degrees(err_rad)
             key = (report.robot, str(a), str(b))
             s = self.scored.setdefault(key, Scored(report.robot, str(a), str(b), float(at)))
             s.confidence = float(conf)

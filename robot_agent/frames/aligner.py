@@ -21,9 +21,9 @@ import cv2
 import numpy as np
 
 from robot_agent.exchange.tiles import Q_MAX
-from robot_agent.frames import se2
 from robot_agent.frames.graph import FrameGraph
 from robot_agent.frames.registration import Match, RegistrationConfig, Submap, register
+from usar_swarm.base import se2
 
 
 @dataclass(frozen=True)

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from robot_agent.frames import se2
+from usar_swarm.base import se2
 
 
 @dataclass

@@ -30,7 +30,7 @@ from scipy import fft, ndimage
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
-from robot_agent.frames import se2
+from usar_swarm.base import se2
 
 UNKNOWN, FREE, OCCUPIED = -1, 0, 1
 

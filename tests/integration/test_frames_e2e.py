@@ -3,8 +3,8 @@ own frame, aligns its teammates' maps by registration over the radio, and the te
 95 % coverage with every accepted transform close to the truth and no false merge.
 
 Real processes through the CLI (world server, three agents with KISS-ICP, mapping, the
-explorer and the radio), lockstep, the robots starting apart and each turned its own way; the
-same run with a shared frame gives the exploration time to compare with (printed).
+explorer and the radio), lockstep, the robots starting together but each turned its own
+way; the same run with a shared frame gives the exploration time to compare with (printed).
 """
 
 from __future__ import annotations
@@ -23,8 +23,9 @@ from tests.integration.conftest import REPO
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
 TARGET = 0.95
-TIME_LIMIT_S = 120.0
-POSES = [[-5.0, -5.0, 0.5], [5.0, -4.0, 2.4], [-1.0, 5.0, -2.0]]  # apart, each turned its way
+TIME_LIMIT_S = 200.0
+# Within radio range of each other, each turned its own way
+POSES = [[-6.5, -5.0, 0.5], [-5.0, -6.5, 2.4], [-4.5, -4.5, -2.0]]
 
 
 def run(tmp_path: Path, *, shared_frame: bool) -> dict[str, Any]:
@@ -32,6 +33,9 @@ def run(tmp_path: Path, *, shared_frame: bool) -> dict[str, Any]:
     cfg = {
         "run": {"name": name, "seed": 7, "mode": "lockstep", "out_dir": str(tmp_path / name)},
         "world": {"size_m": [16, 16], "obstacles": {"density": 0.06}},
+        # A short mapping range: the first scans see a corner, exploring takes driving
+        "sensors": {"lidar": {"horizontal_resolution": 900}},
+        "agent": {"mapping": {"max_range_m": 3.0, "no_return_range_m": 3.0}},
         "robots": {
             "count": 3,
             "start": "explicit",

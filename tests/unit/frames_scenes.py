@@ -8,8 +8,8 @@ import math
 import cv2
 import numpy as np
 
-from robot_agent.frames import se2
 from robot_agent.frames.registration import Submap
+from usar_swarm.base import se2
 
 TRUTH_RES = 0.05
 

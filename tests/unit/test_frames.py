@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 import yaml
 
-from robot_agent.frames import se2
 from robot_agent.frames.graph import FrameGraph
 from robot_agent.frames.registration import Submap, register, warp_into
 from robot_agent.mapping.export import load_map_server
 from tests.unit.frames_scenes import building, corridor, symmetric_room
+from usar_swarm.base import se2
 
 DATA = Path(__file__).parent / "data"
 

@@ -7,10 +7,10 @@ import math
 
 import numpy as np
 
-from robot_agent.frames import se2
 from robot_agent.frames.aligner import FrameAligner, fuse_aligned, pose_in
 from robot_agent.frames.registration import Submap
 from tests.unit.frames_scenes import building
+from usar_swarm.base import se2
 from usar_swarm.base.config import Config
 from usar_swarm.base.messages import FrameReport, LocalMap, pack_layer, unpack_layer
 from world_server import frames as world_frames

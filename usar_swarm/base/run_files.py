@@ -225,7 +225,9 @@ class RobotComm(_Schema):
     )
     exchange: dict[str, Any] = Field(
         description="its map exchange: team_hash, sources, versions, known_cells, peers, delta "
-        "sizes (bytes), counts"
+        "sizes (bytes), counts; without a shared frame also frames: aligned teammates, "
+        "registration counts (attempts, refused_<reason>, new, refined, rejected, replaced) "
+        "and registration_cpu_s"
     )
 
 

@@ -1,4 +1,4 @@
-"""Planar rigid transforms as 3x3 homogeneous matrices.
+"""Planar rigid transforms as 3x3 homogeneous matrices (robot frames, map registration).
 
 ``T_a_b`` maps a point given in frame ``b`` into frame ``a``: ``p_a = T_a_b @ p_b``; so
 ``T_a_c = T_a_b @ T_b_c`` and ``inv(T_a_b) = T_b_a``.
@@ -9,6 +9,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
+
+from usar_swarm.base.geometry import wrap_angle
 
 
 def se2(x: float, y: float, yaw: float) -> np.ndarray:
@@ -34,7 +36,7 @@ def apply(t: np.ndarray, xy: np.ndarray) -> np.ndarray:
 
 
 def wrap(angle: float) -> float:
-    return (angle + math.pi) % (2 * math.pi) - math.pi
+    return float(wrap_angle(angle))
 
 
 def difference(t1: np.ndarray, t2: np.ndarray) -> tuple[float, float]:
