@@ -197,11 +197,13 @@ class ExchangeNode:
         assert self.aligner is not None
         team, res = self.exchange.team, self.grid.resolution_m
         own = self._submap(team.tristate(team.source_q(self.robot)))
+        own_cells = int(np.count_nonzero(own.state >= 0))
         for peer in team.sources:
             if peer == self.robot:
                 continue
             theirs = self._submap(team.tristate(team.source_q(peer)))
-            if self.aligner.due(now, peer, int(np.count_nonzero(theirs.state >= 0)), res):
+            cells = int(np.count_nonzero(theirs.state >= 0))
+            if self.aligner.due(now, peer, cells, res, own_cells):
                 self.aligner.try_align(now, own, peer, theirs)
                 break  # one registration per exchange period
         report = self.frame_report(now)

@@ -50,27 +50,32 @@ class FrameAligner:
         self.graph = FrameGraph()
         self.counts: Counter[str] = Counter()
         self.attempts: list[Attempt] = []
-        self._tried: dict[str, tuple[float, int]] = {}  # peer → (stamp, its known cells)
+        self._tried: dict[str, tuple[float, int, int]] = {}  # peer → (stamp, its, own known)
         self.revision = 0  # grows whenever a transform this robot uses changes
         self.cpu_s = 0.0  # spent registering
 
     # ------------------------------------------------------------------ registration
 
-    def due(self, now: float, peer: str, known_cells: int, resolution: float) -> bool:
-        """Whether to register against ``peer``'s map now."""
-        if known_cells * resolution**2 < self.cfg.min_known_m2:
+    def due(
+        self, now: float, peer: str, known_cells: int, resolution: float, own_cells: int = 0
+    ) -> bool:
+        """Whether to register against ``peer``'s map (``known_cells`` known) now: the first
+        time both know enough, again once either map has grown, now and then once aligned."""
+        if min(known_cells, own_cells or known_cells) * resolution**2 < self.cfg.min_known_m2:
             return False
         last = self._tried.get(peer)
         if last is None:
             return True
-        stamp, cells = last
+        stamp, cells, own0 = last
         if self.transform(peer) is not None:
             return now - stamp >= self.cfg.refine_every_s
-        return now - stamp >= self.cfg.every_s and known_cells >= self.cfg.growth * cells
+        grown = known_cells >= self.cfg.growth * cells or own_cells >= self.cfg.growth * own0
+        return now - stamp >= self.cfg.every_s and grown
 
     def try_align(self, now: float, own: Submap, peer: str, theirs: Submap) -> Attempt:
         """Register ``theirs`` (in ``peer``'s frame) against ``own``; accepted → the graph."""
-        self._tried[peer] = (now, int(np.count_nonzero(theirs.state >= 0)))
+        known = (int(np.count_nonzero(theirs.state >= 0)), int(np.count_nonzero(own.state >= 0)))
+        self._tried[peer] = (now, *known)
         cpu0 = time.process_time()
         match = register(own, theirs, self.cfg.registration)
         self.cpu_s += time.process_time() - cpu0

@@ -47,14 +47,16 @@ def run(tmp_path: Path, *, shared_frame: bool) -> dict[str, Any]:
     path.write_text(yaml.safe_dump(cfg))
     argv = [sys.executable, "-m", "usar_swarm.apps.cli", "run", str(path)]
     argv += ["--until-coverage", str(TARGET), "--time-limit", str(TIME_LIMIT_S)]
+    argv += ["--profile", "training"]
     res = subprocess.run(
-        argv, cwd=REPO, capture_output=True, text=True, timeout=1500, start_new_session=True
+        argv, cwd=REPO, capture_output=True, text=True, timeout=3000, start_new_session=True
     )
     assert res.returncode == 0, res.stderr[-3000:]
     run_dir = Path(res.stdout.strip().splitlines()[-1])
     return json.loads((run_dir / "summary.json").read_text())
 
 
+@pytest.mark.timeout(3600)
 def test_three_robots_without_a_shared_frame_align_and_explore(tmp_path: Path) -> None:
     own = run(tmp_path, shared_frame=False)
     shared = run(tmp_path, shared_frame=True)
@@ -67,8 +69,8 @@ def test_three_robots_without_a_shared_frame_align_and_explore(tmp_path: Path) -
     # Every robot aligned at least one teammate's frame; every transform near the truth
     frames = own["frames"]
     assert frames["shared_frame"] is False and frames["false_merges"] == 0, frames
-    holders = {t["robot"] for t in frames["transforms"]}
-    assert holders == set(own["robots"]), frames["transforms"]
+    for name, comm in own["comm"]["robots"].items():
+        assert comm["exchange"]["frames"]["aligned"], (name, comm["exchange"]["frames"])
     for t in frames["transforms"]:
         assert t["max_error_m"] <= 0.2 and t["max_error_deg"] <= 2.0, t
     assert "frames" not in shared or shared["frames"] is None

@@ -69,7 +69,7 @@ def test_a_robot_aligns_a_teammate_it_never_overlapped_through_a_third() -> None
     )
 
 
-def test_a_teammate_is_tried_again_only_once_its_map_has_grown() -> None:
+def test_a_teammate_is_tried_again_only_once_a_map_has_grown() -> None:
     m = maps()
     r1 = FrameAligner("r1")
     known = int((m["r3"].state >= 0).sum())
@@ -77,6 +77,8 @@ def test_a_teammate_is_tried_again_only_once_its_map_has_grown() -> None:
     r1.try_align(0.0, m["r1"], "r3", m["r3"])
     assert not r1.due(10.0, "r3", known, 0.1)  # same map: no retry
     assert r1.due(10.0, "r3", 2 * known, 0.1)
+    own = int((m["r1"].state >= 0).sum())
+    assert r1.due(10.0, "r3", known, 0.1, 2 * own)  # own map grew: worth another try
     assert not r1.due(1.0, "r3", 2 * known, 0.1)  # too soon
     assert not r1.due(10.0, "r4", 10, 0.1)  # too little known
 
