@@ -72,16 +72,18 @@ def main() -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    # Crop to what either map knows, in A's frame
-    a = a.cropped(margin=20)
+    # Both pictures on one window of A's frame that holds all three maps
+    before, after = warp_into(a, b, np.eye(3)), warp_into(a, b, match.transform)
+    rows, cols = np.nonzero((a.state >= 0) | (before >= 0) | (after >= 0))
+    r0, r1, c0, c1 = rows.min(), rows.max() + 1, cols.min(), cols.max() + 1
+    res = a.resolution
+    origin = (a.origin[0] + c0 * res, a.origin[1] + r0 * res)
+    window = Submap(a.state[r0:r1, c0:c1], origin, res)
     fig, axes = plt.subplots(1, 2, figsize=(11, 5.5), dpi=100)
-    overlay(axes[0], a, warp_into(a, b, np.eye(3)), f"as saved: {args.a} red, {args.b} blue")
-    overlay(
-        axes[1],
-        a,
-        warp_into(a, b, match.transform),
-        f"aligned (no guess): error {dt:.2f} m / {math.degrees(dr):.1f}°",
-    )
+    title = f"as saved: {args.a} red, {args.b} blue"
+    overlay(axes[0], window, before[r0:r1, c0:c1], title)
+    title = f"aligned (no guess): error {dt:.2f} m / {math.degrees(dr):.1f}°"
+    overlay(axes[1], window, after[r0:r1, c0:c1], title)
     fig.tight_layout()
     fig.savefig(args.out)
     print(args.out)
