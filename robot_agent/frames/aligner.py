@@ -53,6 +53,7 @@ class FrameAligner:
         self._tried: dict[str, tuple[float, int, int]] = {}  # peer → (stamp, its, own known)
         self.revision = 0  # grows whenever a transform this robot uses changes
         self.cpu_s = 0.0  # spent registering
+        self._own_pairs: set[frozenset[str]] = set()  # edges this robot estimated itself
 
     # ------------------------------------------------------------------ registration
 
@@ -90,25 +91,38 @@ class FrameAligner:
         return attempt
 
     def add(self, a: str, b: str, t_a_b: np.ndarray, confidence: float, now: float) -> str:
+        """This robot's own estimate: combined with what it estimated before."""
+        self._own_pairs.add(frozenset((a, b)))
         before = {p: self.transform(p) for p in self.graph.frames if p != self.robot}
         outcome = self.graph.add(a, b, t_a_b, confidence=confidence, stamp=now)
         self.counts[outcome] += 1
+        self._note_change(before)
+        return outcome
+
+    def _note_change(self, before: dict[str, np.ndarray | None]) -> None:
         after = {p: self.transform(p) for p in self.graph.frames if p != self.robot}
         if any(
             p not in before or before[p] is None or not np.allclose(before[p], t)  # type: ignore[arg-type]
             for p, t in after.items()
         ):
             self.revision += 1
-        return outcome
 
     def take_reported(
         self, reporter: str, edges: list[tuple[str, str, np.ndarray, float]], now: float
     ) -> None:
-        """A teammate's accepted transforms between frames other than this robot's."""
+        """A teammate's accepted transforms, held as it reports them (its current estimates,
+        not evidence to add up): between other frames they chain, and the teammate's estimate
+        of this robot's own frame makes a rendezvous symmetric. An edge this robot estimated
+        itself is never overwritten by hearsay."""
         for a, b, t, confidence in edges:
-            if self.robot in (a, b) or a == b or not 0.0 < confidence <= 1.0:
+            if a == b or not 0.0 < confidence <= 1.0:
                 continue
-            self.add(a, b, t, confidence, now)
+            if frozenset((a, b)) in self._own_pairs:
+                continue
+            before = {p: self.transform(p) for p in self.graph.frames if p != self.robot}
+            outcome = self.graph.put(a, b, t, confidence=confidence, stamp=now)
+            self.counts[f"reported_{outcome}"] += 1
+            self._note_change(before)
 
     # ------------------------------------------------------------------ views
 

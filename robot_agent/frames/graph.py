@@ -77,6 +77,29 @@ class FrameGraph:
             return "replaced"
         return "rejected"
 
+    def put(self, a: str, b: str, t_a_b: np.ndarray, *, confidence: float, stamp: float) -> str:
+        """Hold ``T_a_b`` as the direct edge as it is, replacing one held (a teammate's
+        current estimate, not new evidence to combine), unless it contradicts the chain the
+        graph holds without that edge."""
+        if a == b or not 0.0 < confidence <= 1.0:
+            raise ValueError(f"bad edge {a!r} -> {b!r} (confidence {confidence})")
+        key = (min(a, b), max(a, b))
+        held = self._edges.pop(key, None)
+        chain = self.transform(a, b)
+        t = np.asarray(t_a_b, dtype=float)
+        if chain is not None:
+            dt, dr = se2.difference(chain, t)
+            if dt > self.consistent_m or dr > self.consistent_rad:
+                if held is not None:
+                    self._edges[key] = held
+                self.outcomes["rejected"] += 1
+                return "rejected"
+        first = stamp if held is None else held.first_stamp
+        self._put(a, b, Edge(t, confidence, stamp, first))
+        outcome = "new" if held is None else "replaced"
+        self.outcomes[outcome] += 1
+        return outcome
+
     def _put(self, a: str, b: str, edge: Edge) -> None:
         if a > b:
             a, b = b, a

@@ -87,7 +87,7 @@ class RegistrationConfig:
     distinct_deg: float = 10.0
     agree_radius_cells: int = 1
     # Acceptance
-    min_overlap_m2: float = 12.0
+    min_overlap_m2: float = 8.0
     min_overlap_share: float = 0.15
     min_occupied_agreement: float = 0.6
     max_conflict: float = 0.05

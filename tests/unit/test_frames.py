@@ -201,6 +201,20 @@ def test_a_more_confident_estimate_replaces_a_weak_lone_edge() -> None:
     assert se2.xyyaw(g.transform("a", "b"))[0] == pytest.approx(4.0)  # type: ignore[arg-type]
 
 
+def test_a_reported_edge_is_held_as_reported_unless_the_chain_contradicts_it() -> None:
+    g = FrameGraph()
+    assert g.put("a", "b", se2.se2(1.0, 0.0, 0.0), confidence=0.6, stamp=1.0) == "new"
+    assert g.put("a", "b", se2.se2(1.1, 0.0, 0.0), confidence=0.7, stamp=2.0) == "replaced"
+    assert g.confidence("a", "b") == pytest.approx(0.7)  # replaced, not added up
+    assert se2.xyyaw(g.transform("a", "b"))[0] == pytest.approx(1.1)  # type: ignore[arg-type]
+    g.add("b", "c", se2.se2(1.0, 0.0, 0.0), confidence=0.9, stamp=2.0)
+    g.add("a", "d", se2.se2(0.0, 1.0, 0.0), confidence=0.9, stamp=2.0)
+    g.add("d", "c", se2.se2(2.1, -1.0, 0.0), confidence=0.9, stamp=2.0)
+    # a–b is now also implied by a–d–c–b: a report far from that chain is refused
+    assert g.put("a", "b", se2.se2(5.0, 0.0, 0.0), confidence=0.9, stamp=3.0) == "rejected"
+    assert se2.xyyaw(g.transform("a", "b"))[0] == pytest.approx(1.1, abs=0.01)  # type: ignore[arg-type]
+
+
 def test_bad_edges_are_errors() -> None:
     g = FrameGraph()
     with pytest.raises(ValueError, match="an edge needs two frames, got 'a' twice"):

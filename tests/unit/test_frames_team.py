@@ -56,9 +56,14 @@ def test_a_robot_aligns_a_teammate_it_never_overlapped_through_a_third() -> None
         assert t is not None
         dt, dr = se2.difference(t, truth("r1", peer))
         assert dt < 0.2 and math.degrees(dr) < 2.0, (peer, dt, math.degrees(dr))
-    # r2's own view of r1 is not taken from r1's word about itself
+    # r2 takes r1's estimate of their two frames (a rendezvous is symmetric) ...
     r2.take_reported("r1", report_of(r1, 4.0), 4.0)
-    assert r2.transform("r1") is None
+    t21 = r2.transform("r1")
+    assert t21 is not None and se2.difference(t21, truth("r2", "r1"))[0] < 0.2
+    # ... but hearsay never overwrites what a robot estimated itself
+    held = r1.transform("r2")
+    r1.take_reported("r3", [("r1", "r2", se2.se2(9.0, 9.0, 1.0), 0.99)], 5.0)
+    assert np.array_equal(r1.transform("r2"), held)
     assert (
         r1.counts["attempts"] == 2
         and r1.counts["refused_overlap_share_too_small"]
