@@ -11,6 +11,10 @@ already implies between its two frames:
   with only a chain so far it becomes a direct edge (``"refined"`` / ``"new"``);
 - inconsistent: refused (``"rejected"``), unless the graph's view rests on one direct edge that
   is less confident than the estimate, which then replaces it (``"replaced"``).
+
+:meth:`FrameGraph.put` holds a teammate's *reported* estimate as it is (replacing the one it
+reported before rather than adding the same evidence up again), unless the rest of the graph
+contradicts it.
 """
 
 from __future__ import annotations
