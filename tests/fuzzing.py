@@ -24,6 +24,7 @@ from usar_swarm.base.messages import (
     CmdVel,
     CommStats,
     Control,
+    FrameReport,
     Image,
     Imu,
     LinkTableMsg,
@@ -142,6 +143,15 @@ def valid_samples(robot: str = "r1", peer: str = "r2") -> dict[str, Any]:
             final=False,
             radio={"tx": {"sent_packets": 3, "dropped_packets": {"range": 1}}, "in_flight": 0},
             exchange={"counts": {"beacons_sent": 3}},
+        ),
+        FrameReport(
+            robot=robot,
+            stamp=1.0,
+            a=[robot],
+            b=[peer],
+            xyyaw=np.array([[1.0, 2.0, 0.5]]),
+            confidence=np.array([0.8]),
+            accepted_at=np.array([1.0]),
         ),
         PolicyObs(
             robot=robot,

@@ -108,6 +108,7 @@ def test_hostile_messages_on_every_key_kill_nobody(procs: Procs, tmp_path: Path)
         "pose": "pose",
         "map": "local_map",
         "comm_stats": "comm_stats",
+        "frames": "frame_report",
     }
     carried: list[tuple[str, str]] = [
         (keys.robot(WORLD, robot, topic), kind)
@@ -125,7 +126,7 @@ def test_hostile_messages_on_every_key_kill_nobody(procs: Procs, tmp_path: Path)
     carried += [
         (keys.radio(WORLD, src, f"{kind}/{dst}"), "radio_packet")
         for src, dst in (("r2", "r1"), ("r1", "r2"))
-        for kind in ("beacon", "map")
+        for kind in ("beacon", "map", "frames")
     ]
     # Every key also gets a valid message of every type it does not carry (dropped as
     # 'type') and garbage; never a valid one of its own type, which would be accepted
