@@ -16,7 +16,6 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-import yaml
 
 from tests.integration.conftest import REPO
 
@@ -24,28 +23,15 @@ pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
 TARGET = 0.95
 TIME_LIMIT_S = 200.0
-# Within radio range of each other, each turned its own way
-POSES = [[-6.5, -5.0, 0.5], [-5.0, -6.5, 2.4], [-4.5, -4.5, -2.0]]
+CONFIG = REPO / "configs" / "own_frames.yaml"  # three robots turned their own ways
 
 
 def run(tmp_path: Path, *, shared_frame: bool) -> dict[str, Any]:
+    """``configs/own_frames.yaml`` (the README's run), with or without the shared frame."""
     name = "shared" if shared_frame else "own"
-    cfg = {
-        "run": {"name": name, "seed": 7, "mode": "lockstep", "out_dir": str(tmp_path / name)},
-        "world": {"size_m": [16, 16], "obstacles": {"density": 0.06}},
-        # A short mapping range: the first scans see a corner, exploring takes driving
-        "sensors": {"lidar": {"horizontal_resolution": 900}},
-        "agent": {"mapping": {"max_range_m": 3.0, "no_return_range_m": 3.0}},
-        "robots": {
-            "count": 3,
-            "start": "explicit",
-            "poses": POSES,
-            "shared_frame": shared_frame,
-        },
-    }
-    path = tmp_path / f"{name}.yaml"
-    path.write_text(yaml.safe_dump(cfg))
-    argv = [sys.executable, "-m", "usar_swarm.apps.cli", "run", str(path)]
+    argv = [sys.executable, "-m", "usar_swarm.apps.cli", "run", str(CONFIG)]
+    argv += ["--set", f"robots.shared_frame={str(shared_frame).lower()}"]
+    argv += ["--set", f"run.name={name}", "--out", str(tmp_path / name)]
     argv += ["--until-coverage", str(TARGET), "--time-limit", str(TIME_LIMIT_S)]
     argv += ["--profile", "training"]
     res = subprocess.run(
