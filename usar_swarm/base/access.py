@@ -31,7 +31,7 @@ from usar_swarm.base import keys
 
 WORLD_TOPICS = ("scan", "odom", "imu", "camera/stereo", "camera/depth", "thermal")
 """Per-robot streams only the world publishes (what the robot senses)."""
-AGENT_TOPICS = ("cmd_vel", "status", "pose", "map", "obs", "comm_stats", "victims")
+AGENT_TOPICS = ("cmd_vel", "status", "pose", "map", "obs", "comm_stats", "victims", "frames")
 """Per-robot streams only that robot's agent publishes."""
 AGENT_INPUTS = ("teleop", "goal")
 """Per-robot keys an agent reads that someone else (user, policy) publishes."""

@@ -20,7 +20,7 @@ def config(w: str) -> str:
 
 def robot(w: str, name: str, topic: str) -> str:
     """``topic`` is one of scan, odom, imu, camera/stereo, camera/depth, thermal, cmd_vel,
-    status, obs, goal, victims."""
+    status, obs, goal, victims, frames."""
     return f"{PREFIX}/{w}/robot/{name}/{topic}"
 
 
