@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: run test test-slow lint bench clean
+.PHONY: run test test-slow test-ray lint bench clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -22,6 +22,12 @@ test: $(STAMP)
 # Acceptance runs of many sim minutes each (not in CI)
 test-slow: $(STAMP)
 	$(BIN)/pytest -q -m slow
+
+# Trials on a local two-node Ray cluster and the RLlib smoke run (the ray extra, in this venv)
+test-ray: $(STAMP)
+	$(BIN)/python -m pip install --quiet torch==2.13.0
+	$(BIN)/python -m pip install --quiet -e '.[ray]'
+	$(BIN)/pytest -q -m ray
 
 lint: $(STAMP)
 	$(BIN)/ruff format --check .

@@ -648,6 +648,16 @@ def experiment(
     report_only: Annotated[
         bool, typer.Option("--report-only", help="write the report from the results so far")
     ] = False,
+    ray: Annotated[
+        str | None,
+        typer.Option(
+            "--ray",
+            metavar="ADDRESS",
+            help="run each trial as a task on a Ray cluster (the ray extra): 'auto' (the "
+            "cluster this machine is part of), 'local' (a new one here) or HOST:PORT of its "
+            "head; --jobs is then Ray's (docs/ray.md)",
+        ),
+    ] = None,
 ) -> None:
     """Run a matrix of trials in parallel (resumable: a rerun continues), then write
     results.csv, report.md, figure21.png and coverage_curves.png in its folder.
@@ -655,7 +665,8 @@ def experiment(
     Examples: `usar-swarm experiment configs/experiments/seed_table4.yaml --dry-run`,
     `usar-swarm experiment configs/experiments/seed_table4.yaml --only world=20,robots=3`,
     `... --only world=20,profile=full --only world=30` (either),
-    `usar-swarm experiment configs/experiments/seed_table4.yaml --report-only`.
+    `usar-swarm experiment configs/experiments/seed_table4.yaml --report-only`,
+    `... --ray auto` (each trial a task on the Ray cluster this machine belongs to).
     Last line: trials=<run>/<all> reached=<n> matrix_wall_s=<s>.
     """
     from usar_swarm.apps.experiment import expand, load_experiment, select_any
@@ -681,7 +692,11 @@ def experiment(
         print(f"{len(chosen)} of {len(trials)} trials, {len(state.todo)} to run -> {exp.out_dir}")
         return
     result = None
-    if not report_only:
+    if not report_only and ray is not None:
+        from usar_swarm.apps.experiment.ray_runner import run_experiment_ray
+
+        result = run_experiment_ray(exp, chosen, address=ray, console=console)
+    elif not report_only:
         result = run_experiment(exp, chosen, jobs=jobs or exp.default_jobs(), console=console)
     rows = read_results(exp.out_dir)
     sessions = read_sessions(exp.out_dir)

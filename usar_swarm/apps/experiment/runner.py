@@ -107,6 +107,36 @@ def read_sessions(out_dir: Path) -> list[dict]:
     return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
 
 
+def log_session(
+    out_dir: Path, result: SessionResult, *, started_at: str, jobs: int | str, **extra: object
+) -> None:
+    """Append one invocation's line to ``sessions.jsonl`` (the report's matrix wall time)."""
+    entry = {
+        "started": started_at,
+        "wall_s": round(result.wall_s, 1),
+        "jobs": jobs,
+        "trials_run": result.ran,
+        "failed": result.failed,
+        "interrupted": result.interrupted,
+        **extra,
+    }
+    with sessions_path(out_dir).open("a") as fh:
+        fh.write(json.dumps(entry) + "\n")
+
+
+def finished_line(exp: ExperimentConfig, row: dict) -> str:
+    """The console line of a finished trial."""
+    t = row["exploration_time_s"]
+    reached = (
+        f"{exp.coverage_target:.0%} at {t:.0f} s"
+        if t != ""
+        else f"[red]not reached[/red] ({row['coverage']:.1%})"
+    )
+    return (
+        f"{row['trial_id']}: {reached}, sim {row['sim_time_s']:.0f} s, wall {row['wall_s']:.0f} s"
+    )
+
+
 def format_s(seconds: float | None) -> str:
     if seconds is None:
         return "?"
@@ -205,16 +235,7 @@ def run_experiment(
                         append_result(out_dir, row)
                         result.ran += 1
                         progress.advance(task)
-                        t = row["exploration_time_s"]
-                        console.print(
-                            f"{a.trial.id}: "
-                            + (
-                                f"{exp.coverage_target:.0%} at {t:.0f} s"
-                                if t != ""
-                                else f"[red]not reached[/red] ({row['coverage']:.1%})"
-                            )
-                            + f", sim {row['sim_time_s']:.0f} s, wall {wall:.0f} s"
-                        )
+                        console.print(finished_line(exp, row))
                     elif a.attempt < ATTEMPTS:
                         why = _why(a, summary)
                         console.print(f"{a.trial.id}: [yellow]{why}[/yellow]; trying again")
@@ -253,18 +274,5 @@ def run_experiment(
         finally:
             ctrl_c.restore()
         result.wall_s = time.monotonic() - t0
-        with sessions_path(out_dir).open("a") as fh:
-            fh.write(
-                json.dumps(
-                    {
-                        "started": started_at,
-                        "wall_s": round(result.wall_s, 1),
-                        "jobs": jobs,
-                        "trials_run": result.ran,
-                        "failed": result.failed,
-                        "interrupted": result.interrupted,
-                    }
-                )
-                + "\n"
-            )
+        log_session(out_dir, result, started_at=started_at, jobs=jobs)
     return result

@@ -1,0 +1,370 @@
+"""`usar-swarm experiment --ray` on a real two-node Ray cluster started by the test.
+
+A head and a second node (`ray start --head`, `ray start --address`, both on loopback with
+ephemeral ports, each in its own process group, torn down after) run a tiny real matrix: 4
+trials spread over both nodes give the same trajectories and figures as the same trials run
+without Ray (lockstep, same seeds); the second node killed while its trial runs -> Ray runs
+that trial again on the head and the experiment completes, with no world left behind.
+
+Needs the ``ray`` extra: ``make test-ray`` (marked ``ray``, outside ``make test``).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import json
+import os
+import secrets
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from tests.integration.conftest import REPO
+from usar_swarm.base.transport import free_port
+
+pytest.importorskip("ray")
+
+pytestmark = [pytest.mark.integration, pytest.mark.ray]
+
+RAY = str(Path(sys.executable).with_name("ray"))
+NODE_CPUS = 2  # a trial of 2 robots reserves 1.5 (training profile): one at a time per node
+
+
+@dataclass
+class Node:
+    name: str
+    proc: subprocess.Popen
+
+    def alive(self) -> bool:
+        return self.proc.poll() is None
+
+    def kill(self) -> None:
+        """The whole node at once (its raylet, workers, agents), as a host that dies."""
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(self.proc.pid, signal.SIGKILL)
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            self.proc.wait(timeout=10)
+
+
+@dataclass
+class Cluster:
+    address: str
+    env: dict[str, str]
+    head: Node
+    worker: Node
+    temp: Path
+
+
+def _start_node(name: str, args: list[str], env: dict[str, str], log: Path) -> Node:
+    with log.open("wb") as fh:
+        proc = subprocess.Popen(
+            [RAY, "start", "--block", "--node-ip-address", "127.0.0.1", *args],
+            stdout=fh,
+            stderr=subprocess.STDOUT,
+            env=env,
+            start_new_session=True,
+        )
+    return Node(name, proc)
+
+
+def _wait_nodes(cluster: Cluster, count: int, timeout_s: float = 120.0) -> None:
+    code = (
+        f"import ray; ray.init(address={cluster.address!r}, log_to_driver=False); "
+        "print(sum(1 for n in ray.nodes() if n['Alive']))"
+    )
+    deadline = time.monotonic() + timeout_s
+    seen = ""
+    while time.monotonic() < deadline:
+        res = subprocess.run(
+            [sys.executable, "-c", code],
+            env=cluster.env,
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
+        lines = res.stdout.strip().splitlines()
+        seen = lines[-1] if lines else res.stderr[-300:]
+        if seen == str(count):
+            return
+        time.sleep(2.0)
+    raise AssertionError(f"the cluster has {seen!r} live nodes, expected {count}")
+
+
+@pytest.fixture
+def cluster(tmp_path: Path) -> Iterator[Cluster]:
+    # A short temp dir: Ray's unix sockets live under it (107-character limit)
+    temp = Path(tempfile.mkdtemp(prefix="usar-ray-", dir="/tmp"))
+    port = free_port("127.0.0.1")
+    env = dict(
+        os.environ,
+        RAY_USAGE_STATS_ENABLED="0",
+        RAY_AUTH_TOKEN=secrets.token_hex(32),  # Ray's token auth, this cluster's own token
+        RAY_memory_monitor_refresh_ms="0",
+        PYTHONUNBUFFERED="1",
+    )
+    common = ["--num-cpus", str(NODE_CPUS), "--object-store-memory", str(150 * 1024**2)]
+    head = _start_node(
+        "head",
+        [
+            "--head",
+            "--port",
+            str(port),
+            "--temp-dir",
+            str(temp),
+            "--include-dashboard",
+            "false",
+            "--dashboard-port",
+            str(free_port("127.0.0.1")),
+            "--ray-client-server-port",
+            str(free_port("127.0.0.1")),
+            "--dashboard-agent-listen-port",
+            str(free_port("127.0.0.1")),
+            *common,
+        ],
+        env,
+        tmp_path / "ray-head.log",
+    )
+    c = Cluster(f"127.0.0.1:{port}", env, head, head, temp)
+    try:
+        _wait_nodes(c, 1)
+        c.worker = _start_node(
+            "worker",
+            [
+                "--address",
+                c.address,
+                "--dashboard-agent-listen-port",
+                str(free_port("127.0.0.1")),
+                *common,
+            ],
+            env,
+            tmp_path / "ray-worker.log",
+        )
+        _wait_nodes(c, 2)
+        yield c
+    finally:
+        for node in (c.worker, c.head):
+            node.kill()
+        shutil.rmtree(temp, ignore_errors=True)
+
+
+def _experiment(tmp: Path, out: Path, *, robots: list[int], short_range: bool = False) -> Path:
+    """A 12 x 12 m matrix of ``robots`` x 2 starts; ``short_range`` maps to 3 m only, so a trial
+    takes some sim time (with the full range the world is known within seconds)."""
+    (tmp / "world12.yaml").write_text(
+        yaml.safe_dump(
+            {"run": {"name": "w12"}, "world": {"size_m": [12, 12], "obstacles": {"density": 0.05}}}
+        )
+    )
+    path = tmp / f"{out.name}.yaml"
+    path.write_text(
+        yaml.safe_dump(
+            {
+                "name": out.name,
+                "worlds": {12: {"config": "world12.yaml", "time_limit_s": 25.0}},
+                "robots": robots,
+                "starts": ["bottom_left", "top_right"],
+                "profiles": {"training": {}},
+                "seed": {"base": 2},
+                "coverage_target": 0.95,
+                "overrides": {
+                    "run.mode": "lockstep",
+                    "run.stop_when_done": True,
+                    **(
+                        {"agent.mapping.max_range_m": 3.0, "agent.mapping.no_return_range_m": 3.0}
+                        if short_range
+                        else {}
+                    ),
+                },
+                "jobs": 2,
+                "output": str(out),
+            }
+        )
+    )
+    return path
+
+
+def _cli(*args: str, env: dict[str, str] | None = None, timeout: float = 900) -> tuple[int, str]:
+    res = subprocess.run(
+        [sys.executable, "-m", "usar_swarm.apps.cli", "experiment", *args],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        start_new_session=True,
+        env=env,
+    )
+    return res.returncode, res.stdout + res.stderr
+
+
+def _rows(out: Path) -> dict[str, dict]:
+    with (out / "results.csv").open(newline="") as fh:
+        return {r["trial_id"]: r for r in csv.DictReader(fh)}
+
+
+def _ray_trials(out: Path) -> list[dict]:
+    return [json.loads(s) for s in (out / "ray_trials.jsonl").read_text().splitlines()]
+
+
+def _same_trial(a: Path, b: Path) -> None:
+    """Two runs of one trial are the same run: trajectories, coverage curve, figures."""
+    ta, tb = np.load(a / "trajectories.npz"), np.load(b / "trajectories.npz")
+    assert sorted(ta.files) == sorted(tb.files)
+    for name in ta.files:
+        assert ta[name].shape == tb[name].shape and ta[name].shape[0] > 20, name
+        np.testing.assert_array_equal(ta[name], tb[name])
+    sa = json.loads((a / "summary.json").read_text())
+    sb = json.loads((b / "summary.json").read_text())
+    for key in ("sim_time_s", "coverage", "exploration_time_s", "stop_reason", "coverage_curve"):
+        assert sa[key] == sb[key], key
+
+
+def _procs_mentioning(text: str) -> list[int]:
+    found = []
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            cmdline = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode()
+            state = (entry / "stat").read_text().rsplit(")", 1)[1].split()[0]
+        except OSError:
+            continue
+        if text in cmdline and state != "Z" and int(entry.name) != os.getpid():
+            found.append(int(entry.name))
+    return found
+
+
+def _ancestors(pid: int) -> set[int]:
+    out = set()
+    while pid > 1:
+        try:
+            pid = int((Path("/proc") / str(pid) / "stat").read_text().rsplit(")", 1)[1].split()[1])
+        except (OSError, ValueError):
+            break
+        out.add(pid)
+    return out
+
+
+def _worlds_on(node: Node, trial_prefix: str) -> list[int]:
+    """World server processes of our trials that run under ``node``."""
+    return [
+        p
+        for p in _procs_mentioning("world_server")
+        if node.proc.pid in _ancestors(p) and trial_prefix in _cmdline(p)
+    ]
+
+
+def _cmdline(pid: int) -> str:
+    try:
+        return (Path("/proc") / str(pid) / "cmdline").read_bytes().replace(b"\0", b" ").decode()
+    except OSError:
+        return ""
+
+
+def test_four_trials_on_two_nodes_match_the_local_run(tmp_path: Path, cluster: Cluster) -> None:
+    local_out, ray_out = tmp_path / "local", tmp_path / "onray"
+    code, text = _cli(str(_experiment(tmp_path, local_out, robots=[1, 2])))
+    assert code == 0, text[-3000:]
+    code, text = _cli(
+        str(_experiment(tmp_path, ray_out, robots=[1, 2])),
+        "--ray",
+        cluster.address,
+        env=cluster.env,
+    )
+    assert code == 0, text[-3000:]
+
+    local, onray = _rows(local_out), _rows(ray_out)
+    assert len(onray) == 4 and sorted(onray) == sorted(local)
+    for trial_id, row in onray.items():
+        assert Path(row["run_dir"]) == ray_out / "trials" / trial_id
+        _same_trial(Path(local[trial_id]["run_dir"]), Path(row["run_dir"]))
+        for key in ("reached", "exploration_time_s", "coverage", "sim_time_s", "collisions"):
+            assert row[key] == local[trial_id][key], (trial_id, key)
+    records = _ray_trials(ray_out)
+    assert [r["result"] for r in records] == ["done"] * 4
+    assert len({r["node_id"] for r in records}) == 2  # spread over both nodes
+    assert all(len(r["ray_starts"]) == 1 for r in records)
+    sessions = [json.loads(s) for s in (ray_out / "sessions.jsonl").read_text().splitlines()]
+    assert sessions[-1]["jobs"] == "ray" and sessions[-1]["trials_run"] == 4
+    assert (ray_out / "report.md").is_file()
+
+    # Resumable as without Ray: a rerun runs nothing
+    code, text = _cli(
+        str(_experiment(tmp_path, ray_out, robots=[1, 2])),
+        "--ray",
+        cluster.address,
+        env=cluster.env,
+    )
+    assert code == 0, text[-3000:]
+    assert "0 to run" in text.replace("\n", " ")
+    print(
+        f"4 trials on Ray, identical to the local run; nodes {[r['node_id'][:8] for r in records]}"
+    )
+
+
+def test_a_node_killed_mid_trial_reruns_it(tmp_path: Path, cluster: Cluster) -> None:
+    out = tmp_path / "killed"
+    path = _experiment(tmp_path, out, robots=[2], short_range=True)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "usar_swarm.apps.cli",
+            "experiment",
+            str(path),
+            "--ray",
+            cluster.address,
+        ],
+        cwd=REPO,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        env=cluster.env,
+        start_new_session=True,
+    )
+    try:
+        # Wait for the second node's trial to be running: its world has a clock past 0
+        deadline = time.monotonic() + 240
+        victim: str | None = None
+        while time.monotonic() < deadline and victim is None:
+            for pid in _worlds_on(cluster.worker, "usar-training-w12"):
+                run_dir = Path(_cmdline(pid).split("--run-dir ", 1)[1].split()[0])
+                if (run_dir / "events.jsonl").is_file():
+                    victim = run_dir.name
+            time.sleep(0.5)
+        assert victim is not None, "no trial started on the second node"
+        time.sleep(3.0)
+        assert _worlds_on(cluster.worker, victim), "the trial ended before the kill"
+        cluster.worker.kill()
+        output, _ = proc.communicate(timeout=900)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 0, output[-3000:]
+    rows = _rows(out)
+    assert len(rows) == 2 and victim in rows
+    records = {r["trial_id"]: r for r in _ray_trials(out)}
+    # Ray ran the victim twice: first on the killed node, then on the head
+    starts = records[victim]["ray_starts"]
+    assert len(starts) == 2 and starts[0] != starts[1] == records[victim]["node_id"]
+    assert records[victim]["result"] == "done" and records[victim]["attempt"] == 1
+    other = next(t for t in rows if t != victim)
+    assert len(records[other]["ray_starts"]) == 1
+    summary = json.loads((out / "trials" / victim / "summary.json").read_text())
+    assert summary["sim_time_s"] > 0 and summary["agents_joined"]
+    # The reaper took the killed node's world and agents down with it
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline and _procs_mentioning(f"usar-{victim}-"):
+        time.sleep(0.5)
+    assert _procs_mentioning(f"usar-{victim}-") == []
+    print(f"node killed during {victim}: Ray ran it again on {starts[1][:8]}, experiment done")
