@@ -225,8 +225,12 @@ def _same_trial(a: Path, b: Path) -> None:
         np.testing.assert_array_equal(ta[name], tb[name])
     sa = json.loads((a / "summary.json").read_text())
     sb = json.loads((b / "summary.json").read_text())
-    for key in ("sim_time_s", "coverage", "exploration_time_s", "stop_reason", "coverage_curve"):
+    for key in ("sim_time_s", "coverage", "exploration_time_s", "stop_reason"):
         assert sa[key] == sb[key], key
+    # The curve's first sample (t = 0.2 s) races the robots' first scans in any two runs, with
+    # or without Ray; from the first whole second on it is the run's
+    ca, cb = sa["coverage_curve"], sb["coverage_curve"]
+    assert len(ca) == len(cb) > 2 and ca[1:] == cb[1:]
 
 
 def _procs_mentioning(text: str) -> list[int]:
@@ -368,3 +372,48 @@ def test_a_node_killed_mid_trial_reruns_it(tmp_path: Path, cluster: Cluster) -> 
         time.sleep(0.5)
     assert _procs_mentioning(f"usar-{victim}-") == []
     print(f"node killed during {victim}: Ray ran it again on {starts[1][:8]}, experiment done")
+
+
+def test_rllib_example_trains_on_two_env_runners(tmp_path: Path) -> None:
+    """2 PPO iterations with 2 env runners, each owning its world; a checkpoint that loads."""
+    out = tmp_path / "rllib"
+    env = dict(os.environ, RAY_USAGE_STATS_ENABLED="0", RAY_AUTH_TOKEN=secrets.token_hex(32))
+    argv = [sys.executable, str(REPO / "examples" / "rllib_train.py"), "--iterations", "2",
+            "--env-runners", "2", "--num-cpus", "2", "--out", str(out)]  # fmt: skip
+    res = subprocess.run(
+        argv, cwd=REPO, capture_output=True, text=True, timeout=1800, env=env,
+        start_new_session=True,
+    )  # fmt: skip
+    assert res.returncode == 0, (res.stdout + res.stderr)[-3000:]
+    figures = json.loads((out / "train.json").read_text())
+    assert [h["iteration"] for h in figures["history"]] == [1, 2]
+    steps = [h["env_steps"] for h in figures["history"]]
+    assert steps[0] >= 32 and steps[1] >= steps[0] + 32  # --batch 32 env steps an iteration
+    assert figures["env_steps_per_s"] > 0
+    assert res.stdout.strip().splitlines()[-1].startswith("env_steps_per_s=")
+
+    # Each env runner launched its own world, on a router of its own
+    configs = sorted(out.glob("worlds/runner*/*/config.yaml"))
+    assert [p.parts[-3] for p in configs] == ["runner1-0", "runner2-0"]
+    listens = [yaml.safe_load(p.read_text())["zenoh"]["listen"][0] for p in configs]
+    assert len(set(listens)) == 2 and all(e.startswith("tcp/127.0.0.1:") for e in listens)
+    assert _procs_mentioning(str(out)) == []
+
+    # The checkpoint holds the shared policy: it loads and scores an observation
+    import torch
+    from ray.rllib.core.columns import Columns
+    from ray.rllib.core.rl_module.rl_module import RLModule
+
+    from usar_swarm.apps.policy import observation_space
+
+    module = RLModule.from_checkpoint(
+        out / "checkpoint" / "learner_group" / "learner" / "rl_module" / "shared"
+    )
+    space = observation_space(shape=(12, 12), k=4, teammates=1)
+    sample = space.sample()
+    sample["action_mask"][:] = [1, 1, 0, 0]
+    batch = {k: torch.as_tensor(np.asarray(v))[None] for k, v in sample.items()}
+    logits = module.forward_inference({Columns.OBS: batch})[Columns.ACTION_DIST_INPUTS]
+    assert logits.shape == (1, 4)
+    assert torch.isfinite(logits[0, :2]).all() and (logits[0, 2:] < -1e8).all()
+    print(f"rllib 2 runners: {json.dumps({k: v for k, v in figures.items() if k != 'history'})}")
