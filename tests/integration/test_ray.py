@@ -138,6 +138,7 @@ def cluster(tmp_path: Path) -> Iterator[Cluster]:
     c = Cluster(f"127.0.0.1:{port}", env, head, head, temp)
     try:
         _wait_nodes(c, 1)
+        assert head.alive(), (tmp_path / "ray-head.log").read_text()[-2000:]
         c.worker = _start_node(
             "worker",
             [
@@ -310,7 +311,7 @@ def test_four_trials_on_two_nodes_match_the_local_run(tmp_path: Path, cluster: C
         env=cluster.env,
     )
     assert code == 0, text[-3000:]
-    assert "0 to run" in text.replace("\n", " ")
+    assert "0 to run" in " ".join(text.split())
     print(
         f"4 trials on Ray, identical to the local run; nodes {[r['node_id'][:8] for r in records]}"
     )
@@ -374,14 +375,14 @@ def test_a_node_killed_mid_trial_reruns_it(tmp_path: Path, cluster: Cluster) -> 
     print(f"node killed during {victim}: Ray ran it again on {starts[1][:8]}, experiment done")
 
 
-def test_rllib_example_trains_on_two_env_runners(tmp_path: Path) -> None:
-    """2 PPO iterations with 2 env runners, each owning its world; a checkpoint that loads."""
+def test_rllib_example_trains_on_two_env_runners(tmp_path: Path, cluster: Cluster) -> None:
+    """2 PPO iterations with 2 env runners on the two-node cluster, each owning its world; a
+    checkpoint that loads."""
     out = tmp_path / "rllib"
-    env = dict(os.environ, RAY_USAGE_STATS_ENABLED="0", RAY_AUTH_TOKEN=secrets.token_hex(32))
     argv = [sys.executable, str(REPO / "examples" / "rllib_train.py"), "--iterations", "2",
-            "--env-runners", "2", "--num-cpus", "2", "--out", str(out)]  # fmt: skip
+            "--env-runners", "2", "--address", cluster.address, "--out", str(out)]  # fmt: skip
     res = subprocess.run(
-        argv, cwd=REPO, capture_output=True, text=True, timeout=1800, env=env,
+        argv, cwd=REPO, capture_output=True, text=True, timeout=1800, env=cluster.env,
         start_new_session=True,
     )  # fmt: skip
     assert res.returncode == 0, (res.stdout + res.stderr)[-3000:]

@@ -120,23 +120,33 @@ def run_trial_here(cfg: Config, run_dir: Path) -> list[str]:
     watch = RunWatcher(
         launch(cfg, run_dir=run_dir), stop_on_crash=True, crash_grace_s=CRASH_GRACE_S
     )
-    groups = [str(c.proc.pid) for c in watch.run.handle.children]
-    reaper = subprocess.Popen(
-        [sys.executable, "-c", _REAPER, *groups],
-        stdin=subprocess.PIPE,
-        text=True,
-        start_new_session=True,
-    )
+    reaper = guard_groups([c.proc.pid for c in watch.run.handle.children])
     try:
         while not watch.poll():
             time.sleep(POLL_S)
     finally:
         watch.close()
-        assert reaper.stdin is not None
-        reaper.stdin.write("done")
-        reaper.stdin.close()
-        reaper.wait(timeout=30)
+        release(reaper)
     return watch.run.dead_agents
+
+
+def guard_groups(groups: list[int]) -> subprocess.Popen:
+    """A reaper (in a session of its own) that SIGKILLs ``groups`` if this process dies
+    before ``release``: its stdin is a pipe from us, closed by the kernel when we go."""
+    return subprocess.Popen(
+        [sys.executable, "-c", _REAPER, *map(str, groups)],
+        stdin=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
+
+
+def release(reaper: subprocess.Popen) -> None:
+    """The groups were torn down by us: the reaper exits without killing anything."""
+    assert reaper.stdin is not None
+    reaper.stdin.write("done")
+    reaper.stdin.close()
+    reaper.wait(timeout=30)
 
 
 def trial_task(trial: Trial, cfg: Config, ledger: Any = None) -> dict[str, Any]:
@@ -297,7 +307,9 @@ def _collect(
         back = ray.get(flight.ref)
     except Exception as exc:  # the task failed on both tries (nodes died), or raised
         why = f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}"
-        return _failed(exp, flight, why, result, console, starts=starts, node=None)
+        entry = {"trial_id": trial.id, "attempt": flight.attempt, "ray_starts": starts}
+        _record(out_dir, {**entry, "result": why})
+        return _retry_or_fail(exp, flight, why, result, console)
     run_dir = clear_trial_dir(out_dir, trial)
     _unpack(back["archive"], run_dir)
     summary = back["summary"]
@@ -319,29 +331,18 @@ def _collect(
     dead = back["dead_agents"]
     why = f"{', '.join(dead)} exited with an error" if dead else _reason(summary)
     _record(out_dir, {**record, "result": why})
-    return _failed(exp, flight, why, result, console, starts=starts, node=back["node_id"])
+    return _retry_or_fail(exp, flight, why, result, console)
 
 
 def _reason(summary: dict | None) -> str:
     return str(summary.get("stop_reason")) if summary else "no summary"
 
 
-def _failed(
-    exp: ExperimentConfig,
-    flight: _Flight,
-    why: str,
-    result: SessionResult,
-    console: Console,
-    *,
-    starts: list[str],
-    node: str | None,
+def _retry_or_fail(
+    exp: ExperimentConfig, flight: _Flight, why: str, result: SessionResult, console: Console
 ) -> bool:
+    """A trial that did not give a result: True to run it once more, else counted failed."""
     trial = flight.trial
-    if node is None:
-        _record(
-            exp.out_dir,
-            {"trial_id": trial.id, "attempt": flight.attempt, "ray_starts": starts, "result": why},
-        )
     if flight.attempt < ATTEMPTS:
         console.print(f"{trial.id}: [yellow]{why}[/yellow]; trying again")
         return True
