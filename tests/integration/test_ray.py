@@ -31,6 +31,7 @@ import pytest
 import yaml
 
 from tests.integration.conftest import REPO
+from tests.integration.test_experiment import _cli as experiment_cli
 from usar_swarm.base.transport import free_port
 
 pytest.importorskip("ray")
@@ -102,7 +103,7 @@ def _wait_nodes(cluster: Cluster, count: int, timeout_s: float = 120.0) -> None:
 
 
 @pytest.fixture
-def cluster(tmp_path: Path) -> Iterator[Cluster]:
+def cluster(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Iterator[Cluster]:
     # A short temp dir: Ray's unix sockets live under it (107-character limit)
     temp = Path(tempfile.mkdtemp(prefix="usar-ray-", dir="/tmp"))
     port = free_port("127.0.0.1")
@@ -113,6 +114,8 @@ def cluster(tmp_path: Path) -> Iterator[Cluster]:
         RAY_memory_monitor_refresh_ms="0",
         PYTHONUNBUFFERED="1",
     )
+    for key in ("RAY_USAGE_STATS_ENABLED", "RAY_AUTH_TOKEN"):
+        monkeypatch.setenv(key, env[key])  # the drivers the test starts join with it
     common = ["--num-cpus", str(NODE_CPUS), "--object-store-memory", str(150 * 1024**2)]
     head = _start_node(
         "head",
@@ -195,16 +198,9 @@ def _experiment(tmp: Path, out: Path, *, robots: list[int], short_range: bool = 
     return path
 
 
-def _cli(*args: str, env: dict[str, str] | None = None, timeout: float = 900) -> tuple[int, str]:
-    res = subprocess.run(
-        [sys.executable, "-m", "usar_swarm.apps.cli", "experiment", *args],
-        cwd=REPO,
-        capture_output=True,
-        text=True,
-        timeout=timeout,
-        start_new_session=True,
-        env=env,
-    )
+def _on_ray(path: Path, cluster: Cluster) -> tuple[int, str]:
+    """``usar-swarm experiment PATH --ray ADDRESS``: its exit code and its output."""
+    res = experiment_cli(str(path), "--ray", cluster.address, timeout=900)
     return res.returncode, res.stdout + res.stderr
 
 
@@ -278,14 +274,9 @@ def _cmdline(pid: int) -> str:
 
 def test_four_trials_on_two_nodes_match_the_local_run(tmp_path: Path, cluster: Cluster) -> None:
     local_out, ray_out = tmp_path / "local", tmp_path / "onray"
-    code, text = _cli(str(_experiment(tmp_path, local_out, robots=[1, 2])))
-    assert code == 0, text[-3000:]
-    code, text = _cli(
-        str(_experiment(tmp_path, ray_out, robots=[1, 2])),
-        "--ray",
-        cluster.address,
-        env=cluster.env,
-    )
+    res = experiment_cli(str(_experiment(tmp_path, local_out, robots=[1, 2])), timeout=900)
+    assert res.returncode == 0, res.stderr[-3000:]
+    code, text = _on_ray(_experiment(tmp_path, ray_out, robots=[1, 2]), cluster)
     assert code == 0, text[-3000:]
 
     local, onray = _rows(local_out), _rows(ray_out)
@@ -304,12 +295,7 @@ def test_four_trials_on_two_nodes_match_the_local_run(tmp_path: Path, cluster: C
     assert (ray_out / "report.md").is_file()
 
     # Resumable as without Ray: a rerun runs nothing
-    code, text = _cli(
-        str(_experiment(tmp_path, ray_out, robots=[1, 2])),
-        "--ray",
-        cluster.address,
-        env=cluster.env,
-    )
+    code, text = _on_ray(_experiment(tmp_path, ray_out, robots=[1, 2]), cluster)
     assert code == 0, text[-3000:]
     assert "0 to run" in " ".join(text.split())
     print(

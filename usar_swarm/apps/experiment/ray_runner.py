@@ -41,7 +41,6 @@ from usar_swarm.apps.experiment.results import (
     append_result,
     clear_trial_dir,
     ended_by_itself,
-    plan,
     result_row,
     trial_dir,
 )
@@ -53,6 +52,7 @@ from usar_swarm.apps.experiment.runner import (
     finished_elsewhere,
     finished_line,
     log_session,
+    open_session,
 )
 from usar_swarm.apps.experiment.trials import Trial, trial_config
 from usar_swarm.base.config import Config
@@ -220,20 +220,11 @@ def run_experiment_ray(
 ) -> SessionResult:
     """``run_experiment`` with every trial a Ray task (see the module); ``address`` names the
     cluster (None: ``ray.init()``'s default, a running local cluster or a new one)."""
-    import yaml
-
     ray = _connect(address)
     from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 
     out_dir = exp.out_dir
-    out_dir.mkdir(parents=True, exist_ok=True)
-    (out_dir / "experiment.yaml").write_text(
-        yaml.safe_dump(exp.model_dump(mode="json"), sort_keys=False)
-    )
-    todo = plan(trials, out_dir)
-    for _, row in todo.recovered:
-        append_result(out_dir, row)
-    result = SessionResult(recovered=len(todo.recovered), skipped=len(todo.done))
+    todo, result = open_session(exp, trials)
     started_at = dt.datetime.now().isoformat(timespec="seconds")
     t0 = time.monotonic()
     here = ray.get_runtime_context().get_node_id()

@@ -24,6 +24,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from usar_swarm.apps.experiment.config import ExperimentConfig
 from usar_swarm.apps.experiment.eta import Running, remaining_wall_s
 from usar_swarm.apps.experiment.results import (
+    Plan,
     append_result,
     clear_trial_dir,
     ended_by_itself,
@@ -171,11 +172,9 @@ def _why(active: _Active, summary: dict | None) -> str:
     return str(summary.get("stop_reason")) if summary else "no summary"
 
 
-def run_experiment(
-    exp: ExperimentConfig, trials: list[Trial], *, jobs: int, console: Console
-) -> SessionResult:
-    """Run what is left of ``trials`` (see ``results.plan``); returns when all are done or on
-    Ctrl-C, with every child process gone either way."""
+def open_session(exp: ExperimentConfig, trials: list[Trial]) -> tuple[Plan, SessionResult]:
+    """The start of an invocation: the folder and its ``experiment.yaml``, what is left to
+    run, and the rows of trials whose summary outlived their row put back."""
     out_dir = exp.out_dir
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "experiment.yaml").write_text(
@@ -184,7 +183,16 @@ def run_experiment(
     todo = plan(trials, out_dir)
     for _, row in todo.recovered:
         append_result(out_dir, row)
-    result = SessionResult(recovered=len(todo.recovered), skipped=len(todo.done))
+    return todo, SessionResult(recovered=len(todo.recovered), skipped=len(todo.done))
+
+
+def run_experiment(
+    exp: ExperimentConfig, trials: list[Trial], *, jobs: int, console: Console
+) -> SessionResult:
+    """Run what is left of ``trials`` (see ``results.plan``); returns when all are done or on
+    Ctrl-C, with every child process gone either way."""
+    out_dir = exp.out_dir
+    todo, result = open_session(exp, trials)
     reference = exp.reference.times_s
     pending: list[tuple[Trial, int]] = [(t, 1) for t in todo.todo]
     active: list[_Active] = []
