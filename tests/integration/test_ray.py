@@ -272,6 +272,7 @@ def _cmdline(pid: int) -> str:
         return ""
 
 
+@pytest.mark.timeout(1500)
 def test_four_trials_on_two_nodes_match_the_local_run(tmp_path: Path, cluster: Cluster) -> None:
     local_out, ray_out = tmp_path / "local", tmp_path / "onray"
     res = experiment_cli(str(_experiment(tmp_path, local_out, robots=[1, 2])), timeout=900)
@@ -303,6 +304,7 @@ def test_four_trials_on_two_nodes_match_the_local_run(tmp_path: Path, cluster: C
     )
 
 
+@pytest.mark.timeout(1200)
 def test_a_node_killed_mid_trial_reruns_it(tmp_path: Path, cluster: Cluster) -> None:
     out = tmp_path / "killed"
     path = _experiment(tmp_path, out, robots=[2], short_range=True)
@@ -361,6 +363,7 @@ def test_a_node_killed_mid_trial_reruns_it(tmp_path: Path, cluster: Cluster) -> 
     print(f"node killed during {victim}: Ray ran it again on {starts[1][:8]}, experiment done")
 
 
+@pytest.mark.timeout(2400)
 def test_rllib_example_trains_on_two_env_runners(tmp_path: Path, cluster: Cluster) -> None:
     """2 PPO iterations with 2 env runners on the two-node cluster, each owning its world; a
     checkpoint that loads."""
