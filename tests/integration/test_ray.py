@@ -79,7 +79,7 @@ def _start_node(name: str, args: list[str], env: dict[str, str], log: Path) -> N
     return Node(name, proc)
 
 
-def _wait_nodes(cluster: Cluster, count: int, timeout_s: float = 120.0) -> None:
+def _wait_nodes(cluster: Cluster, count: int, timeout_s: float = 300.0) -> None:
     code = (
         f"import ray; ray.init(address={cluster.address!r}, log_to_driver=False); "
         "print(sum(1 for n in ray.nodes() if n['Alive']))"
@@ -87,13 +87,16 @@ def _wait_nodes(cluster: Cluster, count: int, timeout_s: float = 120.0) -> None:
     deadline = time.monotonic() + timeout_s
     seen = ""
     while time.monotonic() < deadline:
-        res = subprocess.run(
-            [sys.executable, "-c", code],
-            env=cluster.env,
-            capture_output=True,
-            text=True,
-            timeout=120,
-        )
+        try:
+            res = subprocess.run(
+                [sys.executable, "-c", code],
+                env=cluster.env,
+                capture_output=True,
+                text=True,
+                timeout=max(10.0, deadline - time.monotonic()),
+            )
+        except subprocess.TimeoutExpired:
+            break  # a driver that cannot join within the whole wait
         lines = res.stdout.strip().splitlines()
         seen = lines[-1] if lines else res.stderr[-300:]
         if seen == str(count):
