@@ -16,6 +16,7 @@ experiment, benchmark: PyBullet, numba kernels, matplotlib) in its own body, so 
 from __future__ import annotations
 
 import contextlib
+import importlib.util
 import json
 import signal
 import tempfile
@@ -693,8 +694,11 @@ def experiment(
         return
     result = None
     if not report_only and ray is not None:
-        from usar_swarm.apps.experiment.ray_runner import run_experiment_ray
+        from usar_swarm.apps.experiment.ray_runner import RAY_EXTRA_HINT, run_experiment_ray
 
+        if importlib.util.find_spec("ray") is None:
+            console.print(RAY_EXTRA_HINT, style="red", markup=False)
+            raise typer.Exit(2)
         result = run_experiment_ray(exp, chosen, address=ray, console=console)
     elif not report_only:
         result = run_experiment(exp, chosen, jobs=jobs or exp.default_jobs(), console=console)
