@@ -62,8 +62,8 @@ class Node:
 class Cluster:
     address: str
     env: dict[str, str]
-    head: Node
-    worker: Node
+    head: Node | None
+    worker: Node | None
     temp: Path
 
 
@@ -79,14 +79,26 @@ def _start_node(name: str, args: list[str], env: dict[str, str], log: Path) -> N
     return Node(name, proc)
 
 
-def _wait_nodes(cluster: Cluster, count: int, timeout_s: float = 300.0) -> None:
+def _start_until_up(name: str, args: list[str], c: Cluster, count: int, tmp: Path) -> Node:
+    """Start a node, tried up to 3 times: under a heavy load Ray's raylet can miss its fixed
+    30 s registration and ``ray start`` exits (its log says "timed out during startup")."""
+    log = tmp / f"ray-{name}.log"
+    for _ in range(3):
+        node = _start_node(name, args, c.env, log)
+        if _wait_nodes(c, count, node):
+            return node
+        node.kill()
+    raise AssertionError(f"the {name} node did not come up: {log.read_text()[-2000:]}")
+
+
+def _wait_nodes(cluster: Cluster, count: int, node: Node, timeout_s: float = 300.0) -> bool:
+    """Whether the cluster reaches ``count`` live nodes while ``node`` is up."""
     code = (
         f"import ray; ray.init(address={cluster.address!r}, log_to_driver=False); "
         "print(sum(1 for n in ray.nodes() if n['Alive']))"
     )
     deadline = time.monotonic() + timeout_s
-    seen = ""
-    while time.monotonic() < deadline:
+    while time.monotonic() < deadline and node.alive():
         try:
             res = subprocess.run(
                 [sys.executable, "-c", code],
@@ -96,20 +108,18 @@ def _wait_nodes(cluster: Cluster, count: int, timeout_s: float = 300.0) -> None:
                 timeout=max(10.0, deadline - time.monotonic()),
             )
         except subprocess.TimeoutExpired:
-            break  # a driver that cannot join within the whole wait
+            return False  # a driver that cannot join within the whole wait
         lines = res.stdout.strip().splitlines()
-        seen = lines[-1] if lines else res.stderr[-300:]
-        if seen == str(count):
-            return
+        if lines and lines[-1] == str(count):
+            return True
         time.sleep(2.0)
-    raise AssertionError(f"the cluster has {seen!r} live nodes, expected {count}")
+    return False
 
 
 @pytest.fixture
 def cluster(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Iterator[Cluster]:
     # A short temp dir: Ray's unix sockets live under it (107-character limit)
     temp = Path(tempfile.mkdtemp(prefix="usar-ray-", dir="/tmp"))
-    port = free_port("127.0.0.1")
     env = dict(
         os.environ,
         RAY_USAGE_STATS_ENABLED="0",
@@ -120,48 +130,22 @@ def cluster(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Iterator[Cluster
     for key in ("RAY_USAGE_STATS_ENABLED", "RAY_AUTH_TOKEN"):
         monkeypatch.setenv(key, env[key])  # the drivers the test starts join with it
     common = ["--num-cpus", str(NODE_CPUS), "--object-store-memory", str(150 * 1024**2)]
-    head = _start_node(
-        "head",
-        [
-            "--head",
-            "--port",
-            str(port),
-            "--temp-dir",
-            str(temp),
-            "--include-dashboard",
-            "false",
-            "--dashboard-port",
-            str(free_port("127.0.0.1")),
-            "--ray-client-server-port",
-            str(free_port("127.0.0.1")),
-            "--dashboard-agent-listen-port",
-            str(free_port("127.0.0.1")),
-            *common,
-        ],
-        env,
-        tmp_path / "ray-head.log",
-    )
-    c = Cluster(f"127.0.0.1:{port}", env, head, head, temp)
+    port = free_port("127.0.0.1")
+    head_args = ["--head", "--port", str(port), "--temp-dir", str(temp),
+                 "--include-dashboard", "false", *common]  # fmt: skip
+    for flag in ("--dashboard-port", "--ray-client-server-port", "--dashboard-agent-listen-port"):
+        head_args += [flag, str(free_port("127.0.0.1"))]
+    c = Cluster(f"127.0.0.1:{port}", env, None, None, temp)
     try:
-        _wait_nodes(c, 1)
-        assert head.alive(), (tmp_path / "ray-head.log").read_text()[-2000:]
-        c.worker = _start_node(
-            "worker",
-            [
-                "--address",
-                c.address,
-                "--dashboard-agent-listen-port",
-                str(free_port("127.0.0.1")),
-                *common,
-            ],
-            env,
-            tmp_path / "ray-worker.log",
-        )
-        _wait_nodes(c, 2)
+        c.head = _start_until_up("head", head_args, c, 1, tmp_path)
+        worker_args = ["--address", c.address, *common, "--dashboard-agent-listen-port",
+                       str(free_port("127.0.0.1"))]  # fmt: skip
+        c.worker = _start_until_up("worker", worker_args, c, 2, tmp_path)
         yield c
     finally:
         for node in (c.worker, c.head):
-            node.kill()
+            if node is not None:
+                node.kill()
         shutil.rmtree(temp, ignore_errors=True)
 
 
