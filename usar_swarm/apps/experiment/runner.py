@@ -24,6 +24,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from usar_swarm.apps.experiment.config import ExperimentConfig
 from usar_swarm.apps.experiment.eta import Running, remaining_wall_s
 from usar_swarm.apps.experiment.results import (
+    Plan,
     append_result,
     clear_trial_dir,
     ended_by_itself,
@@ -107,6 +108,36 @@ def read_sessions(out_dir: Path) -> list[dict]:
     return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
 
 
+def log_session(
+    out_dir: Path, result: SessionResult, *, started_at: str, jobs: int | str, **extra: object
+) -> None:
+    """Append one invocation's line to ``sessions.jsonl`` (the report's matrix wall time)."""
+    entry = {
+        "started": started_at,
+        "wall_s": round(result.wall_s, 1),
+        "jobs": jobs,
+        "trials_run": result.ran,
+        "failed": result.failed,
+        "interrupted": result.interrupted,
+        **extra,
+    }
+    with sessions_path(out_dir).open("a") as fh:
+        fh.write(json.dumps(entry) + "\n")
+
+
+def finished_line(exp: ExperimentConfig, row: dict) -> str:
+    """The console line of a finished trial."""
+    t = row["exploration_time_s"]
+    reached = (
+        f"{exp.coverage_target:.0%} at {t:.0f} s"
+        if t != ""
+        else f"[red]not reached[/red] ({row['coverage']:.1%})"
+    )
+    return (
+        f"{row['trial_id']}: {reached}, sim {row['sim_time_s']:.0f} s, wall {row['wall_s']:.0f} s"
+    )
+
+
 def format_s(seconds: float | None) -> str:
     if seconds is None:
         return "?"
@@ -141,11 +172,9 @@ def _why(active: _Active, summary: dict | None) -> str:
     return str(summary.get("stop_reason")) if summary else "no summary"
 
 
-def run_experiment(
-    exp: ExperimentConfig, trials: list[Trial], *, jobs: int, console: Console
-) -> SessionResult:
-    """Run what is left of ``trials`` (see ``results.plan``); returns when all are done or on
-    Ctrl-C, with every child process gone either way."""
+def open_session(exp: ExperimentConfig, trials: list[Trial]) -> tuple[Plan, SessionResult]:
+    """The start of an invocation: the folder and its ``experiment.yaml``, what is left to
+    run, and the rows of trials whose summary outlived their row put back."""
     out_dir = exp.out_dir
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "experiment.yaml").write_text(
@@ -154,7 +183,16 @@ def run_experiment(
     todo = plan(trials, out_dir)
     for _, row in todo.recovered:
         append_result(out_dir, row)
-    result = SessionResult(recovered=len(todo.recovered), skipped=len(todo.done))
+    return todo, SessionResult(recovered=len(todo.recovered), skipped=len(todo.done))
+
+
+def run_experiment(
+    exp: ExperimentConfig, trials: list[Trial], *, jobs: int, console: Console
+) -> SessionResult:
+    """Run what is left of ``trials`` (see ``results.plan``); returns when all are done or on
+    Ctrl-C, with every child process gone either way."""
+    out_dir = exp.out_dir
+    todo, result = open_session(exp, trials)
     reference = exp.reference.times_s
     pending: list[tuple[Trial, int]] = [(t, 1) for t in todo.todo]
     active: list[_Active] = []
@@ -205,16 +243,7 @@ def run_experiment(
                         append_result(out_dir, row)
                         result.ran += 1
                         progress.advance(task)
-                        t = row["exploration_time_s"]
-                        console.print(
-                            f"{a.trial.id}: "
-                            + (
-                                f"{exp.coverage_target:.0%} at {t:.0f} s"
-                                if t != ""
-                                else f"[red]not reached[/red] ({row['coverage']:.1%})"
-                            )
-                            + f", sim {row['sim_time_s']:.0f} s, wall {wall:.0f} s"
-                        )
+                        console.print(finished_line(exp, row))
                     elif a.attempt < ATTEMPTS:
                         why = _why(a, summary)
                         console.print(f"{a.trial.id}: [yellow]{why}[/yellow]; trying again")
@@ -253,18 +282,5 @@ def run_experiment(
         finally:
             ctrl_c.restore()
         result.wall_s = time.monotonic() - t0
-        with sessions_path(out_dir).open("a") as fh:
-            fh.write(
-                json.dumps(
-                    {
-                        "started": started_at,
-                        "wall_s": round(result.wall_s, 1),
-                        "jobs": jobs,
-                        "trials_run": result.ran,
-                        "failed": result.failed,
-                        "interrupted": result.interrupted,
-                    }
-                )
-                + "\n"
-            )
+        log_session(out_dir, result, started_at=started_at, jobs=jobs)
     return result
