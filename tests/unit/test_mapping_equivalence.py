@@ -345,8 +345,10 @@ def test_sector_is_the_atan2_formula() -> None:
         border, np.nextafter(border, 2.0), np.nextafter(border, -2.0),
         [[1, 0], [-1, 0], [0, 1], [0, -1], [-1, -0.0], [-1, 0.0], [-2, 1e-300], [-2, -1e-300]],
     ])  # fmt: skip
-    want = ((np.arctan2(dirs[:, 1], dirs[:, 0]) + np.pi) / (2 * np.pi) * sectors).astype(int)
-    want = np.minimum(want, sectors - 1)
+    # libm's atan2, as the kernel calls it: numpy's vectorised arctan2 may differ by an ulp,
+    # which moves a direction that lies on a border to the next sector
+    theta = np.array([math.atan2(dy, dx) for dx, dy in dirs])
+    want = np.minimum(((theta + np.pi) / (2 * np.pi) * sectors).astype(int), sectors - 1)
     got = np.array([_sector(float(dx), float(dy), sectors) for dx, dy in dirs])
     np.testing.assert_array_equal(got, want)
 

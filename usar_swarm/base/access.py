@@ -99,6 +99,7 @@ def robot_grant(w: str, r: str) -> Grant:
         ),
         query=(keys.config(w), keys.robot(w, r, "start"), keys.robot(w, r, "last_map")),
         token=(keys.alive(w, r),),
+        watch=(keys.world_alive(w),),  # the world's end without a last clock is noticed
         learn=_everything(w),
     )
 
@@ -120,6 +121,7 @@ def world_grant(w: str, robots: Sequence[str]) -> Grant:
             keys.ctl(w, "reset"),
             keys.ctl(w, "inject"),
         ),
+        token=(keys.world_alive(w),),
         watch=(keys.alive_any(w),),
         learn=_everything(w),
     )
