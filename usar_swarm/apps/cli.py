@@ -844,6 +844,10 @@ def _terminate_like_interrupt(signum: int, frame: FrameType | None) -> None:
 
 def main() -> None:
     signal.signal(signal.SIGTERM, _terminate_like_interrupt)
+    # A shell starts a background job with SIGINT ignored, and children inherit that: the run
+    # could not stop its processes with SIGINT then. Ctrl-C or kill -INT always stops a run.
+    if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
         app()
     except KeyboardInterrupt:
