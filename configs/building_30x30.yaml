@@ -28,3 +28,7 @@ robots:
 comm:
   model: disk_los
   range_m: 10.0
+agent:
+  slam:  # small rooms and corridors: finer ICP points, corridors held along their free axis only
+    fine_source_on_few_points: true
+    degenerate_policy: hold

@@ -278,7 +278,7 @@ def test_reset_twice_keeps_the_processes(procs: Procs, tmp_path: Path) -> None:
             )
             print("episode, robot, known new, beyond reach, known old, beyond reach:", figures)
             assert 0 < len(new) < len(last_old) and not far_new.any(), figures
-            assert far_old.sum() > 20, figures  # so the old map would have shown
+            assert far_old.sum() > 50, figures  # so the old map would have shown
 
     # Per-episode records, the files of the last episode, the events; all as documented
     assert check_run_folder(run_dir) == []

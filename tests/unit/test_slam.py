@@ -352,7 +352,7 @@ def test_a_featureless_corridor_holds_only_its_length_to_the_wheels() -> None:
     traj = Trajectory.from_polyline(line, speed=1.0)
     with bullet() as cid:
         corridor_world(cid)
-        run = drive(cid, traj, SlamConfig(), n_scans=60)
+        run = drive(cid, traj, SlamConfig(degenerate_policy="hold"), n_scans=60)
     assert set(run.statuses[1:]) == {"icp"}, set(run.reasons)
     assert all(r.startswith("registered; x held to wheel odometry") for r in run.reasons[1:])
 

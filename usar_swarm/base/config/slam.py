@@ -49,7 +49,7 @@ class SlamConfig(BaseModel):
         100, ge=3, description="fewer ICP points than this after voxelization: fall back"
     )
     fine_source_on_few_points: bool = Field(
-        True,
+        False,
         description="a scan with fewer than min_points at ICP's voxel (1.5 x voxel_size_m) "
         "registers its points at the map's finer voxel (0.5 x voxel_size_m) instead; the "
         "fallback comes only when those are too few as well",
@@ -64,7 +64,7 @@ class SlamConfig(BaseModel):
         description="smallest eigenvalue of the mean (x, y, yaw) point-to-plane information",
     )
     degenerate_policy: Literal["hold", "fallback"] = Field(
-        "hold",
+        "fallback",
         description="a scan that leaves some of (x, y, yaw) free: 'hold' keeps ICP's correction "
         "in the directions it fixes and the wheels' in the free ones (a corridor: along it); "
         "'fallback' takes the wheels' pose for all three",
