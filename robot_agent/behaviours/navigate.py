@@ -16,7 +16,7 @@ import numpy as np
 from robot_agent.behaviours.base import Behaviour, BehaviourContext, Observation
 from robot_agent.behaviours.team import Teammates
 from robot_agent.mapping import PointClass
-from robot_agent.nav import Navigator
+from robot_agent.nav import Navigator, drop_lone_flags
 from robot_agent.nav.navigator import GoalResult, NavGrid, NavStatus, Outcome
 from robot_agent.nav.social import TeamState, extrapolate
 from usar_swarm.base.config.models import RobotModelConfig
@@ -67,8 +67,13 @@ class NavDriver:
             g = per.grid
             self._grid_version = per.map_version
             self._grid_time = obs.now
+            state = g.state()
             self._grid = NavGrid(
-                g.state(), g.traversable(), g.origin, g.resolution, version=self._grid_version
+                state,
+                drop_lone_flags(state, g.traversable()),  # single bad cells shut doorways
+                g.origin,
+                g.resolution,
+                version=self._grid_version,
             )
         return self._grid
 

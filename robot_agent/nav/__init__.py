@@ -11,6 +11,7 @@ from robot_agent.nav.costmap import (
     LETHAL,
     NO_INFORMATION,
     build_costmap,
+    drop_lone_flags,
     lethal_mask,
 )
 from robot_agent.nav.dwa import DWAPlanner, DWAResult
@@ -51,5 +52,6 @@ __all__ = [
     "TeamState",
     "astar_cells",
     "build_costmap",
+    "drop_lone_flags",
     "lethal_mask",
 ]

@@ -43,6 +43,28 @@ def lethal_mask(state: np.ndarray, traversable: np.ndarray) -> np.ndarray:
     return (state == OCCUPIED) | ((state == FREE_STATE) & ~traversable.astype(bool))
 
 
+def drop_lone_flags(state: np.ndarray, traversable: np.ndarray) -> np.ndarray:
+    """``traversable`` with every lone flag cleared: a free cell marked not traversable none of
+    whose 8 neighbours is lethal (occupied or flagged) counts as traversable again.
+
+    The mapper charges a step's rise to one cell, so a real step edge is a line of flagged
+    cells and a steep patch an area; one flagged cell with nothing around it is a single bad
+    measurement. Inflated by the robot radius it blocks a disc of a metre, enough to shut a
+    doorway it lies in front of, for as long as the map keeps it (a robot that cannot plan
+    through the doorway never gets near enough to measure the cell again).
+    """
+    trav = traversable.astype(bool)
+    flagged = (state == FREE_STATE) & ~trav
+    if not flagged.any():
+        return trav
+    lethal = ((state == OCCUPIED) | flagged).astype(np.uint8)
+    around = cv2.filter2D(
+        lethal, cv2.CV_16S, np.ones((3, 3), np.float32), borderType=cv2.BORDER_CONSTANT
+    )
+    lone = flagged & (around == 1)  # the cell itself is its window's only lethal cell
+    return trav | lone
+
+
 def obstacle_distance(lethal: np.ndarray, *, resolution: float) -> np.ndarray:
     """Distance (m, float32) from each cell centre to the nearest lethal cell centre.
 

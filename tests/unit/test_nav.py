@@ -26,6 +26,7 @@ from robot_agent.nav import (
     RobotLimits,
     astar_cells,
     build_costmap,
+    drop_lone_flags,
 )
 from robot_agent.nav.dwa import rollout
 from usar_swarm.base.config.models import RobotModelConfig
@@ -92,6 +93,41 @@ def test_unknown_cells_blocked_or_allowed_at_a_cost() -> None:
     trav2[10, 10] = False
     steep = build_costmap(state, trav2, unknown_cost=50, **kwargs)
     assert steep[10, 10] == LETHAL
+
+
+def _doorway_room() -> np.ndarray:
+    """A 6 x 4 m free grid split by a wall at x = 3 m with a 1.2 m doorway at y = 1.4..2.6."""
+    state = np.zeros((40, 60), np.int8)
+    state[:, 30:32] = 1
+    state[14:26, 30:32] = 0
+    return state
+
+
+def test_a_lone_flagged_cell_in_front_of_a_doorway_no_longer_shuts_it() -> None:
+    state = _doorway_room()
+    trav = np.ones_like(state, bool)
+    trav[20, 26] = False  # one bad step cell 0.4 m before the doorway
+    kwargs = dict(resolution=RES, robot_radius=0.49, inflation_radius=0.9, cost_scaling=4.0)
+    shut = build_costmap(state, trav, unknown_cost=60, **kwargs)
+    assert astar_cells(shut, (20, 10), (20, 50)) is None  # the flag's disc closes the door
+
+    cleaned = drop_lone_flags(state, trav)
+    assert cleaned[20, 26] and cleaned.sum() == trav.size
+    assert astar_cells(build_costmap(state, cleaned, unknown_cost=60, **kwargs), (20, 10), (20, 50))
+
+
+def test_flags_with_a_flagged_or_occupied_neighbour_are_kept() -> None:
+    state = _doorway_room()
+    trav = state != 1  # as the mapper gives it: occupied is not traversable
+    trav[5, 10:14] = False  # a step edge: a line of cells
+    trav[30, 29] = False  # a flag beside the wall
+    trav[10, 40] = False  # lone
+    state[35, 45] = -1  # an unknown cell stays as the mapper left it
+    trav[35, 45] = False
+    cleaned = drop_lone_flags(state, trav)
+    assert not cleaned[5, 10:14].any() and not cleaned[30, 29] and not cleaned[35, 45]
+    assert cleaned[10, 40]
+    assert not cleaned[state == 1].any()  # occupied cells are never made traversable
 
 
 # --------------------------------------------------------------------------- A*
