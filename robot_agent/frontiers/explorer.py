@@ -13,6 +13,10 @@ What it does differently from explore_lite, whose failure modes the seed inherit
   robots that hear each other spread out.
 - **A frontier reached but still there** (an unknown pocket the sensor cannot see into) counts
   as a failure, so the robot does not return to it forever.
+- **A goal given up for a better one without progress** (its path no shorter by
+  ``switch_min_progress_m`` than when it was chosen) is avoided for a while like a failed one,
+  though never abandoned for good for it: otherwise two frontiers whose utilities cross as the
+  robot turns between them are chosen in turn, and the robot circles in its room.
 
 The explorer is pure: maps and poses in, a ``Goal`` out; driving there is the navigator's job,
 which reports back through ``report_outcome``.
@@ -56,6 +60,7 @@ class _Failure:
     until: float
     attempts: int = 0
     visits: int = 0
+    switches: int = 0  # given up for a better goal without progress (never abandons)
 
 
 class FrontierExplorer:
@@ -74,6 +79,7 @@ class FrontierExplorer:
         self.utility: np.ndarray = np.zeros(0)
         self._failures: list[_Failure] = []
         self._reached: Goal | None = None
+        self._start_cost = np.inf  # path cost to the current goal when it was chosen
         self._next_id = 0
         self._now = 0.0
 
@@ -176,6 +182,7 @@ class FrontierExplorer:
             margin = max(cfg.switch_margin, cfg.switch_ratio * abs(cur_u))
             if best == current or utility[best] <= cur_u + margin:
                 return self._finish(self._refresh(fs, current, cur_u, cost), False, reason)
+            self._note_switch(float(cost[current]))
         return self._finish(self._new_goal(fs, best, float(utility[best]), cost), False, reason)
 
     def report_outcome(self, goal: Goal, outcome: str, *, now: float | None = None) -> None:
@@ -225,8 +232,17 @@ class FrontierExplorer:
             size_cells=int(fs.size[k]),
         )
 
+    def _note_switch(self, cost_now: float) -> None:
+        """The current goal is being given up for a better one: a failure of a kind when the
+        robot got no nearer to it than ``switch_min_progress_m`` since it was chosen."""
+        assert self.goal is not None
+        need = self.cfg.switch_min_progress_m
+        if need > 0 and self._start_cost - cost_now < need:
+            self._record_failure(self.goal, switch=True)
+
     def _new_goal(self, fs: FrontierSet, k: int, utility: float, cost: np.ndarray) -> Goal:
         self._next_id += 1
+        self._start_cost = float(cost[k])
         return Goal(
             id=self._next_id,
             xy=(float(fs.goal_xy[k, 0]), float(fs.goal_xy[k, 1])),
@@ -238,8 +254,9 @@ class FrontierExplorer:
             issued_at=self._now,
         )
 
-    def _record_failure(self, goal: Goal, *, visit: bool = False) -> None:
-        """One more failure (or fruitless visit) at the goal's place; repeats back off."""
+    def _record_failure(self, goal: Goal, *, visit: bool = False, switch: bool = False) -> None:
+        """One more failure (or fruitless visit, or switch away without progress) at the goal's
+        place; repeats back off."""
         cfg = self.cfg
         xy = np.asarray(goal.xy, dtype=np.float64)
         near = [f for f in self._failures if np.hypot(*(f.xy - xy)) <= cfg.blacklist_radius_m]
@@ -249,8 +266,9 @@ class FrontierExplorer:
             f = _Failure(xy=xy, until=self._now)
             self._failures.append(f)
         f.visits += visit
-        f.attempts += not visit
-        repeats = f.visits + f.attempts - 1
+        f.switches += switch
+        f.attempts += not (visit or switch)
+        repeats = f.visits + f.attempts + f.switches - 1
         f.until = self._now + cfg.blacklist_s * cfg.blacklist_backoff**repeats
 
     def blacklist_masks(self, goal_xy: np.ndarray, now: float) -> tuple[np.ndarray, np.ndarray]:

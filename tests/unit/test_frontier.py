@@ -329,6 +329,48 @@ def test_hysteresis_keeps_goal_against_a_marginally_better_one_and_switches_for_
     assert g2.id != g0.id and g2.xy[0] > 10.0
 
 
+def test_a_goal_given_up_without_progress_is_not_chosen_again_at_once():
+    m = _corridor()
+    cfg = ExploreConfig(blacklist_s=10.0, switch_min_progress_m=1.0)
+    ex = FrontierExplorer(cfg)
+    g0 = _select(ex, m, teammate_goals=[RIGHT_GOAL])
+    assert g0.xy[0] < 4.0
+    # A teammate heads left: the robot switches right without having got nearer the left
+    g1 = _select(ex, m, now=1.0, teammate_goals=[LEFT_GOAL])
+    assert g1.xy[0] > 10.0
+    # The teammate turns right again: without the switch counted, the robot would turn back
+    g2 = _select(ex, m, now=2.0, teammate_goals=[RIGHT_GOAL])
+    assert g2.id == g1.id
+    blacklisted, abandoned = ex.blacklist_masks(np.array([LEFT_GOAL]), 2.0)
+    assert blacklisted.all() and not abandoned.any()
+    # ... until the blacklisting expires
+    g3 = _select(ex, m, now=11.5, teammate_goals=[RIGHT_GOAL])
+    assert g3.xy[0] < 4.0
+
+
+def test_a_goal_given_up_after_progress_or_with_the_rule_off_stays_eligible():
+    m = _corridor()
+    for cfg, pose in (
+        (ExploreConfig(switch_min_progress_m=1.0), (5.5, 1.0)),  # 1.5 m nearer the left
+        (ExploreConfig(switch_min_progress_m=0.0), MID),
+    ):
+        ex = FrontierExplorer(cfg)
+        assert _select(ex, m, teammate_goals=[RIGHT_GOAL]).xy[0] < 4.0
+        assert _select(ex, m, now=1.0, pose=pose, teammate_goals=[LEFT_GOAL]).xy[0] > 10.0
+        assert _select(ex, m, now=2.0, pose=pose, teammate_goals=[RIGHT_GOAL]).xy[0] < 4.0
+
+
+def test_switches_without_progress_never_abandon_a_frontier():
+    m = _corridor()
+    ex = FrontierExplorer(ExploreConfig(blacklist_s=1.0, blacklist_backoff=1.0, max_attempts=2))
+    for k in range(8):  # a teammate's claim flips side every 2 s, past each blacklisting
+        left = k % 2 == 0
+        g = _select(ex, m, now=2.0 * k, teammate_goals=[RIGHT_GOAL if left else LEFT_GOAL])
+        assert (g.xy[0] < 4.0) == left
+    _, abandoned = ex.blacklist_masks(np.array([LEFT_GOAL, RIGHT_GOAL]), 16.0)
+    assert not abandoned.any()
+
+
 def test_goal_is_dropped_when_its_frontier_gets_explored():
     m = _corridor()
     ex = FrontierExplorer()
@@ -444,7 +486,10 @@ def _rounds(claims: bool, n: int = 5) -> list[tuple[float, float]]:
     the other announced in the round before; the left frontier of each round's pair."""
     m = _corridor()
     poses = [(4.0, 1.0), (4.5, 1.0)]
-    ex = [FrontierExplorer(), FrontierExplorer()]
+    # The claim rule alone: a switch without progress would also keep a robot from turning
+    # straight back, and hide what the distances do
+    cfg = ExploreConfig(switch_min_progress_m=0.0)
+    ex = [FrontierExplorer(cfg), FrontierExplorer(cfg)]
     announced: list = [None, None]
     lefts = []
     for k in range(n):

@@ -59,6 +59,12 @@ class ExploreConfig(BaseModel):
         description="the current goal is still a frontier while a frontier cell is "
         "this close to the point it looks at",
     )
+    switch_min_progress_m: float = Field(
+        1.0,
+        ge=0,
+        description="a goal given up for a better one before its path got this much shorter "
+        "is avoided as a failed one for blacklist_s (never abandoned for it); 0: never",
+    )
     goal_update_m: float = Field(
         0.5, ge=0, description="move the kept goal when its cluster's goal point moved this far"
     )
