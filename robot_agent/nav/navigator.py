@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from enum import Enum
 from typing import NamedTuple
@@ -173,6 +174,7 @@ class _Goal:
     blocked_xy: np.ndarray | None = None  # [K, 2] where the path ahead turned lethal (memory)
     blocked_mask: np.ndarray | None = None  # those places as cells (rebuilt when the grid moves)
     blocked_key: tuple | None = None  # (origin, shape) the mask was built for
+    over_flags: bool = False  # planned and driven with the map's traversability flags ignored
 
 
 class Navigator:
@@ -203,6 +205,8 @@ class Navigator:
         self._cost: np.ndarray | None = None
         self._clear: np.ndarray | None = None  # static obstacle distance (m) of each cell
         self._cost_key: tuple[int, int | None] | None = None
+        self._flagless: np.ndarray | None = None  # the costmap with flagged ground as free
+        self._flagless_key: tuple[int, int | None] | None = None
         self._state = NavState.IDLE
         self.times = NavTimes()
 
@@ -291,7 +295,7 @@ class Navigator:
             return self._emit(*self._brake(velocity), mode="stop")
 
         # Costmap (reused while the grid version is unchanged) and local obstacle field
-        cost = self._costmap(grid)
+        cost = self._flagless_costmap(grid) if goal.over_flags else self._costmap(grid)
         t0 = time.perf_counter()
         field = self.local.local_field(
             xy,
@@ -339,7 +343,12 @@ class Navigator:
             if len(static) and self._remember_blocked(goal, static, xy, grid.resolution):
                 plan_cost = self._with_blocked_memory(base_cost, goal, grid)
         if goal.plan is None or now - goal.last_plan_t >= self.cfg.replan_period_s or blocked:
-            self._replan(goal, now, plan_cost, grid, xy, fallback=base_cost)
+
+            def flagless() -> np.ndarray:
+                free = self._flagless_costmap(grid)
+                return self._with_teammates(free, grid, pose, team, goal=(goal.x, goal.y))
+
+            self._replan(goal, now, plan_cost, grid, xy, fallback=base_cost, flagless=flagless)
         if goal.plan is None:
             if goal.no_plan_since is not None and (
                 now - goal.no_plan_since >= self.cfg.planner_patience_s
@@ -395,6 +404,24 @@ class Navigator:
             self.times.costmap_ms += (time.perf_counter() - t0) * 1e3
             self.times.costmaps += 1
         return self._cost
+
+    def _flagless_costmap(self, grid: NavGrid) -> np.ndarray:
+        """The costmap with every known-free cell traversable: the mapper's slope and step
+        flags ignored (occupied cells stay lethal). Reused while the grid is unchanged."""
+        key = (id(grid.state), grid.version)
+        if self._flagless is None or grid.version is None or key != self._flagless_key:
+            free = grid.traversable.astype(bool) | (grid.state == 0)
+            self._flagless = build_costmap(
+                grid.state,
+                free,
+                resolution=grid.resolution,
+                robot_radius=self.robot_radius + self.local.lethal_margin(grid.resolution),
+                inflation_radius=self.cfg.inflation_radius_m,
+                cost_scaling=self.cfg.cost_scaling_factor,
+                unknown_cost=self.cfg.unknown_cost if self.cfg.allow_unknown else None,
+            )
+            self._flagless_key = key
+        return self._flagless
 
     def _with_teammates(
         self,
@@ -627,10 +654,19 @@ class Navigator:
         xy: np.ndarray,
         *,
         fallback: np.ndarray | None = None,
+        flagless: Callable[[], np.ndarray] | None = None,
     ) -> None:
         """Plan on ``cost``; when that finds no path and the goal remembers blocked places,
         forget them and plan on ``fallback`` (the costmap without them): a memory must never
-        make a reachable goal unreachable."""
+        make a reachable goal unreachable.
+
+        When there is still no path and the map flags some known-free ground as not
+        traversable, plan on ``flagless()`` (the costmap with those flags ignored); if that
+        finds a path the goal keeps to it, local planner included, until it ends. A flag is
+        one cell's slope or step estimate, and a few wrong ones beside a doorway's jambs,
+        each inflated by the robot radius, shut it for good: the robot cannot get near
+        enough to measure them again. Where flagged ground is the only way, trying it beats
+        giving up; where another way exists, flags are honoured as before."""
         t0 = time.perf_counter()
         start_xy, goal_xy = (float(xy[0]), float(xy[1])), (goal.x, goal.y)
         plan = self.planner.plan(
@@ -643,6 +679,13 @@ class Navigator:
                 cost, origin=grid.origin, resolution=grid.resolution, start_xy=start_xy,
                 goal_xy=goal_xy,
             )  # fmt: skip
+        if plan is None and flagless is not None and not goal.over_flags:
+            if ((grid.state == 0) & ~grid.traversable.astype(bool)).any():
+                plan = self.planner.plan(
+                    flagless(), origin=grid.origin, resolution=grid.resolution,
+                    start_xy=start_xy, goal_xy=goal_xy,
+                )  # fmt: skip
+                goal.over_flags = plan is not None
         self.times.plan_ms += (time.perf_counter() - t0) * 1e3
         self.times.plans += 1
         goal.last_plan_t = now

@@ -386,11 +386,19 @@ def _occupied_centres(state: np.ndarray) -> np.ndarray:
 
 
 def _simulate(
-    nav: Navigator, state: np.ndarray, pose, *, t_max: float, moves: bool = True, teammates=None
+    nav: Navigator,
+    state: np.ndarray,
+    pose,
+    *,
+    t_max: float,
+    moves: bool = True,
+    teammates=None,
+    traversable: np.ndarray | None = None,
 ):
     """Unicycle that tracks the command exactly; the 'lidar' returns occupied cell centres
     within 6 m. Returns (final status, trajectory, min clearance to occupied squares, modes)."""
-    grid = NavGrid(state, np.ones_like(state, bool), (0.0, 0.0), RES, version=0)
+    trav = np.ones_like(state, bool) if traversable is None else traversable
+    grid = NavGrid(state, trav, (0.0, 0.0), RES, version=0)
     cells = np.argwhere(state == 1)
     walls = _square_points(cells, RES, k=4)
     centres = _occupied_centres(state)
@@ -412,6 +420,53 @@ def _simulate(
         track.append(pose.copy())
         min_clear = min(min_clear, float(np.linalg.norm(walls - pose[:2], axis=1).min()))
     return status, results, np.array(track), min_clear, modes
+
+
+def _two_doors() -> tuple[np.ndarray, np.ndarray]:
+    """A 6 x 6 m room split at x = 3 m, doorways at y = 0.8..2.0 (clean) and 4.0..5.2 m, and
+    a chain of wrong step flags across the upper doorway's mouth."""
+    state = np.zeros((60, 60), np.int8)
+    state[:1, :] = state[-1:, :] = state[:, :1] = state[:, -1:] = 1
+    state[:, 30:32] = 1
+    state[8:20, 30:32] = 0
+    state[40:52, 30:32] = 0
+    trav = state != 1
+    trav[43:49, 29] = False
+    trav[45, 28] = False
+    return state, trav
+
+
+def test_flagged_ground_is_avoided_while_another_way_exists(limits: RobotLimits) -> None:
+    state, trav = _two_doors()
+    nav = Navigator(NavConfig(), limits)
+    nav.set_goal(5.0, 4.6)
+    _, results, track, _, _ = _simulate(nav, state, (1.0, 4.6, 0.0), t_max=60.0, traversable=trav)
+    assert [r.outcome for r in results] == [Outcome.REACHED], results
+    crossing = track[np.abs(track[:, 0] - 3.1) < 0.2]
+    assert len(crossing) and crossing[:, 1].max() < 2.2  # through the clean lower doorway
+
+
+def test_flags_that_shut_the_only_doorway_are_driven_over(limits: RobotLimits) -> None:
+    state, trav = _two_doors()
+    state[8:20, 30:32] = 1  # the clean doorway is walled up
+    kwargs = dict(resolution=RES, robot_radius=0.49, inflation_radius=0.9, cost_scaling=4.0)
+    assert (
+        astar_cells(build_costmap(state, trav, unknown_cost=60, **kwargs), (46, 10), (46, 50))
+        is None
+    )
+    nav = Navigator(NavConfig(), limits)
+    nav.set_goal(5.0, 4.6)
+    _, results, track, min_clear, _ = _simulate(
+        nav, state, (1.0, 4.6, 0.0), t_max=60.0, traversable=trav
+    )
+    assert [r.outcome for r in results] == [Outcome.REACHED], results
+    assert min_clear >= limits.radius_m - 0.05  # walls are still walls
+    # Occupied cells stay lethal when flags are ignored: a walled-up room stays unreachable
+    state[40:52, 30:32] = 1
+    nav = Navigator(NavConfig(max_recoveries=0), limits)
+    nav.set_goal(5.0, 4.6)
+    _, results, _, _, _ = _simulate(nav, state, (1.0, 4.6, 0.0), t_max=20.0, traversable=trav)
+    assert [r.outcome for r in results] == [Outcome.UNREACHABLE], results
 
 
 def _maze() -> np.ndarray:
