@@ -15,8 +15,10 @@ $(STAMP): pyproject.toml
 run: $(STAMP)
 	$(BIN)/usar-swarm run configs/demo.yaml
 
+# Test files run in parallel, one worker a core (up to 4): each integration test's processes
+# spend much of their time waiting on one another
 test: $(STAMP)
-	$(BIN)/pytest -q
+	$(BIN)/pytest -q -n auto --maxprocesses 4 --dist loadfile
 
 # Format, lint, types and the layer rule (base <- world_server, robot_agent <- apps)
 # Acceptance runs of many sim minutes each (not in CI)
