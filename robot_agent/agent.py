@@ -50,6 +50,7 @@ from usar_swarm.base.messages import (
     pack_layer,
 )
 from usar_swarm.base.rates import SimRate
+from usar_swarm.base.stageclock import StageClock
 from usar_swarm.base.transport import guard, reliable
 
 WORLD_LOST = "<world lost>"  # the inbox's key for the world's liveliness token going away
@@ -128,6 +129,8 @@ class Agent:
         self._map_rate = SimRate(config.agent.map_rate_hz)  # on its period's grid
         self._last_tick = 0  # the last tick answered (of this episode)
         self.stats = AgentStats()
+        # CPU of this thread by stage (dispatch: decoding and checking messages)
+        self.stages = StageClock()
         self.scan: Scan | None = None
         self.odom: Odom | None = None
         self.teleop: CmdVel | None = None
@@ -310,6 +313,7 @@ class Agent:
                 continue
             if clock.mode == "lockstep":
                 self._await_tick_data(clock)
+            self.stages.lap("dispatch")
             self._on_tick(clock)
 
     def _await_tick_data(self, clock: Clock, timeout_s: float = 5.0) -> None:
@@ -548,12 +552,16 @@ class Agent:
             self.perception.add_depth(depth)
         self._pending_depth.clear()
         self._take_detections()
+        self.stages.lap("perception")
         self.comm.step(clock.stamp)  # peer radio and map exchange
+        self.stages.lap("comm")
         v, w = self.behaviour.step(
             Observation(clock.stamp, self.scan, self.odom, self.teleop, self.perception)
         )
+        self.stages.lap("behaviour")
         if clock.mode == "lockstep":
             self._await_decision()  # the world waits for the policy
+            self.stages.lap("dispatch")
         # The map before the answer: the world samples coverage once the tick is answered
         if self._map_rate.due(clock.stamp):
             self._publish_map()
@@ -576,6 +584,7 @@ class Agent:
             self._next_status = clock.stamp + 1.0 / self.cfg.agent.status_rate_hz
             self._publish_status("running")
             self._publish_victims()
+        self.stages.lap("publish")
 
     def _perceive(self, scan: Scan) -> None:
         """SLAM and mapping on the newest scan, then publish the pose estimate."""
@@ -655,6 +664,7 @@ class Agent:
             "dropped_by_key": self._drops_by_key(),
             "handler_errors": self._handler_errors(),
             "slam": self.perception.times.as_dict(),
+            "cpu_ms": {k: round(v * 1e3, 1) for k, v in sorted(self.stages.cpu_s.items())},
             "victims": {
                 "detections": self.victims.detections,
                 "reports": len(self.victims.reports),

@@ -45,6 +45,7 @@ from usar_swarm.base.messages import (
     WorldStats,
 )
 from usar_swarm.base.rates import SimRate
+from usar_swarm.base.stageclock import StageClock
 from usar_swarm.base.transport import ZenohOptions, guard, open_session, reliable
 from usar_swarm.base.victims import reports_of
 from world_server import frames, results
@@ -53,7 +54,6 @@ from world_server.coverage import CoverageMonitor
 from world_server.episodes import Episodes
 from world_server.processes import ProcessLog
 from world_server.sim import Sim
-from world_server.stages import StageClock
 from world_server.victims import VictimScore
 from world_server.world import TruthGrid, truth_grid
 from world_server.world.victims import victims_of

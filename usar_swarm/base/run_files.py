@@ -115,6 +115,13 @@ class AgentDetail(_Open):
         "direction held to the wheels)"
     )
     slam_status: str = Field(description="the last pose's status: init, icp, wheel_fallback")
+    cpu_ms: dict[str, float] | None = Field(
+        None,
+        description="CPU ms of the agent's main thread since it started, by stage: dispatch "
+        "(decoding and checking messages), perception (SLAM, mapping), comm (radio, map "
+        "exchange), behaviour (planning, navigation, the map's derived layers), publish "
+        "(pose aside: map, command, status)",
+    )
     explore: dict[str, Any] | None = Field(
         None,
         description="behaviour explore (and policy): done, done_at (sim s), reason, goal [x, y], "

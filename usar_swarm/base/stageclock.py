@@ -1,8 +1,9 @@
-"""Where the world server's main thread spends its CPU: milliseconds per sim second by stage.
+"""Where a process's main thread spends its CPU: milliseconds per sim second by stage.
 
 The loop calls ``lap(stage)`` after each piece of work; the CPU time of the main thread since
-the previous lap goes to that stage. Thread time, not wall time: on a machine shared with the
-agents, the world being preempted does not count against the stage it was in.
+the previous lap goes to that stage. Thread time, not wall time: on a machine shared with
+other processes, being preempted does not count against the stage it was in, and neither does
+blocking on a queue (a lockstep wait). The world server and every robot agent keep one.
 """
 
 from __future__ import annotations
