@@ -13,7 +13,12 @@ Three parts, each on realistic data:
    full ``Scan`` through the codec;
 3. **team**: the real-time factor of real runs, every process on this machine, for (a) 6 robots,
    40 x 40 m, ``full`` profile and (b) 4 robots, 30 x 30 m, ``training`` profile, in ``fast``
-   and ``lockstep`` mode, with the CPU share of each process.
+   and ``lockstep`` mode, with the CPU share of each process. The headline figures are the
+   lockstep ones, every scan used: the rate a trainer gets; ``fast`` mode, where agents skip
+   the scans they cannot keep up with, is the world's speed and is shown beside, with the
+   share of scans it used;
+4. **env**: the PettingZoo env's episodes per hour and decisions per second
+   (``usar_swarm.apps.env_bench``), 3 robots, ``training`` profile, the built-in greedy choice.
 
 "Per core" figures divide by this process's CPU time, not wall time: the machine is shared,
 and CPU time is what other processes cannot inflate (both casters cast on the calling thread).
@@ -45,6 +50,7 @@ from usar_swarm.base.messages import Odom, Scan
 
 if TYPE_CHECKING:
     from robot_agent.perception import Perception
+    from usar_swarm.apps.env_bench import EnvRun
     from world_server.sensors.casters import RayCaster
 
 Array = np.ndarray
@@ -749,6 +755,9 @@ class TeamRun:
     scans_used: float = math.nan
     agent_icp_ms: float = math.nan
     agent_mapping_ms: float = math.nan
+    # CPU ms per sim second by stage, over the whole run: the world's, an agent's (the mean)
+    world_stage_ms: dict[str, float] = field(default_factory=dict)
+    agent_stage_ms: dict[str, float] = field(default_factory=dict)
     codes: dict[str, int | None] = field(default_factory=dict)
     record: bool = False  # with ``run --record``'s recorder attached
     recorded: int = 0  # messages in the recording
@@ -844,9 +853,14 @@ def team_run(
         res.wall_s = summary.get("wall_time_s") or 0.0
         res.rtf_overall = summary.get("rtf") or math.nan
         used, seen, icp, mapping = 0, 0, [], []
+        stage_ms: dict[str, list[float]] = {}
+        res.world_stage_ms = summary.get("world_cpu_ms_per_sim_s") or {}
         for entry in summary.get("robots", {}).values():
             agent = entry.get("agent") or {}
             slam = agent.get("slam") or {}
+            for stage, ms in (agent.get("cpu_ms") or {}).items():
+                if res.sim_s > 0:
+                    stage_ms.setdefault(stage, []).append(ms / res.sim_s)
             seen += entry.get("scans", 0)
             used += slam.get("scans", 0)
             if slam.get("scans"):
@@ -855,6 +869,7 @@ def team_run(
         res.scans_used = used / seen if seen else math.nan
         res.agent_icp_ms = statistics.median(icp) if icp else math.nan
         res.agent_mapping_ms = statistics.median(mapping) if mapping else math.nan
+        res.agent_stage_ms = {k: statistics.mean(v) for k, v in stage_ms.items()}
     else:
         console.log(f"[red]{label}/{mode}: no summary.json[/red]; see {handle.run_dir}/logs")
     return res
@@ -888,6 +903,7 @@ class BenchReport:
     agreement_rays: int = 0
     stages: list[Stage] = field(default_factory=list)
     teams: list[TeamRun] = field(default_factory=list)
+    envs: list[EnvRun] = field(default_factory=list)
     profile: str = "full"
     load_average: tuple[float, float, float] = (math.nan, math.nan, math.nan)
 
@@ -897,13 +913,18 @@ class BenchReport:
         per = {f.backend: f.step_per_core for f in self.lidar}
         return per.get("embree", max(per.values(), default=math.nan))
 
-    def team_rtf(self, label: str, mode: str = "fast") -> float:
+    def team(self, label: str, mode: str) -> TeamRun | None:
         for t in self.teams:
             if t.label == label and t.mode == mode and not t.record:
-                return t.rtf
-        return math.nan
+                return t
+        return None
+
+    def team_rtf(self, label: str, mode: str = "lockstep") -> float:
+        run = self.team(label, mode)
+        return math.nan if run is None else run.rtf
 
     def last_line(self) -> str:
+        """The every-scan (lockstep) rates: what a trainer gets."""
         return (
             f"rays_per_core={self.rays_per_core:.0f} rtf_full6={self.team_rtf('full6'):.3g} "
             f"rtf_training4={self.team_rtf('training4'):.3g}"
@@ -918,9 +939,12 @@ def run_bench(
     seed: int = 1,
     modes: Sequence[ClockMode] = ("fast", "lockstep"),
     out_dir: Path | None = None,
+    env_episodes: int = 5,
+    env_worlds: Sequence[str] = ("policy_20x20",),
     console: Console,
 ) -> BenchReport:
-    """Every measurement of the bench; ``quick`` shortens all of them (a smoke test)."""
+    """Every measurement of the bench; ``quick`` shortens all of them (a smoke test: lockstep
+    team runs only, no env episodes)."""
     from world_server.sensors.casters import CASTERS
 
     report = BenchReport(profile=profile, load_average=os.getloadavg())
@@ -953,7 +977,7 @@ def run_bench(
     parent = out_dir or Path(tempfile.mkdtemp(prefix="usar-bench-"))
     try:
         for case in TEAM_CASES:
-            run_modes: Sequence[ClockMode] = ("fast",) if quick else modes
+            run_modes: Sequence[ClockMode] = ("lockstep",) if quick else modes
             for mode in run_modes:
                 duration = (
                     case.quick_s if quick else (case.fast_s if mode == "fast" else case.duration_s)
@@ -998,10 +1022,34 @@ def run_bench(
                 f"  rtf {run.rtf:.3g} (whole run {run.rtf_overall:.3g}); recorded "
                 f"{run.recorded} messages, {run.record_mb:.0f} MB, {run.record_missing} missing"
             )
+        # 4. The env, as a trainer drives it
+        if not quick and env_episodes > 0:
+            report.envs = env_runs(
+                env_worlds, episodes=env_episodes, out_dir=parent, console=console
+            )
     finally:
         if not keep:
             shutil.rmtree(parent, ignore_errors=True)
     return report
+
+
+def env_runs(
+    worlds: Sequence[str], *, episodes: int, out_dir: Path, console: Console
+) -> list[EnvRun]:
+    """The PettingZoo env's throughput in each world, one after the other."""
+    from usar_swarm.apps.env_bench import env_throughput
+
+    out: list[EnvRun] = []
+    for world in worlds:
+        console.log(
+            f"env {world}: 3 robots, training profile, {episodes} episodes, first candidate"
+        )
+        run = env_throughput(world, episodes=episodes, out_dir=out_dir)
+        out.append(run)
+        console.log(
+            f"  {run.episodes_per_hour:.0f} episodes/h, {run.decisions_per_s:.2f} decisions/s"
+        )
+    return out
 
 
 # --------------------------------------------------------------------------- output
@@ -1076,7 +1124,8 @@ def render(report: BenchReport, out: Console) -> None:
         out.print("team runs skipped (--skip-team): rtf_full6 and rtf_training4 are nan")
         return
     t = Table(
-        title="Team real-time factor, every process on this machine (the last line uses mode fast)"
+        title="Team real-time factor, every process on this machine (the last line: lockstep, "
+        "every scan used; fast skips the scans the agents cannot keep up with)"
     )
     for col in (
         "case",
@@ -1147,3 +1196,80 @@ def render(report: BenchReport, out: Console) -> None:
         "others = the rest of the machine (other users, this bench's watcher); "
         "cores for rtf 1 = all CPU seconds the team spends per simulated second"
     )
+    out.print(every_scan_line(report))
+    render_stage_cpu(report.teams, out)
+    if report.envs:
+        render_envs(report.envs, out)
+
+
+def every_scan_line(report: BenchReport) -> str:
+    """The every-scan rates and, beside them, fast mode's with the share of scans it used."""
+    parts = []
+    for label in dict.fromkeys(t.label for t in report.teams):
+        lock, fast = report.team(label, "lockstep"), report.team(label, "fast")
+        text = f"{label}: every scan {_f(lock.rtf, '.3g') if lock else '-'}"
+        if fast is not None:
+            text += f", fast {_f(fast.rtf, '.3g')} ({_f(fast.scans_used * 100, '.0f')} % of scans)"
+        parts.append(text)
+    return "rtf " + "; ".join(parts)
+
+
+AGENT_STAGES = ("dispatch", "perception", "comm", "behaviour", "publish")
+
+
+def render_stage_cpu(teams: Sequence[TeamRun], out: Console) -> None:
+    """CPU ms per sim second by stage, the world's and one agent's, of each lockstep run."""
+    runs = [r for r in teams if r.mode == "lockstep" and (r.world_stage_ms or r.agent_stage_ms)]
+    if not runs:
+        return
+    t = Table(
+        title="CPU by stage, lockstep, ms per simulated second (main threads; the world's "
+        "stages, then one agent's, the mean over the team)"
+    )
+    t.add_column("stage", justify="left")
+    for r in runs:
+        t.add_column(r.label, justify="right")
+    world_stages = sorted({k for r in runs for k in r.world_stage_ms if k != "total"})
+    world_stages.sort(key=lambda k: -max(r.world_stage_ms.get(k, 0.0) for r in runs))
+    for stage in [*world_stages, "total"]:
+        t.add_row(
+            f"world {stage}", *(_f(r.world_stage_ms.get(stage, math.nan), ".1f") for r in runs)
+        )
+    for stage in AGENT_STAGES:
+        t.add_row(
+            f"agent {stage}", *(_f(r.agent_stage_ms.get(stage, math.nan), ".1f") for r in runs)
+        )
+    t.add_row(
+        "agent total",
+        *(
+            _f(sum(r.agent_stage_ms.values()) if r.agent_stage_ms else math.nan, ".1f")
+            for r in runs
+        ),
+    )
+    out.print(t)
+
+
+def render_envs(envs: Sequence[EnvRun], out: Console) -> None:
+    t = Table(
+        title="PettingZoo env, lockstep (every scan), the first candidate as the policy; "
+        "the window holds every reset after the launch"
+    )
+    cols = ("world", "robots", "profile", "episodes", "reached target", "sim s / episode",
+            "decisions", "episodes/h", "decisions/s", "reset s (median)", "launch s")  # fmt: skip
+    for col in cols:
+        t.add_column(col, justify="left" if col in ("world", "profile") else "right")
+    for e in envs:
+        t.add_row(
+            e.world,
+            str(e.robots),
+            e.profile,
+            str(e.episodes),
+            str(e.terminated),
+            _f(e.sim_s / e.episodes if e.episodes else math.nan, ".1f"),
+            str(e.decisions),
+            _f(e.episodes_per_hour, ".0f"),
+            _f(e.decisions_per_s, ".2f"),
+            _f(statistics.median(e.reset_s) if e.reset_s else math.nan, ".2f"),
+            _f(e.startup_s, ".1f"),
+        )
+    out.print(t)

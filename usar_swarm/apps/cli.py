@@ -695,20 +695,29 @@ def reset(
 
 @app.command()
 def bench(
-    quick: Annotated[bool, typer.Option("--quick", help="short runs, fast mode only")] = False,
+    quick: Annotated[
+        bool, typer.Option("--quick", help="short runs, lockstep only, no env episodes")
+    ] = False,
     skip_team: Annotated[bool, typer.Option("--skip-team", help="no real runs")] = False,
     profile: Annotated[str, typer.Option("--profile", help="profile of the stage timings")] = (
         "full"
     ),
     seed: Annotated[int, typer.Option("--seed")] = 1,
     out: Annotated[Path | None, typer.Option("--out", help="keep the runs' folders here")] = None,
+    env_episodes: Annotated[
+        int, typer.Option("--env-episodes", help="PettingZoo env episodes per world (0: none)")
+    ] = 5,
+    env_building: Annotated[
+        bool, typer.Option("--env-building", help="the env in building_30x30 too (long)")
+    ] = False,
 ) -> None:
-    """Rays/s per core of each lidar backend, ms per stage, and the team's real-time factor for
-    (a) 6 robots, 40x40 m, profile full and (b) 4 robots, 30x30 m, profile training.
+    """Rays/s per core of each lidar backend, ms per stage, the team's real-time factor for
+    (a) 6 robots, 40x40 m, profile full and (b) 4 robots, 30x30 m, profile training, and the
+    PettingZoo env's episodes per hour (3 robots, 20x20 m, profile training).
 
     Examples: `usar-swarm bench`, `usar-swarm bench --quick`, `usar-swarm bench --skip-team
-    --profile training`. Last line: rays_per_core=<x> rtf_full6=<a> rtf_training4=<b>
-    (fast-mode RTF; nan with --skip-team).
+    --profile training`, `usar-swarm bench --env-building`. Last line: rays_per_core=<x>
+    rtf_full6=<a> rtf_training4=<b> (lockstep RTF, every scan used; nan with --skip-team).
     """
     from rich.console import Console as RichConsole
 
@@ -721,6 +730,8 @@ def bench(
             profile=profile,
             seed=seed,
             out_dir=out,
+            env_episodes=env_episodes,
+            env_worlds=("policy_20x20", "building_30x30") if env_building else ("policy_20x20",),
             console=console,
         )
     render(report, RichConsole(width=160))
