@@ -161,6 +161,7 @@ class Agent:
         # Compile the kernels before joining, so that the first ticks run as every later one
         warm_s = warm_up_kernels(config, self.model)
         print(f"{name}: kernels warmed up in {warm_s:.2f} CPU-s", flush=True)
+        self.stages.restart()  # the warm-up is no stage of a tick
         self._token = session.liveliness().declare_token(keys.alive(world, name))
         # The world's own token: its end without a last clock (the process died) is noticed
         self._subs.append(
