@@ -408,7 +408,7 @@ class Policy(Explore):
             out.append({
                 "robot": name,
                 "known": m is not None,
-                "aligned": m is not None and m.aligned,
+                "aligned": self.team is not None and self.team.aligned(name),
                 "pose": None if m is None else [round(float(v), 4) for v in m.pose],
                 "goal": None if m is None or m.goal is None else [float(v) for v in m.goal],
                 "prev_goal": None if m is None or m.prev_goal is None

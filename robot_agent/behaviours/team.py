@@ -27,13 +27,12 @@ XY = tuple[float, float]
 @dataclass(frozen=True)
 class Teammate:
     """What the last beacon of a teammate said, in this robot's frame (the world's when the
-    team shares one; else through the accepted transform: ``aligned``)."""
+    team shares one; else through the accepted transform)."""
 
     stamp: float
     pose: tuple[float, float, float]
     goal: XY | None
     prev_goal: XY | None
-    aligned: bool = True
 
 
 @dataclass(frozen=True)
@@ -52,9 +51,14 @@ class Teammates(Protocol):
 
 
 class TeamView(Teammates, Protocol):
-    """What exploration reads from the radio side: beacons and the team map."""
+    """What exploration reads from the radio side: beacons, the team map, aligned frames."""
 
     def team_map(self) -> TeamSnapshot | None: ...
+
+    def aligned(self, name: str) -> bool:
+        """Whether teammate ``name``'s frame is known in this robot's: always with a shared
+        frame; else once a transform to it was accepted (heard from lately or not)."""
+        ...
 
 
 class CommTeamView:
@@ -84,9 +88,12 @@ class CommTeamView:
                     pose_in(t, info.pose),
                     point_in(t, info.goal),
                     point_in(t, info.prev_goal),
-                    aligned=True,
                 )
         return out
+
+    def aligned(self, name: str) -> bool:
+        aligner = self.exchange.aligner
+        return aligner is None or aligner.transform(name) is not None
 
 
 def teammate_claims(mates: Sequence[Teammate]) -> list[tuple[float, float, float]]:

@@ -12,6 +12,7 @@ from robot_agent.behaviours.team import Teammate
 from tests.unit.handmade_maps import F, U, X
 from tests.unit.handmade_maps import HandMadeGrid as FakeGrid
 from tests.unit.handmade_maps import HandMadePerception as FakePerception
+from usar_swarm.apps.policy.spaces import TEAMMATE_FIELDS, to_observation
 from usar_swarm.base.codec import decode, encode
 from usar_swarm.base.config import Config, robot_model
 from usar_swarm.base.config.policy import PolicyConfig
@@ -21,13 +22,20 @@ from usar_swarm.base.messages import PolicyGoal, PolicyObs
 
 @dataclass
 class FakeTeam:
+    """A team without a shared frame: ``mates`` are the aligned teammates heard from,
+    ``frames`` further teammates whose frame is known (through a third robot)."""
+
     mates: dict[str, Teammate] = field(default_factory=dict)
+    frames: set[str] = field(default_factory=set)
 
     def team_map(self):
         return None
 
     def teammates(self) -> dict[str, Teammate]:
         return self.mates
+
+    def aligned(self, name: str) -> bool:
+        return name in self.mates or name in self.frames
 
 
 def _room() -> np.ndarray:
@@ -157,6 +165,27 @@ def test_teammate_detection_ends_the_macro_action_with_its_packet():
     assert not beh.driver.navigator.active
     assert sent[1].channels[2].sum() == 2 * 255  # self and the teammate
     assert sent[1].reward["min_teammate_m"] is not None
+
+
+def test_a_teammate_aligned_through_a_third_but_never_heard_is_aligned_not_known():
+    beh, per, sent, team = _setup(candidates=2)
+    team.frames.add("r2")
+    beh.step(_obs(0.1, per))
+    mate = sent[0].teammates[0]
+    assert (mate["robot"], mate["known"], mate["aligned"], mate["pose"]) == (
+        "r2",
+        False,
+        True,
+        None,
+    )
+    obs = to_observation(sent[0], k=2)
+    row = dict(zip(TEAMMATE_FIELDS, obs["teammates"][0], strict=True))
+    assert row["aligned"] == 1.0 and row["known"] == 0.0
+    # Without its frame the teammate is neither
+    beh, per, sent, team = _setup(candidates=2)
+    beh.step(_obs(0.1, per))
+    row = dict(zip(TEAMMATE_FIELDS, to_observation(sent[0], k=2)["teammates"][0], strict=True))
+    assert row["aligned"] == 0.0 and row["known"] == 0.0
 
 
 def test_unanswered_request_is_asked_again_after_the_timeout():

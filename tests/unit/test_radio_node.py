@@ -299,3 +299,51 @@ def test_victims_travel_over_the_radio_once_per_victim(session):
     finally:
         for r in radios.values():
             r.close()
+
+
+def test_a_teammate_counts_for_the_behaviours_once_its_frame_is_aligned(session):
+    """Two agents' radio sides (real CommNodes) without a shared frame: r2's beacon reaches r1,
+    but r1's behaviours see r2 only once r1 accepted a transform to r2's frame, and then in
+    r1's frame; r3, aligned through r2's report but never heard, is aligned and not heard."""
+    import math
+
+    from robot_agent.behaviours.team import CommTeamView
+    from robot_agent.comm_node import CommNode
+    from usar_swarm.base import se2
+    from usar_swarm.base.config import Config
+
+    cfg = Config.model_validate({"robots": {"count": 3, "shared_frame": False}})
+    pose = {"r1": (0.0, 0.0, 0.0), "r2": (1.0, 0.0, 0.0)}  # each in its own frame
+    nodes = {
+        n: CommNode(cfg, session=session, world=WORLD, name=n, local_map=lambda: None,
+                    pose=lambda n=n: pose[n])
+        for n in pose
+    }  # fmt: skip
+    view = CommTeamView(nodes["r1"])
+    links = session.declare_publisher(keys.comm_links(WORLD))
+    try:
+        names = ("r1", "r2", "r3")
+        links.put(table_msg(LinkTable(names, np.full((3, 3), OK, np.int8), 0.0), 1))
+        wait_for(
+            lambda: all(c.radio.poll(0.0) or c.radio.table is not None for c in nodes.values())
+        )
+        nodes["r2"].step(1.0)
+        wait_for(lambda: nodes["r1"].radio._inbox.qsize() >= 1)
+        time.sleep(0.1)
+        nodes["r1"].exchange.merge_arrivals(1.5)
+        # Heard, but in a frame r1 does not know: as with no contact
+        assert nodes["r1"].exchange.counts["beacons_received"] == 1
+        assert dict(view.teammates()) == {} and not view.aligned("r2")
+        # r1 accepts T_r1_r2; r2 reports T_r2_r3
+        t12 = se2.se2(2.0, 1.0, math.pi / 2)
+        aligner = nodes["r1"].exchange.aligner
+        assert aligner is not None
+        aligner.add("r1", "r2", t12, 0.9, 2.0)
+        aligner.take_reported("r2", [("r2", "r3", se2.se2(0.0, 3.0, 0.0), 0.8)], 2.0)
+        mates = view.teammates()
+        assert list(mates) == ["r2"]
+        np.testing.assert_allclose(mates["r2"].pose, (2.0, 2.0, math.pi / 2), atol=1e-9)
+        assert view.aligned("r2") and view.aligned("r3")
+    finally:
+        for c in nodes.values():
+            c.close()

@@ -22,7 +22,7 @@ RL_EXTRA_HINT = (
 
 TEAMMATE_FIELDS = (
     "known", "x", "y", "yaw", "age_s", "detected", "goal_known", "goal_x", "goal_y",
-    "prev_known", "prev_x", "prev_y",
+    "prev_known", "prev_x", "prev_y", "aligned",
 )  # fmt: skip
 
 
@@ -63,6 +63,7 @@ def to_observation(msg: PolicyObs, *, k: int) -> dict[str, np.ndarray | int]:
             mates[i, 6:9] = [1.0, *m["goal"][:2]]
         if m.get("prev_goal") is not None:
             mates[i, 9:12] = [1.0, *m["prev_goal"][:2]]
+        mates[i, 12] = float(bool(m.get("aligned")))  # its frame is known, heard lately or not
     mask = np.zeros(k, np.int8)
     mask[: min(k, msg.n_candidates)] = 1
     return {
