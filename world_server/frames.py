@@ -59,6 +59,14 @@ def world_from_frame(true_start: Pose6, believed: Pose6) -> np.ndarray:
     return t_true @ se2.inverse(t_belief)
 
 
+def pose_in_frame(pose: Pose6, t_w_f: np.ndarray) -> Pose6:
+    """A true pose (world frame) in a robot's own frame: where an agent that rejoins the run
+    is told it stands, in the frame its map and its teammates' transforms are in."""
+    x, y, z, roll, pitch, yaw = pose
+    fx, fy, fyaw = se2.xyyaw(se2.inverse(t_w_f) @ se2.se2(x, y, yaw))
+    return (fx, fy, z, roll, pitch, fyaw)
+
+
 def pose_to_world(msg: PoseEstimate, t_w_f: np.ndarray) -> PoseEstimate:
     m = lift(t_w_f) @ msg.matrix
     yaw = math.atan2(m[1, 0], m[0, 0])

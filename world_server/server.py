@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 import zenoh
 
-from usar_swarm.base import access, atomic, keys, se2
+from usar_swarm.base import access, atomic, keys
 from usar_swarm.base import credentials as credentials_mod
 from usar_swarm.base.codec import DropCounter, decode, encode
 from usar_swarm.base.config import Config, dump_config
@@ -160,7 +160,8 @@ class WorldServer:
             query(keys.robot_any(self.world, "last_map"), "last_map", self._on_last_map),
         ]
         self.estimates: dict[str, list[tuple[float, np.ndarray, str]]] = {n: [] for n in names}
-        self.maps: dict[str, LocalMap] = {}
+        self.maps: dict[str, LocalMap] = {}  # in the world frame, for the metrics
+        self.resume_maps: dict[str, LocalMap] = {}  # as sent, in the robot's frame
         self.final_status: dict[str, Status] = {}
         self._subs += [
             sub(keys.robot_any(self.world, "pose"), "pose", self._on_pose),
@@ -330,10 +331,11 @@ class WorldServer:
             current = None
             if rejoin:
                 _, cx, cy, cyaw, cz, croll, cpitch = robot.trajectory[-1]
+                pose: frames.Pose6 = (cx, cy, cz, croll, cpitch, cyaw)
                 t_w_f = self._world_from_frame(name)
                 if t_w_f is not None:  # in the robot's own frame, as its start is
-                    cx, cy, cyaw = se2.xyyaw(se2.inverse(t_w_f) @ se2.se2(cx, cy, cyaw))
-                current = [cx, cy, cz, croll, cpitch, cyaw]
+                    pose = frames.pose_in_frame(pose, t_w_f)
+                current = [float(v) for v in pose]
             episode = self.episode
         msg = StartPose(
             robot=name,
@@ -354,7 +356,7 @@ class WorldServer:
         when it sent none."""
         name = keys.robot_name_of(str(query.key_expr))
         with self._lock:
-            last = self.maps.get(name)
+            last = self.resume_maps.get(name)
         if last is not None:
             query.reply(keys.robot(self.world, name, "last_map"), encode(last))
 
@@ -415,6 +417,7 @@ class WorldServer:
         msg = decode(sample.payload.to_bytes(), LocalMap, self.drops, key=str(sample.key_expr))
         if msg is None or not self._own_robot(sample, msg.robot):
             return
+        sent = msg  # in the robot's own frame: what it resumes from if its agent restarts
         t_w_f = self._world_from_frame(msg.robot)
         if t_w_f is not None:  # the robot's own frame, re-expressed on the world's lattice
             cov = self.coverage
@@ -431,6 +434,7 @@ class WorldServer:
         with self._lock:
             if msg.episode == self.episode:
                 self.maps[msg.robot] = msg
+                self.resume_maps[msg.robot] = sent
                 self._left_since_map.discard(msg.robot)
                 self._tick_answered.notify_all()  # coverage may be waiting for it
 
@@ -806,6 +810,7 @@ class WorldServer:
             self.sim.t, self.tick = 0.0, 0
             self._pending_cmds.clear()
             self.maps.clear()
+            self.resume_maps.clear()
             self.final_status.clear()
             self.estimates = {n: [] for n in self.sim.robots}
         self.events.add(0.0, "episode_start", episode=self.episode, world_seed=plan.seed)

@@ -17,7 +17,9 @@ import numpy as np
 import pytest
 import yaml
 
+from robot_agent.mapping.export import load_map_server
 from tests.integration.conftest import Procs
+from usar_swarm.base import se2
 from usar_swarm.base.eventlog import read_events
 from usar_swarm.base.run_files import check_run_folder
 
@@ -26,12 +28,14 @@ pytestmark = pytest.mark.integration
 TARGET = 0.9
 
 
-def _config(tmp: Path, name: str, *, robots: int = 2, **run: object) -> Path:
+def _config(
+    tmp: Path, name: str, *, robots: int = 2, shared_frame: bool = True, **run: object
+) -> Path:
     """Robots in a small world, lockstep, the training profile laid over it by the CLI."""
     cfg = {
         "run": {"name": name, "seed": 3, "mode": "lockstep", "out_dir": str(tmp / "runs"), **run},
         "world": {"size_m": [10, 10], "obstacles": {"density": 0.05}},
-        "robots": {"count": robots, "start": "bottom_left"},
+        "robots": {"count": robots, "start": "bottom_left", "shared_frame": shared_frame},
         "agent": {"mapping": {"max_range_m": 3.0, "no_return_range_m": 3.0}},
     }
     path = tmp / f"{name}.yaml"
@@ -115,6 +119,77 @@ def test_an_agent_killed_in_lockstep_is_restarted_rejoins_and_the_team_reaches_t
         f"restart: r2 died at {r2['deaths'][0]['t']} s, answered "
         f"{summary['robots']['r2']['agent']['ticks']} ticks after rejoining; coverage "
         f"{summary['coverage']:.3f} at {summary['exploration_time_s']} s"
+    )
+    assert check_run_folder(run_dir) == []
+
+
+def _sim_time(run_dir: Path) -> float:
+    """The latest sim time of the world's flushed trajectories (0 before the first flush)."""
+    path = run_dir / "trajectories.npz"
+    if not path.is_file():
+        return 0.0
+    with np.load(path) as tracks:
+        return max((float(tracks[n][-1, 0]) for n in tracks.files if len(tracks[n])), default=0.0)
+
+
+def _share_outside_the_world(run_dir: Path, name: str, *, half_m: float) -> float:
+    """Share of the known cells of ``name``'s saved map (in its own frame) that its true start
+    pose puts outside the square world of half side ``half_m`` (half a metre of slack)."""
+    ros = load_map_server(run_dir / "maps" / f"{name}.yaml")
+    rows, cols = np.nonzero(ros.state() != -1)
+    res = ros.resolution
+    xy = np.column_stack([ros.origin[0] + (cols + 0.5) * res, ros.origin[1] + (rows + 0.5) * res])
+    with np.load(run_dir / "trajectories.npz") as tracks:
+        _, x, y, yaw = (float(v) for v in tracks[name][0, :4])
+    world_xy = se2.apply(se2.se2(x, y, yaw), xy)
+    return float((np.abs(world_xy) > half_m + 0.5).any(axis=1).mean())
+
+
+@pytest.mark.slow
+def test_an_agent_without_a_shared_frame_rejoins_in_its_own_frame(
+    procs: Procs, tmp_path: Path
+) -> None:
+    """Killed once its map holds some rooms' worth, r2 is restarted, told where it is in its
+    own frame and resumes from the map it sent in that frame: its pose estimates and its map,
+    both scored by the world in the world frame, stay near the truth."""
+    kill_at_s = 8.0
+    path = _config(tmp_path, "ownrestart", shared_frame=False, duration_s=120, flush_interval_s=1.0)
+    cli = _cli(procs, path, "--until-coverage", str(TARGET))
+
+    def running() -> Path | None:
+        run_dir = _run_dir(tmp_path, "ownrestart")
+        return run_dir if run_dir is not None and _sim_time(run_dir) >= kill_at_s else None
+
+    run_dir = _wait_for(cli, running, timeout_s=600, procs=procs)
+    os.kill(_pid_of(run_dir, "robot_agent", "--robot r2"), signal.SIGKILL)
+    code = cli.wait(timeout=600)
+    assert code == 0, procs.log("cli")[-3000:]
+
+    summary = json.loads((run_dir / "summary.json").read_text())
+    r2 = summary["processes"]["r2"]
+    assert [d["signal"] for d in r2["deaths"]] == ["SIGKILL"] and r2["restarts"] == 1
+    assert r2["deaths"][0]["t"] >= kill_at_s
+    log = (run_dir / "logs" / "r2.log").read_text()
+    assert "rejoined the run" in log and "resuming from its map" in log
+    # Pose and map in r2's own frame: the world's re-expression lands them on the truth, and
+    # the map r2 saved in its frame, laid into the world through its true start, lies inside
+    # the world (a map resumed in another frame leaves a ghost of itself outside)
+    robots = summary["robots"]
+    outside = {n: _share_outside_the_world(run_dir, n, half_m=5.0) for n in ("r1", "r2")}
+    for name in ("r1", "r2"):
+        assert robots[name]["slam"]["ate_rmse_m"] < 0.3, (name, robots[name]["slam"])
+        assert robots[name]["map"]["occupied_precision"] > 0.8, (name, robots[name]["map"])
+        assert outside[name] < 0.01, outside
+    assert summary["frames"]["false_merges"] == 0, summary["frames"]
+    assert summary["coverage"] >= TARGET and summary["exploration_time_s"] is not None
+    prec = {n: robots[n]["map"]["occupied_precision"] for n in ("r1", "r2")}
+    frames = summary["frames"]
+    print(
+        f"own-frame restart: r2 died at {r2['deaths'][0]['t']} s; r2 ATE "
+        f"{robots['r2']['slam']['ate_rmse_m']} m, map occupied precision {prec}, share "
+        f"outside the world {outside}; coverage "
+        f"{summary['coverage']:.3f} at {summary['exploration_time_s']} s; transforms "
+        f"{frames['accepted']}, max error {frames['max_error_m']} m {frames['max_error_deg']} deg"
     )
     assert check_run_folder(run_dir) == []
 

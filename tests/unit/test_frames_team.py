@@ -139,6 +139,18 @@ def test_the_world_tells_each_robot_its_own_origin_and_keeps_the_truth() -> None
     assert rough.robots.own_frames and not config().robots.own_frames
 
 
+def test_a_rejoining_robot_is_told_its_pose_in_its_own_frame() -> None:
+    cfg = config(shared_frame=False)
+    start = (3.0, -2.0, 0.1, 0.0, 0.0, 1.2)
+    t_w_f = world_frames.world_from_frame(
+        start, world_frames.believed_start(cfg, "r1", start, episode=0)
+    )
+    # At its start: its own origin; 2 m ahead of it and turned 0.3 rad: (2, 0, 0.3)
+    assert np.allclose(world_frames.pose_in_frame(start, t_w_f), (0, 0, 0.1, 0, 0, 0))
+    ahead = (3.0 + 2 * math.cos(1.2), -2.0 + 2 * math.sin(1.2), 0.1, 0.0, 0.0, 1.5)
+    assert np.allclose(world_frames.pose_in_frame(ahead, t_w_f), (2.0, 0, 0.1, 0, 0, 0.3))
+
+
 def test_a_robot_map_in_its_frame_lands_on_the_world_lattice() -> None:
     scene = building(seed=11)
     window = (-12.5, -8.5, 12.5, 8.5)
