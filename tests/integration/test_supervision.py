@@ -85,6 +85,32 @@ def _pid_of(run_dir: Path, *words: str) -> int:
     raise AssertionError(f"no process with {words}")
 
 
+def _kill_r2_and_finish(
+    procs: Procs,
+    cli: subprocess.Popen,
+    tmp: Path,
+    name: str,
+    *,
+    after_s: float,
+    timeout_s: tuple[float, float],
+) -> tuple[Path, dict]:
+    """SIGKILL r2's agent once the world flushed trajectories reaching ``after_s`` of sim time
+    (0: the first flush), then wait for the CLI's clean end: the run folder and its summary.
+    ``timeout_s``: (wait for the kill, wait for the end)."""
+
+    def running() -> Path | None:
+        run_dir = _run_dir(tmp, name)
+        if run_dir is None or not (run_dir / "trajectories.npz").exists():
+            return None
+        return run_dir if _sim_time(run_dir) >= after_s else None
+
+    run_dir = _wait_for(cli, running, timeout_s=timeout_s[0], procs=procs)
+    os.kill(_pid_of(run_dir, "robot_agent", "--robot r2"), signal.SIGKILL)
+    code = cli.wait(timeout=timeout_s[1])
+    assert code == 0, procs.log("cli")[-3000:]
+    return run_dir, json.loads((run_dir / "summary.json").read_text())
+
+
 def test_an_agent_killed_in_lockstep_is_restarted_rejoins_and_the_team_reaches_the_target(
     procs: Procs, tmp_path: Path
 ) -> None:
@@ -93,16 +119,9 @@ def test_an_agent_killed_in_lockstep_is_restarted_rejoins_and_the_team_reaches_t
 
     # Early in the run: the clock has run for a second of sim time (the first flush), and
     # the team has most of the world still to explore
-    def running() -> Path | None:
-        run_dir = _run_dir(tmp_path, "restart")
-        return run_dir if run_dir is not None and (run_dir / "trajectories.npz").exists() else None
-
-    run_dir = _wait_for(cli, running, timeout_s=240, procs=procs)
-    os.kill(_pid_of(run_dir, "robot_agent", "--robot r2"), signal.SIGKILL)
-    code = cli.wait(timeout=300)
-    assert code == 0, procs.log("cli")[-3000:]
-
-    summary = json.loads((run_dir / "summary.json").read_text())
+    run_dir, summary = _kill_r2_and_finish(
+        procs, cli, tmp_path, "restart", after_s=0.0, timeout_s=(240, 300)
+    )
     r2 = summary["processes"]["r2"]
     assert [d["signal"] for d in r2["deaths"]] == ["SIGKILL"]
     assert r2["restarts"] == 1 and r2["joins"] == 2 and not r2["given_up"]
@@ -156,16 +175,9 @@ def test_an_agent_without_a_shared_frame_rejoins_in_its_own_frame(
     path = _config(tmp_path, "ownrestart", shared_frame=False, duration_s=120, flush_interval_s=1.0)
     cli = _cli(procs, path, "--until-coverage", str(TARGET))
 
-    def running() -> Path | None:
-        run_dir = _run_dir(tmp_path, "ownrestart")
-        return run_dir if run_dir is not None and _sim_time(run_dir) >= kill_at_s else None
-
-    run_dir = _wait_for(cli, running, timeout_s=600, procs=procs)
-    os.kill(_pid_of(run_dir, "robot_agent", "--robot r2"), signal.SIGKILL)
-    code = cli.wait(timeout=600)
-    assert code == 0, procs.log("cli")[-3000:]
-
-    summary = json.loads((run_dir / "summary.json").read_text())
+    run_dir, summary = _kill_r2_and_finish(
+        procs, cli, tmp_path, "ownrestart", after_s=kill_at_s, timeout_s=(600, 600)
+    )
     r2 = summary["processes"]["r2"]
     assert [d["signal"] for d in r2["deaths"]] == ["SIGKILL"] and r2["restarts"] == 1
     assert r2["deaths"][0]["t"] >= kill_at_s
