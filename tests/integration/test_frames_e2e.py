@@ -59,8 +59,9 @@ def check_aligned(own: dict[str, Any]) -> None:
 def report(label: str, own: dict[str, Any], shared: dict[str, Any]) -> None:
     frames = own["frames"]
     print(
-        f"\n{label}: exploration to {TARGET:.0%}: own frames {own['exploration_time_s']} s, "
-        f"shared frame {shared['exploration_time_s']} s; transforms accepted "
+        f"\n{label}: exploration to {TARGET:.0%}: own frames {own['exploration_time_s']} s "
+        f"(coverage {own['coverage']}), shared frame {shared['exploration_time_s']} s "
+        f"(coverage {shared['coverage']}); transforms accepted "
         f"{frames['accepted']}, max error {frames['max_error_m']} m / "
         f"{frames['max_error_deg']} deg, first accepted {frames['first_accepted_s']}"
     )
@@ -98,9 +99,10 @@ def test_three_robots_without_a_shared_frame_align_and_explore_the_building(
     own = run(tmp_path, BUILDING, shared_frame=False, time_limit_s=900.0)
     shared = run(tmp_path, BUILDING, shared_frame=True, time_limit_s=900.0)
 
+    # The frames first: a run that falls short of the target still says how they did
+    report("building", own, shared)
+    check_aligned(own)
     for summary in (own, shared):
+        assert all(r["collisions"] == 0 for r in summary["robots"].values())
         assert summary["coverage"] >= TARGET, summary["coverage"]
         assert summary["exploration_time_s"] is not None
-        assert all(r["collisions"] == 0 for r in summary["robots"].values())
-    check_aligned(own)
-    report("building", own, shared)
