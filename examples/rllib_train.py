@@ -44,18 +44,27 @@ def make_env(env_config: dict[str, Any]) -> Any:
     vector = int(getattr(env_config, "vector_index", 0))
     index = runner * 100 + vector
     out = Path(env_config["out"]) / "worlds" / f"runner{runner}-{vector}"
-    env = UsarParallelEnv(
+    cfg = world_config(
+        env_config, {"run.out_dir": str(out), "run.seed": env_config["seed"] + index}
+    )
+    return ParallelPettingZooEnv(UsarParallelEnv(cfg, max_episode_s=env_config["episode_s"]))
+
+
+def world_config(env_config: dict[str, Any], overrides: dict[str, Any] | None = None) -> Any:
+    """The world an env runs: the config file under the profile, lockstep, a short range."""
+    from usar_swarm.base.config.profiles import load_config_with_profile
+
+    return load_config_with_profile(
         env_config["config"],
+        profile=env_config["profile"],
         overrides={
-            "run.out_dir": str(out),
-            "run.seed": int(env_config["seed"]) + index,
+            "run.mode": "lockstep",  # episodes are the same under any load
             # A short mapping range: an episode needs several decisions in a 12 x 12 m world
             "agent.mapping.max_range_m": env_config["range_m"],
             "agent.mapping.no_return_range_m": env_config["range_m"],
+            **(overrides or {}),
         },
-        max_episode_s=env_config["episode_s"],
     )
-    return ParallelPettingZooEnv(env)
 
 
 def policy_module() -> type:
@@ -118,26 +127,37 @@ def build(args: argparse.Namespace) -> Any:
     from ray.rllib.core.rl_module.rl_module import RLModuleSpec
     from ray.tune.registry import register_env
 
+    from usar_swarm.apps.ray_cluster import world_cpus
+
     register_env("usar", make_env)
     env_config = {
         "config": str(Path(args.config).resolve()),
+        "profile": args.profile,
         "out": str(Path(args.out).resolve()),
         "seed": args.seed,
         "episode_s": args.episode_s,
         "range_m": args.range_m,
     }
+    robots = world_config(env_config).robots.count
+    # An env runner steers a world of 1 + robots processes launched beside it (not Ray tasks
+    # of their own): it reserves their CPUs, as a trial's task does
+    cpus = args.cpus_per_runner or world_cpus(robots, args.profile)
     return (
         PPOConfig()
         .environment("usar", env_config=env_config, disable_env_checking=True)
         .env_runners(
             num_env_runners=args.env_runners,
             num_envs_per_env_runner=1,
-            # an env runner steers a world of 1 + robots processes; most of its time it
-            # waits for them, so it reserves little itself (the world is not a Ray task)
-            num_cpus_per_env_runner=args.cpus_per_runner,
+            num_cpus_per_env_runner=cpus,
             rollout_fragment_length="auto",
-            sample_timeout_s=900.0,
+            sample_timeout_s=1800.0,
         )
+        # Under load a runner's world takes long to start and its replies come slowly: late
+        # is not dead (a runner that died is still restarted)
+        .fault_tolerance(
+            env_runner_health_probe_timeout_s=600.0, env_runner_restore_timeout_s=1800.0
+        )
+        .reporting(metrics_episode_collection_timeout_s=600.0)
         .multi_agent(
             policies={"shared"},
             policy_mapping_fn=lambda agent_id, episode, **kw: "shared",
@@ -165,7 +185,13 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--address", default=None, help="Ray cluster (default: a new local one)")
     p.add_argument("--config", default=str(REPO / "configs" / "policy_12x12.yaml"))
     p.add_argument("--env-runners", type=int, default=2, help="env runners, a world each")
-    p.add_argument("--cpus-per-runner", type=float, default=0.5)
+    p.add_argument("--profile", default="training", help="profile of the worlds")
+    p.add_argument(
+        "--cpus-per-runner",
+        type=float,
+        default=None,
+        help="CPUs an env runner reserves (default: its world's, 0.5 a process in training)",
+    )
     p.add_argument("--iterations", type=int, default=2)
     p.add_argument("--batch", type=int, default=32, help="env steps per training iteration")
     p.add_argument("--episode-s", type=float, default=40.0, help="sim seconds an episode lasts")
@@ -186,10 +212,12 @@ def main(args: argparse.Namespace) -> int:
 
     out = Path(args.out).resolve()
     out.mkdir(parents=True, exist_ok=True)
-    if args.address is None:
-        ray.init(num_cpus=args.num_cpus, include_dashboard=False, log_to_driver=False)
+    from usar_swarm.apps.ray_cluster import connect
+
+    if args.address is None:  # a new local cluster
+        connect(None, num_cpus=args.num_cpus, include_dashboard=False)
     else:
-        ray.init(address=args.address, log_to_driver=False)
+        connect(args.address)
     algo = build(args).build_algo()
     steps = episodes = 0
     wall = 0.0

@@ -32,6 +32,7 @@ import yaml
 
 from tests.integration.conftest import REPO
 from tests.integration.test_experiment import _cli as experiment_cli
+from usar_swarm.apps.ray_cluster import RAY_ENV, apply_env
 from usar_swarm.base.transport import free_port
 
 pytest.importorskip("ray")
@@ -80,15 +81,28 @@ def _start_node(name: str, args: list[str], env: dict[str, str], log: Path) -> N
 
 
 def _start_until_up(name: str, args: list[str], c: Cluster, count: int, tmp: Path) -> Node:
-    """Start a node, tried up to 3 times: under a heavy load Ray's raylet can miss its fixed
-    30 s registration and ``ray start`` exits (its log says "timed out during startup")."""
+    """Start a node, tried up to 5 times. Under a heavy load a node can fail to start with
+    nothing wrong: its raylet gives the dashboard agent a fixed 15 s to write its port files
+    (not a setting in Ray 2.61) and aborts, and ``ray start`` exits ("timed out during
+    startup"). No driver joins while a node starts: it would take the CPU the agent needs."""
     log = tmp / f"ray-{name}.log"
-    for _ in range(3):
+    for attempt in range(5):
         node = _start_node(name, args, c.env, log)
-        if _wait_nodes(c, count, node):
+        if _wait_started(node, log) and _wait_nodes(c, count, node):
             return node
         node.kill()
+        shutil.copy(log, tmp / f"ray-{name}-failed{attempt}.log")
     raise AssertionError(f"the {name} node did not come up: {log.read_text()[-2000:]}")
+
+
+def _wait_started(node: Node, log: Path, timeout_s: float = 300.0) -> bool:
+    """Whether ``ray start --block`` says its node is up (it exits when the node fails)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline and node.alive():
+        if "Ray runtime started" in log.read_text(errors="replace"):
+            return True
+        time.sleep(1.0)
+    return False
 
 
 def _wait_nodes(cluster: Cluster, count: int, node: Node, timeout_s: float = 300.0) -> bool:
@@ -127,12 +141,16 @@ def cluster(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Iterator[Cluster
         RAY_memory_monitor_refresh_ms="0",
         PYTHONUNBUFFERED="1",
     )
-    for key in ("RAY_USAGE_STATS_ENABLED", "RAY_AUTH_TOKEN"):
+    apply_env(env)  # Ray's timeouts for a busy host, worlds at normal priority (docs/ray.md)
+    for key in ("RAY_USAGE_STATS_ENABLED", "RAY_AUTH_TOKEN", *RAY_ENV):
         monkeypatch.setenv(key, env[key])  # the drivers the test starts join with it
-    common = ["--num-cpus", str(NODE_CPUS), "--object-store-memory", str(150 * 1024**2)]
+    # No log monitor (the drivers do not ask for workers' logs), no autoscaler monitor (the
+    # cluster is fixed): two Python processes fewer competing with a starting node's agents
+    common = ["--num-cpus", str(NODE_CPUS), "--object-store-memory", str(150 * 1024**2),
+              "--include-log-monitor", "false"]  # fmt: skip
     port = free_port("127.0.0.1")
     head_args = ["--head", "--port", str(port), "--temp-dir", str(temp),
-                 "--include-dashboard", "false", *common]  # fmt: skip
+                 "--include-dashboard", "false", "--no-monitor", *common]  # fmt: skip
     for flag in ("--dashboard-port", "--ray-client-server-port", "--dashboard-agent-listen-port"):
         head_args += [flag, str(free_port("127.0.0.1"))]
     c = Cluster(f"127.0.0.1:{port}", env, None, None, temp)
@@ -278,6 +296,13 @@ def test_four_trials_on_two_nodes_match_the_local_run(tmp_path: Path, cluster: C
     assert [r["result"] for r in records] == ["done"] * 4
     assert len({r["node_id"] for r in records}) == 2  # spread over both nodes
     assert all(len(r["ray_starts"]) == 1 for r in records)
+    # Reservations held: on each node the trials running at once never took more CPUs than
+    # it has (r1 1.0, r2 1.5: the two 2-robot trials never ran side by side on one node)
+    for node in {r["node_id"] for r in records}:
+        spans = [(r["span"], r["cpus"]) for r in records if r["node_id"] == node]
+        for (start, _), _cpus in spans:
+            busy = sum(c for (a, b), c in spans if a <= start < b)
+            assert busy <= NODE_CPUS, (node, spans)
     sessions = [json.loads(s) for s in (ray_out / "sessions.jsonl").read_text().splitlines()]
     assert sessions[-1]["jobs"] == "ray" and sessions[-1]["trials_run"] == 4
     assert (ray_out / "report.md").is_file()

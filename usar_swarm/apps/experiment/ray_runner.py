@@ -36,6 +36,7 @@ from typing import Any
 
 from rich.console import Console
 
+from usar_swarm.apps import ray_cluster
 from usar_swarm.apps.experiment.config import ExperimentConfig
 from usar_swarm.apps.experiment.results import (
     append_result,
@@ -57,18 +58,12 @@ from usar_swarm.apps.experiment.runner import (
 from usar_swarm.apps.experiment.trials import Trial, trial_config
 from usar_swarm.base.config import Config
 
-RAY_EXTRA_HINT = "--ray needs Ray: pip install 'usar-swarm[ray]'"
-
-# CPUs one process of a trial (the world server or a robot agent) takes, by profile: the
-# training profile's light lidar and coarse maps keep a process at about half a core
-CPUS_PER_PROCESS = {"training": 0.5}
-DEFAULT_CPUS_PER_PROCESS = 1.0
+RAY_EXTRA_HINT = f"--ray {ray_cluster.RAY_EXTRA_HINT}"
 
 
 def trial_cpus(trial: Trial) -> float:
     """The CPUs a trial's task reserves: its world server and one agent per robot."""
-    per = CPUS_PER_PROCESS.get(trial.profile, DEFAULT_CPUS_PER_PROCESS)
-    return (1 + trial.robots) * per
+    return ray_cluster.world_cpus(trial.robots, trial.profile)
 
 
 def ray_trials_path(out_dir: Path) -> Path:
@@ -158,22 +153,23 @@ def trial_task(trial: Trial, cfg: Config, ledger: Any = None) -> dict[str, Any]:
 
     node = ray.get_runtime_context().get_node_id()
     if ledger is not None:
-        try:
-            ray.get(ledger.started.remote(trial.id, node), timeout=30)
-        except Exception:  # the ledger only tells the driver; a trial runs without it
-            pass
+        # Not waited for: a task blocked in ray.get gives its CPUs back to the node and takes
+        # them again when it wakes, whether they are free or not, and so would share them
+        # with the next trial. The driver asks the ledger only after this task has ended.
+        ledger.started.remote(trial.id, node)
     work = Path(tempfile.mkdtemp(prefix=f"usar-{trial.id}-"))
     try:
         run_dir = work / trial.id
         (run_dir / "logs").mkdir(parents=True)
         cfg = cfg.model_copy(deep=True)
         cfg.run.out_dir = work
-        t0 = time.monotonic()
+        t0, began = time.monotonic(), time.time()
         dead = run_trial_here(cfg, run_dir)
         return {
             "trial_id": trial.id,
             "node_id": node,
             "wall_s": time.monotonic() - t0,
+            "span": [began, time.time()],  # on the node's clock
             "dead_agents": dead,
             "summary": read_summary(run_dir),
             "archive": _pack(run_dir),
@@ -205,22 +201,12 @@ class _Flight:
     ref: Any
 
 
-def _connect(address: str | None) -> Any:
-    try:
-        import ray
-    except ImportError as exc:
-        raise ImportError(f"{RAY_EXTRA_HINT} ({exc})") from exc
-    if not ray.is_initialized():
-        ray.init(address=address, log_to_driver=False)
-    return ray
-
-
 def run_experiment_ray(
     exp: ExperimentConfig, trials: list[Trial], *, address: str | None, console: Console
 ) -> SessionResult:
     """``run_experiment`` with every trial a Ray task (see the module); ``address`` names the
     cluster (None: ``ray.init()``'s default, a running local cluster or a new one)."""
-    ray = _connect(address)
+    ray = ray_cluster.connect(address)
     from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 
     out_dir = exp.out_dir
@@ -291,7 +277,7 @@ def _collect(
     trial = flight.trial
     out_dir = exp.out_dir
     try:
-        starts = ray.get(ledger.all.remote(), timeout=30).get(trial.id, [])
+        starts = ray.get(ledger.all.remote(), timeout=300).get(trial.id, [])
     except Exception:
         starts = []
     try:
@@ -310,6 +296,8 @@ def _collect(
         "node_id": back["node_id"],
         "ray_starts": starts,
         "wall_s": round(back["wall_s"], 2),
+        "span": [round(t, 2) for t in back["span"]],
+        "cpus": trial_cpus(trial),
     }
     if summary is not None and ended_by_itself(summary) and not back["dead_agents"]:
         row = result_row(trial, summary, run_dir=run_dir, wall_s=back["wall_s"])

@@ -116,7 +116,9 @@ class UsarParallelEnv(ParallelEnv):
             channels=5 if cfg.agent.policy.victims_channel else 4,
         )
         self._obs_spaces = {a: obs_space for a in self.possible_agents}
-        self._act_spaces = {a: spaces.Discrete(self.k) for a in self.possible_agents}
+        self._act_spaces: dict[str, spaces.Discrete] = {
+            a: spaces.Discrete(self.k) for a in self.possible_agents
+        }
 
         self.client: PolicyClient | None = None
         self.watch: RunWatcher | None = None  # the processes of a world we launched
