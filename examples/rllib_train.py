@@ -8,9 +8,12 @@ every robot. The network reads the observation's 4-channel map (a small CNN), th
 candidates (an MLP per candidate, so a score per candidate) and the robot's pose, and masks
 the candidates that are not there (``action_mask``).
 
-Smoke run (the ``ray`` extra; a local cluster is started when none is given)::
+Each env runner reserves its world's CPUs (1.5 for the default 2 robots, training profile),
+so a node of 2 CPUs holds one. Smoke run (the ``ray`` extra; a local cluster is started when
+none is given)::
 
-    python examples/rllib_train.py --iterations 2 --env-runners 2 --out runs/rllib
+    python examples/rllib_train.py --iterations 2 --env-runners 1 --out runs/rllib
+    python examples/rllib_train.py --iterations 2 --env-runners 2 --num-cpus 3 --out runs/rllib
 
 On a cluster (docs/ray.md)::
 
@@ -177,6 +180,21 @@ def build(args: argparse.Namespace) -> Any:
     )
 
 
+def fits(ray: Any, runners: int, cpus: float) -> bool:
+    """Whether the cluster's nodes can hold ``runners`` env runners of ``cpus`` each (else
+    RLlib would wait for them for ever); says why not."""
+    room = sum(int(n["Resources"].get("CPU", 0) // cpus) for n in ray.nodes() if n["Alive"])
+    if room >= runners:
+        return True
+    print(
+        f"{runners} env runners of {cpus:g} CPUs (a world each) do not fit: the cluster's "
+        f"nodes hold {room}. Use fewer --env-runners, more nodes, or a new local cluster "
+        "with more --num-cpus (its worlds then share the cores).",
+        file=sys.stderr,
+    )
+    return False
+
+
 def parse(argv: list[str] | None = None) -> argparse.Namespace:
     p = argparse.ArgumentParser(
         description=__doc__.split("\n\n")[0],
@@ -218,7 +236,11 @@ def main(args: argparse.Namespace) -> int:
         connect(None, num_cpus=args.num_cpus, include_dashboard=False)
     else:
         connect(args.address)
-    algo = build(args).build_algo()
+    config = build(args)
+    if not fits(ray, args.env_runners, config.num_cpus_per_env_runner):
+        ray.shutdown()
+        return 2
+    algo = config.build_algo()
     steps = episodes = 0
     wall = 0.0
     history = []

@@ -1,10 +1,12 @@
 """`usar-swarm experiment --ray` on a real two-node Ray cluster started by the test.
 
 A head and a second node (`ray start --head`, `ray start --address`, both on loopback with
-ephemeral ports, each in its own process group, torn down after) run a tiny real matrix: 4
-trials spread over both nodes give the same trajectories and figures as the same trials run
-without Ray (lockstep, same seeds); the second node killed while its trial runs -> Ray runs
-that trial again on the head and the experiment completes, with no world left behind.
+ephemeral ports, each in its own process group, torn down after, with Ray's settings for a
+busy host, ``RAY_ENV``) run a tiny real matrix: 4 trials spread over both nodes give the same
+trajectories and figures as the same trials run without Ray (lockstep, same seeds), and no
+node runs more of them at once than its CPUs hold; the second node killed while its trial
+runs -> Ray runs that trial again on the head and the experiment completes, with no world
+left behind; the RLlib example trains on both nodes and writes a checkpoint that loads.
 
 Needs the ``ray`` extra: ``make test-ray`` (marked ``ray``, outside ``make test``).
 """

@@ -12,6 +12,7 @@ from pathlib import Path
 
 from usar_swarm.apps.experiment.ray_runner import _pack, _unpack, trial_cpus
 from usar_swarm.apps.experiment.trials import Trial
+from usar_swarm.apps.ray_cluster import RAY_ENV, apply_env, world_cpus
 
 
 def _trial(robots: int, profile: str) -> Trial:
@@ -22,6 +23,16 @@ def test_cpus_follow_team_size_and_profile() -> None:
     assert trial_cpus(_trial(2, "training")) == 1.5
     assert trial_cpus(_trial(3, "training")) == 2.0
     assert trial_cpus(_trial(3, "full")) == 4.0
+    assert world_cpus(2, "training") == 1.5 and world_cpus(2, None) == 3.0
+
+
+def test_ray_settings_keep_what_the_user_set() -> None:
+    env = apply_env({"RAY_worker_niceness": "5"})
+    assert env["RAY_worker_niceness"] == "5"
+    assert {k: env[k] for k in RAY_ENV if k != "RAY_worker_niceness"} == {
+        k: v for k, v in RAY_ENV.items() if k != "RAY_worker_niceness"
+    }
+    assert all(k.startswith("RAY_") and v.isdigit() for k, v in RAY_ENV.items())
 
 
 def test_trial_folder_round_trips(tmp_path: Path) -> None:
