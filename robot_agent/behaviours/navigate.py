@@ -18,9 +18,13 @@ from robot_agent.behaviours.team import Teammates
 from robot_agent.mapping import PointClass
 from robot_agent.nav import Navigator, drop_lone_flags
 from robot_agent.nav.navigator import GoalResult, NavGrid, NavStatus, Outcome
+from robot_agent.nav.obstacle_memory import ObstacleMemory
 from robot_agent.nav.social import TeamState, extrapolate
 from usar_swarm.base.config.models import RobotModelConfig
 from usar_swarm.base.config.nav import NavConfig, RobotLimits
+
+# Scan endpoints whose beam proves nothing about the space before them
+_NO_RAY = (PointClass.IGNORED, PointClass.NO_RETURN)
 
 
 class NavDriver:
@@ -57,6 +61,17 @@ class NavDriver:
         self._grid_version = -1
         self.results: list[GoalResult] = []
         self.status: NavStatus | None = None
+        self.memory: ObstacleMemory | None = None
+        if cfg.obstacle_memory_s > 0:
+            self.memory = ObstacleMemory(
+                max_age_s=cfg.obstacle_memory_s,
+                voxel_m=cfg.obstacle_memory_voxel_m,
+                blind_m=cfg.obstacle_memory_blind_m,
+                keep_radius_m=self.navigator.local.window_radius,
+                body_half_length_m=0.5 * model.length_m,
+                body_half_width_m=0.5 * model.width_m,
+            )
+        self._memory_scan: object | None = None  # the mapped scan the memory last took
 
     def _nav_grid(self, obs: Observation) -> NavGrid | None:
         per = obs.perception
@@ -103,7 +118,39 @@ class NavDriver:
             base[:, 2] < ground_z + self.model.height_m + 0.2
         )
         keep = obstacle | (in_band & (r < self.near_band_m))
-        return mapped.points_map[near][keep, :2]
+        current = mapped.points_map[near][keep, :2]
+        if self.memory is None or per is None:
+            return current
+        map_from_odom = self._map_from_odom(obs)
+        if map_from_odom is None:
+            return current
+        if mapped is not self._memory_scan:
+            self._memory_scan = mapped
+            mark = np.zeros(len(mapped.points_map), dtype=bool)
+            mark[np.nonzero(near)[0][keep]] = True
+            rays = ~np.isin(mapped.classes, _NO_RAY)
+            pose = per.pose
+            self.memory.update(
+                obs.now,
+                map_from_odom=map_from_odom,
+                robot_pose=(pose[0, 3], pose[1, 3], float(np.arctan2(pose[1, 0], pose[0, 0]))),
+                sensor=mapped.sensor_map,
+                points=mapped.points_map,
+                mark=mark,
+                rays=rays,
+            )
+        return np.vstack([current, self.memory.points_xy(map_from_odom)])
+
+    @staticmethod
+    def _map_from_odom(obs: Observation) -> np.ndarray | None:
+        """4x4 map-from-odom transform at the latest SLAM pose (None before the first)."""
+        per = obs.perception
+        if per is None or per.last_result is None:
+            return None
+        odom = per.odom.pose_at(per.last_result.time)
+        if odom is None:
+            return None
+        return per.pose @ np.linalg.inv(odom)
 
     def teammates_xy(self, now: float) -> np.ndarray:
         """[K, 2] positions of the teammates heard from within the timeout (world frame)."""

@@ -101,6 +101,23 @@ class NavConfig(BaseModel):
         0.3, gt=0, description="heading error to that point below which it does not turn"
     )
     teammate_radius_m: float = Field(0.35, ge=0, description="radius of a teammate obstacle")
+    obstacle_memory_s: float = Field(
+        30.0,
+        ge=0,
+        description="local obstacle memory (costmap obstacle layer): the local planner keeps "
+        "each lidar obstacle point, in the odometry frame, until a later ray passes through it "
+        "or it is this old; 0: off (the latest scan only). A teammate the robot drives up to "
+        "falls inside the lidar's minimum range and out of the scan",
+    )
+    obstacle_memory_blind_m: float = Field(
+        0.5,
+        ge=0,
+        description="remembered points closer than this to the lidar (horizontally) are never "
+        "cleared by rays: no return comes from there; keep it at least the lidar's min_range_m",
+    )
+    obstacle_memory_voxel_m: float = Field(
+        0.05, gt=0, description="the memory keeps one point per square of this side"
+    )
     teammate_slow_radius_m: float = Field(
         2.5,
         ge=0,

@@ -1,0 +1,165 @@
+"""Local obstacle memory: the obstacle layer of a ROS costmap (marking and ray clearing).
+
+A lidar sees nothing closer than its minimum range, so an obstacle the robot drives up to (a
+teammate standing in a doorway) drops out of the scan just when it matters. The memory keeps
+every obstacle point the lidar marked, in the robot's odometry frame (smooth: a SLAM correction
+does not move it), until a ray of a later scan passes through where it was, at or below its
+height. Points closer to the sensor than ``blind_m`` are never cleared (no ray there gives
+evidence), so they stay while the robot is near them; points inside the robot's own footprint
+are dropped (they would put the robot inside an obstacle), as are points older than
+``max_age_s`` and points beyond ``keep_radius_m``.
+
+Pure: no I/O, the caller hands in the scan, its classes of clearing rays and the transforms.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+# Bearing bins of the clearing test (a memory point is tested against the rays of its bin)
+_BEARING_BINS = 720
+# A ray clears a point only if it ends this far beyond it (m), and passes no higher than the
+# point's height plus this (m)
+_RANGE_TOL_M = 0.1
+_HEIGHT_TOL_M = 0.05
+
+
+def _apply(t: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    """Rigid 2D transform of a 4x4 (or 3x3 homogeneous 2D) matrix applied to xy [N, 2]."""
+    if t.shape == (4, 4):
+        r, p = t[:2, :2], t[:2, 3]
+    else:
+        r, p = t[:2, :2], t[:2, 2]
+    return xy @ r.T + p
+
+
+class ObstacleMemory:
+    """Obstacle points kept in the odometry frame until a ray clears them."""
+
+    def __init__(
+        self,
+        *,
+        max_age_s: float,
+        voxel_m: float,
+        blind_m: float,
+        keep_radius_m: float,
+        body_half_length_m: float,
+        body_half_width_m: float,
+    ) -> None:
+        self.max_age_s = max_age_s
+        self.voxel_m = voxel_m
+        self.blind_m = blind_m
+        self.keep_radius_m = keep_radius_m
+        self.half_l = body_half_length_m
+        self.half_w = body_half_width_m
+        self.xy = np.zeros((0, 2))  # odom frame
+        self.z = np.zeros(0)  # map-frame height
+        self.t = np.zeros(0)  # last time marked
+
+    def __len__(self) -> int:
+        return len(self.xy)
+
+    def clear(self) -> None:
+        self.xy, self.z, self.t = np.zeros((0, 2)), np.zeros(0), np.zeros(0)
+
+    def update(
+        self,
+        now: float,
+        *,
+        map_from_odom: np.ndarray,
+        robot_pose: tuple[float, float, float] | np.ndarray,
+        sensor: np.ndarray,
+        points: np.ndarray,
+        mark: np.ndarray,
+        rays: np.ndarray,
+    ) -> None:
+        """Take one scan (map frame): clear by its rays, mark its obstacle points.
+
+        ``points`` [N, 3] the scan's endpoints, ``mark`` [N] bool the obstacle points to
+        remember, ``rays`` [N] bool the endpoints whose beam went through free space up to
+        them (hits and max-range readings; not the virtual ends of beams that returned
+        nothing); ``sensor`` the sensor origin; ``robot_pose`` (x, y, yaw) of the base.
+        """
+        points = np.asarray(points, dtype=float).reshape(-1, 3)
+        sensor = np.asarray(sensor, dtype=float)
+        odom_from_map = np.linalg.inv(map_from_odom)
+        if len(self.xy):
+            self._clear_by_rays(_apply(map_from_odom, self.xy), sensor, points[rays])
+        new = points[mark]
+        if len(new):
+            self.xy = np.vstack([self.xy, _apply(odom_from_map, new[:, :2])])
+            self.z = np.r_[self.z, new[:, 2]]
+            self.t = np.r_[self.t, np.full(len(new), float(now))]
+        self._prune(now, map_from_odom, np.asarray(robot_pose, dtype=float))
+
+    def points_xy(self, map_from_odom: np.ndarray) -> np.ndarray:
+        """[M, 2] the remembered points in the map frame."""
+        return _apply(map_from_odom, self.xy) if len(self.xy) else np.zeros((0, 2))
+
+    # ------------------------------------------------------------------ internals
+
+    def _clear_by_rays(self, mem_xy: np.ndarray, sensor: np.ndarray, ends: np.ndarray) -> None:
+        """Drop the points a ray passed through (beyond ``blind_m``, at or below their top)."""
+        rel = mem_xy - sensor[:2]
+        d = np.hypot(rel[:, 0], rel[:, 1])
+        candidates = np.nonzero(d > self.blind_m)[0]
+        if len(candidates) == 0 or len(ends) == 0:
+            return
+        ray = ends - sensor
+        rh = np.hypot(ray[:, 0], ray[:, 1])
+        ok = rh > 1e-6
+        ray, rh = ray[ok], rh[ok]
+        scale = _BEARING_BINS / (2.0 * math.pi)
+        rbin = (np.floor((np.arctan2(ray[:, 1], ray[:, 0]) + math.pi) * scale)).astype(np.intp)
+        rbin %= _BEARING_BINS
+        order = np.argsort(rbin, kind="stable")
+        rbin, rh, dz = rbin[order], rh[order], ray[order, 2]
+        counts = np.bincount(rbin, minlength=_BEARING_BINS)
+        starts = np.r_[0, np.cumsum(counts)[:-1]]
+        k = int(counts.max())
+        # Padded [bins, k] rays: the padding never clears (zero length)
+        pad_rh = np.zeros((_BEARING_BINS, k))
+        pad_dz = np.zeros((_BEARING_BINS, k))
+        rank = np.arange(len(rbin)) - starts[rbin]
+        pad_rh[rbin, rank] = rh
+        pad_dz[rbin, rank] = dz
+        c = candidates
+        mbin = np.floor((np.arctan2(rel[c, 1], rel[c, 0]) + math.pi) * scale).astype(np.intp)
+        mbin %= _BEARING_BINS
+        r_end, z_end = pad_rh[mbin], pad_dz[mbin]  # [C, k]
+        dm = d[c][:, None]
+        beyond = r_end > dm + _RANGE_TOL_M
+        with np.errstate(divide="ignore", invalid="ignore"):
+            z_at = sensor[2] + z_end * np.where(beyond, dm / np.maximum(r_end, 1e-9), 0.0)
+        passes = beyond & (z_at <= self.z[c][:, None] + _HEIGHT_TOL_M)
+        cleared = np.zeros(len(self.xy), dtype=bool)
+        cleared[c] = passes.any(axis=1)
+        self._keep(~cleared)
+
+    def _prune(self, now: float, map_from_odom: np.ndarray, pose: np.ndarray) -> None:
+        """Age, distance and own-body limits; one point per voxel (the newest)."""
+        if len(self.xy) == 0:
+            return
+        rel = _apply(map_from_odom, self.xy) - pose[:2]
+        c, s = math.cos(pose[2]), math.sin(pose[2])
+        along = rel[:, 0] * c + rel[:, 1] * s
+        across = -rel[:, 0] * s + rel[:, 1] * c
+        body = (np.abs(along) < self.half_l) & (np.abs(across) < self.half_w)
+        far = np.hypot(rel[:, 0], rel[:, 1]) > self.keep_radius_m
+        old = now - self.t > self.max_age_s
+        self._keep(~(body | far | old))
+        if len(self.xy) == 0:
+            return
+        # One point per voxel: the newest mark's place and time, the column's top
+        key = np.floor(self.xy / self.voxel_m).astype(np.int64)
+        order = np.argsort(-self.t, kind="stable")
+        _, first, inverse = np.unique(key[order], axis=0, return_index=True, return_inverse=True)
+        top = np.full(len(first), -np.inf)
+        np.maximum.at(top, inverse.ravel(), self.z[order])
+        self._keep(order[first])
+        self.z = top
+
+    def _keep(self, sel: np.ndarray) -> None:
+        self.xy, self.z, self.t = self.xy[sel], self.z[sel], self.t[sel]

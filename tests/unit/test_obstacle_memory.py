@@ -1,0 +1,94 @@
+"""The local obstacle memory: marking, ray clearing, the blind disc, the own-body mask."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from robot_agent.nav.obstacle_memory import ObstacleMemory
+
+EYE = np.eye(4)
+
+
+def _memory(**kw: float) -> ObstacleMemory:
+    args = dict(
+        max_age_s=30.0,
+        voxel_m=0.05,
+        blind_m=0.5,
+        keep_radius_m=5.0,
+        body_half_length_m=0.25,
+        body_half_width_m=0.2,
+    )
+    args.update(kw)
+    return ObstacleMemory(**args)
+
+
+def _scan(mem, now, pose, points, mark, rays=None, map_from_odom=EYE, sensor_z=0.4):
+    points = np.asarray(points, float).reshape(-1, 3)
+    mark = np.asarray(mark, bool)
+    rays = np.ones(len(points), bool) if rays is None else np.asarray(rays, bool)
+    mem.update(
+        now,
+        map_from_odom=map_from_odom,
+        robot_pose=pose,
+        sensor=np.array([pose[0], pose[1], sensor_z]),
+        points=points,
+        mark=mark,
+        rays=rays,
+    )
+
+
+def test_a_point_in_the_blind_disc_persists_until_a_ray_clears_it_outside():
+    mem = _memory()
+    # Seen 1 m ahead
+    _scan(mem, 0.0, (0.0, 0.0, 0.0), [[1.0, 0.0, 0.2]], [True])
+    assert len(mem) == 1
+    # The robot drives up to 0.45 m: no return from it, rays elsewhere (and ones that
+    # pass right through it, inside the blind disc) do not clear it
+    _scan(mem, 1.0, (0.55, 0.0, 0.0), [[3.0, 0.0, 0.0], [0.55, 3.0, 0.2]], [False, False])
+    np.testing.assert_allclose(mem.points_xy(EYE), [[1.0, 0.0]])
+    # Backed off to 2 m away: a ray ending beyond it at its height clears it
+    _scan(mem, 2.0, (-1.0, 0.0, 0.0), [[4.0, 0.0, 0.0]], [False])
+    assert len(mem) == 0
+
+
+def test_a_ray_above_the_point_or_short_of_it_does_not_clear_it():
+    mem = _memory()
+    _scan(mem, 0.0, (0.0, 0.0, 0.0), [[1.0, 0.0, 0.1]], [True])
+    # Over it (rising ray), and one that ends before it, and a no-return end beyond it
+    _scan(
+        mem, 0.5, (0.0, 0.0, 0.0),
+        [[3.0, 0.0, 1.0], [0.95, 0.0, 0.1], [3.0, 0.0, 0.0]], [False, False, False],
+        rays=[True, True, False],
+    )  # fmt: skip
+    assert len(mem) == 1
+    # In another bearing: no effect either
+    _scan(mem, 0.6, (0.0, 0.0, 0.0), [[0.0, 3.0, 0.0]], [False])
+    assert len(mem) == 1
+
+
+def test_points_in_the_own_footprint_old_or_far_are_dropped():
+    mem = _memory(max_age_s=5.0, keep_radius_m=3.0)
+    _scan(mem, 0.0, (0.0, 0.0, 0.0), [[1.0, 0.0, 0.2], [0.0, 1.0, 0.2], [2.0, 2.0, 0.2]], [1, 1, 1])
+    assert len(mem) == 3
+    # The robot now stands on the first point (it was wrong, or the robot pushed through)
+    _scan(mem, 1.0, (1.0, 0.1, 0.0), np.zeros((0, 3)), [])
+    np.testing.assert_allclose(mem.points_xy(EYE), [[0.0, 1.0], [2.0, 2.0]])
+    # Far away (beyond keep radius from (-1.5, -1.5)), and later too old
+    _scan(mem, 2.0, (-1.5, -1.5, 0.0), np.zeros((0, 3)), [])
+    np.testing.assert_allclose(mem.points_xy(EYE), [[0.0, 1.0]])
+    _scan(mem, 6.0, (-1.5, -1.5, 0.0), np.zeros((0, 3)), [])
+    assert len(mem) == 0
+
+
+def test_points_live_in_the_odometry_frame_and_one_per_voxel():
+    mem = _memory()
+    pts = [[1.0, 0.0, 0.1], [1.01, 0.01, 0.3], [1.0, 0.5, 0.2]]
+    _scan(mem, 0.0, (0.0, 0.0, 0.0), pts, [True] * 3)
+    assert len(mem) == 2  # the first two share a voxel; its column keeps the top height
+    assert np.isclose(mem.z.max(), 0.3)
+    # A SLAM correction moves the map frame against odom: the points move with it
+    shift = np.eye(4)
+    shift[:2, 3] = [0.2, -0.1]
+    got = mem.points_xy(shift)
+    np.testing.assert_allclose(np.sort(got[:, 1]), np.sort(mem.points_xy(EYE)[:, 1] - 0.1))
+    np.testing.assert_allclose(got[:, 0], mem.points_xy(EYE)[:, 0] + 0.2)
