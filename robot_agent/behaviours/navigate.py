@@ -139,7 +139,13 @@ class NavDriver:
                 mark=mark,
                 rays=rays,
             )
-        return np.vstack([current, self.memory.points_xy(map_from_odom)])
+        remembered = self.memory.obstacle_xy(
+            map_from_odom,
+            mapped.sensor_map,
+            margin_m=self.cfg.obstacle_memory_margin_m,
+            step_m=self.cfg.local_resolution_m,
+        )
+        return np.vstack([current, remembered])
 
     @staticmethod
     def _map_from_odom(obs: Observation) -> np.ndarray | None:

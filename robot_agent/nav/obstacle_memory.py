@@ -98,6 +98,30 @@ class ObstacleMemory:
         """[M, 2] the remembered points in the map frame."""
         return _apply(map_from_odom, self.xy) if len(self.xy) else np.zeros((0, 2))
 
+    def obstacle_xy(
+        self, map_from_odom: np.ndarray, sensor_xy: np.ndarray, *, margin_m: float, step_m: float
+    ) -> np.ndarray:
+        """[P, 2] the remembered points in the map frame, each one closer than ``blind_m``
+        to the sensor grown into a filled disc of ``margin_m`` (points ``step_m`` apart).
+
+        What lies in the blind disc cannot be seen to move: a teammate last seen at its edge
+        may have driven closer since, and two robots closing on each other are each in the
+        other's blind disc. The margin is the distance it may have come.
+        """
+        xy = self.points_xy(map_from_odom)
+        if margin_m <= 0 or len(xy) == 0:
+            return xy
+        blind = np.hypot(*(xy - np.asarray(sensor_xy, float)[:2]).T) < self.blind_m
+        if not blind.any():
+            return xy
+        n = int(math.ceil(margin_m / step_m))
+        g = np.arange(-n, n + 1) * step_m
+        ox, oy = np.meshgrid(g, g)
+        disc = np.c_[ox.ravel(), oy.ravel()]
+        disc = disc[np.hypot(disc[:, 0], disc[:, 1]) <= margin_m]
+        grown = (xy[blind][:, None, :] + disc[None]).reshape(-1, 2)
+        return np.vstack([xy[~blind], grown])
+
     # ------------------------------------------------------------------ internals
 
     def _clear_by_rays(self, mem_xy: np.ndarray, sensor: np.ndarray, ends: np.ndarray) -> None:

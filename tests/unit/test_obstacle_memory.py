@@ -92,3 +92,20 @@ def test_points_live_in_the_odometry_frame_and_one_per_voxel():
     got = mem.points_xy(shift)
     np.testing.assert_allclose(np.sort(got[:, 1]), np.sort(mem.points_xy(EYE)[:, 1] - 0.1))
     np.testing.assert_allclose(got[:, 0], mem.points_xy(EYE)[:, 0] + 0.2)
+
+
+def test_points_in_the_blind_disc_grow_by_the_margin():
+    mem = _memory()
+    _scan(mem, 0.0, (0.0, 0.0, 0.0), [[1.0, 0.0, 0.2], [0.0, 2.0, 0.2]], [True, True])
+    # From (0.6, 0): the first point is 0.4 away (blind), the second is not
+    out = mem.obstacle_xy(EYE, np.array([0.6, 0.0]), margin_m=0.1, step_m=0.025)
+    d_first = np.hypot(out[:, 0] - 1.0, out[:, 1])
+    assert np.isclose(d_first.max(where=d_first < 1.0, initial=0.0), 0.1)
+    assert np.isclose(np.hypot(out[:, 0] - 0.6, out[:, 1]).min(), 0.3)
+    assert (np.hypot(out[:, 0], out[:, 1] - 2.0) < 1e-9).sum() == 1
+    assert len(out) > 40
+    # Off: the points as they are
+    np.testing.assert_allclose(
+        mem.obstacle_xy(EYE, np.array([0.6, 0.0]), margin_m=0.0, step_m=0.025),
+        mem.points_xy(EYE),
+    )

@@ -115,6 +115,12 @@ class NavConfig(BaseModel):
         description="remembered points closer than this to the lidar (horizontally) are never "
         "cleared by rays: no return comes from there; keep it at least the lidar's min_range_m",
     )
+    obstacle_memory_margin_m: float = Field(
+        0.1,
+        ge=0,
+        description="remembered points inside obstacle_memory_blind_m count as discs of this "
+        "radius: what the lidar cannot see may have moved closer (a teammate driving up)",
+    )
     obstacle_memory_voxel_m: float = Field(
         0.05, gt=0, description="the memory keeps one point per square of this side"
     )
