@@ -9,6 +9,7 @@ seed's waypoint lists.
 from __future__ import annotations
 
 import math
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -144,6 +145,7 @@ class NavDriver:
             mapped.sensor_map,
             margin_m=self.cfg.obstacle_memory_margin_m,
             step_m=self.cfg.local_resolution_m,
+            static=None if self._grid is None else partial(_mapped_occupied, self._grid),
         )
         return np.vstack([current, remembered])
 
@@ -219,6 +221,21 @@ class NavDriver:
         self.status = status
         self.results.extend(status.results)
         return v, w
+
+
+def _mapped_occupied(grid: NavGrid, xy: np.ndarray) -> np.ndarray:
+    """[N] bool: the map has an occupied cell at or next to each point (fixed structure)."""
+    occ = grid.state == 1
+    rows, cols = occ.shape
+    c = np.floor((xy[:, 0] - grid.origin[0]) / grid.resolution).astype(np.intp)
+    r = np.floor((xy[:, 1] - grid.origin[1]) / grid.resolution).astype(np.intp)
+    out = np.zeros(len(xy), dtype=bool)
+    for dr in (-1, 0, 1):
+        for dc in (-1, 0, 1):
+            rr, cc = r + dr, c + dc
+            ok = (rr >= 0) & (rr < rows) & (cc >= 0) & (cc < cols)
+            out[ok] |= occ[rr[ok], cc[ok]]
+    return out
 
 
 class Waypoints(Behaviour):

@@ -15,6 +15,7 @@ Pure: no I/O, the caller hands in the scan, its classes of clearing rays and the
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 
@@ -99,19 +100,29 @@ class ObstacleMemory:
         return _apply(map_from_odom, self.xy) if len(self.xy) else np.zeros((0, 2))
 
     def obstacle_xy(
-        self, map_from_odom: np.ndarray, sensor_xy: np.ndarray, *, margin_m: float, step_m: float
+        self,
+        map_from_odom: np.ndarray,
+        sensor_xy: np.ndarray,
+        *,
+        margin_m: float,
+        step_m: float,
+        static: Callable[[np.ndarray], np.ndarray] | None = None,
     ) -> np.ndarray:
         """[P, 2] the remembered points in the map frame, each one closer than ``blind_m``
         to the sensor grown into a filled disc of ``margin_m`` (points ``step_m`` apart).
 
         What lies in the blind disc cannot be seen to move: a teammate last seen at its edge
         may have driven closer since, and two robots closing on each other are each in the
-        other's blind disc. The margin is the distance it may have come.
+        other's blind disc. The margin is the distance it may have come. ``static`` ([P, 2]
+        -> [P] bool) names the points of fixed structure (a wall of the map), which keep no
+        margin: a doorway's jambs do not move, and growing them shuts the doorway.
         """
         xy = self.points_xy(map_from_odom)
         if margin_m <= 0 or len(xy) == 0:
             return xy
         blind = np.hypot(*(xy - np.asarray(sensor_xy, float)[:2]).T) < self.blind_m
+        if static is not None and blind.any():
+            blind[blind] = ~static(xy[blind])
         if not blind.any():
             return xy
         n = int(math.ceil(margin_m / step_m))

@@ -109,3 +109,14 @@ def test_points_in_the_blind_disc_grow_by_the_margin():
         mem.obstacle_xy(EYE, np.array([0.6, 0.0]), margin_m=0.0, step_m=0.025),
         mem.points_xy(EYE),
     )
+
+
+def test_static_points_in_the_blind_disc_keep_no_margin():
+    mem = _memory()
+    _scan(mem, 0.0, (0.0, 0.0, 0.0), [[1.0, 0.0, 0.2], [1.0, 0.2, 0.2]], [True, True])
+    wall = mem.obstacle_xy(
+        EYE, np.array([0.7, 0.1]), margin_m=0.1, step_m=0.025, static=lambda p: p[:, 1] > 0.1
+    )
+    assert len(wall) > 40  # the first point grew, the second (a wall) did not
+    assert (np.hypot(wall[:, 0] - 1.0, wall[:, 1] - 0.2) < 1e-9).sum() == 1
+    assert np.hypot(wall[:, 0] - 1.0, wall[:, 1] - 0.2).min() < 1e-9
