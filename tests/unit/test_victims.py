@@ -204,6 +204,33 @@ def test_generated_victims_are_placed_apart_without_overlap() -> None:
     assert victims_of(WorldSpec.from_json(spec.to_json())) == victims
 
 
+def test_victims_keep_out_of_doorways_so_every_room_stays_reachable() -> None:
+    # The building of the victims' e2e run; at seed 1 a victim used to lie along the wall in
+    # the mouth of the one doorway to two rooms, which no planner then passed
+    cfg = WorldConfig(
+        kind="building",
+        size_m=(20.0, 20.0),
+        building={"door_closed_share": 0.2, "collapse_share": 0.15, "clutter": 0.06},
+        victims={"count": 5},
+    )
+    radius = 0.333
+    spec = generate_world(cfg, seed=1, robot_radius_m=radius)
+    rep = spec.info["building"]
+    t = rep["interior_wall_thickness_m"]
+    mouths = []  # a robot (with a little padding) standing square in each doorway's mouth
+    for d in rep["door_list"]:
+        along, across = d["width_m"] / 2, t / 2 + 2 * radius + 0.05
+        hx, hy = (across, along) if d["vertical"] else (along, across)
+        x, y = d["x"], d["y"]
+        mouths.append(
+            np.array([(x - hx, y - hy), (x + hx, y - hy), (x + hx, y + hy), (x - hx, y + hy)])
+        )
+    assert len(mouths) >= 5
+    for v in victims_of(spec):
+        for f in obstacle_footprints(v.body):
+            assert min(polygon_distance(f.polygon(), m) for m in mouths) > 0.0, (v.id, v.xy)
+
+
 def test_victims_leave_the_rest_of_the_world_alone() -> None:
     plain = generate_world(
         WorldConfig(size_m=(12.0, 12.0), obstacles={"density": 0.03}), seed=5, robot_radius_m=0.25

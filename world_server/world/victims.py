@@ -6,7 +6,9 @@ on the floor (a 1.7 x 0.5 x 0.25 m box) or sits with its back to a wall (torso a
 Where it goes follows ``world.victims.placement``: inside a room (the building generator's
 regions; the open floor in other kinds), against a wall, beside debris or furniture (partly
 hidden by it), or anywhere on the open floor. A victim never overlaps a body, keeps out of
-the start discs and off the other victims, and never cuts the robots' free space in two.
+the start discs, the doorways and their approaches (a robot drives through every doorway as
+before) and off the other victims, and never cuts the robots' free space in two, judged with
+a passage's margin beside the robot's radius.
 
 ``spec.info["victims"]`` lists each one's id, place, posture and where it lies;
 :func:`victims_of` gives them back from any world, saved or generated.
@@ -27,6 +29,7 @@ from world_server.world.footprint import (
     obstacle_footprints,
     polygon_distance,
 )
+from world_server.world.kinds.base import PASS_MARGIN_M
 from world_server.world.placement import free_components
 from world_server.world.spec import Obstacle, Part, WorldSpec
 
@@ -102,8 +105,15 @@ class _Placer:
             tuple(r["rect"]) for r in rep.get("regions", []) if r.get("kind") != "corridor"
         ]
         self.loose = [o for o in spec.obstacles if o.kind not in ("door", VICTIM_KIND)]
+        self.doorways = doorway_boxes(rep, robot_radius_m=robot_radius_m)
+        self.margin_m = PASS_MARGIN_M / 2
         _, self.components, _ = free_components(
-            spec, self.fps, [], robot_radius_m=robot_radius_m, resolution=CONNECTIVITY_RES_M
+            spec,
+            self.fps,
+            [],
+            robot_radius_m=robot_radius_m,
+            resolution=CONNECTIVITY_RES_M,
+            margin=self.margin_m,
         )
 
     def place(self, place: str, posture: str) -> Victim | None:
@@ -186,6 +196,8 @@ class _Placer:
                 continue
             if any(polygon_distance(p, op) < CLEARANCE_M * 0.5 for p in polys):
                 return False
+        if any(polygon_distance(p, box) < CLEARANCE_M for p in polys for box in self.doorways):
+            return False
         # The free space stays in as many pieces as it was
         _, n, _ = free_components(
             self.spec,
@@ -193,8 +205,27 @@ class _Placer:
             [],
             robot_radius_m=self.robot_radius_m,
             resolution=CONNECTIVITY_RES_M,
+            margin=self.margin_m,
         )
         return n <= self.components
+
+
+def doorway_boxes(building: dict, *, robot_radius_m: float) -> list[np.ndarray]:
+    """Rectangles [4, 2] over the building's doorways (open or shut) and their approaches on
+    both sides, where no victim may lie: one lying in a doorway's mouth narrows it below what
+    the robots' planners pass (their clearance is wider than the bare radius), cutting off
+    every room behind it. Empty for a world that is not a building."""
+    t = float(building.get("interior_wall_thickness_m", 0.15))
+    depth = t / 2 + 2.0 * robot_radius_m + PASS_MARGIN_M / 2  # a robot square in the mouth
+    out = []
+    for d in building.get("door_list", []):
+        along, across = float(d["width_m"]) / 2 + 0.1, depth
+        hx, hy = (across, along) if d["vertical"] else (along, across)
+        x, y = float(d["x"]), float(d["y"])
+        out.append(
+            np.array([(x - hx, y - hy), (x + hx, y - hy), (x + hx, y + hy), (x - hx, y + hy)])
+        )
+    return out
 
 
 def place_victims(
