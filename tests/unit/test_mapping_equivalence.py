@@ -403,9 +403,10 @@ def test_integrate_keeps_the_classes_a_fresh_classify_gives() -> None:
 
 def test_planner_obstacles_are_the_mappers_classes() -> None:
     """NavDriver.scan_xy reads Perception.mapped: beyond the near band its points are exactly
-    the window's points a fresh classify calls obstacles."""
+    the window's points a fresh classify calls obstacles (the obstacle memory, which adds
+    earlier scans' points, is off)."""
     model = RobotModelConfig.model_validate(yaml.safe_load(JACKAL_YAML.read_text()))
-    driver = NavDriver(NavConfig(), model)
+    driver = NavDriver(NavConfig(obstacle_memory_s=0.0), model)
     grid = OccupancyGrid(MappingConfig(bounds=(-12.0, -9.0, 12.0, 9.0)))
     pts, _, origins = SCANS[1]
     pose = np.eye(4)
