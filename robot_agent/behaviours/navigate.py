@@ -225,8 +225,8 @@ class NavDriver:
 
 def _mapped_occupied(grid: NavGrid, xy: np.ndarray) -> np.ndarray:
     """[N] bool: the map has an occupied cell at or next to each point (fixed structure)."""
-    occ = grid.state == 1
-    rows, cols = occ.shape
+    state = grid.state
+    rows, cols = state.shape
     c = np.floor((xy[:, 0] - grid.origin[0]) / grid.resolution).astype(np.intp)
     r = np.floor((xy[:, 1] - grid.origin[1]) / grid.resolution).astype(np.intp)
     out = np.zeros(len(xy), dtype=bool)
@@ -234,7 +234,7 @@ def _mapped_occupied(grid: NavGrid, xy: np.ndarray) -> np.ndarray:
         for dc in (-1, 0, 1):
             rr, cc = r + dr, c + dc
             ok = (rr >= 0) & (rr < rows) & (cc >= 0) & (cc < cols)
-            out[ok] |= occ[rr[ok], cc[ok]]
+            out[ok] |= state[rr[ok], cc[ok]] == 1
     return out
 
 
