@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 from functools import partial
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -23,6 +23,9 @@ from robot_agent.nav.obstacle_memory import ObstacleMemory
 from robot_agent.nav.social import TeamState, extrapolate
 from usar_swarm.base.config.models import RobotModelConfig
 from usar_swarm.base.config.nav import NavConfig, RobotLimits
+
+if TYPE_CHECKING:
+    from robot_agent.perception import MappedScan
 
 # Scan endpoints whose beam proves nothing about the space before them
 _NO_RAY = (PointClass.IGNORED, PointClass.NO_RETURN)
@@ -120,16 +123,21 @@ class NavDriver:
         )
         keep = obstacle | (in_band & (r < self.near_band_m))
         current = mapped.points_map[near][keep, :2]
-        if self.memory is None or per is None:
+        if self.memory is None:
             return current
+        mark = np.zeros(len(mapped.points_map), dtype=bool)
+        mark[np.nonzero(near)[0][keep]] = True
+        return np.vstack([current, self._remembered_xy(obs, mapped, mark)])
+
+    def _remembered_xy(self, obs: Observation, mapped: MappedScan, mark: np.ndarray) -> np.ndarray:
+        """The obstacle memory's points in the map frame, after it took in ``mapped`` (once per
+        scan): ``mark`` says which of its points are obstacles in the local window."""
+        per = obs.perception
         map_from_odom = self._map_from_odom(obs)
-        if map_from_odom is None:
-            return current
+        if self.memory is None or per is None or map_from_odom is None:
+            return np.empty((0, 2))
         if mapped is not self._memory_scan:
             self._memory_scan = mapped
-            mark = np.zeros(len(mapped.points_map), dtype=bool)
-            mark[np.nonzero(near)[0][keep]] = True
-            rays = ~np.isin(mapped.classes, _NO_RAY)
             pose = per.pose
             self.memory.update(
                 obs.now,
@@ -138,16 +146,15 @@ class NavDriver:
                 sensor=mapped.sensor_map,
                 points=mapped.points_map,
                 mark=mark,
-                rays=rays,
+                rays=~np.isin(mapped.classes, _NO_RAY),
             )
-        remembered = self.memory.obstacle_xy(
+        return self.memory.obstacle_xy(
             map_from_odom,
             mapped.sensor_map,
             margin_m=self.cfg.obstacle_memory_margin_m,
             step_m=self.cfg.local_resolution_m,
             static=None if self._grid is None else partial(_mapped_occupied, self._grid),
         )
-        return np.vstack([current, remembered])
 
     @staticmethod
     def _map_from_odom(obs: Observation) -> np.ndarray | None:

@@ -87,10 +87,7 @@ class Scan:
     episode: int = 0
 
     def validate(self) -> None:
-        sc.text("robot", self.robot)
-        sc.stamp("stamp", self.stamp)
-        sc.integer("seq", self.seq)
-        sc.integer("episode", self.episode)
+        sc.robot_header(self)
         max_range = sc.number("max_range", self.max_range, lo=1e-3, hi=1e4)
         ranges = sc.array(
             "ranges",
@@ -125,10 +122,7 @@ class Odom:
     episode: int = 0
 
     def validate(self) -> None:
-        sc.text("robot", self.robot)
-        sc.stamp("stamp", self.stamp)
-        sc.integer("seq", self.seq)
-        sc.integer("episode", self.episode)
+        sc.robot_header(self)
         for name in ("x", "y", "yaw", "v", "w"):
             sc.number(name, getattr(self, name), lo=-sc.MAX_COORD_M, hi=sc.MAX_COORD_M)
 
@@ -143,10 +137,7 @@ class Imu:
     episode: int = 0
 
     def validate(self) -> None:
-        sc.text("robot", self.robot)
-        sc.stamp("stamp", self.stamp)
-        sc.integer("seq", self.seq)
-        sc.integer("episode", self.episode)
+        sc.robot_header(self)
         sc.array("gyro", self.gyro, kind="f", shape=(3,), lo=-1e4, hi=1e4)
         sc.array("accel", self.accel, kind="f", shape=(3,), lo=-1e5, hi=1e5)
 
@@ -166,10 +157,7 @@ class Image:
     episode: int = 0
 
     def validate(self) -> None:
-        sc.text("robot", self.robot)
-        sc.stamp("stamp", self.stamp)
-        sc.integer("seq", self.seq)
-        sc.integer("episode", self.episode)
+        sc.robot_header(self)
         side = MAX_IMAGE_SIDE
         left = sc.array("left", self.left, kind="u", shape=(None, None, 3), max_size=side * side)
         h, w, _ = left.shape
@@ -206,10 +194,7 @@ class Depth:
     episode: int = 0
 
     def validate(self) -> None:
-        sc.text("robot", self.robot)
-        sc.stamp("stamp", self.stamp)
-        sc.integer("seq", self.seq)
-        sc.integer("episode", self.episode)
+        sc.robot_header(self)
         max_range = sc.number("max_range", self.max_range, lo=1e-3, hi=1e4)
         sc.number("min_range", self.min_range, lo=0.0, hi=max_range)
         side = MAX_IMAGE_SIDE
@@ -380,9 +365,7 @@ class PoseEstimate:
     episode: int = 0
 
     def validate(self) -> None:
-        sc.text("robot", self.robot)
-        sc.stamp("stamp", self.stamp)
-        sc.integer("episode", self.episode)
+        sc.robot_header(self, seq=False)
         for name in ("x", "y", "z", "yaw"):
             sc.number(name, getattr(self, name), lo=-sc.MAX_COORD_M, hi=sc.MAX_COORD_M)
         sc.array(
@@ -410,10 +393,7 @@ class LocalMap:
     episode: int = 0
 
     def validate(self) -> None:
-        sc.text("robot", self.robot)
-        sc.stamp("stamp", self.stamp)
-        sc.integer("seq", self.seq)
-        sc.integer("episode", self.episode)
+        sc.robot_header(self)
         sc.numbers("origin", self.origin, length=2)
         sc.number("resolution", self.resolution, lo=1e-3, hi=100.0)
         if not isinstance(self.shape, list) or len(self.shape) != 2:
@@ -595,9 +575,7 @@ class PolicyObs:
     done: bool
 
     def validate(self) -> None:
-        sc.text("robot", self.robot)
-        sc.stamp("stamp", self.stamp)
-        sc.integer("episode", self.episode)
+        sc.robot_header(self, seq=False)
         sc.integer("decision", self.decision)
         sc.text("reason", self.reason)
         sc.numbers("pose", self.pose, length=3)
@@ -675,10 +653,7 @@ class ThermalDetections:
     episode: int = 0
 
     def validate(self) -> None:
-        sc.text("robot", self.robot)
-        sc.stamp("stamp", self.stamp)
-        sc.integer("seq", self.seq)
-        sc.integer("episode", self.episode)
+        sc.robot_header(self)
         xy = sc.array(
             "xy", self.xy, kind="f", shape=(None, 2), max_size=2 * MAX_VICTIMS,
             lo=-sc.MAX_COORD_M, hi=sc.MAX_COORD_M,
@@ -708,9 +683,7 @@ class KnownVictims:
     episode: int = 0
 
     def validate(self) -> None:
-        sc.text("robot", self.robot)
-        sc.stamp("stamp", self.stamp)
-        sc.integer("episode", self.episode)
+        sc.robot_header(self, seq=False)
         ids = sc.names("ids", self.ids, max_items=MAX_VICTIMS)
         k = len(ids)
         sc.array("xy", self.xy, kind="f", shape=(k, 2), lo=-sc.MAX_COORD_M, hi=sc.MAX_COORD_M)

@@ -65,6 +65,16 @@ def integer(name: str, value: Any, *, lo: int = 0, hi: int = MAX_SEQ) -> int:
     return value
 
 
+def robot_header(msg: Any, *, seq: bool = True) -> None:
+    """A robot's stamped message: its ``robot`` name, ``stamp``, ``seq`` (unless ``seq`` is
+    False) and ``episode``."""
+    text("robot", msg.robot)
+    stamp("stamp", msg.stamp)
+    if seq:
+        integer("seq", msg.seq)
+    integer("episode", msg.episode)
+
+
 def text(
     name: str, value: Any, *, max_len: int = MAX_NAME, choices: Sequence[str] | None = None
 ) -> str:

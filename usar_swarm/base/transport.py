@@ -86,6 +86,12 @@ def open_session(opts: ZenohOptions) -> zenoh.Session:
     return zenoh.open(conf)
 
 
+def connect_to(endpoint: str, login: Login | None = None) -> zenoh.Session:
+    """A session joined to the one listening on ``endpoint``: a client of that router when
+    ``login`` is given (a run with zenoh.security auth), otherwise a peer."""
+    return open_session(ZenohOptions(mode="peer", connect=[endpoint], login=login))
+
+
 def open_while(opts: ZenohOptions, alive: Callable[[], bool], *, timeout_s: float) -> zenoh.Session:
     """``open_session`` for a client whose router is a process just started: tries of about
     a second each while ``alive()`` holds (so a router that died, or Ctrl-C, ends the wait

@@ -30,7 +30,7 @@ from usar_swarm.base.messages import (
     WorldStats,
     unpack_layer,
 )
-from usar_swarm.base.transport import ZenohOptions, guard, open_session, reliable
+from usar_swarm.base.transport import connect_to, guard, reliable
 
 
 class PolicyClient:
@@ -42,7 +42,7 @@ class PolicyClient:
     ) -> None:
         self.world = world
         self.robots = list(robots)
-        self.session = open_session(ZenohOptions(mode="peer", connect=[endpoint], login=login))
+        self.session = connect_to(endpoint, login)
         self.drops = DropCounter(label="policy client")
         self.cond = threading.Condition()
         self.requests: deque[PolicyObs] = deque()

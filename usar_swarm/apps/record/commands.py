@@ -14,7 +14,7 @@ import typer
 from rich.console import Console
 
 from usar_swarm.base.credentials import CredentialsError, read_login
-from usar_swarm.base.transport import ZenohOptions, open_session
+from usar_swarm.base.transport import ZenohOptions, connect_to, open_session
 
 console = Console(stderr=True)
 export_app = typer.Typer(help="Convert a recording for other tools.", no_args_is_help=True)
@@ -137,7 +137,7 @@ def view(
     except CredentialsError as exc:
         console.print(f"[red]--credentials[/red]: {exc}", highlight=False)
         raise typer.Exit(2) from exc
-    session = open_session(ZenohOptions(mode="peer", connect=[connect], login=login))
+    session = connect_to(connect, login)
     try:
         stats = run_viewer(
             session,

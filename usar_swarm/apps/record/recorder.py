@@ -23,7 +23,7 @@ from usar_swarm.base import atomic, keys
 from usar_swarm.base.codec import SCHEMA_VERSION, DropCounter, decode
 from usar_swarm.base.credentials import Login
 from usar_swarm.base.messages import Clock
-from usar_swarm.base.transport import ZenohOptions, guard, open_session
+from usar_swarm.base.transport import connect_to, guard
 
 
 class Recorder:
@@ -124,5 +124,5 @@ def open_recorder(
 ) -> tuple[zenoh.Session, Recorder]:
     """A session joined to ``endpoint`` (logged in as ``login``, the run's control identity,
     where the run takes logins) with a recorder on it (the caller closes both)."""
-    session = open_session(ZenohOptions(mode="peer", connect=[endpoint], login=login))
+    session = connect_to(endpoint, login)
     return session, Recorder(session, world, path)
