@@ -26,7 +26,7 @@ cell thicker.
 from __future__ import annotations
 
 import numpy as np
-from scipy.ndimage import uniform_filter
+from numba import njit
 
 from robot_agent.mapping.elevation import EDGE_X, EDGE_Y
 
@@ -94,28 +94,114 @@ def edge_gradient(
     dz = np.where(w, edge_dz[:, r0:r1, c0:c1], 0.0)
     pairs = ((sx, sx), (sx, sy), (sy, sy), (sx, dz), (sy, dz))
     moments = [w.sum(axis=0).astype(np.float64), *((a * b).sum(axis=0) for a, b in pairs)]
-    out_x = np.full(moments[0].shape, np.nan)
-    out_y = np.full(moments[0].shape, np.nan)
-    todo = np.ones(moments[0].shape, dtype=bool)
-    for half in halves:
-        # Window means of the moments (the common factor cancels, but for the count)
-        size = 2 * half + 1
-        n, axx, axy, ayy, bx, by = (
-            uniform_filter(m, size=size, mode="constant", cval=0.0) for m in moments
-        )
-        with np.errstate(invalid="ignore", divide="ignore"):
-            # Reject fits on too few edges, or on edges that all run one way
-            tr, det = axx + ayy, axx * ayy - axy * axy
-            lam_min = 0.5 * (tr - np.sqrt(np.maximum(tr * tr - 4 * det, 0.0))) / n
-            ok = todo & (n * (size * size) >= min_edges - 0.5) & (lam_min >= min_spread)
-            out_x = np.where(ok, (ayy * bx - axy * by) / det / resolution, out_x)
-            out_y = np.where(ok, (axx * by - axy * bx) / det / resolution, out_y)
-        todo &= ~ok
-        if not todo.any():
-            break
+    out_x = np.full(moments[0].shape, np.nan, dtype=np.float32)
+    out_y = np.full(moments[0].shape, np.nan, dtype=np.float32)
+    _fit_windows(
+        *moments,
+        np.asarray(halves, dtype=np.int64),
+        float(min_edges),
+        float(min_spread),
+        np.array([resolution], dtype=moments[1].dtype),
+        out_x,
+        out_y,
+    )
     gx[r0:r1, c0:c1] = out_x
     gy[r0:r1, c0:c1] = out_y
     return gx, gy
+
+
+@njit(cache=True)
+def _box_mean(src: np.ndarray, size: int, tmp: np.ndarray, dst: np.ndarray) -> None:
+    """``scipy.ndimage.uniform_filter(src, size, mode="constant", cval=0)`` into ``dst``, with
+    its arithmetic (rows then columns, a running sum in float64 divided at each cell, each
+    pass stored in the array's dtype), so the results are the same to the bit."""
+    rows, cols = src.shape
+    s1 = size // 2
+    s2 = size - s1 - 1
+    acc = np.zeros(cols, dtype=np.float64)  # one running sum per column, row by row
+    for k in range(max(-s1, 0), min(s2 + 1, rows)):
+        for j in range(cols):
+            acc[j] += np.float64(src[k, j])
+    for j in range(cols):
+        tmp[0, j] = acc[j] / size
+    for i in range(1, rows):
+        hi, lo = i + s2, i - s1 - 1
+        for j in range(cols):
+            add = np.float64(src[hi, j]) if hi < rows else 0.0
+            sub = np.float64(src[lo, j]) if lo >= 0 else 0.0
+            acc[j] += add - sub
+            tmp[i, j] = acc[j] / size
+    for i in range(rows):
+        run = 0.0
+        for k in range(max(-s1, 0), min(s2 + 1, cols)):
+            run += np.float64(tmp[i, k])
+        dst[i, 0] = run / size
+        for j in range(1, cols):
+            hi, lo = j + s2, j - s1 - 1
+            add = np.float64(tmp[i, hi]) if hi < cols else 0.0
+            sub = np.float64(tmp[i, lo]) if lo >= 0 else 0.0
+            run += add - sub
+            dst[i, j] = run / size
+
+
+@njit(cache=True, error_model="numpy")
+def _fit_windows(
+    count: np.ndarray,
+    sxx: np.ndarray,
+    sxy: np.ndarray,
+    syy: np.ndarray,
+    sxz: np.ndarray,
+    syz: np.ndarray,
+    halves: np.ndarray,
+    min_edges: float,
+    min_spread: float,
+    resolution: np.ndarray,
+    out_x: np.ndarray,
+    out_y: np.ndarray,
+) -> None:
+    """The window fits of ``edge_gradient``, narrowest first, into ``out_x``/``out_y`` where a
+    fit is accepted: numpy's arithmetic, each operation in the dtype numpy gives it (``count``
+    float64, the other moments and ``resolution``, one element, in the offsets' dtype)."""
+    rows, cols = count.shape
+    todo = np.ones((rows, cols), dtype=np.bool_)
+    tmp64 = np.empty((rows, cols), dtype=np.float64)
+    n = np.empty((rows, cols), dtype=np.float64)
+    tmp32 = np.empty_like(sxx)
+    axx, axy, ayy = np.empty_like(sxx), np.empty_like(sxx), np.empty_like(sxx)
+    bx, by = np.empty_like(sxx), np.empty_like(sxx)
+    res32 = resolution[0]
+    four, half_f = np.float32(4.0), np.float32(0.5)
+    zero = np.float32(0.0)
+    need = min_edges - 0.5
+    for half in halves:
+        size = 2 * half + 1
+        _box_mean(count, size, tmp64, n)
+        _box_mean(sxx, size, tmp32, axx)
+        _box_mean(sxy, size, tmp32, axy)
+        _box_mean(syy, size, tmp32, ayy)
+        _box_mean(sxz, size, tmp32, bx)
+        _box_mean(syz, size, tmp32, by)
+        area = size * size
+        left = 0
+        for i in range(rows):
+            for j in range(cols):
+                if not todo[i, j]:
+                    continue
+                xx, xy, yy = axx[i, j], axy[i, j], ayy[i, j]
+                tr = xx + yy
+                det = xx * yy - xy * xy
+                q = tr * tr - four * det
+                if q < zero:  # np.maximum(q, 0): NaN stays NaN
+                    q = zero
+                lam_min = np.float64(half_f * (tr - np.sqrt(q))) / n[i, j]
+                if n[i, j] * area >= need and lam_min >= min_spread:
+                    out_x[i, j] = (yy * bx[i, j] - xy * by[i, j]) / det / res32
+                    out_y[i, j] = (xx * by[i, j] - xy * bx[i, j]) / det / res32
+                    todo[i, j] = False
+                else:
+                    left += 1
+        if left == 0:
+            break
 
 
 def slope_deg(gx: np.ndarray, gy: np.ndarray) -> np.ndarray:

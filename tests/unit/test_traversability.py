@@ -120,3 +120,71 @@ def test_free_cell_without_slope_is_traversable_and_occupied_never() -> None:
     trav = traversability(state, slope, np.full(slope.shape, np.nan), max_slope_deg=20.0,
                           max_step_m=0.08)  # fmt: skip
     assert trav.tolist() == [[TRAVERSABLE, NOT_TRAVERSABLE, NOT_TRAVERSABLE, NOT_TRAVERSABLE]]
+
+
+def _scipy_fit(
+    use: np.ndarray, dz: np.ndarray, sx: np.ndarray, sy: np.ndarray, halves: list[int], fit: dict
+) -> tuple[np.ndarray, np.ndarray]:
+    """The window fits written with scipy's box filter and numpy, whole arrays at a time: what
+    the numba kernel must reproduce to the bit."""
+    from scipy.ndimage import uniform_filter
+
+    res = fit["resolution"]
+    px = np.where(use, sx / res, 0.0)
+    py = np.where(use, sy / res, 0.0)
+    pz = np.where(use, dz, 0.0)
+    pairs = ((px, px), (px, py), (py, py), (px, pz), (py, pz))
+    moments = [use.sum(axis=0).astype(np.float64), *((a * b).sum(axis=0) for a, b in pairs)]
+    out_x = np.full(moments[0].shape, np.nan)
+    out_y = np.full(moments[0].shape, np.nan)
+    todo = np.ones(moments[0].shape, dtype=bool)
+    for half in halves:
+        size = 2 * half + 1
+        n, axx, axy, ayy, bx, by = (
+            uniform_filter(m, size=size, mode="constant", cval=0.0) for m in moments
+        )
+        with np.errstate(invalid="ignore", divide="ignore"):
+            tr, det = axx + ayy, axx * ayy - axy * axy
+            lam_min = 0.5 * (tr - np.sqrt(np.maximum(tr * tr - 4 * det, 0.0))) / n
+            ok = todo & (n * size * size >= fit["min_edges"] - 0.5) & (lam_min >= fit["min_spread"])
+            out_x = np.where(ok, (ayy * bx - axy * by) / det / res, out_x)
+            out_y = np.where(ok, (axx * by - axy * bx) / det / res, out_y)
+        todo &= ~ok
+    return out_x.astype(np.float32), out_y.astype(np.float32)
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_window_fits_are_scipys_to_the_bit(dtype: type) -> None:
+    """The compiled window fits give exactly what scipy's uniform_filter and numpy give, on
+    random edges of every density, window and threshold (and windows wider than the array)."""
+    rng = np.random.default_rng(11)
+    for case in range(40):
+        rows, cols = (int(v) for v in rng.integers(3, 60, 2))
+        use = rng.random((2, rows, cols)) < rng.uniform(0.05, 0.9)
+        dz, sx, sy = (
+            (rng.normal(size=(2, rows, cols)) * s).astype(dtype) for s in (0.05, 0.3, 0.3)
+        )
+        fit = dict(
+            resolution=RES,
+            half_window=int(rng.integers(1, 4)),
+            min_edges=int(rng.integers(1, 12)),
+            min_spread=float(rng.choice([0.0, 0.5, 2.0])),
+        )
+        widen = (1.5, 2.0, 3.0, 4.0)
+        halves = [fit["half_window"]] + [
+            max(fit["half_window"], int(round(fit["half_window"] * f))) for f in widen
+        ]
+        halves = sorted(set(halves), key=halves.index)
+        gx, gy = edge_gradient(use, dz, sx, sy, **fit, widen=widen)
+        # edge_gradient works on the edges' bounding box grown by the widest window only
+        rr, cc = np.nonzero(use.any(axis=0))
+        h = max(halves)
+        r0, r1 = max(rr.min() - h, 0), min(rr.max() + h + 1, rows)
+        c0, c1 = max(cc.min() - h, 0), min(cc.max() + h + 1, cols)
+        box = (slice(r0, r1), slice(c0, c1))
+        want_x2, want_y2 = _scipy_fit(
+            use[:, r0:r1, c0:c1], dz[:, r0:r1, c0:c1], sx[:, r0:r1, c0:c1],
+            sy[:, r0:r1, c0:c1], halves, fit,
+        )  # fmt: skip
+        assert np.array_equal(gx[box], want_x2, equal_nan=True), f"case {case}: gx"
+        assert np.array_equal(gy[box], want_y2, equal_nan=True), f"case {case}: gy"
