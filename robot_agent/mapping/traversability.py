@@ -237,29 +237,66 @@ def step_onto(
     """(rows, cols) float32: the largest rise onto each cell over its ``use``d edges, NaN
     without one (0 when every such edge falls towards the cell)."""
     step = np.full(gx.shape, np.nan, dtype=np.float32)
-    g_x, g_y = np.nan_to_num(gx), np.nan_to_num(gy)
-    for k, (nominal_x, nominal_y) in ((EDGE_X, (resolution, 0.0)), (EDGE_Y, (0.0, resolution))):
-        # The edge's gradient: the mean of its two cells'
-        if k == EDGE_X:
-            ex = 0.5 * (g_x[:, :-1] + g_x[:, 1:])
-            ey = 0.5 * (g_y[:, :-1] + g_y[:, 1:])
-            sl_a, sl_b = (slice(None), slice(None, -1)), (slice(None), slice(1, None))
-        else:
-            ex = 0.5 * (g_x[:-1, :] + g_x[1:, :])
-            ey = 0.5 * (g_y[:-1, :] + g_y[1:, :])
-            sl_a, sl_b = (slice(None, -1), slice(None)), (slice(1, None), slice(None))
-        u = use[k][sl_a]
-        d = (
-            edge_dz[k][sl_a]
-            - ex * (edge_sx[k][sl_a] - nominal_x)
-            - ey * (edge_sy[k][sl_a] - nominal_y)
-        )
-        # A rise (d > 0) is onto the second cell, a fall onto the first
-        onto_b = np.where(u, np.maximum(d, 0.0), np.nan).astype(np.float32)
-        onto_a = np.where(u, np.maximum(-d, 0.0), np.nan).astype(np.float32)
-        step[sl_b] = np.fmax(step[sl_b], onto_b)
-        step[sl_a] = np.fmax(step[sl_a], onto_a)
+    dtype = np.result_type(gx, gy)
+    consts = np.array([0.5, np.finfo(dtype).max], dtype=dtype)
+    nominal = np.array([resolution], dtype=np.result_type(edge_sx, edge_sy))
+    _step_onto(use, edge_dz, edge_sx, edge_sy, gx, gy, consts, nominal, step)
     return step
+
+
+@njit(cache=True)
+def _unnan(g: float, big: float) -> float:
+    """``np.nan_to_num`` of one value."""
+    if g != g:
+        return big - big
+    if g > big:
+        return big
+    if g < -big:
+        return -big
+    return g
+
+
+@njit(cache=True)
+def _step_onto(
+    use: np.ndarray,
+    edge_dz: np.ndarray,
+    edge_sx: np.ndarray,
+    edge_sy: np.ndarray,
+    gx: np.ndarray,
+    gy: np.ndarray,
+    consts: np.ndarray,
+    nominal: np.ndarray,
+    step: np.ndarray,
+) -> None:
+    """``step_onto`` into ``step`` (float32, all NaN), edge by edge in numpy's dtypes:
+    ``consts`` holds 0.5 and the largest finite value in the gradients' dtype, ``nominal``
+    the resolution in the offsets'."""
+    half, big = consts[0], consts[1]
+    res = nominal[0]
+    zero = res - res
+    rows, cols = gx.shape
+    for k in range(2):
+        di, dj = (0, 1) if k == 0 else (1, 0)
+        nominal_x, nominal_y = (res, zero) if k == 0 else (zero, res)
+        for i in range(rows - di):
+            for j in range(cols - dj):
+                if not use[k, i, j]:
+                    continue
+                ib, jb = i + di, j + dj
+                ex = half * (_unnan(gx[i, j], big) + _unnan(gx[ib, jb], big))
+                ey = half * (_unnan(gy[i, j], big) + _unnan(gy[ib, jb], big))
+                d = (
+                    edge_dz[k, i, j]
+                    - ex * (edge_sx[k, i, j] - nominal_x)
+                    - ey * (edge_sy[k, i, j] - nominal_y)
+                )
+                rise = d if (d >= 0 or d != d) else zero  # np.maximum(d, 0)
+                fall = -d if (-d >= 0 or d != d) else zero
+                onto_b, onto_a = np.float32(rise), np.float32(fall)
+                if onto_b == onto_b and not step[ib, jb] >= onto_b:  # np.fmax
+                    step[ib, jb] = onto_b
+                if onto_a == onto_a and not step[i, j] >= onto_a:
+                    step[i, j] = onto_a
 
 
 def traversability(

@@ -14,6 +14,7 @@ from robot_agent.mapping.traversability import (
     TRAVERSABLE,
     edge_gradient,
     slope_deg,
+    step_onto,
     traversability,
 )
 
@@ -188,3 +189,49 @@ def test_window_fits_are_scipys_to_the_bit(dtype: type) -> None:
         )  # fmt: skip
         assert np.array_equal(gx[box], want_x2, equal_nan=True), f"case {case}: gx"
         assert np.array_equal(gy[box], want_y2, equal_nan=True), f"case {case}: gy"
+
+
+def _numpy_step_onto(
+    use: np.ndarray, dz: np.ndarray, sx: np.ndarray, sy: np.ndarray, gx: np.ndarray,
+    gy: np.ndarray, res: float,
+) -> np.ndarray:  # fmt: skip
+    """``step_onto`` written with whole-array numpy operations, for the compiled one."""
+    step = np.full(gx.shape, np.nan, dtype=np.float32)
+    g_x, g_y = np.nan_to_num(gx), np.nan_to_num(gy)
+    for k, (nx, ny) in ((EDGE_X, (res, 0.0)), (EDGE_Y, (0.0, res))):
+        if k == EDGE_X:
+            ex, ey = 0.5 * (g_x[:, :-1] + g_x[:, 1:]), 0.5 * (g_y[:, :-1] + g_y[:, 1:])
+            sl_a, sl_b = (slice(None), slice(None, -1)), (slice(None), slice(1, None))
+        else:
+            ex, ey = 0.5 * (g_x[:-1, :] + g_x[1:, :]), 0.5 * (g_y[:-1, :] + g_y[1:, :])
+            sl_a, sl_b = (slice(None, -1), slice(None)), (slice(1, None), slice(None))
+        u = use[k][sl_a]
+        d = dz[k][sl_a] - ex * (sx[k][sl_a] - nx) - ey * (sy[k][sl_a] - ny)
+        step[sl_b] = np.fmax(step[sl_b], np.where(u, np.maximum(d, 0.0), np.nan).astype("f4"))
+        step[sl_a] = np.fmax(step[sl_a], np.where(u, np.maximum(-d, 0.0), np.nan).astype("f4"))
+    return step
+
+
+def test_steps_are_numpys_to_the_bit() -> None:
+    """The compiled step test gives the values numpy's whole-array form gives, with NaN and
+    infinite gradients, NaN rises and float32 or float64 inputs (zeros may differ in sign)."""
+    rng = np.random.default_rng(2)
+    for case in range(60):
+        rows, cols = (int(v) for v in rng.integers(1, 40, 2))
+        dtype = np.float32 if case % 3 else np.float64
+        use = rng.random((2, rows, cols)) < 0.5
+        dz = (rng.normal(size=(2, rows, cols)) * 0.05).astype(dtype)
+        dz[rng.random(dz.shape) < 0.05] = np.nan
+        sx = (rng.normal(size=(2, rows, cols)) * 0.05 + RES).astype(dtype)
+        sy = (rng.normal(size=(2, rows, cols)) * 0.05).astype(dtype)
+        gx, gy = (
+            (rng.normal(size=(rows, cols)) * 0.2).astype(np.float32),
+            np.zeros((rows, cols), np.float32),
+        )
+        gx[rng.random(gx.shape) < 0.2] = np.nan
+        gy[rng.random(gy.shape) < 0.1] = np.inf
+        with np.errstate(over="ignore", invalid="ignore"):  # the infinite gradients
+            want = _numpy_step_onto(use, dz, sx, sy, gx, gy, RES)
+        got = step_onto(use, dz, sx, sy, gx, gy, resolution=RES)
+        assert got.dtype == np.float32
+        assert np.array_equal(got, want, equal_nan=True), f"case {case}"
