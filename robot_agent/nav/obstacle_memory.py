@@ -36,6 +36,14 @@ def _apply(t: np.ndarray, xy: np.ndarray) -> np.ndarray:
     return xy @ r.T + p
 
 
+def _row_keys(key: np.ndarray) -> np.ndarray:
+    """[N] int64 with the order of the [N, 2] rows compared column by column: ``np.unique``
+    of it gives what ``np.unique(key, axis=0)`` gives (same order, first indices, inverse)
+    without sorting rows as records."""
+    k0, k1 = key[:, 0] - key[:, 0].min(), key[:, 1] - key[:, 1].min()
+    return k0 * (int(k1.max()) + 1) + k1
+
+
 class ObstacleMemory:
     """Obstacle points kept in the odometry frame until a ray clears them."""
 
@@ -190,7 +198,7 @@ class ObstacleMemory:
         # One point per voxel: the newest mark's place and time, the column's top
         key = np.floor(self.xy / self.voxel_m).astype(np.int64)
         order = np.argsort(-self.t, kind="stable")
-        _, first, inverse = np.unique(key[order], axis=0, return_index=True, return_inverse=True)
+        _, first, inverse = np.unique(_row_keys(key)[order], return_index=True, return_inverse=True)
         top = np.full(len(first), -np.inf)
         np.maximum.at(top, inverse.ravel(), self.z[order])
         self._keep(order[first])

@@ -120,3 +120,21 @@ def test_static_points_in_the_blind_disc_keep_no_margin():
     assert len(wall) > 40  # the first point grew, the second (a wall) did not
     assert (np.hypot(wall[:, 0] - 1.0, wall[:, 1] - 0.2) < 1e-9).sum() == 1
     assert np.hypot(wall[:, 0] - 1.0, wall[:, 1] - 0.2).min() < 1e-9
+
+
+def test_row_keys_unique_as_rows() -> None:
+    """np.unique over the packed keys: the rows' order, first indices and inverse of
+    np.unique(axis=0), negative cells and repeats included."""
+    from robot_agent.nav.obstacle_memory import _row_keys
+
+    rng = np.random.default_rng(0)
+    for n in (1, 2, 50, 3000):
+        key = rng.integers(-60, 60, (n, 2)).astype(np.int64)
+        order = np.argsort(-rng.random(n).round(1), kind="stable")
+        rows, first, inverse = np.unique(key[order], axis=0, return_index=True, return_inverse=True)
+        _, first_k, inverse_k = np.unique(
+            _row_keys(key)[order], return_index=True, return_inverse=True
+        )
+        assert np.array_equal(first, first_k)
+        assert np.array_equal(inverse.ravel(), inverse_k)
+        assert np.array_equal(rows, key[order][first_k])
