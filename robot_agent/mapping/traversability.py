@@ -220,8 +220,25 @@ def centre_heights(
     Without a gradient estimate the centroid height is used as is (the correction is at most
     half a cell times the gradient).
     """
-    corr = np.nan_to_num(gx) * offset_x + np.nan_to_num(gy) * offset_y
-    return (elevation - corr).astype(np.float32)
+    out = np.empty(elevation.shape, dtype=np.float32)  # the inputs share its shape
+    big_x = np.array([np.finfo(gx.dtype).max], dtype=gx.dtype)
+    big_y = np.array([np.finfo(gy.dtype).max], dtype=gy.dtype)
+    _centre_heights(
+        elevation.reshape(-1), offset_x.reshape(-1), offset_y.reshape(-1), gx.reshape(-1),
+        gy.reshape(-1), big_x, big_y, out.reshape(-1),
+    )  # fmt: skip
+    return out
+
+
+@njit(cache=True)
+def _centre_heights(
+    elevation: np.ndarray, offset_x: np.ndarray, offset_y: np.ndarray, gx: np.ndarray,
+    gy: np.ndarray, big_x: np.ndarray, big_y: np.ndarray, out: np.ndarray,
+) -> None:  # fmt: skip
+    """``centre_heights`` on flat arrays, each operation in numpy's dtype for it."""
+    for i in range(out.size):
+        corr = _unnan(gx[i], big_x[0]) * offset_x[i] + _unnan(gy[i], big_y[0]) * offset_y[i]
+        out[i] = elevation[i] - corr
 
 
 def step_onto(
@@ -258,16 +275,9 @@ def _unnan(g: float, big: float) -> float:
 
 @njit(cache=True)
 def _step_onto(
-    use: np.ndarray,
-    edge_dz: np.ndarray,
-    edge_sx: np.ndarray,
-    edge_sy: np.ndarray,
-    gx: np.ndarray,
-    gy: np.ndarray,
-    consts: np.ndarray,
-    nominal: np.ndarray,
-    step: np.ndarray,
-) -> None:
+    use: np.ndarray, dz: np.ndarray, sx: np.ndarray, sy: np.ndarray, gx: np.ndarray,
+    gy: np.ndarray, consts: np.ndarray, nominal: np.ndarray, step: np.ndarray,
+) -> None:  # fmt: skip
     """``step_onto`` into ``step`` (float32, all NaN), edge by edge in numpy's dtypes:
     ``consts`` holds 0.5 and the largest finite value in the gradients' dtype, ``nominal``
     the resolution in the offsets'."""
@@ -285,11 +295,7 @@ def _step_onto(
                 ib, jb = i + di, j + dj
                 ex = half * (_unnan(gx[i, j], big) + _unnan(gx[ib, jb], big))
                 ey = half * (_unnan(gy[i, j], big) + _unnan(gy[ib, jb], big))
-                d = (
-                    edge_dz[k, i, j]
-                    - ex * (edge_sx[k, i, j] - nominal_x)
-                    - ey * (edge_sy[k, i, j] - nominal_y)
-                )
+                d = dz[k, i, j] - ex * (sx[k, i, j] - nominal_x) - ey * (sy[k, i, j] - nominal_y)
                 rise = d if (d >= 0 or d != d) else zero  # np.maximum(d, 0)
                 fall = -d if (-d >= 0 or d != d) else zero
                 onto_b, onto_a = np.float32(rise), np.float32(fall)

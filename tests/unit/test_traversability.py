@@ -12,6 +12,7 @@ from robot_agent.mapping.elevation import EDGE_X, EDGE_Y
 from robot_agent.mapping.traversability import (
     NOT_TRAVERSABLE,
     TRAVERSABLE,
+    centre_heights,
     edge_gradient,
     slope_deg,
     step_onto,
@@ -233,5 +234,28 @@ def test_steps_are_numpys_to_the_bit() -> None:
         with np.errstate(over="ignore", invalid="ignore"):  # the infinite gradients
             want = _numpy_step_onto(use, dz, sx, sy, gx, gy, RES)
         got = step_onto(use, dz, sx, sy, gx, gy, resolution=RES)
+        assert got.dtype == np.float32
+        assert np.array_equal(got, want, equal_nan=True), f"case {case}"
+
+
+def test_centre_heights_are_numpys_to_the_bit() -> None:
+    """The compiled height correction gives numpy's whole-array values, on 1-D cell lists and
+    2-D windows (a strided view too), with NaN and infinite gradients."""
+    rng = np.random.default_rng(3)
+    for case in range(40):
+        shape = (int(rng.integers(1, 40)), int(rng.integers(1, 40))) if case % 2 else (300,)
+        elevation = rng.normal(size=shape).astype(np.float32)
+        elevation[rng.random(shape) < 0.2] = np.nan
+        frame = np.zeros(tuple(s + 4 for s in shape), np.float32)
+        offset_x = frame[tuple(slice(2, 2 + s) for s in shape)]  # a view, as _derive passes
+        offset_x[...] = rng.normal(size=shape) * 0.05
+        offset_y = (rng.normal(size=shape) * 0.05).astype(np.float32)
+        gx, gy = (rng.normal(size=(2, *shape)) * 0.3).astype(np.float32)
+        gx[rng.random(shape) < 0.3] = np.nan
+        gy[rng.random(shape) < 0.05] = np.inf
+        with np.errstate(invalid="ignore", over="ignore"):
+            corr = np.nan_to_num(gx) * offset_x + np.nan_to_num(gy) * offset_y
+            want = (elevation - corr).astype(np.float32)
+            got = centre_heights(elevation, offset_x, offset_y, gx, gy)
         assert got.dtype == np.float32
         assert np.array_equal(got, want, equal_nan=True), f"case {case}"
