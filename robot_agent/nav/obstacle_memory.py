@@ -18,6 +18,7 @@ import math
 from collections.abc import Callable
 
 import numpy as np
+from numba import njit
 
 # Bearing bins of the clearing test (a memory point is tested against the rays of its bin)
 _BEARING_BINS = 720
@@ -34,6 +35,40 @@ def _apply(t: np.ndarray, xy: np.ndarray) -> np.ndarray:
     else:
         r, p = t[:2, :2], t[:2, 2]
     return xy @ r.T + p
+
+
+@njit(cache=True)
+def _cleared_by_rays(
+    mbin: np.ndarray, dist: np.ndarray, top: np.ndarray, rbin: np.ndarray, ray_len: np.ndarray,
+    ray_dz: np.ndarray, sensor_z: float,
+) -> np.ndarray:  # fmt: skip
+    """[C] bool: a ray of the point's bearing bin ends beyond it (by ``_RANGE_TOL_M``) and
+    passes at most ``_HEIGHT_TOL_M`` above its top there. Points in bins ``mbin`` at horizontal
+    distances ``dist``; rays in bins ``rbin`` of horizontal lengths ``ray_len`` rising
+    ``ray_dz`` from the sensor at height ``sensor_z``."""
+    # The rays grouped by bin (any order within a bin: the test is "any")
+    start = np.zeros(_BEARING_BINS + 1, dtype=np.int64)
+    for b in rbin:
+        start[b + 1] += 1
+    for b in range(_BEARING_BINS):
+        start[b + 1] += start[b]
+    fill = start[:-1].copy()
+    length = np.empty(len(rbin))
+    rise = np.empty(len(rbin))
+    for i in range(len(rbin)):
+        b = rbin[i]
+        length[fill[b]], rise[fill[b]] = ray_len[i], ray_dz[i]
+        fill[b] += 1
+    out = np.zeros(len(mbin), dtype=np.bool_)
+    for p in range(len(mbin)):
+        reach = dist[p] + _RANGE_TOL_M
+        limit = top[p] + _HEIGHT_TOL_M
+        for j in range(start[mbin[p]], start[mbin[p] + 1]):
+            r = length[j]
+            if r > reach and sensor_z + rise[j] * (dist[p] / max(r, 1e-9)) <= limit:
+                out[p] = True
+                break
+    return out
 
 
 def _row_keys(key: np.ndarray) -> np.ndarray:
@@ -157,28 +192,13 @@ class ObstacleMemory:
         scale = _BEARING_BINS / (2.0 * math.pi)
         rbin = (np.floor((np.arctan2(ray[:, 1], ray[:, 0]) + math.pi) * scale)).astype(np.intp)
         rbin %= _BEARING_BINS
-        order = np.argsort(rbin, kind="stable")
-        rbin, rh, dz = rbin[order], rh[order], ray[order, 2]
-        counts = np.bincount(rbin, minlength=_BEARING_BINS)
-        starts = np.r_[0, np.cumsum(counts)[:-1]]
-        k = int(counts.max())
-        # Padded [bins, k] rays: the padding never clears (zero length)
-        pad_rh = np.zeros((_BEARING_BINS, k))
-        pad_dz = np.zeros((_BEARING_BINS, k))
-        rank = np.arange(len(rbin)) - starts[rbin]
-        pad_rh[rbin, rank] = rh
-        pad_dz[rbin, rank] = dz
         c = candidates
         mbin = np.floor((np.arctan2(rel[c, 1], rel[c, 0]) + math.pi) * scale).astype(np.intp)
         mbin %= _BEARING_BINS
-        r_end, z_end = pad_rh[mbin], pad_dz[mbin]  # [C, k]
-        dm = d[c][:, None]
-        beyond = r_end > dm + _RANGE_TOL_M
-        with np.errstate(divide="ignore", invalid="ignore"):
-            z_at = sensor[2] + z_end * np.where(beyond, dm / np.maximum(r_end, 1e-9), 0.0)
-        passes = beyond & (z_at <= self.z[c][:, None] + _HEIGHT_TOL_M)
         cleared = np.zeros(len(self.xy), dtype=bool)
-        cleared[c] = passes.any(axis=1)
+        cleared[c] = _cleared_by_rays(
+            mbin, d[c], self.z[c], rbin, rh, np.ascontiguousarray(ray[:, 2]), float(sensor[2])
+        )
         self._keep(~cleared)
 
     def _prune(self, now: float, map_from_odom: np.ndarray, pose: np.ndarray) -> None:

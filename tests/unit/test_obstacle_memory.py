@@ -138,3 +138,46 @@ def test_row_keys_unique_as_rows() -> None:
         assert np.array_equal(first, first_k)
         assert np.array_equal(inverse.ravel(), inverse_k)
         assert np.array_equal(rows, key[order][first_k])
+
+
+def _padded_clear(
+    mbin: np.ndarray, dist: np.ndarray, top: np.ndarray, rbin: np.ndarray, ray_len: np.ndarray,
+    ray_dz: np.ndarray, sensor_z: float,
+) -> np.ndarray:  # fmt: skip
+    """The clearing test as [points, rays of a bin] numpy matrices, for the compiled one."""
+    from robot_agent.nav.obstacle_memory import _BEARING_BINS, _HEIGHT_TOL_M, _RANGE_TOL_M
+
+    order = np.argsort(rbin, kind="stable")
+    rbin, rh, dz = rbin[order], ray_len[order], ray_dz[order]
+    counts = np.bincount(rbin, minlength=_BEARING_BINS)
+    starts = np.r_[0, np.cumsum(counts)[:-1]]
+    pad_rh = np.zeros((_BEARING_BINS, int(counts.max())))
+    pad_dz = np.zeros_like(pad_rh)
+    rank = np.arange(len(rbin)) - starts[rbin]
+    pad_rh[rbin, rank], pad_dz[rbin, rank] = rh, dz
+    r_end, z_end, dm = pad_rh[mbin], pad_dz[mbin], dist[:, None]
+    beyond = r_end > dm + _RANGE_TOL_M
+    with np.errstate(divide="ignore", invalid="ignore"):
+        z_at = sensor_z + z_end * np.where(beyond, dm / np.maximum(r_end, 1e-9), 0.0)
+    return (beyond & (z_at <= top[:, None] + _HEIGHT_TOL_M)).any(axis=1)
+
+
+def test_ray_clearing_matches_the_padded_matrices() -> None:
+    """Rays grouped by bin in a compiled loop clear exactly the points the [points, rays]
+    matrices clear, on ties at the range and height tolerances too."""
+    from robot_agent.nav.obstacle_memory import _BEARING_BINS, _cleared_by_rays
+
+    rng = np.random.default_rng(5)
+    cleared = kept = 0
+    for case in range(30):
+        n_pts, n_rays = int(rng.integers(1, 400)), int(rng.integers(1, 3000))
+        mbin = rng.integers(0, _BEARING_BINS, n_pts)
+        rbin = rng.integers(0, _BEARING_BINS, n_rays)
+        dist, top = rng.uniform(0.4, 6.0, n_pts).round(1), rng.uniform(-0.2, 1.0, n_pts).round(2)
+        ray_len = rng.uniform(0.0, 8.0, n_rays).round(1 if case % 2 else 6)
+        ray_dz = rng.uniform(-0.6, 0.6, n_rays).round(2)
+        want = _padded_clear(mbin, dist, top, rbin, ray_len, ray_dz, 0.4)
+        got = _cleared_by_rays(mbin, dist, top, rbin, ray_len, ray_dz, 0.4)
+        assert np.array_equal(got, want), f"case {case}"
+        cleared, kept = cleared + int(want.sum()), kept + int((~want).sum())
+    assert cleared > 100 and kept > 100, (cleared, kept)
