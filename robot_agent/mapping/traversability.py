@@ -26,7 +26,7 @@ cell thicker.
 from __future__ import annotations
 
 import numpy as np
-from scipy.ndimage import uniform_filter
+from numba import njit
 
 from robot_agent.mapping.elevation import EDGE_X, EDGE_Y
 
@@ -94,28 +94,114 @@ def edge_gradient(
     dz = np.where(w, edge_dz[:, r0:r1, c0:c1], 0.0)
     pairs = ((sx, sx), (sx, sy), (sy, sy), (sx, dz), (sy, dz))
     moments = [w.sum(axis=0).astype(np.float64), *((a * b).sum(axis=0) for a, b in pairs)]
-    out_x = np.full(moments[0].shape, np.nan)
-    out_y = np.full(moments[0].shape, np.nan)
-    todo = np.ones(moments[0].shape, dtype=bool)
-    for half in halves:
-        # Window means of the moments (the common factor cancels, but for the count)
-        size = 2 * half + 1
-        n, axx, axy, ayy, bx, by = (
-            uniform_filter(m, size=size, mode="constant", cval=0.0) for m in moments
-        )
-        with np.errstate(invalid="ignore", divide="ignore"):
-            # Reject fits on too few edges, or on edges that all run one way
-            tr, det = axx + ayy, axx * ayy - axy * axy
-            lam_min = 0.5 * (tr - np.sqrt(np.maximum(tr * tr - 4 * det, 0.0))) / n
-            ok = todo & (n * (size * size) >= min_edges - 0.5) & (lam_min >= min_spread)
-            out_x = np.where(ok, (ayy * bx - axy * by) / det / resolution, out_x)
-            out_y = np.where(ok, (axx * by - axy * bx) / det / resolution, out_y)
-        todo &= ~ok
-        if not todo.any():
-            break
+    out_x = np.full(moments[0].shape, np.nan, dtype=np.float32)
+    out_y = np.full(moments[0].shape, np.nan, dtype=np.float32)
+    _fit_windows(
+        *moments,
+        np.asarray(halves, dtype=np.int64),
+        float(min_edges),
+        float(min_spread),
+        np.array([resolution], dtype=moments[1].dtype),
+        out_x,
+        out_y,
+    )
     gx[r0:r1, c0:c1] = out_x
     gy[r0:r1, c0:c1] = out_y
     return gx, gy
+
+
+@njit(cache=True)
+def _box_mean(src: np.ndarray, size: int, tmp: np.ndarray, dst: np.ndarray) -> None:
+    """``scipy.ndimage.uniform_filter(src, size, mode="constant", cval=0)`` into ``dst``, with
+    its arithmetic (rows then columns, a running sum in float64 divided at each cell, each
+    pass stored in the array's dtype), so the results are the same to the bit."""
+    rows, cols = src.shape
+    s1 = size // 2
+    s2 = size - s1 - 1
+    acc = np.zeros(cols, dtype=np.float64)  # one running sum per column, row by row
+    for k in range(max(-s1, 0), min(s2 + 1, rows)):
+        for j in range(cols):
+            acc[j] += np.float64(src[k, j])
+    for j in range(cols):
+        tmp[0, j] = acc[j] / size
+    for i in range(1, rows):
+        hi, lo = i + s2, i - s1 - 1
+        for j in range(cols):
+            add = np.float64(src[hi, j]) if hi < rows else 0.0
+            sub = np.float64(src[lo, j]) if lo >= 0 else 0.0
+            acc[j] += add - sub
+            tmp[i, j] = acc[j] / size
+    for i in range(rows):
+        run = 0.0
+        for k in range(max(-s1, 0), min(s2 + 1, cols)):
+            run += np.float64(tmp[i, k])
+        dst[i, 0] = run / size
+        for j in range(1, cols):
+            hi, lo = j + s2, j - s1 - 1
+            add = np.float64(tmp[i, hi]) if hi < cols else 0.0
+            sub = np.float64(tmp[i, lo]) if lo >= 0 else 0.0
+            run += add - sub
+            dst[i, j] = run / size
+
+
+@njit(cache=True, error_model="numpy")
+def _fit_windows(
+    count: np.ndarray,
+    sxx: np.ndarray,
+    sxy: np.ndarray,
+    syy: np.ndarray,
+    sxz: np.ndarray,
+    syz: np.ndarray,
+    halves: np.ndarray,
+    min_edges: float,
+    min_spread: float,
+    resolution: np.ndarray,
+    out_x: np.ndarray,
+    out_y: np.ndarray,
+) -> None:
+    """The window fits of ``edge_gradient``, narrowest first, into ``out_x``/``out_y`` where a
+    fit is accepted: numpy's arithmetic, each operation in the dtype numpy gives it (``count``
+    float64, the other moments and ``resolution``, one element, in the offsets' dtype)."""
+    rows, cols = count.shape
+    todo = np.ones((rows, cols), dtype=np.bool_)
+    tmp64 = np.empty((rows, cols), dtype=np.float64)
+    n = np.empty((rows, cols), dtype=np.float64)
+    tmp32 = np.empty_like(sxx)
+    axx, axy, ayy = np.empty_like(sxx), np.empty_like(sxx), np.empty_like(sxx)
+    bx, by = np.empty_like(sxx), np.empty_like(sxx)
+    res32 = resolution[0]
+    four, half_f = np.float32(4.0), np.float32(0.5)
+    zero = np.float32(0.0)
+    need = min_edges - 0.5
+    for half in halves:
+        size = 2 * half + 1
+        _box_mean(count, size, tmp64, n)
+        _box_mean(sxx, size, tmp32, axx)
+        _box_mean(sxy, size, tmp32, axy)
+        _box_mean(syy, size, tmp32, ayy)
+        _box_mean(sxz, size, tmp32, bx)
+        _box_mean(syz, size, tmp32, by)
+        area = size * size
+        left = 0
+        for i in range(rows):
+            for j in range(cols):
+                if not todo[i, j]:
+                    continue
+                xx, xy, yy = axx[i, j], axy[i, j], ayy[i, j]
+                tr = xx + yy
+                det = xx * yy - xy * xy
+                q = tr * tr - four * det
+                if q < zero:  # np.maximum(q, 0): NaN stays NaN
+                    q = zero
+                lam_min = np.float64(half_f * (tr - np.sqrt(q))) / n[i, j]
+                if n[i, j] * area >= need and lam_min >= min_spread:
+                    out_x[i, j] = (yy * bx[i, j] - xy * by[i, j]) / det / res32
+                    out_y[i, j] = (xx * by[i, j] - xy * bx[i, j]) / det / res32
+                    todo[i, j] = False
+                else:
+                    left += 1
+        if left == 0:
+            break
 
 
 def slope_deg(gx: np.ndarray, gy: np.ndarray) -> np.ndarray:
@@ -134,8 +220,25 @@ def centre_heights(
     Without a gradient estimate the centroid height is used as is (the correction is at most
     half a cell times the gradient).
     """
-    corr = np.nan_to_num(gx) * offset_x + np.nan_to_num(gy) * offset_y
-    return (elevation - corr).astype(np.float32)
+    out = np.empty(elevation.shape, dtype=np.float32)  # the inputs share its shape
+    big_x = np.array([np.finfo(gx.dtype).max], dtype=gx.dtype)
+    big_y = np.array([np.finfo(gy.dtype).max], dtype=gy.dtype)
+    _centre_heights(
+        elevation.reshape(-1), offset_x.reshape(-1), offset_y.reshape(-1), gx.reshape(-1),
+        gy.reshape(-1), big_x, big_y, out.reshape(-1),
+    )  # fmt: skip
+    return out
+
+
+@njit(cache=True)
+def _centre_heights(
+    elevation: np.ndarray, offset_x: np.ndarray, offset_y: np.ndarray, gx: np.ndarray,
+    gy: np.ndarray, big_x: np.ndarray, big_y: np.ndarray, out: np.ndarray,
+) -> None:  # fmt: skip
+    """``centre_heights`` on flat arrays, each operation in numpy's dtype for it."""
+    for i in range(out.size):
+        corr = _unnan(gx[i], big_x[0]) * offset_x[i] + _unnan(gy[i], big_y[0]) * offset_y[i]
+        out[i] = elevation[i] - corr
 
 
 def step_onto(
@@ -151,29 +254,55 @@ def step_onto(
     """(rows, cols) float32: the largest rise onto each cell over its ``use``d edges, NaN
     without one (0 when every such edge falls towards the cell)."""
     step = np.full(gx.shape, np.nan, dtype=np.float32)
-    g_x, g_y = np.nan_to_num(gx), np.nan_to_num(gy)
-    for k, (nominal_x, nominal_y) in ((EDGE_X, (resolution, 0.0)), (EDGE_Y, (0.0, resolution))):
-        # The edge's gradient: the mean of its two cells'
-        if k == EDGE_X:
-            ex = 0.5 * (g_x[:, :-1] + g_x[:, 1:])
-            ey = 0.5 * (g_y[:, :-1] + g_y[:, 1:])
-            sl_a, sl_b = (slice(None), slice(None, -1)), (slice(None), slice(1, None))
-        else:
-            ex = 0.5 * (g_x[:-1, :] + g_x[1:, :])
-            ey = 0.5 * (g_y[:-1, :] + g_y[1:, :])
-            sl_a, sl_b = (slice(None, -1), slice(None)), (slice(1, None), slice(None))
-        u = use[k][sl_a]
-        d = (
-            edge_dz[k][sl_a]
-            - ex * (edge_sx[k][sl_a] - nominal_x)
-            - ey * (edge_sy[k][sl_a] - nominal_y)
-        )
-        # A rise (d > 0) is onto the second cell, a fall onto the first
-        onto_b = np.where(u, np.maximum(d, 0.0), np.nan).astype(np.float32)
-        onto_a = np.where(u, np.maximum(-d, 0.0), np.nan).astype(np.float32)
-        step[sl_b] = np.fmax(step[sl_b], onto_b)
-        step[sl_a] = np.fmax(step[sl_a], onto_a)
+    dtype = np.result_type(gx, gy)
+    consts = np.array([0.5, np.finfo(dtype).max], dtype=dtype)
+    nominal = np.array([resolution], dtype=np.result_type(edge_sx, edge_sy))
+    _step_onto(use, edge_dz, edge_sx, edge_sy, gx, gy, consts, nominal, step)
     return step
+
+
+@njit(cache=True)
+def _unnan(g: float, big: float) -> float:
+    """``np.nan_to_num`` of one value."""
+    if g != g:
+        return big - big
+    if g > big:
+        return big
+    if g < -big:
+        return -big
+    return g
+
+
+@njit(cache=True)
+def _step_onto(
+    use: np.ndarray, dz: np.ndarray, sx: np.ndarray, sy: np.ndarray, gx: np.ndarray,
+    gy: np.ndarray, consts: np.ndarray, nominal: np.ndarray, step: np.ndarray,
+) -> None:  # fmt: skip
+    """``step_onto`` into ``step`` (float32, all NaN), edge by edge in numpy's dtypes:
+    ``consts`` holds 0.5 and the largest finite value in the gradients' dtype, ``nominal``
+    the resolution in the offsets'."""
+    half, big = consts[0], consts[1]
+    res = nominal[0]
+    zero = res - res
+    rows, cols = gx.shape
+    for k in range(2):
+        di, dj = (0, 1) if k == 0 else (1, 0)
+        nominal_x, nominal_y = (res, zero) if k == 0 else (zero, res)
+        for i in range(rows - di):
+            for j in range(cols - dj):
+                if not use[k, i, j]:
+                    continue
+                ib, jb = i + di, j + dj
+                ex = half * (_unnan(gx[i, j], big) + _unnan(gx[ib, jb], big))
+                ey = half * (_unnan(gy[i, j], big) + _unnan(gy[ib, jb], big))
+                d = dz[k, i, j] - ex * (sx[k, i, j] - nominal_x) - ey * (sy[k, i, j] - nominal_y)
+                rise = d if (d >= 0 or d != d) else zero  # np.maximum(d, 0)
+                fall = -d if (-d >= 0 or d != d) else zero
+                onto_b, onto_a = np.float32(rise), np.float32(fall)
+                if onto_b == onto_b and not step[ib, jb] >= onto_b:  # np.fmax
+                    step[ib, jb] = onto_b
+                if onto_a == onto_a and not step[i, j] >= onto_a:
+                    step[i, j] = onto_a
 
 
 def traversability(

@@ -12,8 +12,10 @@ from robot_agent.mapping.elevation import EDGE_X, EDGE_Y
 from robot_agent.mapping.traversability import (
     NOT_TRAVERSABLE,
     TRAVERSABLE,
+    centre_heights,
     edge_gradient,
     slope_deg,
+    step_onto,
     traversability,
 )
 
@@ -120,3 +122,140 @@ def test_free_cell_without_slope_is_traversable_and_occupied_never() -> None:
     trav = traversability(state, slope, np.full(slope.shape, np.nan), max_slope_deg=20.0,
                           max_step_m=0.08)  # fmt: skip
     assert trav.tolist() == [[TRAVERSABLE, NOT_TRAVERSABLE, NOT_TRAVERSABLE, NOT_TRAVERSABLE]]
+
+
+def _scipy_fit(
+    use: np.ndarray, dz: np.ndarray, sx: np.ndarray, sy: np.ndarray, halves: list[int], fit: dict
+) -> tuple[np.ndarray, np.ndarray]:
+    """The window fits written with scipy's box filter and numpy, whole arrays at a time: what
+    the numba kernel must reproduce to the bit."""
+    from scipy.ndimage import uniform_filter
+
+    res = fit["resolution"]
+    px = np.where(use, sx / res, 0.0)
+    py = np.where(use, sy / res, 0.0)
+    pz = np.where(use, dz, 0.0)
+    pairs = ((px, px), (px, py), (py, py), (px, pz), (py, pz))
+    moments = [use.sum(axis=0).astype(np.float64), *((a * b).sum(axis=0) for a, b in pairs)]
+    out_x = np.full(moments[0].shape, np.nan)
+    out_y = np.full(moments[0].shape, np.nan)
+    todo = np.ones(moments[0].shape, dtype=bool)
+    for half in halves:
+        size = 2 * half + 1
+        n, axx, axy, ayy, bx, by = (
+            uniform_filter(m, size=size, mode="constant", cval=0.0) for m in moments
+        )
+        with np.errstate(invalid="ignore", divide="ignore"):
+            tr, det = axx + ayy, axx * ayy - axy * axy
+            lam_min = 0.5 * (tr - np.sqrt(np.maximum(tr * tr - 4 * det, 0.0))) / n
+            ok = todo & (n * size * size >= fit["min_edges"] - 0.5) & (lam_min >= fit["min_spread"])
+            out_x = np.where(ok, (ayy * bx - axy * by) / det / res, out_x)
+            out_y = np.where(ok, (axx * by - axy * bx) / det / res, out_y)
+        todo &= ~ok
+    return out_x.astype(np.float32), out_y.astype(np.float32)
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_window_fits_are_scipys_to_the_bit(dtype: type) -> None:
+    """The compiled window fits give exactly what scipy's uniform_filter and numpy give, on
+    random edges of every density, window and threshold (and windows wider than the array)."""
+    rng = np.random.default_rng(11)
+    for case in range(40):
+        rows, cols = (int(v) for v in rng.integers(3, 60, 2))
+        use = rng.random((2, rows, cols)) < rng.uniform(0.05, 0.9)
+        dz, sx, sy = (
+            (rng.normal(size=(2, rows, cols)) * s).astype(dtype) for s in (0.05, 0.3, 0.3)
+        )
+        fit = dict(
+            resolution=RES,
+            half_window=int(rng.integers(1, 4)),
+            min_edges=int(rng.integers(1, 12)),
+            min_spread=float(rng.choice([0.0, 0.5, 2.0])),
+        )
+        widen = (1.5, 2.0, 3.0, 4.0)
+        halves = [fit["half_window"]] + [
+            max(fit["half_window"], int(round(fit["half_window"] * f))) for f in widen
+        ]
+        halves = sorted(set(halves), key=halves.index)
+        gx, gy = edge_gradient(use, dz, sx, sy, **fit, widen=widen)
+        # edge_gradient works on the edges' bounding box grown by the widest window only
+        rr, cc = np.nonzero(use.any(axis=0))
+        h = max(halves)
+        r0, r1 = max(rr.min() - h, 0), min(rr.max() + h + 1, rows)
+        c0, c1 = max(cc.min() - h, 0), min(cc.max() + h + 1, cols)
+        box = (slice(r0, r1), slice(c0, c1))
+        want_x2, want_y2 = _scipy_fit(
+            use[:, r0:r1, c0:c1], dz[:, r0:r1, c0:c1], sx[:, r0:r1, c0:c1],
+            sy[:, r0:r1, c0:c1], halves, fit,
+        )  # fmt: skip
+        assert np.array_equal(gx[box], want_x2, equal_nan=True), f"case {case}: gx"
+        assert np.array_equal(gy[box], want_y2, equal_nan=True), f"case {case}: gy"
+
+
+def _numpy_step_onto(
+    use: np.ndarray, dz: np.ndarray, sx: np.ndarray, sy: np.ndarray, gx: np.ndarray,
+    gy: np.ndarray, res: float,
+) -> np.ndarray:  # fmt: skip
+    """``step_onto`` written with whole-array numpy operations, for the compiled one."""
+    step = np.full(gx.shape, np.nan, dtype=np.float32)
+    g_x, g_y = np.nan_to_num(gx), np.nan_to_num(gy)
+    for k, (nx, ny) in ((EDGE_X, (res, 0.0)), (EDGE_Y, (0.0, res))):
+        if k == EDGE_X:
+            ex, ey = 0.5 * (g_x[:, :-1] + g_x[:, 1:]), 0.5 * (g_y[:, :-1] + g_y[:, 1:])
+            sl_a, sl_b = (slice(None), slice(None, -1)), (slice(None), slice(1, None))
+        else:
+            ex, ey = 0.5 * (g_x[:-1, :] + g_x[1:, :]), 0.5 * (g_y[:-1, :] + g_y[1:, :])
+            sl_a, sl_b = (slice(None, -1), slice(None)), (slice(1, None), slice(None))
+        u = use[k][sl_a]
+        d = dz[k][sl_a] - ex * (sx[k][sl_a] - nx) - ey * (sy[k][sl_a] - ny)
+        step[sl_b] = np.fmax(step[sl_b], np.where(u, np.maximum(d, 0.0), np.nan).astype("f4"))
+        step[sl_a] = np.fmax(step[sl_a], np.where(u, np.maximum(-d, 0.0), np.nan).astype("f4"))
+    return step
+
+
+def test_steps_are_numpys_to_the_bit() -> None:
+    """The compiled step test gives the values numpy's whole-array form gives, with NaN and
+    infinite gradients, NaN rises and float32 or float64 inputs (zeros may differ in sign)."""
+    rng = np.random.default_rng(2)
+    for case in range(60):
+        rows, cols = (int(v) for v in rng.integers(1, 40, 2))
+        dtype = np.float32 if case % 3 else np.float64
+        use = rng.random((2, rows, cols)) < 0.5
+        dz = (rng.normal(size=(2, rows, cols)) * 0.05).astype(dtype)
+        dz[rng.random(dz.shape) < 0.05] = np.nan
+        sx = (rng.normal(size=(2, rows, cols)) * 0.05 + RES).astype(dtype)
+        sy = (rng.normal(size=(2, rows, cols)) * 0.05).astype(dtype)
+        gx, gy = (
+            (rng.normal(size=(rows, cols)) * 0.2).astype(np.float32),
+            np.zeros((rows, cols), np.float32),
+        )
+        gx[rng.random(gx.shape) < 0.2] = np.nan
+        gy[rng.random(gy.shape) < 0.1] = np.inf
+        with np.errstate(over="ignore", invalid="ignore"):  # the infinite gradients
+            want = _numpy_step_onto(use, dz, sx, sy, gx, gy, RES)
+        got = step_onto(use, dz, sx, sy, gx, gy, resolution=RES)
+        assert got.dtype == np.float32
+        assert np.array_equal(got, want, equal_nan=True), f"case {case}"
+
+
+def test_centre_heights_are_numpys_to_the_bit() -> None:
+    """The compiled height correction gives numpy's whole-array values, on 1-D cell lists and
+    2-D windows (a strided view too), with NaN and infinite gradients."""
+    rng = np.random.default_rng(3)
+    for case in range(40):
+        shape = (int(rng.integers(1, 40)), int(rng.integers(1, 40))) if case % 2 else (300,)
+        elevation = rng.normal(size=shape).astype(np.float32)
+        elevation[rng.random(shape) < 0.2] = np.nan
+        frame = np.zeros(tuple(s + 4 for s in shape), np.float32)
+        offset_x = frame[tuple(slice(2, 2 + s) for s in shape)]  # a view, as _derive passes
+        offset_x[...] = rng.normal(size=shape) * 0.05
+        offset_y = (rng.normal(size=shape) * 0.05).astype(np.float32)
+        gx, gy = (rng.normal(size=(2, *shape)) * 0.3).astype(np.float32)
+        gx[rng.random(shape) < 0.3] = np.nan
+        gy[rng.random(shape) < 0.05] = np.inf
+        with np.errstate(invalid="ignore", over="ignore"):
+            corr = np.nan_to_num(gx) * offset_x + np.nan_to_num(gy) * offset_y
+            want = (elevation - corr).astype(np.float32)
+            got = centre_heights(elevation, offset_x, offset_y, gx, gy)
+        assert got.dtype == np.float32
+        assert np.array_equal(got, want, equal_nan=True), f"case {case}"
