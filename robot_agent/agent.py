@@ -195,7 +195,14 @@ class Agent:
 
     def _make_victims(self) -> VictimBook:
         v = self.cfg.agent.victims
-        return VictimBook(self.name, merge_radius_m=v.merge_radius_m, confirm_hits=v.confirm_hits)
+        return VictimBook(
+            self.name,
+            merge_radius_m=v.merge_radius_m,
+            confirm_hits=v.confirm_hits,
+            confirm_window_s=v.confirm_window_s,
+            gate_sigmas=v.gate_sigmas,
+            gate_slack_m=v.gate_slack_m,
+        )
 
     def _behaviour_seed(self) -> int:
         base = self.cfg.run.seed * 7919 + zlib.crc32(self.name.encode())
@@ -518,11 +525,13 @@ class Agent:
     def _take_detections(self) -> None:
         """The thermal frames that came since the last tick, in order: each detection (base
         frame) into the map frame with the pose estimate at its frame's time."""
+        camera = self.cfg.sensors.thermal  # its datasheet: the error at each range
         for frame in sorted(self._pending_thermal, key=lambda f: f.seq):
             pose = self.perception.pose_at(frame.stamp)
             for fx, fy in np.asarray(frame.xy, dtype=np.float64):
                 p = pose @ np.array([fx, fy, 0.0, 1.0])
-                self.victims.add_detection(float(p[0]), float(p[1]), frame.stamp)
+                std = camera.position_std_m(math.hypot(fx, fy))
+                self.victims.add_detection(float(p[0]), float(p[1]), frame.stamp, std_m=std)
         self._pending_thermal.clear()
 
     def _publish_victims(self) -> None:

@@ -2,10 +2,15 @@
 
 Pure code over plain numbers (no Zenoh, no radio):
 
-- :meth:`VictimBook.add_detection` takes one detection in the map frame. Detections near one
-  another are one candidate until ``confirm_hits`` of them agree (a spurious detection rarely
-  comes twice at one spot); then the candidate is a *report* ``<robot>#<n>`` of this robot,
-  whose position is the mean of the detections it took, its version raised at each.
+- :meth:`VictimBook.add_detection` takes one detection in the map frame with the std of its
+  position (the camera's error at its range). A detection joins the candidate it lies within
+  the gate of (``gate_sigmas`` standard deviations of the two positions' difference, plus
+  ``gate_slack_m``), else starts one. A candidate becomes a *report* ``<robot>#<n>`` of this
+  robot once ``confirm_hits`` detections from as many camera frames agree, and is dropped
+  when ``confirm_window_s`` passes without one: a victim in view is seen frame after frame,
+  while spurious detections come alone, at random places, and may not gather over minutes
+  into a victim. A report's position is the inverse-variance weighted mean of the detections
+  it took (near ones count more), its version raised at each.
 - :meth:`VictimBook.merge` takes reports from teammates. Reports are kept by id with the
   highest version, so merging is idempotent and order-independent: a report received twice,
   or relayed back, changes nothing.
@@ -27,13 +32,56 @@ from usar_swarm.base.victims import KnownVictim, Report, dedupe, reports_of
 __all__ = ["VictimBook", "KnownVictim", "Report", "dedupe", "reports_of"]
 
 MAX_CANDIDATES = 256  # unconfirmed spots kept; the oldest go first
+MIN_STD_M = 0.01  # no detection weighs more than one this precise
+
+
+@dataclass
+class _Estimate:
+    """Inverse-variance weighted mean of detections: sums of w * x, w * y and w = 1 / std**2."""
+
+    wx: float = 0.0
+    wy: float = 0.0
+    w: float = 0.0
+    hits: int = 0
+
+    def add(self, x: float, y: float, std_m: float) -> None:
+        w = 1.0 / max(std_m, MIN_STD_M) ** 2
+        self.wx += w * x
+        self.wy += w * y
+        self.w += w
+        self.hits += 1
+
+    @classmethod
+    def of(cls, report: Report) -> _Estimate:
+        """A report's position as an estimate, each of its hits weighed as a 1 m std."""
+        n = float(report.hits)
+        return cls(report.x * n, report.y * n, n, report.hits)
+
+    @property
+    def x(self) -> float:
+        return self.wx / self.w
+
+    @property
+    def y(self) -> float:
+        return self.wy / self.w
+
+    @property
+    def std_m(self) -> float:
+        return float(self.w**-0.5)
 
 
 @dataclass
 class _Candidate:
-    x: float
-    y: float
-    hits: int
+    est: _Estimate
+    last_t: float  # the frame of its newest detection (one detection per frame counts)
+
+    @property
+    def x(self) -> float:
+        return self.est.x
+
+    @property
+    def y(self) -> float:
+        return self.est.y
 
 
 @dataclass
@@ -42,45 +90,58 @@ class VictimBook:
 
     robot: str
     merge_radius_m: float = 1.5
-    confirm_hits: int = 2
+    confirm_hits: int = 3
+    confirm_window_s: float = 2.0
+    gate_sigmas: float = 3.0
+    gate_slack_m: float = 0.5
     reports: dict[str, Report] = field(default_factory=dict)
     candidates: list[_Candidate] = field(default_factory=list)
     revision: int = 0  # raised whenever ``reports`` changes
     detections: int = 0
     rejected: int = 0  # received reports that could not be taken
+    _own: dict[str, _Estimate] = field(default_factory=dict)  # own report id -> its estimate
 
     # ------------------------------------------------------------------ own detections
 
-    def add_detection(self, x: float, y: float, now: float) -> None:
-        """One detection at (x, y) in the map frame at sim time ``now``."""
+    def add_detection(self, x: float, y: float, now: float, *, std_m: float = 0.1) -> None:
+        """One detection at (x, y) in the map frame at sim time ``now`` (its camera frame's
+        stamp), whose position error has the std ``std_m``."""
         self.detections += 1
         own = self._nearest([r for r in self.reports.values() if self._mine(r.id)], x, y)
         if own is not None:  # refines one of this robot's reports
-            n = own.hits
-            self._store(
-                Report(
-                    own.id,
-                    (own.x * n + x) / (n + 1),
-                    (own.y * n + y) / (n + 1),
-                    own.first_seen,
-                    own.version + 1,
-                    n + 1,
-                )
-            )
+            est = self._own.setdefault(own.id, _Estimate.of(own))
+            est.add(x, y, std_m)
+            self._store(Report(own.id, est.x, est.y, own.first_seen, own.version + 1, est.hits))
             return
         if self._nearest(list(self.reports.values()), x, y) is not None:
             return  # a teammate's victim, already known
-        cand = self._nearest(self.candidates, x, y)
+        # Candidates not seen again in time are gone; the detection joins one in its gate
+        self.candidates = [c for c in self.candidates if now - c.last_t <= self.confirm_window_s]
+        cand = self._gated(x, y, std_m)
         if cand is None:
-            cand = _Candidate(x, y, 0)
+            cand = _Candidate(_Estimate(), now)
             self.candidates.append(cand)
             del self.candidates[:-MAX_CANDIDATES]
-        n = cand.hits
-        cand.x, cand.y, cand.hits = (cand.x * n + x) / (n + 1), (cand.y * n + y) / (n + 1), n + 1
-        if cand.hits >= self.confirm_hits:
+        elif now <= cand.last_t:
+            return  # a second detection in one frame confirms nothing
+        cand.est.add(x, y, std_m)
+        cand.last_t = now
+        if cand.est.hits >= self.confirm_hits:
             self.candidates.remove(cand)
             n_own = sum(self._mine(i) for i in self.reports)
-            self._store(Report(f"{self.robot}#{n_own + 1}", cand.x, cand.y, now, 1, cand.hits))
+            rid = f"{self.robot}#{n_own + 1}"
+            self._own[rid] = cand.est
+            self._store(Report(rid, cand.x, cand.y, now, 1, cand.est.hits))
+
+    def _gated(self, x: float, y: float, std_m: float) -> _Candidate | None:
+        """The candidate nearest (x, y) among those whose gate it lies in, or None."""
+        best, best_d = None, math.inf
+        for c in self.candidates:
+            d = math.hypot(c.x - x, c.y - y)
+            gate = self.gate_sigmas * math.hypot(std_m, c.est.std_m) + self.gate_slack_m
+            if d <= min(gate, self.merge_radius_m) and d < best_d:
+                best, best_d = c, d
+        return best
 
     def _mine(self, report_id: str) -> bool:
         return report_id.rsplit("#", 1)[0] == self.robot

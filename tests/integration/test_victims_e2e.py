@@ -65,7 +65,7 @@ def test_three_robots_find_all_five_victims_in_the_building(tmp_path: Path) -> N
     assert v["time_to_find_all_s"] is not None
     assert v["time_to_find_all_s"] <= summary["sim_time_s"] + 1.0
     for e in v["per_victim"].values():
-        # A robot's camera saw it before any list held it (confirmation takes two frames)
+        # A robot's camera saw it before any list held it (confirmation takes a few frames)
         assert e["first_detected_s"] is not None
         assert e["first_detected_s"] <= e["first_known_s"]
         assert e["error_m"] is not None and e["error_m"] <= 2.0

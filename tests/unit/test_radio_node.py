@@ -263,7 +263,7 @@ def test_victims_travel_over_the_radio_once_per_victim(session):
 
     comm = CommConfig()
     grid = GridSpec.for_world((10.0, 10.0), resolution_m=0.1)
-    books = {n: VictimBook(n) for n in ("r1", "r2")}
+    books = {n: VictimBook(n, confirm_hits=2) for n in ("r1", "r2")}
     radios = {n: RadioNode(session=session, world=WORLD, name=n, comm=comm) for n in books}
     nodes = {
         n: ExchangeNode(

@@ -156,6 +156,84 @@ def test_own_detections_confirm_refine_and_do_not_duplicate_known_victims() -> N
     assert sorted(book.reports) == ["r1#1", "r2#1"]
 
 
+def test_spurious_detections_minutes_apart_never_confirm_a_victim() -> None:
+    """Three detections within a metre of each other, a minute apart each: a victim in view
+    is seen frame after frame, so these are three spurious ones, not a victim."""
+    book = VictimBook("r1")
+    for t, (x, y) in zip((10.0, 70.0, 130.0), ((3.0, 3.0), (3.5, 3.2), (3.2, 2.8)), strict=True):
+        book.add_detection(x, y, t, std_m=0.2)
+    assert book.reports == {}
+    # The same three in consecutive frames are a victim
+    for k, (x, y) in enumerate(((3.0, 3.0), (3.5, 3.2), (3.2, 2.8))):
+        book.add_detection(x, y, 200.0 + k / 8.7, std_m=0.2)
+    assert list(book.reports) == ["r1#1"] and book.reports["r1#1"].hits == 3
+
+
+def test_detections_of_one_frame_count_once() -> None:
+    book = VictimBook("r1", confirm_hits=2)
+    book.add_detection(3.0, 3.0, 5.0, std_m=0.1)
+    book.add_detection(3.2, 3.0, 5.0, std_m=0.1)  # the same frame: one look, not two
+    assert book.reports == {}
+    book.add_detection(3.1, 3.0, 5.1, std_m=0.1)
+    assert list(book.reports) == ["r1#1"]
+
+
+def test_the_candidate_gate_scales_with_the_cameras_position_error() -> None:
+    """Two detections 0.9 m apart: separate spots when the camera is precise (near), one spot
+    when each lies within its error of the other (far)."""
+    camera = ThermalConfig()
+    near, far = camera.position_std_m(1.0), camera.position_std_m(8.0)
+    assert far > 2.5 * near
+    assert camera.position_std_m(8.0) > camera.range_std_m(8.0)  # the bearing error adds
+    for std, spots in ((near, 2), (far, 1)):
+        book = VictimBook("r1", gate_slack_m=0.3)
+        book.add_detection(2.0, 0.0, 1.0, std_m=std)
+        book.add_detection(2.9, 0.0, 1.1, std_m=std)
+        assert len(book.candidates) == spots, std
+    # A report's position weighs near detections above far ones
+    book = VictimBook("r1", confirm_hits=2)
+    book.add_detection(4.0, 0.0, 1.0, std_m=near)
+    book.add_detection(5.0, 0.0, 1.1, std_m=far)
+    assert book.reports["r1#1"].x < 4.1
+
+
+def test_a_camera_with_the_false_positive_model_confirms_only_the_victim(client: int) -> None:
+    """Five minutes of frames at 8.7 Hz from a camera that sees one victim 4 m ahead about a
+    third of the time, with spurious detections at 15 times the default rate: the book holds
+    one report, at the victim. A looser confirmation (any two detections within the merge
+    radius, however far apart in time) makes victims of spurious ones on the same stream."""
+    spec = _world(wall=False)
+    build_scene(client, spec)
+    caster = make_caster("embree", client)
+    cfg = ThermalConfig(false_positive_rate_hz=0.3)
+    targets = victim_targets(victims_of(spec), samples_per_m=cfg.samples_per_m)
+    rng = np.random.default_rng(7)
+    honest = VictimBook("r1")
+    loose = VictimBook("r1", confirm_hits=2, confirm_window_s=1e9, gate_slack_m=1.5)
+    spurious = 0
+    for k in range(int(300 * cfg.rate_hz)):
+        t = k / cfg.rate_hz
+        # The robot turns slowly to and fro on the spot
+        yaw = 0.5 * math.pi * math.sin(2 * math.pi * t / 60.0)
+        c, s = math.cos(yaw), math.sin(yaw)
+        rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        frame = detect(
+            cfg, targets, position=EYE, rotation=rot, base_pose=(0.0, 0.0, yaw),
+            caster=caster, exclude_robot=None, rng=rng,
+        )  # fmt: skip
+        for sighting in frame:
+            spurious += sighting.victim is None
+            fx, fy = sighting.xy_base
+            x, y = c * fx - s * fy, s * fx + c * fy
+            std = cfg.position_std_m(math.hypot(fx, fy))
+            for book in (honest, loose):
+                book.add_detection(x, y, t, std_m=std)
+    assert spurious >= 60
+    [victim] = honest.victims()
+    assert math.hypot(victim.x - 4.0, victim.y) < 0.3
+    assert len(loose.victims()) > 1
+
+
 def test_merging_is_order_independent_and_newer_versions_win() -> None:
     reports = [
         Report("r2#1", 0.0, 0.0, 1.0, 1, 2),

@@ -107,7 +107,7 @@ def victim_targets(victims: Sequence[Victim], *, samples_per_m: float) -> list[V
 
 def range_noise_std(cfg: ThermalConfig, range_m: float) -> float:
     """The detection's range error (std, m) at ``range_m``: it grows with distance."""
-    return cfg.range_noise_m + cfg.range_noise_per_m * range_m
+    return cfg.range_std_m(range_m)
 
 
 def vfov_rad(cfg: ThermalConfig) -> float:

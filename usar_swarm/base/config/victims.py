@@ -8,6 +8,8 @@ lying person (0.5 m across) still spans about four pixels.
 
 from __future__ import annotations
 
+import math
+
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 
@@ -77,6 +79,16 @@ class ThermalConfig(_Strict):
         0.02, ge=0, description="spurious detections per sim second of camera time"
     )
 
+    def range_std_m(self, range_m: float) -> float:
+        """The std (m) of a detection's range at ``range_m``: it grows with distance."""
+        return self.range_noise_m + self.range_noise_per_m * range_m
+
+    def position_std_m(self, range_m: float) -> float:
+        """The std (m, root of the two axes' variances) of a detection's position at
+        ``range_m``: the range error along the line of sight, the bearing error across it."""
+        across = range_m * math.radians(self.bearing_noise_deg)
+        return math.hypot(self.range_std_m(range_m), across)
+
 
 class VictimAgentConfig(_Strict):
     """How an agent keeps its detections and merges its teammates' reports."""
@@ -85,5 +97,26 @@ class VictimAgentConfig(_Strict):
         1.5, gt=0, description="two reports closer than this are one victim (a body is 1.7 m)"
     )
     confirm_hits: int = Field(
-        2, ge=1, description="own detections of one spot before it counts as a victim"
+        3,
+        ge=1,
+        description="own detections of one spot, each from its own camera frame, before it "
+        "counts as a victim",
+    )
+    confirm_window_s: float = Field(
+        2.0,
+        gt=0,
+        description="a candidate not detected again within this long is dropped: a victim in "
+        "view is seen frame after frame, a spurious detection does not come back",
+    )
+    gate_sigmas: float = Field(
+        3.0,
+        gt=0,
+        description="a detection joins a candidate within this many standard deviations of "
+        "their position errors (the camera's noise at each one's range)",
+    )
+    gate_slack_m: float = Field(
+        0.5,
+        ge=0,
+        description="added to the candidate gate: the robot's pose error and the seen part of "
+        "a body moving as the view changes",
     )
