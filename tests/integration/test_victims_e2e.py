@@ -79,4 +79,5 @@ def test_three_robots_find_all_five_victims_in_the_building(tmp_path: Path) -> N
             abs_tol=2e-4,
         )  # fmt: skip
     assert (run_dir / "team_map.png").stat().st_size > 0
-    assert "victims found 5/5" in res.stdout
+    # The closing note is on the CLI's console (stderr, wrapped); stdout holds the run folder
+    assert "victims found 5/5" in " ".join(res.stderr.split())
