@@ -54,7 +54,8 @@ def _run(config: Path, tmp_path: Path) -> dict:
         start_new_session=True,
     )
     assert res.returncode == 0, res.stderr[-3000:]
-    assert "world building 30 x 30 m" in res.stdout  # the printout says what the world holds
+    # The printout says what the world holds (on the console: stderr, wrapped)
+    assert "world building 30 x 30 m" in " ".join(res.stderr.split())
     run_dir = Path(res.stdout.strip().splitlines()[-1])
     world = json.loads((run_dir / "world.json").read_text())
     assert world["info"]["kind"] == "building" and world["info"]["building"]["doors"] > 10
