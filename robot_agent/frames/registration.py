@@ -11,10 +11,15 @@ map ``a``'s, in three stages:
 2. **Local refinement**: each hypothesis is refined by point-to-point ICP on the occupied cell
    centres at full resolution (``scipy.spatial.cKDTree`` correspondences, the rotation of each
    step from ``scipy.spatial.transform.Rotation.align_vectors``).
-3. **Verification**: the refined hypotheses are scored on the full lattice (overlap, occupied
-   agreement, free/occupied conflicts). The best is accepted only if it overlaps enough, agrees
-   enough, and clearly beats the best *distinct* alternative: a symmetric corridor or room gives
-   two equally good transforms and is refused rather than guessed.
+3. **Verification**: the refined hypotheses are scored on the full lattice. Each occupied cell
+   of either map in the overlap counts by how near the other map's nearest occupied cell lies
+   (a Gaussian of the distance transform, ``cv2.distanceTransform``: a wall one robot saw a cell
+   off still counts), and each occupied cell on the other's free space costs. Only hypotheses
+   that overlap enough compete (two walls laid back to back, their known sides facing away,
+   match cell for cell but explain nothing else). The best is accepted only if it matches
+   enough wall, agrees enough, puts few occupied cells on the other's free space, and clearly
+   beats the best *distinct* alternative: a symmetric corridor or room gives two equally good
+   transforms and is refused rather than guessed.
 
 The result carries the measures and a confidence in 0..1. Pure numpy/OpenCV/SciPy, no I/O.
 """
@@ -86,11 +91,15 @@ class RegistrationConfig:
     distinct_m: float = 1.0  # hypotheses further apart than this (or distinct_deg) compete
     distinct_deg: float = 10.0
     agree_radius_cells: int = 1
+    near_sigma_cells: float = 1.0  # an occupied cell this far from the other's scores e^-1/2
+    conflict_cost: float = 2.0  # an occupied cell on the other's free space, against a match
     # Acceptance
     min_overlap_m2: float = 8.0
     min_overlap_share: float = 0.15
     min_occupied_agreement: float = 0.6
     max_conflict: float = 0.05
+    min_matched_m: float = 20.0  # wall both maps hold (a few metres line up many ways)
+    max_occupied_conflict: float = 0.2  # of either map's occupied cells, share on free
     max_ambiguity: float = 0.8  # second-best distinct score / best score
 
 
@@ -102,7 +111,9 @@ class Verification:
     overlap_share: float  # of the smaller map's known cells
     occupied_agreement: float  # occupied cells of either map with an occupied match nearby
     conflict: float  # share of overlap where one map says occupied, the other free
-    score: float  # occupied cells on occupied cells − conflicts: what hypotheses compete on
+    matched_m: float  # length of wall (m) both maps hold within a cell or two of each other
+    occupied_conflict: float  # of either map's occupied cells in the overlap, most on free
+    score: float  # occupied cells by nearness − conflicts: what hypotheses compete on
 
 
 @dataclass(frozen=True)
@@ -136,12 +147,14 @@ def register(a: Submap, b: Submap, config: RegistrationConfig | None = None) -> 
         t = icp(tree, pts_a, pts_b, t0, cfg)
         refined.append((verify(a, b, t, cfg), t))
     refined.sort(key=lambda vt: -vt[0].score)
-    best_v, best_t = refined[0]
-    # A rival is a distinct transform that would pass on its own (a sliver of overlap along
-    # one wall is no alternative to a well-overlapping match)
+    # Only a transform that overlaps enough competes: a sliver where two walls lie on each
+    # other (their known sides facing away) is no match, however much wall it lays on wall
+    overlapping = [(v, t) for v, t in refined if _overlap_refusal(v, a.resolution, cfg) == "ok"]
+    best_v, best_t = (overlapping or refined)[0]
+    # A rival is a distinct transform that would pass on its own
     rivals = [
         (v, t)
-        for v, t in refined[1:]
+        for v, t in refined
         if not _same(best_t, t, cfg) and _refusal(v, 0.0, a.resolution, cfg) == "ok"
     ]
     second = rivals[0][0].score if rivals else 0.0
@@ -168,18 +181,26 @@ def register(a: Submap, b: Submap, config: RegistrationConfig | None = None) -> 
 
 
 def _refused(reason: str, t: np.ndarray) -> Match:
-    empty = Verification(0, 0.0, 0.0, 0.0, 0.0)
+    empty = Verification(0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0)
     return Match(False, reason, t, 0.0, empty, 1.0)
 
 
-def _refusal(v: Verification, ambiguity: float, resolution: float, cfg: RegistrationConfig) -> str:
+def _overlap_refusal(v: Verification, resolution: float, cfg: RegistrationConfig) -> str:
     if v.overlap_cells * resolution**2 < cfg.min_overlap_m2:
         return "overlap too small"
     if v.overlap_share < cfg.min_overlap_share:
         return "overlap share too small"
+    return "ok"
+
+
+def _refusal(v: Verification, ambiguity: float, resolution: float, cfg: RegistrationConfig) -> str:
+    if (reason := _overlap_refusal(v, resolution, cfg)) != "ok":
+        return reason
+    if v.matched_m < cfg.min_matched_m:
+        return "too little structure matched"
     if v.occupied_agreement < cfg.min_occupied_agreement:
         return "occupied cells disagree"
-    if v.conflict > cfg.max_conflict:
+    if v.conflict > cfg.max_conflict or v.occupied_conflict > cfg.max_occupied_conflict:
         return "free and occupied conflict"
     if ambiguity > cfg.max_ambiguity:
         return "ambiguous"
@@ -322,19 +343,43 @@ def verify(a: Submap, b: Submap, t_a_b: np.ndarray, cfg: RegistrationConfig) -> 
     known_b = int((b.state != UNKNOWN).sum())
     known_a = int((sa != UNKNOWN).sum())
     share = overlap / max(min(known_a, known_b), 1)
-    k = 2 * cfg.agree_radius_cells + 1
-    kernel = np.ones((k, k), np.uint8)
     occ_a, occ_b = (sa == OCCUPIED) & both, (wb == OCCUPIED) & both
-    near_a = cv2.dilate((sa == OCCUPIED).astype(np.uint8), kernel).astype(bool)
-    near_b = cv2.dilate((wb == OCCUPIED).astype(np.uint8), kernel).astype(bool)
+    # Cells to the nearest occupied cell of each map; "near": within the agreement square
+    dist_a, dist_b = _distance_to_occupied(sa), _distance_to_occupied(wb)
+    reach = cfg.agree_radius_cells * math.sqrt(2) + 1e-3
+    near_a, near_b = dist_a <= reach, dist_b <= reach
     agree = int((occ_a & near_b).sum() + (occ_b & near_a).sum())
     n_occ = int(occ_a.sum() + occ_b.sum())
-    conflicts = int(((sa == FREE) & occ_b & ~near_a).sum() + ((wb == FREE) & occ_a & ~near_b).sum())
-    exact = int((occ_a & occ_b).sum())
+    on_free_a = int(((sa == FREE) & occ_b & ~near_a).sum())  # b's occupied on a's free
+    on_free_b = int(((wb == FREE) & occ_a & ~near_b).sum())
+    conflicts = on_free_a + on_free_b
+    occupied_conflict = max(
+        on_free_a / max(int(occ_b.sum()), 1), on_free_b / max(int(occ_a.sum()), 1)
+    )
+    # Each occupied cell counts by how near the other map's nearest occupied cell lies (a wall
+    # seen a cell off by either robot still counts)
+    nearness = float(_closeness(dist_b[occ_a], cfg).sum() + _closeness(dist_a[occ_b], cfg).sum())
     return Verification(
         overlap_cells=overlap,
         overlap_share=float(share),
         occupied_agreement=agree / n_occ if n_occ else 0.0,
         conflict=conflicts / overlap if overlap else 1.0,
-        score=float(exact - 2.0 * conflicts),
+        matched_m=nearness / 2 * a.resolution,
+        occupied_conflict=float(occupied_conflict),
+        score=nearness - cfg.conflict_cost * conflicts,
     )
+
+
+def _distance_to_occupied(state: np.ndarray) -> np.ndarray:
+    """Euclidean distance (cells) from every cell to the nearest occupied one."""
+    if not (state == OCCUPIED).any():
+        return np.full(state.shape, np.inf, np.float32)
+    return cv2.distanceTransform(
+        (state != OCCUPIED).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE
+    )
+
+
+def _closeness(dist: np.ndarray, cfg: RegistrationConfig) -> np.ndarray:
+    """1 on the cell, a Gaussian of the distance (cells), 0 past the cutoff."""
+    sigma = cfg.near_sigma_cells
+    return np.where(dist <= 3.0 * sigma, np.exp(-0.5 * (dist / sigma) ** 2), 0.0)

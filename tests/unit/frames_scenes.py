@@ -102,3 +102,22 @@ def symmetric_room() -> Scene:
     s = Scene((12.0, 8.0), (-6.0, -4.0))
     s.wall(-5, -3, 5, -3).wall(5, -3, 5, 3).wall(5, 3, -5, 3).wall(-5, 3, -5, -3)
     return s.box(-2.5, 1.0, 0.6, 0.6).box(2.5, -1.0, 0.6, 0.6)
+
+
+def long_wall(seed: int = 0) -> Scene:
+    """A 24 m straight wall with boxes of clutter on one side: seen from that side only, its
+    far side is unknown, so the wall alone also lies on itself after a half turn about it."""
+    s = Scene((26.0, 8.0), (-13.0, -6.0))
+    s.wall(-12, 0, 12, 0)
+    rng = np.random.default_rng(seed)
+    for x in np.linspace(-10.5, 10.5, 8):
+        w, h = rng.uniform(0.3, 0.6, size=2)
+        y = rng.uniform(-3.5, -1.5)
+        s.box(
+            float(x + rng.uniform(-0.8, 0.8)),
+            float(y),
+            float(w),
+            float(h),
+            float(rng.uniform(0, 3)),
+        )
+    return s

@@ -12,7 +12,7 @@ import yaml
 from robot_agent.frames.graph import FrameGraph
 from robot_agent.frames.registration import Submap, register, warp_into
 from robot_agent.mapping.export import load_map_server
-from tests.unit.frames_scenes import building, corridor, symmetric_room
+from tests.unit.frames_scenes import building, corridor, long_wall, symmetric_room
 from usar_swarm.base import se2
 
 DATA = Path(__file__).parent / "data"
@@ -88,6 +88,22 @@ def test_a_room_that_looks_the_same_after_a_half_turn_is_refused() -> None:
     assert match.reason == "ambiguous"
     # The rival is the half turn of the best
     assert any(abs(se2.difference(match.transform, r)[1] - math.pi) < 0.1 for r in match.rivals)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_a_wall_seen_from_one_side_does_not_lie_on_itself_back_to_back(seed: int) -> None:
+    # Both robots saw the same side of a long wall and the clutter before it, overlapping
+    # 9 m of it. Half turned about the wall, b's 13.5 m of wall lies cell for cell on a's
+    # (its known side facing a's unknown one): more wall on wall than the true match has, and
+    # nothing else overlapping. That sliver must neither win nor stand as a rival.
+    scene = long_wall(seed)
+    t_w_a, t_w_b = se2.se2(-2.0, -1.0, 0.3), se2.se2(5.0, -2.0, math.radians(-70.0))
+    a = scene.observe(t_w_a, (-12.5, -4.0, 8.0, 0.1))
+    b = scene.observe(t_w_b, (-1.0, -4.0, 12.5, 0.1))
+    match = register(a, b)
+    assert match.accepted, match.reason
+    dt, dr = errors(match.transform, se2.inverse(t_w_a) @ t_w_b)
+    assert dt < 0.2 and dr < 2.0, (dt, dr)
 
 
 def test_maps_of_different_resolutions_are_an_error() -> None:
