@@ -169,6 +169,30 @@ def test_two_robots_recorded_maps_in_their_own_frames_register_with_no_guess(
     assert dt < 0.2 and dr < 2.0, (dt, dr)
 
 
+def scatter_truth(a: str, b: str) -> np.ndarray:
+    starts = yaml.safe_load((DATA / "frames_scatter_truth.yaml").read_text())
+    return se2.inverse(se2.se2(*starts[a])) @ se2.se2(*starts[b])
+
+
+def test_recorded_maps_whose_outer_walls_lie_back_to_back_register_on_the_true_match() -> None:
+    # r3's and r2's maps at 48 s of a scatter run: the true match overlaps 77 m2; laying r2's
+    # outer wall on r3's at a quarter turn matches more wall cell for cell, and nothing else
+    a, b = recorded("frames_scatter48_r3"), recorded("frames_scatter48_r2")
+    match = register(a, b)
+    assert match.accepted, match.reason
+    dt, dr = errors(match.transform, scatter_truth("r3", "r2"))
+    assert dt < 0.2 and dr < 2.0, (dt, dr)
+
+
+def test_recorded_maps_that_match_only_along_one_wall_are_refused() -> None:
+    # r1's small map at 24 s (a stretch of the outer wall and a few obstacles) laid along r2's
+    # outer wall at a quarter turn overlaps more than the truth does; it puts a quarter of
+    # r1's occupied cells on r2's free space and matches under 20 m of wall (either refuses)
+    a, b = recorded("frames_scatter24_r2"), recorded("frames_scatter24_r1")
+    match = register(a, b)
+    assert not match.accepted, errors(match.transform, scatter_truth("r2", "r1"))
+
+
 # --------------------------------------------------------------------------- frame graph
 
 

@@ -1,0 +1,7 @@
+image: frames_scatter48_r2.pgm
+resolution: 0.1
+origin: [-7.6, -16.0, 0.0]
+negate: 0
+occupied_thresh: 0.65
+free_thresh: 0.196
+mode: trinary

@@ -1,0 +1,7 @@
+image: frames_scatter48_r3.pgm
+resolution: 0.1
+origin: [-15.9, -8.5, 0.0]
+negate: 0
+occupied_thresh: 0.65
+free_thresh: 0.196
+mode: trinary
