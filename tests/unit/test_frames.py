@@ -10,7 +10,7 @@ import pytest
 import yaml
 
 from robot_agent.frames.graph import FrameGraph
-from robot_agent.frames.registration import Submap, register, warp_into
+from robot_agent.frames.registration import Match, Submap, register, warp_into
 from robot_agent.mapping.export import load_map_server
 from tests.unit.frames_scenes import building, corridor, long_wall, symmetric_room
 from usar_swarm.base import se2
@@ -21,6 +21,13 @@ DATA = Path(__file__).parent / "data"
 def errors(estimate: np.ndarray, truth: np.ndarray) -> tuple[float, float]:
     dt, dr = se2.difference(estimate, truth)
     return dt, math.degrees(dr)
+
+
+def assert_found(match: Match, truth: np.ndarray) -> None:
+    """Accepted, within a fifth of a metre and two degrees of ``truth``."""
+    assert match.accepted, match.reason
+    dt, dr = errors(match.transform, truth)
+    assert dt < 0.2 and dr < 2.0, (dt, dr)
 
 
 # --------------------------------------------------------------------------- synthetic maps
@@ -100,10 +107,7 @@ def test_a_wall_seen_from_one_side_does_not_lie_on_itself_back_to_back(seed: int
     t_w_a, t_w_b = se2.se2(-2.0, -1.0, 0.3), se2.se2(5.0, -2.0, math.radians(-70.0))
     a = scene.observe(t_w_a, (-12.5, -4.0, 8.0, 0.1))
     b = scene.observe(t_w_b, (-1.0, -4.0, 12.5, 0.1))
-    match = register(a, b)
-    assert match.accepted, match.reason
-    dt, dr = errors(match.transform, se2.inverse(t_w_a) @ t_w_b)
-    assert dt < 0.2 and dr < 2.0, (dt, dr)
+    assert_found(register(a, b), se2.inverse(t_w_a) @ t_w_b)
 
 
 def test_maps_of_different_resolutions_are_an_error() -> None:
@@ -178,10 +182,7 @@ def test_recorded_maps_whose_outer_walls_lie_back_to_back_register_on_the_true_m
     # r3's and r2's maps at 48 s of a scatter run: the true match overlaps 77 m2; laying r2's
     # outer wall on r3's at a quarter turn matches more wall cell for cell, and nothing else
     a, b = recorded("frames_scatter48_r3"), recorded("frames_scatter48_r2")
-    match = register(a, b)
-    assert match.accepted, match.reason
-    dt, dr = errors(match.transform, scatter_truth("r3", "r2"))
-    assert dt < 0.2 and dr < 2.0, (dt, dr)
+    assert_found(register(a, b), scatter_truth("r3", "r2"))
 
 
 def test_recorded_maps_that_match_only_along_one_wall_are_refused() -> None:
