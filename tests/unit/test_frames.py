@@ -10,9 +10,9 @@ import pytest
 import yaml
 
 from robot_agent.frames.graph import FrameGraph
-from robot_agent.frames.registration import Submap, register, warp_into
+from robot_agent.frames.registration import Match, Submap, register, warp_into
 from robot_agent.mapping.export import load_map_server
-from tests.unit.frames_scenes import building, corridor, symmetric_room
+from tests.unit.frames_scenes import building, corridor, long_wall, symmetric_room
 from usar_swarm.base import se2
 
 DATA = Path(__file__).parent / "data"
@@ -21,6 +21,13 @@ DATA = Path(__file__).parent / "data"
 def errors(estimate: np.ndarray, truth: np.ndarray) -> tuple[float, float]:
     dt, dr = se2.difference(estimate, truth)
     return dt, math.degrees(dr)
+
+
+def assert_found(match: Match, truth: np.ndarray) -> None:
+    """Accepted, within a fifth of a metre and two degrees of ``truth``."""
+    assert match.accepted, match.reason
+    dt, dr = errors(match.transform, truth)
+    assert dt < 0.2 and dr < 2.0, (dt, dr)
 
 
 # --------------------------------------------------------------------------- synthetic maps
@@ -90,6 +97,19 @@ def test_a_room_that_looks_the_same_after_a_half_turn_is_refused() -> None:
     assert any(abs(se2.difference(match.transform, r)[1] - math.pi) < 0.1 for r in match.rivals)
 
 
+@pytest.mark.parametrize("seed", [0, 1])
+def test_a_wall_seen_from_one_side_does_not_lie_on_itself_back_to_back(seed: int) -> None:
+    # Both robots saw the same side of a long wall and the clutter before it, overlapping
+    # 9 m of it. Half turned about the wall, b's 13.5 m of wall lies cell for cell on a's
+    # (its known side facing a's unknown one): more wall on wall than the true match has, and
+    # nothing else overlapping. That sliver must neither win nor stand as a rival.
+    scene = long_wall(seed)
+    t_w_a, t_w_b = se2.se2(-2.0, -1.0, 0.3), se2.se2(5.0, -2.0, math.radians(-70.0))
+    a = scene.observe(t_w_a, (-12.5, -4.0, 8.0, 0.1))
+    b = scene.observe(t_w_b, (-1.0, -4.0, 12.5, 0.1))
+    assert_found(register(a, b), se2.inverse(t_w_a) @ t_w_b)
+
+
 def test_maps_of_different_resolutions_are_an_error() -> None:
     a = Submap(np.zeros((10, 10), np.int8), (0.0, 0.0), 0.1)
     b = Submap(np.zeros((10, 10), np.int8), (0.0, 0.0), 0.05)
@@ -151,6 +171,27 @@ def test_two_robots_recorded_maps_in_their_own_frames_register_with_no_guess(
     assert match.accepted, match.reason
     dt, dr = errors(match.transform, truth)
     assert dt < 0.2 and dr < 2.0, (dt, dr)
+
+
+def scatter_truth(a: str, b: str) -> np.ndarray:
+    starts = yaml.safe_load((DATA / "frames_scatter_truth.yaml").read_text())
+    return se2.inverse(se2.se2(*starts[a])) @ se2.se2(*starts[b])
+
+
+def test_recorded_maps_whose_outer_walls_lie_back_to_back_register_on_the_true_match() -> None:
+    # r3's and r2's maps at 48 s of a scatter run: the true match overlaps 77 m2; laying r2's
+    # outer wall on r3's at a quarter turn matches more wall cell for cell, and nothing else
+    a, b = recorded("frames_scatter48_r3"), recorded("frames_scatter48_r2")
+    assert_found(register(a, b), scatter_truth("r3", "r2"))
+
+
+def test_recorded_maps_that_match_only_along_one_wall_are_refused() -> None:
+    # r1's small map at 24 s (a stretch of the outer wall and a few obstacles) laid along r2's
+    # outer wall at a quarter turn overlaps more than the truth does; it puts a quarter of
+    # r1's occupied cells on r2's free space and matches under 20 m of wall (either refuses)
+    a, b = recorded("frames_scatter24_r2"), recorded("frames_scatter24_r1")
+    match = register(a, b)
+    assert not match.accepted, errors(match.transform, scatter_truth("r2", "r1"))
 
 
 # --------------------------------------------------------------------------- frame graph
