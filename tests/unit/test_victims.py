@@ -14,7 +14,7 @@ from usar_swarm.base.config.models import WorldConfig
 from usar_swarm.base.config.victims import ThermalConfig
 from usar_swarm.base.messages import KnownVictims
 from world_server.sensors.casters import make_caster
-from world_server.sensors.thermal import detect, range_noise_std, victim_targets
+from world_server.sensors.thermal import detect, victim_targets
 from world_server.world import generate_world
 from world_server.world.footprint import obstacle_footprints, polygon_distance, wall_footprints
 from world_server.world.scene import build_scene
@@ -99,8 +99,8 @@ def test_range_error_grows_with_distance() -> None:
     from world_server.sensors.thermal import _measured
 
     cfg = ThermalConfig(bearing_noise_deg=0.0)
-    assert range_noise_std(cfg, 8.0) > range_noise_std(cfg, 2.0)
-    assert range_noise_std(cfg, 0.0) == pytest.approx(cfg.range_noise_m)
+    assert cfg.range_std_m(8.0) > cfg.range_std_m(2.0)
+    assert cfg.range_std_m(0.0) == pytest.approx(cfg.range_noise_m)
     rng = np.random.default_rng(3)
     spreads = []
     for r in (2.0, 8.0):
@@ -110,7 +110,7 @@ def test_range_error_grows_with_distance() -> None:
         ]
         assert np.mean(xs) == pytest.approx(r, abs=0.01)
         spreads.append(float(np.std(xs)))
-        assert spreads[-1] == pytest.approx(range_noise_std(cfg, r), rel=0.08)
+        assert spreads[-1] == pytest.approx(cfg.range_std_m(r), rel=0.08)
     assert spreads[1] > 2 * spreads[0]
 
 

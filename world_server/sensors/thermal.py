@@ -105,11 +105,6 @@ def victim_targets(victims: Sequence[Victim], *, samples_per_m: float) -> list[V
     return out
 
 
-def range_noise_std(cfg: ThermalConfig, range_m: float) -> float:
-    """The detection's range error (std, m) at ``range_m``: it grows with distance."""
-    return cfg.range_std_m(range_m)
-
-
 def vfov_rad(cfg: ThermalConfig) -> float:
     return 2.0 * math.atan(math.tan(math.radians(cfg.hfov_deg) / 2) * cfg.height / cfg.width)
 
@@ -206,7 +201,7 @@ def _measured(
     c, s = math.cos(yaw), math.sin(yaw)
     fx, fy = c * dx + s * dy, -s * dx + c * dy
     r = math.hypot(fx, fy)
-    r_meas = max(0.0, r + float(rng.normal(0.0, range_noise_std(cfg, r))))
+    r_meas = max(0.0, r + float(rng.normal(0.0, cfg.range_std_m(r))))
     b_meas = math.atan2(fy, fx) + float(rng.normal(0.0, math.radians(cfg.bearing_noise_deg)))
     return Sighting(victim, (r_meas * math.cos(b_meas), r_meas * math.sin(b_meas)), share, r)
 
