@@ -9,7 +9,7 @@ import pybullet as p
 import pytest
 
 from robot_agent.mapping import FREE, OCCUPIED, MappingConfig, OccupancyGrid
-from robot_agent.mapping.camera import depth_points, integrate_depth
+from robot_agent.mapping.camera import depth_points, integrate_depth, voxel_thin
 from usar_swarm.base.config.models import DepthCameraConfig
 from usar_swarm.base.geometry import pose_matrix
 from world_server.sensors.casters import make_caster
@@ -31,8 +31,10 @@ def cell_angles(grid: OccupancyGrid, origin: np.ndarray, yaw: float) -> tuple[np
     return bearing, np.hypot(dx, dy)
 
 
-@pytest.mark.parametrize("yaw_deg", [0.0, 130.0])
-def test_camera_clears_only_inside_its_frustum_and_range(client: int, yaw_deg: float) -> None:
+@pytest.mark.parametrize(("yaw_deg", "voxel_m"), [(0.0, 0.0), (130.0, 0.0), (130.0, 0.05)])
+def test_camera_clears_only_inside_its_frustum_and_range(
+    client: int, yaw_deg: float, voxel_m: float
+) -> None:
     # A floor, and a wall 3 m ahead of the camera that covers half its view
     yaw = math.radians(yaw_deg)
     add_box(client, (15.0, 15.0, 0.05), (0.0, 0.0, -0.05))
@@ -52,7 +54,9 @@ def test_camera_clears_only_inside_its_frustum_and_range(client: int, yaw_deg: f
         [camera], [(cam_pose[:3, 3], cam_pose[:3, :3])], caster, exclude_robots=[None]
     )[0]
 
-    mapping = MappingConfig(bounds=(-8.0, -8.0, 8.0, 8.0), camera_max_range_m=5.0)
+    mapping = MappingConfig(
+        bounds=(-8.0, -8.0, 8.0, 8.0), camera_max_range_m=5.0, camera_voxel_m=voxel_m
+    )
     grid = OccupancyGrid(mapping)
     stats = integrate_depth(
         grid, depth, fx=camera.fx, fy=camera.fy, cx=camera.cx, cy=camera.cy,
@@ -89,3 +93,56 @@ def test_invalid_pixels_become_no_return_beams() -> None:
     assert no_return.tolist() == [True, False]
     assert np.linalg.norm(pts[0]) == pytest.approx(6.0)
     np.testing.assert_allclose(pts[1], [2.0, -1.0, 0.0])  # depth along x, pixel right of centre
+
+
+def test_voxel_thinning_keeps_the_first_point_of_each_voxel_returns_and_no_returns_apart() -> None:
+    rng = np.random.default_rng(5)
+    pts = rng.uniform(-1.0, 1.0, size=(5000, 3))
+    no_return = rng.random(5000) < 0.3
+    kept, marks = voxel_thin(pts, no_return, 0.25)
+    keys = np.floor(pts / 0.25).astype(int)
+    # One point per distinct (voxel, no-return) pair, the first of it in the input's order
+    pairs = [(*k, bool(m)) for k, m in zip(keys.tolist(), no_return.tolist(), strict=True)]
+    first: dict[tuple, int] = {}
+    for i, pair in enumerate(pairs):
+        first.setdefault(pair, i)
+    order = sorted(first.values())
+    np.testing.assert_array_equal(kept, pts[order])
+    np.testing.assert_array_equal(marks, no_return[order])
+    assert 0 < len(kept) < len(pts)
+    empty, empty_marks = voxel_thin(pts[:0], no_return[:0], 0.25)
+    assert empty.shape == (0, 3) and empty_marks.shape == (0,)
+
+
+def test_a_thinned_depth_image_maps_nearly_what_the_whole_image_maps(client: int) -> None:
+    """RTAB-Map's pre-voxel filtering at its 5 cm cell: a third of the points or fewer, and the
+    grid's states agree on nearly every cell either image touched."""
+    add_box(client, (15.0, 15.0, 0.05), (0.0, 0.0, -0.05))
+    add_box(client, (0.1, 3.0, 0.6), (3.1, 1.5, 0.6))
+    add_box(client, (0.3, 0.3, 0.3), (1.5, -0.5, 0.3))
+    seed_image = DepthCameraConfig(enabled=True, width=320, height=180)  # the seed profile's
+    camera = DepthCamera(seed_image, rng=np.random.default_rng(3))
+    cam_pose = pose_matrix(0.0, 0.0, 0.3, 0.0, 0.0, 0.0)
+    depth = fire_depth_cameras(
+        [camera], [(cam_pose[:3, 3], cam_pose[:3, :3])], make_caster("embree", client),
+        exclude_robots=[None],
+    )[0]  # fmt: skip
+    pts, no_return = depth_points(
+        depth, fx=camera.fx, fy=camera.fy, cx=camera.cx, cy=camera.cy, camera_map=cam_pose,
+        no_return_m=6.0,
+    )  # fmt: skip
+    assert len(voxel_thin(pts, no_return, 0.05)[0]) < len(pts) / 2
+    states = []
+    for voxel_m in (0.0, 0.05):
+        grid = OccupancyGrid(MappingConfig(bounds=(-8.0, -8.0, 8.0, 8.0), camera_voxel_m=voxel_m))
+        integrate_depth(
+            grid, depth, fx=camera.fx, fy=camera.fy, cx=camera.cx, cy=camera.cy,
+            camera_map=cam_pose, sensor_height_m=0.3,
+        )  # fmt: skip
+        states.append((grid.state(), grid.log_odds != 0))
+    (full, full_touched), (thin, thin_touched) = states
+    touched = full_touched | thin_touched
+    assert touched.sum() > 500
+    agree = (full == thin)[touched].mean()
+    print(f"thinned vs whole image: {agree:.2%} of {touched.sum()} touched cells agree")
+    assert agree > 0.97

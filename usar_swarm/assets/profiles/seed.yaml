@@ -51,6 +51,9 @@ agent:
     sources: [camera]        # the grid from the ZED2 alone (RTAB-Map in visual mode)
     camera_max_range_m: 5.0  # RTAB-Map's default Grid/RangeMax (5 m)
     camera_no_return_range_m: 5.0  # a pixel without depth clears no further than Grid/RangeMax
+    # RTAB-Map's Grid/PreVoxelFiltering (default true) thins the cloud at Grid/CellSize
+    # (default 0.05 m) before it segments ground and obstacles and ray-traces
+    camera_voxel_m: 0.05
   nav:
     control_dt_s: 0.2        # as training: the command period follows the control tick
     # jackal_navigation's base_local_planner_params.yaml (params/, TrajectoryPlannerROS):

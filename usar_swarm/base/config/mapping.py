@@ -117,6 +117,13 @@ class MappingConfig(BaseModel):
     camera_no_return_range_m: float = Field(
         5.0, ge=0, description="invalid camera pixels clear at most this far (0: never)"
     )
+    camera_voxel_m: float = Field(
+        0.0,
+        ge=0,
+        description="the camera's points are thinned to one per voxel of this side before "
+        "they are classified and traced (RTAB-Map's Grid/PreVoxelFiltering at Grid/CellSize); "
+        "0: every pixel",
+    )
     gap_fill_deg: float = Field(
         0.0,
         ge=0,
