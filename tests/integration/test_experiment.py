@@ -135,6 +135,12 @@ def test_tiny_matrix_runs_resumes_and_reports(tmp_path: Path) -> None:
     assert (out / "results.csv").read_bytes() == before
     sessions = [json.loads(s) for s in (out / "sessions.jsonl").read_text().splitlines()]
     assert [s["trials_run"] for s in sessions] == [2, 0]
+    # Each session names the commit its trials ran on, and which trials they were
+    head = subprocess.run(
+        ["git", "-C", str(REPO), "rev-parse", "HEAD"], capture_output=True, text=True, timeout=10
+    ).stdout.strip()
+    assert head and all(s["code"].startswith(head) for s in sessions)
+    assert sorted(sessions[0]["trial_ids"]) == sorted(IDS) and sessions[1]["trial_ids"] == []
 
     # A trial killed midway (no row, no summary) is run again, and only that one
     lost = IDS[1]

@@ -304,6 +304,7 @@ def _collect(
         append_result(out_dir, row)
         _record(out_dir, {**record, "result": "done"})
         result.ran += 1
+        result.ran_ids.append(trial.id)
         retried = f" (Ray ran it {len(starts)} times)" if len(starts) > 1 else ""
         console.print(finished_line(exp, row) + f", node {back['node_id'][:8]}{retried}")
         return False

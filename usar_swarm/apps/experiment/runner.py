@@ -12,6 +12,7 @@ from __future__ import annotations
 import datetime as dt
 import json
 import signal
+import subprocess
 import threading
 import time
 from dataclasses import dataclass, field
@@ -60,6 +61,7 @@ class SessionResult:
     """What one invocation did."""
 
     ran: int = 0
+    ran_ids: list[str] = field(default_factory=list)
     recovered: int = 0
     skipped: int = 0
     failed: list[str] = field(default_factory=list)
@@ -108,15 +110,35 @@ def read_sessions(out_dir: Path) -> list[dict]:
     return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
 
 
+def code_version() -> str | None:
+    """The git commit of the code that runs the trials, ``-dirty`` when tracked files differ
+    from it; None outside a git checkout (an installed wheel)."""
+    repo = Path(__file__).resolve().parents[3]
+    try:
+        head = subprocess.run(
+            ["git", "-C", str(repo), "rev-parse", "HEAD"],
+            capture_output=True, text=True, timeout=10, check=True,
+        ).stdout.strip()  # fmt: skip
+        dirty = subprocess.run(
+            ["git", "-C", str(repo), "diff", "--quiet", "HEAD", "--"], timeout=10
+        ).returncode
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return head + ("-dirty" if dirty else "")
+
+
 def log_session(
     out_dir: Path, result: SessionResult, *, started_at: str, jobs: int | str, **extra: object
 ) -> None:
-    """Append one invocation's line to ``sessions.jsonl`` (the report's matrix wall time)."""
+    """Append one invocation's line to ``sessions.jsonl`` (the report's matrix wall time, and
+    the commit its trials ran on)."""
     entry = {
         "started": started_at,
+        "code": code_version(),
         "wall_s": round(result.wall_s, 1),
         "jobs": jobs,
         "trials_run": result.ran,
+        "trial_ids": result.ran_ids,
         "failed": result.failed,
         "interrupted": result.interrupted,
         **extra,
@@ -242,6 +264,7 @@ def run_experiment(
                         row = result_row(a.trial, summary, run_dir=a.run_dir, wall_s=wall)
                         append_result(out_dir, row)
                         result.ran += 1
+                        result.ran_ids.append(a.trial.id)
                         progress.advance(task)
                         console.print(finished_line(exp, row))
                     elif a.attempt < ATTEMPTS:
