@@ -50,6 +50,7 @@ from usar_swarm.apps.experiment.runner import (
     CRASH_GRACE_S,
     POLL_S,
     SessionResult,
+    code_version,
     finished_elsewhere,
     finished_line,
     log_session,
@@ -211,7 +212,7 @@ def run_experiment_ray(
 
     out_dir = exp.out_dir
     todo, result = open_session(exp, trials)
-    started_at = dt.datetime.now().isoformat(timespec="seconds")
+    started_at, code = dt.datetime.now().isoformat(timespec="seconds"), code_version()
     t0 = time.monotonic()
     here = ray.get_runtime_context().get_node_id()
     ledger = (
@@ -261,7 +262,9 @@ def run_experiment_ray(
             ray.cancel(f.ref, force=True)
     finally:
         result.wall_s = time.monotonic() - t0
-        log_session(out_dir, result, started_at=started_at, jobs="ray", ray_nodes=len(nodes))
+        log_session(
+            out_dir, result, started_at=started_at, code=code, jobs="ray", ray_nodes=len(nodes)
+        )
     return result
 
 

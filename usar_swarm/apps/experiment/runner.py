@@ -128,13 +128,19 @@ def code_version() -> str | None:
 
 
 def log_session(
-    out_dir: Path, result: SessionResult, *, started_at: str, jobs: int | str, **extra: object
+    out_dir: Path,
+    result: SessionResult,
+    *,
+    started_at: str,
+    code: str | None,
+    jobs: int | str,
+    **extra: object,
 ) -> None:
     """Append one invocation's line to ``sessions.jsonl`` (the report's matrix wall time, and
-    the commit its trials ran on)."""
+    the commit its trials ran on, taken when it started)."""
     entry = {
         "started": started_at,
-        "code": code_version(),
+        "code": code,
         "wall_s": round(result.wall_s, 1),
         "jobs": jobs,
         "trials_run": result.ran,
@@ -219,7 +225,7 @@ def run_experiment(
     pending: list[tuple[Trial, int]] = [(t, 1) for t in todo.todo]
     active: list[_Active] = []
     t0 = time.monotonic()
-    started_at = dt.datetime.now().isoformat(timespec="seconds")
+    started_at, code = dt.datetime.now().isoformat(timespec="seconds"), code_version()
     console.print(
         f"experiment [bold]{exp.name}[/bold]: {len(trials)} trials, {len(todo.done)} done, "
         f"{len(todo.recovered)} recovered, {len(pending)} to run, {jobs} at a time -> {out_dir}"
@@ -305,5 +311,5 @@ def run_experiment(
         finally:
             ctrl_c.restore()
         result.wall_s = time.monotonic() - t0
-        log_session(out_dir, result, started_at=started_at, jobs=jobs)
+        log_session(out_dir, result, started_at=started_at, code=code, jobs=jobs)
     return result
