@@ -141,6 +141,7 @@ def test_tiny_matrix_runs_resumes_and_reports(tmp_path: Path) -> None:
     ).stdout.strip()
     assert head and all(s["code"].startswith(head) for s in sessions)
     assert sorted(sessions[0]["trial_ids"]) == sorted(IDS) and sessions[1]["trial_ids"] == []
+    assert f"code the trials ran on: `{head[:12]}" in (out / "report.md").read_text()
 
     # A trial killed midway (no row, no summary) is run again, and only that one
     lost = IDS[1]

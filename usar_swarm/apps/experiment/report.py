@@ -278,6 +278,7 @@ def render_markdown(
     serial_wall_s: float | None = None,
     coverage_target: float = 0.95,
     comparisons: Sequence[Comparison] = (),
+    code: str = "",
 ) -> str:
     """The report's text: one table per profile (ours / reference, per cell), completion,
     the checks of the issue, the comparisons (profile against profile, against a baseline
@@ -361,8 +362,24 @@ def render_markdown(
                 else ""
             )
         )
+    if code:
+        lines.append(f"- code the trials ran on: {code}")
     lines += ["", "![Figure 21](figure21.png)", "", "![coverage curves](coverage_curves.png)", ""]
     return "\n".join(lines)
+
+
+def code_summary(sessions: Sequence[Mapping[str, Any]], ids: set[str]) -> str:
+    """Which commits ran the matrix's trials, and how many each (sessions that name them)."""
+    counts: dict[str, int] = {}
+    for s in sessions:
+        ran = [i for i in s.get("trial_ids", []) if i in ids]
+        if ran:
+            code = s.get("code") or "unknown (not a git checkout)"
+            counts[code] = counts.get(code, 0) + len(ran)
+    return ", ".join(
+        f"`{code[:12]}{'-dirty' if code.endswith('-dirty') else ''}` ({n} trials)"
+        for code, n in counts.items()
+    )
 
 
 def plot_figure21(
@@ -574,6 +591,7 @@ def write_report(
         serial_wall_s=serial or None,
         coverage_target=coverage_target,
         comparisons=comparisons,
+        code=code_summary(sessions, ids),
     )
     if any(t.variant for t in trials):
         text += "\n![exploration time per variant](variants.png)\n"
