@@ -12,13 +12,12 @@ only when both cells it cuts past are open, so paths never squeeze through a cor
 
 from __future__ import annotations
 
-import heapq
-
 import cv2
 import numba
 import numpy as np
 
 from robot_agent.mapping.grid import FREE, OCCUPIED
+from robot_agent.nav.astar import _sift_down, _sift_up
 
 _SQRT2 = float(np.sqrt(2.0))
 
@@ -37,25 +36,43 @@ def _dijkstra(
 
     ``anchor`` holds, for every settled cell, the flat index of the source its shortest path
     starts from. Moving into a cell costs step length x (1 + step_weight[cell]).
+
+    A*'s indexed binary heap with decrease-key (one entry per cell), keyed (distance, minus
+    the flat index): the order ``heapq`` gives ``(distance, flat index)`` tuples, so cells are
+    settled in the order a lazy ``heapq`` loop settles them, and distances and anchors (ties
+    keep the first path found) are that loop's.
     """
     h, w = open_.shape
-    heap = [(0.0, np.int64(0))]
-    heap.pop()
+    n = h * w
+    heap = np.empty(n, dtype=np.int64)
+    hd = np.empty(n, dtype=np.float64)
+    hi = np.empty(n, dtype=np.float64)  # minus the index: equal distances pop by index
+    pos = np.full(n, -1, dtype=np.int64)  # the cell's heap slot; -1 when not in the heap
+    size = 0
+    dflat = dist.reshape(-1)
+    aflat = anchor.reshape(-1)
     for k in range(sources.shape[0]):
         s = sources[k]
-        r, c = s // w, s % w
-        if source_cost[k] < dist[r, c]:
-            dist[r, c] = source_cost[k]
-            anchor[r, c] = s
-            heapq.heappush(heap, (source_cost[k], s))
+        if source_cost[k] < dflat[s]:
+            dflat[s] = source_cost[k]
+            aflat[s] = s
+            i = pos[s]
+            if i < 0:
+                i = size
+                size += 1
+            heap[i], hd[i], hi[i] = s, source_cost[k], -float(s)
+            _sift_up(heap, hd, hi, pos, i)
     drs = (-1, 1, 0, 0, -1, -1, 1, 1)
     dcs = (0, 0, -1, 1, -1, 1, -1, 1)
-    while len(heap) > 0:
-        d, idx = heapq.heappop(heap)
+    while size > 0:
+        idx, d = heap[0], hd[0]
+        pos[idx] = -1
+        size -= 1
+        if size > 0:
+            heap[0], hd[0], hi[0] = heap[size], hd[size], hi[size]
+            pos[heap[0]] = 0
+            _sift_down(heap, hd, hi, pos, 0, size)
         r, c = idx // w, idx % w
-        # Skip stale heap entries
-        if d > dist[r, c]:
-            continue
         for k in range(8):
             nr, nc = r + drs[k], c + dcs[k]
             if nr < 0 or nr >= h or nc < 0 or nc >= w or not open_[nr, nc]:
@@ -68,10 +85,16 @@ def _dijkstra(
             else:
                 step = 1.0
             nd = d + step * (1.0 + step_weight[nr, nc])
-            if nd < dist[nr, nc] and nd <= max_cost:
-                dist[nr, nc] = nd
-                anchor[nr, nc] = anchor[r, c]
-                heapq.heappush(heap, (nd, np.int64(nr * w + nc)))
+            j = nr * w + nc
+            if nd < dflat[j] and nd <= max_cost:
+                dflat[j] = nd
+                aflat[j] = aflat[idx]
+                i = pos[j]
+                if i < 0:
+                    i = size
+                    size += 1
+                heap[i], hd[i], hi[i] = j, nd, -float(j)
+                _sift_up(heap, hd, hi, pos, i)
 
 
 def multi_source_dijkstra(

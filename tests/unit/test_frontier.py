@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import heapq
+
 import numpy as np
 import pytest
 from scipy import ndimage
@@ -18,6 +20,7 @@ from robot_agent.frontiers import (
     passable_mask,
     unknown_gain,
 )
+from robot_agent.frontiers.costfield import multi_source_dijkstra
 
 RES = 0.1
 ORIGIN = (0.0, 0.0)
@@ -512,3 +515,53 @@ def test_the_nearer_robot_keeps_a_contested_frontier():
                                      (True, True)]  # fmt: skip
     # With them the nearer robot (the first) keeps the left end, the other takes the right
     assert _rounds(claims=True) == [(True, True)] + [(True, False)] * 4
+
+
+def _heapq_dijkstra(open_, weight, sources, source_cost, max_cost):
+    """The lazy ``heapq`` loop the compiled kernel replaced, in plain Python."""
+    h, w = open_.shape
+    dist = np.full(h * w, np.inf)
+    anchor = np.full(h * w, -1, dtype=np.int64)
+    heap: list[tuple[float, int]] = []
+    for s, c in zip(sources, source_cost, strict=True):
+        if c < dist[s]:
+            dist[s], anchor[s] = c, s
+            heapq.heappush(heap, (float(c), int(s)))
+    steps = [(-1, 0), (1, 0), (0, -1), (0, 1), (-1, -1), (-1, 1), (1, -1), (1, 1)]
+    while heap:
+        d, idx = heapq.heappop(heap)
+        if d > dist[idx]:
+            continue
+        r, c = divmod(idx, w)
+        for k, (dr, dc) in enumerate(steps):
+            nr, nc = r + dr, c + dc
+            if not (0 <= nr < h and 0 <= nc < w) or not open_[nr, nc]:
+                continue
+            if k >= 4 and not (open_[r, nc] and open_[nr, c]):
+                continue
+            nd = d + (np.sqrt(2.0) if k >= 4 else 1.0) * (1.0 + weight[nr, nc])
+            j = nr * w + nc
+            if nd < dist[j] and nd <= max_cost:
+                dist[j], anchor[j] = nd, anchor[idx]
+                heapq.heappush(heap, (nd, j))
+    return dist.reshape(h, w), anchor.reshape(h, w)
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_dijkstra_settles_cells_as_the_heapq_loop_did(seed):
+    """Distances and anchors to the bit, ties included: many sources on an open grid with
+    integer weights, where equal path costs from different sources are everywhere."""
+    rng = np.random.default_rng(seed)
+    rows, cols = rng.integers(5, 30, size=2)
+    open_ = rng.random((rows, cols)) > rng.choice([0.0, 0.2, 0.4])
+    weight = rng.choice([0.0, 0.0, 1.0, 0.37], size=(rows, cols))
+    n = int(rng.integers(1, 8))
+    src = np.column_stack([rng.integers(rows, size=n), rng.integers(cols, size=n)])
+    cost = rng.choice([0.0, 0.5, 1.0, 2.0], size=n)
+    max_cost = float(rng.choice([np.inf, 6.0]))
+    dist, anchor = multi_source_dijkstra(
+        open_, src, source_cost=cost, step_weight=weight, max_cost=max_cost
+    )
+    want_d, want_a = _heapq_dijkstra(open_, weight, src[:, 0] * cols + src[:, 1], cost, max_cost)
+    assert np.array_equal(dist, want_d) and np.array_equal(anchor, want_a)
+    assert np.isfinite(dist).sum() > n  # the search went somewhere
