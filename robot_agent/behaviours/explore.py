@@ -154,6 +154,8 @@ class Explore(Behaviour):
         if obs.now + 1e-9 >= self._next_plan:
             self._next_plan = obs.now + self.cfg.plan_period_s
             self._plan(obs)
+            if self.cfg.nav_grid_on_plan:  # the map's layers are fresh now: one update for both
+                self.driver.take_newest_grid()
         return self.driver.step(obs)
 
     def _drop_goal(self) -> None:

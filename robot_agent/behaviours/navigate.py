@@ -32,7 +32,8 @@ _NO_RAY = (PointClass.IGNORED, PointClass.NO_RETURN)
 
 
 class NavDriver:
-    """Feeds a Navigator from an Observation; rebuilds its grid at most every ``grid_period_s``.
+    """Feeds a Navigator from an Observation; rebuilds its grid at most every ``grid_period_s``
+    (``nav.grid_period_s`` unless given), or when told to (``take_newest_grid``).
 
     Teammates are obstacles for the local planner (the seed's DWA "also avoids teammates"):
     their positions from the radio beacons, only those heard within ``nav.teammate_timeout_s``;
@@ -49,7 +50,7 @@ class NavDriver:
         cfg: NavConfig,
         model: RobotModelConfig,
         *,
-        grid_period_s: float = 0.5,
+        grid_period_s: float | None = None,
         team: Teammates | None = None,
         robot: str | None = None,
     ):
@@ -59,7 +60,7 @@ class NavDriver:
         self.cfg = cfg
         self.navigator = Navigator(cfg, RobotLimits.from_model(model))
         self.team = team
-        self.grid_period_s = grid_period_s
+        self.grid_period_s = cfg.grid_period_s if grid_period_s is None else grid_period_s
         self._grid: NavGrid | None = None
         self._grid_time = -np.inf
         self._grid_version = -1
@@ -76,6 +77,10 @@ class NavDriver:
                 body_half_width_m=0.5 * model.width_m,
             )
         self._memory_scan: object | None = None  # the mapped scan the memory last took
+
+    def take_newest_grid(self) -> None:
+        """Take the map's newest grid at the next step, however recent the current one."""
+        self._grid_time = -np.inf
 
     def _nav_grid(self, obs: Observation) -> NavGrid | None:
         per = obs.perception

@@ -116,3 +116,39 @@ def test_fully_known_room_is_done_and_the_robot_holds_still():
     assert detail["done"] is True and detail["done_at"] == 0.1
     assert "no frontier" in detail["reason"]
     assert b.announced_goals() == (None, None)
+
+
+def _grid_takes(b: Explore, per: FakePerception, ticks: int, dt: float) -> list[float]:
+    """Sim times at which the navigator took a new grid; the map changes every tick."""
+    taken, version = [], None
+    for k in range(1, ticks + 1):
+        per.map_version = k
+        b.step(_obs(dt * k, per))
+        grid = b.driver._grid
+        if grid is not None and grid.version != version:
+            version = grid.version
+            taken.append(round(dt * k, 6))
+    return taken
+
+
+def test_the_navigator_takes_the_grid_at_each_search_when_told_to():
+    """nav_grid_on_plan: the grid is taken at each frontier search (the map's layers are fresh
+    then) and nowhere else while searches come more often than nav.grid_period_s; without it
+    the grid follows its own period, and mostly at other ticks than the searches."""
+    cfg = Config()
+    cfg.agent.nav.grid_period_s = 1.5
+    cfg.agent.explore.nav_grid_on_plan = True
+
+    def behaviour() -> Explore:
+        return Explore(nav_cfg=cfg.agent.nav, model=robot_model(cfg), explore_cfg=cfg.agent.explore)
+
+    per = FakePerception(FakeGrid(_room(50)), planar_pose_matrix(-3.0, 0.0, 0.0))
+    aligned = behaviour()
+    taken = _grid_takes(aligned, per, ticks=30, dt=0.2)
+    assert aligned.plans >= 5
+    assert taken == [round(0.2 + k * cfg.agent.explore.plan_period_s, 6) for k in range(len(taken))]
+    assert len(taken) == aligned.plans
+    cfg.agent.explore.nav_grid_on_plan = False
+    cfg.agent.nav.grid_period_s = 0.5
+    own = _grid_takes(behaviour(), FakePerception(per.grid, per.pose), ticks=30, dt=0.2)
+    assert own == [round(0.2 + 0.6 * k, 6) for k in range(len(own))] and len(own) == 10

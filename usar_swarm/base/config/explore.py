@@ -89,6 +89,12 @@ class ExploreConfig(BaseModel):
     plan_period_s: float = Field(
         1.0, gt=0, description="sim seconds between frontier searches (also on a goal's end)"
     )
+    nav_grid_on_plan: bool = Field(
+        False,
+        description="the navigator also takes the map's newest grid at each frontier search, "
+        "which has just brought the map's layers up to date: with nav.grid_period_s above "
+        "plan_period_s the two share one layer update per search instead of each paying one",
+    )
     peer_timeout_s: float = Field(
         20.0, gt=0, description="a teammate's beacon older than this no longer steers goals"
     )

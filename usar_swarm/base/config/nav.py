@@ -44,6 +44,13 @@ class NavConfig(BaseModel):
         253, ge=1, le=255, description="cells with cost >= this block the global planner"
     )
 
+    grid_period_s: float = Field(
+        0.5,
+        gt=0,
+        description="sim seconds the navigator keeps its grid (the costmap's input) before it "
+        "takes the map's newest; each take brings the map's derived layers up to date",
+    )
+
     # --- global planner
     global_planner: Literal["astar"] = Field(
         "astar", description="global planner (A* on the costmap)"
