@@ -30,6 +30,7 @@ from robot_agent.victims import VictimBook, reports_of
 from usar_swarm.base import keys, se2
 from usar_swarm.base.codec import DropCounter, decode, encode
 from usar_swarm.base.config import Config
+from usar_swarm.base.config.mapping import map_extent_m
 from usar_swarm.base.messages import CommStats, FrameReport, KnownVictims
 from usar_swarm.base.rates import SimRate
 from usar_swarm.base.transport import reliable
@@ -322,13 +323,6 @@ class ExchangeNode:
         }
 
 
-def own_frame_extent(config: Config) -> tuple[float, float]:
-    """The (W, H) the team lattice covers: the world's, or twice it when each robot maps in its
-    own frame (its start anywhere in the world, its map reaches a world side either way)."""
-    w, h = config.world.size_m
-    return (2 * w, 2 * h) if config.robots.own_frames else (w, h)
-
-
 def report_edges(report: FrameReport) -> list[tuple[str, str, np.ndarray, float]]:
     """The (a, b, T_a_b, confidence) edges of a frame report."""
     return [
@@ -373,7 +367,7 @@ class CommNode:
             episode=episode,
         )
         spec = GridSpec.for_world(
-            own_frame_extent(config), resolution_m=config.agent.mapping.resolution_m
+            map_extent_m(config), resolution_m=config.agent.mapping.resolution_m
         )
         self.exchange = ExchangeNode(
             radio=self.radio,

@@ -20,7 +20,7 @@ from robot_agent.slam import LidarOdometry
 from robot_agent.slam.gravity import GravityEstimator
 from robot_agent.slam.odometry import OdometryResult
 from usar_swarm.base.config import Config
-from usar_swarm.base.config.mapping import MappingConfig
+from usar_swarm.base.config.mapping import MappingConfig, map_extent_m
 from usar_swarm.base.config.models import RobotModelConfig
 from usar_swarm.base.geometry import planar_pose_matrix, pose_matrix, scan_to_points
 from usar_swarm.base.messages import Depth, Imu, LocalMap, Odom, Scan, unpack_layer
@@ -111,11 +111,8 @@ def mapping_config(config: Config, model: RobotModelConfig, mount_z: float) -> M
     """
     defaults = MappingConfig().model_dump()
     overrides = {k: v for k, v in config.agent.mapping.model_dump().items() if v != defaults[k]}
-    # In its own frame a robot's map reaches a world side from its start, wherever that is
-    world = config.world
-    if config.robots.own_frames:
-        w, h = world.size_m
-        world = world.model_copy(update={"size_m": (2 * w, 2 * h)})
+    # In its own frame a robot's map reaches across the world from its start, whichever way
+    world = config.world.model_copy(update={"size_m": map_extent_m(config)})
     return MappingConfig.for_robot(
         model, world=world, sensor_height_m=model.spawn_z_m + mount_z, **overrides
     )

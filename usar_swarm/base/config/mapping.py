@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING, Literal
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 if TYPE_CHECKING:
-    from usar_swarm.base.config.models import RobotModelConfig, WorldConfig
+    from usar_swarm.base.config.models import Config, RobotModelConfig, WorldConfig
 
 Bounds = tuple[float, float, float, float]
 
@@ -29,6 +29,27 @@ def world_bounds(size_m: tuple[float, float], *, margin_m: float = 0.0) -> Bound
     """
     w, h = size_m
     return (-w / 2 - margin_m, -h / 2 - margin_m, w / 2 + margin_m, h / 2 + margin_m)
+
+
+def own_frame_size_m(size_m: tuple[float, float]) -> tuple[float, float]:
+    """(W, H) a map must cover, centred on its frame's origin, to hold a whole W x H world
+    that it sees from a start anywhere inside it, facing any way (its own frame).
+
+    Every point of the world lies within the world's diagonal of the start, in any
+    direction: the map is the square of side twice the diagonal (rounded up to whole
+    metres). Twice the world's sides is not enough once the start heading is not the
+    world's: a robot in a corner facing the far corner sees it a diagonal ahead.
+    """
+    w, h = size_m
+    side = 2.0 * math.ceil(math.hypot(w, h) - 1e-9)
+    return (side, side)
+
+
+def map_extent_m(config: Config) -> tuple[float, float]:
+    """(W, H) of a robot's map and of the team's lattice, centred on the map frame's origin:
+    the world's with a shared frame, else ``own_frame_size_m`` of it."""
+    size = config.world.size_m
+    return own_frame_size_m(size) if config.robots.own_frames else (size[0], size[1])
 
 
 class MappingConfig(BaseModel):
