@@ -197,3 +197,35 @@ def test_the_world_scores_accepted_transforms_and_counts_false_merges() -> None:
     assert math.isclose(r12["error_m"], 0.05, abs_tol=1e-6)
     assert math.isclose(r12["error_deg"], 0.5, abs_tol=1e-6)
     assert out["first_accepted_s"] == {"r1-r2": 2.0, "r1-r3": 4.0}
+
+
+def test_an_own_frame_map_holds_the_world_from_any_start_facing_any_way() -> None:
+    """The map a robot keeps in its own frame, and the team lattice it is published on, cover
+    every corner of the world whatever the start and its heading: a robot in a corner facing
+    the far one sees it a diagonal ahead, past twice the world's side."""
+    from robot_agent.exchange import GridSpec
+    from robot_agent.mapping.grid import GridGeometry
+    from robot_agent.perception import mapping_config
+    from usar_swarm.base.config.loader import load_config, robot_model
+    from usar_swarm.base.config.mapping import map_extent_m, world_bounds
+
+    w, h = 30.0, 20.0
+    corners = np.array([(-w / 2, -h / 2), (w / 2, -h / 2), (w / 2, h / 2), (-w / 2, h / 2)])
+    for shared in (False, True):
+        cfg = load_config(overrides={"world.size_m": [w, h], "robots.shared_frame": shared})
+        mapping = mapping_config(cfg, robot_model(cfg), 0.3)
+        assert mapping.bounds is not None
+        # The map's grid and the team lattice are one (the map is published as it is)
+        geometry = GridGeometry.from_bounds(mapping.bounds, mapping.resolution_m)
+        spec = GridSpec.for_world(map_extent_m(cfg), resolution_m=mapping.resolution_m)
+        assert geometry.shape == spec.shape and np.allclose(geometry.origin, spec.origin_xy)
+        if shared:  # the world frame: the world's own bounds, as ever
+            assert mapping.bounds == world_bounds((w, h))
+            continue
+        x0, y0, x1, y1 = mapping.bounds
+        for sx, sy in [*corners * 0.9, (0.0, 0.0), (5.0, -3.0)]:
+            for yaw in np.radians(np.arange(0.0, 360.0, 7.5)):
+                seen = se2.apply(se2.inverse(se2.se2(sx, sy, yaw)), corners)
+                inside = (seen[:, 0] > x0) & (seen[:, 0] < x1)
+                inside &= (seen[:, 1] > y0) & (seen[:, 1] < y1)
+                assert inside.all(), (sx, sy, math.degrees(yaw), seen)
