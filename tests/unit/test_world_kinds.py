@@ -26,6 +26,7 @@ from usar_swarm.base.config.models import (
     TeamConfig,
     WorldConfig,
 )
+from usar_swarm.base.config.profiles import load_config_with_profile
 from world_server.comm_service import count_obstacles
 from world_server.world import (
     WorldRequestError,
@@ -42,6 +43,7 @@ from world_server.world.scene import build_scene
 ROBOT_R = 0.5 * math.hypot(0.508, 0.430)  # Jackal footprint circle
 RES = 0.05
 DATA = Path(__file__).resolve().parent / "data"
+REPO = Path(__file__).resolve().parents[2]
 RUN_MAP = DATA / "building30_r1.yaml"  # maps/r1.yaml of a building_30x30 run
 
 
@@ -122,6 +124,52 @@ def test_open_doors_and_corridors_are_at_least_their_configured_width(seed: int)
             xs, ys = np.full(50, 0.5 * (x0 + x1)), np.linspace(y0 + 1.0, y1 - 1.0, 50)
         rows, cols = grid.cell_of(xs, ys)
         assert (clearance[rows, cols] >= 2.0 / 2 - half_diag - 1e-9).all(), r
+
+
+# The navigator's inscribed radius on its 0.1 m grid: the Jackal's circle, the footprint
+# padding (0.05 m) and the margin a lethal cell's extent adds (see DWAPlanner.lethal_margin)
+NAV_R = ROBOT_R + 0.05 + math.sqrt(2.0) * 0.075
+
+
+def _e2e_world() -> tuple[WorldConfig, int]:
+    """The floor of the victims' e2e run: ``building_30x30.yaml``'s at 20 x 20 m (the victims,
+    placed after the floor is made, left out)."""
+    cfg = load_config_with_profile(
+        REPO / "configs" / "building_30x30.yaml",
+        profile="training",
+        overrides={"world.size_m": [20, 20]},
+    )
+    return cfg.world, cfg.world_seed
+
+
+@pytest.mark.parametrize(("size", "seed"), [(None, None), ((24.0, 18.0), 0)])
+def test_every_open_doorway_leads_a_planned_robot_into_both_its_rooms(size, seed) -> None:
+    """Loose bodies beside a doorway's approach leave the way along the wall into it wide
+    enough for the navigation's padded footprint: a disc of its inscribed radius gets from the
+    doorway to more than 1.5 m into each room it joins. (The victims' e2e world at seed 1 once
+    had a debris heap 0.73 and 0.82 m from the wall on either side of a door's approach: the
+    planners never got into the two rooms behind it.)"""
+    if size is None:
+        cfg, seed = _e2e_world()
+    else:
+        cfg = _building(size, door_closed_share=0.2, collapse_share=0.15, clutter=0.06)
+    spec = generate_world(cfg, seed=seed, robot_radius_m=ROBOT_R)
+    grid = truth_grid(spec, resolution=RES)
+    clearance = ndimage.distance_transform_edt(~grid.occupied) * RES
+    labels, _ = ndimage.label(clearance > NAV_R, structure=np.ones((3, 3)))
+    rep = spec.info["building"]
+    rows, cols = np.mgrid[0 : labels.shape[0], 0 : labels.shape[1]]
+    xs, ys = grid.origin[0] + (cols + 0.5) * RES, grid.origin[1] + (rows + 0.5) * RES
+    doors = [d for d in rep["door_list"] if d["state"] == "open"]
+    assert len(doors) >= 5
+    for d in doors:
+        mine = labels == labels[grid.cell_of(d["x"], d["y"])]
+        assert labels[grid.cell_of(d["x"], d["y"])] > 0, d
+        far = np.hypot(xs - d["x"], ys - d["y"]) > 1.5
+        for k in d["rooms"]:
+            x0, y0, x1, y1 = rep["regions"][k]["rect"]
+            inside = (xs > x0) & (xs < x1) & (ys > y0) & (ys < y1)
+            assert (mine & far & inside).any(), (d, k)
 
 
 def test_a_building_on_a_non_square_floor_has_corridors_and_halls() -> None:

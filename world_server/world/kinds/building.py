@@ -339,7 +339,10 @@ class BuildingGenerator(WorldGenerator):
                     }
                 )
                 box = _opening_box(link.wall, a - 0.1, z + 0.1, half_depth=approach)
-                door_keep.append(KeepOut(box, 0.05))
+                # Loose bodies keep half a passage off the approach: the way along the wall
+                # into it is then a passage and more wide, as the planners' padded footprint
+                # needs (a heap just off it left 0.7-0.8 m on both sides, and shut the door)
+                door_keep.append(KeepOut(box, site.passage_m / 2))
                 if state == "closed":
                     yaw = math.pi / 2 if link.wall.vertical else 0.0
                     leaf = Part.box(b.door_width_m / 2, plan.t / 2, height / 2)
