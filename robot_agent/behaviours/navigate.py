@@ -18,6 +18,7 @@ from robot_agent.behaviours.base import Behaviour, BehaviourContext, Observation
 from robot_agent.behaviours.team import Teammates
 from robot_agent.mapping import PointClass
 from robot_agent.nav import Navigator, drop_lone_flags
+from robot_agent.nav.costmap import near_occupied
 from robot_agent.nav.navigator import GoalResult, NavGrid, NavStatus, Outcome
 from robot_agent.nav.obstacle_memory import ObstacleMemory
 from robot_agent.nav.social import TeamState, extrapolate
@@ -76,6 +77,7 @@ class NavDriver:
                 body_half_width_m=0.5 * model.width_m,
             )
         self._memory_scan: object | None = None  # the mapped scan the memory last took
+        self._unmapped_slow = False  # the navigator's slow-down for an unmapped body (printed)
 
     def _nav_grid(self, obs: Observation) -> NavGrid | None:
         per = obs.perception
@@ -225,6 +227,13 @@ class NavDriver:
                 f"({xyyaw[0]:.2f}, {xyyaw[1]:.2f})",
                 flush=True,
             )
+        slow = self.navigator.unmapped_slow
+        if slow != self._unmapped_slow:
+            print(
+                f"t={obs.now:.1f} nav slow for an unmapped body {'on' if slow else 'off'}",
+                flush=True,
+            )
+            self._unmapped_slow = slow
         self.status = status
         self.results.extend(status.results)
         return v, w
@@ -232,17 +241,7 @@ class NavDriver:
 
 def _mapped_occupied(grid: NavGrid, xy: np.ndarray) -> np.ndarray:
     """[N] bool: the map has an occupied cell at or next to each point (fixed structure)."""
-    state = grid.state
-    rows, cols = state.shape
-    c = np.floor((xy[:, 0] - grid.origin[0]) / grid.resolution).astype(np.intp)
-    r = np.floor((xy[:, 1] - grid.origin[1]) / grid.resolution).astype(np.intp)
-    out = np.zeros(len(xy), dtype=bool)
-    for dr in (-1, 0, 1):
-        for dc in (-1, 0, 1):
-            rr, cc = r + dr, c + dc
-            ok = (rr >= 0) & (rr < rows) & (cc >= 0) & (cc < cols)
-            out[ok] |= state[rr[ok], cc[ok]] == 1
-    return out
+    return near_occupied(grid.state, xy, origin=grid.origin, resolution=grid.resolution)
 
 
 class Waypoints(Behaviour):

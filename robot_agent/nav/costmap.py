@@ -154,3 +154,24 @@ def stamp_discs(
         block = out[r0:r1, c0:c1]
         block[inside] = np.maximum(block[inside], np.uint8(value))
     return out
+
+
+def near_occupied(
+    state: np.ndarray, xy: np.ndarray, *, origin: tuple[float, float], resolution: float
+) -> np.ndarray:
+    """[N] bool: the grid has an occupied cell at or next to (8-neighbourhood) each point.
+
+    What the map holds is fixed structure (walls, debris); an obstacle point with no occupied
+    cell around it is something the map does not know, which may be moving (a teammate).
+    """
+    xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+    rows, cols = state.shape
+    c = np.floor((xy[:, 0] - origin[0]) / resolution).astype(np.intp)
+    r = np.floor((xy[:, 1] - origin[1]) / resolution).astype(np.intp)
+    out = np.zeros(len(xy), dtype=bool)
+    for dr in (-1, 0, 1):
+        for dc in (-1, 0, 1):
+            rr, cc = r + dr, c + dc
+            ok = (rr >= 0) & (rr < rows) & (cc >= 0) & (cc < cols)
+            out[ok] |= state[rr[ok], cc[ok]] == OCCUPIED
+    return out

@@ -33,6 +33,7 @@ from robot_agent.nav.costmap import (
     LETHAL,
     build_costmap,
     lethal_mask,
+    near_occupied,
     obstacle_distance,
     stamp_discs,
 )
@@ -209,6 +210,7 @@ class Navigator:
         self._flagless_key: tuple[int, int | None] | None = None
         self._state = NavState.IDLE
         self.times = NavTimes()
+        self.unmapped_slow = False  # the last driving tick was capped for an unmapped body
 
     # ------------------------------------------------------------------ goal API
 
@@ -270,6 +272,7 @@ class Navigator:
         right of way (what the rules of ``social`` need; positions alone only make obstacles).
         """
         pose = np.asarray(pose, dtype=float)
+        self.unmapped_slow = False
         team = as_team_state(teammates_xy)
         grid = grid if isinstance(grid, NavGrid) else NavGrid(*grid)
         xy = pose[:2]
@@ -367,7 +370,10 @@ class Navigator:
 
         # Slow down in and just before narrow passages (doorways)
         passage = self._passage_ahead(goal, xy)
-        caps = [self._teammate_speed_cap(pose, field.teammates), self._passage_cap(passage)]
+        unmapped = self._unmapped_speed_cap(pose, scan_xy, grid)
+        self.unmapped_slow = unmapped is not None
+        caps = [self._teammate_speed_cap(pose, field.teammates), unmapped]
+        caps.append(self._passage_cap(passage))
         v_cap = min((c for c in caps if c is not None), default=None)
         t0 = time.perf_counter()
         res = self.local.plan(
@@ -545,6 +551,25 @@ class Navigator:
         ahead = rel @ np.array([np.cos(pose[2]), np.sin(pose[2])]) > 0.0
         near = np.hypot(*rel.T) <= self.cfg.teammate_slow_radius_m
         return self.cfg.teammate_slow_speed_mps if (ahead & near).any() else None
+
+    def _unmapped_speed_cap(
+        self, pose: np.ndarray, scan_xy: np.ndarray | None, grid: NavGrid
+    ) -> float | None:
+        """The teammate slow-down for what the lidar alone shows: an obstacle point ahead,
+        within ``unmapped_slow_radius_m``, that the map does not hold. With the radio down a
+        teammate is known only as such points, and DWA takes them for standing still: two
+        robots crossing at full speed saw each other in time but could not brake in it."""
+        radius = self.cfg.unmapped_slow_radius_m
+        if radius <= 0.0 or scan_xy is None or len(scan_xy) == 0:
+            return None
+        rel = np.asarray(scan_xy, dtype=float)[:, :2] - pose[:2]
+        ahead = rel @ np.array([np.cos(pose[2]), np.sin(pose[2])]) > 0.0
+        ahead &= np.hypot(*rel.T) <= radius
+        if not ahead.any():
+            return None
+        pts = np.asarray(scan_xy, dtype=float)[ahead, :2]
+        mapped = near_occupied(grid.state, pts, origin=grid.origin, resolution=grid.resolution)
+        return None if mapped.all() else self.cfg.teammate_slow_speed_mps
 
     def _passage_ahead(self, goal: _Goal, xy: np.ndarray) -> Passage | None:
         """The next narrow stretch of the path within ``passage_lookahead_m``, or None."""

@@ -29,6 +29,7 @@ from robot_agent.nav import (
     drop_lone_flags,
 )
 from robot_agent.nav.dwa import rollout
+from robot_agent.nav.obstacle_memory import ObstacleMemory
 from usar_swarm.base.config.models import RobotModelConfig
 
 JACKAL_YAML = Path(__file__).resolve().parents[2] / "usar_swarm/assets/robots/jackal/jackal.yaml"
@@ -1100,3 +1101,112 @@ def test_navdriver_extrapolates_teammates_and_gives_right_of_way_by_name(limits)
     assert later.velocity[0] == pytest.approx([0.5, 0.0])
     assert later.xy[0] == pytest.approx([1.5 + 0.5 * 0.4, 2.0])
     assert driver.team_state(5.0).xy[0] == pytest.approx([2.0, 2.0])  # at most 1 s ahead
+
+
+def _footprint(pose: np.ndarray, half_l: float, half_w: float) -> np.ndarray:
+    """[4, 2] corners of the robot's rectangle at ``pose``."""
+    c, s = math.cos(pose[2]), math.sin(pose[2])
+    local = np.array([[half_l, half_w], [-half_l, half_w], [-half_l, -half_w], [half_l, -half_w]])
+    return pose[:2] + local @ np.array([[c, s], [-s, c]])
+
+
+def _rectangles_overlap(a: np.ndarray, b: np.ndarray) -> bool:
+    """Separating-axis test of two convex quadrilaterals [4, 2]."""
+    for poly in (a, b):
+        for i in range(4):
+            edge = poly[(i + 1) % 4] - poly[i]
+            axis = np.array([-edge[1], edge[0]])
+            pa, pb = a @ axis, b @ axis
+            if pa.max() < pb.min() or pb.max() < pa.min():
+                return False
+    return True
+
+
+def _lidar_sees(pose: np.ndarray, other: np.ndarray, half_l: float, half_w: float) -> np.ndarray:
+    """The other robot's outline as a lidar at (0.12, 0) on ``pose`` returns it: points every
+    2 cm, none inside the VLP-16's 0.4 m minimum range."""
+    corners = _footprint(other, half_l, half_w)
+    pts = np.concatenate(
+        [np.linspace(corners[i], corners[(i + 1) % 4], 14) for i in range(4)]
+    )
+    sensor = pose[:2] + 0.12 * np.array([math.cos(pose[2]), math.sin(pose[2])])
+    return pts[np.hypot(*(pts - sensor).T) >= 0.4]
+
+
+def _free_rays(sensor_xy: np.ndarray, seen: np.ndarray) -> np.ndarray:
+    """Ends of the beams that hit nothing within 4 m: one a degree, but none within 2 degrees
+    of a point ``seen`` (those beams end on the other robot)."""
+    bearings = np.radians(np.arange(360.0))
+    if len(seen):
+        hit = np.arctan2(*(seen - sensor_xy).T[::-1])
+        gap = np.abs((bearings[:, None] - hit[None] + np.pi) % (2 * np.pi) - np.pi)
+        bearings = bearings[gap.min(axis=1) > np.radians(2.0)]
+    return sensor_xy + 4.0 * np.c_[np.cos(bearings), np.sin(bearings)]
+
+
+@pytest.mark.parametrize("cap_on", [True, False])
+def test_robots_crossing_with_the_radio_down_do_not_touch(limits: RobotLimits, cap_on) -> None:
+    """Two robots whose paths cross at right angles, with no radio: each knows the other only
+    as lidar points on ground its map holds as free. (In building_30x30's whole-run blackout
+    two such crossings, at 1-1.2 m/s each, ended in contact: DWA takes the points for standing
+    still, and braking from full speed took longer than the other needed to arrive.) With the
+    slow-down for unmapped bodies they do not touch; without it (the old behaviour) they do."""
+    state = np.zeros((140, 140), np.int8)  # 14 x 14 m, all known free
+    grid = NavGrid(state, np.ones_like(state, bool), (-2.0, -2.0), RES, version=0)
+    cfg = NavConfig(unmapped_slow_radius_m=2.5 if cap_on else 0.0)
+    half_l, half_w = 0.254, 0.215
+    navs = [Navigator(cfg, limits), Navigator(cfg, limits)]
+    memories = [
+        ObstacleMemory(
+            max_age_s=cfg.obstacle_memory_s,
+            voxel_m=cfg.obstacle_memory_voxel_m,
+            blind_m=cfg.obstacle_memory_blind_m,
+            keep_radius_m=navs[0].local.window_radius,
+            body_half_length_m=half_l,
+            body_half_width_m=half_w,
+        )
+        for _ in navs
+    ]
+    poses = [np.array([0.0, 5.0, 0.0]), np.array([5.0, -0.1, math.pi / 2])]
+    navs[0].set_goal(11.0, 5.0)
+    navs[1].set_goal(5.0, 11.0)
+    vels = [(0.0, 0.0), (0.0, 0.0)]
+    touched, closest, top = False, np.inf, 0.0
+    for i in range(120):
+        cmds = []
+        for k in (0, 1):
+            seen = _lidar_sees(poses[k], poses[1 - k], half_l, half_w)
+            sensor = np.r_[poses[k][:2] + 0.12 * np.array([np.cos(poses[k][2]), np.sin(poses[k][2])]), 0.3]
+            free = _free_rays(sensor[:2], seen)
+            memories[k].update(
+                i * 0.1,
+                map_from_odom=np.eye(4),
+                robot_pose=poses[k],
+                sensor=sensor,
+                points=np.c_[np.vstack([seen, free]), np.full(len(seen) + len(free), 0.15)],
+                mark=np.r_[np.ones(len(seen), bool), np.zeros(len(free), bool)],
+                rays=np.ones(len(seen) + len(free), bool),
+            )
+            held = memories[k].obstacle_xy(
+                np.eye(4),
+                sensor[:2],
+                margin_m=cfg.obstacle_memory_margin_m,
+                step_m=cfg.local_resolution_m,
+            )
+            scan = np.vstack([seen, held])
+            v, w, _ = navs[k].step(i * 0.1, poses[k], vels[k], grid, scan, None)
+            cmds.append((v, w))
+        for k in (0, 1):
+            v, w = cmds[k]
+            poses[k] = rollout(poses[k], np.array([v]), np.array([w]), np.array([0.1]))[0, 0]
+            vels[k] = (v, w)
+            top = max(top, v)
+        a, b = (_footprint(p, half_l, half_w) for p in poses)
+        touched |= _rectangles_overlap(a, b)
+        closest = min(closest, float(np.hypot(*(poses[0][:2] - poses[1][:2]))))
+    assert top > 1.0  # both drove at speed where nothing was near
+    if cap_on:
+        assert not touched, closest
+        assert closest < 1.0  # and both came up to the crossing (neither stopped far off)
+    else:
+        assert touched, closest  # the old behaviour: they run into each other

@@ -134,6 +134,14 @@ class NavConfig(BaseModel):
     teammate_slow_speed_mps: float = Field(
         0.4, gt=0, description="speed cap within teammate_slow_radius_m of a teammate"
     )
+    unmapped_slow_radius_m: float = Field(
+        2.5,
+        ge=0,
+        description="within this distance of a lidar obstacle point ahead that the robot's own "
+        "map does not hold (no occupied cell at or next to it: a body that may be moving, such "
+        "as a teammate the radio cannot tell about), the robot drives no faster than "
+        "teammate_slow_speed_mps; 0 turns this off",
+    )
     teammate_timeout_s: float = Field(
         2.0,
         gt=0,
