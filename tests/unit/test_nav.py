@@ -1103,6 +1103,33 @@ def test_navdriver_extrapolates_teammates_and_gives_right_of_way_by_name(limits)
     assert driver.team_state(5.0).xy[0] == pytest.approx([2.0, 2.0])  # at most 1 s ahead
 
 
+def test_robot_slows_down_for_lidar_points_its_map_does_not_hold(limits: RobotLimits) -> None:
+    """Scan points on mapped walls leave the speed alone; points of a body standing on ground
+    the map holds as free (a teammate with the radio down) cap it, ahead of the robot only."""
+    state = np.zeros((60, 100), np.int8)
+    state[0, :] = state[59, :] = 1  # walls along y = 0 and y = 6
+    wall_pts = np.c_[np.arange(0.0, 10.0, 0.05), np.full(200, 0.05)]
+    wall_pts = np.vstack([wall_pts, wall_pts + [0.0, 5.9]])
+    cfg = NavConfig()
+
+    def top_speed(extra: np.ndarray | None) -> float:
+        nav = Navigator(cfg, limits)
+        nav.set_goal(9.0, 3.0)
+        pose, vel, top = np.array([1.0, 3.0, 0.0]), (0.0, 0.0), 0.0
+        grid = NavGrid(state, np.ones_like(state, bool), (0.0, 0.0), RES, version=0)
+        for i in range(40):
+            scan = wall_pts if extra is None else np.vstack([wall_pts, extra])
+            v, w, _ = nav.step(i * 0.1, pose, vel, grid, scan, None)
+            pose = rollout(pose, np.array([v]), np.array([w]), np.array([0.1]))[0, 0]
+            vel, top = (v, w), max(top, v)
+        return top
+
+    body = np.c_[np.full(9, 3.0), np.linspace(4.0, 4.4, 9)]  # beside the path ahead
+    assert top_speed(None) > 2 * cfg.teammate_slow_speed_mps
+    assert top_speed(body) <= cfg.teammate_slow_speed_mps + 1e-9
+    assert top_speed(body - [2.5, 0.0]) > 2 * cfg.teammate_slow_speed_mps  # behind it
+
+
 def _footprint(pose: np.ndarray, half_l: float, half_w: float) -> np.ndarray:
     """[4, 2] corners of the robot's rectangle at ``pose``."""
     c, s = math.cos(pose[2]), math.sin(pose[2])
