@@ -78,6 +78,7 @@ class NavDriver:
             )
         self._memory_scan: object | None = None  # the mapped scan the memory last took
         self._unmapped_slow = False  # the navigator's slow-down for an unmapped body (printed)
+        self._scan = np.empty((0, 2))  # the obstacle points of the last step
 
     def _nav_grid(self, obs: Observation) -> NavGrid | None:
         per = obs.perception
@@ -215,8 +216,9 @@ class NavDriver:
         pose = per.pose
         xyyaw = (pose[0, 3], pose[1, 3], float(np.arctan2(pose[1, 0], pose[0, 0])))
         vel = (obs.odom.v, obs.odom.w) if obs.odom is not None else (0.0, 0.0)
+        self._scan = self.scan_xy(obs)
         v, w, status = self.navigator.step(
-            obs.now, xyyaw, vel, grid, self.scan_xy(obs), self.team_state(obs.now)
+            obs.now, xyyaw, vel, grid, self._scan, self.team_state(obs.now)
         )
         if self.status is None or (status.state, status.mode) != (
             self.status.state,
@@ -229,10 +231,12 @@ class NavDriver:
             )
         slow = self.navigator.unmapped_slow
         if slow != self._unmapped_slow:
-            print(
-                f"t={obs.now:.1f} nav slow for an unmapped body {'on' if slow else 'off'}",
-                flush=True,
-            )
+            what = "off"
+            if slow:
+                idx = self.navigator.unmapped_idx
+                near = np.hypot(*(self._scan[idx] - np.asarray(xyyaw[:2])).T).min()
+                what = f"on ({len(idx)} points, nearest {near:.2f} m)"
+            print(f"t={obs.now:.1f} nav slow for an unmapped body {what}", flush=True)
             self._unmapped_slow = slow
         self.status = status
         self.results.extend(status.results)

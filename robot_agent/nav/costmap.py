@@ -159,11 +159,8 @@ def stamp_discs(
 def near_occupied(
     state: np.ndarray, xy: np.ndarray, *, origin: tuple[float, float], resolution: float
 ) -> np.ndarray:
-    """[N] bool: the grid has an occupied cell at or next to (8-neighbourhood) each point.
-
-    What the map holds is fixed structure (walls, debris); an obstacle point with no occupied
-    cell around it is something the map does not know, which may be moving (a teammate).
-    """
+    """[N] bool: the grid has an occupied cell at or next to (8-neighbourhood) each point
+    (fixed structure the map holds)."""
     xy = np.asarray(xy, dtype=float).reshape(-1, 2)
     rows, cols = state.shape
     c = np.floor((xy[:, 0] - origin[0]) / resolution).astype(np.intp)
@@ -174,4 +171,30 @@ def near_occupied(
             rr, cc = r + dr, c + dc
             ok = (rr >= 0) & (rr < rows) & (cc >= 0) & (cc < cols)
             out[ok] |= state[rr[ok], cc[ok]] == OCCUPIED
+    return out
+
+
+def on_free_ground(
+    state: np.ndarray,
+    clearance: np.ndarray,
+    xy: np.ndarray,
+    *,
+    origin: tuple[float, float],
+    resolution: float,
+    min_clear_m: float,
+) -> np.ndarray:
+    """[N] bool: each point lies in a cell the grid holds as free, at least ``min_clear_m``
+    from the nearest lethal cell (``clearance``: ``obstacle_distance`` of the lethal mask).
+
+    An obstacle point there is something the map has seen the place empty of, which may be
+    moving (a teammate). New structure at the map's edge lies in unknown cells; a wall's or a
+    cabinet's points land up to a cell or two in front of the cells the map holds for it
+    (grazing rays, the grid's refresh lag): neither counts."""
+    xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+    rows, cols = state.shape
+    c = np.floor((xy[:, 0] - origin[0]) / resolution).astype(np.intp)
+    r = np.floor((xy[:, 1] - origin[1]) / resolution).astype(np.intp)
+    ok = (r >= 0) & (r < rows) & (c >= 0) & (c < cols)
+    out = np.zeros(len(xy), dtype=bool)
+    out[ok] = (state[r[ok], c[ok]] == FREE_STATE) & (clearance[r[ok], c[ok]] >= min_clear_m)
     return out

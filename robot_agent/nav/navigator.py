@@ -33,8 +33,8 @@ from robot_agent.nav.costmap import (
     LETHAL,
     build_costmap,
     lethal_mask,
-    near_occupied,
     obstacle_distance,
+    on_free_ground,
     stamp_discs,
 )
 from robot_agent.nav.dwa import LOCAL_PLANNERS, LocalField
@@ -211,6 +211,7 @@ class Navigator:
         self._state = NavState.IDLE
         self.times = NavTimes()
         self.unmapped_slow = False  # the last driving tick was capped for an unmapped body
+        self.unmapped_idx = np.zeros(0, dtype=np.intp)  # which scan points made it so
 
     # ------------------------------------------------------------------ goal API
 
@@ -402,7 +403,7 @@ class Navigator:
                 cost_scaling=self.cfg.cost_scaling_factor,
                 unknown_cost=self.cfg.unknown_cost if self.cfg.allow_unknown else None,
             )
-            if self.cfg.passage_half_width_m > 0.0:
+            if self.cfg.passage_half_width_m > 0.0 or self.cfg.unmapped_slow_radius_m > 0.0:
                 self._clear = obstacle_distance(
                     lethal_mask(grid.state, grid.traversable), resolution=grid.resolution
                 )
@@ -556,11 +557,13 @@ class Navigator:
         self, pose: np.ndarray, scan_xy: np.ndarray | None, grid: NavGrid
     ) -> float | None:
         """The teammate slow-down for what the lidar alone shows: an obstacle point ahead,
-        within ``unmapped_slow_radius_m``, that the map does not hold. With the radio down a
+        within ``unmapped_slow_radius_m``, on ground the map holds as free and clear of its
+        obstacles (``on_free_ground``: something has come where the map saw nothing). With
+        the radio down a
         teammate is known only as such points, and DWA takes them for standing still: two
         robots crossing at full speed saw each other in time but could not brake in it."""
         radius = self.cfg.unmapped_slow_radius_m
-        if radius <= 0.0 or scan_xy is None or len(scan_xy) == 0:
+        if radius <= 0.0 or scan_xy is None or len(scan_xy) == 0 or self._clear is None:
             return None
         rel = np.asarray(scan_xy, dtype=float)[:, :2] - pose[:2]
         ahead = rel @ np.array([np.cos(pose[2]), np.sin(pose[2])]) > 0.0
@@ -568,8 +571,16 @@ class Navigator:
         if not ahead.any():
             return None
         pts = np.asarray(scan_xy, dtype=float)[ahead, :2]
-        mapped = near_occupied(grid.state, pts, origin=grid.origin, resolution=grid.resolution)
-        return None if mapped.all() else self.cfg.teammate_slow_speed_mps
+        free = on_free_ground(
+            grid.state,
+            self._clear,
+            pts,
+            origin=grid.origin,
+            resolution=grid.resolution,
+            min_clear_m=self.cfg.unmapped_clear_m,
+        )
+        self.unmapped_idx = np.nonzero(ahead)[0][free]
+        return self.cfg.teammate_slow_speed_mps if free.any() else None
 
     def _passage_ahead(self, goal: _Goal, xy: np.ndarray) -> Passage | None:
         """The next narrow stretch of the path within ``passage_lookahead_m``, or None."""

@@ -1104,12 +1104,13 @@ def test_navdriver_extrapolates_teammates_and_gives_right_of_way_by_name(limits)
 
 
 def test_robot_slows_down_for_lidar_points_its_map_does_not_hold(limits: RobotLimits) -> None:
-    """Scan points on mapped walls leave the speed alone; points of a body standing on ground
-    the map holds as free (a teammate with the radio down) cap it, ahead of the robot only."""
+    """Scan points on mapped walls, or a cell or two in front of them, leave the speed alone;
+    points of a body standing on ground the map holds as free and clear (a teammate with the
+    radio down) cap it, ahead of the robot only."""
     state = np.zeros((60, 100), np.int8)
     state[0, :] = state[59, :] = 1  # walls along y = 0 and y = 6
     wall_pts = np.c_[np.arange(0.0, 10.0, 0.05), np.full(200, 0.05)]
-    wall_pts = np.vstack([wall_pts, wall_pts + [0.0, 5.9]])
+    wall_pts = np.vstack([wall_pts, wall_pts + [0.0, 0.17], wall_pts + [0.0, 5.9]])
     cfg = NavConfig()
 
     def top_speed(extra: np.ndarray | None) -> float:
@@ -1153,9 +1154,7 @@ def _lidar_sees(pose: np.ndarray, other: np.ndarray, half_l: float, half_w: floa
     """The other robot's outline as a lidar at (0.12, 0) on ``pose`` returns it: points every
     2 cm, none inside the VLP-16's 0.4 m minimum range."""
     corners = _footprint(other, half_l, half_w)
-    pts = np.concatenate(
-        [np.linspace(corners[i], corners[(i + 1) % 4], 14) for i in range(4)]
-    )
+    pts = np.concatenate([np.linspace(corners[i], corners[(i + 1) % 4], 14) for i in range(4)])
     sensor = pose[:2] + 0.12 * np.array([math.cos(pose[2]), math.sin(pose[2])])
     return pts[np.hypot(*(pts - sensor).T) >= 0.4]
 
@@ -1203,7 +1202,9 @@ def test_robots_crossing_with_the_radio_down_do_not_touch(limits: RobotLimits, c
         cmds = []
         for k in (0, 1):
             seen = _lidar_sees(poses[k], poses[1 - k], half_l, half_w)
-            sensor = np.r_[poses[k][:2] + 0.12 * np.array([np.cos(poses[k][2]), np.sin(poses[k][2])]), 0.3]
+            sensor = np.r_[
+                poses[k][:2] + 0.12 * np.array([np.cos(poses[k][2]), np.sin(poses[k][2])]), 0.3
+            ]
             free = _free_rays(sensor[:2], seen)
             memories[k].update(
                 i * 0.1,

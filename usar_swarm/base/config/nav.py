@@ -137,10 +137,16 @@ class NavConfig(BaseModel):
     unmapped_slow_radius_m: float = Field(
         2.5,
         ge=0,
-        description="within this distance of a lidar obstacle point ahead that the robot's own "
-        "map does not hold (no occupied cell at or next to it: a body that may be moving, such "
-        "as a teammate the radio cannot tell about), the robot drives no faster than "
-        "teammate_slow_speed_mps; 0 turns this off",
+        description="within this distance of a lidar obstacle point ahead on ground the robot's "
+        "own map holds as free (a free cell unmapped_clear_m from the map's obstacles: a body "
+        "that may be moving, such as a teammate the radio cannot tell about), the robot drives "
+        "no faster than teammate_slow_speed_mps; 0 turns this off",
+    )
+    unmapped_clear_m: float = Field(
+        0.3,
+        ge=0,
+        description="a lidar point counts as an unmapped body only this far from the map's "
+        "nearest obstacle cell: a wall's points land a cell or two in front of its mapped cells",
     )
     teammate_timeout_s: float = Field(
         2.0,
