@@ -559,11 +559,15 @@ class Navigator:
         """The teammate slow-down for what the lidar alone shows: an obstacle point ahead,
         within ``unmapped_slow_radius_m``, on ground the map holds as free and clear of its
         obstacles (``on_free_ground``: something has come where the map saw nothing). With
-        the radio down a
-        teammate is known only as such points, and DWA takes them for standing still: two
-        robots crossing at full speed saw each other in time but could not brake in it."""
+        the radio down a teammate is known only as such points, and DWA takes them for
+        standing still: two robots crossing at 1-1.2 m/s saw each other in time but could
+        not brake in it."""
         radius = self.cfg.unmapped_slow_radius_m
-        if radius <= 0.0 or scan_xy is None or len(scan_xy) == 0 or self._clear is None:
+        clear = self._clear  # of the last grid the costmap was built for (kept while the
+        # goal plans over flags): a grid that has grown since is not read through it
+        if radius <= 0.0 or scan_xy is None or len(scan_xy) == 0 or clear is None:
+            return None
+        if clear.shape != grid.state.shape:
             return None
         rel = np.asarray(scan_xy, dtype=float)[:, :2] - pose[:2]
         ahead = rel @ np.array([np.cos(pose[2]), np.sin(pose[2])]) > 0.0
@@ -573,7 +577,7 @@ class Navigator:
         pts = np.asarray(scan_xy, dtype=float)[ahead, :2]
         free = on_free_ground(
             grid.state,
-            self._clear,
+            clear,
             pts,
             origin=grid.origin,
             resolution=grid.resolution,
