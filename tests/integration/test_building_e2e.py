@@ -67,6 +67,7 @@ def _connected_s(summary: dict) -> float:
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(7200)  # two runs of minutes of wall time each: not the default 300 s
 def test_three_robots_explore_the_building_with_and_without_radio(tmp_path: Path) -> None:
     radio = _run(CONFIG, tmp_path / "radio")
     cfg = yaml.safe_load(CONFIG.read_text())
