@@ -18,6 +18,7 @@ from robot_agent.behaviours.base import Behaviour, BehaviourContext, Observation
 from robot_agent.behaviours.team import Teammates
 from robot_agent.mapping import PointClass
 from robot_agent.nav import Navigator, drop_lone_flags
+from robot_agent.nav.costmap import near_occupied
 from robot_agent.nav.navigator import GoalResult, NavGrid, NavStatus, Outcome
 from robot_agent.nav.obstacle_memory import ObstacleMemory
 from robot_agent.nav.social import TeamState, extrapolate
@@ -77,6 +78,8 @@ class NavDriver:
                 body_half_width_m=0.5 * model.width_m,
             )
         self._memory_scan: object | None = None  # the mapped scan the memory last took
+        self._unmapped_slow = False  # the navigator's slow-down for an unmapped body (printed)
+        self._scan = np.empty((0, 2))  # the obstacle points of the last step
 
     def take_newest_grid(self) -> None:
         """Take the map's newest grid at the next step, however recent the current one."""
@@ -218,8 +221,9 @@ class NavDriver:
         pose = per.pose
         xyyaw = (pose[0, 3], pose[1, 3], float(np.arctan2(pose[1, 0], pose[0, 0])))
         vel = (obs.odom.v, obs.odom.w) if obs.odom is not None else (0.0, 0.0)
+        self._scan = self.scan_xy(obs)
         v, w, status = self.navigator.step(
-            obs.now, xyyaw, vel, grid, self.scan_xy(obs), self.team_state(obs.now)
+            obs.now, xyyaw, vel, grid, self._scan, self.team_state(obs.now)
         )
         if self.status is None or (status.state, status.mode) != (
             self.status.state,
@@ -230,6 +234,15 @@ class NavDriver:
                 f"({xyyaw[0]:.2f}, {xyyaw[1]:.2f})",
                 flush=True,
             )
+        slow = self.navigator.unmapped_slow
+        if slow != self._unmapped_slow:
+            what = "off"
+            if slow:
+                idx = self.navigator.unmapped_idx
+                near = np.hypot(*(self._scan[idx] - np.asarray(xyyaw[:2])).T).min()
+                what = f"on ({len(idx)} points, nearest {near:.2f} m)"
+            print(f"t={obs.now:.1f} nav slow for an unmapped body {what}", flush=True)
+            self._unmapped_slow = slow
         self.status = status
         self.results.extend(status.results)
         return v, w
@@ -237,17 +250,7 @@ class NavDriver:
 
 def _mapped_occupied(grid: NavGrid, xy: np.ndarray) -> np.ndarray:
     """[N] bool: the map has an occupied cell at or next to each point (fixed structure)."""
-    state = grid.state
-    rows, cols = state.shape
-    c = np.floor((xy[:, 0] - grid.origin[0]) / grid.resolution).astype(np.intp)
-    r = np.floor((xy[:, 1] - grid.origin[1]) / grid.resolution).astype(np.intp)
-    out = np.zeros(len(xy), dtype=bool)
-    for dr in (-1, 0, 1):
-        for dc in (-1, 0, 1):
-            rr, cc = r + dr, c + dc
-            ok = (rr >= 0) & (rr < rows) & (cc >= 0) & (cc < cols)
-            out[ok] |= state[rr[ok], cc[ok]] == 1
-    return out
+    return near_occupied(grid.state, xy, origin=grid.origin, resolution=grid.resolution)
 
 
 class Waypoints(Behaviour):
