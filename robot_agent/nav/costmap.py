@@ -25,6 +25,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from robot_agent.mapping.grid import world_to_cell
+
 FREE = 0
 MAX_NON_OBSTACLE = 252
 INSCRIBED = 253
@@ -161,11 +163,9 @@ def near_occupied(
 ) -> np.ndarray:
     """[N] bool: the grid has an occupied cell at or next to (8-neighbourhood) each point
     (fixed structure the map holds)."""
-    xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+    r, c = world_to_cell(np.reshape(xy, (-1, 2)), origin=origin, resolution=resolution).T
     rows, cols = state.shape
-    c = np.floor((xy[:, 0] - origin[0]) / resolution).astype(np.intp)
-    r = np.floor((xy[:, 1] - origin[1]) / resolution).astype(np.intp)
-    out = np.zeros(len(xy), dtype=bool)
+    out = np.zeros(len(r), dtype=bool)
     for dr in (-1, 0, 1):
         for dc in (-1, 0, 1):
             rr, cc = r + dr, c + dc
@@ -190,11 +190,9 @@ def on_free_ground(
     moving (a teammate). New structure at the map's edge lies in unknown cells; a wall's or a
     cabinet's points land up to a cell or two in front of the cells the map holds for it
     (grazing rays, the grid's refresh lag): neither counts."""
-    xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+    r, c = world_to_cell(np.reshape(xy, (-1, 2)), origin=origin, resolution=resolution).T
     rows, cols = state.shape
-    c = np.floor((xy[:, 0] - origin[0]) / resolution).astype(np.intp)
-    r = np.floor((xy[:, 1] - origin[1]) / resolution).astype(np.intp)
     ok = (r >= 0) & (r < rows) & (c >= 0) & (c < cols)
-    out = np.zeros(len(xy), dtype=bool)
+    out = np.zeros(len(r), dtype=bool)
     out[ok] = (state[r[ok], c[ok]] == FREE_STATE) & (clearance[r[ok], c[ok]] >= min_clear_m)
     return out
