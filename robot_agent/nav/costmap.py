@@ -94,6 +94,29 @@ def build_costmap(
     ``state`` is int8 (-1 unknown, 0 free, 1 occupied), ``traversable`` bool; row is the y
     index and column the x index. ``unknown_cost=None`` leaves unknown cells at 255.
     """
+    return build_costmap_and_clearance(
+        state,
+        traversable,
+        resolution=resolution,
+        robot_radius=robot_radius,
+        inflation_radius=inflation_radius,
+        cost_scaling=cost_scaling,
+        unknown_cost=unknown_cost,
+    )[0]
+
+
+def build_costmap_and_clearance(
+    state: np.ndarray,
+    traversable: np.ndarray,
+    *,
+    resolution: float,
+    robot_radius: float,
+    inflation_radius: float,
+    cost_scaling: float,
+    unknown_cost: int | None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """``build_costmap``'s grid and, from the same distance transform, the clearance (m,
+    float32) of every cell: ``obstacle_distance`` of the lethal mask, to the bit."""
     if state.shape != traversable.shape:
         raise ValueError(f"state {state.shape} and traversable {traversable.shape} differ")
     if unknown_cost is not None and not 0 <= unknown_cost <= MAX_NON_OBSTACLE:
@@ -122,7 +145,9 @@ def build_costmap(
     # Inscribed and lethal cells override everything
     cost[dist <= r_in] = INSCRIBED
     cost[lethal] = LETHAL
-    return cost
+    # The distance in cells times the resolution is what a transform in metres gives
+    # (``obstacle_distance`` scales its cells by the float32 resolution)
+    return cost, dist * np.float32(resolution)
 
 
 def stamp_discs(

@@ -32,8 +32,7 @@ from robot_agent.nav.astar import GLOBAL_PLANNERS, PlanResult
 from robot_agent.nav.costmap import (
     LETHAL,
     build_costmap,
-    lethal_mask,
-    obstacle_distance,
+    build_costmap_and_clearance,
     on_free_ground,
     stamp_discs,
 )
@@ -208,6 +207,7 @@ class Navigator:
         self._cost_key: tuple[int, int | None] | None = None
         self._flagless: np.ndarray | None = None  # the costmap with flagged ground as free
         self._flagless_key: tuple[int, int | None] | None = None
+        self._lethal: tuple[np.ndarray, np.ndarray] | None = None  # a costmap, its lethal cells
         self._state = NavState.IDLE
         self.times = NavTimes()
         self.unmapped_slow = False  # the last driving tick was capped for an unmapped body
@@ -306,7 +306,7 @@ class Navigator:
             scan_xy=scan_xy,
             teammates_xy=team.xy,
             teammates_velocity=team.velocity,
-            lethal=cost == LETHAL,
+            lethal=self._lethal_of(cost),
             origin=grid.origin,
             resolution=grid.resolution,
         )
@@ -394,7 +394,7 @@ class Navigator:
         key = (id(grid.state), grid.version)
         if self._cost is None or grid.version is None or key != self._cost_key:
             t0 = time.perf_counter()
-            self._cost = build_costmap(
+            cost, clear = build_costmap_and_clearance(
                 grid.state,
                 grid.traversable,
                 resolution=grid.resolution,
@@ -403,14 +403,20 @@ class Navigator:
                 cost_scaling=self.cfg.cost_scaling_factor,
                 unknown_cost=self.cfg.unknown_cost if self.cfg.allow_unknown else None,
             )
+            self._cost = cost
             if self.cfg.passage_half_width_m > 0.0 or self.cfg.unmapped_slow_radius_m > 0.0:
-                self._clear = obstacle_distance(
-                    lethal_mask(grid.state, grid.traversable), resolution=grid.resolution
-                )
+                self._clear = clear
             self._cost_key = key
             self.times.costmap_ms += (time.perf_counter() - t0) * 1e3
             self.times.costmaps += 1
         return self._cost
+
+    def _lethal_of(self, cost: np.ndarray) -> np.ndarray:
+        """``cost == LETHAL``, kept while the same costmap array comes back (the costmaps are
+        never written after they are built)."""
+        if self._lethal is None or self._lethal[0] is not cost:
+            self._lethal = (cost, cost == LETHAL)
+        return self._lethal[1]
 
     def _flagless_costmap(self, grid: NavGrid) -> np.ndarray:
         """The costmap with every known-free cell traversable: the mapper's slope and step

@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 import yaml
@@ -43,6 +44,44 @@ def limits() -> RobotLimits:
 
 
 # --------------------------------------------------------------------------- costmap
+
+
+def test_costmap_and_clearance_come_from_one_distance_transform(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """The navigator's costmap and clearance, built from one transform, are to the bit the
+    costmap and ``obstacle_distance`` of the lethal mask each built on its own; an empty map's
+    clearance is infinite. (OpenCV's transform rounds by one ulp differently with the
+    alignment of the array it writes, so every transform here writes a 64-byte aligned one.)"""
+    from robot_agent.nav.costmap import build_costmap_and_clearance, lethal_mask, obstacle_distance
+
+    transform = cv2.distanceTransform
+
+    def aligned(src: np.ndarray, kind: int, mask: int) -> np.ndarray:
+        buf = np.empty(src.size + 16, np.float32)
+        start = (-buf.ctypes.data % 64) // 4
+        dst = buf[start : start + src.size].reshape(src.shape)
+        return transform(src, kind, mask, dst=dst)
+
+    monkeypatch.setattr(cv2, "distanceTransform", aligned)
+    rng = np.random.default_rng(4)
+    for case in range(6):
+        state = np.full((120, 90), -1, np.int8)
+        state[10:110, 5:85] = 0
+        for _ in range(25 * (case > 0)):
+            r, c = rng.integers(0, 110), rng.integers(0, 80)
+            state[r : r + rng.integers(1, 8), c : c + rng.integers(1, 8)] = 1
+        trav = rng.random(state.shape) > 0.01  # a few flagged cells
+        kwargs = dict(
+            resolution=RES, robot_radius=0.33 + 0.01 * case, inflation_radius=0.9,
+            cost_scaling=4.0, unknown_cost=None if case % 2 else 60,
+        )  # fmt: skip
+        cost, clear = build_costmap_and_clearance(state, trav, **kwargs)
+        assert np.array_equal(cost, build_costmap(state, trav, **kwargs)), case
+        want = obstacle_distance(lethal_mask(state, trav), resolution=RES)
+        assert clear.dtype == want.dtype and np.array_equal(clear, want), case
+    assert np.isinf(build_costmap_and_clearance(np.zeros((5, 5), np.int8), np.ones((5, 5), bool),
+                                                **kwargs)[1]).all()  # fmt: skip
 
 
 def test_inflation_around_one_obstacle_cell() -> None:
