@@ -638,39 +638,53 @@ class OccupancyGrid:
             c0, c1 = tj * s, min(tj * s + s, cols)
             w0, w1 = max(r0 - reach, 0), min(r1 + reach, rows)
             v0, v1 = max(c0 - reach, 0), min(c1 + reach, cols)
-            layers = self._derive(w0, w1, v0, v1, state)
+            layers = self._derive((w0, w1, v0, v1), (r0, r1, c0, c1), state)
             for key, values in layers.items():
                 if key not in d:
                     d[key] = np.empty(values.shape[:-2] + (rows, cols), dtype=values.dtype)
-                d[key][..., r0:r1, c0:c1] = values[..., r0 - w0 : r1 - w0, c0 - v0 : c1 - v0]
+                d[key][..., r0:r1, c0:c1] = values
         self._dirty[:] = False
 
     def _derive(
-        self, r0: int, r1: int, c0: int, c1: int, state: np.ndarray
+        self, window: tuple[int, int, int, int], inner: tuple[int, int, int, int], state: np.ndarray
     ) -> dict[str, np.ndarray]:
-        """Every derived layer on the window rows r0:r1, cols c0:c1 (right within
-        ``influence_radius`` of the window's inner borders only)."""
+        """Every derived layer on the cells ``inner`` (rows r0:r1, cols c0:c1), computed on
+        ``window`` (the same, grown by ``influence_radius`` where the grid has cells): the
+        chain up to the slope fits runs on the whole window, what is local to a cell (and to
+        its neighbours, the steps) on the inner cells only."""
         cfg = self.config
+        r0, r1, c0, c1 = window
         win = (slice(r0, r1), slice(c0, c1))
         e_win = (slice(None), slice(r0, r1), slice(c0, c1))
         edge_n, edge_dz = self._edge_n[e_win], self._edge_dz[e_win]
         edge_sx, edge_sy = self._edge_sx[e_win], self._edge_sy[e_win]
         long_n, long_dz = self._long_n[e_win], self._long_dz[e_win]
-        offset_x, offset_y = self._offset_x[win], self._offset_y[win]
-        st = state[win]
         occupied = self._log_odds[win] > cfg.occupied_log_odds
+        # The inner cells in the window, and those grown by one (the steps' neighbours)
+        i0, i1, j0, j1 = inner[0] - r0, inner[1] - r0, inner[2] - c0, inner[3] - c0
+        cells = (slice(i0, i1), slice(j0, j1))
+        e_cells = (slice(None), *cells)
+        g0, g1 = max(i0 - 1, 0), min(i1 + 1, r1 - r0)
+        h0, h1 = max(j0 - 1, 0), min(j1 + 1, c1 - c0)
+        grown = (slice(g0, g1), slice(h0, h1))
+        e_grown = (slice(None), *grown)
+        in_grown = (slice(i0 - g0, i1 - g0), slice(j0 - h0, j1 - h0))
+        g_win = (slice(inner[0], inner[1]), slice(inner[2], inner[3]))
         out: dict[str, np.ndarray] = {}
 
         # Ground: obstacle cells hold obstacle bottoms taken for ground, leave them out
-        out["ground"] = np.where(occupied, np.float32(np.nan), self._elevation[win])
+        ground = np.where(occupied[cells], np.float32(np.nan), self._elevation[g_win])
+        out["ground"] = ground
         # Edges the step test may use: not touching an occupied cell
-        out["edges"] = edge_mask(edge_n, occupied, min_votes=1)
-        step_edges = out["edges"] & (edge_n >= cfg.step_min_votes)
+        edges = edge_mask(edge_n, occupied, min_votes=1)
+        out["edges"] = edges[e_cells]
+        step_edges = edges & (edge_n >= cfg.step_min_votes)
         # Rise onto each cell before the slope correction (at most 0.04 m on 20 degrees)
-        flat = np.zeros(st.shape, dtype=np.float32)
-        out["raw_step"] = step_onto(
+        flat = np.zeros(occupied.shape, dtype=np.float32)
+        raw_step = step_onto(
             step_edges, edge_dz, edge_sx, edge_sy, flat, flat, resolution=cfg.resolution_m
         )
+        out["raw_step"] = raw_step[cells]
         # Leave out of the slope fits: edges ending at or right beside an obstacle (face
         # bottoms and noise-displaced face points taken for ground gather there; the robot's
         # centre cannot get this close anyway), at a cell a step above its neighbours (an
@@ -680,12 +694,12 @@ class OccupancyGrid:
         if margin > 0 and near.any():
             kernel = np.ones((2 * margin + 1,) * 2, np.uint8)
             near = cv2.dilate(near.view(np.uint8), kernel).view(bool)
-        near = near | (out["raw_step"] > cfg.max_step_m)
+        near = near | (raw_step > cfg.max_step_m)
         k = cfg.slope_k
         use = edge_mask(long_n, near, min_votes=1, k=k)
         tan_ground = math.tan(math.radians(cfg.ground_max_slope_deg))
         use &= np.abs(long_dz) <= tan_ground * k * cfg.resolution_m
-        out["gx"], out["gy"] = edge_gradient(
+        gx, gy = edge_gradient(
             use,
             long_dz,
             self._long_sx[e_win],
@@ -694,16 +708,20 @@ class OccupancyGrid:
             half_window=_slope_half_window(cfg),
             min_edges=cfg.slope_min_edges,
             min_spread=cfg.slope_min_spread_cells,
+            cells=(g0, g1, h0, h1),
         )
+        out["gx"], out["gy"] = gx[cells], gy[cells]
         # Slope, heights at the cell centres, and steps corrected by the local gradient
         out["slope"] = slope_deg(out["gx"], out["gy"])
-        out["height"] = centre_heights(out["ground"], offset_x, offset_y, out["gx"], out["gy"])
+        out["height"] = centre_heights(
+            ground, self._offset_x[g_win], self._offset_y[g_win], out["gx"], out["gy"]
+        )
         out["step"] = step_onto(
-            step_edges, edge_dz, edge_sx, edge_sy, out["gx"], out["gy"],
-            resolution=cfg.resolution_m,
-        )  # fmt: skip
+            step_edges[e_grown], edge_dz[e_grown], edge_sx[e_grown], edge_sy[e_grown],
+            gx[grown], gy[grown], resolution=cfg.resolution_m,
+        )[in_grown]  # fmt: skip
         out["traversability"] = traversability(
-            st,
+            state[g_win],
             out["slope"],
             out["step"],
             max_slope_deg=cfg.max_slope_deg,

@@ -62,10 +62,13 @@ def edge_gradient(
     min_edges: int,
     min_spread: float,
     widen: tuple[float, ...] = WIDEN,
+    cells: tuple[int, int, int, int] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Ground gradient (dz/dx, dz/dy) per cell from a window fit on edges; NaN where not
     estimable. ``use`` (2, rows, cols) selects the edges (indexed by their first cell);
-    offsets in metres, ``min_spread`` in cells^2.
+    offsets in metres, ``min_spread`` in cells^2. ``cells`` (r0, r1, c0, c1): fit only the
+    cells in rows r0:r1, cols c0:c1 (NaN elsewhere), each to the bit what the fit of every
+    cell gives it.
 
     A cell whose fit is rejected tries wider windows, ``half_window`` times each factor of
     ``widen`` in turn, and takes the first fit accepted. Ground seen from afar is crossed by
@@ -87,6 +90,16 @@ def edge_gradient(
     h = max(halves)
     r0, r1 = max(rr.min() - h, 0), min(rr.max() + h + 1, shape[0])
     c0, c1 = max(cc.min() - h, 0), min(cc.max() + h + 1, shape[1])
+    # The cells to fit, in the box. The window sums run from the box's first row and column
+    # and round with where they start, so the box is cut at its far end only: nothing beyond
+    # the last cell to fit plus the widest window is read.
+    a0, a1, b0, b1 = 0, r1 - r0, 0, c1 - c0
+    if cells is not None:
+        a0, a1 = max(cells[0] - r0, 0), min(cells[1] - r0, a1)
+        b0, b1 = max(cells[2] - c0, 0), min(cells[3] - c0, b1)
+        if a0 >= a1 or b0 >= b1:
+            return gx, gy
+        r1, c1 = min(r1, r0 + a1 + h), min(c1, c0 + b1 + h)
     w = use[:, r0:r1, c0:c1]
     # Offsets in cells; both edge directions summed into one set of moment images
     sx = np.where(w, edge_sx[:, r0:r1, c0:c1] / resolution, 0.0)
@@ -102,6 +115,7 @@ def edge_gradient(
         float(min_edges),
         float(min_spread),
         np.array([resolution], dtype=moments[1].dtype),
+        np.array([a0, a1, b0, b1], dtype=np.int64),
         out_x,
         out_y,
     )
@@ -111,32 +125,42 @@ def edge_gradient(
 
 
 @njit(cache=True)
-def _box_mean(src: np.ndarray, size: int, tmp: np.ndarray, dst: np.ndarray) -> None:
+def _box_mean(
+    src: np.ndarray, size: int, tmp: np.ndarray, dst: np.ndarray, part: np.ndarray
+) -> None:
     """``scipy.ndimage.uniform_filter(src, size, mode="constant", cval=0)`` into ``dst``, with
     its arithmetic (rows then columns, a running sum in float64 divided at each cell, each
-    pass stored in the array's dtype), so the results are the same to the bit."""
+    pass stored in the array's dtype), so the results are the same to the bit.
+
+    Only rows ``part[0]:part[1]``, cols ``part[2]:part[3]`` of ``dst`` are written (the
+    running sums still start at row and column 0: their rounding depends on it)."""
     rows, cols = src.shape
+    i0, i1, j1 = part[0], part[1], part[3]
     s1 = size // 2
     s2 = size - s1 - 1
+    n_acc = min(cols, j1 + s2)  # the columns the second pass reads
     acc = np.zeros(cols, dtype=np.float64)  # one running sum per column, row by row
     for k in range(max(-s1, 0), min(s2 + 1, rows)):
-        for j in range(cols):
+        for j in range(n_acc):
             acc[j] += np.float64(src[k, j])
-    for j in range(cols):
-        tmp[0, j] = acc[j] / size
-    for i in range(1, rows):
+    if i0 == 0:
+        for j in range(n_acc):
+            tmp[0, j] = acc[j] / size
+    for i in range(1, i1):
         hi, lo = i + s2, i - s1 - 1
-        for j in range(cols):
+        for j in range(n_acc):
             add = np.float64(src[hi, j]) if hi < rows else 0.0
             sub = np.float64(src[lo, j]) if lo >= 0 else 0.0
             acc[j] += add - sub
-            tmp[i, j] = acc[j] / size
-    for i in range(rows):
+        if i >= i0:
+            for j in range(n_acc):
+                tmp[i, j] = acc[j] / size
+    for i in range(i0, i1):
         run = 0.0
         for k in range(max(-s1, 0), min(s2 + 1, cols)):
             run += np.float64(tmp[i, k])
         dst[i, 0] = run / size
-        for j in range(1, cols):
+        for j in range(1, j1):
             hi, lo = j + s2, j - s1 - 1
             add = np.float64(tmp[i, hi]) if hi < cols else 0.0
             sub = np.float64(tmp[i, lo]) if lo >= 0 else 0.0
@@ -156,13 +180,16 @@ def _fit_windows(
     min_edges: float,
     min_spread: float,
     resolution: np.ndarray,
+    part: np.ndarray,
     out_x: np.ndarray,
     out_y: np.ndarray,
 ) -> None:
     """The window fits of ``edge_gradient``, narrowest first, into ``out_x``/``out_y`` where a
-    fit is accepted: numpy's arithmetic, each operation in the dtype numpy gives it (``count``
-    float64, the other moments and ``resolution``, one element, in the offsets' dtype)."""
+    fit is accepted, for the cells in rows ``part[0]:part[1]``, cols ``part[2]:part[3]``:
+    numpy's arithmetic, each operation in the dtype numpy gives it (``count`` float64, the
+    other moments and ``resolution``, one element, in the offsets' dtype)."""
     rows, cols = count.shape
+    i0, i1, j0, j1 = part[0], part[1], part[2], part[3]
     todo = np.ones((rows, cols), dtype=np.bool_)
     tmp64 = np.empty((rows, cols), dtype=np.float64)
     n = np.empty((rows, cols), dtype=np.float64)
@@ -175,16 +202,16 @@ def _fit_windows(
     need = min_edges - 0.5
     for half in halves:
         size = 2 * half + 1
-        _box_mean(count, size, tmp64, n)
-        _box_mean(sxx, size, tmp32, axx)
-        _box_mean(sxy, size, tmp32, axy)
-        _box_mean(syy, size, tmp32, ayy)
-        _box_mean(sxz, size, tmp32, bx)
-        _box_mean(syz, size, tmp32, by)
+        _box_mean(count, size, tmp64, n, part)
+        _box_mean(sxx, size, tmp32, axx, part)
+        _box_mean(sxy, size, tmp32, axy, part)
+        _box_mean(syy, size, tmp32, ayy, part)
+        _box_mean(sxz, size, tmp32, bx, part)
+        _box_mean(syz, size, tmp32, by, part)
         area = size * size
         left = 0
-        for i in range(rows):
-            for j in range(cols):
+        for i in range(i0, i1):
+            for j in range(j0, j1):
                 if not todo[i, j]:
                     continue
                 xx, xy, yy = axx[i, j], axy[i, j], ayy[i, j]

@@ -4,7 +4,9 @@ full recompute gives, scan after scan, across a grid growth and a merge of anoth
 from __future__ import annotations
 
 import copy
+import math
 
+import cv2
 import numpy as np
 import pytest
 
@@ -12,6 +14,14 @@ import robot_agent.mapping.occupancy as occupancy
 from robot_agent.mapping.grid import GridGeometry
 from robot_agent.mapping.occupancy import OccupancyGrid, influence_radius
 from robot_agent.mapping.synthetic import Box, GroundProfile, Scene, room, scan
+from robot_agent.mapping.traversability import (
+    centre_heights,
+    edge_gradient,
+    edge_mask,
+    slope_deg,
+    step_onto,
+    traversability,
+)
 from usar_swarm.base.config.mapping import MappingConfig
 
 SENSOR_Z = 0.3
@@ -134,7 +144,7 @@ def test_tiles_match_one_window_over_the_whole_grid(monkeypatch: pytest.MonkeyPa
         grid.integrate(pts, origin, no_return=no_ret)
     tiled = _derived(grid)
     rows, cols = grid.shape
-    whole = grid._derive(0, rows, 0, cols, grid.state())
+    whole = grid._derive((0, rows, 0, cols), (0, rows, 0, cols), grid.state())
     assert grid._dirty.size > 4
     for key in ("ground", "edges", "raw_step", "traversability"):
         assert np.array_equal(tiled[key], whole[key], equal_nan=key != "edges"), key
@@ -160,3 +170,74 @@ def test_influence_radius_follows_the_config() -> None:
     assert influence_radius(MappingConfig(slope_k=6)) == base + 2
     assert influence_radius(MappingConfig(slope_obstacle_margin_m=0.5)) == base + 3
     assert influence_radius(MappingConfig(slope_window_m=0.4)) > base
+
+
+def _window_chain(grid: OccupancyGrid, r0: int, r1: int, c0: int, c1: int) -> dict[str, np.ndarray]:
+    """Every derived layer on the whole window rows r0:r1, cols c0:c1, each step of the chain
+    over all of it: the straightforward form the grid's tiles must reproduce on their cells."""
+    cfg = grid.config
+    win, e_win = (slice(r0, r1), slice(c0, c1)), (slice(None), slice(r0, r1), slice(c0, c1))
+    edge_n, edge_dz = grid._edge_n[e_win], grid._edge_dz[e_win]
+    edge_sx, edge_sy = grid._edge_sx[e_win], grid._edge_sy[e_win]
+    occupied = grid.log_odds[win] > cfg.occupied_log_odds
+    out = {"ground": np.where(occupied, np.float32(np.nan), grid.elevation[win])}
+    out["edges"] = edge_mask(edge_n, occupied, min_votes=1)
+    step_edges = out["edges"] & (edge_n >= cfg.step_min_votes)
+    flat = np.zeros(occupied.shape, dtype=np.float32)
+    res = cfg.resolution_m
+    out["raw_step"] = step_onto(step_edges, edge_dz, edge_sx, edge_sy, flat, flat, resolution=res)
+    margin = int(round(cfg.slope_obstacle_margin_m / res))
+    near = cv2.dilate(occupied.view(np.uint8), np.ones((2 * margin + 1,) * 2, np.uint8))
+    near = near.view(bool) | (out["raw_step"] > cfg.max_step_m)
+    use = edge_mask(grid._long_n[e_win], near, min_votes=1, k=cfg.slope_k)
+    long_dz = grid._long_dz[e_win]
+    use &= np.abs(long_dz) <= math.tan(math.radians(cfg.ground_max_slope_deg)) * cfg.slope_k * res
+    out["gx"], out["gy"] = edge_gradient(
+        use, long_dz, grid._long_sx[e_win], grid._long_sy[e_win], resolution=res,
+        half_window=max(1, int(round(cfg.slope_window_m / res))),
+        min_edges=cfg.slope_min_edges, min_spread=cfg.slope_min_spread_cells,
+    )  # fmt: skip
+    out["slope"] = slope_deg(out["gx"], out["gy"])
+    out["height"] = centre_heights(
+        out["ground"], grid.elevation_offset_x[win], grid.elevation_offset_y[win], out["gx"],
+        out["gy"],
+    )  # fmt: skip
+    out["step"] = step_onto(
+        step_edges, edge_dz, edge_sx, edge_sy, out["gx"], out["gy"], resolution=res
+    )
+    out["traversability"] = traversability(
+        grid.state()[win], out["slope"], out["step"], max_slope_deg=cfg.max_slope_deg,
+        max_step_m=cfg.max_step_m,
+    )  # fmt: skip
+    return out
+
+
+def test_tiles_are_the_whole_window_chain_on_their_cells(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A tile's layers (the slope fits and steps computed for its own cells only) are, to the
+    bit, those of the chain run over its whole window, scan after scan on a ramp with crates
+    (small tiles: many tile borders, where the steps read their neighbours' slope fits)."""
+    monkeypatch.setattr(occupancy, "DERIVED_TILE_CELLS", 1)
+    grid = OccupancyGrid(MappingConfig(bounds=(-8.5, -4.5, 8.5, 4.5)))
+    assert grid._dirty.size >= 2, "the grid should have more than one tile"
+    s, reach = grid._tile, grid._radius
+    rows, cols = grid.shape
+    rng = np.random.default_rng(8)
+    for k, x in enumerate(np.repeat((-6.0, -3.0, 0.0, 3.0), 3)):
+        origin = np.array([x, 0.5 * np.sin(k), SENSOR_Z + SCENE.ground.height(x)])
+        pts, no_ret = scan(
+            SCENE, tuple(origin), yaw=0.4 * k, columns=900, noise_std=0.02, max_range=8.0, rng=rng
+        )
+        grid.integrate(pts, origin, no_return=no_ret)
+        layers = _derived(grid)
+        for ti, tj in np.ndindex(*grid._dirty.shape):
+            r0, r1, c0, c1 = ti * s, min(ti * s + s, rows), tj * s, min(tj * s + s, cols)
+            w0, w1 = max(r0 - reach, 0), min(r1 + reach, rows)
+            v0, v1 = max(c0 - reach, 0), min(c1 + reach, cols)
+            want = _window_chain(grid, w0, w1, v0, v1)
+            inner = (slice(r0 - w0, r1 - w0), slice(c0 - v0, c1 - v0))
+            for key in LAYERS:
+                got = layers[key][..., r0:r1, c0:c1]
+                ref = want[key][..., inner[0], inner[1]]
+                assert np.array_equal(got, ref, equal_nan=key != "edges"), (k, ti, tj, key)
+    assert (layers["slope"] > 10).sum() > 100, "the ramp should have slopes"
+    assert np.isfinite(layers["step"]).sum() > 1000, "edges seen often enough should have steps"

@@ -259,3 +259,29 @@ def test_centre_heights_are_numpys_to_the_bit() -> None:
             got = centre_heights(elevation, offset_x, offset_y, gx, gy)
         assert got.dtype == np.float32
         assert np.array_equal(got, want, equal_nan=True), f"case {case}"
+
+
+def test_fitting_some_cells_gives_the_whole_fits_there() -> None:
+    """``edge_gradient(cells=...)`` fits only a block of cells (the derived layers' tiles), each
+    to the bit what the fit of every cell gives it, and leaves the rest NaN."""
+    rng = np.random.default_rng(5)
+    for case in range(40):
+        rows, cols = (int(v) for v in rng.integers(5, 70, 2))
+        use = rng.random((2, rows, cols)) < rng.uniform(0.05, 0.9)
+        if case % 4 == 0:  # edges in one corner only: a block may miss their box
+            use[:, rows // 3 :, :] = False
+        dz, sx, sy = (
+            (rng.normal(size=(2, rows, cols)) * s).astype(np.float32) for s in (0.05, 0.3, 0.3)
+        )
+        fit = dict(FIT, min_edges=int(rng.integers(1, 8)), min_spread=float(rng.choice([0, 1.5])))
+        whole_x, whole_y = edge_gradient(use, dz, sx, sy, **fit)
+        r0, c0 = int(rng.integers(0, rows)), int(rng.integers(0, cols))
+        r1, c1 = int(rng.integers(r0 + 1, rows + 1)), int(rng.integers(c0 + 1, cols + 1))
+        gx, gy = edge_gradient(use, dz, sx, sy, **fit, cells=(r0, r1, c0, c1))
+        block = (slice(r0, r1), slice(c0, c1))
+        assert np.array_equal(gx[block], whole_x[block], equal_nan=True), f"case {case}: gx"
+        assert np.array_equal(gy[block], whole_y[block], equal_nan=True), f"case {case}: gy"
+        outside = np.ones((rows, cols), bool)
+        outside[block] = False
+        assert np.isnan(gx[outside]).all() and np.isnan(gy[outside]).all(), f"case {case}"
+    assert np.isfinite(whole_x).any()
