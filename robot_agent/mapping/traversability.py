@@ -43,12 +43,24 @@ WIDEN = (1.5, 2.0, 3.0, 4.0)
 def edge_mask(edge_n: np.ndarray, blocked: np.ndarray, *, min_votes: int, k: int = 1) -> np.ndarray:
     """(2, rows, cols) bool: edges (to the cell ``k`` away) with ``min_votes`` scans and
     neither end ``blocked``."""
-    ok = edge_n >= max(min_votes, 1)
-    ok[EDGE_X, :, :-k] &= ~blocked[:, :-k] & ~blocked[:, k:]
-    ok[EDGE_X, :, -k:] = False
-    ok[EDGE_Y, :-k, :] &= ~blocked[:-k, :] & ~blocked[k:, :]
-    ok[EDGE_Y, -k:, :] = False
+    ok = np.empty(edge_n.shape, dtype=np.bool_)
+    _edge_mask(edge_n, blocked, max(min_votes, 1), k, ok)
     return ok
+
+
+@njit(cache=True)
+def _edge_mask(edge_n: np.ndarray, blocked: np.ndarray, votes: int, k: int, ok: np.ndarray) -> None:
+    """``edge_mask`` into ``ok``, one pass over the cells."""
+    _, rows, cols = edge_n.shape
+    for i in range(rows):
+        for j in range(cols):
+            free = not blocked[i, j]
+            ok[EDGE_X, i, j] = (
+                edge_n[EDGE_X, i, j] >= votes and j + k < cols and free and not blocked[i, j + k]
+            )
+            ok[EDGE_Y, i, j] = (
+                edge_n[EDGE_Y, i, j] >= votes and i + k < rows and free and not blocked[i + k, j]
+            )
 
 
 def edge_gradient(
@@ -232,7 +244,12 @@ def _fit_windows(
 
 
 def slope_deg(gx: np.ndarray, gy: np.ndarray) -> np.ndarray:
-    return np.degrees(np.arctan(np.hypot(gx, gy))).astype(np.float32)
+    """Degrees (float32) of the gradients' steepest slope; NaN where both are NaN (most of
+    a map: computed only where a fit gave a gradient)."""
+    out = np.full(gx.shape, np.nan, dtype=np.float32)  # gy has the same shape
+    fit = ~(np.isnan(gx) & np.isnan(gy))
+    out[fit] = np.degrees(np.arctan(np.hypot(gx[fit], gy[fit])))
+    return out
 
 
 def centre_heights(

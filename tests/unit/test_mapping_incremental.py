@@ -17,11 +17,10 @@ from robot_agent.mapping.synthetic import Box, GroundProfile, Scene, room, scan
 from robot_agent.mapping.traversability import (
     centre_heights,
     edge_gradient,
-    edge_mask,
-    slope_deg,
     step_onto,
     traversability,
 )
+from tests.unit.test_traversability import _numpy_edge_mask
 from usar_swarm.base.config.mapping import MappingConfig
 
 SENSOR_Z = 0.3
@@ -181,7 +180,7 @@ def _window_chain(grid: OccupancyGrid, r0: int, r1: int, c0: int, c1: int) -> di
     edge_sx, edge_sy = grid._edge_sx[e_win], grid._edge_sy[e_win]
     occupied = grid.log_odds[win] > cfg.occupied_log_odds
     out = {"ground": np.where(occupied, np.float32(np.nan), grid.elevation[win])}
-    out["edges"] = edge_mask(edge_n, occupied, min_votes=1)
+    out["edges"] = _numpy_edge_mask(edge_n, occupied, 1, 1)
     step_edges = out["edges"] & (edge_n >= cfg.step_min_votes)
     flat = np.zeros(occupied.shape, dtype=np.float32)
     res = cfg.resolution_m
@@ -189,7 +188,7 @@ def _window_chain(grid: OccupancyGrid, r0: int, r1: int, c0: int, c1: int) -> di
     margin = int(round(cfg.slope_obstacle_margin_m / res))
     near = cv2.dilate(occupied.view(np.uint8), np.ones((2 * margin + 1,) * 2, np.uint8))
     near = near.view(bool) | (out["raw_step"] > cfg.max_step_m)
-    use = edge_mask(grid._long_n[e_win], near, min_votes=1, k=cfg.slope_k)
+    use = _numpy_edge_mask(grid._long_n[e_win], near, 1, cfg.slope_k)
     long_dz = grid._long_dz[e_win]
     use &= np.abs(long_dz) <= math.tan(math.radians(cfg.ground_max_slope_deg)) * cfg.slope_k * res
     out["gx"], out["gy"] = edge_gradient(
@@ -197,7 +196,7 @@ def _window_chain(grid: OccupancyGrid, r0: int, r1: int, c0: int, c1: int) -> di
         half_window=max(1, int(round(cfg.slope_window_m / res))),
         min_edges=cfg.slope_min_edges, min_spread=cfg.slope_min_spread_cells,
     )  # fmt: skip
-    out["slope"] = slope_deg(out["gx"], out["gy"])
+    out["slope"] = np.degrees(np.arctan(np.hypot(out["gx"], out["gy"]))).astype(np.float32)
     out["height"] = centre_heights(
         out["ground"], grid.elevation_offset_x[win], grid.elevation_offset_y[win], out["gx"],
         out["gy"],

@@ -14,6 +14,7 @@ from robot_agent.mapping.traversability import (
     TRAVERSABLE,
     centre_heights,
     edge_gradient,
+    edge_mask,
     slope_deg,
     step_onto,
     traversability,
@@ -285,3 +286,46 @@ def test_fitting_some_cells_gives_the_whole_fits_there() -> None:
         outside[block] = False
         assert np.isnan(gx[outside]).all() and np.isnan(gy[outside]).all(), f"case {case}"
     assert np.isfinite(whole_x).any()
+
+
+def _numpy_edge_mask(edge_n: np.ndarray, blocked: np.ndarray, min_votes: int, k: int) -> np.ndarray:
+    """``edge_mask`` written with whole-array numpy operations."""
+    ok = edge_n >= max(min_votes, 1)
+    ok[EDGE_X, :, :-k] &= ~blocked[:, :-k] & ~blocked[:, k:]
+    ok[EDGE_X, :, -k:] = False
+    ok[EDGE_Y, :-k, :] &= ~blocked[:-k, :] & ~blocked[k:, :]
+    ok[EDGE_Y, -k:, :] = False
+    return ok
+
+
+def test_edge_mask_is_numpys() -> None:
+    """The compiled edge mask equals the whole-array form, on window views of bigger arrays
+    (as the derived layers pass them), for short and long edges and grids narrower than k."""
+    rng = np.random.default_rng(6)
+    for case in range(30):
+        rows, cols = (int(v) for v in rng.integers(1, 50, 2))
+        big_n = rng.integers(0, 4, (2, rows + 6, cols + 6)).astype(np.uint16)
+        big_blocked = rng.random((rows + 6, cols + 6)) < 0.2
+        edge_n, blocked = (
+            big_n[:, 3 : 3 + rows, 2 : 2 + cols],
+            big_blocked[3 : 3 + rows, 1 : 1 + cols],
+        )
+        votes, k = int(rng.integers(0, 3)), int(rng.choice([1, 4]))
+        got = edge_mask(edge_n, blocked, min_votes=votes, k=k)
+        assert got.dtype == bool
+        assert np.array_equal(got, _numpy_edge_mask(edge_n, blocked, votes, k)), f"case {case}"
+
+
+def test_slope_is_the_whole_array_formula() -> None:
+    """``slope_deg`` (computed where a gradient exists) gives the whole-array formula's values,
+    with one gradient NaN and the other not, infinities, and float32 or float64 gradients."""
+    rng = np.random.default_rng(9)
+    for case in range(20):
+        dtype = np.float32 if case % 2 else np.float64
+        gx, gy = (rng.normal(size=(2, 37, 53)) * 0.5).astype(dtype)
+        gx[rng.random(gx.shape) < 0.6] = np.nan
+        gy[rng.random(gy.shape) < 0.5] = np.nan
+        gx[rng.random(gx.shape) < 0.02] = np.inf
+        want = np.degrees(np.arctan(np.hypot(gx, gy))).astype(np.float32)
+        got = slope_deg(gx, gy)
+        assert got.dtype == np.float32 and np.array_equal(got, want, equal_nan=True), case
