@@ -130,11 +130,12 @@ class NavDriver:
             base[:, 2] < ground_z + self.model.height_m + 0.2
         )
         keep = obstacle | (in_band & (r < self.near_band_m))
-        current = mapped.points_map[near][keep, :2]
+        idx = np.nonzero(near)[0][keep]
+        current = mapped.points_map[idx, :2]
         if self.memory is None:
             return current
         mark = np.zeros(len(mapped.points_map), dtype=bool)
-        mark[np.nonzero(near)[0][keep]] = True
+        mark[idx] = True
         return np.vstack([current, self._remembered_xy(obs, mapped, mark)])
 
     def _remembered_xy(self, obs: Observation, mapped: MappedScan, mark: np.ndarray) -> np.ndarray:
@@ -154,7 +155,7 @@ class NavDriver:
                 sensor=mapped.sensor_map,
                 points=mapped.points_map,
                 mark=mark,
-                rays=~np.isin(mapped.classes, _NO_RAY),
+                rays=_rays(mapped.classes),
             )
         return self.memory.obstacle_xy(
             map_from_odom,
@@ -246,6 +247,15 @@ class NavDriver:
         self.status = status
         self.results.extend(status.results)
         return v, w
+
+
+def _rays(classes: np.ndarray) -> np.ndarray:
+    """[N] bool: the scan points whose beam went through free space up to them (not one of
+    ``_NO_RAY``)."""
+    out = classes != _NO_RAY[0]
+    for c in _NO_RAY[1:]:
+        out &= classes != c
+    return out
 
 
 def _mapped_occupied(grid: NavGrid, xy: np.ndarray) -> np.ndarray:

@@ -180,7 +180,9 @@ class DWAPlanner:
         c0 = int(math.floor((position[0] - r - ox) / resolution))
         r0 = int(math.floor((position[1] - r - oy) / resolution))
         ncell = int(math.ceil(2 * r / resolution)) + 1
-        obst = np.zeros((ncell * k, ncell * k), dtype=bool)
+        # Pixels as (cell row, row in the cell, cell col, col in the cell): the same memory
+        cells = np.zeros((ncell, k, ncell, k), dtype=bool)
+        obst = cells.reshape(ncell * k, ncell * k)
 
         # Lethal cells of the global grid, each as a k x k block
         if lethal is not None:
@@ -189,8 +191,7 @@ class DWAPlanner:
             gc0, gc1 = max(c0, 0), min(c0 + ncell, cols)
             if gr0 < gr1 and gc0 < gc1:
                 sub = lethal[gr0:gr1, gc0:gc1]
-                block = np.repeat(np.repeat(sub, k, axis=0), k, axis=1)
-                obst[(gr0 - r0) * k : (gr1 - r0) * k, (gc0 - c0) * k : (gc1 - c0) * k] = block
+                cells[gr0 - r0 : gr1 - r0, :, gc0 - c0 : gc1 - c0, :] = sub[:, None, :, None]
 
         # Lidar points
         local_origin = np.array([ox + c0 * resolution, oy + r0 * resolution])

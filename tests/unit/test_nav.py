@@ -46,15 +46,10 @@ def limits() -> RobotLimits:
 # --------------------------------------------------------------------------- costmap
 
 
-def test_costmap_and_clearance_come_from_one_distance_transform(
-    monkeypatch: pytest.MonkeyPatch,
-) -> None:
-    """The navigator's costmap and clearance, built from one transform, are to the bit the
-    costmap and ``obstacle_distance`` of the lethal mask each built on its own; an empty map's
-    clearance is infinite. (OpenCV's transform rounds by one ulp differently with the
-    alignment of the array it writes, so every transform here writes a 64-byte aligned one.)"""
-    from robot_agent.nav.costmap import build_costmap_and_clearance, lethal_mask, obstacle_distance
-
+def _pin_distance_transform(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Make OpenCV's distance transform write 64-byte aligned arrays: it rounds by one ulp
+    differently with the alignment of its output, which would make bitwise comparisons of two
+    transforms of the same mask depend on where the allocator put them."""
     transform = cv2.distanceTransform
 
     def aligned(src: np.ndarray, kind: int, mask: int) -> np.ndarray:
@@ -64,6 +59,17 @@ def test_costmap_and_clearance_come_from_one_distance_transform(
         return transform(src, kind, mask, dst=dst)
 
     monkeypatch.setattr(cv2, "distanceTransform", aligned)
+
+
+def test_costmap_and_clearance_come_from_one_distance_transform(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """The navigator's costmap and clearance, built from one transform, are to the bit the
+    costmap and ``obstacle_distance`` of the lethal mask each built on its own; an empty map's
+    clearance is infinite."""
+    from robot_agent.nav.costmap import build_costmap_and_clearance, lethal_mask, obstacle_distance
+
+    _pin_distance_transform(monkeypatch)
     rng = np.random.default_rng(4)
     for case in range(6):
         state = np.full((120, 90), -1, np.int8)
@@ -1277,3 +1283,58 @@ def test_robots_crossing_with_the_radio_down_do_not_touch(limits: RobotLimits, c
         assert closest < 1.0  # and both came up to the crossing (neither stopped far off)
     else:
         assert touched, closest  # the old behaviour: they run into each other
+
+
+def _reference_local_field(
+    dwa: DWAPlanner, position: np.ndarray, scan_xy: np.ndarray, lethal: np.ndarray
+) -> np.ndarray:
+    """The local field's distances written plainly: lethal cells as k x k blocks by
+    ``np.repeat``, then scan points, then the transform framed by a ring of inf."""
+    k = max(1, round(RES / dwa.cfg.local_resolution_m))
+    r = dwa.window_radius
+    c0 = int(math.floor((position[0] - r) / RES))
+    r0 = int(math.floor((position[1] - r) / RES))
+    ncell = int(math.ceil(2 * r / RES)) + 1
+    obst = np.zeros((ncell * k, ncell * k), dtype=bool)
+    rows, cols = lethal.shape
+    gr0, gr1, gc0, gc1 = max(r0, 0), min(r0 + ncell, rows), max(c0, 0), min(c0 + ncell, cols)
+    if gr0 < gr1 and gc0 < gc1:
+        block = np.repeat(np.repeat(lethal[gr0:gr1, gc0:gc1], k, axis=0), k, axis=1)
+        obst[(gr0 - r0) * k : (gr1 - r0) * k, (gc0 - c0) * k : (gc1 - c0) * k] = block
+    ij = np.floor((scan_xy - np.array([c0 * RES, r0 * RES])) / (RES / k)).astype(np.int64)
+    ok = ((ij >= 0) & (ij < obst.shape[0])).all(axis=1)
+    obst[ij[ok, 1], ij[ok, 0]] = True
+    dist = np.full((obst.shape[0] + 2, obst.shape[1] + 2), np.inf, dtype=np.float32)
+    dt = cv2.distanceTransform((~obst).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    dist[1:-1, 1:-1] = dt * np.float32(RES / k)
+    return dist
+
+
+def test_local_field_is_the_plain_raster_to_the_bit(
+    limits: RobotLimits, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The local field's distances equal the plain raster's, near the map's corners (windows
+    cut by the grid's border) and inside it, with and without lethal cells in reach."""
+    _pin_distance_transform(monkeypatch)
+    dwa = DWAPlanner(NavConfig(), limits)
+    rng = np.random.default_rng(12)
+    for case in range(12):
+        lethal = rng.random((90, 70)) < (0.0 if case == 0 else 0.03)
+        position = rng.uniform([-1.0, -1.0], [8.0, 10.0])
+        scan = position + rng.uniform(-3.5, 3.5, (200, 2))
+        field = dwa.local_field(
+            position, scan_xy=scan, teammates_xy=None, lethal=lethal, origin=(0.0, 0.0),
+            resolution=RES,
+        )  # fmt: skip
+        want = _reference_local_field(dwa, position, scan, lethal)
+        assert np.array_equal(field.dist, want), case
+
+
+def test_rays_are_the_scan_points_not_of_the_no_ray_classes() -> None:
+    from robot_agent.behaviours.navigate import _NO_RAY, _rays
+    from robot_agent.mapping import PointClass
+
+    classes = np.random.default_rng(1).integers(0, len(PointClass), 5000).astype(np.uint8)
+    rays = _rays(classes)
+    assert np.array_equal(rays, ~np.isin(classes, _NO_RAY))
+    assert rays.any() and not rays.all()
