@@ -138,41 +138,50 @@ def edge_gradient(
 
 @njit(cache=True)
 def _box_mean(
-    src: np.ndarray, size: int, tmp: np.ndarray, dst: np.ndarray, part: np.ndarray
+    src: np.ndarray,
+    size: int,
+    tmp: np.ndarray,
+    dst: np.ndarray,
+    i0: int,
+    i_end: int,
+    ends: np.ndarray,
+    j_end: int,
 ) -> None:
     """``scipy.ndimage.uniform_filter(src, size, mode="constant", cval=0)`` into ``dst``, with
     its arithmetic (rows then columns, a running sum in float64 divided at each cell, each
     pass stored in the array's dtype), so the results are the same to the bit.
 
-    Only rows ``part[0]:part[1]``, cols ``part[2]:part[3]`` of ``dst`` are written (the
-    running sums still start at row and column 0: their rounding depends on it)."""
+    Only the cells wanted are written: rows ``i0:i_end``, in row ``i`` the columns before
+    ``ends[i]`` (none when 0), ``j_end`` the largest of these ends. The running sums still
+    start at row and column 0: their rounding depends on where they start."""
     rows, cols = src.shape
-    i0, i1, j1 = part[0], part[1], part[3]
     s1 = size // 2
     s2 = size - s1 - 1
-    n_acc = min(cols, j1 + s2)  # the columns the second pass reads
+    n_acc = min(cols, j_end + s2)  # the columns the second pass reads
     acc = np.zeros(cols, dtype=np.float64)  # one running sum per column, row by row
     for k in range(max(-s1, 0), min(s2 + 1, rows)):
         for j in range(n_acc):
             acc[j] += np.float64(src[k, j])
-    if i0 == 0:
+    if i0 == 0 and ends[0] > 0:
         for j in range(n_acc):
             tmp[0, j] = acc[j] / size
-    for i in range(1, i1):
+    for i in range(1, i_end):
         hi, lo = i + s2, i - s1 - 1
         for j in range(n_acc):
             add = np.float64(src[hi, j]) if hi < rows else 0.0
             sub = np.float64(src[lo, j]) if lo >= 0 else 0.0
             acc[j] += add - sub
-        if i >= i0:
+        if i >= i0 and ends[i] > 0:
             for j in range(n_acc):
                 tmp[i, j] = acc[j] / size
-    for i in range(i0, i1):
+    for i in range(i0, i_end):
+        if ends[i] == 0:
+            continue
         run = 0.0
         for k in range(max(-s1, 0), min(s2 + 1, cols)):
             run += np.float64(tmp[i, k])
         dst[i, 0] = run / size
-        for j in range(1, j1):
+        for j in range(1, ends[i]):
             hi, lo = j + s2, j - s1 - 1
             add = np.float64(tmp[i, hi]) if hi < cols else 0.0
             sub = np.float64(tmp[i, lo]) if lo >= 0 else 0.0
@@ -199,10 +208,22 @@ def _fit_windows(
     """The window fits of ``edge_gradient``, narrowest first, into ``out_x``/``out_y`` where a
     fit is accepted, for the cells in rows ``part[0]:part[1]``, cols ``part[2]:part[3]``:
     numpy's arithmetic, each operation in the dtype numpy gives it (``count`` float64, the
-    other moments and ``resolution``, one element, in the offsets' dtype)."""
+    other moments and ``resolution``, one element, in the offsets' dtype).
+
+    A window fit needs ``min_edges`` edges: a cell whose window holds fewer (an integer count,
+    from an integral image of ``count``) is rejected by the fit's own test, so its window
+    sums are not formed at all, nor those of rows without a cell left to fit."""
     rows, cols = count.shape
     i0, i1, j0, j1 = part[0], part[1], part[2], part[3]
-    todo = np.ones((rows, cols), dtype=np.bool_)
+    # Edges up to each cell (counts are whole numbers: exact)
+    sat = np.zeros((rows + 1, cols + 1), dtype=np.int64)
+    for i in range(rows):
+        for j in range(cols):
+            sat[i + 1, j + 1] = sat[i, j + 1] + sat[i + 1, j] - sat[i, j] + np.int64(count[i, j])
+    todo = np.zeros((rows, cols), dtype=np.bool_)
+    todo[i0:i1, j0:j1] = True
+    fit = np.zeros((rows, cols), dtype=np.bool_)  # cells this window may accept
+    ends = np.zeros(rows, dtype=np.int64)  # per row, one past its last cell to fit
     tmp64 = np.empty((rows, cols), dtype=np.float64)
     n = np.empty((rows, cols), dtype=np.float64)
     tmp32 = np.empty_like(sxx)
@@ -212,19 +233,37 @@ def _fit_windows(
     four, half_f = np.float32(4.0), np.float32(0.5)
     zero = np.float32(0.0)
     need = min_edges - 0.5
+    left = (i1 - i0) * (j1 - j0)
     for half in halves:
         size = 2 * half + 1
-        _box_mean(count, size, tmp64, n, part)
-        _box_mean(sxx, size, tmp32, axx, part)
-        _box_mean(sxy, size, tmp32, axy, part)
-        _box_mean(syy, size, tmp32, ayy, part)
-        _box_mean(sxz, size, tmp32, bx, part)
-        _box_mean(syz, size, tmp32, by, part)
-        area = size * size
-        left = 0
+        # The cells still to fit with enough edges in this window
+        i_end, j_end = 0, 0
         for i in range(i0, i1):
+            ends[i] = 0
+            ra, rb = max(i - half, 0), min(i + half + 1, rows)
             for j in range(j0, j1):
-                if not todo[i, j]:
+                ok = False
+                if todo[i, j]:
+                    ca, cb = max(j - half, 0), min(j + half + 1, cols)
+                    edges = sat[rb, cb] - sat[ra, cb] - sat[rb, ca] + sat[ra, ca]
+                    ok = edges >= need
+                fit[i, j] = ok
+                if ok:
+                    ends[i] = j + 1
+            if ends[i] > 0:
+                i_end, j_end = i + 1, max(j_end, ends[i])
+        if i_end == 0:
+            continue
+        _box_mean(count, size, tmp64, n, i0, i_end, ends, j_end)
+        _box_mean(sxx, size, tmp32, axx, i0, i_end, ends, j_end)
+        _box_mean(sxy, size, tmp32, axy, i0, i_end, ends, j_end)
+        _box_mean(syy, size, tmp32, ayy, i0, i_end, ends, j_end)
+        _box_mean(sxz, size, tmp32, bx, i0, i_end, ends, j_end)
+        _box_mean(syz, size, tmp32, by, i0, i_end, ends, j_end)
+        area = size * size
+        for i in range(i0, i_end):
+            for j in range(j0, ends[i]):
+                if not fit[i, j]:
                     continue
                 xx, xy, yy = axx[i, j], axy[i, j], ayy[i, j]
                 tr = xx + yy
@@ -237,8 +276,7 @@ def _fit_windows(
                     out_x[i, j] = (yy * bx[i, j] - xy * by[i, j]) / det / res32
                     out_y[i, j] = (xx * by[i, j] - xy * bx[i, j]) / det / res32
                     todo[i, j] = False
-                else:
-                    left += 1
+                    left -= 1
         if left == 0:
             break
 
