@@ -51,17 +51,20 @@ LANES = np.array([-12.0, -6.0, 0.0, 6.0, 12.0])
 def world(seed: int) -> Scene:
     """Walls at +-15 m, 60 obstacles kept off the lanes, a rolling ground."""
     rng = np.random.default_rng(seed)
-    boxes = list(room((SIZE_M, SIZE_M)))
-    half = SIZE_M / 2
-    while len(boxes) < 64:
-        sx, sy, h = rng.choice([0.6, 1.0, 1.8]), rng.choice([0.4, 0.6, 1.0]), rng.choice([0.3, 1.1])
-        x, y = rng.uniform(-half + 1.0, half - 1.0, 2)
-        if np.min(np.abs(y - LANES)) < 1.5:
-            continue
-        boxes.append(Box((x - sx / 2, y - sy / 2, 0.0), (x + sx / 2, y + sy / 2, h)))
-    xs = tuple(np.linspace(-half, half, 9))
-    zs = tuple(0.3 * np.sin(np.linspace(0, 2 * np.pi, 9)))
-    return Scene(boxes=tuple(boxes), ground=GroundProfile(xs=xs, zs=zs))
+    half, n = SIZE_M / 2, 60
+    # Centres off the lanes, then footprints and heights
+    xy = rng.uniform(-half + 1.0, half - 1.0, (8 * n, 2))
+    xy = xy[np.min(np.abs(xy[:, 1:2] - LANES), axis=1) >= 1.5][:n]
+    foot = np.c_[rng.choice([0.6, 1.0, 1.8], n), rng.choice([0.4, 0.6, 1.0], n)]
+    top = rng.choice([0.3, 1.1], n)
+    lo, hi = np.c_[xy - foot / 2, np.zeros(n)], np.c_[xy + foot / 2, top]
+    boxes = tuple(room((SIZE_M, SIZE_M))) + tuple(
+        Box(tuple(a), tuple(b)) for a, b in zip(lo.tolist(), hi.tolist(), strict=True)
+    )
+    ground = GroundProfile(
+        xs=tuple(np.linspace(-half, half, 9)), zs=tuple(0.3 * np.sin(np.linspace(0, 2 * np.pi, 9)))
+    )
+    return Scene(boxes=boxes, ground=ground)
 
 
 def lawnmower(n: int, speed: float) -> np.ndarray:

@@ -88,35 +88,15 @@ def build_costmap(
     inflation_radius: float,
     cost_scaling: float,
     unknown_cost: int | None,
+    clearance: np.ndarray | None = None,
 ) -> np.ndarray:
     """uint8 cost grid (same shape as ``state``) with the conventions in the module docstring.
 
     ``state`` is int8 (-1 unknown, 0 free, 1 occupied), ``traversable`` bool; row is the y
     index and column the x index. ``unknown_cost=None`` leaves unknown cells at 255.
+    ``clearance``, a float32 array of the grid's shape, is filled from the same distance
+    transform with ``obstacle_distance`` of the lethal mask (m), to the bit.
     """
-    return build_costmap_and_clearance(
-        state,
-        traversable,
-        resolution=resolution,
-        robot_radius=robot_radius,
-        inflation_radius=inflation_radius,
-        cost_scaling=cost_scaling,
-        unknown_cost=unknown_cost,
-    )[0]
-
-
-def build_costmap_and_clearance(
-    state: np.ndarray,
-    traversable: np.ndarray,
-    *,
-    resolution: float,
-    robot_radius: float,
-    inflation_radius: float,
-    cost_scaling: float,
-    unknown_cost: int | None,
-) -> tuple[np.ndarray, np.ndarray]:
-    """``build_costmap``'s grid and, from the same distance transform, the clearance (m,
-    float32) of every cell: ``obstacle_distance`` of the lethal mask, to the bit."""
     if state.shape != traversable.shape:
         raise ValueError(f"state {state.shape} and traversable {traversable.shape} differ")
     if unknown_cost is not None and not 0 <= unknown_cost <= MAX_NON_OBSTACLE:
@@ -128,6 +108,9 @@ def build_costmap_and_clearance(
     dist = obstacle_distance(lethal, resolution=1.0)
     r_in = robot_radius / resolution + 1e-6
     r_out = inflation_radius / resolution + 1e-6
+    if clearance is not None:
+        # What a transform in metres gives: the cells times the float32 resolution
+        np.multiply(dist, np.float32(resolution), out=clearance)
 
     # Exponential decay between the inscribed and the inflation radius
     cost = np.zeros(state.shape, dtype=np.uint8)
@@ -145,9 +128,7 @@ def build_costmap_and_clearance(
     # Inscribed and lethal cells override everything
     cost[dist <= r_in] = INSCRIBED
     cost[lethal] = LETHAL
-    # The distance in cells times the resolution is what a transform in metres gives
-    # (``obstacle_distance`` scales its cells by the float32 resolution)
-    return cost, dist * np.float32(resolution)
+    return cost
 
 
 def stamp_discs(

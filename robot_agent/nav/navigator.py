@@ -32,7 +32,6 @@ from robot_agent.nav.astar import GLOBAL_PLANNERS, PlanResult
 from robot_agent.nav.costmap import (
     LETHAL,
     build_costmap,
-    build_costmap_and_clearance,
     on_free_ground,
     stamp_discs,
 )
@@ -394,7 +393,10 @@ class Navigator:
         key = (id(grid.state), grid.version)
         if self._cost is None or grid.version is None or key != self._cost_key:
             t0 = time.perf_counter()
-            cost, clear = build_costmap_and_clearance(
+            clear = None
+            if self.cfg.passage_half_width_m > 0.0 or self.cfg.unmapped_slow_radius_m > 0.0:
+                clear = np.empty(grid.state.shape, dtype=np.float32)
+            self._cost = build_costmap(
                 grid.state,
                 grid.traversable,
                 resolution=grid.resolution,
@@ -402,9 +404,9 @@ class Navigator:
                 inflation_radius=self.cfg.inflation_radius_m,
                 cost_scaling=self.cfg.cost_scaling_factor,
                 unknown_cost=self.cfg.unknown_cost if self.cfg.allow_unknown else None,
+                clearance=clear,
             )
-            self._cost = cost
-            if self.cfg.passage_half_width_m > 0.0 or self.cfg.unmapped_slow_radius_m > 0.0:
+            if clear is not None:
                 self._clear = clear
             self._cost_key = key
             self.times.costmap_ms += (time.perf_counter() - t0) * 1e3

@@ -64,10 +64,10 @@ def _pin_distance_transform(monkeypatch: pytest.MonkeyPatch) -> None:
 def test_costmap_and_clearance_come_from_one_distance_transform(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
-    """The navigator's costmap and clearance, built from one transform, are to the bit the
-    costmap and ``obstacle_distance`` of the lethal mask each built on its own; an empty map's
-    clearance is infinite."""
-    from robot_agent.nav.costmap import build_costmap_and_clearance, lethal_mask, obstacle_distance
+    """The costmap with its clearance filled in from the same transform is the costmap without
+    it, and the clearance is to the bit ``obstacle_distance`` of the lethal mask; an empty
+    map's clearance is infinite."""
+    from robot_agent.nav.costmap import lethal_mask, obstacle_distance
 
     _pin_distance_transform(monkeypatch)
     rng = np.random.default_rng(4)
@@ -82,12 +82,14 @@ def test_costmap_and_clearance_come_from_one_distance_transform(
             resolution=RES, robot_radius=0.33 + 0.01 * case, inflation_radius=0.9,
             cost_scaling=4.0, unknown_cost=None if case % 2 else 60,
         )  # fmt: skip
-        cost, clear = build_costmap_and_clearance(state, trav, **kwargs)
+        clear = np.full(state.shape, -1.0, np.float32)
+        cost = build_costmap(state, trav, **kwargs, clearance=clear)
         assert np.array_equal(cost, build_costmap(state, trav, **kwargs)), case
         want = obstacle_distance(lethal_mask(state, trav), resolution=RES)
-        assert clear.dtype == want.dtype and np.array_equal(clear, want), case
-    assert np.isinf(build_costmap_and_clearance(np.zeros((5, 5), np.int8), np.ones((5, 5), bool),
-                                                **kwargs)[1]).all()  # fmt: skip
+        assert np.array_equal(clear, want), case
+    empty = np.zeros((5, 5), np.float32)
+    build_costmap(np.zeros((5, 5), np.int8), np.ones((5, 5), bool), **kwargs, clearance=empty)
+    assert np.isinf(empty).all()
 
 
 def test_inflation_around_one_obstacle_cell() -> None:
