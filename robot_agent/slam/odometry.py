@@ -36,7 +36,7 @@ from robot_agent.slam.degeneracy import (
 )
 from robot_agent.slam.gravity import GravityObservation, level_toward, tilt_error
 from robot_agent.slam.kiss_config import to_kiss_config
-from robot_agent.slam.se3 import is_rigid, se3_inv, se3_log, se3_orthonormalize, se3_scale
+from robot_agent.slam.se3 import is_rigid, se3_inv, se3_orthonormalize, se3_scale, so3_log
 from usar_swarm.base.config.slam import SlamConfig
 
 Status = Literal["init", "icp", "wheel_fallback"]
@@ -259,7 +259,10 @@ class LidarOdometry:
             raise ValueError(f"times has {times.shape[0]} entries for {points.shape[0]} points")
         if not is_rigid(wheel_delta, atol=1e-5):
             raise ValueError("wheel_delta must be a finite rigid 4x4 transform")
-        # NaN/inf points or stamps would abort inside the C++ core: drop them here.
+        # NaN/inf points or stamps would abort inside the C++ core: drop them here (one
+        # pass over the whole arrays finds a sweep without any, which needs no copy)
+        if np.isfinite(points).all() and np.isfinite(times).all():
+            return np.ascontiguousarray(points), times
         keep = np.isfinite(points).all(axis=1) & np.isfinite(times)
         return np.ascontiguousarray(points[keep]), times[keep]
 
@@ -299,7 +302,7 @@ class LidarOdometry:
         if not np.all(np.isfinite(dev)):
             return "ICP returned a non-finite pose"
         dist = float(np.linalg.norm(dev[:3, 3]))
-        ang = float(np.linalg.norm(se3_log(dev)[3:]))
+        ang = float(np.linalg.norm(so3_log(dev[:3, :3])))  # the rotation part of se3_log
         if dist > self.cfg.max_wheel_disagreement_m:
             return (
                 f"ICP disagrees with wheel odometry by {dist:.2f} m "
