@@ -64,7 +64,9 @@ def gap_beams(
         free[m] = t_free[i] * d if t_free[i] > 0.0 else 0.0
         hit[m] = d if cls[i] == _OBSTACLE else np.inf
         m += 1
-    order = np.argsort(ang[:m])
+    # Any sort gives the same columns: beams of equal azimuth fall into one column, whose
+    # reach does not depend on the order its beams come in; a merge sort is the fastest here
+    order = np.argsort(ang[:m], kind="mergesort")
     # Columns: beams less than a quarter step apart in azimuth (the rings of one column).
     # A column reaches as far as its farthest free beam, but not past its nearest hit
     col_a = np.empty(m)
