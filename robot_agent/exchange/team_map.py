@@ -97,6 +97,9 @@ class TeamMap:
         t = grid.tile_cells
         self._fused = np.zeros((grid.n_tiles, t, t), dtype=np.int32)
         self.rejected: Counter[str] = Counter()
+        # The fused map's tri-state and digest, kept until a tile is fused again
+        self._tristate: np.ndarray | None = None
+        self._digest: str | None = None
 
     # ----------------------------------------------------------------------- merging
 
@@ -111,6 +114,8 @@ class TeamMap:
         # Fuse each touched tile once
         for tile in touched:
             self._refuse(tile)
+        if touched:
+            self._tristate = self._digest = None
         return accepted
 
     def _apply_one(self, update: TileUpdate) -> bool:
@@ -199,8 +204,17 @@ class TeamMap:
         return self.grid.from_tiles(tiles)
 
     def tristate(self, q: np.ndarray | None = None) -> np.ndarray:
-        """(rows, cols) int8: −1 unknown, 0 free, 1 occupied (of the fused map, or of ``q``)."""
-        q = self.fused_q() if q is None else q
+        """(rows, cols) int8: −1 unknown, 0 free, 1 occupied (of the fused map, or of ``q``).
+
+        The fused map's is computed once per change of the map; each call gets its own copy.
+        """
+        if q is None:
+            if self._tristate is None:
+                self._tristate = self._threshold(self.fused_q())
+            return self._tristate.copy()
+        return self._threshold(q)
+
+    def _threshold(self, q: np.ndarray) -> np.ndarray:
         out = np.full(q.shape, -1, dtype=np.int8)
         out[q < self._free_q] = 0
         out[q > self._occ_q] = 1
@@ -216,9 +230,11 @@ class TeamMap:
 
     def digest(self) -> str:
         """sha256 of the tri-state map: equal on robots that hold the same evidence."""
-        h = hashlib.sha256(np.asarray(self.grid.shape, dtype=np.int64).tobytes())
-        h.update(self.tristate().tobytes())
-        return h.hexdigest()
+        if self._digest is None:
+            h = hashlib.sha256(np.asarray(self.grid.shape, dtype=np.int64).tobytes())
+            h.update(self.tristate().tobytes())
+            self._digest = h.hexdigest()
+        return self._digest
 
     def exact_digest(self) -> str:
         """sha256 of the fused values themselves (finer than :meth:`digest`)."""
