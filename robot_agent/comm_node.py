@@ -125,6 +125,7 @@ class ExchangeNode:
         self.counts: Counter[str] = Counter()
         self.last_delta_bytes = 0
         self.max_delta_bytes = 0
+        self._full_delta: tuple[int, int] | None = None  # (own version, its size)
 
     # ------------------------------------------------------------------ per tick
 
@@ -281,7 +282,14 @@ class ExchangeNode:
         return self.exchange.team.digest()
 
     def full_delta_bytes(self) -> int:
-        """Encoded size of a delta of all own tiles: what a peer meeting us first must get."""
+        """Encoded size of a delta of all own tiles: what a peer meeting us first must get
+        (encoded once per version of the own tiles)."""
+        version = self.exchange.own_version
+        if self._full_delta is None or self._full_delta[0] != version:
+            self._full_delta = (version, self._encoded_full_delta())
+        return self._full_delta[1]
+
+    def _encoded_full_delta(self) -> int:
         team = self.exchange.team
         tiles = np.flatnonzero(team.versions(self.robot))
         updates = [u for t in tiles if (u := team.update(self.robot, int(t))) is not None]

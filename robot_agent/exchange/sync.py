@@ -84,6 +84,11 @@ class MapExchange:
         self._own_q = q
         return [int(t) for t in changed]
 
+    @property
+    def own_version(self) -> int:
+        """The robot's own version counter: it moves whenever its own tiles change."""
+        return self._clock
+
     # ----------------------------------------------------------------------- sending
 
     def _has(self, peer: str, source: str) -> np.ndarray:

@@ -45,7 +45,7 @@ def register_fusion(name: str) -> Callable[[FusionRule], FusionRule]:
 @register_fusion("sum")
 def fuse_sum(stack: np.ndarray) -> np.ndarray:
     """(S, t, t) int8 → (t, t) int32: clipped sum over sources."""
-    return np.clip(stack.astype(np.int32).sum(axis=0), -Q_MAX, Q_MAX)
+    return np.minimum(np.maximum(stack.sum(axis=0, dtype=np.int32), -Q_MAX), Q_MAX)
 
 
 @register_fusion("max_confidence")
