@@ -1,0 +1,190 @@
+"""Shortcuts in perception and the exchange give the results of the plain computation, bit for bit.
+
+Each test holds the plain computation (what the code did before the shortcut) as the
+reference, runs the real code on the same input and compares with ``np.array_equal``: a
+shortcut that changed any result by one bit fails here.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+
+import numpy as np
+
+from robot_agent.comm_node import ExchangeNode
+from robot_agent.exchange import GridSpec, MapExchange
+from robot_agent.exchange.team_map import TeamMap, TileUpdate, fuse_sum
+from robot_agent.exchange.tiles import encode_tile
+from robot_agent.mapping.gapfill import gap_beams
+from robot_agent.mapping.ground import PointClass
+from robot_agent.mapping.occupancy import OccupancyGrid
+from robot_agent.mapping.synthetic import Box, Scene, room, scan
+from robot_agent.slam import LidarOdometry, SlamConfig
+from robot_agent.slam.se3 import se3_exp, se3_log, so3_log
+from usar_swarm.base.config.mapping import MappingConfig
+from usar_swarm.base.geometry import planar_pose_matrix, pose_matrix
+
+MOUNT = pose_matrix(0.0, 0.0, 0.3, 0.0, 0.0, 0.0)
+COLUMNS = 450
+
+
+def _scene() -> Scene:
+    rng = np.random.default_rng(3)
+    boxes = list(room((16.0, 12.0)))
+    for _ in range(20):
+        c = rng.uniform(-6.0, 6.0, 2)
+        s = rng.uniform(0.3, 1.2, 2)
+        h = rng.uniform(0.3, 1.4)
+        boxes.append(
+            Box((c[0] - s[0] / 2, c[1] - s[1] / 2, 0.0), (c[0] + s[0] / 2, c[1] + s[1] / 2, h))
+        )
+    return Scene(boxes=tuple(boxes))
+
+
+def _sweeps(n: int) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """(points in the sensor frame, stamps, wheel delta) of ``n`` sweeps along a gentle arc."""
+    scene, rng = _scene(), np.random.default_rng(7)
+    out, prev = [], planar_pose_matrix(-4.0, -1.0, 0.1)
+    for k in range(n):
+        base = planar_pose_matrix(-4.0 + 0.15 * k, -1.0 + 0.02 * k, 0.1 + 0.03 * k)
+        sensor = base @ MOUNT
+        yaw = math.atan2(sensor[1, 0], sensor[0, 0])
+        pts, no_return = scan(
+            scene, tuple(sensor[:3, 3]), yaw=yaw, columns=COLUMNS, noise_std=0.02, rng=rng
+        )
+        keep = ~no_return
+        local = (pts[keep] - sensor[:3, 3]) @ sensor[:3, :3]
+        stamps = np.tile(np.arange(COLUMNS) * (0.2 / COLUMNS), 16)[keep]
+        out.append((local, stamps, np.linalg.inv(prev) @ base if k else np.eye(4)))
+        prev = base
+    return out
+
+
+def _validate_reference(points: np.ndarray, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The odometry's input check as a row mask, always copying."""
+    points = np.asarray(points, dtype=np.float64)
+    times = np.asarray(times, dtype=np.float64).ravel()
+    keep = np.isfinite(points).all(axis=1) & np.isfinite(times)
+    return np.ascontiguousarray(points[keep]), times[keep]
+
+
+def test_the_odometry_input_check_keeps_exactly_the_finite_points() -> None:
+    odo = LidarOdometry(SlamConfig(), start_pose=np.eye(4), mount=MOUNT)
+    points, stamps, _ = _sweeps(1)[0]
+    bad_points, bad_stamps = points.copy(), stamps.copy()
+    bad_points[5, 1], bad_points[9, 2], bad_stamps[11] = np.nan, np.inf, np.nan
+    for p, t in ((points, stamps), (bad_points, bad_stamps), (points.astype(np.float32), stamps)):
+        got, want = odo._validate(p, t, np.eye(4)), _validate_reference(p, t)
+        assert all(np.array_equal(a, b) for a, b in zip(got, want, strict=True))
+        assert got[0].flags.c_contiguous and got[0].dtype == np.float64
+    assert len(odo._validate(bad_points, bad_stamps, np.eye(4))[0]) == len(points) - 3
+
+
+def test_a_sweep_with_bad_points_registers_as_the_same_sweep_without_them() -> None:
+    """The no-copy path (every point finite) and the dropping path give identical poses."""
+    clean = LidarOdometry(SlamConfig(voxel_size_m=0.75), start_pose=np.eye(4), mount=MOUNT)
+    dirty = LidarOdometry(SlamConfig(voxel_size_m=0.75), start_pose=np.eye(4), mount=MOUNT)
+    statuses = []
+    for points, stamps, wheel in _sweeps(6):
+        a = clean.update(points, stamps, wheel, dt=0.2)
+        bad = np.insert(points, [3, 40], np.nan, axis=0)
+        b = dirty.update(bad, np.insert(stamps, [3, 40], 0.1), wheel, dt=0.2)
+        statuses.append(a.status)
+        assert a.status == b.status and a.reason == b.reason
+        assert np.array_equal(a.pose_base_map, b.pose_base_map)
+        assert np.array_equal(a.points_base, b.points_base)
+        assert a.planar_information == b.planar_information
+    assert statuses[0] == "init" and statuses.count("icp") >= 4, statuses
+
+
+def test_the_rotation_check_takes_the_rotation_part_of_the_full_log() -> None:
+    rng = np.random.default_rng(11)
+    for scale in (1e-9, 1e-4, 0.3, 3.1):
+        for _ in range(20):
+            xi = np.concatenate([rng.normal(size=3), scale * rng.normal(size=3)])
+            t = se3_exp(xi)
+            assert np.linalg.norm(so3_log(t[:3, :3])) == np.linalg.norm(se3_log(t)[3:])
+
+
+def test_gap_beams_do_not_depend_on_the_order_of_the_points() -> None:
+    """The beams are sorted by azimuth: any permutation of the input gives the same ends."""
+    origin = np.array([-5.5, -3.5, 0.3])
+    pts, no_return = scan(_scene(), tuple(origin), columns=COLUMNS)
+    pts = pts[~no_return]
+    grid = OccupancyGrid(MappingConfig(bounds=(-9.0, -7.0, 9.0, 7.0)))
+    cls, t_free = grid._classify(pts, origin[None], np.zeros(len(pts), dtype=np.bool_))
+    assert (cls == PointClass.OBSTACLE).sum() > 100
+    step, max_gap = math.radians(0.2), math.radians(2.0)
+    want = gap_beams(pts, origin, cls, t_free, step, max_gap, 0.05)
+    assert len(want) > 500
+    rng = np.random.default_rng(5)
+    for _ in range(3):
+        p = rng.permutation(len(pts))
+        got = gap_beams(
+            np.ascontiguousarray(pts[p]), origin, cls[p], t_free[p], step, max_gap, 0.05
+        )
+        assert np.array_equal(got, want)
+
+
+def _tristate_reference(team: TeamMap) -> np.ndarray:
+    q = team.fused_q()
+    out = np.full(q.shape, -1, dtype=np.int8)
+    out[q < team._free_q] = 0
+    out[q > team._occ_q] = 1
+    return out
+
+
+def test_the_team_maps_views_follow_every_merge_and_are_the_callers_own() -> None:
+    spec = GridSpec(shape=(70, 90), tile_cells=32)
+    team, rng = TeamMap(spec), np.random.default_rng(2)
+    for version in range(1, 6):
+        updates = [
+            TileUpdate(src, int(tile), version, encode_tile(rng.integers(-40, 40, (32, 32))))
+            for src in ("r1", "r2")
+            for tile in rng.choice(spec.n_tiles, 3, replace=False)
+        ]
+        team.apply(updates)
+        want = _tristate_reference(team)
+        h = hashlib.sha256(np.asarray(spec.shape, dtype=np.int64).tobytes())
+        h.update(want.tobytes())
+        got = team.tristate()
+        assert np.array_equal(got, want) and team.digest() == h.hexdigest()
+        got[:] = 1  # the caller's copy: the map's own stays as it was
+        assert np.array_equal(team.tristate(), want) and team.digest() == h.hexdigest()
+
+
+def test_the_sum_fusion_is_the_clipped_sum_of_the_sources() -> None:
+    rng = np.random.default_rng(4)
+    stack = rng.integers(-127, 128, (5, 32, 32)).astype(np.int8)
+    stack[:, 0, :] = 127  # saturates upwards
+    stack[:, 1, :] = -127  # and downwards
+    want = np.clip(stack.astype(np.int32).sum(axis=0), -127, 127)
+    fused = np.zeros((32, 32), dtype=np.int32)
+    fused[...] = fuse_sum(stack)
+    assert np.array_equal(fused, want)
+
+
+def test_the_full_delta_size_follows_the_own_tiles() -> None:
+    spec = GridSpec(shape=(70, 90), tile_cells=32)
+    local = np.zeros(spec.shape, dtype=np.float32)
+    node = ExchangeNode(
+        radio=None,  # type: ignore[arg-type]  # the size needs no radio
+        robot="r1",
+        team=["r1", "r2"],
+        grid=spec,
+        local_map=lambda: local,
+        pose=lambda: (0.0, 0.0, 0.0),
+    )
+    sizes = [node.full_delta_bytes()]
+    for k in range(3):
+        local[10 * k : 10 * k + 20, 30 * k : 30 * k + 25] += 1.5
+        node.exchange.publish_local(local)
+        sizes.append(node.full_delta_bytes())
+        assert sizes[-1] == node._encoded_full_delta()
+        other = MapExchange(robot="r2", grid=spec)  # a peer's tiles do not count
+        other.publish_local(-local)
+        delta = other.make_delta("r1", stamp=float(k))
+        assert delta is not None and node.exchange.receive_delta(delta) > 0
+        assert node.full_delta_bytes() == sizes[-1]
+    assert sizes[0] == 0 and sizes[1] < sizes[2] < sizes[3]
