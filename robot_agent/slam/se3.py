@@ -10,6 +10,8 @@ from __future__ import annotations
 import numpy as np
 
 _SMALL = 1e-10
+_EYE3 = np.eye(3)
+_LAST_ROW = np.array([0.0, 0.0, 0.0, 1.0])
 
 
 def _hat(phi: np.ndarray) -> np.ndarray:
@@ -93,11 +95,17 @@ def is_rigid(t: np.ndarray, *, atol: float = 1e-6) -> bool:
     if t.shape != (4, 4) or not np.all(np.isfinite(t)):
         return False
     r = t[:3, :3]
+    # np.allclose's test (rtol 1e-5) written out: the values are finite, and this runs per scan
     return bool(
-        np.allclose(r.T @ r, np.eye(3), atol=atol)
-        and np.linalg.det(r) > 0.0
-        and np.allclose(t[3], [0.0, 0.0, 0.0, 1.0], atol=atol)
+        (np.abs(r.T @ r - _EYE3) <= atol + 1e-5 * _EYE3).all()
+        and _det3(r.tolist()) > 0.0  # orthonormal: the determinant is +-1, its sign is clear
+        and (np.abs(t[3] - _LAST_ROW) <= atol + 1e-5 * _LAST_ROW).all()
     )
+
+
+def _det3(r: list[list[float]]) -> float:
+    (a, b, c), (d, e, f), (g, h, i) = r
+    return a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
 
 
 def se3_orthonormalize(t: np.ndarray) -> np.ndarray:

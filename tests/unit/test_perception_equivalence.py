@@ -21,7 +21,7 @@ from robot_agent.mapping.ground import PointClass
 from robot_agent.mapping.occupancy import OccupancyGrid
 from robot_agent.mapping.synthetic import Box, Scene, room, scan
 from robot_agent.slam import LidarOdometry, SlamConfig
-from robot_agent.slam.se3 import se3_exp, se3_log, so3_log
+from robot_agent.slam.se3 import is_rigid, se3_exp, se3_log, so3_log
 from usar_swarm.base.config.mapping import MappingConfig
 from usar_swarm.base.geometry import planar_pose_matrix, pose_matrix
 
@@ -188,3 +188,31 @@ def test_the_full_delta_size_follows_the_own_tiles() -> None:
         assert delta is not None and node.exchange.receive_delta(delta) > 0
         assert node.full_delta_bytes() == sizes[-1]
     assert sizes[0] == 0 and sizes[1] < sizes[2] < sizes[3]
+
+
+def _is_rigid_reference(t: np.ndarray, atol: float) -> bool:
+    if t.shape != (4, 4) or not np.all(np.isfinite(t)):
+        return False
+    r = t[:3, :3]
+    return bool(
+        np.allclose(r.T @ r, np.eye(3), atol=atol)
+        and np.linalg.det(r) > 0.0
+        and np.allclose(t[3], [0.0, 0.0, 0.0, 1.0], atol=atol)
+    )
+
+
+def test_the_rigidity_check_agrees_with_allclose_and_the_determinant() -> None:
+    rng = np.random.default_rng(9)
+    verdicts = []
+    for i in range(3000):
+        t = se3_exp(rng.normal(size=6))
+        if i % 3 == 0:  # rotations off by 1e-9 .. 1e-3
+            t[:3, :3] += rng.normal(size=(3, 3)) * 10 ** rng.uniform(-9, -3)
+        if i % 5 == 0:  # a last row off by 1e-8 .. 1e-4
+            t[3, rng.integers(4)] += 10 ** rng.uniform(-8, -4)
+        if i % 7 == 0:  # reflections
+            t[:3, :3] = t[:3, :3][[1, 0, 2]]
+        for atol in (1e-6, 1e-5):
+            verdicts.append(_is_rigid_reference(t, atol))
+            assert is_rigid(t, atol=atol) == verdicts[-1]
+    assert 0.2 < np.mean(verdicts) < 0.8
