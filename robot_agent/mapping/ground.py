@@ -219,29 +219,34 @@ def classify_points(
         # Points with a clearly lower point at about the same range sit on a vertical structure;
         # that lower point is its foot. Each pair once: k sees q when q is within ``window``
         # above it, q sees k when k is within ``window`` below it (both tests as written, so
-        # float rounding decides exactly as a per-point window would)
+        # float rounding decides exactly as a per-point window would). Both tests only turn
+        # false as the range grows, so the pairs of k end at the first q failing both; the
+        # flags are only ever set, so they are ORed in without a branch per pair
         for k in range(a, b):
             if nrs[k]:
                 continue
             rk = rs[k]
             zk = zs[k]
             up = rk + window
-            for q in range(k + 1, b):
+            end = k + 1
+            while end < b and (rs[end] <= up or rk >= rs[end] - window):
+                end += 1
+            stacked_k = False
+            foot_k = False
+            for q in range(k + 1, end):
                 rq = rs[q]
-                k_sees_q = rq <= up
-                q_sees_k = rk >= rq - window
-                if not (k_sees_q or q_sees_k):
-                    break
-                if nrs[q]:
-                    continue
                 dz = zk - zs[q]
                 allow = stack_tol + tan_ground * abs(rk - rq)
-                if k_sees_q and dz > allow:
-                    stacked[k] = True
-                    foot[q] = True
-                if q_sees_k and -dz > allow:
-                    stacked[q] = True
-                    foot[k] = True
+                k_over_q = not nrs[q] and rq <= up and dz > allow
+                q_over_k = not nrs[q] and rk >= rq - window and -dz > allow
+                stacked_k |= k_over_q
+                foot_k |= q_over_k
+                foot[q] |= k_over_q
+                stacked[q] |= q_over_k
+            if stacked_k:
+                stacked[k] = True
+            if foot_k:
+                foot[k] = True
         o0 = order[a] if per_point else 0
         last_gz = origins[o0, 2] - sensor_height
         u_min = last_gz
