@@ -14,6 +14,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 from scipy.spatial import cKDTree
 
 
@@ -39,13 +40,45 @@ def estimate_normals(
     if m == 0 or cloud.shape[0] < k:
         return np.zeros((m, 3)), np.zeros(m, dtype=bool)
     _, idx = cKDTree(cloud).query(queries, k=k)
-    nb = cloud[idx]  # [M, k, 3]
-    centred = nb - nb.mean(axis=1, keepdims=True)
-    cov = np.einsum("mki,mkj->mij", centred, centred) / k
+    cov = neighbourhood_covariances(np.ascontiguousarray(cloud, dtype=np.float64), idx)
     evals, evecs = np.linalg.eigh(cov)  # ascending
     total = evals.sum(axis=1)
     planar = evals[:, 0] < max_planarity * np.maximum(total, 1e-12)
     return evecs[:, :, 0], planar & (total > 0.0)
+
+
+@njit(cache=True)
+def neighbourhood_covariances(cloud: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """[M, 3, 3] covariances of the ``cloud`` points ``idx`` [M, k] lists for each query.
+
+    The numpy chain ``c = cloud[idx]; c -= c.mean(axis=1); einsum("mki,mkj->mij", c, c) / k``
+    in one pass and without its temporaries, in its order of operations (sums taken over the
+    k neighbours in turn from zero, the mean and the covariance divided by k), so the results
+    are the same to the bit.
+    """
+    m, k = idx.shape
+    out = np.empty((m, 3, 3))
+    centred = np.empty((k, 3))
+    mean = np.empty(3)
+    for a in range(m):
+        mean[:] = 0.0
+        for j in range(k):
+            for d in range(3):
+                v = cloud[idx[a, j], d]
+                centred[j, d] = v
+                mean[d] += v
+        for d in range(3):
+            mean[d] = mean[d] / k
+        for j in range(k):
+            for d in range(3):
+                centred[j, d] = centred[j, d] - mean[d]
+        for i in range(3):
+            for jj in range(3):
+                s = 0.0
+                for j in range(k):
+                    s += centred[j, i] * centred[j, jj]
+                out[a, i, jj] = s / k
+    return out
 
 
 def planar_information(

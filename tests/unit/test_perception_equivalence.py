@@ -11,6 +11,7 @@ import hashlib
 import math
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from robot_agent.comm_node import ExchangeNode
 from robot_agent.exchange import GridSpec, MapExchange
@@ -21,6 +22,7 @@ from robot_agent.mapping.ground import PointClass
 from robot_agent.mapping.occupancy import OccupancyGrid
 from robot_agent.mapping.synthetic import Box, Scene, room, scan
 from robot_agent.slam import LidarOdometry, SlamConfig
+from robot_agent.slam.degeneracy import neighbourhood_covariances
 from robot_agent.slam.se3 import is_rigid, se3_exp, se3_log, so3_log
 from usar_swarm.base.config.mapping import MappingConfig
 from usar_swarm.base.geometry import planar_pose_matrix, pose_matrix
@@ -216,3 +218,15 @@ def test_the_rigidity_check_agrees_with_allclose_and_the_determinant() -> None:
             verdicts.append(_is_rigid_reference(t, atol))
             assert is_rigid(t, atol=atol) == verdicts[-1]
     assert 0.2 < np.mean(verdicts) < 0.8
+
+
+def test_the_neighbourhood_covariances_are_numpys_to_the_bit() -> None:
+    rng = np.random.default_rng(13)
+    for _ in range(30):
+        cloud = rng.normal(size=(int(rng.integers(20, 1500)), 3)) * 10 ** rng.uniform(-2, 2)
+        queries = cloud[rng.choice(len(cloud), min(300, len(cloud)), replace=False)]
+        _, idx = cKDTree(cloud).query(queries, k=10)
+        nb = cloud[idx]
+        centred = nb - nb.mean(axis=1, keepdims=True)
+        want = np.einsum("mki,mkj->mij", centred, centred) / 10
+        assert np.array_equal(neighbourhood_covariances(cloud, idx), want)
