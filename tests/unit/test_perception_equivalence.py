@@ -20,10 +20,11 @@ from robot_agent.exchange.tiles import encode_tile
 from robot_agent.mapping.gapfill import gap_beams
 from robot_agent.mapping.ground import PointClass
 from robot_agent.mapping.occupancy import OccupancyGrid
-from robot_agent.mapping.synthetic import Box, Scene, room, scan
+from robot_agent.mapping.synthetic import scan
 from robot_agent.slam import LidarOdometry, SlamConfig
 from robot_agent.slam.degeneracy import neighbourhood_covariances
 from robot_agent.slam.se3 import is_rigid, se3_exp, se3_log, so3_log
+from tests.unit.test_gapfill import _cluttered
 from usar_swarm.base.config.mapping import MappingConfig
 from usar_swarm.base.geometry import planar_pose_matrix, pose_matrix
 
@@ -31,22 +32,9 @@ MOUNT = pose_matrix(0.0, 0.0, 0.3, 0.0, 0.0, 0.0)
 COLUMNS = 450
 
 
-def _scene() -> Scene:
-    rng = np.random.default_rng(3)
-    boxes = list(room((16.0, 12.0)))
-    for _ in range(20):
-        c = rng.uniform(-6.0, 6.0, 2)
-        s = rng.uniform(0.3, 1.2, 2)
-        h = rng.uniform(0.3, 1.4)
-        boxes.append(
-            Box((c[0] - s[0] / 2, c[1] - s[1] / 2, 0.0), (c[0] + s[0] / 2, c[1] + s[1] / 2, h))
-        )
-    return Scene(boxes=tuple(boxes))
-
-
 def _sweeps(n: int) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
     """(points in the sensor frame, stamps, wheel delta) of ``n`` sweeps along a gentle arc."""
-    scene, rng = _scene(), np.random.default_rng(7)
+    scene, rng = _cluttered(), np.random.default_rng(7)
     out, prev = [], planar_pose_matrix(-4.0, -1.0, 0.1)
     for k in range(n):
         base = planar_pose_matrix(-4.0 + 0.15 * k, -1.0 + 0.02 * k, 0.1 + 0.03 * k)
@@ -112,9 +100,9 @@ def test_the_rotation_check_takes_the_rotation_part_of_the_full_log() -> None:
 def test_gap_beams_do_not_depend_on_the_order_of_the_points() -> None:
     """The beams are sorted by azimuth: any permutation of the input gives the same ends."""
     origin = np.array([-5.5, -3.5, 0.3])
-    pts, no_return = scan(_scene(), tuple(origin), columns=COLUMNS)
+    pts, no_return = scan(_cluttered(), tuple(origin), columns=COLUMNS)
     pts = pts[~no_return]
-    grid = OccupancyGrid(MappingConfig(bounds=(-9.0, -7.0, 9.0, 7.0)))
+    grid = OccupancyGrid(MappingConfig(bounds=(-10.0, -10.0, 10.0, 10.0)))
     cls, t_free = grid._classify(pts, origin[None], np.zeros(len(pts), dtype=np.bool_))
     assert (cls == PointClass.OBSTACLE).sum() > 100
     step, max_gap = math.radians(0.2), math.radians(2.0)
