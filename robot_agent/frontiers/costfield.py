@@ -17,9 +17,44 @@ import numba
 import numpy as np
 
 from robot_agent.mapping.grid import FREE, OCCUPIED
-from robot_agent.nav.astar import _sift_down, _sift_up
 
 _SQRT2 = float(np.sqrt(2.0))
+
+
+@numba.njit(cache=True, inline="always")
+def _before(da: float, ia: int, db: float, ib: int) -> bool:
+    return da < db or (da == db and ia < ib)
+
+
+@numba.njit(cache=True, inline="always")
+def _sift_up(heap, hd, pos, i, node, nd):  # noqa: ANN001, ANN202 (numba kernel)
+    while i > 0:
+        p = (i - 1) >> 1
+        if not _before(nd, node, hd[p], heap[p]):
+            break
+        heap[i], hd[i] = heap[p], hd[p]
+        pos[heap[i]] = i
+        i = p
+    heap[i], hd[i] = node, nd
+    pos[node] = i
+
+
+@numba.njit(cache=True, inline="always")
+def _sift_down(heap, hd, pos, size, node, nd):  # noqa: ANN001, ANN202 (numba kernel)
+    i = 0
+    while True:
+        c = 2 * i + 1
+        if c >= size:
+            break
+        if c + 1 < size and _before(hd[c + 1], heap[c + 1], hd[c], heap[c]):
+            c += 1
+        if not _before(hd[c], heap[c], nd, node):
+            break
+        heap[i], hd[i] = heap[c], hd[c]
+        pos[heap[i]] = i
+        i = c
+    heap[i], hd[i] = node, nd
+    pos[node] = i
 
 
 @numba.njit(cache=True)
@@ -35,18 +70,22 @@ def _dijkstra(
     """Multi-source Dijkstra over ``open_`` (2-D bool); fills ``dist`` and ``anchor`` in place.
 
     ``anchor`` holds, for every settled cell, the flat index of the source its shortest path
-    starts from. Moving into a cell costs step length x (1 + step_weight[cell]).
+    starts from. Moving into a cell costs step length x (1 + step_weight[cell]); an empty
+    ``step_weight`` means all zero (the sums are the same: step x 1.0 is step).
 
-    A*'s indexed binary heap with decrease-key (one entry per cell), keyed (distance, minus
-    the flat index): the order ``heapq`` gives ``(distance, flat index)`` tuples, so cells are
-    settled in the order a lazy ``heapq`` loop settles them, and distances and anchors (ties
-    keep the first path found) are that loop's.
+    An indexed binary heap with decrease-key (one entry per cell), keyed (distance, flat
+    index): the order ``heapq`` gives ``(distance, flat index)`` tuples, so cells are settled
+    in the order a lazy ``heapq`` loop settles them, and distances and anchors (ties keep the
+    first path found) are that loop's. Keys are unique, so the pop order does not depend on
+    the heap's layout, only on the keys.
     """
     h, w = open_.shape
     n = h * w
+    of = open_.reshape(-1)
+    weighted = step_weight.size > 0
+    wf = step_weight.reshape(-1)
     heap = np.empty(n, dtype=np.int64)
     hd = np.empty(n, dtype=np.float64)
-    hi = np.empty(n, dtype=np.float64)  # minus the index: equal distances pop by index
     pos = np.full(n, -1, dtype=np.int64)  # the cell's heap slot; -1 when not in the heap
     size = 0
     dflat = dist.reshape(-1)
@@ -60,8 +99,7 @@ def _dijkstra(
             if i < 0:
                 i = size
                 size += 1
-            heap[i], hd[i], hi[i] = s, source_cost[k], -float(s)
-            _sift_up(heap, hd, hi, pos, i)
+            _sift_up(heap, hd, pos, i, s, source_cost[k])
     drs = (-1, 1, 0, 0, -1, -1, 1, 1)
     dcs = (0, 0, -1, 1, -1, 1, -1, 1)
     while size > 0:
@@ -69,23 +107,23 @@ def _dijkstra(
         pos[idx] = -1
         size -= 1
         if size > 0:
-            heap[0], hd[0], hi[0] = heap[size], hd[size], hi[size]
-            pos[heap[0]] = 0
-            _sift_down(heap, hd, hi, pos, 0, size)
+            _sift_down(heap, hd, pos, size, heap[size], hd[size])
         r, c = idx // w, idx % w
         for k in range(8):
             nr, nc = r + drs[k], c + dcs[k]
-            if nr < 0 or nr >= h or nc < 0 or nc >= w or not open_[nr, nc]:
+            if nr < 0 or nr >= h or nc < 0 or nc >= w:
+                continue
+            j = nr * w + nc
+            if not of[j]:
                 continue
             if k >= 4:
                 # Diagonal: both cut-past cells must be open
-                if not open_[r, nc] or not open_[nr, c]:
+                if not of[r * w + nc] or not of[nr * w + c]:
                     continue
                 step = _SQRT2
             else:
                 step = 1.0
-            nd = d + step * (1.0 + step_weight[nr, nc])
-            j = nr * w + nc
+            nd = d + step * (1.0 + wf[j]) if weighted else d + step
             if nd < dflat[j] and nd <= max_cost:
                 dflat[j] = nd
                 aflat[j] = aflat[idx]
@@ -93,8 +131,10 @@ def _dijkstra(
                 if i < 0:
                     i = size
                     size += 1
-                heap[i], hd[i], hi[i] = j, nd, -float(j)
-                _sift_up(heap, hd, hi, pos, i)
+                _sift_up(heap, hd, pos, i, j, nd)
+
+
+_NO_WEIGHT = np.zeros((0, 0))
 
 
 def multi_source_dijkstra(
@@ -115,9 +155,7 @@ def multi_source_dijkstra(
     src = np.asarray(sources_rc, dtype=np.int64).reshape(-1, 2)
     flat = src[:, 0] * w + src[:, 1]
     cost0 = np.zeros(len(flat)) if source_cost is None else np.asarray(source_cost, np.float64)
-    weight = (
-        np.zeros((h, w)) if step_weight is None else np.ascontiguousarray(step_weight, np.float64)
-    )
+    weight = _NO_WEIGHT if step_weight is None else np.ascontiguousarray(step_weight, np.float64)
     dist = np.full((h, w), np.inf)
     anchor = np.full((h, w), -1, dtype=np.int64)
     _dijkstra(open_, weight, flat, cost0, float(max_cost), dist, anchor)
@@ -140,11 +178,34 @@ def passable_mask(
     occupied = team_map == OCCUPIED
     if robot_radius_m <= 0 or not occupied.any():
         return free
-    # Exact Euclidean distance to the nearest occupied cell centre (OpenCV: ~20x scipy's speed)
-    clearance = cv2.distanceTransform(
-        (~occupied).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE
-    )
-    return free & (clearance * resolution > robot_radius_m)
+    # Cells too close to an occupied one: the occupied cells dilated by the disk of offsets
+    # too close to the centre, as a union of rectangles (OpenCV dilates by a rectangle in two
+    # 1-D passes), a fraction of a distance transform's time
+    blocked = None
+    for half_rows, half_cols in _disk_rectangles(resolution, robot_radius_m):
+        kernel = np.ones((2 * half_rows + 1, 2 * half_cols + 1), np.uint8)
+        near = cv2.dilate(occupied.view(np.uint8), kernel)
+        blocked = near if blocked is None else np.maximum(blocked, near, out=blocked)
+    assert blocked is not None  # the offset (0, 0) is always too close
+    return free & (blocked == 0)
+
+
+def _disk_rectangles(resolution: float, robot_radius_m: float) -> list[tuple[int, int]]:
+    """(half rows, half columns) of rectangles whose union is the set of cell offsets a cell's
+    centre must keep an occupied cell beyond: those whose Euclidean distance, as the exact
+    distance transform gives it (the float32 square root of the squared cell distance), times
+    the resolution is not above the radius. The test is written as the one on a distance
+    transform would be, so both agree to the last bit (a distance exactly at the radius too).
+    It is monotone in the distance, so each row offset's half-width shrinks with the row and
+    the rectangles of the rows where it shrinks cover the disk exactly."""
+    reach = int(np.ceil(robot_radius_m / resolution)) + 1
+    d = np.arange(reach + 1)
+    dist = np.sqrt((d[:, None] ** 2 + d[None, :] ** 2).astype(np.float32))
+    too_close = ~(dist * resolution > robot_radius_m)
+    half = too_close.sum(axis=1) - 1  # per row offset, the largest column offset too close
+    return [(int(r), int(half[r])) for r in range(reach + 1) if half[r] >= 0 and (
+        r == reach or half[r] > half[r + 1]
+    )]  # fmt: skip
 
 
 def snap_to_open(
@@ -212,23 +273,58 @@ def approach_field(
     ``max_m`` of them, which is exact (a path of that length cannot leave the window) and much
     cheaper than extending along every wall.
     """
-    reachable = np.isfinite(cost_m)
+    reachable, extend_into, dist, anchor = _approach_search(
+        cost_m, region, resolution=resolution, max_m=max_m, targets=targets
+    )
     h, w = reachable.shape
-    anchor0 = np.where(reachable, np.arange(h * w).reshape(h, w), -1)
-    extend_into = region & ~reachable
-    if targets is not None:
-        k = 2 * int(np.ceil(max_m / resolution)) + 1
-        window = cv2.dilate(targets.astype(np.uint8), np.ones((k, k), np.uint8)) > 0
-        extend_into &= window
-    # Sources: reachable cells touching a cell to extend into
-    touch = cv2.dilate(extend_into.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
-    sources = reachable & touch
-    src = np.argwhere(sources)
-    if len(src) == 0:
-        return np.where(reachable, 0.0, np.inf), anchor0
-    dist, anchor = multi_source_dijkstra(extend_into | sources, src, max_cost=max_m / resolution)
     extra = np.where(reachable, 0.0, dist * resolution)
-    anchor = np.where(reachable, anchor0, anchor)
+    anchor = np.where(reachable, np.arange(h * w).reshape(h, w), anchor)
     extra[~(reachable | extend_into)] = np.inf
     anchor[~np.isfinite(extra)] = -1
     return extra, anchor
+
+
+def approach_anchors(
+    cost_m: np.ndarray,
+    region: np.ndarray,
+    cells: np.ndarray,
+    *,
+    resolution: float,
+    max_m: float,
+    targets: np.ndarray,
+) -> np.ndarray:
+    """``approach_field``'s anchor at some (N, 2) ``cells`` of ``region`` (the frontier cells),
+    without the whole-grid arrays: the cell's own flat index where it is reachable, else the
+    search's anchor (-1 beyond ``max_m``)."""
+    reachable, _, _, anchor = _approach_search(
+        cost_m, region, resolution=resolution, max_m=max_m, targets=targets
+    )
+    rr, cc = cells[:, 0], cells[:, 1]
+    return np.where(reachable[rr, cc], rr * reachable.shape[1] + cc, anchor[rr, cc])
+
+
+def _approach_search(
+    cost_m: np.ndarray,
+    region: np.ndarray,
+    *,
+    resolution: float,
+    max_m: float,
+    targets: np.ndarray | None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(reachable, cells to extend into, the search's distance in cells and anchor)."""
+    reachable = np.isfinite(cost_m)
+    extend_into = region & ~reachable
+    if targets is not None:
+        k = 2 * int(np.ceil(max_m / resolution)) + 1
+        window = cv2.dilate(targets.view(np.uint8), np.ones((k, k), np.uint8))
+        extend_into &= window.view(bool)
+    # Sources: reachable cells touching a cell to extend into, in row-major order
+    touch = cv2.dilate(extend_into.view(np.uint8), np.ones((3, 3), np.uint8)).view(bool)
+    sources = reachable & touch
+    src = np.flatnonzero(sources)
+    dist = np.full(reachable.shape, np.inf)
+    anchor = np.full(reachable.shape, -1, dtype=np.int64)
+    if len(src):
+        open_ = extend_into | sources
+        _dijkstra(open_, _NO_WEIGHT, src, np.zeros(len(src)), max_m / resolution, dist, anchor)
+    return reachable, extend_into, dist, anchor
