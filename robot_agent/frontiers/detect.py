@@ -21,7 +21,8 @@ import cv2
 import numpy as np
 from scipy import ndimage
 
-from robot_agent.frontiers.costfield import approach_field
+from robot_agent.frontiers.costfield import approach_anchors
+from robot_agent.frontiers.window import Window
 from robot_agent.mapping.grid import FREE, UNKNOWN, cell_to_world
 
 _EIGHT = np.ones((3, 3), dtype=bool)
@@ -33,6 +34,10 @@ def frontier_mask(team_map: np.ndarray, traversable: np.ndarray | None = None) -
     free = team_map == FREE
     if traversable is not None:
         free &= traversable.astype(bool)
+    return _frontier_cells(free, team_map)
+
+
+def _frontier_cells(free: np.ndarray, team_map: np.ndarray) -> np.ndarray:
     # OpenCV's dilation (outside the image counts as nothing): 40x scipy's binary_dilation
     unknown = (team_map == UNKNOWN).view(np.uint8)
     near_unknown = cv2.dilate(unknown, _EIGHT.view(np.uint8)).view(bool)
@@ -126,6 +131,12 @@ def unknown_gain(
     return count * resolution**2
 
 
+def search_margin(gain_radius_m: float, resolution: float) -> int:
+    """Cells beyond the known ones that ``find_frontiers`` looks at: the gain square's
+    half-side around a goal (a known cell), one for the frontier test, and one to spare."""
+    return max(int(round(gain_radius_m / resolution)), 1) + 1
+
+
 def find_frontiers(
     team_map: np.ndarray,
     traversable: np.ndarray | None,
@@ -137,19 +148,33 @@ def find_frontiers(
     min_cells: int = 3,
     approach_m: float = 1.0,
     gain_radius_m: float = 2.5,
+    window: Window | None = None,
 ) -> FrontierSet:
     """Frontier clusters of ``team_map`` with goal points, path costs and gains.
 
     ``cost_m`` is a cost-to-go field in metres from the robot (inf where unreachable), e.g. from
-    ``costfield.cost_to_go`` or the planner.
+    ``costfield.cost_to_go`` or the planner. The search runs on the known cells' bounding box
+    grown by ``search_margin`` (see ``window``), with the same results as on the whole grid.
+    Given a ``window`` (at least that box and margin), the three arrays are its cells only;
+    what is returned is always in the whole grid's cells.
     """
+    if window is None:
+        window = Window.around_known(team_map, search_margin(gain_radius_m, resolution))
+        team_map, cost_m = window.crop(team_map), window.crop(cost_m)
+        traversable = None if traversable is None else window.crop(traversable)
+    offset = window.offset
+
     # Detect and cluster
-    mask = frontier_mask(team_map, traversable)
+    region = team_map == FREE
+    if traversable is not None:
+        region &= traversable.astype(bool)
+    mask = _frontier_cells(region, team_map)
     labels, k = cluster_frontiers(
         mask, max_extent_cells=max_extent_m / resolution, min_cells=min_cells
     )
-    cell_rc = np.argwhere(labels > 0)
-    cell_label = labels[cell_rc[:, 0], cell_rc[:, 1]] - 1
+    cell_win = np.argwhere(labels > 0)
+    cell_label = labels[cell_win[:, 0], cell_win[:, 1]] - 1
+    cell_rc = cell_win + offset
     cell_xy = cell_to_world(cell_rc, origin=origin, resolution=resolution).reshape(-1, 2)
 
     # Size and centroid
@@ -160,13 +185,9 @@ def find_frontiers(
         ).reshape(k, 2)
 
     # Approachability of every frontier cell through free space
-    region = team_map == FREE
-    if traversable is not None:
-        region &= traversable.astype(bool)
-    extra, anchor = approach_field(
-        cost_m, region, resolution=resolution, max_m=approach_m, targets=mask
+    cell_anchor = approach_anchors(
+        cost_m, region, cell_win, resolution=resolution, max_m=approach_m, targets=mask
     )
-    cell_anchor = anchor[cell_rc[:, 0], cell_rc[:, 1]]
 
     # Goal: the approachable cell nearest the centroid of its cluster
     d2 = ((cell_xy - centroid[cell_label]) ** 2).sum(axis=1) if k else np.zeros(0)
@@ -178,24 +199,25 @@ def find_frontiers(
     ok = np.isfinite(d2[best])
     w = team_map.shape[1]
     best_anchor = cell_anchor[best]
-    goal_rc = np.where(ok[:, None], np.stack([best_anchor // w, best_anchor % w], -1), -1)
-    goal_rc = goal_rc.reshape(k, 2)
+    goal_win = np.where(ok[:, None], np.stack([best_anchor // w, best_anchor % w], -1), 0)
+    goal_win = goal_win.reshape(k, 2)
+    goal_rc = np.where(ok[:, None], goal_win + offset, -1)
     goal_xy = np.where(
         ok[:, None],
         cell_to_world(goal_rc, origin=origin, resolution=resolution).reshape(k, 2),
         np.nan,
     )
-    cost = np.where(ok, cost_m[goal_rc[:, 0], goal_rc[:, 1]], np.inf)
+    cost = np.where(ok, cost_m[goal_win[:, 0], goal_win[:, 1]], np.inf)
 
     # Information gain around where the robot will stand
     gain = unknown_gain(
         team_map,
-        np.where(ok[:, None], goal_rc, frontier_rc),
+        np.where(ok[:, None], goal_win, cell_win[best].reshape(k, 2)),
         radius_cells=int(round(gain_radius_m / resolution)),
         resolution=resolution,
     )
     return FrontierSet(
-        labels=labels,
+        labels=window.paste(labels),
         cell_rc=cell_rc,
         cell_xy=cell_xy,
         cell_label=cell_label,

@@ -31,7 +31,8 @@ from typing import Literal
 import numpy as np
 
 from robot_agent.frontiers.costfield import cost_to_go, passable_mask
-from robot_agent.frontiers.detect import FrontierSet, find_frontiers
+from robot_agent.frontiers.detect import FrontierSet, find_frontiers, search_margin
+from robot_agent.frontiers.window import Window
 from robot_agent.mapping.grid import FREE, in_bounds, world_to_cell
 from usar_swarm.base.config.explore import ExploreConfig
 
@@ -109,27 +110,33 @@ class FrontierExplorer:
         cfg = self.cfg
         self._now = now
         xy = np.asarray(pose, dtype=np.float64)[:2]
-        if not (team_map == FREE).any():
+        # The search runs on the known part of the map (see frontiers.window)
+        window = Window.around_known(team_map, search_margin(cfg.gain_radius_m, resolution))
+        known = window.crop(team_map)
+        trav = None if traversable is None else window.crop(traversable)
+        if not (known == FREE).any():
             return self._finish(None, done=False, reason="map has no free cells yet")
 
         # Cost-to-go field from the robot
-        field = cost_to_go_m if isinstance(cost_to_go_m, np.ndarray) else None
+        field = window.crop(cost_to_go_m) if isinstance(cost_to_go_m, np.ndarray) else None
         if field is None:
             passable = passable_mask(
-                team_map, traversable, resolution=resolution, robot_radius_m=cfg.robot_radius_m
+                known, trav, resolution=resolution, robot_radius_m=cfg.robot_radius_m
             )
             row, col = (int(v) for v in world_to_cell(xy, origin=origin, resolution=resolution))
-            start = (row, col)
-            if not in_bounds(np.array(start), team_map.shape):
+            if not in_bounds(np.array((row, col)), team_map.shape):
                 return self._finish(None, done=False, reason="robot is outside its map")
             field = cost_to_go(
-                passable, start, resolution=resolution, snap_radius_m=cfg.start_snap_m
+                passable,
+                (row - window.r0, col - window.c0),
+                resolution=resolution,
+                snap_radius_m=cfg.start_snap_m,
             )
 
         # Frontier clusters, goal points, gains
         fs = find_frontiers(
-            team_map,
-            traversable,
+            known,
+            trav,
             field,
             max_extent_m=cfg.max_cluster_extent_m,
             min_cells=cfg.min_cluster_cells,
@@ -137,6 +144,7 @@ class FrontierExplorer:
             gain_radius_m=cfg.gain_radius_m,
             origin=origin,
             resolution=resolution,
+            window=window,
         )
         cost = fs.cost_m.copy()
         if callable(cost_to_go_m):
