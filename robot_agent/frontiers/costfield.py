@@ -137,6 +137,183 @@ def _dijkstra(
 _NO_WEIGHT = np.zeros((0, 0))
 
 
+# Bucket queue: buckets 1/16 of a cell of distance wide, kept in a ring of 32 slots
+_SUB = 16.0
+_RING = 32  # > 16 x sqrt(2) + 1: a step never lands in the slot being settled, nor wraps
+_MAX_SEED = 2.0**40  # seeds beyond this (a bucket index past int64's care) use the heap
+
+
+@numba.njit(cache=True, inline="always")
+def _bucket(d: float) -> np.int64:
+    return np.int64(np.floor(d * _SUB))  # exact: d x 16 only shifts the exponent
+
+
+@numba.njit(cache=True)
+def _sort_by_key(cells: np.ndarray, keys: np.ndarray, m: int) -> None:
+    """Sort the first m (cell, distance) pairs by (distance, cell), in place."""
+    ordered = True
+    for a in range(1, m):
+        if _before(keys[a], cells[a], keys[a - 1], cells[a - 1]):
+            ordered = False
+            break
+    if ordered:
+        return
+    if m <= 32:
+        for a in range(1, m):
+            j, d = cells[a], keys[a]
+            b = a - 1
+            while b >= 0 and _before(d, j, keys[b], cells[b]):
+                cells[b + 1], keys[b + 1] = cells[b], keys[b]
+                b -= 1
+            cells[b + 1], keys[b + 1] = j, d
+        return
+    by_cell = np.argsort(cells[:m], kind="mergesort")
+    c1, k1 = cells[:m][by_cell], keys[:m][by_cell]
+    by_key = np.argsort(k1, kind="mergesort")  # stable: equal distances stay by cell
+    cells[:m] = c1[by_key]
+    keys[:m] = k1[by_key]
+
+
+@numba.njit(cache=True)
+def _dijkstra_buckets(
+    open_: np.ndarray,
+    sources: np.ndarray,
+    source_cost: np.ndarray,
+    max_cost: float,
+    dist: np.ndarray,
+    anchor: np.ndarray,
+) -> None:
+    """``_dijkstra`` without step weights, for seed costs in [0, 2^40): the same cells settled
+    in the same (distance, flat index) order, so the same distances and anchors, from a bucket
+    queue instead of a heap (half the time).
+
+    Every step costs at least one cell, so a bucket narrower than a cell gets no entry while
+    its cells are settled: when a bucket's turn comes its distances are final, and settling
+    them sorted by (distance, index) is the heap's order. Entries are singly linked lists
+    in a pool (one per cell and bucket it entered; a cell that improves within its bucket
+    keeps its entry), stale ones (the cell improved into an earlier bucket) are skipped.
+    Arrays are sized once for the worst case and never reassigned: numba keeps those loops
+    tight, where a growing array would cost a reference count per access.
+    """
+    h, w = open_.shape
+    n = h * w
+    of = open_.reshape(-1)
+    dflat = dist.reshape(-1)
+    aflat = anchor.reshape(-1)
+    # Seed as the heap kernel does, then take the seeds in bucket order
+    ns = sources.shape[0]
+    seed_bucket = np.empty(ns, np.int64)
+    seed_cell = np.empty(ns, np.int64)
+    m = 0
+    for k in range(ns):
+        s = sources[k]
+        if source_cost[k] < dflat[s]:
+            dflat[s] = source_cost[k]
+            aflat[s] = s
+            seed_bucket[m] = _bucket(source_cost[k])
+            seed_cell[m] = s
+            m += 1
+    by_bucket = np.argsort(seed_bucket[:m], kind="mergesort")
+    seeds_b = seed_bucket[:m][by_bucket]
+    seeds_c = seed_cell[:m][by_bucket]
+    # Entry pool (each push is a strict improvement: at most 8 per cell) with a free list
+    entry_cell = np.empty(8 * n + 1, np.int64)
+    entry_next = np.empty(8 * n + 1, np.int64)
+    head = np.full(_RING, -1, np.int64)
+    free, used, pending = -1, 0, 0
+    cells = np.empty(n + ns + 1, np.int64)  # one bucket's cells: one live entry per cell
+    keys = np.empty(n + ns + 1, np.float64)
+    si = 0
+    cur = seeds_b[0] if m > 0 else 0
+    drs = (-1, 1, 0, 0, -1, -1, 1, 1)
+    dcs = (0, 0, -1, 1, -1, 1, -1, 1)
+    while pending > 0 or si < m:
+        if pending == 0 and seeds_b[si] > cur:
+            cur = seeds_b[si]
+        slot = cur & (_RING - 1)
+        # The bucket's live cells: its entries and seeds whose distance is still in it
+        cnt = 0
+        e = head[slot]
+        head[slot] = -1
+        while e >= 0 or (si < m and seeds_b[si] == cur):
+            if e >= 0:
+                j = entry_cell[e]
+                nxt = entry_next[e]
+                entry_next[e] = free
+                free = e
+                e = nxt
+                pending -= 1
+            else:
+                j = seeds_c[si]
+                si += 1
+            if _bucket(dflat[j]) == cur:
+                cells[cnt] = j
+                keys[cnt] = dflat[j]
+                cnt += 1
+        _sort_by_key(cells, keys, cnt)
+        # Settle them in (distance, index) order, relaxing the neighbours into later buckets
+        prev = -1
+        for q in range(cnt):
+            idx = cells[q]
+            if idx == prev:
+                continue  # a source given twice
+            prev = idx
+            d = keys[q]
+            r, c = idx // w, idx % w
+            for k in range(8):
+                nr, nc = r + drs[k], c + dcs[k]
+                if nr < 0 or nr >= h or nc < 0 or nc >= w:
+                    continue
+                j = nr * w + nc
+                if not of[j]:
+                    continue
+                if k >= 4:
+                    # Diagonal: both cut-past cells must be open
+                    if not of[r * w + nc] or not of[nr * w + c]:
+                        continue
+                    step = _SQRT2
+                else:
+                    step = 1.0
+                nd = d + step
+                old = dflat[j]
+                if nd < old and nd <= max_cost:
+                    dflat[j] = nd
+                    aflat[j] = aflat[idx]
+                    b = _bucket(nd)
+                    if old < np.inf and _bucket(old) == b:
+                        continue  # its entry in this bucket reads the new distance
+                    if free >= 0:
+                        ne = free
+                        free = entry_next[ne]
+                    else:
+                        ne = used
+                        used += 1
+                    entry_cell[ne] = j
+                    entry_next[ne] = head[b & (_RING - 1)]
+                    head[b & (_RING - 1)] = ne
+                    pending += 1
+        cur += 1
+
+
+def _run_dijkstra(
+    open_: np.ndarray,
+    step_weight: np.ndarray | None,
+    sources: np.ndarray,
+    source_cost: np.ndarray,
+    max_cost: float,
+    dist: np.ndarray,
+    anchor: np.ndarray,
+) -> None:
+    """The bucket queue where it applies (no step weights, seed costs in [0, 2^40)), else the
+    heap; both give the same result."""
+    seeded = source_cost[source_cost < np.inf]
+    if step_weight is None and not (seeded < 0).any() and not (seeded >= _MAX_SEED).any():
+        _dijkstra_buckets(open_, sources, source_cost, max_cost, dist, anchor)
+    else:
+        weight = _NO_WEIGHT if step_weight is None else step_weight
+        _dijkstra(open_, weight, sources, source_cost, max_cost, dist, anchor)
+
+
 def multi_source_dijkstra(
     open_: np.ndarray,
     sources_rc: np.ndarray,
@@ -155,10 +332,10 @@ def multi_source_dijkstra(
     src = np.asarray(sources_rc, dtype=np.int64).reshape(-1, 2)
     flat = src[:, 0] * w + src[:, 1]
     cost0 = np.zeros(len(flat)) if source_cost is None else np.asarray(source_cost, np.float64)
-    weight = _NO_WEIGHT if step_weight is None else np.ascontiguousarray(step_weight, np.float64)
+    weight = None if step_weight is None else np.ascontiguousarray(step_weight, np.float64)
     dist = np.full((h, w), np.inf)
     anchor = np.full((h, w), -1, dtype=np.int64)
-    _dijkstra(open_, weight, flat, cost0, float(max_cost), dist, anchor)
+    _run_dijkstra(open_, weight, flat, cost0, float(max_cost), dist, anchor)
     return dist, anchor
 
 
@@ -326,5 +503,5 @@ def _approach_search(
     anchor = np.full(reachable.shape, -1, dtype=np.int64)
     if len(src):
         open_ = extend_into | sources
-        _dijkstra(open_, _NO_WEIGHT, src, np.zeros(len(src)), max_m / resolution, dist, anchor)
+        _run_dijkstra(open_, None, src, np.zeros(len(src)), max_m / resolution, dist, anchor)
     return reachable, extend_into, dist, anchor
