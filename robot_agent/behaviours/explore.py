@@ -49,7 +49,7 @@ def merge_maps(
     own_known = own_state != UNKNOWN
     if team is None:
         return own_state, own_traversability == 1
-    state = np.where(own_known, own_state, team).astype(np.int8)
+    state = np.where(own_known, own_state, team).astype(np.int8, copy=False)
     trav = np.where(own_known, own_traversability == 1, team == FREE)
     return state, trav
 
