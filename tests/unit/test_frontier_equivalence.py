@@ -86,8 +86,20 @@ def _check_select(state, trav, xy, cfg: ExploreConfig, origin) -> None:
     want = ref.frontier_set(state, trav, xy, cfg, origin=origin, resolution=RES)
     if want is None:
         assert ex.frontiers is None
-    else:
-        _assert_set_equal(ex.frontiers, want)
+        return
+    _assert_set_equal(ex.frontiers, want)
+    # A cost-to-go field given by the caller (whole-grid sized) is searched the same way
+    passable = ref.passable_mask(state, trav, resolution=RES, robot_radius_m=0.5)
+    start = (
+        (int(want["cell_rc"][0, 0]), int(want["cell_rc"][0, 1])) if len(want["cell_rc"]) else (0, 0)
+    )
+    field = ref.cost_to_go(passable, start, resolution=RES, snap_radius_m=1.0)
+    ex.select(1.0, xy, state, trav, field, origin=origin, resolution=RES)
+    geo = {"origin": origin, "resolution": RES}
+    _assert_set_equal(ex.frontiers, ref.find_frontiers(
+        state, trav, field, max_extent_m=cfg.max_cluster_extent_m, min_cells=cfg.min_cluster_cells,
+        approach_m=cfg.approach_m, gain_radius_m=cfg.gain_radius_m, **geo,
+    ))  # fmt: skip
 
 
 def _free_points(state: np.ndarray, origin, k: int, rng: np.random.Generator) -> np.ndarray:
@@ -122,6 +134,8 @@ def test_select_on_random_maps_equals_the_reference(seed: int):
     trav = (state == F) & (rng.random(shape) > rng.choice([0.0, 0.05]))
     if rng.random() < 0.3:
         trav = None
+    elif rng.random() < 0.3:  # a traversability layer (-1 unknown, 0 no, 1 yes), not a mask
+        trav = np.where(state == U, -1, trav).astype(np.int8)
     cfg = ExploreConfig(
         robot_radius_m=float(rng.choice([0.0, 0.15, 0.33])),
         approach_m=float(rng.choice([0.0, 0.5, 1.0])),
