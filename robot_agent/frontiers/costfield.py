@@ -150,7 +150,10 @@ def _bucket(d: float) -> np.int64:
 
 @numba.njit(cache=True)
 def _sort_by_key(cells: np.ndarray, keys: np.ndarray, m: int) -> None:
-    """Sort the first m (cell, distance) pairs by (distance, cell), in place."""
+    """Sort the first m (cell, distance) pairs by (distance, cell), in place. Pairs are
+    unique but for exact repeats, so any comparison sort gives this order: insertion sort
+    for a bucket's few cells, heapsort for many (numba compiles both in a fraction of the
+    time its stable argsort takes)."""
     ordered = True
     for a in range(1, m):
         if _before(keys[a], cells[a], keys[a - 1], cells[a - 1]):
@@ -167,11 +170,29 @@ def _sort_by_key(cells: np.ndarray, keys: np.ndarray, m: int) -> None:
                 b -= 1
             cells[b + 1], keys[b + 1] = j, d
         return
-    by_cell = np.argsort(cells[:m], kind="mergesort")
-    c1, k1 = cells[:m][by_cell], keys[:m][by_cell]
-    by_key = np.argsort(k1, kind="mergesort")  # stable: equal distances stay by cell
-    cells[:m] = c1[by_key]
-    keys[:m] = k1[by_key]
+    # Heapsort: a max-heap by (distance, cell), then the largest moved to the end in turn
+    for start in range(m // 2 - 1, -1, -1):
+        _sift_max(cells, keys, start, m)
+    for end in range(m - 1, 0, -1):
+        cells[0], cells[end] = cells[end], cells[0]
+        keys[0], keys[end] = keys[end], keys[0]
+        _sift_max(cells, keys, 0, end)
+
+
+@numba.njit(cache=True, inline="always")
+def _sift_max(cells, keys, i, size):  # noqa: ANN001, ANN202 (numba kernel)
+    node, nd = cells[i], keys[i]
+    while True:
+        c = 2 * i + 1
+        if c >= size:
+            break
+        if c + 1 < size and _before(keys[c], cells[c], keys[c + 1], cells[c + 1]):
+            c += 1
+        if not _before(nd, node, keys[c], cells[c]):
+            break
+        cells[i], keys[i] = cells[c], keys[c]
+        i = c
+    cells[i], keys[i] = node, nd
 
 
 @numba.njit(cache=True)
@@ -202,20 +223,21 @@ def _dijkstra_buckets(
     aflat = anchor.reshape(-1)
     # Seed as the heap kernel does, then take the seeds in bucket order
     ns = sources.shape[0]
-    seed_bucket = np.empty(ns, np.int64)
-    seed_cell = np.empty(ns, np.int64)
+    seeds_c = np.empty(ns, np.int64)
+    seed_cost = np.empty(ns, np.float64)
     m = 0
     for k in range(ns):
         s = sources[k]
         if source_cost[k] < dflat[s]:
             dflat[s] = source_cost[k]
             aflat[s] = s
-            seed_bucket[m] = _bucket(source_cost[k])
-            seed_cell[m] = s
+            seeds_c[m] = s
+            seed_cost[m] = source_cost[k]
             m += 1
-    by_bucket = np.argsort(seed_bucket[:m], kind="mergesort")
-    seeds_b = seed_bucket[:m][by_bucket]
-    seeds_c = seed_cell[:m][by_bucket]
+    _sort_by_key(seeds_c, seed_cost, m)  # by cost, so by bucket
+    seeds_b = np.empty(m, np.int64)
+    for k in range(m):
+        seeds_b[k] = _bucket(seed_cost[k])
     # Entry pool (each push is a strict improvement: at most 8 per cell) with a free list
     entry_cell = np.empty(8 * n + 1, np.int64)
     entry_next = np.empty(8 * n + 1, np.int64)
@@ -235,7 +257,7 @@ def _dijkstra_buckets(
         cnt = 0
         e = head[slot]
         head[slot] = -1
-        while e >= 0 or (si < m and seeds_b[si] == cur):
+        while e >= 0 or (si < m and seeds_b[si] <= cur):
             if e >= 0:
                 j = entry_cell[e]
                 nxt = entry_next[e]

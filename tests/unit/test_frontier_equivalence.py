@@ -186,7 +186,7 @@ def test_dijkstra_kernel_equals_the_reference_to_the_bit(seed: int):
     rng = np.random.default_rng(200 + seed)
     rows, cols = (int(v) for v in rng.integers(3, 60, size=2))
     open_ = rng.random((rows, cols)) > rng.choice([0.0, 0.1, 0.35])
-    n = int(rng.integers(1, 30))
+    n = int(rng.integers(1, 30 if seed % 3 else 300))  # many: a sort of more than a few
     src = np.column_stack([rng.integers(rows, size=n), rng.integers(cols, size=n)])
     cost = rng.choice([0.0, 0.0, 0.5, np.sqrt(2.0), 3.0], size=n)
     weight = None if seed % 2 else rng.choice([0.0, 0.25, 1.0, 0.1], size=(rows, cols))
