@@ -92,16 +92,15 @@ def edge_gradient(
     shape = use.shape[1:]
     gx = np.full(shape, np.nan, dtype=np.float32)
     gy = np.full(shape, np.nan, dtype=np.float32)
-    any_edge = use.any(axis=0)
-    if not any_edge.any():
+    box = np.empty(4, dtype=np.int64)
+    if not _edge_box(use, box):
         return gx, gy
     halves = [half_window] + [max(half_window, int(round(half_window * f))) for f in widen]
     halves = sorted(set(halves), key=halves.index)
     # Work on the bounding box of the edges plus the widest window
-    rr, cc = np.nonzero(any_edge)
     h = max(halves)
-    r0, r1 = max(rr.min() - h, 0), min(rr.max() + h + 1, shape[0])
-    c0, c1 = max(cc.min() - h, 0), min(cc.max() + h + 1, shape[1])
+    r0, r1 = max(int(box[0]) - h, 0), min(int(box[1]) + h + 1, shape[0])
+    c0, c1 = max(int(box[2]) - h, 0), min(int(box[3]) + h + 1, shape[1])
     # The cells to fit, in the box. The window sums run from the box's first row and column
     # and round with where they start, so the box is cut at its far end only: nothing beyond
     # the last cell to fit plus the widest window is read.
@@ -112,13 +111,13 @@ def edge_gradient(
         if a0 >= a1 or b0 >= b1:
             return gx, gy
         r1, c1 = min(r1, r0 + a1 + h), min(c1, c0 + b1 + h)
-    w = use[:, r0:r1, c0:c1]
-    # Offsets in cells; both edge directions summed into one set of moment images
-    sx = np.where(w, edge_sx[:, r0:r1, c0:c1] / resolution, 0.0)
-    sy = np.where(w, edge_sy[:, r0:r1, c0:c1] / resolution, 0.0)
-    dz = np.where(w, edge_dz[:, r0:r1, c0:c1], 0.0)
-    pairs = ((sx, sx), (sx, sy), (sy, sy), (sx, dz), (sy, dz))
-    moments = [w.sum(axis=0).astype(np.float64), *((a * b).sum(axis=0) for a, b in pairs)]
+    moments = edge_moments(
+        use[:, r0:r1, c0:c1],
+        edge_dz[:, r0:r1, c0:c1],
+        edge_sx[:, r0:r1, c0:c1],
+        edge_sy[:, r0:r1, c0:c1],
+        resolution=resolution,
+    )
     out_x = np.full(moments[0].shape, np.nan, dtype=np.float32)
     out_y = np.full(moments[0].shape, np.nan, dtype=np.float32)
     _fit_windows(
@@ -134,6 +133,80 @@ def edge_gradient(
     gx[r0:r1, c0:c1] = out_x
     gy[r0:r1, c0:c1] = out_y
     return gx, gy
+
+
+@njit(cache=True)
+def _edge_box(use: np.ndarray, box: np.ndarray) -> bool:
+    """The first and last row and column holding a ``use``d edge into ``box``; False if none."""
+    _, rows, cols = use.shape
+    r_min, r_max, c_min, c_max = rows, -1, cols, -1
+    for i in range(rows):
+        for j in range(cols):
+            if use[0, i, j] or use[1, i, j]:
+                r_min, r_max = min(r_min, i), i
+                c_min, c_max = min(c_min, j), max(c_max, j)
+    box[0], box[1], box[2], box[3] = r_min, r_max, c_min, c_max
+    return r_max >= 0
+
+
+def edge_moments(
+    use: np.ndarray,
+    edge_dz: np.ndarray,
+    edge_sx: np.ndarray,
+    edge_sy: np.ndarray,
+    *,
+    resolution: float,
+) -> tuple[np.ndarray, ...]:
+    """Per cell, over its ``use``d edges of both directions: the edge count (float64) and the
+    sums of ``sx sx``, ``sx sy``, ``sy sy``, ``sx dz``, ``sy dz`` (offsets in cells), each in
+    the dtype numpy gives the product and to the bit numpy's
+    ``(np.where(use, a, 0) * np.where(use, b, 0)).sum(axis=0)``."""
+    shape = use.shape[1:]
+    t_x = np.result_type(edge_sx.dtype, np.float32)  # edge_sx / resolution, a weak float
+    t_y = np.result_type(edge_sy.dtype, np.float32)
+    t_z = np.result_type(edge_dz.dtype, np.float32)
+    out = (
+        np.empty(shape, dtype=np.float64),
+        np.empty(shape, dtype=t_x),
+        np.empty(shape, dtype=np.result_type(t_x, t_y)),
+        np.empty(shape, dtype=t_y),
+        np.empty(shape, dtype=np.result_type(t_x, t_z)),
+        np.empty(shape, dtype=np.result_type(t_y, t_z)),
+    )
+    _edge_moments(
+        use, edge_dz.astype(t_z, copy=False), edge_sx.astype(t_x, copy=False),
+        edge_sy.astype(t_y, copy=False), np.array([resolution], dtype=t_x),
+        np.array([resolution], dtype=t_y), np.zeros(1, dtype=t_z), *out,
+    )  # fmt: skip
+    return out
+
+
+@njit(cache=True)
+def _edge_moments(
+    use: np.ndarray, dz: np.ndarray, sx: np.ndarray, sy: np.ndarray, res_x: np.ndarray,
+    res_y: np.ndarray, zero_z: np.ndarray, count: np.ndarray, sxx: np.ndarray, sxy: np.ndarray,
+    syy: np.ndarray, sxz: np.ndarray, syz: np.ndarray,
+) -> None:  # fmt: skip
+    """``edge_moments`` in one pass, each operation in numpy's dtype for it (the sum over the
+    two directions is numpy's too: the first plus the second)."""
+    _, rows, cols = use.shape
+    rx, ry = res_x[0], res_y[0]
+    zx, zy, zz = rx - rx, ry - ry, zero_z[0]
+    for i in range(rows):
+        for j in range(cols):
+            u0, u1 = use[0, i, j], use[1, i, j]
+            x0 = sx[0, i, j] / rx if u0 else zx
+            x1 = sx[1, i, j] / rx if u1 else zx
+            y0 = sy[0, i, j] / ry if u0 else zy
+            y1 = sy[1, i, j] / ry if u1 else zy
+            z0 = dz[0, i, j] if u0 else zz
+            z1 = dz[1, i, j] if u1 else zz
+            count[i, j] = np.float64(np.int64(u0) + np.int64(u1))
+            sxx[i, j] = x0 * x0 + x1 * x1
+            sxy[i, j] = x0 * y0 + x1 * y1
+            syy[i, j] = y0 * y0 + y1 * y1
+            sxz[i, j] = x0 * z0 + x1 * z1
+            syz[i, j] = y0 * z0 + y1 * z1
 
 
 @njit(cache=True)
