@@ -15,6 +15,7 @@ from robot_agent.mapping.traversability import (
     centre_heights,
     edge_gradient,
     edge_mask,
+    edge_moments,
     slope_deg,
     step_onto,
     traversability,
@@ -329,3 +330,28 @@ def test_slope_is_the_whole_array_formula() -> None:
         want = np.degrees(np.arctan(np.hypot(gx, gy))).astype(np.float32)
         got = slope_deg(gx, gy)
         assert got.dtype == np.float32 and np.array_equal(got, want, equal_nan=True), case
+
+
+@pytest.mark.parametrize("dtypes", [("f4", "f4", "f4"), ("f8", "f8", "f8"), ("f4", "f8", "f4")])
+def test_edge_moments_are_numpys_to_the_bit(dtypes: tuple[str, str, str]) -> None:
+    """The compiled moments (edge count and offset products summed over both directions) are
+    numpy's whole-array form to the bit, in numpy's dtypes, on window views with NaN offsets."""
+    rng = np.random.default_rng(12)
+    for case in range(30):
+        rows, cols = (int(v) for v in rng.integers(1, 50, 2))
+        use = (rng.random((2, rows + 3, cols + 4)) < rng.uniform(0.05, 0.9))[:, 1:-2, 2:-2]
+        dz, sx, sy = (
+            (rng.normal(size=(2, rows + 3, cols + 4)) * s).astype(t)[:, 2:-1, 1:-3]
+            for s, t in zip((0.05, 0.3, 0.3), dtypes, strict=True)
+        )
+        sx[rng.random(sx.shape) < 0.05] = np.nan
+        px, py = np.where(use, sx / RES, 0.0), np.where(use, sy / RES, 0.0)
+        pz = np.where(use, dz, 0.0)
+        pairs = ((px, px), (px, py), (py, py), (px, pz), (py, pz))
+        want = [use.sum(axis=0).astype(np.float64), *((a * b).sum(axis=0) for a, b in pairs)]
+        got = edge_moments(use, dz, sx, sy, resolution=RES)
+        for m, (g, w) in enumerate(zip(got, want, strict=True)):
+            assert g.dtype == w.dtype, f"case {case}: moment {m} dtype"
+            assert np.array_equal(g.view(f"u{g.itemsize}"), w.view(f"u{w.itemsize}")), (
+                f"case {case}: moment {m}"
+            )
