@@ -146,13 +146,52 @@ def array(
     if value.size > max_size:
         raise fail("size", f"{name}: {value.size} elements (at most {max_size})")
     if value.size:
-        if finite and value.dtype.kind == "f" and not np.isfinite(value).all():
-            raise fail("nonfinite", f"{name}: NaN or infinity")
-        if lo is not None and value.min() < lo:
-            raise fail("range", f"{name}: a value below {lo}")
-        if hi is not None and value.max() > hi:
-            raise fail("range", f"{name}: a value above {hi}")
+        if finite and value.dtype.kind == "f" and value.dtype.itemsize <= 8:
+            _finite_floats(name, value, lo, hi)
+        else:
+            _values(name, value, lo, hi, finite=finite)
     return value
+
+
+SMALL_ARRAY = 16  # elements checked as Python floats: below this numpy's per-call cost dominates
+
+
+def _values(
+    name: str, value: np.ndarray, lo: float | None, hi: float | None, *, finite: bool
+) -> None:
+    """The finiteness and range checks of :func:`array`, one numpy reduction each."""
+    if finite and value.dtype.kind == "f" and not np.isfinite(value).all():
+        raise fail("nonfinite", f"{name}: NaN or infinity")
+    if lo is not None and value.min() < lo:
+        raise fail("range", f"{name}: a value below {lo}")
+    if hi is not None and value.max() > hi:
+        raise fail("range", f"{name}: a value above {hi}")
+
+
+def _finite_floats(name: str, value: np.ndarray, lo: float | None, hi: float | None) -> None:
+    """:func:`_values` of a float array that must be finite, with the same verdicts, cheaper:
+    a few elements as Python floats (exact: float16/32/64 convert without rounding), a large
+    array with both bounds by its min and max alone (a NaN or an infinity makes one of them
+    nonfinite, since numpy's min and max propagate NaN)."""
+    if value.size <= SMALL_ARRAY:
+        vals = value.ravel().tolist()
+        if not all(map(math.isfinite, vals)):
+            raise fail("nonfinite", f"{name}: NaN or infinity")
+        if lo is not None and min(vals) < lo:
+            raise fail("range", f"{name}: a value below {lo}")
+        if hi is not None and max(vals) > hi:
+            raise fail("range", f"{name}: a value above {hi}")
+        return
+    if lo is None or hi is None:
+        _values(name, value, lo, hi, finite=True)
+        return
+    low, high = float(value.min()), float(value.max())
+    if not (math.isfinite(low) and math.isfinite(high)):
+        raise fail("nonfinite", f"{name}: NaN or infinity")
+    if low < lo:
+        raise fail("range", f"{name}: a value below {lo}")
+    if high > hi:
+        raise fail("range", f"{name}: a value above {hi}")
 
 
 def counts(name: str, value: Any, *, nullable: bool = False) -> Mapping | None:
