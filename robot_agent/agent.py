@@ -54,6 +54,8 @@ from usar_swarm.base.stageclock import StageClock
 from usar_swarm.base.transport import guard, reliable
 
 WORLD_LOST = "<world lost>"  # the inbox's key for the world's liveliness token going away
+# Keys whose messages are handled as they come; the rest wait for the next of them
+WAKE_TOPICS = ("/clock", "/goal")
 EXIT_WORLD_SILENT = 4  # no message from the world for silence_timeout_s
 EXIT_WORLD_LOST = 5  # the world's process went away before it ended the run
 
@@ -288,16 +290,13 @@ class Agent:
     def run(self) -> int:
         """Serve ticks until the world says the run is over; 0 on a clean end."""
         while True:
-            timeout = self.silence_timeout_s if self._heard_world else self.startup_timeout_s
-            try:
-                batch = [self.inbox.get(timeout=timeout)]
-            except queue.Empty:
+            batch, timeout = self._take_batch()
+            if timeout is not None:  # what came before the silence is taken in first
+                for key, payload in batch:
+                    self._dispatch(key, payload)
                 print(f"{self.name}: world silent for {timeout} s; saving the map, exiting")
                 self._save_maps()
                 return EXIT_WORLD_SILENT
-            self._heard_world = True
-            while not self.inbox.empty():  # take what is queued: a lagging agent skips ahead
-                batch.append(self.inbox.get_nowait())
             clocks: list[Clock] = []
             for key, payload in batch:
                 clock = self._dispatch(key, payload)
@@ -323,6 +322,29 @@ class Agent:
                 self._await_tick_data(clock)
             self.stages.lap("dispatch")
             self._on_tick(clock)
+
+    def _take_batch(self) -> tuple[list[tuple[str, bytes]], float | None]:
+        """The messages queued up to and including the next one that needs an answer (a
+        clock, a policy goal, the world's end), in arrival order; with the silence timeout
+        when the world went quiet first.
+
+        Sensor data only change state the next tick reads, so they are handled with that
+        tick's clock, one batch in a row, instead of one at a time as each wakes the thread.
+        """
+        batch: list[tuple[str, bytes]] = []
+        seen = 0  # of the batch: none of these needs an answer
+        while True:
+            timeout = self.silence_timeout_s if self._heard_world else self.startup_timeout_s
+            try:
+                batch.append(self.inbox.get(timeout=timeout))
+            except queue.Empty:
+                return batch, timeout
+            self._heard_world = True
+            while not self.inbox.empty():  # take what is queued: a lagging agent skips ahead
+                batch.append(self.inbox.get_nowait())
+            if any(key.endswith(WAKE_TOPICS) or key == WORLD_LOST for key, _ in batch[seen:]):
+                return batch, None
+            seen = len(batch)
 
     def _await_tick_data(self, clock: Clock, timeout_s: float = 5.0) -> None:
         """Lockstep: wait for the scan and odometry the clock says were sent before it.
