@@ -14,6 +14,7 @@ from usar_swarm.apps.experiment.eta import Running, expected_sim_s, remaining_wa
 from usar_swarm.apps.experiment.report import (
     baseline_comparisons,
     cells,
+    code_summary,
     falls_with_team_size,
     profile_comparisons,
     write_report,
@@ -391,3 +392,13 @@ def test_sessions_side_by_side_count_once_and_share_results(tmp_path: Path) -> N
         exp.out_dir, result_row(first, _summary("coverage", t=9.0), run_dir=tmp_path, wall_s=3.0)
     )
     assert finished_elsewhere(exp.out_dir, first) and not finished_elsewhere(exp.out_dir, second)
+
+
+def test_a_trial_run_again_counts_for_the_session_that_ran_it_last() -> None:
+    sessions = [
+        {"code": "a" * 40, "trial_ids": ["t1", "t2", "t3"]},
+        {"code": "b" * 40, "trial_ids": ["t3", "t4"]},
+        {"code": "c" * 40, "trial_ids": ["gone"]},
+    ]
+    text = code_summary(sessions, {"t1", "t2", "t3", "t4"})
+    assert text == f"`{'a' * 12}` (2 trials), `{'b' * 12}` (2 trials)"

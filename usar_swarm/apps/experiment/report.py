@@ -369,13 +369,17 @@ def render_markdown(
 
 
 def code_summary(sessions: Sequence[Mapping[str, Any]], ids: set[str]) -> str:
-    """Which commits ran the matrix's trials, and how many each (sessions that name them)."""
-    counts: dict[str, int] = {}
+    """Which commits ran the matrix's trials, and how many each. A trial run again by a later
+    session (its folder removed to redo it) counts for the last session that names it."""
+    last: dict[str, str] = {}
     for s in sessions:
-        ran = [i for i in s.get("trial_ids", []) if i in ids]
-        if ran:
-            code = s.get("code") or "unknown (not a git checkout)"
-            counts[code] = counts.get(code, 0) + len(ran)
+        code = s.get("code") or "unknown (not a git checkout)"
+        for i in s.get("trial_ids", []):
+            if i in ids:
+                last[i] = code
+    counts: dict[str, int] = {}
+    for code in last.values():
+        counts[code] = counts.get(code, 0) + 1
     return ", ".join(
         f"`{code[:12]}{'-dirty' if code.endswith('-dirty') else ''}` ({n} trials)"
         for code, n in counts.items()
