@@ -25,6 +25,7 @@ from robot_agent.comm_node import CommNode
 from robot_agent.gate import SensorGate, stamp_ahead_s
 from robot_agent.mapping import OccupancyGrid
 from robot_agent.mapping.export import save_map_server
+from robot_agent.mapping.teammates import TeammateDiscs
 from robot_agent.perception import Perception, mapping_config
 from robot_agent.radio_node import radio_log_path
 from robot_agent.victims import VictimBook
@@ -581,7 +582,7 @@ class Agent:
             self._perceive(self._pending_scan)
             self._pending_scan = None
         for depth in sorted(self._pending_depth, key=lambda m: m.seq):
-            self.perception.add_depth(depth)
+            self.perception.add_depth(depth, self._teammate_discs(depth.stamp))
         self._pending_depth.clear()
         self._take_detections()
         self.stages.lap("perception")
@@ -618,10 +619,26 @@ class Agent:
             self._publish_victims()
         self.stages.lap("publish")
 
+    def _teammate_discs(self, now: float) -> TeammateDiscs | None:
+        """Where the teammates heard from lately may be at ``now``, for mapping to leave their
+        bodies out (``agent.mapping.teammate_filter_m``); None when that is off."""
+        radius = self.cfg.agent.mapping.teammate_filter_m
+        if radius <= 0.0:
+            return None
+        nav = self.cfg.agent.nav
+        mates = CommTeamView(self.comm).teammates().values()
+        return TeammateDiscs.from_beacons(
+            ((m.stamp, m.pose[0], m.pose[1]) for m in mates),
+            now,
+            radius_m=radius,
+            speed_mps=min(nav.max_speed_mps or math.inf, self.model.max_speed_mps),
+            max_age_s=nav.teammate_timeout_s,
+        )
+
     def _perceive(self, scan: Scan) -> None:
         """SLAM and mapping on the newest scan, then publish the pose estimate."""
         self.scan = scan
-        result = self.perception.add_scan(scan)
+        result = self.perception.add_scan(scan, self._teammate_discs(scan.stamp))
         if result is None:
             return
         pose = result.pose_base_map

@@ -15,7 +15,8 @@ from pathlib import Path
 import numpy as np
 
 from robot_agent.mapping import OccupancyGrid
-from robot_agent.mapping.camera import integrate_depth
+from robot_agent.mapping.camera import camera_points
+from robot_agent.mapping.teammates import TeammateDiscs
 from robot_agent.slam import LidarOdometry
 from robot_agent.slam.gravity import GravityEstimator
 from robot_agent.slam.odometry import OdometryResult
@@ -86,6 +87,7 @@ class StageTimes:
     depth_images: int = 0  # mapped (mapping source camera)
     depth_ms: float = 0.0
     depth_cpu_ms: float = 0.0
+    teammate_points: int = 0  # points left out of the map as a teammate's body
 
     def as_dict(self) -> dict[str, float]:
         n = max(self.scans, 1)
@@ -100,6 +102,7 @@ class StageTimes:
             "mapping_cpu_ms_per_scan": round(self.mapping_cpu_ms / n, 3),
             "depth_images": self.depth_images,
             "depth_cpu_ms_per_image": round(self.depth_cpu_ms / max(self.depth_images, 1), 3),
+            "teammate_points": self.teammate_points,
         }
 
 
@@ -234,8 +237,9 @@ class Perception:
         """Accelerometer samples level the SLAM pose with gravity (none: no levelling)."""
         self.gravity.add_imu(msg.stamp, msg.accel, msg.gyro)
 
-    def add_scan(self, scan: Scan) -> OdometryResult | None:
-        """Register the scan (KISS-ICP seeded by wheel odometry), then map it."""
+    def add_scan(self, scan: Scan, teammates: TeammateDiscs | None = None) -> OdometryResult | None:
+        """Register the scan (KISS-ICP seeded by wheel odometry), then map it; points inside
+        ``teammates`` are registered and seen by the local planner, but not mapped."""
         self.mapped = None  # until this scan is mapped
         # Points and their absolute firing times
         pts, _, t_rel = scan_to_points(scan.ranges, scan.elevation, scan.azimuth, scan.col_time)
@@ -283,11 +287,18 @@ class Perception:
             pts_map = result.points_base @ pose[:3, :3].T + pose[:3, 3]
             origin = (pose @ self.mount)[:3, 3]
             assert self.grid is not None
-            if "lidar" in self.sources:
+            body = teammates.contains(pts_map) if teammates else None
+            if "lidar" in self.sources and (body is None or not body.any()):
                 self.grid.integrate(pts_map, origin)
                 self.map_version += 1
                 assert self.grid.last_classes is not None
                 classes = self.grid.last_classes
+            elif "lidar" in self.sources:
+                assert body is not None
+                self.grid.integrate(pts_map[~body], origin)
+                self.map_version += 1
+                self.times.teammate_points += int(body.sum())
+                classes = self.grid.classify(pts_map, origin)  # the planner still sees them
             else:  # the local planner still avoids what the lidar sees
                 classes = self.grid.classify(pts_map, origin)
             self.mapped = MappedScan(result.points_base, pts_map, origin, classes)
@@ -307,10 +318,11 @@ class Perception:
         self.last_result = result
         return result
 
-    def add_depth(self, msg: Depth) -> bool:
+    def add_depth(self, msg: Depth, teammates: TeammateDiscs | None = None) -> bool:
         """Map a depth image (mapping source ``camera``) from where the camera was at its
-        stamp: the latest SLAM pose moved on by the wheels since that pose's scan. False when
-        it is not mapped: the camera is no source, or no scan has anchored the map yet."""
+        stamp: the latest SLAM pose moved on by the wheels since that pose's scan, leaving out
+        the pixels inside ``teammates``. False when it is not mapped: the camera is no source,
+        or no scan has anchored the map yet."""
         if "camera" not in self.sources or self.grid is None or self.last_ref_time is None:
             return False
         t0, c0 = time.perf_counter(), time.thread_time()
@@ -319,10 +331,16 @@ class Perception:
         now = self.odom.pose_at(msg.stamp)
         base = self.pose if prev is None or now is None else self.pose @ np.linalg.inv(prev) @ now
         camera = base @ pose_matrix(*msg.mount)
-        integrate_depth(
-            self.grid, msg.depth, fx=msg.fx, fy=msg.fy, cx=msg.cx, cy=msg.cy,
+        pts, no_return, limits = camera_points(
+            self.grid.config, msg.depth, fx=msg.fx, fy=msg.fy, cx=msg.cx, cy=msg.cy,
             camera_map=camera, sensor_height_m=self.model.spawn_z_m + msg.mount[2],
         )  # fmt: skip
+        if teammates:
+            body = teammates.contains(pts) & ~no_return
+            if body.any():
+                pts, no_return = pts[~body], no_return[~body]
+                self.times.teammate_points += int(body.sum())
+        self.grid.integrate(pts, camera[:3, 3], no_return=no_return, source=limits)
         self.map_version += 1
         self.times.depth_images += 1
         self.times.depth_ms += (time.perf_counter() - t0) * 1e3

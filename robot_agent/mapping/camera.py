@@ -119,6 +119,30 @@ def _first_per_voxel(points: np.ndarray, no_return: np.ndarray, inv_voxel: float
     return out[:m]
 
 
+def camera_points(
+    config: MappingConfig,
+    depth: np.ndarray,
+    *,
+    fx: float,
+    fy: float,
+    cx: float,
+    cy: float,
+    camera_map: np.ndarray,
+    sensor_height_m: float,
+) -> tuple[np.ndarray, np.ndarray, SourceLimits]:
+    """One depth image, taken from the 4x4 camera pose ``camera_map``, as the grid takes it:
+    map-frame points, their no-return flags (thinned when ``camera_voxel_m`` is set), and the
+    camera's range limits."""
+    limits = camera_limits(config, sensor_height_m=sensor_height_m)
+    far = max(limits.max_range_m, limits.no_return_range_m) + 1.0  # beyond both limits
+    pts, no_return = depth_points(
+        depth, fx=fx, fy=fy, cx=cx, cy=cy, camera_map=camera_map, no_return_m=far
+    )
+    if config.camera_voxel_m > 0.0:
+        pts, no_return = voxel_thin(pts, no_return, config.camera_voxel_m)
+    return pts, no_return, limits
+
+
 def integrate_depth(
     grid: OccupancyGrid,
     depth: np.ndarray,
@@ -131,12 +155,8 @@ def integrate_depth(
     sensor_height_m: float,
 ) -> ScanStats:
     """Add one depth image, taken from the 4x4 camera pose ``camera_map``, to ``grid``."""
-    cfg = grid.config
-    limits = camera_limits(cfg, sensor_height_m=sensor_height_m)
-    far = max(limits.max_range_m, limits.no_return_range_m) + 1.0  # beyond both limits
-    pts, no_return = depth_points(
-        depth, fx=fx, fy=fy, cx=cx, cy=cy, camera_map=camera_map, no_return_m=far
-    )
-    if cfg.camera_voxel_m > 0.0:
-        pts, no_return = voxel_thin(pts, no_return, cfg.camera_voxel_m)
+    pts, no_return, limits = camera_points(
+        grid.config, depth, fx=fx, fy=fy, cx=cx, cy=cy,
+        camera_map=camera_map, sensor_height_m=sensor_height_m,
+    )  # fmt: skip
     return grid.integrate(pts, camera_map[:3, 3], no_return=no_return, source=limits)

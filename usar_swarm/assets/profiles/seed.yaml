@@ -54,6 +54,9 @@ agent:
     # RTAB-Map's Grid/PreVoxelFiltering (default true) thins the cloud at Grid/CellSize
     # (default 0.05 m) before it segments ground and obstacles and ray-traces
     camera_voxel_m: 0.05
+    # RTAB-Map maps a teammate in view as it maps any obstacle (the seed's future work asks
+    # for "the ability to clear moving obstacles"); the default, written out
+    teammate_filter_m: 0.0
   nav:
     control_dt_s: 0.2        # as training: the command period follows the control tick
     # jackal_navigation's base_local_planner_params.yaml (params/, TrajectoryPlannerROS):

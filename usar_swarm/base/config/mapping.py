@@ -129,6 +129,13 @@ class MappingConfig(BaseModel):
         description="sensors whose points build the grid: the lidar's sweeps, the depth "
         "camera's images (sensors.depth_camera), or both; localization is the lidar's either way",
     )
+    teammate_filter_m: float = Field(
+        0.0,
+        ge=0,
+        description="points within this distance of a teammate's radio position, plus the "
+        "team's top speed times the beacon's age, are its body and not mapped (robot_agent."
+        "mapping.teammates); 0: teammates are mapped as any obstacle, as the seed's RTAB-Map did",
+    )
     camera_max_range_m: float = Field(
         5.0,
         gt=0,
