@@ -197,3 +197,25 @@ def test_dijkstra_kernel_equals_the_reference_to_the_bit(seed: int):
     )
     assert _same(got[0], want[0]) and _same(got[1], want[1])
     assert np.isfinite(got[0]).sum() > min(n, 2)
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_one_seed_dijkstra_settles_unsorted_to_the_bit(seed: int):
+    """From one seed the bucket kernel skips its sort by (distance, index): on big open maps
+    (many cells of one bucket, equal-cost ties everywhere), the recorded map and with a cost
+    limit, distances and anchors still equal the heap reference's."""
+    rng = np.random.default_rng(300 + seed)
+    if seed == 0:
+        state, trav = _recorded()
+        open_ = passable_mask(state, trav, resolution=RES, robot_radius_m=0.3)
+    else:
+        rows, cols = (int(v) for v in rng.integers(80, 260, size=2))
+        open_ = rng.random((rows, cols)) > rng.choice([0.0, 0.05, 0.3])
+    free = np.argwhere(open_)
+    src = free[rng.integers(len(free))][None]
+    cost = np.array([rng.choice([0.0, 0.5, np.sqrt(2.0)])])
+    max_cost = float(rng.choice([np.inf, 40.0]))
+    got = multi_source_dijkstra(open_, src, source_cost=cost, max_cost=max_cost)
+    want = ref.multi_source_dijkstra(open_, src, source_cost=cost, max_cost=max_cost)
+    assert _same(got[0], want[0]) and _same(got[1], want[1])
+    assert np.isfinite(got[0]).sum() > 500
