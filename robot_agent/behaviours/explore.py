@@ -82,6 +82,7 @@ class Explore(Behaviour):
         self.plans = 0
         self.plan_ms = 0.0
         self.done_at: float | None = None
+        self._matched_resolution: float | None = None  # see _match_navigator
 
     @classmethod
     def from_context(cls, ctx: BehaviourContext) -> Explore:
@@ -169,6 +170,7 @@ class Explore(Behaviour):
             return
         t0 = time.perf_counter()
         grid = per.grid
+        self._match_navigator(grid.resolution)
         state, trav = self._merged(grid)
         pose = per.pose
         xy = (float(pose[0, 3]), float(pose[1, 3]))
@@ -212,6 +214,16 @@ class Explore(Behaviour):
         self.goal = goal
         self._nav_id = nav.set_goal(goal.xy[0], goal.xy[1], None, hold_s=0.0, now=obs.now)
         self._nav_goal[self._nav_id] = goal
+
+    def _match_navigator(self, resolution: float) -> None:
+        """The explorer's clearance set to the global planner's lethal radius on a grid of
+        ``resolution`` (``explore.match_navigator``), once per resolution."""
+        if not self.cfg.match_navigator or resolution == self._matched_resolution:
+            return
+        nav = self.driver.navigator
+        radius = nav.robot_radius + nav.local.lethal_margin(resolution)
+        self.explorer.cfg = self.explorer.cfg.model_copy(update={"robot_radius_m": radius})
+        self._matched_resolution = resolution
 
     def _merged(self, grid: Any) -> tuple[np.ndarray, np.ndarray]:
         """Own grid and team map on the own grid's lattice (the team map resampled if needed)."""

@@ -335,6 +335,7 @@ class Policy(Explore):
         """Candidate rows and their goals, from the explorer's clusters and utilities."""
         k = self.pcfg.candidates
         mates = self._fresh_teammates(now)
+        self._match_navigator(grid.resolution)
         self.explorer.select(
             now, xy, state, trav,
             teammate_goals=teammate_claims(mates),

@@ -152,3 +152,33 @@ def test_the_navigator_takes_the_grid_at_each_search_when_told_to():
     cfg.agent.nav.grid_period_s = 0.5
     own = _grid_takes(behaviour(), FakePerception(per.grid, per.pose), ticks=30, dt=0.2)
     assert own == [round(0.2 + 0.6 * k, 6) for k in range(len(own))] and len(own) == 10
+
+
+def test_the_explorer_picks_no_goal_behind_a_gap_the_planner_will_not_take():
+    """A wall across the room with a 0.8 m gap, unknown beyond: wide enough for the robot's
+    0.33 m radius, too narrow for the planner's lethal radius (0.49 m). Matched to the
+    planner, the explorer finds nothing it can reach; with its own radius it sends the robot
+    at the gap."""
+    m = _room(60)
+    m[:, 40:42] = X
+    m[46:54, 40:42] = F  # 8 cells at 0.1 m
+    per = FakePerception(FakeGrid(m), planar_pose_matrix(-3.0, 0.0, 0.0))
+    cfg = Config()
+
+    def explore(match: bool) -> Explore:
+        update = {"match_navigator": match}
+        behaviour = Explore(
+            nav_cfg=cfg.agent.nav,
+            model=robot_model(cfg),
+            explore_cfg=cfg.agent.explore.model_copy(update=update),
+        )
+        behaviour.step(_obs(0.1, per))
+        return behaviour
+
+    matched, own = explore(True), explore(False)
+    nav = matched.driver.navigator
+    lethal = nav.robot_radius + nav.local.lethal_margin(RES)
+    assert matched.explorer.cfg.robot_radius_m == lethal and 0.45 < lethal < 0.5
+    assert own.explorer.cfg.robot_radius_m == cfg.agent.explore.robot_radius_m
+    assert own.goal is not None and own.goal.xy[0] > -0.8  # beyond the wall (x -1.0 to -0.8)
+    assert matched.goal is None and matched.explorer.done

@@ -28,7 +28,17 @@ class ExploreConfig(BaseModel):
     )
     gain_radius_m: float = Field(2.5, gt=0, description="half-side of the gain square")
     robot_radius_m: float = Field(
-        0.33, ge=0, description="clearance for the explorer's own cost-to-go field"
+        0.33,
+        ge=0,
+        description="clearance for the explorer's own cost-to-go field (when "
+        "match_navigator is off, or the explorer runs without a navigator)",
+    )
+    match_navigator: bool = Field(
+        False,
+        description="the clearance is the global planner's lethal radius instead (the robot's "
+        "radius, footprint padding and the local planner's cell margin), so the explorer picks "
+        "only goals the planner can reach; off, it may choose frontiers behind gaps the planner "
+        "will not take, and each ends 'no path'",
     )
     start_snap_m: float = Field(
         1.0, ge=0, description="how far the robot's cell may be snapped to a passable one"
