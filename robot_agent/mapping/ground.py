@@ -121,6 +121,67 @@ def _sector(dx: float, dy: float, sectors: int) -> int:
 
 
 @njit(cache=True)
+def _stack_flags(
+    rs: np.ndarray,
+    zs: np.ndarray,
+    nrs: np.ndarray,
+    a: int,
+    b: int,
+    k: int,
+    window: float,
+    stack_tol: float,
+    tan_ground: float,
+) -> tuple[bool, bool]:
+    """(stacked, foot) of the sector's point ``k`` (sorted order, indices ``a:b``, a return).
+
+    Stacked: a point ``q`` in its window (``q`` after ``k`` within ``window`` above ``rs[k]``,
+    before it within ``window`` below) lies lower by more than ``stack_tol + tan_ground |dr|``.
+    Foot: ``k`` is in the window of a point that lies higher by more than that. Each pair's
+    tests are written as for the pair ``(earlier, later)`` in sorted order (the later point's
+    range against the earlier one's window bounds), so float rounding decides every pair as a
+    test of all pairs would. The chain walk asks only for the points it would take as ground,
+    a fraction of the sector: the faces' points, which hold most pairs, fail the chain first.
+    """
+    rk = rs[k]
+    zk = zs[k]
+    stacked = False
+    foot = False
+    # Later points: within the window of k, or k within theirs; both tests only turn false
+    # as the range grows
+    up = rk + window
+    for q in range(k + 1, b):
+        rq = rs[q]
+        below = rq <= up  # q in k's window
+        above = rk >= rq - window  # k in q's window
+        if not (below or above):
+            break
+        if nrs[q]:
+            continue
+        dz = zk - zs[q]
+        allow = stack_tol + tan_ground * abs(rk - rq)
+        stacked |= below and dz > allow
+        foot |= above and -dz > allow
+        if stacked:
+            return True, foot
+    # Earlier points (the pair is (q, k)): k within q's window, or q within k's
+    for q in range(k - 1, a - 1, -1):
+        rq = rs[q]
+        in_q = rk <= rq + window  # k in q's window
+        in_k = rq >= rk - window  # q in k's window
+        if not (in_q or in_k):
+            break
+        if nrs[q]:
+            continue
+        dz = zs[q] - zk
+        allow = stack_tol + tan_ground * abs(rq - rk)
+        foot |= in_q and dz > allow
+        stacked |= in_k and -dz > allow
+        if stacked:
+            return True, foot
+    return stacked, foot
+
+
+@njit(cache=True)
 def classify_points(
     pts: np.ndarray,
     origins: np.ndarray,
@@ -151,6 +212,7 @@ def classify_points(
     After the sort every sector's range, height and no-return flag are copied into arrays in
     sorted order, so the stack test and the chain walk read memory in sequence rather than
     through the permutation (about a third of the cost of reading through it, same results).
+    The stack test is made only for the points the chain would take (``_stack_flags``).
     """
     n = pts.shape[0]
     per_point = origins.shape[0] > 1
@@ -208,45 +270,12 @@ def classify_points(
     for k in range(m):
         zs[k] = pts[order[k], 2]
         nrs[k] = no_return[order[k]]
-    stacked = np.zeros(m, np.bool_)
-    foot = np.zeros(m, np.bool_)
 
     # Walk each sector outward from the ground under the sensor
     for s in range(sectors):
         a, b = start[s], start[s + 1]
         if a == b:
             continue
-        # Points with a clearly lower point at about the same range sit on a vertical structure;
-        # that lower point is its foot. Each pair once: k sees q when q is within ``window``
-        # above it, q sees k when k is within ``window`` below it (both tests as written, so
-        # float rounding decides exactly as a per-point window would). Both tests only turn
-        # false as the range grows, so the pairs of k end at the first q failing both; the
-        # flags are only ever set, so they are ORed in without a branch per pair
-        for k in range(a, b):
-            if nrs[k]:
-                continue
-            rk = rs[k]
-            zk = zs[k]
-            up = rk + window
-            end = k + 1
-            while end < b and (rs[end] <= up or rk >= rs[end] - window):
-                end += 1
-            stacked_k = False
-            foot_k = False
-            for q in range(k + 1, end):
-                rq = rs[q]
-                dz = zk - zs[q]
-                allow = stack_tol + tan_ground * abs(rk - rq)
-                k_over_q = not nrs[q] and rq <= up and dz > allow
-                q_over_k = not nrs[q] and rk >= rq - window and -dz > allow
-                stacked_k |= k_over_q
-                foot_k |= q_over_k
-                foot[q] |= k_over_q
-                stacked[q] |= q_over_k
-            if stacked_k:
-                stacked[k] = True
-            if foot_k:
-                foot[k] = True
         o0 = order[a] if per_point else 0
         last_gz = origins[o0, 2] - sensor_height
         u_min = last_gz
@@ -264,8 +293,13 @@ def classify_points(
                     t_out[i] = min(t, no_return_range / ri)
                 continue
             u = pz - tan_ground * ri
-            if u <= u_min + tol and not stacked[k]:
-                cls_out[i] = _FOOT if foot[k] else _GROUND
+            ground = False
+            foot = False
+            if u <= u_min + tol:  # the chain takes it: ground unless it stands on a point
+                stacked, foot = _stack_flags(rs, zs, nrs, a, b, k, window, stack_tol, tan_ground)
+                ground = not stacked
+            if ground:
+                cls_out[i] = _FOOT if foot else _GROUND
                 t_out[i] = 1.0
                 last_gz = pz
                 if u < u_min:
