@@ -82,6 +82,14 @@ class LidarOdometry:
         self.cfg = cfg
         self._mount = np.asarray(mount, dtype=np.float64).copy()
         self._mount_inv = se3_inv(self._mount)
+        # A mount that does not turn the sensor moves points by its offset alone: ``p @ I.T``
+        # is ``p`` but for the sign of a zero coordinate (x * 1 and y * 0 are exact, and a sum
+        # with zeros is the non-zero term), which adding an offset of +0 or more settles the
+        # same way in both; an offset of -0 could keep the sign, so it takes the product
+        rot, shift = self._mount[:3, :3], self._mount[:3, 3]
+        self._shift_only = bool(
+            np.array_equal(rot, np.eye(3)) and not np.any((shift == 0.0) & np.signbit(shift))
+        )
         self._kiss = KissICP(to_kiss_config(cfg))
         self._kiss.last_pose = np.asarray(start_pose, dtype=np.float64) @ self._mount
         self._kiss.last_delta = np.eye(4)
@@ -335,4 +343,7 @@ class LidarOdometry:
         self._kiss.last_pose = new_pose
 
     def _to_base(self, points_sensor: np.ndarray) -> np.ndarray:
+        """Sensor-frame points (finite) in the base frame."""
+        if self._shift_only:
+            return points_sensor + self._mount[:3, 3]
         return points_sensor @ self._mount[:3, :3].T + self._mount[:3, 3]
