@@ -34,6 +34,7 @@ from robot_agent.slam.degeneracy import (
     planar_information,
     weak_directions,
 )
+from robot_agent.slam.deskew import deskew
 from robot_agent.slam.gravity import GravityObservation, level_toward, tilt_error
 from robot_agent.slam.kiss_config import to_kiss_config
 from robot_agent.slam.se3 import is_rigid, se3_inv, se3_orthonormalize, se3_scale, so3_log
@@ -292,8 +293,11 @@ class LidarOdometry:
             frame = self._kiss.preprocessor.preprocess(points, np.empty(0), np.eye(4))
             return frame.reshape(-1, 3), (t1 if self.cfg.deskew else 0.5 * (t0 + t1))
         motion = se3_scale(delta_sensor, span / dt)
-        frame = self._kiss.preprocessor.preprocess(points, times, motion)
-        return frame.reshape(-1, 3), t1
+        # KISS-ICP's preprocessor to the bit, with one SE(3) exponential per column's stamp
+        # instead of one per point (``slam/deskew.py``)
+        data = self._kiss.config.data
+        frame = deskew(points, np.ascontiguousarray(times), motion, data.min_range, data.max_range)
+        return frame, t1
 
     def _gravity_usable(self, gravity: GravityObservation | None) -> TypeGuard[GravityObservation]:
         """An IMU reading to level with: levelling on, samples in it, no unexplained motion."""

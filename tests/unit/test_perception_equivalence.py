@@ -11,6 +11,7 @@ import hashlib
 import math
 
 import numpy as np
+from kiss_icp.preprocess import Preprocessor
 from scipy.spatial import cKDTree
 
 from robot_agent.comm_node import ExchangeNode
@@ -23,7 +24,8 @@ from robot_agent.mapping.occupancy import OccupancyGrid
 from robot_agent.mapping.synthetic import scan
 from robot_agent.slam import LidarOdometry, SlamConfig
 from robot_agent.slam.degeneracy import neighbourhood_covariances
-from robot_agent.slam.se3 import is_rigid, se3_exp, se3_log, so3_log
+from robot_agent.slam.deskew import deskew
+from robot_agent.slam.se3 import is_rigid, se3_exp, se3_log, se3_scale, so3_log
 from tests.unit.test_gapfill import _cluttered
 from usar_swarm.base.config.mapping import MappingConfig
 from usar_swarm.base.geometry import planar_pose_matrix, pose_matrix
@@ -218,3 +220,67 @@ def test_the_neighbourhood_covariances_are_numpys_to_the_bit() -> None:
         centred = nb - nb.mean(axis=1, keepdims=True)
         want = np.einsum("mki,mkj->mij", centred, centred) / 10
         assert np.array_equal(neighbourhood_covariances(cloud, idx), want)
+
+
+def _motions(rng: np.random.Generator) -> list[np.ndarray]:
+    """Motions over a sweep: none, tiny (Sophus' series branches), a robot's, up to several
+    radians; pure turns and pure shifts; half turns about each axis (the quaternion's
+    non-trace branches)."""
+    out = [np.eye(4)]
+    for scale in (1e-13, 1e-9, 1e-6, 1e-3, 0.05, 0.3, 1.0, 2.0, 3.0):
+        for kind in range(3):
+            xi = rng.normal(size=6) * scale
+            if kind == 1:
+                xi[:3] = 0.0  # a pure turn
+            elif kind == 2:
+                xi[3:] *= 1e-12  # a shift with a rotation below Sophus' epsilon
+            out.append(se3_exp(xi))
+    for axis in range(3):
+        for angle in (0.999 * math.pi, 0.75 * math.pi):
+            xi = np.zeros(6)
+            xi[:3], xi[3 + axis] = rng.normal(size=3), angle
+            out.append(se3_exp(xi))
+    return out
+
+
+def test_the_deskew_is_kiss_icps_preprocessor_to_the_bit() -> None:
+    """Sweeps deskewed by the odometry's motions and by motions up to 3 rad: the same points
+    in the same order as KISS-ICP's C++ preprocessor (an order of a sum or a rounding changed
+    anywhere in the exponential, the logarithm or the products moves some of them by an ulp
+    at the larger motions)."""
+    rng = np.random.default_rng(17)
+    kiss = Preprocessor(max_range=100.0, min_range=0.0, deskew=True, max_num_threads=1)
+    sweeps = _sweeps(3)
+    cases = [(p, t, se3_scale(w, float(t.max() - t.min()) / 0.2)) for p, t, w in sweeps[1:]]
+    points, stamps, _ = sweeps[0]
+    cases += [(points, stamps, m) for m in _motions(rng)]
+    moved = 0
+    for p, t, motion in cases:
+        want = kiss.preprocess(p, t, motion)
+        got = deskew(p, t, motion, 0.0, 100.0)
+        assert got.shape == want.shape
+        assert np.array_equal(got.view(np.int64), want.view(np.int64))
+        moved += not np.array_equal(got, p)
+    assert moved == len(cases) - 1  # every motion but the identity moved the points
+
+
+def test_the_deskew_keeps_kiss_icps_range_band() -> None:
+    """Range limits set to points' own ranges, where summing the squares in another order
+    would give another range: the points kept are KISS-ICP's (strictly inside the band)."""
+    rng = np.random.default_rng(19)
+    points, stamps, _ = _sweeps(1)[0]
+    motion = se3_exp(rng.normal(size=6) * 0.3)
+    moved = Preprocessor(max_range=1e9, min_range=0.0, deskew=True, max_num_threads=1).preprocess(
+        points, stamps, motion
+    )
+    x, y, z = moved.T
+    ours = np.sqrt((x * x + y * y) + z * z)
+    other = np.sqrt(x * x + (y * y + z * z))
+    differ = np.nonzero(ours != other)[0]
+    assert len(differ) > 20
+    for i in differ[:20]:
+        for lo, hi in ((0.0, float(max(ours[i], other[i]))), (float(min(ours[i], other[i])), 1e9)):
+            kiss = Preprocessor(max_range=hi, min_range=lo, deskew=True, max_num_threads=1)
+            want = kiss.preprocess(points, stamps, motion)
+            got = deskew(points, stamps, motion, lo, hi)
+            assert got.shape == want.shape and np.array_equal(got, want)
