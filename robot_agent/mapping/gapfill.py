@@ -31,6 +31,40 @@ _OBSTACLE = np.uint8(PointClass.OBSTACLE)
 
 
 @njit(cache=True)
+def _bucket_sort(ang: np.ndarray) -> np.ndarray:
+    """Indices that sort the azimuths ``ang`` (in [-pi, pi]) ascending: a counting sort into
+    about one bucket per beam, then an insertion sort inside each bucket. The bucket index
+    ``int((a + pi) * scale)`` never decreases as ``a`` grows (each rounding is monotone), so
+    bucket order and the sort inside them together order every pair."""
+    m = ang.shape[0]
+    buckets = max(m, 1)
+    scale = buckets / (2.0 * math.pi)
+    key = np.empty(m, np.int64)
+    start = np.zeros(buckets + 1, np.int64)
+    for i in range(m):
+        b = min(max(int((ang[i] + math.pi) * scale), 0), buckets - 1)
+        key[i] = b
+        start[b + 1] += 1
+    for b in range(buckets):
+        start[b + 1] += start[b]
+    fill = start[:-1].copy()
+    order = np.empty(m, np.int64)
+    for i in range(m):
+        order[fill[key[i]]] = i
+        fill[key[i]] += 1
+    for b in range(buckets):
+        for k in range(start[b] + 1, start[b + 1]):
+            j = k - 1
+            item = order[k]
+            a = ang[item]
+            while j >= start[b] and ang[order[j]] > a:
+                order[j + 1] = order[j]
+                j -= 1
+            order[j + 1] = item
+    return order
+
+
+@njit(cache=True)
 def gap_beams(
     pts: np.ndarray,
     origin: np.ndarray,
@@ -65,8 +99,8 @@ def gap_beams(
         hit[m] = d if cls[i] == _OBSTACLE else np.inf
         m += 1
     # Any sort gives the same columns: beams of equal azimuth fall into one column, whose
-    # reach does not depend on the order its beams come in; a merge sort is the fastest here
-    order = np.argsort(ang[:m], kind="mergesort")
+    # reach does not depend on the order its beams come in
+    order = _bucket_sort(ang[:m])
     # Columns: beams less than a quarter step apart in azimuth (the rings of one column).
     # A column reaches as far as its farthest free beam, but not past its nearest hit
     col_a = np.empty(m)

@@ -18,7 +18,7 @@ from robot_agent.comm_node import ExchangeNode
 from robot_agent.exchange import GridSpec, MapExchange
 from robot_agent.exchange.team_map import TeamMap, TileUpdate, fuse_sum
 from robot_agent.exchange.tiles import encode_tile
-from robot_agent.mapping.gapfill import gap_beams
+from robot_agent.mapping.gapfill import _bucket_sort, gap_beams
 from robot_agent.mapping.ground import PointClass
 from robot_agent.mapping.occupancy import OccupancyGrid
 from robot_agent.mapping.synthetic import scan
@@ -117,6 +117,25 @@ def test_gap_beams_do_not_depend_on_the_order_of_the_points() -> None:
             np.ascontiguousarray(pts[p]), origin, cls[p], t_free[p], step, max_gap, 0.05
         )
         assert np.array_equal(got, want)
+
+
+def test_the_azimuth_bucket_sort_sorts() -> None:
+    """Ties, both ends of the turn, one ulp inside them, sizes from none to a sweep."""
+    rng = np.random.default_rng(23)
+    for n in (0, 1, 2, 3, 7, 100, 7000):
+        for _ in range(5):
+            ang = rng.uniform(-math.pi, math.pi, n)
+            if n >= 7:
+                ang[: n // 3] = ang[0]  # a column's rings share an azimuth
+                ang[1:5] = (
+                    math.pi,
+                    -math.pi,
+                    np.nextafter(math.pi, 0.0),
+                    -np.nextafter(math.pi, 0.0),
+                )
+            order = _bucket_sort(ang)
+            assert np.array_equal(np.sort(order), np.arange(n))
+            assert np.array_equal(ang[order], np.sort(ang))
 
 
 def _tristate_reference(team: TeamMap) -> np.ndarray:
