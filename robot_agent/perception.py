@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from numba import njit
 
 from robot_agent.mapping import OccupancyGrid
 from robot_agent.mapping.camera import integrate_depth
@@ -22,8 +23,57 @@ from robot_agent.slam.odometry import OdometryResult
 from usar_swarm.base.config import Config
 from usar_swarm.base.config.mapping import MappingConfig, map_extent_m
 from usar_swarm.base.config.models import RobotModelConfig
-from usar_swarm.base.geometry import planar_pose_matrix, pose_matrix, scan_to_points
+from usar_swarm.base.geometry import planar_pose_matrix, pose_matrix
 from usar_swarm.base.messages import Depth, Imu, LocalMap, Odom, Scan, unpack_layer
+
+
+def scan_points(scan: Scan) -> tuple[np.ndarray, np.ndarray]:
+    """(points [N, 3] float64 in the sensor frame, firing time [N] within the sweep) of the
+    cells with a return: ``usar_swarm.base.geometry.scan_to_points`` to the bit (the same
+    sines and cosines, the same products in the same precision), in one compiled pass instead
+    of a mask applied four times."""
+    ce = np.cos(scan.elevation)[:, None]
+    ca, sa = np.cos(scan.azimuth)[None, :], np.sin(scan.azimuth)[None, :]
+    ranges = np.ascontiguousarray(scan.ranges)
+    return _returns(
+        ranges,
+        np.ascontiguousarray(ce * ca),
+        np.ascontiguousarray(ce * sa),
+        np.ascontiguousarray(np.sin(scan.elevation)),
+        np.ascontiguousarray(scan.col_time),
+        ranges.dtype.type(0.0),
+    )
+
+
+@njit(cache=True)
+def _returns(
+    ranges: np.ndarray,
+    ce_ca: np.ndarray,
+    ce_sa: np.ndarray,
+    se: np.ndarray,
+    col_time: np.ndarray,
+    threshold: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Ring-major points and times of the cells whose range exceeds ``threshold``: the range
+    in float64 times the direction's factors (computed in the scan's precision)."""
+    rings, cols = ranges.shape
+    n = 0
+    for i in range(rings):
+        for j in range(cols):
+            n += ranges[i, j] > threshold
+    pts = np.empty((n, 3))
+    times = np.empty(n)
+    k = 0
+    for i in range(rings):
+        for j in range(cols):
+            if ranges[i, j] > threshold:
+                r = np.float64(ranges[i, j])
+                pts[k, 0] = r * np.float64(ce_ca[i, j])
+                pts[k, 1] = r * np.float64(ce_sa[i, j])
+                pts[k, 2] = r * np.float64(se[i])
+                times[k] = np.float64(col_time[j])
+                k += 1
+    return pts, times
 
 
 class OdomBuffer:
@@ -238,7 +288,7 @@ class Perception:
         """Register the scan (KISS-ICP seeded by wheel odometry), then map it."""
         self.mapped = None  # until this scan is mapped
         # Points and their absolute firing times
-        pts, _, t_rel = scan_to_points(scan.ranges, scan.elevation, scan.azimuth, scan.col_time)
+        pts, t_rel = scan_points(scan)
         if len(pts) < 3:
             return None
         times = scan.stamp + t_rel

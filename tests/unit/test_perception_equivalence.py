@@ -22,13 +22,16 @@ from robot_agent.mapping.gapfill import _bucket_sort, gap_beams
 from robot_agent.mapping.ground import PointClass
 from robot_agent.mapping.occupancy import OccupancyGrid
 from robot_agent.mapping.synthetic import scan
+from robot_agent.perception import scan_points
 from robot_agent.slam import LidarOdometry, SlamConfig
 from robot_agent.slam.degeneracy import neighbourhood_covariances
 from robot_agent.slam.deskew import deskew
 from robot_agent.slam.se3 import is_rigid, se3_exp, se3_log, se3_scale, so3_log
 from tests.unit.test_gapfill import _cluttered
+from usar_swarm.base.codec import decode, encode
 from usar_swarm.base.config.mapping import MappingConfig
-from usar_swarm.base.geometry import planar_pose_matrix, pose_matrix
+from usar_swarm.base.geometry import planar_pose_matrix, pose_matrix, scan_to_points
+from usar_swarm.base.messages import Scan
 
 MOUNT = pose_matrix(0.0, 0.0, 0.3, 0.0, 0.0, 0.0)
 COLUMNS = 450
@@ -303,3 +306,40 @@ def test_the_deskew_keeps_kiss_icps_range_band() -> None:
             want = kiss.preprocess(points, stamps, motion)
             got = deskew(points, stamps, motion, lo, hi)
             assert got.shape == want.shape and np.array_equal(got, want)
+
+
+def test_the_scans_points_are_scan_to_points_to_the_bit() -> None:
+    """Received (read-only) float32 scans and float64 ones; no returns, and NaN, inf and
+    negative ranges (which no valid message holds); the ring-major order and the firing times
+    of the shared geometry helper."""
+    rng = np.random.default_rng(29)
+    for rings, cols, dtype in ((16, 450, np.float32), (16, 1800, np.float32), (4, 7, np.float64)):
+        ranges = rng.uniform(0.3, 40.0, (rings, cols)).astype(dtype)
+        ranges[rng.random((rings, cols)) < 0.2] = 0.0
+        odd = ranges.copy()
+        odd[0, :4] = (np.nan, np.inf, -1.0, 1e-30)
+        sweeps = [
+            Scan(
+                robot="r1",
+                stamp=3.0,
+                seq=1,
+                ranges=r,
+                elevation=np.radians(np.linspace(-15.0, 15.0, rings)).astype(dtype),
+                azimuth=np.linspace(-np.pi, np.pi, cols, endpoint=False).astype(dtype),
+                col_time=(np.arange(cols) * (0.1 / cols)).astype(dtype),
+                mount=[0.0] * 6,
+                max_range=100.0,
+            )  # fmt: skip
+            for r in (ranges, odd)
+        ]
+        received = decode(encode(sweeps[0]), Scan)
+        assert received is not None and not received.ranges.flags.writeable
+        for msg in (*sweeps, received):
+            want_pts, _, want_t = scan_to_points(
+                msg.ranges, msg.elevation, msg.azimuth, msg.col_time
+            )
+            got_pts, got_t = scan_points(msg)
+            assert got_pts.dtype == want_pts.dtype and got_t.dtype == want_t.dtype
+            assert np.array_equal(got_pts.view(np.int64), want_pts.view(np.int64))
+            assert np.array_equal(got_t.view(np.int64), want_t.view(np.int64))
+            assert len(got_pts) > 0.7 * rings * cols
