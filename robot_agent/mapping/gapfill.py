@@ -33,34 +33,36 @@ _OBSTACLE = np.uint8(PointClass.OBSTACLE)
 @njit(cache=True)
 def _bucket_sort(ang: np.ndarray) -> np.ndarray:
     """Indices that sort the azimuths ``ang`` (in [-pi, pi]) ascending: a counting sort into
-    about one bucket per beam, then an insertion sort inside each bucket. The bucket index
+    about one bucket per beam, then a swapping sort inside each bucket. The bucket index
     ``int((a + pi) * scale)`` never decreases as ``a`` grows (each rounding is monotone), so
     bucket order and the sort inside them together order every pair."""
     m = ang.shape[0]
     buckets = max(m, 1)
     scale = buckets / (2.0 * math.pi)
     key = np.empty(m, np.int64)
-    start = np.zeros(buckets + 1, np.int64)
+    edge = np.zeros(buckets + 1, np.int64)  # bucket b's start, then its end after the scatter
     for i in range(m):
         b = min(max(int((ang[i] + math.pi) * scale), 0), buckets - 1)
         key[i] = b
-        start[b + 1] += 1
+        edge[b + 1] += 1
     for b in range(buckets):
-        start[b + 1] += start[b]
-    fill = start[:-1].copy()
+        edge[b + 1] += edge[b]
     order = np.empty(m, np.int64)
     for i in range(m):
-        order[fill[key[i]]] = i
-        fill[key[i]] += 1
+        order[edge[key[i]]] = i
+        edge[key[i]] += 1
+    # Inside each bucket (one beam on average): swap a beam back while it is smaller
+    lo = 0
     for b in range(buckets):
-        for k in range(start[b] + 1, start[b + 1]):
-            j = k - 1
-            item = order[k]
-            a = ang[item]
-            while j >= start[b] and ang[order[j]] > a:
-                order[j + 1] = order[j]
-                j -= 1
-            order[j + 1] = item
+        hi = edge[b]
+        k = lo + 1
+        while k < hi:
+            if k > lo and ang[order[k - 1]] > ang[order[k]]:
+                order[k - 1], order[k] = order[k], order[k - 1]
+                k -= 1
+            else:
+                k += 1
+        lo = hi
     return order
 
 
