@@ -31,6 +31,42 @@ _OBSTACLE = np.uint8(PointClass.OBSTACLE)
 
 
 @njit(cache=True)
+def _bucket_sort(ang: np.ndarray) -> np.ndarray:
+    """Indices that sort the azimuths ``ang`` (in [-pi, pi]) ascending: a counting sort into
+    about one bucket per beam, then a swapping sort inside each bucket. The bucket index
+    ``int((a + pi) * scale)`` never decreases as ``a`` grows (each rounding is monotone), so
+    bucket order and the sort inside them together order every pair."""
+    m = ang.shape[0]
+    buckets = max(m, 1)
+    scale = buckets / (2.0 * math.pi)
+    key = np.empty(m, np.int64)
+    edge = np.zeros(buckets + 1, np.int64)  # bucket b's start, then its end after the scatter
+    for i in range(m):
+        b = min(max(int((ang[i] + math.pi) * scale), 0), buckets - 1)
+        key[i] = b
+        edge[b + 1] += 1
+    for b in range(buckets):
+        edge[b + 1] += edge[b]
+    order = np.empty(m, np.int64)
+    for i in range(m):
+        order[edge[key[i]]] = i
+        edge[key[i]] += 1
+    # Inside each bucket (one beam on average): swap a beam back while it is smaller
+    lo = 0
+    for b in range(buckets):
+        hi = edge[b]
+        k = lo + 1
+        while k < hi:
+            if k > lo and ang[order[k - 1]] > ang[order[k]]:
+                order[k - 1], order[k] = order[k], order[k - 1]
+                k -= 1
+            else:
+                k += 1
+        lo = hi
+    return order
+
+
+@njit(cache=True)
 def gap_beams(
     pts: np.ndarray,
     origin: np.ndarray,
@@ -65,8 +101,8 @@ def gap_beams(
         hit[m] = d if cls[i] == _OBSTACLE else np.inf
         m += 1
     # Any sort gives the same columns: beams of equal azimuth fall into one column, whose
-    # reach does not depend on the order its beams come in; a merge sort is the fastest here
-    order = np.argsort(ang[:m], kind="mergesort")
+    # reach does not depend on the order its beams come in
+    order = _bucket_sort(ang[:m])
     # Columns: beams less than a quarter step apart in azimuth (the rings of one column).
     # A column reaches as far as its farthest free beam, but not past its nearest hit
     col_a = np.empty(m)

@@ -34,6 +34,7 @@ from robot_agent.slam.degeneracy import (
     planar_information,
     weak_directions,
 )
+from robot_agent.slam.deskew import deskew
 from robot_agent.slam.gravity import GravityObservation, level_toward, tilt_error
 from robot_agent.slam.kiss_config import to_kiss_config
 from robot_agent.slam.se3 import is_rigid, se3_inv, se3_orthonormalize, se3_scale, so3_log
@@ -82,6 +83,14 @@ class LidarOdometry:
         self.cfg = cfg
         self._mount = np.asarray(mount, dtype=np.float64).copy()
         self._mount_inv = se3_inv(self._mount)
+        # A mount that does not turn the sensor moves points by its offset alone: ``p @ I.T``
+        # is ``p`` but for the sign of a zero coordinate (x * 1 and y * 0 are exact, and a sum
+        # with zeros is the non-zero term), which adding an offset of +0 or more settles the
+        # same way in both; an offset of -0 could keep the sign, so it takes the product
+        rot, shift = self._mount[:3, :3], self._mount[:3, 3]
+        self._shift_only = bool(
+            np.array_equal(rot, np.eye(3)) and not np.any((shift == 0.0) & np.signbit(shift))
+        )
         self._kiss = KissICP(to_kiss_config(cfg))
         self._kiss.last_pose = np.asarray(start_pose, dtype=np.float64) @ self._mount
         self._kiss.last_delta = np.eye(4)
@@ -284,8 +293,11 @@ class LidarOdometry:
             frame = self._kiss.preprocessor.preprocess(points, np.empty(0), np.eye(4))
             return frame.reshape(-1, 3), (t1 if self.cfg.deskew else 0.5 * (t0 + t1))
         motion = se3_scale(delta_sensor, span / dt)
-        frame = self._kiss.preprocessor.preprocess(points, times, motion)
-        return frame.reshape(-1, 3), t1
+        # KISS-ICP's preprocessor to the bit, with one SE(3) exponential per column's stamp
+        # instead of one per point (``slam/deskew.py``)
+        data = self._kiss.config.data
+        frame = deskew(points, np.ascontiguousarray(times), motion, data.min_range, data.max_range)
+        return frame, t1
 
     def _gravity_usable(self, gravity: GravityObservation | None) -> TypeGuard[GravityObservation]:
         """An IMU reading to level with: levelling on, samples in it, no unexplained motion."""
@@ -335,4 +347,7 @@ class LidarOdometry:
         self._kiss.last_pose = new_pose
 
     def _to_base(self, points_sensor: np.ndarray) -> np.ndarray:
+        """Sensor-frame points (finite) in the base frame."""
+        if self._shift_only:
+            return points_sensor + self._mount[:3, 3]
         return points_sensor @ self._mount[:3, :3].T + self._mount[:3, 3]

@@ -11,22 +11,27 @@ import hashlib
 import math
 
 import numpy as np
+from kiss_icp.preprocess import Preprocessor
 from scipy.spatial import cKDTree
 
 from robot_agent.comm_node import ExchangeNode
 from robot_agent.exchange import GridSpec, MapExchange
 from robot_agent.exchange.team_map import TeamMap, TileUpdate, fuse_sum
 from robot_agent.exchange.tiles import encode_tile
-from robot_agent.mapping.gapfill import gap_beams
+from robot_agent.mapping.gapfill import _bucket_sort, gap_beams
 from robot_agent.mapping.ground import PointClass
 from robot_agent.mapping.occupancy import OccupancyGrid
 from robot_agent.mapping.synthetic import scan
+from robot_agent.perception import scan_points
 from robot_agent.slam import LidarOdometry, SlamConfig
 from robot_agent.slam.degeneracy import neighbourhood_covariances
-from robot_agent.slam.se3 import is_rigid, se3_exp, se3_log, so3_log
+from robot_agent.slam.deskew import deskew
+from robot_agent.slam.se3 import is_rigid, se3_exp, se3_log, se3_scale, so3_log
 from tests.unit.test_gapfill import _cluttered
+from usar_swarm.base.codec import decode, encode
 from usar_swarm.base.config.mapping import MappingConfig
-from usar_swarm.base.geometry import planar_pose_matrix, pose_matrix
+from usar_swarm.base.geometry import planar_pose_matrix, pose_matrix, scan_to_points
+from usar_swarm.base.messages import Scan
 
 MOUNT = pose_matrix(0.0, 0.0, 0.3, 0.0, 0.0, 0.0)
 COLUMNS = 450
@@ -115,6 +120,25 @@ def test_gap_beams_do_not_depend_on_the_order_of_the_points() -> None:
             np.ascontiguousarray(pts[p]), origin, cls[p], t_free[p], step, max_gap, 0.05
         )
         assert np.array_equal(got, want)
+
+
+def test_the_azimuth_bucket_sort_sorts() -> None:
+    """Ties, both ends of the turn, one ulp inside them, sizes from none to a sweep."""
+    rng = np.random.default_rng(23)
+    for n in (0, 1, 2, 3, 7, 100, 7000):
+        for _ in range(5):
+            ang = rng.uniform(-math.pi, math.pi, n)
+            if n >= 7:
+                ang[: n // 3] = ang[0]  # a column's rings share an azimuth
+                ang[1:5] = (
+                    math.pi,
+                    -math.pi,
+                    np.nextafter(math.pi, 0.0),
+                    -np.nextafter(math.pi, 0.0),
+                )
+            order = _bucket_sort(ang)
+            assert np.array_equal(np.sort(order), np.arange(n))
+            assert np.array_equal(ang[order], np.sort(ang))
 
 
 def _tristate_reference(team: TeamMap) -> np.ndarray:
@@ -218,3 +242,104 @@ def test_the_neighbourhood_covariances_are_numpys_to_the_bit() -> None:
         centred = nb - nb.mean(axis=1, keepdims=True)
         want = np.einsum("mki,mkj->mij", centred, centred) / 10
         assert np.array_equal(neighbourhood_covariances(cloud, idx), want)
+
+
+def _motions(rng: np.random.Generator) -> list[np.ndarray]:
+    """Motions over a sweep: none, tiny (Sophus' series branches), a robot's, up to several
+    radians; pure turns and pure shifts; half turns about each axis (the quaternion's
+    non-trace branches)."""
+    out = [np.eye(4)]
+    for scale in (1e-13, 1e-9, 1e-6, 1e-3, 0.05, 0.3, 1.0, 2.0, 3.0):
+        for kind in range(3):
+            xi = rng.normal(size=6) * scale
+            if kind == 1:
+                xi[:3] = 0.0  # a pure turn
+            elif kind == 2:
+                xi[3:] *= 1e-12  # a shift with a rotation below Sophus' epsilon
+            out.append(se3_exp(xi))
+    for axis in range(3):
+        for angle in (0.999 * math.pi, 0.75 * math.pi):
+            xi = np.zeros(6)
+            xi[:3], xi[3 + axis] = rng.normal(size=3), angle
+            out.append(se3_exp(xi))
+    return out
+
+
+def test_the_deskew_is_kiss_icps_preprocessor_to_the_bit() -> None:
+    """Sweeps deskewed by the odometry's motions and by motions up to 3 rad: the same points
+    in the same order as KISS-ICP's C++ preprocessor (an order of a sum or a rounding changed
+    anywhere in the exponential, the logarithm or the products moves some of them by an ulp
+    at the larger motions)."""
+    rng = np.random.default_rng(17)
+    kiss = Preprocessor(max_range=100.0, min_range=0.0, deskew=True, max_num_threads=1)
+    sweeps = _sweeps(3)
+    cases = [(p, t, se3_scale(w, float(t.max() - t.min()) / 0.2)) for p, t, w in sweeps[1:]]
+    points, stamps, _ = sweeps[0]
+    cases += [(points, stamps, m) for m in _motions(rng)]
+    moved = 0
+    for p, t, motion in cases:
+        want = kiss.preprocess(p, t, motion)
+        got = deskew(p, t, motion, 0.0, 100.0)
+        assert got.shape == want.shape
+        assert np.array_equal(got.view(np.int64), want.view(np.int64))
+        moved += not np.array_equal(got, p)
+    assert moved == len(cases) - 1  # every motion but the identity moved the points
+
+
+def test_the_deskew_keeps_kiss_icps_range_band() -> None:
+    """Range limits set to points' own ranges, where summing the squares in another order
+    would give another range: the points kept are KISS-ICP's (strictly inside the band)."""
+    rng = np.random.default_rng(19)
+    points, stamps, _ = _sweeps(1)[0]
+    motion = se3_exp(rng.normal(size=6) * 0.3)
+    moved = Preprocessor(max_range=1e9, min_range=0.0, deskew=True, max_num_threads=1).preprocess(
+        points, stamps, motion
+    )
+    x, y, z = moved.T
+    ours = np.sqrt((x * x + y * y) + z * z)
+    other = np.sqrt(x * x + (y * y + z * z))
+    differ = np.nonzero(ours != other)[0]
+    assert len(differ) > 20
+    for i in differ[:20]:
+        for lo, hi in ((0.0, float(max(ours[i], other[i]))), (float(min(ours[i], other[i])), 1e9)):
+            kiss = Preprocessor(max_range=hi, min_range=lo, deskew=True, max_num_threads=1)
+            want = kiss.preprocess(points, stamps, motion)
+            got = deskew(points, stamps, motion, lo, hi)
+            assert got.shape == want.shape and np.array_equal(got, want)
+
+
+def test_the_scans_points_are_scan_to_points_to_the_bit() -> None:
+    """Received (read-only) float32 scans and float64 ones; no returns, and NaN, inf and
+    negative ranges (which no valid message holds); the ring-major order and the firing times
+    of the shared geometry helper."""
+    rng = np.random.default_rng(29)
+    for rings, cols, dtype in ((16, 450, np.float32), (16, 1800, np.float32), (4, 7, np.float64)):
+        ranges = rng.uniform(0.3, 40.0, (rings, cols)).astype(dtype)
+        ranges[rng.random((rings, cols)) < 0.2] = 0.0
+        odd = ranges.copy()
+        odd[0, :4] = (np.nan, np.inf, -1.0, 1e-30)
+        sweeps = [
+            Scan(
+                robot="r1",
+                stamp=3.0,
+                seq=1,
+                ranges=r,
+                elevation=np.radians(np.linspace(-15.0, 15.0, rings)).astype(dtype),
+                azimuth=np.linspace(-np.pi, np.pi, cols, endpoint=False).astype(dtype),
+                col_time=(np.arange(cols) * (0.1 / cols)).astype(dtype),
+                mount=[0.0] * 6,
+                max_range=100.0,
+            )  # fmt: skip
+            for r in (ranges, odd)
+        ]
+        received = decode(encode(sweeps[0]), Scan)
+        assert received is not None and not received.ranges.flags.writeable
+        for msg in (*sweeps, received):
+            want_pts, _, want_t = scan_to_points(
+                msg.ranges, msg.elevation, msg.azimuth, msg.col_time
+            )
+            got_pts, got_t = scan_points(msg)
+            assert got_pts.dtype == want_pts.dtype and got_t.dtype == want_t.dtype
+            assert np.array_equal(got_pts.view(np.int64), want_pts.view(np.int64))
+            assert np.array_equal(got_t.view(np.int64), want_t.view(np.int64))
+            assert len(got_pts) > 0.7 * rings * cols
