@@ -4,11 +4,13 @@ KISS-ICP still localizes on the lidar."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 import pytest
 
+from robot_agent.mapping.teammates import TeammateDiscs
 from robot_agent.perception import Perception
 from usar_swarm.base.codec import decode, encode
 from usar_swarm.base.config import Config, load_config, robot_model
@@ -17,7 +19,9 @@ from usar_swarm.base.messages import Depth, Odom, Scan
 from world_server.sim import Sim
 
 
-def camera_config(sources: list[str]) -> Config:
+def camera_config(sources: list[str], **extra: object) -> Config:
+    """One robot in a 10 x 10 m world with the depth camera at 2 Hz; ``extra`` adds dotted
+    overrides."""
     return load_config(
         overrides={
             "world.size_m": [10, 10],
@@ -32,18 +36,19 @@ def camera_config(sources: list[str]) -> Config:
             "sensors.depth_camera.rate_hz": 2.0,
             "agent.slam.scan_period_s": 0.2,
             "agent.mapping.sources": sources,
+            **extra,
         }
     )
 
 
-def drive(cfg: Config, seconds: float) -> tuple[Sim, list[tuple[str, Any]]]:
-    """One robot turning slowly in place for ``seconds``; the messages in publishing order,
-    each encoded and decoded as it would cross Zenoh."""
+def drive(cfg: Config, seconds: float, w: float = 0.6) -> tuple[Sim, list[tuple[str, Any]]]:
+    """r1 turning in place at ``w`` for ``seconds``; its messages in publishing order, each
+    encoded and decoded as it would cross Zenoh."""
     out: list[tuple[str, Any]] = []
     types = {"scan": Scan, "odom": Odom, "camera/depth": Depth}
 
     def publish(robot: str, topic: str, msg: Any) -> None:
-        if topic in types:
+        if robot == "r1" and topic in types:
             back = decode(encode(msg), types[topic])
             assert back is not None, f"{topic} failed its own validation"
             out.append((topic, back))
@@ -55,14 +60,20 @@ def drive(cfg: Config, seconds: float) -> tuple[Sim, list[tuple[str, Any]]]:
     sim = Sim.from_config(cfg, publish=publish, laps=NoLaps())
     steps = round(seconds / cfg.run.physics_dt_s)
     for _ in range(steps):
-        sim.command("r1", v=0.0, w=0.6, tick=0)
+        sim.command("r1", v=0.0, w=w, tick=0)
         sim.step()
     return sim, out
 
 
-def perceive(cfg: Config, sim: Sim, messages: list[tuple[str, Any]]) -> Perception:
-    """The agent's perception fed in order: odometry, then each scan, then the depth images
-    that came with it (as the agent maps them after the tick's scan)."""
+def perceive(
+    cfg: Config,
+    sim: Sim,
+    messages: list[tuple[str, Any]],
+    teammates: Callable[[float], TeammateDiscs | None] = lambda now: None,
+) -> Perception:
+    """r1's perception fed in order: odometry, then each scan, then the depth images that
+    came with it (as the agent maps them after the tick's scan); ``teammates`` gives the
+    discs the agent would pass at a stamp."""
     start = sim.robots["r1"].start
     per = Perception(cfg, robot_model(cfg), pose_matrix(*start))
     pending: list[Depth] = []
@@ -72,9 +83,9 @@ def perceive(cfg: Config, sim: Sim, messages: list[tuple[str, Any]]) -> Percepti
         elif topic == "camera/depth":
             pending.append(msg)
         elif topic == "scan":
-            per.add_scan(msg)
+            per.add_scan(msg, teammates(msg.stamp))
             for depth in pending:
-                per.add_depth(depth)
+                per.add_depth(depth, teammates(depth.stamp))
             pending.clear()
     return per
 

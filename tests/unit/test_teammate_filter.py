@@ -11,10 +11,8 @@ import pytest
 from robot_agent.mapping import OCCUPIED
 from robot_agent.mapping.teammates import TeammateDiscs
 from robot_agent.perception import Perception
-from usar_swarm.base.codec import decode, encode
-from usar_swarm.base.config import Config, load_config, robot_model
-from usar_swarm.base.geometry import pose_matrix
-from usar_swarm.base.messages import Depth, Odom, Scan
+from tests.unit.test_camera_source import camera_config, drive, perceive
+from usar_swarm.base.config import Config
 from world_server.sim import Sim
 
 R2_XY = (2.0, 0.0)  # 2 m in front of r1, inside the camera's 5 m map range
@@ -32,56 +30,32 @@ def test_discs_grow_with_the_beacons_age_and_drop_old_beacons() -> None:
 
 
 def two_robot_config(filter_m: float, sources: list[str]) -> Config:
-    return load_config(
-        overrides={
-            "world.size_m": [10, 10],
+    """r1 at the origin looking along x, r2 standing 2 m ahead of it, no obstacles."""
+    return camera_config(
+        sources,
+        **{
             "world.obstacles.density": 0.0,
             "robots.count": 2,
             "robots.start": "explicit",
             "robots.poses": [[0.0, 0.0, 0.0], [R2_XY[0], R2_XY[1], 1.57]],
-            "run.seed": 4,
-            "run.physics_dt_s": 0.02,
-            "sensors.lidar.horizontal_resolution": 450,
-            "sensors.lidar.rate_hz": 5.0,
-            "sensors.imu.enabled": False,
-            "sensors.depth_camera.enabled": True,
-            "sensors.depth_camera.rate_hz": 2.0,
-            "agent.slam.scan_period_s": 0.2,
-            "agent.mapping.sources": sources,
             "agent.mapping.teammate_filter_m": filter_m,
-        }
+        },
     )
 
 
 @pytest.fixture(scope="module")
-def standing() -> list[tuple[str, Any]]:
+def standing() -> tuple[Sim, list[tuple[str, Any]]]:
     """Two seconds of r1 standing still, looking at r2; r1's messages as they cross Zenoh."""
     cfg = two_robot_config(0.0, ["camera"])
-    out: list[tuple[str, Any]] = []
-    types = {"scan": Scan, "odom": Odom, "camera/depth": Depth}
-
-    def publish(robot: str, topic: str, msg: Any) -> None:
-        if robot == "r1" and topic in types:
-            back = decode(encode(msg), types[topic])
-            assert back is not None
-            out.append((topic, back))
-
-    class NoLaps:
-        def lap(self, stage: str) -> None:
-            pass
-
-    sim = Sim.from_config(cfg, publish=publish, laps=NoLaps())
-    for _ in range(round(2.0 / cfg.run.physics_dt_s)):
-        sim.step()
+    sim, messages = drive(cfg, 2.0, w=0.0)
     sim.close()
-    return out
+    return sim, messages
 
 
-def r1_map(filter_m: float, sources: list[str], messages: list[tuple[str, Any]]) -> Perception:
+def r1_map(filter_m: float, sources: list[str], standing: tuple[Sim, Any]) -> Perception:
     """r1's perception on the messages, with r2's beacon (its true position, 0.5 s old)
     turned into discs as the agent does when the filter is on."""
     cfg = two_robot_config(filter_m, sources)
-    per = Perception(cfg, robot_model(cfg), pose_matrix(0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
 
     def discs(now: float) -> TeammateDiscs | None:
         if filter_m <= 0:
@@ -91,25 +65,15 @@ def r1_map(filter_m: float, sources: list[str], messages: list[tuple[str, Any]])
             beacon, now, radius_m=filter_m, speed_mps=0.5, max_age_s=2.0
         )
 
-    pending: list[Depth] = []
-    for topic, msg in messages:
-        if topic == "odom":
-            per.add_odom(msg)
-        elif topic == "camera/depth":
-            pending.append(msg)
-        elif topic == "scan":
-            per.add_scan(msg, discs(msg.stamp))
-            for depth in pending:
-                per.add_depth(depth, discs(depth.stamp))
-            pending.clear()
-    return per
+    return perceive(cfg, *standing, teammates=discs)
 
 
 def occupied_near_r2(per: Perception) -> int:
     assert per.grid is not None
     state = per.grid.state()
     rows, cols = state.shape
-    xy = per.grid.cell_to_world(np.stack(np.mgrid[0:rows, 0:cols], axis=-1))
+    rr, cc = np.mgrid[0:rows, 0:cols]
+    xy = per.grid.cell_to_world(np.stack((rr, cc), axis=-1))
     near = np.hypot(xy[..., 0] - R2_XY[0], xy[..., 1] - R2_XY[1]) < 0.6
     return int((state[near] == OCCUPIED).sum())
 
