@@ -23,7 +23,7 @@ from functools import lru_cache
 import numpy as np
 from numba import njit
 
-from robot_agent.mapping.occupancy import OccupancyGrid, ScanStats, SourceLimits
+from robot_agent.mapping.occupancy import SourceLimits
 from usar_swarm.base.config.mapping import MappingConfig
 from usar_swarm.base.geometry import pinhole_rays
 
@@ -141,22 +141,3 @@ def camera_points(
     if config.camera_voxel_m > 0.0:
         pts, no_return = voxel_thin(pts, no_return, config.camera_voxel_m)
     return pts, no_return, limits
-
-
-def integrate_depth(
-    grid: OccupancyGrid,
-    depth: np.ndarray,
-    *,
-    fx: float,
-    fy: float,
-    cx: float,
-    cy: float,
-    camera_map: np.ndarray,
-    sensor_height_m: float,
-) -> ScanStats:
-    """Add one depth image, taken from the 4x4 camera pose ``camera_map``, to ``grid``."""
-    pts, no_return, limits = camera_points(
-        grid.config, depth, fx=fx, fy=fy, cx=cx, cy=cy,
-        camera_map=camera_map, sensor_height_m=sensor_height_m,
-    )  # fmt: skip
-    return grid.integrate(pts, camera_map[:3, 3], no_return=no_return, source=limits)

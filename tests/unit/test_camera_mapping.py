@@ -9,7 +9,8 @@ import pybullet as p
 import pytest
 
 from robot_agent.mapping import FREE, OCCUPIED, MappingConfig, OccupancyGrid
-from robot_agent.mapping.camera import depth_points, integrate_depth, voxel_thin
+from robot_agent.mapping.camera import camera_points, depth_points, voxel_thin
+from robot_agent.mapping.occupancy import ScanStats
 from usar_swarm.base.config.models import DepthCameraConfig
 from usar_swarm.base.geometry import pose_matrix
 from world_server.sensors.casters import make_caster
@@ -19,6 +20,17 @@ from world_server.sensors.depth_camera import DepthCamera, fire_depth_cameras
 def add_box(cid: int, half: tuple[float, float, float], pos: tuple[float, float, float]) -> int:
     shape = p.createCollisionShape(p.GEOM_BOX, halfExtents=half, physicsClientId=cid)
     return p.createMultiBody(0, shape, basePosition=pos, physicsClientId=cid)
+
+
+def map_image(
+    grid: OccupancyGrid, depth: np.ndarray, camera: DepthCamera, cam_pose: np.ndarray
+) -> ScanStats:
+    """One depth image into ``grid`` as the agent's perception maps it, the camera 0.3 m up."""
+    pts, no_return, limits = camera_points(
+        grid.config, depth, fx=camera.fx, fy=camera.fy, cx=camera.cx, cy=camera.cy,
+        camera_map=cam_pose, sensor_height_m=0.3,
+    )  # fmt: skip
+    return grid.integrate(pts, cam_pose[:3, 3], no_return=no_return, source=limits)
 
 
 def cell_angles(grid: OccupancyGrid, origin: np.ndarray, yaw: float) -> tuple[np.ndarray, ...]:
@@ -58,10 +70,7 @@ def test_camera_clears_only_inside_its_frustum_and_range(
         bounds=(-8.0, -8.0, 8.0, 8.0), camera_max_range_m=5.0, camera_voxel_m=voxel_m
     )
     grid = OccupancyGrid(mapping)
-    stats = integrate_depth(
-        grid, depth, fx=camera.fx, fy=camera.fy, cx=camera.cx, cy=camera.cy,
-        camera_map=cam_pose, sensor_height_m=0.3,
-    )  # fmt: skip
+    stats = map_image(grid, depth, camera, cam_pose)
     touched = grid.log_odds != 0
     state = grid.state()
     bearing, dist = cell_angles(grid, cam_pose[:3, 3], yaw)
@@ -135,10 +144,7 @@ def test_a_thinned_depth_image_maps_nearly_what_the_whole_image_maps(client: int
     states = []
     for voxel_m in (0.0, 0.05):
         grid = OccupancyGrid(MappingConfig(bounds=(-8.0, -8.0, 8.0, 8.0), camera_voxel_m=voxel_m))
-        integrate_depth(
-            grid, depth, fx=camera.fx, fy=camera.fy, cx=camera.cx, cy=camera.cy,
-            camera_map=cam_pose, sensor_height_m=0.3,
-        )  # fmt: skip
+        map_image(grid, depth, camera, cam_pose)
         states.append((grid.state(), grid.log_odds != 0))
     (full, full_touched), (thin, thin_touched) = states
     touched = full_touched | thin_touched
