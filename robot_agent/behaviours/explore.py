@@ -220,8 +220,7 @@ class Explore(Behaviour):
         ``resolution`` (``explore.match_navigator``), once per resolution."""
         if not self.cfg.match_navigator or resolution == self._matched_resolution:
             return
-        nav = self.driver.navigator
-        radius = nav.robot_radius + nav.local.lethal_margin(resolution)
+        radius = self.driver.navigator.lethal_radius(resolution)
         self.explorer.cfg = self.explorer.cfg.model_copy(update={"robot_radius_m": radius})
         self._matched_resolution = resolution
 

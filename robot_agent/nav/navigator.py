@@ -400,7 +400,7 @@ class Navigator:
                 grid.state,
                 grid.traversable,
                 resolution=grid.resolution,
-                robot_radius=self.robot_radius + self.local.lethal_margin(grid.resolution),
+                robot_radius=self.lethal_radius(grid.resolution),
                 inflation_radius=self.cfg.inflation_radius_m,
                 cost_scaling=self.cfg.cost_scaling_factor,
                 unknown_cost=self.cfg.unknown_cost if self.cfg.allow_unknown else None,
@@ -420,6 +420,11 @@ class Navigator:
             self._lethal = (cost, cost == LETHAL)
         return self._lethal[1]
 
+    def lethal_radius(self, resolution: float) -> float:
+        """How close to an obstacle cell the robot's centre may not come on a grid of
+        ``resolution``: its radius, the footprint padding and the local planner's cell margin."""
+        return self.robot_radius + self.local.lethal_margin(resolution)
+
     def _flagless_costmap(self, grid: NavGrid) -> np.ndarray:
         """The costmap with every known-free cell traversable: the mapper's slope and step
         flags ignored (occupied cells stay lethal). Reused while the grid is unchanged."""
@@ -430,7 +435,7 @@ class Navigator:
                 grid.state,
                 free,
                 resolution=grid.resolution,
-                robot_radius=self.robot_radius + self.local.lethal_margin(grid.resolution),
+                robot_radius=self.lethal_radius(grid.resolution),
                 inflation_radius=self.cfg.inflation_radius_m,
                 cost_scaling=self.cfg.cost_scaling_factor,
                 unknown_cost=self.cfg.unknown_cost if self.cfg.allow_unknown else None,

@@ -178,6 +178,7 @@ def test_the_explorer_picks_no_goal_behind_a_gap_the_planner_will_not_take():
     matched, own = explore(True), explore(False)
     nav = matched.driver.navigator
     lethal = nav.robot_radius + nav.local.lethal_margin(RES)
+    assert nav.lethal_radius(RES) == lethal
     assert matched.explorer.cfg.robot_radius_m == lethal and 0.45 < lethal < 0.5
     assert own.explorer.cfg.robot_radius_m == cfg.agent.explore.robot_radius_m
     assert own.goal is not None and own.goal.xy[0] > -0.8  # beyond the wall (x -1.0 to -0.8)
