@@ -6,6 +6,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 
@@ -162,3 +163,57 @@ def test_results_written_before_the_team_columns_take_them_on(tmp_path: Path) ->
     rows = {r["trial_id"]: r for r in read_results(tmp_path)}
     assert rows["a"]["variant"] == "" and rows["a"]["distance_m"] is None
     assert rows[trial.id]["variant"] == "connected" and rows[trial.id]["distance_m"] == 3.0
+
+
+def test_milestones_split_the_bulk_of_the_exploration_from_its_tail(tmp_path: Path) -> None:
+    """Connected covers 80 % in half blackout's time but finishes later: the milestones show
+    both, each radio's over connected's."""
+    exp = load_experiment(EXPERIMENTS / "comm_matters.yaml")
+    trials = [
+        t for t in expand(exp) if t.world == "building" and t.variant in ("connected", "blackout")
+    ]
+    # Coverage climbs linearly to 0.9 at ``bulk`` s, then to 0.96 at ``end`` s
+    shape = {"connected": (100.0, 400.0), "blackout": (200.0, 300.0)}
+
+    def curve(bulk: float, end: float) -> np.ndarray:
+        t = np.arange(0.0, end + 1.0)
+        cov = np.where(t <= bulk, 0.9 * t / bulk, 0.9 + 0.06 * (t - bulk) / (end - bulk))
+        return np.column_stack([t, cov])
+
+    curves = {t: curve(*shape[t.variant]) for t in trials}
+    # One blackout trial stops short of 90 %: its level is marked, the mean is over the others
+    short = next(t for t in trials if t.variant == "blackout")
+    curves[short] = curves[short][curves[short][:, 1] < 0.85]
+    rows = [
+        result_row(
+            t,
+            _summary(
+                shape[t.variant][1] * 0.95 / 0.96,
+                distances=[1.0] * 3,
+                goals=[1] * 3,
+                unique=[0.3] * 3,
+                coverage=0.96,
+            ),  # fmt: skip
+            run_dir=tmp_path / t.id,
+        )
+        for t in trials
+    ]
+    table = cells(trials, rows, reference={}, curves=curves)
+    connected, blackout = table
+    assert connected.milestones_s == (56.0, 89.0, 100.0)
+    assert blackout.milestones_reached == (3, 3, 2) and blackout.curves == 3
+    text = write_report(
+        tmp_path, title="comm", trials=trials, rows=rows, curves=curves, sessions=[], reference={}
+    )
+    assert "| table | world | robots | 50% | 80% | 90% | 95% |" in text
+    assert (
+        "| `seed/connected` | building | 3 | 56.0 (1.00x) | 89.0 (1.00x) | 100.0 (1.00x) |" in text
+    )
+    assert (
+        "| `seed/blackout` | building | 3 | 112.0 (2.00x) | 178.0 (2.00x) | 200.0 ! (2.00x) |"
+        in text
+    )
+    # No curves, no milestones
+    assert "Coverage milestones" not in write_report(
+        tmp_path, title="comm", trials=trials, rows=rows, curves={}, sessions=[], reference={}
+    )

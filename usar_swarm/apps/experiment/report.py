@@ -38,6 +38,11 @@ class Cell:
     distance_m: float | None = None  # mean team distance driven, over the trials run
     goals_per_robot: float | None = None  # mean explorer goals per robot
     explored_twice: float | None = None  # mean share of the explored area mapped twice
+    # Per level of MILESTONES: mean time to reach it over the trials whose curve did, and how
+    # many of the cell's curves did (of ``curves``)
+    milestones_s: tuple[float | None, ...] = ()
+    milestones_reached: tuple[int, ...] = ()
+    curves: int = 0
 
     @property
     def complete(self) -> bool:
@@ -50,13 +55,30 @@ class Cell:
         return self.mean_time_s < self.reference_s
 
 
+# Coverage levels the report gives the team's time to besides the target: the bulk of the
+# exploration (where the radio decides how the robots split the work) apart from its tail
+# (the last few rooms or corners, where one seed can decide a cell's mean)
+MILESTONES = (0.5, 0.8, 0.9)
+
+
+def time_to(curve: np.ndarray, level: float) -> float | None:
+    """First sim time at which a (t, coverage) curve reaches ``level``; None if it never does."""
+    if len(curve) == 0:
+        return None
+    hit = np.flatnonzero(curve[:, 1] >= level)
+    return float(curve[hit[0], 0]) if len(hit) else None
+
+
 def cells(
     trials: Sequence[Trial],
     rows: Sequence[Mapping[str, Any]],
     *,
     reference: Mapping[str, Mapping[int, float]],
+    curves: Mapping[Trial, np.ndarray] | None = None,
 ) -> list[Cell]:
-    """The table's cells, in the matrix's order, from the trials and their result rows."""
+    """The table's cells, in the matrix's order, from the trials and their result rows (and
+    coverage curves, for the milestones)."""
+    curves = curves or {}
     by_id = {r["trial_id"]: r for r in rows}
     order: dict[tuple[str, str, int], list[Trial]] = {}
     for t in trials:
@@ -69,6 +91,11 @@ def cells(
         def mean_of(key: str, got: list[Mapping[str, Any]] = got) -> float | None:
             values = [float(r[key]) for r in got if r.get(key) not in (None, "")]
             return float(np.mean(values)) if values else None
+
+        mine = [curves[t] for t in members if t.id in by_id and t in curves]
+        hits = [
+            [v for v in (time_to(c, level) for c in mine) if v is not None] for level in MILESTONES
+        ]
 
         out.append(
             Cell(
@@ -83,6 +110,9 @@ def cells(
                 distance_m=mean_of("distance_m"),
                 goals_per_robot=mean_of("goals_per_robot"),
                 explored_twice=mean_of("explored_twice"),
+                milestones_s=tuple(float(np.mean(h)) if h else None for h in hits),
+                milestones_reached=tuple(len(h) for h in hits),
+                curves=len(mine),
             )
         )
     return out
@@ -258,6 +288,64 @@ def _render_team_figures(table: Sequence[Cell]) -> list[str]:
     return lines
 
 
+def _render_milestones(table: Sequence[Cell], coverage_target: float) -> list[str]:
+    """Per cell the mean time to each coverage milestone and to the target; with several
+    tables, each over the first table's in the same world and team size."""
+    if not any(c.curves for c in table):
+        return []
+    levels = [m for m in MILESTONES if m < coverage_target]
+    several = len({c.profile for c in table}) > 1
+    first = {(c.world, c.robots): c for c in reversed(table)}
+    lines = [
+        "## Coverage milestones",
+        "",
+        "Per cell, the mean sim time (s) to each coverage level, from the trials' coverage "
+        "curves, and to the target. A level some of the cell's trials did not reach is marked "
+        "`!` (the mean is over those that did)"
+        + (
+            f". In brackets: over the first table's (`{table[0].profile}`) in the same world "
+            "and team size."
+            if several
+            else "."
+        ),
+        "",
+        "| table | world | robots | "
+        + " | ".join(f"{m:.0%}" for m in levels)
+        + f" | {coverage_target:.0%} |",
+        "|---" * (4 + len(levels)) + "|",
+    ]
+    for c in table:
+        ref = first.get((c.world, c.robots))
+        parts = []
+        for i, m in enumerate(MILESTONES):
+            if m >= coverage_target:
+                continue
+            value = c.milestones_s[i] if i < len(c.milestones_s) else None
+            short = i < len(c.milestones_reached) and c.milestones_reached[i] < c.curves
+            parts.append(_with_ratio(value, _milestone(ref, i), several, short))
+        parts.append(
+            _with_ratio(c.mean_time_s, ref.mean_time_s if ref else None, several, not c.complete)
+        )
+        lines.append(
+            f"| `{c.profile}` | {world_name(c.world)} | {c.robots} | " + " | ".join(parts) + " |"
+        )
+    lines.append("")
+    return lines
+
+
+def _milestone(cell: Cell | None, i: int) -> float | None:
+    if cell is None or i >= len(cell.milestones_s):
+        return None
+    return cell.milestones_s[i]
+
+
+def _with_ratio(value: float | None, ref: float | None, ratio: bool, short: bool) -> str:
+    text = _fmt(value) + (" !" if short and value is not None else "")
+    if ratio and value is not None and ref:
+        text += f" ({value / ref:.2f}x)"
+    return text
+
+
 def _rows_of(table: Sequence[Cell]) -> dict[tuple[str, str], list[Cell]]:
     rows: dict[tuple[str, str], list[Cell]] = {}
     for c in table:
@@ -325,6 +413,7 @@ def render_markdown(
     for comp in comparisons:
         lines += _render_comparison(comp, teams)
     lines += _render_team_figures(table)
+    lines += _render_milestones(table, coverage_target)
 
     expected = sum(c.expected for c in table)
     reached = sum(c.reached for c in table)
@@ -576,7 +665,7 @@ def write_report(
     """Write report.md, figure21.png and coverage_curves.png into ``out_dir``; the text.
     ``baseline`` is (name, trials, result rows) of an experiment to compare with."""
     out_dir.mkdir(parents=True, exist_ok=True)
-    table = cells(trials, rows, reference=reference)
+    table = cells(trials, rows, reference=reference, curves=curves)
     # Variants are compared in the team figures, each over the first (a radio over connected)
     comparisons = [] if any(t.variant for t in trials) else profile_comparisons(table)
     base_table: list[Cell] = []
