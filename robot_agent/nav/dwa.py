@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
+from numba import njit
 
 from usar_swarm.base.config.nav import NavConfig, RobotLimits
 from usar_swarm.base.geometry import wrap_angle
@@ -48,18 +49,42 @@ class LocalField:
         be within the scoring cap. ``after_s``: against the teammates where their velocity
         takes them in that time (the static obstacles stay).
         """
-        h, w = self.dist.shape
-        col = np.clip(np.floor((xy[..., 0] - self.origin[0]) / self.resolution), -1, w - 2)
-        row = np.clip(np.floor((xy[..., 1] - self.origin[1]) / self.resolution), -1, h - 2)
-        out = self.dist[row.astype(np.intp) + 1, col.astype(np.intp) + 1]
-        out = out - np.float32(math.sqrt(2.0) * self.resolution)
         mates = self.teammates
         if after_s and self.teammate_velocity is not None:
             mates = mates + after_s * self.teammate_velocity
-        for mx, my in mates:
-            d = np.hypot(xy[..., 0] - mx, xy[..., 1] - my) - self.teammate_radius
-            out = np.minimum(out, d)
-        return out.astype(np.float64)
+        pts = np.ascontiguousarray(xy, dtype=np.float64)
+        out = np.empty(pts.shape[:-1], dtype=np.float64)
+        _clearance(
+            self.dist, float(self.origin[0]), float(self.origin[1]), float(self.resolution),
+            np.float32(math.sqrt(2.0) * self.resolution),
+            np.ascontiguousarray(mates, dtype=np.float64).reshape(-1, 2),
+            float(self.teammate_radius), pts.reshape(-1, 2), out.reshape(-1),
+        )  # fmt: skip
+        return out
+
+
+@njit(cache=True)
+def _clearance(
+    dist: np.ndarray, ox: float, oy: float, res: float, diag: np.float32, mates: np.ndarray,
+    mate_radius: float, xy: np.ndarray, out: np.ndarray,
+) -> None:  # fmt: skip
+    """``LocalField.clearance`` of the points ``xy`` [N, 2] into ``out`` [N], in one pass with
+    numpy's arithmetic: the pixel lookup and the diagonal in float32, each teammate's distance
+    in float64 and the minimum as ``np.minimum`` takes it (NaN wins)."""
+    h, w = dist.shape
+    for i in range(xy.shape[0]):
+        x, y = xy[i, 0], xy[i, 1]
+        col = min(max(np.floor((x - ox) / res), -1.0), w - 2.0)
+        row = min(max(np.floor((y - oy) / res), -1.0), h - 2.0)
+        best = np.float64(dist[int(row) + 1, int(col) + 1] - diag)
+        for k in range(mates.shape[0]):
+            dx, dy = x - mates[k, 0], y - mates[k, 1]
+            if max(abs(dx), abs(dy)) - mate_radius >= best:
+                continue  # hypot(dx, dy) is no less than either: this teammate is no nearer
+            d = np.hypot(dx, dy) - mate_radius
+            if not d >= best:  # np.minimum: the smaller, NaN if either is
+                best = d if (d < best or d != d) else best
+        out[i] = best
 
 
 @dataclass(frozen=True)
