@@ -71,6 +71,35 @@ def _cleared_by_rays(
     return out
 
 
+@njit(cache=True)
+def _ray_vectors(
+    points: np.ndarray, rays: np.ndarray, sensor: np.ndarray, ray_x: np.ndarray,
+    ray_y: np.ndarray, ray_z: np.ndarray, ray_len: np.ndarray,
+) -> int:  # fmt: skip
+    """The rays from ``sensor`` to the ``points`` [N, 3] that ``rays`` [N] selects, those
+    longer than 1 um horizontally, in order: their components and horizontal lengths into
+    the first entries of the outputs; returns how many (numpy's arithmetic: the difference,
+    then ``hypot``)."""
+    n = 0
+    for i in range(points.shape[0]):
+        if not rays[i]:
+            continue
+        rx, ry = points[i, 0] - sensor[0], points[i, 1] - sensor[1]
+        rh = np.hypot(rx, ry)
+        if rh > 1e-6:
+            ray_x[n], ray_y[n], ray_z[n], ray_len[n] = rx, ry, points[i, 2] - sensor[2], rh
+            n += 1
+    return n
+
+
+@njit(cache=True)
+def _bins_of(angle: np.ndarray, scale: float, out: np.ndarray) -> None:
+    """The bearing bins of the angles (radians, -pi..pi) into ``out``, as numpy computes
+    ``np.floor((angle + pi) * scale).astype(np.intp) % _BEARING_BINS``."""
+    for i in range(angle.shape[0]):
+        out[i] = int(np.floor((angle[i] + math.pi) * scale)) % _BEARING_BINS
+
+
 def _row_keys(key: np.ndarray) -> np.ndarray:
     """[N] int64 with the order of the [N, 2] rows compared column by column: ``np.unique``
     of it gives what ``np.unique(key, axis=0)`` gives (same order, first indices, inverse)
@@ -130,7 +159,7 @@ class ObstacleMemory:
         sensor = np.asarray(sensor, dtype=float)
         odom_from_map = np.linalg.inv(map_from_odom)
         if len(self.xy):
-            self._clear_by_rays(_apply(map_from_odom, self.xy), sensor, points[rays])
+            self._clear_by_rays(_apply(map_from_odom, self.xy), sensor, points, rays)
         new = points[mark]
         if len(new):
             self.xy = np.vstack([self.xy, _apply(odom_from_map, new[:, :2])])
@@ -178,27 +207,33 @@ class ObstacleMemory:
 
     # ------------------------------------------------------------------ internals
 
-    def _clear_by_rays(self, mem_xy: np.ndarray, sensor: np.ndarray, ends: np.ndarray) -> None:
-        """Drop the points a ray passed through (beyond ``blind_m``, at or below their top)."""
+    def _clear_by_rays(
+        self, mem_xy: np.ndarray, sensor: np.ndarray, points: np.ndarray, rays: np.ndarray
+    ) -> None:
+        """Drop the points a ray passed through (beyond ``blind_m``, at or below their top):
+        the rays from ``sensor`` to the ``points`` [N, 3] that ``rays`` [N] selects."""
         rel = mem_xy - sensor[:2]
         d = np.hypot(rel[:, 0], rel[:, 1])
         candidates = np.nonzero(d > self.blind_m)[0]
-        if len(candidates) == 0 or len(ends) == 0:
+        if len(candidates) == 0:
             return
-        ray = ends - sensor
-        rh = np.hypot(ray[:, 0], ray[:, 1])
-        ok = rh > 1e-6
-        ray, rh = ray[ok], rh[ok]
+        n = len(points)
+        ray_x, ray_y, ray_z, rh = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+        n = _ray_vectors(
+            np.ascontiguousarray(points), np.ascontiguousarray(rays), sensor, ray_x, ray_y,
+            ray_z, rh,
+        )  # fmt: skip
+        if n == 0:
+            return
+        ray_x, ray_y, ray_z, rh = ray_x[:n], ray_y[:n], ray_z[:n], rh[:n]
         scale = _BEARING_BINS / (2.0 * math.pi)
-        rbin = (np.floor((np.arctan2(ray[:, 1], ray[:, 0]) + math.pi) * scale)).astype(np.intp)
-        rbin %= _BEARING_BINS
+        rbin = np.empty(n, dtype=np.intp)
+        _bins_of(np.arctan2(ray_y, ray_x), scale, rbin)
         c = candidates
         mbin = np.floor((np.arctan2(rel[c, 1], rel[c, 0]) + math.pi) * scale).astype(np.intp)
         mbin %= _BEARING_BINS
         cleared = np.zeros(len(self.xy), dtype=bool)
-        cleared[c] = _cleared_by_rays(
-            mbin, d[c], self.z[c], rbin, rh, np.ascontiguousarray(ray[:, 2]), float(sensor[2])
-        )
+        cleared[c] = _cleared_by_rays(mbin, d[c], self.z[c], rbin, rh, ray_z, float(sensor[2]))
         self._keep(~cleared)
 
     def _prune(self, now: float, map_from_odom: np.ndarray, pose: np.ndarray) -> None:

@@ -45,3 +45,48 @@ def test_local_field_clearance_matches_numpy_to_the_bit() -> None:
             assert got.dtype == want.dtype and got.shape == want.shape
             assert np.array_equal(got.view(np.int64), want.view(np.int64))
         assert np.isinf(field.clearance(np.array([[50.0, 50.0]]))).all() == (k == 0)
+
+
+def _cleared_numpy(mem_xy: np.ndarray, z: np.ndarray, sensor: np.ndarray, ends: np.ndarray):
+    """Which remembered points the rays to ``ends`` clear, the rays prepared by numpy."""
+    from robot_agent.nav.obstacle_memory import _BEARING_BINS, _cleared_by_rays
+
+    rel = mem_xy - sensor[:2]
+    d = np.hypot(rel[:, 0], rel[:, 1])
+    c = np.nonzero(d > 0.5)[0]
+    ray = ends - sensor
+    rh = np.hypot(ray[:, 0], ray[:, 1])
+    ok = rh > 1e-6
+    ray, rh = ray[ok], rh[ok]
+    scale = _BEARING_BINS / (2.0 * math.pi)
+    rbin = (np.floor((np.arctan2(ray[:, 1], ray[:, 0]) + math.pi) * scale)).astype(np.intp)
+    rbin %= _BEARING_BINS
+    mbin = np.floor((np.arctan2(rel[c, 1], rel[c, 0]) + math.pi) * scale).astype(np.intp)
+    mbin %= _BEARING_BINS
+    cleared = np.zeros(len(mem_xy), dtype=bool)
+    ray_z = np.ascontiguousarray(ray[:, 2])
+    cleared[c] = _cleared_by_rays(mbin, d[c], z[c], rbin, rh, ray_z, float(sensor[2]))
+    return cleared
+
+
+def test_obstacle_memory_ray_clearing_matches_numpy_to_the_bit() -> None:
+    from robot_agent.nav.obstacle_memory import ObstacleMemory
+
+    rng = np.random.default_rng(5)
+    for trial in range(20):
+        mem = ObstacleMemory(
+            max_age_s=5.0, voxel_m=0.05, blind_m=0.5, keep_radius_m=3.0,
+            body_half_length_m=0.25, body_half_width_m=0.2,
+        )  # fmt: skip
+        n_mem = 300
+        mem.xy = rng.uniform(-3.0, 3.0, (n_mem, 2))
+        mem.z = rng.uniform(0.0, 0.6, n_mem)
+        mem.t = np.zeros(n_mem)
+        sensor = np.array([0.13, -0.07, 0.4])
+        points = rng.uniform(-6.0, 6.0, (2000, 3))
+        points[:20, :2] = sensor[:2]  # rays straight up or down: no horizontal length
+        rays = rng.random(2000) < (0.0 if trial == 0 else 0.8)
+        want = mem.xy[~_cleared_numpy(mem.xy, mem.z, sensor, points[rays])]
+        mem._clear_by_rays(mem.xy, sensor, points, rays)
+        assert np.array_equal(mem.xy, want)
+        assert 0 < len(want) < n_mem or trial == 0
