@@ -87,6 +87,32 @@ def _clearance(
         out[i] = best
 
 
+@njit(cache=True)
+def _obstacle_pixels(
+    lethal: np.ndarray, dr: int, dc: int, k: int, xy: np.ndarray, ox: float, oy: float,
+    res: float, free: np.ndarray,
+) -> int:  # fmt: skip
+    """Zero the pixels of ``free`` [n, n] under the ``lethal`` cells (k x k pixels each, the
+    first at cell row ``dr``, col ``dc`` of the window) and under the points ``xy`` [P, 2]
+    (pixel ``floor((xy - (ox, oy)) / res)``, those inside); returns how many it zeroed."""
+    n = free.shape[0]
+    count = 0
+    for i in range(lethal.shape[0]):
+        for j in range(lethal.shape[1]):
+            if lethal[i, j]:
+                for a in range((dr + i) * k, (dr + i + 1) * k):
+                    for b in range((dc + j) * k, (dc + j + 1) * k):
+                        count += free[a, b]
+                        free[a, b] = 0
+    for p in range(xy.shape[0]):
+        col = int(np.floor((xy[p, 0] - ox) / res))
+        row = int(np.floor((xy[p, 1] - oy) / res))
+        if 0 <= col < n and 0 <= row < n:
+            count += free[row, col]
+            free[row, col] = 0
+    return count
+
+
 @dataclass(frozen=True)
 class DWAResult:
     v: float
@@ -205,32 +231,31 @@ class DWAPlanner:
         c0 = int(math.floor((position[0] - r - ox) / resolution))
         r0 = int(math.floor((position[1] - r - oy) / resolution))
         ncell = int(math.ceil(2 * r / resolution)) + 1
-        # Pixels as (cell row, row in the cell, cell col, col in the cell): the same memory
-        cells = np.zeros((ncell, k, ncell, k), dtype=bool)
-        obst = cells.reshape(ncell * k, ncell * k)
+        n = ncell * k
+        local_origin = np.array([ox + c0 * resolution, oy + r0 * resolution])
 
-        # Lethal cells of the global grid, each as a k x k block
+        # Lethal cells of the global grid (each as a k x k block) and lidar points
+        sub = np.zeros((0, 0), dtype=bool)
+        gr0 = gc0 = 0
         if lethal is not None:
             rows, cols = lethal.shape
             gr0, gr1 = max(r0, 0), min(r0 + ncell, rows)
             gc0, gc1 = max(c0, 0), min(c0 + ncell, cols)
             if gr0 < gr1 and gc0 < gc1:
-                sub = lethal[gr0:gr1, gc0:gc1]
-                cells[gr0 - r0 : gr1 - r0, :, gc0 - c0 : gc1 - c0, :] = sub[:, None, :, None]
-
-        # Lidar points
-        local_origin = np.array([ox + c0 * resolution, oy + r0 * resolution])
+                sub = np.ascontiguousarray(lethal[gr0:gr1, gc0:gc1], dtype=bool)
+        pts = np.zeros((0, 2))
         if scan_xy is not None and len(scan_xy):
-            ij = np.floor((np.asarray(scan_xy)[:, :2] - local_origin) / res).astype(np.int64)
-            n = obst.shape[0]
-            ok = (ij[:, 0] >= 0) & (ij[:, 0] < n) & (ij[:, 1] >= 0) & (ij[:, 1] < n)
-            obst[ij[ok, 1], ij[ok, 0]] = True
+            pts = np.ascontiguousarray(np.asarray(scan_xy)[:, :2], dtype=np.float64)
+        free = np.ones((n, n), dtype=np.uint8)  # 0 at the obstacle pixels
+        hits = _obstacle_pixels(
+            sub, gr0 - r0, gc0 - c0, k, pts, float(local_origin[0]), float(local_origin[1]),
+            res, free,
+        )  # fmt: skip
 
         # Exact Euclidean distance to the nearest obstacle pixel, framed by a ring of inf
-        dist = np.full((obst.shape[0] + 2, obst.shape[1] + 2), np.inf, dtype=np.float32)
-        if obst.any():
-            src = np.ascontiguousarray(~obst, dtype=np.uint8)
-            dt = cv2.distanceTransform(src, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+        dist = np.full((n + 2, n + 2), np.inf, dtype=np.float32)
+        if hits:
+            dt = cv2.distanceTransform(free, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
             dist[1:-1, 1:-1] = dt * np.float32(res)
         mates = np.zeros((0, 2)) if teammates_xy is None else np.asarray(teammates_xy, float)
         return LocalField(

@@ -90,3 +90,69 @@ def test_obstacle_memory_ray_clearing_matches_numpy_to_the_bit() -> None:
         mem._clear_by_rays(mem.xy, sensor, points, rays)
         assert np.array_equal(mem.xy, want)
         assert 0 < len(want) < n_mem or trial == 0
+
+
+def _obstacles_numpy(lethal, r0, c0, ncell, k, scan_xy, local_origin, res):  # noqa: ANN001, ANN202
+    """The local field's obstacle pixels as numpy arrays build them."""
+    cells = np.zeros((ncell, k, ncell, k), dtype=bool)
+    obst = cells.reshape(ncell * k, ncell * k)
+    rows, cols = lethal.shape
+    gr0, gr1 = max(r0, 0), min(r0 + ncell, rows)
+    gc0, gc1 = max(c0, 0), min(c0 + ncell, cols)
+    if gr0 < gr1 and gc0 < gc1:
+        sub = lethal[gr0:gr1, gc0:gc1]
+        cells[gr0 - r0 : gr1 - r0, :, gc0 - c0 : gc1 - c0, :] = sub[:, None, :, None]
+    ij = np.floor((scan_xy[:, :2] - local_origin) / res).astype(np.int64)
+    n = obst.shape[0]
+    ok = (ij[:, 0] >= 0) & (ij[:, 0] < n) & (ij[:, 1] >= 0) & (ij[:, 1] < n)
+    obst[ij[ok, 1], ij[ok, 0]] = True
+    return obst
+
+
+def test_local_field_obstacles_match_numpy_to_the_bit() -> None:
+    import cv2
+
+    from robot_agent.nav import DWAPlanner, NavConfig, RobotLimits
+    from robot_agent.nav.dwa import _obstacle_pixels
+
+    planner = DWAPlanner(
+        NavConfig(),
+        RobotLimits(
+            radius_m=0.3,
+            max_speed_mps=1.0,
+            max_yaw_rate_rps=2.0,
+            max_accel_mps2=1.0,
+            max_yaw_accel_rps2=3.0,
+        ),
+    )
+    rng = np.random.default_rng(11)
+    res, origin = 0.1, (-3.05, -2.95)
+    lethal = rng.random((60, 60)) < 0.05
+    for position in ([0.3, 0.2], [-2.9, -2.8], [2.7, 2.9], [10.0, 10.0]):
+        k = max(1, round(res / planner.cfg.local_resolution_m))
+        r = planner.window_radius
+        c0 = int(math.floor((position[0] - r - origin[0]) / res))
+        r0 = int(math.floor((position[1] - r - origin[1]) / res))
+        ncell = int(math.ceil(2 * r / res)) + 1
+        local = np.array([origin[0] + c0 * res, origin[1] + r0 * res])
+        # Points all over, and on both sides of the window's edges
+        size = ncell * res
+        edges = local + np.array([[1e-3, 1e-3], [-1e-3, 0.5], [size - 1e-3, size - 1e-3]])
+        edges = np.r_[edges, local + np.array([[size + 1e-3, 0.5], [0.5, -1e-3], [1.0, 1e-3]])]
+        scan_xy = np.r_[rng.uniform(-4.0, 4.0, (500, 2)), edges]
+        field = planner.local_field(
+            np.asarray(position), scan_xy=scan_xy, teammates_xy=None, lethal=lethal,
+            origin=origin, resolution=res,
+        )  # fmt: skip
+        obst = _obstacles_numpy(lethal, r0, c0, ncell, k, scan_xy, local, res / k)
+        want = np.full((obst.shape[0] + 2,) * 2, np.inf, dtype=np.float32)
+        if obst.any():
+            src = np.ascontiguousarray(~obst, dtype=np.uint8)
+            dt = cv2.distanceTransform(src, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+            want[1:-1, 1:-1] = dt * np.float32(res / k)
+        assert np.array_equal(field.origin, local)
+        assert np.array_equal(field.dist, want)
+        assert obst[0].any() and obst[:, -1].any() and obst[-1, -1] and not obst[-1, 0]
+    free = np.ones((8, 8), dtype=np.uint8)
+    assert _obstacle_pixels(np.ones((1, 1), bool), 1, 0, 4, np.zeros((0, 2)), 0, 0, 1, free) == 16
+    assert free[4:8, 0:4].sum() == 0 and free.sum() == 48
