@@ -401,7 +401,7 @@ class DWAPlanner:
         # Score the survivors
         end = traj[ok, -1]
         near = path_xy[: max(2, _index_of(path_xy, look) + 1)]
-        path_d = np.linalg.norm(end[:, None, :2] - near[None], axis=-1).min(axis=1)
+        path_d = _nearest_distance(np.ascontiguousarray(end[:, :2]), np.ascontiguousarray(near))
         goal_d = np.linalg.norm(end[:, :2] - look, axis=1)
         heading = np.abs(
             wrap_angle(np.arctan2(look[1] - end[:, 1], look[0] - end[:, 0]) - end[:, 2])
@@ -452,6 +452,25 @@ class DWAPlanner:
         if clear < self.safe_threshold(field, pose, np.array([v]))[0]:
             return None
         return DWAResult(v, w, "rotate", traj[0], clear, 1, 1)
+
+
+@njit(cache=True)
+def _nearest_distance(xy: np.ndarray, path_xy: np.ndarray) -> np.ndarray:
+    """[N] distance from each point ``xy`` [N, 2] to the nearest of ``path_xy`` [P, 2] (P > 0),
+    as ``np.linalg.norm(xy[:, None] - path_xy[None], axis=-1).min(axis=1)`` gives it (the
+    squares summed in order, the root, the minimum; NaN wins)."""
+    out = np.empty(xy.shape[0])
+    for i in range(xy.shape[0]):
+        best = np.inf
+        for j in range(path_xy.shape[0]):
+            dx, dy = xy[i, 0] - path_xy[j, 0], xy[i, 1] - path_xy[j, 1]
+            d = np.sqrt(dx * dx + dy * dy)
+            if d < best or d != d:
+                best = d
+                if d != d:
+                    break
+        out[i] = best
+    return out
 
 
 def _distance_to_end(path_xy: np.ndarray, pose: np.ndarray) -> float:

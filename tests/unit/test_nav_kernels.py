@@ -156,3 +156,16 @@ def test_local_field_obstacles_match_numpy_to_the_bit() -> None:
     free = np.ones((8, 8), dtype=np.uint8)
     assert _obstacle_pixels(np.ones((1, 1), bool), 1, 0, 4, np.zeros((0, 2)), 0, 0, 1, free) == 16
     assert free[4:8, 0:4].sum() == 0 and free.sum() == 48
+
+
+def test_dwa_path_distance_matches_numpy_to_the_bit() -> None:
+    from robot_agent.nav.dwa import _nearest_distance
+
+    rng = np.random.default_rng(13)
+    for n_path in (1, 2, 40):
+        ends = rng.uniform(-3.0, 3.0, (300, 2))
+        path = rng.uniform(-3.0, 3.0, (n_path, 2))
+        want = np.linalg.norm(ends[:, None, :2] - path[None], axis=-1).min(axis=1)
+        assert np.array_equal(_nearest_distance(ends, path), want)
+    path[3] = np.nan
+    assert np.isnan(_nearest_distance(ends, path)).all()
