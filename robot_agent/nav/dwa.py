@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
+from numba import njit
 
 from usar_swarm.base.config.nav import NavConfig, RobotLimits
 from usar_swarm.base.geometry import wrap_angle
@@ -48,18 +49,68 @@ class LocalField:
         be within the scoring cap. ``after_s``: against the teammates where their velocity
         takes them in that time (the static obstacles stay).
         """
-        h, w = self.dist.shape
-        col = np.clip(np.floor((xy[..., 0] - self.origin[0]) / self.resolution), -1, w - 2)
-        row = np.clip(np.floor((xy[..., 1] - self.origin[1]) / self.resolution), -1, h - 2)
-        out = self.dist[row.astype(np.intp) + 1, col.astype(np.intp) + 1]
-        out = out - np.float32(math.sqrt(2.0) * self.resolution)
         mates = self.teammates
         if after_s and self.teammate_velocity is not None:
             mates = mates + after_s * self.teammate_velocity
-        for mx, my in mates:
-            d = np.hypot(xy[..., 0] - mx, xy[..., 1] - my) - self.teammate_radius
-            out = np.minimum(out, d)
-        return out.astype(np.float64)
+        pts = np.ascontiguousarray(xy, dtype=np.float64)
+        out = np.empty(pts.shape[:-1], dtype=np.float64)
+        _clearance(
+            self.dist, float(self.origin[0]), float(self.origin[1]), float(self.resolution),
+            np.float32(math.sqrt(2.0) * self.resolution),
+            np.ascontiguousarray(mates, dtype=np.float64).reshape(-1, 2),
+            float(self.teammate_radius), pts.reshape(-1, 2), out.reshape(-1),
+        )  # fmt: skip
+        return out
+
+
+@njit(cache=True)
+def _clearance(
+    dist: np.ndarray, ox: float, oy: float, res: float, diag: np.float32, mates: np.ndarray,
+    mate_radius: float, xy: np.ndarray, out: np.ndarray,
+) -> None:  # fmt: skip
+    """``LocalField.clearance`` of the points ``xy`` [N, 2] into ``out`` [N], in one pass with
+    numpy's arithmetic: the pixel lookup and the diagonal in float32, each teammate's distance
+    in float64 and the minimum as ``np.minimum`` takes it (NaN wins)."""
+    h, w = dist.shape
+    for i in range(xy.shape[0]):
+        x, y = xy[i, 0], xy[i, 1]
+        col = min(max(np.floor((x - ox) / res), -1.0), w - 2.0)
+        row = min(max(np.floor((y - oy) / res), -1.0), h - 2.0)
+        best = np.float64(dist[int(row) + 1, int(col) + 1] - diag)
+        for k in range(mates.shape[0]):
+            dx, dy = x - mates[k, 0], y - mates[k, 1]
+            if max(abs(dx), abs(dy)) - mate_radius >= best:
+                continue  # hypot(dx, dy) is no less than either: this teammate is no nearer
+            d = np.hypot(dx, dy) - mate_radius
+            if not d >= best:  # np.minimum: the smaller, NaN if either is
+                best = d if (d < best or d != d) else best
+        out[i] = best
+
+
+@njit(cache=True)
+def _obstacle_pixels(
+    lethal: np.ndarray, dr: int, dc: int, k: int, xy: np.ndarray, ox: float, oy: float,
+    res: float, free: np.ndarray,
+) -> int:  # fmt: skip
+    """Zero the pixels of ``free`` [n, n] under the ``lethal`` cells (k x k pixels each, the
+    first at cell row ``dr``, col ``dc`` of the window) and under the points ``xy`` [P, 2]
+    (pixel ``floor((xy - (ox, oy)) / res)``, those inside); returns how many it zeroed."""
+    n = free.shape[0]
+    count = 0
+    for i in range(lethal.shape[0]):
+        for j in range(lethal.shape[1]):
+            if lethal[i, j]:
+                for a in range((dr + i) * k, (dr + i + 1) * k):
+                    for b in range((dc + j) * k, (dc + j + 1) * k):
+                        count += free[a, b]
+                        free[a, b] = 0
+    for p in range(xy.shape[0]):
+        col = int(np.floor((xy[p, 0] - ox) / res))
+        row = int(np.floor((xy[p, 1] - oy) / res))
+        if 0 <= col < n and 0 <= row < n:
+            count += free[row, col]
+            free[row, col] = 0
+    return count
 
 
 @dataclass(frozen=True)
@@ -180,32 +231,31 @@ class DWAPlanner:
         c0 = int(math.floor((position[0] - r - ox) / resolution))
         r0 = int(math.floor((position[1] - r - oy) / resolution))
         ncell = int(math.ceil(2 * r / resolution)) + 1
-        # Pixels as (cell row, row in the cell, cell col, col in the cell): the same memory
-        cells = np.zeros((ncell, k, ncell, k), dtype=bool)
-        obst = cells.reshape(ncell * k, ncell * k)
+        n = ncell * k
+        local_origin = np.array([ox + c0 * resolution, oy + r0 * resolution])
 
-        # Lethal cells of the global grid, each as a k x k block
+        # Lethal cells of the global grid (each as a k x k block) and lidar points
+        sub = np.zeros((0, 0), dtype=bool)
+        gr0 = gc0 = 0
         if lethal is not None:
             rows, cols = lethal.shape
             gr0, gr1 = max(r0, 0), min(r0 + ncell, rows)
             gc0, gc1 = max(c0, 0), min(c0 + ncell, cols)
             if gr0 < gr1 and gc0 < gc1:
-                sub = lethal[gr0:gr1, gc0:gc1]
-                cells[gr0 - r0 : gr1 - r0, :, gc0 - c0 : gc1 - c0, :] = sub[:, None, :, None]
-
-        # Lidar points
-        local_origin = np.array([ox + c0 * resolution, oy + r0 * resolution])
+                sub = np.ascontiguousarray(lethal[gr0:gr1, gc0:gc1], dtype=bool)
+        pts = np.zeros((0, 2))
         if scan_xy is not None and len(scan_xy):
-            ij = np.floor((np.asarray(scan_xy)[:, :2] - local_origin) / res).astype(np.int64)
-            n = obst.shape[0]
-            ok = (ij[:, 0] >= 0) & (ij[:, 0] < n) & (ij[:, 1] >= 0) & (ij[:, 1] < n)
-            obst[ij[ok, 1], ij[ok, 0]] = True
+            pts = np.ascontiguousarray(np.asarray(scan_xy)[:, :2], dtype=np.float64)
+        free = np.ones((n, n), dtype=np.uint8)  # 0 at the obstacle pixels
+        hits = _obstacle_pixels(
+            sub, gr0 - r0, gc0 - c0, k, pts, float(local_origin[0]), float(local_origin[1]),
+            res, free,
+        )  # fmt: skip
 
         # Exact Euclidean distance to the nearest obstacle pixel, framed by a ring of inf
-        dist = np.full((obst.shape[0] + 2, obst.shape[1] + 2), np.inf, dtype=np.float32)
-        if obst.any():
-            src = np.ascontiguousarray(~obst, dtype=np.uint8)
-            dt = cv2.distanceTransform(src, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+        dist = np.full((n + 2, n + 2), np.inf, dtype=np.float32)
+        if hits:
+            dt = cv2.distanceTransform(free, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
             dist[1:-1, 1:-1] = dt * np.float32(res)
         mates = np.zeros((0, 2)) if teammates_xy is None else np.asarray(teammates_xy, float)
         return LocalField(
@@ -351,7 +401,7 @@ class DWAPlanner:
         # Score the survivors
         end = traj[ok, -1]
         near = path_xy[: max(2, _index_of(path_xy, look) + 1)]
-        path_d = np.linalg.norm(end[:, None, :2] - near[None], axis=-1).min(axis=1)
+        path_d = _nearest_distance(np.ascontiguousarray(end[:, :2]), np.ascontiguousarray(near))
         goal_d = np.linalg.norm(end[:, :2] - look, axis=1)
         heading = np.abs(
             wrap_angle(np.arctan2(look[1] - end[:, 1], look[0] - end[:, 0]) - end[:, 2])
@@ -402,6 +452,25 @@ class DWAPlanner:
         if clear < self.safe_threshold(field, pose, np.array([v]))[0]:
             return None
         return DWAResult(v, w, "rotate", traj[0], clear, 1, 1)
+
+
+@njit(cache=True)
+def _nearest_distance(xy: np.ndarray, path_xy: np.ndarray) -> np.ndarray:
+    """[N] distance from each point ``xy`` [N, 2] to the nearest of ``path_xy`` [P, 2] (P > 0),
+    as ``np.linalg.norm(xy[:, None] - path_xy[None], axis=-1).min(axis=1)`` gives it (the
+    squares summed in order, the root, the minimum; NaN wins)."""
+    out = np.empty(xy.shape[0])
+    for i in range(xy.shape[0]):
+        best = np.inf
+        for j in range(path_xy.shape[0]):
+            dx, dy = xy[i, 0] - path_xy[j, 0], xy[i, 1] - path_xy[j, 1]
+            d = np.sqrt(dx * dx + dy * dy)
+            if d < best or d != d:
+                best = d
+                if d != d:
+                    break
+        out[i] = best
+    return out
 
 
 def _distance_to_end(path_xy: np.ndarray, pose: np.ndarray) -> float:
