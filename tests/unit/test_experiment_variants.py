@@ -108,6 +108,20 @@ def _summary(time_s: float | None, *, distances, goals, unique, coverage) -> dic
     }
 
 
+def _rows(trials: list, tmp_path: Path, time_of) -> list[dict]:
+    """A result row per trial: ``time_of(trial)`` s, each robot 10 m and 2 goals, 30 % unique."""
+    return [
+        result_row(
+            t,
+            _summary(
+                time_of(t), distances=[10.0] * 3, goals=[2] * 3, unique=[0.3] * 3, coverage=0.96
+            ),
+            run_dir=tmp_path / t.id,
+        )
+        for t in trials
+    ]
+
+
 def test_team_figures_from_a_summary() -> None:
     summary = _summary(
         100.0, distances=[10.0, 20.0, 30.5], goals=[3, 4, 8], unique=[0.2, 0.3, 0.1], coverage=0.8
@@ -123,20 +137,7 @@ def test_report_puts_each_radio_over_the_connected_one(tmp_path: Path) -> None:
     exp = load_experiment(EXPERIMENTS / "comm_matters.yaml")
     trials = [t for t in expand(exp) if t.world == "scatter"]
     times = {"connected": 100.0, "los5": 150.0, "made_net50": 180.0, "blackout": 250.0}
-    rows = [
-        result_row(
-            t,
-            _summary(
-                times[t.variant] + t.seed,
-                distances=[10.0] * 3,
-                goals=[2] * 3,
-                unique=[0.3] * 3,
-                coverage=0.96,
-            ),  # fmt: skip
-            run_dir=tmp_path / t.id,
-        )
-        for t in trials
-    ]
+    rows = _rows(trials, tmp_path, lambda t: times[t.variant] + t.seed)
     table = cells(trials, rows, reference={})
     assert [c.profile for c in table] == [
         "seed/connected", "seed/los5", "seed/made_net50", "seed/blackout",
@@ -184,20 +185,7 @@ def test_milestones_split_the_bulk_of_the_exploration_from_its_tail(tmp_path: Pa
     # One blackout trial stops short of 90 %: its level is marked, the mean is over the others
     short = next(t for t in trials if t.variant == "blackout")
     curves[short] = curves[short][curves[short][:, 1] < 0.85]
-    rows = [
-        result_row(
-            t,
-            _summary(
-                shape[t.variant][1] * 0.95 / 0.96,
-                distances=[1.0] * 3,
-                goals=[1] * 3,
-                unique=[0.3] * 3,
-                coverage=0.96,
-            ),  # fmt: skip
-            run_dir=tmp_path / t.id,
-        )
-        for t in trials
-    ]
+    rows = _rows(trials, tmp_path, lambda t: shape[t.variant][1] * 0.95 / 0.96)
     table = cells(trials, rows, reference={}, curves=curves)
     connected, blackout = table
     assert connected.milestones_s == (56.0, 89.0, 100.0)
