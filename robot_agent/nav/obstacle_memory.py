@@ -230,8 +230,8 @@ class ObstacleMemory:
         rbin = np.empty(n, dtype=np.intp)
         _bins_of(np.arctan2(ray_y, ray_x), scale, rbin)
         c = candidates
-        mbin = np.floor((np.arctan2(rel[c, 1], rel[c, 0]) + math.pi) * scale).astype(np.intp)
-        mbin %= _BEARING_BINS
+        mbin = np.empty(len(c), dtype=np.intp)
+        _bins_of(np.arctan2(rel[c, 1], rel[c, 0]), scale, mbin)
         cleared = np.zeros(len(self.xy), dtype=bool)
         cleared[c] = _cleared_by_rays(mbin, d[c], self.z[c], rbin, rh, ray_z, float(sensor[2]))
         self._keep(~cleared)

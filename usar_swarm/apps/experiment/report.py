@@ -22,6 +22,11 @@ import numpy as np
 from usar_swarm.apps.experiment.trials import Trial
 from usar_swarm.base import atomic
 
+# Coverage levels the report gives the team's time to besides the target: the bulk of the
+# exploration (where the radio decides how the robots split the work) apart from its tail
+# (the last few rooms or corners, where one seed can decide a cell's mean)
+MILESTONES = (0.5, 0.8, 0.9)
+
 
 @dataclass(frozen=True)
 class Cell:
@@ -40,8 +45,8 @@ class Cell:
     explored_twice: float | None = None  # mean share of the explored area mapped twice
     # Per level of MILESTONES: mean time to reach it over the trials whose curve did, and how
     # many of the cell's curves did (of ``curves``)
-    milestones_s: tuple[float | None, ...] = ()
-    milestones_reached: tuple[int, ...] = ()
+    milestones_s: tuple[float | None, ...] = (None,) * len(MILESTONES)
+    milestones_reached: tuple[int, ...] = (0,) * len(MILESTONES)
     curves: int = 0
 
     @property
@@ -53,12 +58,6 @@ class Cell:
         if self.mean_time_s is None or self.reference_s is None or not self.complete:
             return None
         return self.mean_time_s < self.reference_s
-
-
-# Coverage levels the report gives the team's time to besides the target: the bulk of the
-# exploration (where the radio decides how the robots split the work) apart from its tail
-# (the last few rooms or corners, where one seed can decide a cell's mean)
-MILESTONES = (0.5, 0.8, 0.9)
 
 
 def time_to(curve: np.ndarray, level: float) -> float | None:
@@ -316,13 +315,13 @@ def _render_milestones(table: Sequence[Cell], coverage_target: float) -> list[st
     ]
     for c in table:
         ref = first.get((c.world, c.robots))
-        parts = []
-        for i, m in enumerate(MILESTONES):
-            if m >= coverage_target:
-                continue
-            value = c.milestones_s[i] if i < len(c.milestones_s) else None
-            short = i < len(c.milestones_reached) and c.milestones_reached[i] < c.curves
-            parts.append(_with_ratio(value, _milestone(ref, i), several, short))
+        parts = [
+            _with_ratio(value, ref.milestones_s[i] if ref else None, several, reached < c.curves)
+            for i, (level, value, reached) in enumerate(
+                zip(MILESTONES, c.milestones_s, c.milestones_reached, strict=True)
+            )
+            if level < coverage_target
+        ]
         parts.append(
             _with_ratio(c.mean_time_s, ref.mean_time_s if ref else None, several, not c.complete)
         )
@@ -331,12 +330,6 @@ def _render_milestones(table: Sequence[Cell], coverage_target: float) -> list[st
         )
     lines.append("")
     return lines
-
-
-def _milestone(cell: Cell | None, i: int) -> float | None:
-    if cell is None or i >= len(cell.milestones_s):
-        return None
-    return cell.milestones_s[i]
 
 
 def _with_ratio(value: float | None, ref: float | None, ratio: bool, short: bool) -> str:
