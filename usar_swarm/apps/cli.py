@@ -865,6 +865,10 @@ def main() -> None:
         # Before any process started (a run's own Ctrl-C is handled by its watcher)
         console.print("interrupted")
         raise SystemExit(130) from None
+    finally:
+        # The command is over and its processes are torn down: a Ctrl-C that arrives now (the
+        # last of several) must not turn its exit code into a death by SIGINT
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 if __name__ == "__main__":
