@@ -285,13 +285,13 @@ class CommService:
 
     # ------------------------------------------------------------------ zenoh callbacks
 
-    def inject(self, args: Mapping[str, Any]) -> ScenarioEvent:
-        """Queue an event for the next evaluation; raises ValueError/ConfigError when unusable.
+    def inject(self, args: Mapping[str, Any], now: float) -> ScenarioEvent:
+        """Queue an event received at sim time ``now`` for the next evaluation.
 
-        The event is checked now, so the caller hears of a mistake, and built again at the
-        evaluation that starts it, so that its duration counts from its real start.
+        Raises ValueError/ConfigError when unusable. The event is checked now, so the caller
+        hears of a mistake, and built again at the evaluation that starts it, so that its
+        duration counts from its real start.
         """
-        now = self._last_t
         try:
             event = event_from_args(args, now=now)
         except ValidationError as exc:
@@ -310,10 +310,12 @@ class CommService:
             error = {"error": "expected a ctl message with command 'inject'"}
             query.reply(key, encode(Control(command="inject_rejected", args=error)))
             return
+        # One reading of the sim clock: the tick thread moves it while this callback runs
+        now = self._last_t
         try:
-            event = self.inject(msg.args)
+            event = self.inject(msg.args, now)
         except (ValueError, TypeError, ConfigError) as exc:
-            self.events.add(self._last_t, "comm_inject_rejected", error=str(exc))
+            self.events.add(now, "comm_inject_rejected", error=str(exc))
             query.reply(key, encode(Control(command="inject_rejected", args={"error": str(exc)})))
             return
         query.reply(
@@ -322,7 +324,7 @@ class CommService:
                 Control(
                     command="inject_accepted",
                     args={
-                        "received_t": round(self._last_t, STAMP_DIGITS),
+                        "received_t": round(now, STAMP_DIGITS),
                         "period_s": self.period,
                         **_event_fields(event),
                     },
