@@ -13,10 +13,12 @@ listens on nothing and all its traffic passes the router, which checks the user'
 from __future__ import annotations
 
 import json
+import random
 import socket
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
+from pathlib import Path
 from typing import Any, TypeVar
 
 import zenoh
@@ -39,9 +41,34 @@ class ZenohOptions:
     connect_timeout_s: float = 60.0  # client: how long opening waits for the router
 
 
-def free_port(host: str = "127.0.0.1") -> int:
-    """A TCP port free right now (the OS picks it)."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+_PORT_PICKER = random.Random()  # its own state: a test's random.seed() must not make runs collide
+
+
+def _ephemeral_low() -> int:
+    """The lowest port the OS hands to outgoing connections (Linux; 32768 elsewhere)."""
+    try:
+        return int(Path("/proc/sys/net/ipv4/ip_local_port_range").read_text().split()[0])
+    except (OSError, ValueError, IndexError):
+        return 32768
+
+
+def free_port(host: str = "127.0.0.1", attempts: int = 200) -> int:
+    """A TCP port free right now, for a listener bound a moment later.
+
+    The port is drawn below the OS's ephemeral range: a port from that range, free when
+    probed, can be taken by any process's outgoing connection before the listener binds it.
+    """
+    high = _ephemeral_low()
+    low = max(1024, high - 12000)
+    for _ in range(attempts):
+        port = _PORT_PICKER.randrange(low, high)
+        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+            try:
+                s.bind((host, port))
+            except OSError:
+                continue
+            return port
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:  # all taken: let the OS pick
         s.bind((host, 0))
         return int(s.getsockname()[1])
 
