@@ -128,6 +128,7 @@ class Agent:
         self._thermal_seq = 0
         self._pending_thermal: list[ThermalDetections] = []
         self._map_seq = 0
+        self._map_layer_updates = -1  # the grid's layer updates when the last map went out
         self._windows()
         self._map_rate = SimRate(config.agent.map_rate_hz)  # on its period's grid
         self._last_tick = 0  # the last tick answered (of this episode)
@@ -597,7 +598,7 @@ class Agent:
             self.stages.lap("dispatch")
         # The map before the answer: the world samples coverage once the tick is answered
         if self._map_rate.due(clock.stamp):
-            self._publish_map()
+            self._publish_map(current=False)
         self.pub_cmd.put(
             encode(
                 CmdVel(
@@ -659,10 +660,17 @@ class Agent:
             )
         )
 
-    def _publish_map(self) -> None:
+    def _publish_map(self, *, current: bool = True) -> None:
+        """The local map out. Not ``current``: the traversable layer as the robot's planning
+        last brought it up to date, if that was since the previous map (the layers' update is
+        the costliest part of planning and would otherwise run once more for the map);
+        teammates and the world's coverage read only the state, which is always current."""
         grid = self.perception.grid
         if grid is None:
             return
+        fresh = current or grid.layer_updates == self._map_layer_updates
+        traversable = grid.traversability(current=fresh)
+        self._map_layer_updates = grid.layer_updates
         self._map_seq += 1
         msg = LocalMap(
             robot=self.name,
@@ -672,7 +680,7 @@ class Agent:
             resolution=grid.resolution,
             shape=list(grid.shape),
             state=pack_layer(grid.state()),
-            traversable=pack_layer(grid.traversability()),
+            traversable=pack_layer(traversable),
             episode=self.episode,
         )
         self.pub_map.put(encode(msg))

@@ -185,6 +185,8 @@ class OccupancyGrid:
         self._scan_id = 0
         self._radius = influence_radius(cfg)
         self._tile = max(DERIVED_TILE_CELLS, 2 * self._radius + 1)
+        self.layer_updates = 0
+        """How many times the derived layers were brought up to date."""
         self.last_classes: np.ndarray | None = None
         """(N,) uint8 ``PointClass`` of the last integrated scan, in its point order: the local
         planner reads the obstacles of that scan here instead of classifying it a second time."""
@@ -588,10 +590,11 @@ class OccupancyGrid:
                 tr, tc = self._reach_tiles(near)
                 self._dirty[tr, tc] = True
 
-    def _layer(self, key: str) -> np.ndarray:
-        """A derived layer, brought up to date first. The array is the grid's own, so it is
-        copied before the next update writes into it (callers may hold it)."""
-        if self._pending or self._dirty.any():
+    def _layer(self, key: str, *, current: bool = True) -> np.ndarray:
+        """A derived layer, brought up to date first (``current``) or as the last update left
+        it (made now if there was none since the last reset). The array is the grid's own, so
+        it is copied before the next update writes into it (callers may hold it)."""
+        if (current or key not in self._derived) and (self._pending or self._dirty.any()):
             self._refresh()
         self._handed_out.add(key)
         return self._derived[key]
@@ -604,6 +607,7 @@ class OccupancyGrid:
         rows, cols = self.geometry.shape
         state = self._tri_state()
         d = self._derived
+        self.layer_updates += 1
         # Own the arrays about to be written: copy those handed out since the last update
         for key in self._handed_out & d.keys():
             d[key] = d[key].copy()
@@ -742,13 +746,15 @@ class OccupancyGrid:
         in ``step_min_votes`` scans; NaN where there is no such edge."""
         return self._layer("step")
 
-    def traversability(self) -> np.ndarray:
+    def traversability(self, *, current: bool = True) -> np.ndarray:
         """(rows, cols) int8: -1 unknown, 0 not traversable, 1 traversable.
 
         Not traversable: occupied, or slope > max_slope_deg, or step > max_step_m. Traversable:
         free and not flagged. Unknown: the rest (see ``traversability.traversability``).
+        ``current`` False: as the last update of the layers left it, without one now (the
+        values an update gives do not depend on when it is made).
         """
-        return self._layer("traversability")
+        return self._layer("traversability", current=current)
 
     def traversable(self) -> np.ndarray:
         """(rows, cols) bool: traversability() == 1 (unknown counts as not traversable)."""

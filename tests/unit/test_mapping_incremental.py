@@ -164,6 +164,33 @@ def test_held_layers_do_not_change_under_the_caller() -> None:
     assert np.array_equal(held, before)
 
 
+def test_a_read_as_last_updated_makes_no_update() -> None:
+    """``current=False`` gives the layer of the last update and counts none; a grid never
+    updated (or reset by a growth) is updated all the same."""
+    grid = OccupancyGrid(MappingConfig(bounds=(-8.5, -4.5, 8.5, 4.5)))
+    for x in (-5.0, -1.0):
+        pts, no_ret = scan(SCENE, (x, 0.0, SENSOR_Z), columns=900, max_range=8.0)
+        grid.integrate(pts, np.array([x, 0.0, SENSOR_Z]), no_return=no_ret)
+        if x == -5.0:
+            first = grid.traversability(current=False).copy()  # no update yet: one now
+            assert grid.layer_updates == 1
+    assert np.array_equal(grid.traversability(current=False), first)
+    assert grid.layer_updates == 1
+    assert not np.array_equal(grid.traversability(), first)
+    assert grid.layer_updates == 2
+
+    # A scan beyond a growing grid: the old layers no longer fit and are not handed out
+    grid = OccupancyGrid(MappingConfig(initial_size_m=10.0, initial_center=(-5.0, 0.0)))
+    for x, reach in ((-5.0, 4.0), (2.0, 6.0)):
+        pts, no_ret = scan(SCENE, (x, 0.0, SENSOR_Z), columns=900, max_range=reach)
+        grid.integrate(pts, np.array([x, 0.0, SENSOR_Z]), no_return=no_ret)
+        if x == -5.0:
+            shape = grid.traversability().shape
+    assert grid.shape != shape
+    assert grid.traversability(current=False).shape == grid.shape
+    assert grid.layer_updates == 2
+
+
 def test_influence_radius_follows_the_config() -> None:
     base = influence_radius(MappingConfig())
     assert influence_radius(MappingConfig(slope_k=6)) == base + 2
