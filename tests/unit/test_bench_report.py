@@ -59,3 +59,17 @@ def test_render_prints_the_stage_and_env_tables() -> None:
     text = buf.getvalue()
     assert "CPU by stage" in text and "agent perception" in text and "world lidar" in text
     assert "PettingZoo env" in text and "policy_20x20" in text and "240" in text
+
+
+def test_the_floor_counts_every_agents_slam_and_the_worlds_lidar_and_physics() -> None:
+    run = _team("full6", "lockstep", 0.4, 1.0)
+    assert run.floor_cpu_s != run.floor_cpu_s  # nan: no agent reported its SLAM CPU
+    run.agent_slam_cpu_ms = 150.0
+    # 6 agents x 150 + lidar 300 + physics 250 (the world's other stages are overhead)
+    assert run.floor_cpu_s == (6 * 150.0 + 300.0 + 250.0) / 1e3
+    run.cpu_per_sim_s = {"world": 0.7, "r1": 0.4}
+    report = _report()
+    report.teams = [run]
+    buf = io.StringIO()
+    render(report, Console(file=buf, width=220))
+    assert "RTF at most" in buf.getvalue() and "1.45" in buf.getvalue()

@@ -755,6 +755,8 @@ class TeamRun:
     scans_used: float = math.nan
     agent_icp_ms: float = math.nan
     agent_mapping_ms: float = math.nan
+    # One agent's ICP and mapping CPU per sim second (the mean): work every scan must have
+    agent_slam_cpu_ms: float = math.nan
     # CPU ms per sim second by stage, over the whole run: the world's, an agent's (the mean)
     world_stage_ms: dict[str, float] = field(default_factory=dict)
     agent_stage_ms: dict[str, float] = field(default_factory=dict)
@@ -768,6 +770,15 @@ class TeamRun:
     def rtf(self) -> float:
         """The windowed median when the window had intervals, else the whole run's."""
         return self.rtf_window if self.intervals else self.rtf_overall
+
+    @property
+    def floor_cpu_s(self) -> float:
+        """CPU seconds per sim second of the work no overhead removal takes away: every
+        agent's ICP and mapping, the world's lidar casts and physics steps."""
+        world = self.world_stage_ms
+        if "lidar" not in world or "physics" not in world:
+            return math.nan
+        return (self.robots * self.agent_slam_cpu_ms + world["lidar"] + world["physics"]) / 1e3
 
 
 def team_run(
@@ -852,7 +863,7 @@ def team_run(
         res.sim_s = summary.get("sim_time_s") or 0.0
         res.wall_s = summary.get("wall_time_s") or 0.0
         res.rtf_overall = summary.get("rtf") or math.nan
-        used, seen, icp, mapping = 0, 0, [], []
+        used, seen, icp, mapping, slam_cpu = 0, 0, [], [], []
         stage_ms: dict[str, list[float]] = {}
         res.world_stage_ms = summary.get("world_cpu_ms_per_sim_s") or {}
         for entry in summary.get("robots", {}).values():
@@ -866,9 +877,13 @@ def team_run(
             if slam.get("scans"):
                 icp.append(slam["icp_ms_per_scan"])
                 mapping.append(slam["mapping_ms_per_scan"])
+                if res.sim_s > 0:
+                    per_scan = slam["icp_cpu_ms_per_scan"] + slam["mapping_cpu_ms_per_scan"]
+                    slam_cpu.append(per_scan * slam["scans"] / res.sim_s)
         res.scans_used = used / seen if seen else math.nan
         res.agent_icp_ms = statistics.median(icp) if icp else math.nan
         res.agent_mapping_ms = statistics.median(mapping) if mapping else math.nan
+        res.agent_slam_cpu_ms = statistics.mean(slam_cpu) if slam_cpu else math.nan
         res.agent_stage_ms = {k: statistics.mean(v) for k, v in stage_ms.items()}
     else:
         console.log(f"[red]{label}/{mode}: no summary.json[/red]; see {handle.run_dir}/logs")
@@ -1198,6 +1213,7 @@ def render(report: BenchReport, out: Console) -> None:
     )
     out.print(every_scan_line(report))
     render_stage_cpu(report.teams, out)
+    render_floor(report.teams, out)
     if report.envs:
         render_envs(report.envs, out)
 
@@ -1246,6 +1262,33 @@ def render_stage_cpu(teams: Sequence[TeamRun], out: Console) -> None:
             for r in runs
         ),
     )
+    out.print(t)
+
+
+def render_floor(teams: Sequence[TeamRun], out: Console) -> None:
+    """How fast each lockstep team could run on this machine's cores: with all it spends now,
+    and with only the work every scan must have (ICP, mapping, lidar casts, physics)."""
+    runs = [r for r in teams if r.mode == "lockstep" and not math.isnan(r.floor_cpu_s)]
+    if not runs:
+        return
+    cores = os.cpu_count() or 1
+    t = Table(
+        title=f"RTF at most on {cores} cores, lockstep: all CPU seconds per simulated second, "
+        "and the floor (every agent's ICP and mapping, the world's lidar and physics)"
+    )
+    for col in ("case", "CPU s/sim s", "rtf at most", "floor CPU s/sim s", "floor rtf",
+                "ICP + mapping, one agent ms/sim s"):  # fmt: skip
+        t.add_column(col, justify="left" if col == "case" else "right")
+    for r in runs:
+        spent = sum(r.cpu_per_sim_s.values()) if r.cpu_per_sim_s else math.nan
+        t.add_row(
+            r.label,
+            _f(spent),
+            _f(cores / spent, ".3g") if spent > 0 else "-",
+            _f(r.floor_cpu_s),
+            _f(cores / r.floor_cpu_s, ".3g") if r.floor_cpu_s > 0 else "-",
+            _f(r.agent_slam_cpu_ms, ".1f"),
+        )
     out.print(t)
 
 
