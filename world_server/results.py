@@ -39,15 +39,20 @@ from world_server.world import WorldSpec, feature_masks, truth_grid
 Estimates = Mapping[str, list[tuple[float, np.ndarray, str]]]
 
 
-def write_tracks(run_dir: Path, robots: Mapping[str, SimRobot]) -> dict[str, np.ndarray]:
+def write_tracks(
+    run_dir: Path, robots: Mapping[str, SimRobot], *, compress: bool = True
+) -> dict[str, np.ndarray]:
     """``trajectories.npz`` and ``commands.npz``; the trajectories, (t, x, y, yaw, z, roll,
-    pitch) rows per robot."""
+    pitch) rows per robot. The writes during a run are not ``compress``ed: each rewrites the
+    whole run so far, and zlib on 6 robots' hour (about 10 MB) would cost the world a second
+    every flush; the last write compresses."""
+    save = np.savez_compressed if compress else np.savez
     trajectories = {n: np.asarray(r.trajectory) for n, r in robots.items()}
     commands = {n: np.asarray(r.commands) for n, r in robots.items()}
     with atomic.replacing(run_dir / "trajectories.npz") as tmp:
-        np.savez_compressed(tmp, allow_pickle=False, **trajectories)
+        save(tmp, allow_pickle=False, **trajectories)
     with atomic.replacing(run_dir / "commands.npz") as tmp:
-        np.savez_compressed(tmp, allow_pickle=False, **commands)
+        save(tmp, allow_pickle=False, **commands)
     return trajectories
 
 

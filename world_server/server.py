@@ -573,7 +573,7 @@ class WorldServer:
                 self.stages.lap("stats")
                 # What was recorded so far, on disk: a world that dies leaves it behind
                 if flush_rate.due(self.t):
-                    results.write_tracks(self.run_dir, self.sim.robots)
+                    results.write_tracks(self.run_dir, self.sim.robots, compress=False)
                     self.stages.lap("flush")
         except KeyboardInterrupt:
             self.stop_reason = "interrupted"

@@ -11,6 +11,7 @@ import os
 import signal
 import subprocess
 import time
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -239,6 +240,8 @@ def test_a_world_killed_mid_run_leaves_its_tracks_events_maps_and_says_what_is_m
     with np.load(run_dir / "trajectories.npz") as npz:
         track = npz["r1"]
     assert track.shape[1] == 7 and track.shape[0] > 10
+    with zipfile.ZipFile(run_dir / "trajectories.npz") as z:  # a flush: stored, not deflated
+        assert {i.compress_type for i in z.infolist()} == {zipfile.ZIP_STORED}
     assert track[-1, 0] >= max(seen_t, last_t - 1.0 - 1e-6), (track[-1, 0], seen_t, last_t)
     print(f"kill: last stats at {last_t:.2f} s sim, trajectory to {track[-1, 0]:.2f} s")
     kinds = [e["event"] for e in read_events(run_dir / "events.jsonl")]  # every line whole

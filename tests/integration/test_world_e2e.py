@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 import time
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -158,6 +159,10 @@ def test_lockstep_runs_are_identical(tmp_path: Path) -> None:
         runs.append(Path(res.stdout.strip().splitlines()[-1]))
     a = np.load(runs[0] / "trajectories.npz")
     b = np.load(runs[1] / "trajectories.npz")
+    # The last write compresses (the flushes during the run do not)
+    for name in ("trajectories.npz", "commands.npz"):
+        with zipfile.ZipFile(runs[0] / name) as z:
+            assert {i.compress_type for i in z.infolist()} == {zipfile.ZIP_DEFLATED}
     assert sorted(a.files) == sorted(b.files) == ["r1", "r2", "r3"]
     for name in a.files:
         assert a[name].shape == b[name].shape and a[name].shape[0] > 50

@@ -115,7 +115,8 @@ class RunConfig(Strict):
         gt=0,
         le=1e6,
         description="sim seconds between two writes of trajectories.npz and commands.npz "
-        "during the run, so a world that dies leaves what it recorded",
+        "during the run (uncompressed; the last write compresses), so a world that dies "
+        "leaves what it recorded",
     )
     restart: RestartConfig = Field(default_factory=RestartConfig)
     until_victims: int | None = Field(
