@@ -67,8 +67,10 @@ class Explore(Behaviour):
         robot: str | None = None,
     ) -> None:
         self.cfg = explore_cfg or ExploreConfig()
-        # Teammates are DWA obstacles; the robot's name gives its right of way
-        self.driver = NavDriver(nav_cfg, model, team=team, robot=robot)
+        # Teammates are DWA obstacles; the robot's name gives its right of way. With the grid
+        # taken at each frontier search, the search's period is the navigator's.
+        period = self.cfg.plan_period_s if self.cfg.nav_grid_on_plan else None
+        self.driver = NavDriver(nav_cfg, model, grid_period_s=period, team=team, robot=robot)
         self.explorer = FrontierExplorer(self.cfg)
         self.team = team
         self.goal: Goal | None = None  # the explorer goal the navigator is driving to

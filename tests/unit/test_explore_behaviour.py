@@ -133,10 +133,10 @@ def _grid_takes(b: Explore, per: FakePerception, ticks: int, dt: float) -> list[
 
 def test_the_navigator_takes_the_grid_at_each_search_when_told_to():
     """nav_grid_on_plan: the grid is taken at each frontier search (the map's layers are fresh
-    then) and nowhere else while searches come more often than nav.grid_period_s; without it
-    the grid follows its own period, and mostly at other ticks than the searches."""
+    then) and nowhere else, whatever nav.grid_period_s says; without it the grid follows its
+    own period, and mostly at other ticks than the searches."""
     cfg = Config()
-    cfg.agent.nav.grid_period_s = 1.5
+    cfg.agent.nav.grid_period_s = 0.5
     cfg.agent.explore.nav_grid_on_plan = True
 
     def behaviour() -> Explore:
@@ -149,7 +149,6 @@ def test_the_navigator_takes_the_grid_at_each_search_when_told_to():
     assert taken == [round(0.2 + k * cfg.agent.explore.plan_period_s, 6) for k in range(len(taken))]
     assert len(taken) == aligned.plans
     cfg.agent.explore.nav_grid_on_plan = False
-    cfg.agent.nav.grid_period_s = 0.5
     own = _grid_takes(behaviour(), FakePerception(per.grid, per.pose), ticks=30, dt=0.2)
     assert own == [round(0.2 + 0.6 * k, 6) for k in range(len(own))] and len(own) == 10
 

@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from robot_agent.behaviours import REGISTRY, Observation
+from robot_agent.behaviours.explore import Explore
 from robot_agent.behaviours.policy import Policy
 from robot_agent.behaviours.team import Teammate
 from tests.unit.handmade_maps import F, U, X
@@ -207,3 +208,15 @@ def test_macro_timeout():
     beh.step(_obs(0.5, per))
     beh.step(_obs(1.3, per))
     assert len(sent) == 2 and sent[1].reason == "timeout"
+
+
+def test_without_frontier_searches_the_navigator_keeps_its_own_grid_period() -> None:
+    """explore.nav_grid_on_plan hands the grid's period to the searches; the policy makes none,
+    so its navigator keeps nav.grid_period_s (the explorer's takes the search period)."""
+    cfg = Config()
+    cfg.agent.explore.nav_grid_on_plan = True
+    cfg.agent.explore.plan_period_s = 2.0
+    cfg.agent.nav.grid_period_s = 0.5
+    beh = Policy(nav_cfg=cfg.agent.nav, model=robot_model(cfg), explore_cfg=cfg.agent.explore)
+    explore = Explore(nav_cfg=cfg.agent.nav, model=robot_model(cfg), explore_cfg=cfg.agent.explore)
+    assert beh.driver.grid_period_s == 0.5 and explore.driver.grid_period_s == 2.0

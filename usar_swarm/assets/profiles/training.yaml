@@ -49,3 +49,9 @@ agent:
     gap_fill_deg: 0.2
   nav:
     control_dt_s: 0.2  # the DWA's command period follows the control tick
+  explore:
+    # The navigator's grid from each frontier search, not every 0.5 s on its own: one update
+    # of the map's derived layers for both. Over seed_table4's training rows (60 trials,
+    # docs/experiments/training_layers) behaviour CPU fell 26 % and the agent's 15 %; all
+    # reached 95 %, in 532 s summed against 578, ATE 0.81 % against 0.83.
+    nav_grid_on_plan: true

@@ -101,9 +101,10 @@ class ExploreConfig(BaseModel):
     )
     nav_grid_on_plan: bool = Field(
         False,
-        description="the navigator also takes the map's newest grid at each frontier search, "
-        "which has just brought the map's layers up to date: with nav.grid_period_s above "
-        "plan_period_s the two share one layer update per search instead of each paying one",
+        description="the navigator takes the map's newest grid at each frontier search, which "
+        "has just brought the map's layers up to date, instead of every nav.grid_period_s: "
+        "the two share one layer update per search instead of each paying one (the policy "
+        "behaviour, without searches, keeps nav.grid_period_s)",
     )
     peer_timeout_s: float = Field(
         20.0, gt=0, description="a teammate's beacon older than this no longer steers goals"
