@@ -60,7 +60,7 @@ def free_port(host: str = "127.0.0.1", attempts: int = 200) -> int:
     """
     high = _ephemeral_low()
     low = max(1024, high - 12000)
-    for _ in range(attempts):
+    for _ in range(attempts if high > low else 0):  # no ports below the range: the OS picks
         port = _PORT_PICKER.randrange(low, high)
         with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
             try:
