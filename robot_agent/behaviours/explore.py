@@ -22,7 +22,7 @@ from __future__ import annotations
 import time
 from collections import Counter
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -57,6 +57,8 @@ def merge_maps(
 class Explore(Behaviour):
     """Frontier exploration over the navigation stack; ``done`` when nothing is left."""
 
+    searches_frontiers: ClassVar[bool] = True  # its step plans (a subclass may choose goals)
+
     def __init__(
         self,
         *,
@@ -69,7 +71,8 @@ class Explore(Behaviour):
         self.cfg = explore_cfg or ExploreConfig()
         # Teammates are DWA obstacles; the robot's name gives its right of way. With the grid
         # taken at each frontier search, the search's period is the navigator's.
-        period = self.cfg.plan_period_s if self.cfg.nav_grid_on_plan else None
+        on_plan = self.cfg.nav_grid_on_plan and self.searches_frontiers
+        period = self.cfg.plan_period_s if on_plan else None
         self.driver = NavDriver(nav_cfg, model, grid_period_s=period, team=team, robot=robot)
         self.explorer = FrontierExplorer(self.cfg)
         self.team = team

@@ -56,6 +56,9 @@ HOLD = -2  # PolicyGoal.candidate: hold still for max(hold_s, policy.idle_hold_s
 class Policy(Explore):
     """Macro actions chosen by an external policy over ``usar/<w>/robot/<r>/{obs,goal}``."""
 
+    # No frontier searches to take the grid at: the navigator keeps nav.grid_period_s
+    searches_frontiers = False
+
     def __init__(
         self,
         *,
@@ -74,8 +77,6 @@ class Policy(Explore):
         super().__init__(
             nav_cfg=nav_cfg, model=model, explore_cfg=explore_cfg, team=team, robot=robot or None
         )
-        # No frontier searches to take the grid at: the navigator keeps its own period
-        self.driver.grid_period_s = nav_cfg.grid_period_s
         self.pcfg = policy_cfg or PolicyConfig()
         self.name = robot
         self.mates_order = [n for n in team_names if n != robot]

@@ -772,6 +772,11 @@ class TeamRun:
         return self.rtf_window if self.intervals else self.rtf_overall
 
     @property
+    def cpu_s(self) -> float:
+        """All CPU seconds the team's processes spent per sim second (nan if unmeasured)."""
+        return sum(self.cpu_per_sim_s.values()) if self.cpu_per_sim_s else math.nan
+
+    @property
     def floor_cpu_s(self) -> float:
         """CPU seconds per sim second of the work no overhead removal takes away: every
         agent's ICP and mapping, the world's lidar casts and physics steps."""
@@ -1204,7 +1209,7 @@ def render(report: BenchReport, out: Console) -> None:
             _f(others),
             _f(r.cpu_per_sim_s.get("world", math.nan)),
             _f(statistics.mean(per_sim)) if per_sim else "-",
-            _f(sum(r.cpu_per_sim_s.values())) if r.cpu_per_sim_s else "-",
+            _f(r.cpu_s) if r.cpu_per_sim_s else "-",
         )
     out.print(t)
     out.print(
@@ -1280,11 +1285,10 @@ def render_floor(teams: Sequence[TeamRun], out: Console) -> None:
                 "ICP + mapping, one agent ms/sim s"):  # fmt: skip
         t.add_column(col, justify="left" if col == "case" else "right")
     for r in runs:
-        spent = sum(r.cpu_per_sim_s.values()) if r.cpu_per_sim_s else math.nan
         t.add_row(
             r.label,
-            _f(spent),
-            _f(cores / spent, ".3g") if spent > 0 else "-",
+            _f(r.cpu_s),
+            _f(cores / r.cpu_s, ".3g") if r.cpu_s > 0 else "-",
             _f(r.floor_cpu_s),
             _f(cores / r.floor_cpu_s, ".3g") if r.floor_cpu_s > 0 else "-",
             _f(r.agent_slam_cpu_ms, ".1f"),
