@@ -55,23 +55,24 @@ def start_pose(payload: bytes, robot: str) -> np.ndarray:
     return pose_matrix(x, y, z, 0.0, 0.0, yaw)
 
 
-def run(config, model, stream, start) -> tuple[Perception, float, float, str]:
-    """Replay once; (perception, SLAM CPU ms per scan, mapping CPU ms per scan, digest)."""
+def run(config, model, stream, start, between=None) -> tuple[Perception, float, float, str]:
+    """Replay once; (perception, SLAM CPU ms per scan, mapping CPU ms per scan, digest).
+    ``between``, if given, runs before each scan (what other processes do there)."""
     p = Perception(config, model, start)
     h = hashlib.sha256()
     pending: Scan | None = None
     for kind, msg in stream:
         if kind == "odom":
             if pending is not None and msg.stamp > pending.stamp + 1e-9:
-                _scan(p, pending, h)
+                _scan(p, pending, h, between)
                 pending = None
             p.add_odom(msg)  # type: ignore[arg-type]
         else:
             if pending is not None:
-                _scan(p, pending, h)
+                _scan(p, pending, h, between)
             pending = msg  # type: ignore[assignment]
     if pending is not None:
-        _scan(p, pending, h)
+        _scan(p, pending, h, between)
     assert p.grid is not None
     h.update(p.grid.log_odds.tobytes())
     h.update(p.grid.state().tobytes())
@@ -79,7 +80,9 @@ def run(config, model, stream, start) -> tuple[Perception, float, float, str]:
     return p, p.times.icp_cpu_ms / n, p.times.mapping_cpu_ms / n, h.hexdigest()[:16]
 
 
-def _scan(p: Perception, scan: Scan, h) -> None:
+def _scan(p: Perception, scan: Scan, h, between=None) -> None:
+    if between is not None:
+        between()
     result = p.add_scan(scan)
     if result is None:
         return
