@@ -854,6 +854,10 @@ def main(
             f"{', '.join(config.robots.robot_names())})"
         )
         return 2
+    if config.run.agents_batch_scheduled:
+        from robot_agent.scheduling import batch_scheduling
+
+        print(f"{name}: SCHED_BATCH on {batch_scheduling()} threads", flush=True)
     start = fetch_start_pose(session, world, name, timeout_s=startup_timeout_s)
     resume = None
     if start.rejoin and config.run.restart.resume == "map":

@@ -80,6 +80,13 @@ class RunConfig(Strict):
     lockstep_timeout_s: float = Field(
         20.0, gt=0, description="wall seconds an agent may take to answer a lockstep tick"
     )
+    agent_scheduling: Literal["auto", "batch", "normal"] = Field(
+        "auto",
+        description="the agents' Linux CPU scheduling: batch (SCHED_BATCH: a woken agent does "
+        "not cut into another's time slice, so fewer switches between them and fewer cache "
+        "refills; bench/bench_contention.py), normal, or auto: batch in lockstep, where only "
+        "throughput counts, normal in the clocked modes",
+    )
     world_name: str = Field(
         "w0", pattern=r"^[A-Za-z0-9_-]+$", description="Zenoh key prefix: usar/<world_name>/..."
     )
@@ -125,6 +132,13 @@ class RunConfig(Strict):
         description="stop once the team has found this many victims (duration_s is then the "
         "time limit); None: victims do not end the run",
     )
+
+    @property
+    def agents_batch_scheduled(self) -> bool:
+        """``agent_scheduling`` resolved for this clock mode."""
+        return self.agent_scheduling == "batch" or (
+            self.agent_scheduling == "auto" and self.mode == "lockstep"
+        )
 
     @model_validator(mode="after")
     def _tick_is_multiple_of_step(self) -> RunConfig:
