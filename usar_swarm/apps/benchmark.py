@@ -592,7 +592,11 @@ def stage_timings(
         )
     stages.append(
         Stage.of(
-            "ICP per scan (KISS-ICP)", icp, skip=2, note=f"voxel {cfg.agent.slam.voxel_size_m} m"
+            "ICP per scan (KISS-ICP)",
+            icp,
+            skip=2,
+            note=f"voxel {cfg.agent.slam.voxel_size_m} m; a wandering robot's scans (an "
+            "exploring robot's fuller local map costs more: bench/bench_contention.py)",
         )
     )
     stages.append(
