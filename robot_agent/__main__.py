@@ -55,6 +55,9 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     signal.signal(signal.SIGTERM, _interrupt)
     try:
+        # A launcher starts agents with SIGINT blocked (usar_swarm.apps.launcher._spawn): one
+        # that came during start-up is delivered here, where it is answered
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
         return _run(args)
     except KeyboardInterrupt:  # stopped before the agent ran (it saves its own map after)
         _save_empty_map(args.run_dir, args.robot)

@@ -10,6 +10,7 @@ import json
 import os
 import signal
 import subprocess
+import sys
 import time
 import zipfile
 from pathlib import Path
@@ -20,6 +21,7 @@ import yaml
 
 from robot_agent.mapping.export import load_map_server
 from tests.integration.conftest import Procs
+from usar_swarm.apps.launcher import _spawn
 from usar_swarm.base import se2
 from usar_swarm.base.eventlog import read_events
 from usar_swarm.base.run_files import check_run_folder
@@ -276,3 +278,25 @@ def test_two_ctrl_c_a_second_apart_during_start_up_leave_a_complete_run(
     assert check_run_folder(run_dir) == []
     summary = json.loads((run_dir / "summary.json").read_text())
     assert summary["stop_reason"] in ("ctrl-c", "interrupted")
+
+
+def test_a_ctrl_c_while_an_agent_is_starting_leaves_its_map(tmp_path: Path) -> None:
+    # The launcher starts an agent with SIGINT held; one sent at once, while the interpreter
+    # is still starting, reaches it where it can answer: it leaves an all-unknown map
+    cfg = yaml.safe_load(_config(tmp_path, "early").read_text())
+    (tmp_path / "config.yaml").write_text(yaml.safe_dump(cfg))
+    argv = [sys.executable, "-m", "robot_agent", "--world", "w0", "--robot", "r1"]
+    argv += ["--connect", "tcp/127.0.0.1:9", "--run-dir", str(tmp_path)]
+    child = _spawn("r1", argv, tmp_path / "r1.log", hold_sigint=True)
+    try:
+        os.killpg(child.proc.pid, signal.SIGINT)
+        code = child.proc.wait(timeout=120)
+    finally:
+        if child.proc.poll() is None:
+            os.killpg(child.proc.pid, signal.SIGKILL)
+            child.proc.wait(timeout=10)
+    log = (tmp_path / "r1.log").read_text()
+    assert code == 0, log
+    assert (tmp_path / "maps" / "r1.pgm").is_file(), log
+    assert (tmp_path / "maps" / "r1_layers.npz").is_file()
+    assert signal.pthread_sigmask(signal.SIG_BLOCK, set()) == set()  # the launcher's own mask
