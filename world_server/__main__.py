@@ -14,6 +14,9 @@ def main(argv: list[str] | None = None) -> int:
     early: list[int] = []
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda signum, frame: early.append(signum))
+    # The launcher starts its children with SIGINT blocked (usar_swarm.apps.launcher._spawn):
+    # one that came before this point is kept now
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
     from usar_swarm.base.config import ConfigError, load_config
     from usar_swarm.base.credentials import CredentialsError
 

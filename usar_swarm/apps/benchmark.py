@@ -1213,7 +1213,7 @@ def render(report: BenchReport, out: Console) -> None:
             _f(others),
             _f(r.cpu_per_sim_s.get("world", math.nan)),
             _f(statistics.mean(per_sim)) if per_sim else "-",
-            _f(r.cpu_s) if r.cpu_per_sim_s else "-",
+            _f(r.cpu_s),
         )
     out.print(t)
     out.print(

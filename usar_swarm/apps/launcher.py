@@ -54,7 +54,6 @@ class Child:
     log: Path
     argv: list[str] = field(default_factory=list)
     restarts: int = 0  # times this child's process was started again after it died
-    holds_sigint: bool = False  # started with SIGINT blocked, until it can take one (agents)
 
 
 @dataclass
@@ -107,25 +106,22 @@ def new_run_dir(config: Config) -> Path:
     return run_dir
 
 
-def _spawn(
-    name: str, argv: list[str], log: Path, *, append: bool = False, hold_sigint: bool = False
-) -> Child:
-    """Start a child in its own session. ``hold_sigint``: the child starts with SIGINT blocked
-    (a blocked signal stays pending across exec), and unblocks it once it can answer one: a
-    Ctrl-C during its interpreter's start-up then stops it where it saves what it must,
-    instead of killing it before it could (``robot_agent.__main__``)."""
+def _spawn(name: str, argv: list[str], log: Path, *, append: bool = False) -> Child:
+    """Start a child in its own session, with SIGINT blocked: a blocked signal stays pending
+    across exec, and each child unblocks it once it can answer one (``world_server.__main__``,
+    ``robot_agent.__main__``). A Ctrl-C during its interpreter's start-up then stops it where
+    it saves what it must, instead of killing it before it could."""
     fh = log.open("ab" if append else "wb")
     env = dict(os.environ, PYTHONUNBUFFERED="1")
-    mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT}) if hold_sigint else None
+    mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
     try:
         proc = subprocess.Popen(
             argv, stdout=fh, stderr=subprocess.STDOUT, start_new_session=True, env=env
         )
     finally:
-        if mask is not None:
-            signal.pthread_sigmask(signal.SIG_SETMASK, mask)
+        signal.pthread_sigmask(signal.SIG_SETMASK, mask)
         fh.close()
-    return Child(name, proc, log, argv=list(argv), holds_sigint=hold_sigint)
+    return Child(name, proc, log, argv=list(argv))
 
 
 def restart_child(handle: RunHandle, child: Child) -> Child:
@@ -133,7 +129,7 @@ def restart_child(handle: RunHandle, child: Child) -> Child:
     to the same log; the new child takes the dead one's place (``retired`` keeps it)."""
     with child.log.open("ab") as fh:
         fh.write(f"\n--- restarted after exit {child.proc.returncode} ---\n".encode())
-    new = _spawn(child.name, child.argv, child.log, append=True, hold_sigint=child.holds_sigint)
+    new = _spawn(child.name, child.argv, child.log, append=True)
     new.restarts = child.restarts + 1
     handle.children[handle.children.index(child)] = new
     handle.retired.append(child)
@@ -237,8 +233,7 @@ def _spawn_agents(handle: RunHandle, config: Config, run_dir: Path) -> None:
         if handle.credentials is not None:
             user = access.robot_user(handle.world, name)
             argv += ["--credentials", str(login_path(handle.credentials, user))]
-        log = run_dir / "logs" / f"{name}.log"
-        handle.children.append(_spawn(name, argv, log, hold_sigint=True))
+        handle.children.append(_spawn(name, argv, run_dir / "logs" / f"{name}.log"))
 
 
 def world_config(config: Config, k: int) -> Config:
