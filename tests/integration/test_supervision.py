@@ -281,13 +281,13 @@ def test_two_ctrl_c_a_second_apart_during_start_up_leave_a_complete_run(
 
 
 def test_a_ctrl_c_while_an_agent_is_starting_leaves_its_map(tmp_path: Path) -> None:
-    # The launcher starts its children with SIGINT held; one sent at once, while the agent's
-    # interpreter is still starting, reaches it where it can answer: it leaves an empty map
+    # The launcher starts an agent with SIGINT held; one sent at once, while the interpreter
+    # is still starting, reaches it where it can answer: it leaves an all-unknown map
     cfg = yaml.safe_load(_config(tmp_path, "early").read_text())
     (tmp_path / "config.yaml").write_text(yaml.safe_dump(cfg))
     argv = [sys.executable, "-m", "robot_agent", "--world", "w0", "--robot", "r1"]
     argv += ["--connect", "tcp/127.0.0.1:9", "--run-dir", str(tmp_path)]
-    child = _spawn("r1", argv, tmp_path / "r1.log")
+    child = _spawn("r1", argv, tmp_path / "r1.log", hold_sigint=True)
     try:
         os.killpg(child.proc.pid, signal.SIGINT)
         code = child.proc.wait(timeout=120)

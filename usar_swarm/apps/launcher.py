@@ -54,6 +54,7 @@ class Child:
     log: Path
     argv: list[str] = field(default_factory=list)
     restarts: int = 0  # times this child's process was started again after it died
+    holds_sigint: bool = False  # started with SIGINT blocked, until it can take one
 
 
 @dataclass
@@ -106,22 +107,26 @@ def new_run_dir(config: Config) -> Path:
     return run_dir
 
 
-def _spawn(name: str, argv: list[str], log: Path, *, append: bool = False) -> Child:
-    """Start a child in its own session, with SIGINT blocked: a blocked signal stays pending
-    across exec, and each child unblocks it once it can answer one (``world_server.__main__``,
-    ``robot_agent.__main__``). A Ctrl-C during its interpreter's start-up then stops it where
-    it saves what it must, instead of killing it before it could."""
+def _spawn(
+    name: str, argv: list[str], log: Path, *, append: bool = False, hold_sigint: bool = False
+) -> Child:
+    """Start a child in its own session. ``hold_sigint``: the child starts with SIGINT blocked
+    (a blocked signal stays pending across exec), and unblocks it once it can answer one: a
+    Ctrl-C during its interpreter's start-up then stops it where it saves what it must,
+    instead of killing it before it could. Only for programs that unblock it
+    (``world_server.__main__``, ``robot_agent.__main__``): any other would ignore SIGINT."""
     fh = log.open("ab" if append else "wb")
     env = dict(os.environ, PYTHONUNBUFFERED="1")
-    mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT}) if hold_sigint else None
     try:
         proc = subprocess.Popen(
             argv, stdout=fh, stderr=subprocess.STDOUT, start_new_session=True, env=env
         )
     finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, mask)
+        if mask is not None:
+            signal.pthread_sigmask(signal.SIG_SETMASK, mask)
         fh.close()
-    return Child(name, proc, log, argv=list(argv))
+    return Child(name, proc, log, argv=list(argv), holds_sigint=hold_sigint)
 
 
 def restart_child(handle: RunHandle, child: Child) -> Child:
@@ -129,7 +134,7 @@ def restart_child(handle: RunHandle, child: Child) -> Child:
     to the same log; the new child takes the dead one's place (``retired`` keeps it)."""
     with child.log.open("ab") as fh:
         fh.write(f"\n--- restarted after exit {child.proc.returncode} ---\n".encode())
-    new = _spawn(child.name, child.argv, child.log, append=True)
+    new = _spawn(child.name, child.argv, child.log, append=True, hold_sigint=child.holds_sigint)
     new.restarts = child.restarts + 1
     handle.children[handle.children.index(child)] = new
     handle.retired.append(child)
@@ -190,7 +195,9 @@ def launch(
     # stops one under way (every process started, results written)
     with sigint_deferred() as asked:
         try:
-            handle.children.append(_spawn("world", server_argv, run_dir / "logs" / "world.log"))
+            handle.children.append(
+                _spawn("world", server_argv, run_dir / "logs" / "world.log", hold_sigint=True)
+            )
             if agents:
                 _spawn_agents(handle, config, run_dir)
         except BaseException:
@@ -233,7 +240,8 @@ def _spawn_agents(handle: RunHandle, config: Config, run_dir: Path) -> None:
         if handle.credentials is not None:
             user = access.robot_user(handle.world, name)
             argv += ["--credentials", str(login_path(handle.credentials, user))]
-        handle.children.append(_spawn(name, argv, run_dir / "logs" / f"{name}.log"))
+        log = run_dir / "logs" / f"{name}.log"
+        handle.children.append(_spawn(name, argv, log, hold_sigint=True))
 
 
 def world_config(config: Config, k: int) -> Config:
